@@ -1,0 +1,214 @@
+"""The simulation engine: particle state, simulated time, one major step, trial outcomes.
+
+``Simulation`` owns positions, statuses and exit times of every particle chain and the simulated
+time. ``major_step(gradient)`` runs one compiled call of ``minor_steps`` minor steps. The engine
+never reads a clock: whoever drives it (headless loop, live loop, sweep) owns wall time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmcli.core import kernels
+from swarmcli.core.flow import FlowField
+from swarmcli.core.grid import Raster
+from swarmcli.core.network import StartRegion
+from swarmcli.core.params import Params
+from swarmcli.errors import FlowFieldError, ParameterError
+
+MAX_STEP_FRACTION = 0.25  # the longest minor step may cover this fraction of the narrowest vessel
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What happened to the particles of one trial."""
+
+    network: str
+    start: str
+    goal: str
+    seed: int
+    particles: int
+    duration_s: float  # simulated
+    outlets: dict[str, int]
+    inlet: int
+    in_network: int
+    exit_time_s: dict[str, dict[str, float] | None]  # outlet -> first, mean, last (s)
+
+    @property
+    def success_percent(self) -> float:
+        return 100.0 * self.outlets[self.goal] / self.particles
+
+    def to_dict(self) -> dict:
+        return {
+            "network": self.network,
+            "start": self.start,
+            "goal": self.goal,
+            "seed": self.seed,
+            "particles": self.particles,
+            "duration_s": self.duration_s,
+            "success_percent": self.success_percent,
+            "outlets": dict(self.outlets),
+            "inlet": self.inlet,
+            "in_network": self.in_network,
+            "exit_time_s": dict(self.exit_time_s),
+        }
+
+
+class Simulation:
+    """One trial of N particle chains in a network with a flow field."""
+
+    def __init__(self, params: Params, raster: Raster, flow: FlowField, start: str = "clump",
+                 goal: str | None = None, positions: np.ndarray | None = None):
+        if flow.grid != raster.grid:
+            raise FlowFieldError("the flow field was built on another grid than the network's")
+        self.params = params
+        self.raster = raster
+        self.flow = flow
+        self.network = raster.network
+        self.goal = self.network.check_goal(goal or self.network.goal)
+        self.start = start
+        _check_step_length(params, flow, self.network.min_width())
+        self._derived = params.derived
+        cap_ends, cap_out = self.network.cap_arrays()
+        n_caps = len(self.network.caps)
+        cap_status = np.arange(kernels.INLET, kernels.INLET + n_caps, dtype=np.int8)
+        self._grid = raster.grid.scalars()
+        self._walls = (raster.sdf, raster.normal)
+        self._region = raster.region
+        self._caps = (raster.cell_cap, cap_ends, cap_out, cap_status)
+        if positions is None:
+            rng = np.random.default_rng(params.seed)
+            positions = sample_start(raster, self.network.start_plan(start), params.particles, rng)
+        else:
+            positions = np.array(positions, dtype=np.float64).reshape(-1, 2)
+            if len(positions) != params.particles or not raster.contains(positions).all():
+                raise ParameterError(
+                    f"{len(positions)} given start positions; allowed: exactly particles = "
+                    f"{params.particles} positions, all inside the vessels"
+                )
+        self.positions = np.ascontiguousarray(positions)
+        self.status = np.zeros(params.particles, dtype=np.int8)
+        self.exit_time = np.full(params.particles, np.nan)
+        self.time_s = 0.0
+        self.major_steps = 0
+        self.clipped_steps = 0  # major steps whose commanded gradient exceeded the limit
+        self._counts = np.zeros(1 + n_caps, dtype=np.int64)
+        self._counts[kernels.ACTIVE] = params.particles
+
+    # -- stepping ---------------------------------------------------------------------------
+
+    def major_step(self, gradient_T_per_m: tuple[float, float]) -> None:
+        """Run one major step (minor_steps x dt) under a uniform gradient (T/m, 2-D).
+
+        A gradient larger than the limit is scaled down to it: the engine never applies more.
+        """
+        gx, gy = (float(g) for g in gradient_T_per_m)
+        if not (math.isfinite(gx) and math.isfinite(gy)):
+            raise ParameterError(f"gradient ({gx}, {gy}) T/m is not finite")
+        limit = self.params.gradient_limit_T_per_m
+        size = math.hypot(gx, gy)
+        if size > limit * (1 + 1e-12):
+            gx, gy = gx * limit / size, gy * limit / size
+            self.clipped_steps += 1
+        mobility = self._derived.drift_per_gradient_m_per_s_per_T_per_m
+        p = self.params
+        kernels.advance(
+            self.positions, self.status, self.exit_time, mobility * gx, mobility * gy,
+            self.time_s, p.dt_s, p.minor_steps, p.friction, self._grid, self.flow.velocity,
+            self._walls, self._region, self._caps,
+        )
+        self.major_steps += 1
+        self.time_s = self.major_steps * p.major_period_s  # no drift from repeated additions
+        self._counts = np.bincount(self.status, minlength=len(self._counts))
+
+    @property
+    def active(self) -> int:
+        return int(self._counts[kernels.ACTIVE])
+
+    @property
+    def finished(self) -> bool:
+        """No particle left in the network, or the trial time limit reached."""
+        return self.active == 0 or self.time_s >= self.params.duration_s - 1e-9
+
+    def run(self, gradient_at: Callable[[float], tuple[float, float]],
+            on_step: Callable[[Simulation], None] | None = None) -> Outcome:
+        """Run major steps until the trial ends; gradient_at(t) gives the gradient (T/m)."""
+        while not self.finished:
+            self.major_step(gradient_at(self.time_s))
+            if on_step is not None:
+                on_step(self)
+        return self.outcome()
+
+    # -- outcomes ---------------------------------------------------------------------------
+
+    @property
+    def outlet_counts(self) -> dict[str, int]:
+        return {name: int(self._counts[kernels.FIRST_OUTLET + j])
+                for j, name in enumerate(self.network.outlets)}
+
+    @property
+    def inlet_count(self) -> int:
+        return int(self._counts[kernels.INLET])
+
+    def outcome(self) -> Outcome:
+        times: dict[str, dict[str, float] | None] = {}
+        for j, name in enumerate(self.network.outlets):
+            t = self.exit_time[self.status == kernels.FIRST_OUTLET + j]
+            times[name] = (None if t.size == 0 else
+                           {"first": float(t.min()), "mean": float(t.mean()),
+                            "last": float(t.max())})
+        return Outcome(self.network.name, self.start, self.goal, self.params.seed,
+                       self.params.particles, self.time_s, self.outlet_counts, self.inlet_count,
+                       self.active, times)
+
+
+def _check_step_length(params: Params, flow: FlowField, min_width: float) -> None:
+    drift = params.derived.drift_speed_m_per_s(params.gradient_limit_T_per_m)
+    step = (flow.max_speed_m_per_s + drift) * params.dt_s
+    allowed = MAX_STEP_FRACTION * min_width
+    if step > allowed:
+        raise ParameterError(
+            f"dt = {params.dt_s * 1e3:g} ms moves a particle up to {step * 1e3:.3g} mm per minor "
+            f"step at this flow and gradient limit; allowed: at most {allowed * 1e3:g} mm "
+            "(a quarter of the narrowest vessel): lower dt, flow or gradient-limit"
+        )
+
+
+def sample_start(raster: Raster, plan: tuple[tuple[StartRegion, float], ...], n: int,
+                 rng: np.random.Generator) -> np.ndarray:
+    """n positions drawn uniformly from the start regions (their parts inside the vessels)."""
+    counts = _apportion([share for _, share in plan], n)
+    parts = [_sample_region(raster, region, k, rng) for (region, _), k in zip(plan, counts,
+                                                                                 strict=True)]
+    return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+def _apportion(shares: list[float], n: int) -> list[int]:
+    """Largest-remainder split of n into integers proportional to shares."""
+    exact = [s * n for s in shares]
+    counts = [math.floor(e) for e in exact]
+    order = sorted(range(len(shares)), key=lambda i: exact[i] - counts[i], reverse=True)
+    for i in order[: n - sum(counts)]:
+        counts[i] += 1
+    return counts
+
+
+def _sample_region(raster: Raster, region: StartRegion, k: int,
+                   rng: np.random.Generator) -> np.ndarray:
+    c, s = math.cos(region.angle), math.sin(region.angle)
+    rot = np.array([[c, s], [-s, c]])
+    out = np.zeros((0, 2))
+    for _ in range(1000):
+        if len(out) >= k:
+            break
+        batch = max(64, 2 * (k - len(out)))
+        local = rng.uniform(-region.size / 2, region.size / 2, size=(batch, 2))
+        pts = local @ rot + np.asarray(region.center)
+        out = np.concatenate([out, pts[raster.contains(pts)]])
+    if len(out) < k:
+        raise ParameterError(f"start region {region.name!r} holds too little of the vessels")
+    return out[:k]

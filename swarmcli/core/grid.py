@@ -1,0 +1,236 @@
+"""The simulation grid and a network rasterised onto it: mask, wall distance and normal, caps.
+
+A network is rasterised once per trial setup. The raster holds, per node: inside mask, signed
+distance to the nearest wall (positive inside), the unit wall normal pointing into the vessel,
+and the label of the end cap whose outside strip holds the node; per cell: whether it is
+entirely inside, entirely outside or crossed by a wall, and for crossed cells the convex pieces
+that the kernels test exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from swarmcli.core import kernels
+from swarmcli.core.network import Network, cap_extension
+from swarmcli.errors import ParameterError
+
+DEFAULT_SPACING_M = 20e-6
+PAD_CELLS = 3
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A regular grid: node (iy, ix) at (x0 + ix * spacing, y0 + iy * spacing), metres."""
+
+    x0: float
+    y0: float
+    spacing: float
+    nx: int
+    ny: int
+
+    @classmethod
+    def covering(cls, bounds: tuple[float, float, float, float], spacing: float) -> Grid:
+        minx, miny, maxx, maxy = bounds
+        pad = PAD_CELLS * spacing
+        # Snap the origin to a multiple of the spacing so that grids of the same spacing align.
+        x0 = math.floor((minx - pad) / spacing) * spacing
+        y0 = math.floor((miny - pad) / spacing) * spacing
+        nx = int(math.ceil((maxx + pad - x0) / spacing)) + 1
+        ny = int(math.ceil((maxy + pad - y0) / spacing)) + 1
+        return cls(x0, y0, spacing, nx, ny)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.ny, self.nx)
+
+    def xs(self) -> np.ndarray:
+        return self.x0 + self.spacing * np.arange(self.nx)
+
+    def ys(self) -> np.ndarray:
+        return self.y0 + self.spacing * np.arange(self.ny)
+
+    def scalars(self) -> tuple[float, float, float, int, int]:
+        """(x0, y0, 1/spacing, nx, ny) as the kernels take them."""
+        return (self.x0, self.y0, 1.0 / self.spacing, self.nx, self.ny)
+
+
+@dataclass(frozen=True, eq=False)
+class Raster:
+    """A network on a grid. Arrays are read-only once built."""
+
+    network: Network
+    grid: Grid
+    inside: np.ndarray  # (ny, nx) bool, closed region
+    sdf: np.ndarray  # (ny, nx) float64, m, positive inside; magnitude capped at `band`
+    normal: np.ndarray  # (ny, nx, 2) float64, unit, pointing into the vessel
+    cap_label: np.ndarray  # (ny, nx) int8: -1 none, c for caps[c] (0 inlet, 1.. outlets)
+    cell_kind: np.ndarray  # (ny-1, nx-1) int8: kernels.CELL_INSIDE / WALL / CORNER / OUTSIDE
+    cell_mixed: np.ndarray  # (ny-1, nx-1) int32: index m of a wall or corner cell, else -1
+    mixed_ptr: np.ndarray  # (M+1,) int32: pieces of corner cell m: mixed_pieces[ptr[m]:ptr[m+1]]
+    mixed_pieces: np.ndarray  # int32
+    cell_line: np.ndarray  # (M, 3): wall cell m: signed distance = a x + b y + c (NaN: corner)
+    cell_cap: np.ndarray  # (ny-1, nx-1) int8: cap whose outside strip meets the cell, or
+    #                       kernels.CAP_NONE / CAP_SEVERAL
+    band: float
+
+    @property
+    def region(self) -> tuple:
+        """The region tables as the kernels take them (see kernels.inside_cell)."""
+        return (self.cell_kind, self.cell_mixed, self.mixed_ptr, self.mixed_pieces,
+                self.network.pieces, self.cell_line)
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Exact test of (K, 2) points against the closed vessel region."""
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(len(pts), dtype=np.bool_)
+        kernels.points_inside(pts, out, self.grid.scalars(), self.region)
+        return out
+
+
+def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
+    """Rasterise a network onto a grid of the given spacing (m)."""
+    if not (math.isfinite(spacing) and spacing > 0):
+        raise ParameterError(f"grid-spacing = {spacing!r} m; allowed: a number > 0")
+    half = max(w for _, _, w in network.vessels) / 2
+    exts = [cap_extension(c, c.width / 2) for c in network.caps]
+    bounds = np.array([network.polygon.bounds, *(e.bounds for e in exts)])
+    grid = Grid.covering((bounds[:, 0].min(), bounds[:, 1].min(),
+                          bounds[:, 2].max(), bounds[:, 3].max()), spacing)
+    if grid.nx * grid.ny > 200_000_000:
+        raise ParameterError(
+            f"grid-spacing = {spacing * 1e6:g} um gives {grid.nx} x {grid.ny} nodes for network "
+            f"{network.name!r}; allowed: at most 2e8 nodes (use a coarser spacing)"
+        )
+    x0, y0, h = grid.x0, grid.y0, grid.spacing
+    pieces = network.pieces
+
+    inside = np.zeros(grid.shape, dtype=np.bool_)
+    kernels.raster_inside(pieces, x0, y0, h, inside)
+
+    band = half + 4 * h  # every inside node is within band of a wall
+    dist = np.full(grid.shape, band)
+    away = np.zeros((*grid.shape, 2))
+    segs = network.boundary_segments()
+    kernels.raster_wall_distance(segs, band, x0, y0, h, dist, away)
+    sdf = np.where(inside, dist, -dist)
+    normal = np.ascontiguousarray(np.where(inside[..., None], away, -away))
+
+    cap_label = np.full(grid.shape, -1, dtype=np.int8)
+    for c, ext in enumerate(exts):
+        quad = _ccw(np.asarray(ext.exterior.coords)[:4])[None]
+        mask = np.zeros(grid.shape, dtype=np.bool_)
+        kernels.raster_inside(quad, x0, y0, h, mask)
+        cap_label[mask & ~inside] = c
+
+    cell_cap = _cap_cells(exts, grid)
+    kind, cell_mixed, cell_line = _classify_cells(sdf, segs, grid, cell_cap)
+    ptr, members = _corner_pieces(kind, cell_mixed, pieces, grid)
+    arrays = (inside, sdf, normal, cap_label, kind, cell_mixed, ptr, members, cell_line,
+              cell_cap)
+    for a in arrays:
+        a.setflags(write=False)
+    return Raster(network, grid, inside, sdf, normal, cap_label, kind, cell_mixed, ptr,
+                  members, cell_line, cell_cap, band)
+
+
+def _ccw(quad: np.ndarray) -> np.ndarray:
+    x, y = quad[:, 0], quad[:, 1]
+    area2 = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    return np.ascontiguousarray(quad if area2 >= 0 else quad[::-1])
+
+
+def _cell_centres(grid: Grid, j0: int, j1: int, i0: int, i1: int) -> tuple[np.ndarray, ...]:
+    h = grid.spacing
+    cx = grid.x0 + (np.arange(i0, i1 + 1) + 0.5) * h
+    cy = grid.y0 + (np.arange(j0, j1 + 1) + 0.5) * h
+    return np.meshgrid(cx, cy)
+
+
+def _cell_window(grid: Grid, lo: np.ndarray, hi: np.ndarray, pad: float):
+    h = grid.spacing
+    i0 = max(0, int(math.floor((lo[0] - pad - grid.x0) / h)) - 1)
+    i1 = min(grid.nx - 2, int(math.floor((hi[0] + pad - grid.x0) / h)) + 1)
+    j0 = max(0, int(math.floor((lo[1] - pad - grid.y0) / h)) - 1)
+    j1 = min(grid.ny - 2, int(math.floor((hi[1] + pad - grid.y0) / h)) + 1)
+    return i0, i1, j0, j1
+
+
+def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.ndarray):
+    """Cell kinds, the index of every wall/corner cell, and the wall line of each wall cell.
+
+    A cell is crossed by a wall only if a wall segment comes within its circumradius R of its
+    centre. If exactly one segment comes within R + h (no corner near: a corner joins two
+    segments), the wall in and around the cell is that straight line: a CELL_WALL, decided by
+    one half-plane test, where a point within h of the cell needs no further test either.
+    Cells near a cap's outside strip stay corner cells, so that the kernel's wall path never
+    needs to look for caps.
+    """
+    h = grid.spacing
+    radius = h / math.sqrt(2) * (1 + 1e-9)
+    wide = radius + h
+    count = np.zeros((grid.ny - 1, grid.nx - 1), dtype=np.int32)
+    count_wide = np.zeros_like(count)
+    which = np.full(count.shape, -1, dtype=np.int32)
+    for s, (a, b) in enumerate(segs):
+        i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), wide)
+        cx, cy = _cell_centres(grid, j0, j1, i0, i1)
+        e = b - a
+        t = np.clip(((cx - a[0]) * e[0] + (cy - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
+        d = np.hypot(cx - a[0] - t * e[0], cy - a[1] - t * e[1])
+        count[j0:j1 + 1, i0:i1 + 1] += d <= radius
+        count_wide[j0:j1 + 1, i0:i1 + 1] += d <= wide
+        which[j0:j1 + 1, i0:i1 + 1][d <= wide] = s
+    centre_sdf = 0.25 * (sdf[:-1, :-1] + sdf[:-1, 1:] + sdf[1:, :-1] + sdf[1:, 1:])
+    kind = np.where(centre_sdf > 0, kernels.CELL_INSIDE, kernels.CELL_OUTSIDE).astype(np.int8)
+    crossed = count >= 1
+    single = crossed & (count_wide == 1) & (cell_cap == kernels.CAP_NONE)
+    kind[crossed] = kernels.CELL_CORNER
+    kind[single] = kernels.CELL_WALL
+    cell_mixed = np.full(count.shape, -1, dtype=np.int32)
+    cell_mixed[crossed] = np.arange(int(crossed.sum()), dtype=np.int32)
+    cell_line = np.full((int(crossed.sum()), 3), np.nan)
+    seg_of = which[single]
+    a, b = segs[seg_of, 0], segs[seg_of, 1]
+    e = b - a
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    cell_line[cell_mixed[single]] = np.column_stack([n, -(n * a).sum(axis=1)])
+    return kind, cell_mixed, cell_line
+
+
+def _corner_pieces(kind: np.ndarray, cell_mixed: np.ndarray, pieces: np.ndarray, grid: Grid):
+    """For each wall or corner cell, the convex pieces whose bounding box meets it (CSR)."""
+    m_count = int(cell_mixed.max(initial=-1)) + 1
+    corner = np.where(kind == kernels.CELL_CORNER, cell_mixed, -1)
+    cells, members = [], []
+    for p, quad in enumerate(pieces):
+        i0, i1, j0, j1 = _cell_window(grid, quad.min(axis=0), quad.max(axis=0), 0.0)
+        block = corner[j0:j1 + 1, i0:i1 + 1]
+        ids = block[block >= 0]
+        cells.append(ids)
+        members.append(np.full(ids.shape, p, dtype=np.int32))
+    cells_a, members_a = np.concatenate(cells), np.concatenate(members)
+    order = np.argsort(cells_a, kind="stable")
+    counts = np.bincount(cells_a, minlength=m_count)
+    ptr = np.zeros(m_count + 1, dtype=np.int32)
+    np.cumsum(counts, out=ptr[1:])
+    return ptr, members_a[order].astype(np.int32)
+
+
+def _cap_cells(exts: list, grid: Grid) -> np.ndarray:
+    """Per cell: the one cap whose outside strip may meet it, CAP_NONE, or CAP_SEVERAL."""
+    radius = grid.spacing / math.sqrt(2) * (1 + 1e-6)
+    cell_cap = np.full((grid.ny - 1, grid.nx - 1), kernels.CAP_NONE, dtype=np.int8)
+    for c, ext in enumerate(exts):
+        lo, hi = np.asarray(ext.bounds[:2]), np.asarray(ext.bounds[2:])
+        i0, i1, j0, j1 = _cell_window(grid, lo, hi, radius)
+        cx, cy = _cell_centres(grid, j0, j1, i0, i1)
+        near = shapely.dwithin(ext, shapely.points(cx, cy), radius)
+        block = cell_cap[j0:j1 + 1, i0:i1 + 1]
+        block[near & (block != kernels.CAP_NONE)] = kernels.CAP_SEVERAL
+        block[near & (block == kernels.CAP_NONE)] = c
+    return cell_cap

@@ -1,0 +1,231 @@
+"""Physical and numerical parameters of the model (paper Table 1, eqs. 3-5), validated once.
+
+Inside ``swarmcli.core`` every quantity is SI. Users speak the paper's units (mT, mT/m, nm, ms,
+um); the table ``SPECS`` says, for each parameter, its user-facing key (the CLI option and config
+key), its unit, the factor to SI and the allowed range, so that conversion and error messages use
+the same source of truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from swarmcli.errors import ParameterError
+
+MU0 = 4e-7 * math.pi  # N/A^2, vacuum permeability (Table 1); grad B = mu0 grad H, see design.md 3
+MAX_GRADIENT_T_PER_M = 1.0  # 1000 mT/m: the largest gradient the paper's simulator allows
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """How one parameter is named, converted and bounded at the user-facing edge."""
+
+    key: str  # CLI option without dashes, also the config-file key
+    attr: str  # attribute of Params (SI)
+    unit: str  # unit the user writes
+    to_si: float  # SI value = user value * to_si
+    lo: float
+    hi: float
+    lo_open: bool = False  # True: lo itself is not allowed
+    integer: bool = False
+    help: str = ""
+
+    def allowed(self) -> str:
+        lo_op = "<" if self.lo_open else "<="
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{_fmt(self.lo)} {lo_op} {self.key} <= {_fmt(self.hi)}{unit}"
+
+
+def _fmt(x: float) -> str:
+    if isinstance(x, int) or (float(x).is_integer() and abs(x) < 1e15):
+        return str(int(x))
+    return f"{x:g}"
+
+
+SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("field", "field_T", "mT", 1e-3, 0.0, 100.0, lo_open=True,
+              help="magnetic field B (Table 1: 3 mT); sets the magnetization by eq. 5"),
+    ParamSpec("gradient-limit", "gradient_limit_T_per_m", "mT/m", 1e-3, 0.0, 1000.0,
+              lo_open=True, help="largest gradient an input may command (Table 3: 500 mT/m)"),
+    ParamSpec("flow", "flow_m_per_s", "m/s", 1.0, 0.0, 0.2,
+              help="inlet centre-line flow speed (Table 1: 0.005 m/s)"),
+    ParamSpec("particles", "particles", "", 1, 1, 100_000_000, integer=True,
+              help="number of particle chains N (Table 1: 500)"),
+    ParamSpec("duration", "duration_s", "s", 1.0, 0.0, 86_400.0, lo_open=True,
+              help="trial time limit; particles still inside then count as 'in network'"),
+    ParamSpec("friction", "friction", "", 1.0, 0.0, 10.0,
+              help="Coulomb wall friction coefficient (see design notes for the default)"),
+    ParamSpec("particle-diameter", "particle_diameter_m", "nm", 1e-9, 0.0, 10_000.0,
+              lo_open=True, help="particle diameter d (Table 1: 75 nm)"),
+    ParamSpec("particle-density", "particle_density_kg_m3", "kg/m^3", 1.0, 0.0, 25_000.0,
+              lo_open=True, help="particle density rho (Table 1: 4800 kg/m^3)"),
+    ParamSpec("chain-length", "chain_length", "particles", 1, 1, 10_000_000, integer=True,
+              help="particles per chain n (Table 1: 12000)"),
+    ParamSpec("viscosity", "viscosity_Pa_s", "Pa*s", 1.0, 0.0, 10.0, lo_open=True,
+              help="fluid dynamic viscosity eta (Table 1: 0.001 Pa*s)"),
+    ParamSpec("fluid-density", "fluid_density_kg_m3", "kg/m^3", 1.0, 0.0, 25_000.0,
+              lo_open=True, help="fluid density (water at 293.15 K: 998 kg/m^3)"),
+    ParamSpec("magnetization", "magnetization_A_m2_per_kg", "emu/g", 1.0, 0.0, 500.0,
+              lo_open=True, help="override M_m; default: eq. 5 from the field"),
+    ParamSpec("dt", "dt_s", "ms", 1e-3, 0.0, 50.0, lo_open=True,
+              help="minor-loop time step (paper: 2 ms)"),
+    ParamSpec("minor-steps", "minor_steps", "", 1, 1, 1000, integer=True,
+              help="minor steps per major step (paper: 25)"),
+    ParamSpec("grid-spacing", "grid_spacing_m", "um", 1e-6, 2.0, 100.0,
+              help="spacing of the simulation grid (default 20 um)"),
+    ParamSpec("seed", "seed", "", 1, 0, 2**63 - 1, integer=True,
+              help="seed of the start positions"),
+)
+SPEC_BY_KEY = {s.key: s for s in SPECS}
+SPEC_BY_ATTR = {s.attr: s for s in SPECS}
+DRAG_DIAMETERS = ("particle", "equivalent")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every parameter of one trial, in SI. Construct with keywords; validated on creation."""
+
+    field_T: float = 3e-3
+    gradient_limit_T_per_m: float = 0.5
+    flow_m_per_s: float = 0.005
+    particles: int = 500
+    duration_s: float = 60.0
+    # Default 0.3: oxide particles on glass or polymer in water show Coulomb coefficients of
+    # roughly 0.1-0.5; the paper applies friction but gives no value, so we take the middle.
+    friction: float = 0.3
+    particle_diameter_m: float = 75e-9
+    particle_density_kg_m3: float = 4800.0
+    chain_length: int = 12_000
+    viscosity_Pa_s: float = 1e-3
+    fluid_density_kg_m3: float = 998.0
+    magnetization_A_m2_per_kg: float | None = None  # None: eq. 5 from field_T
+    dt_s: float = 2e-3
+    minor_steps: int = 25
+    grid_spacing_m: float = 20e-6
+    seed: int = 0
+    drag_diameter: str = "particle"  # eq. 6 uses d; "equivalent" uses D_eq instead
+    derived: DerivedQuantities = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name in ("derived", "drag_diameter"):
+                continue
+            value = getattr(self, f.name)
+            if f.name == "magnetization_A_m2_per_kg" and value is None:
+                continue
+            spec = SPEC_BY_ATTR[f.name]
+            object.__setattr__(self, f.name, _validated(spec, value, si=True))
+        if self.drag_diameter not in DRAG_DIAMETERS:
+            raise ParameterError(
+                f"drag-diameter = {self.drag_diameter!r} is not allowed; "
+                f"allowed: {', '.join(DRAG_DIAMETERS)}"
+            )
+        object.__setattr__(self, "derived", DerivedQuantities.of(self))
+
+    @property
+    def major_period_s(self) -> float:
+        """Simulated time of one major step (25 x 2 ms = 50 ms by default)."""
+        return self.dt_s * self.minor_steps
+
+    @classmethod
+    def from_user(cls, values: dict[str, Any]) -> Params:
+        """Build from user-facing keys and units (``{"field": 3, "gradient-limit": 500}``)."""
+        kwargs: dict[str, Any] = {}
+        for key, value in values.items():
+            if key == "drag-diameter":
+                kwargs["drag_diameter"] = value
+                continue
+            spec = SPEC_BY_KEY.get(key)
+            if spec is None:
+                allowed = ", ".join(sorted([*SPEC_BY_KEY, "drag-diameter"]))
+                raise ParameterError(f"unknown parameter {key!r}; known: {allowed}")
+            user = _validated(spec, value, si=False)
+            kwargs[spec.attr] = user if spec.integer else float(user) * spec.to_si
+        return cls(**kwargs)
+
+    def to_user(self) -> dict[str, Any]:
+        """Every parameter under its user-facing key and in the user's units."""
+        out: dict[str, Any] = {}
+        for spec in SPECS:
+            value = getattr(self, spec.attr)
+            if value is None:
+                out[spec.key] = None
+            elif spec.integer:
+                out[spec.key] = int(value)
+            else:
+                out[spec.key] = _clean(value / spec.to_si)
+        out["drag-diameter"] = self.drag_diameter
+        return out
+
+
+def _clean(x: float) -> float:
+    """Undo binary noise of unit conversion (0.003 / 1e-3 -> 3.0), to 12 significant digits."""
+    return float(f"{x:.12g}")
+
+
+def _validated(spec: ParamSpec, value: Any, si: bool) -> Any:
+    """Return value as int or float if it is finite and inside spec's range, else raise.
+
+    ``si`` says whether value is in SI (Params fields) or in the user's units (from_user); the
+    range is checked, and the message written, in the user's units either way.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(
+            f"{spec.key} = {value!r} is not a number; allowed: {spec.allowed()}"
+        )
+    if spec.integer:
+        if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+            raise ParameterError(
+                f"{spec.key} = {value!r} is not a whole number; allowed: {spec.allowed()}"
+            )
+        value = int(value)
+    elif not math.isfinite(value):
+        raise ParameterError(f"{spec.key} = {value!r} is not finite; allowed: {spec.allowed()}")
+    user = value / spec.to_si if (si and not spec.integer) else value
+    lo_ok = user > spec.lo if spec.lo_open else user >= spec.lo
+    # A relative slack of 1e-12 keeps SI round trips (0.2 m/s, 1000 mT/m) inside the range.
+    hi_ok = user <= spec.hi * (1 + 1e-12)
+    if not (lo_ok and hi_ok):
+        shown = str(int(user)) if spec.integer else f"{_clean(user):g}"
+        unit = f" {spec.unit}" if spec.unit else ""
+        raise ParameterError(
+            f"{spec.key} = {shown}{unit} is out of range; allowed: {spec.allowed()}"
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class DerivedQuantities:
+    """Quantities that follow from Params by the paper's equations (SI)."""
+
+    equivalent_diameter_m: float  # eq. 3: D_eq = d (3 n)^(1/3)
+    equivalent_volume_m3: float  # eq. 4: V_eq = 4/3 pi (D_eq / 2)^3
+    magnetization_A_m2_per_kg: float  # eq. 5: M_m = 1 + 19 (10 B[mT])^0.16, or the override
+    drag_coefficient_N_s_per_m: float  # eq. 6: 3 pi eta d (or D_eq)
+    force_per_gradient_N_per_T_per_m: float  # eq. 2: V_eq M_m rho, times grad B in T/m
+    drift_per_gradient_m_per_s_per_T_per_m: float  # magnetic drift speed per unit gradient
+
+    @classmethod
+    def of(cls, p: Params) -> DerivedQuantities:
+        d_eq = p.particle_diameter_m * (3.0 * p.chain_length) ** (1.0 / 3.0)
+        v_eq = 4.0 / 3.0 * math.pi * (d_eq / 2.0) ** 3
+        if p.magnetization_A_m2_per_kg is None:
+            m_m = magnetization_eq5(p.field_T)
+        else:
+            m_m = p.magnetization_A_m2_per_kg
+        d_drag = p.particle_diameter_m if p.drag_diameter == "particle" else d_eq
+        gamma = 3.0 * math.pi * p.viscosity_Pa_s * d_drag
+        # eq. 2 with mu0 grad H = grad B: no further factor of mu0 (design.md 3).
+        f_per_g = v_eq * m_m * p.particle_density_kg_m3
+        return cls(d_eq, v_eq, m_m, gamma, f_per_g, f_per_g / gamma)
+
+    def drift_speed_m_per_s(self, gradient_T_per_m: float) -> float:
+        """Magnetic drift speed in still fluid for a gradient magnitude (T/m)."""
+        return self.drift_per_gradient_m_per_s_per_T_per_m * gradient_T_per_m
+
+
+def magnetization_eq5(field_T: float) -> float:
+    """Low-field magnetization (eq. 5) in emu/g = A m^2/kg; the paper's formula takes B in mT."""
+    return 1.0 + 19.0 * (10.0 * field_T * 1e3) ** 0.16

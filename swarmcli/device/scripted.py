@@ -1,0 +1,135 @@
+"""Inputs that need no hardware: no input, a constant gradient, and a gradient script (CSV).
+
+An input answers ``gradient_at(t_s)`` with the commanded gradient (gx, gy) in T/m at simulated
+time t. Users write gradients in mT/m; the conversion happens here, once. A script is a CSV of
+``t_s,gx_mT_per_m,gy_mT_per_m`` rows (header optional, ``#`` comments allowed); each row's
+gradient holds from its time until the next row's, and the gradient is zero before the first.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarmcli.errors import InputSpecError
+
+MT = 1e-3  # mT/m -> T/m
+SCRIPT_HEADER = ("t_s", "gx_mT_per_m", "gy_mT_per_m")
+HEADLESS_KINDS = "none, constant:GX,GY (mT/m), script:FILE"
+
+
+@dataclass(frozen=True)
+class NoInput:
+    """Zero gradient: the swarm goes where the flow takes it."""
+
+    kind: str = "none"
+
+    def gradient_at(self, t_s: float) -> tuple[float, float]:
+        return (0.0, 0.0)
+
+    @property
+    def peak_T_per_m(self) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class ConstantInput:
+    """The same gradient (T/m) at all times."""
+
+    gx: float
+    gy: float
+    kind: str = "constant"
+
+    def gradient_at(self, t_s: float) -> tuple[float, float]:
+        return (self.gx, self.gy)
+
+    @property
+    def peak_T_per_m(self) -> float:
+        return math.hypot(self.gx, self.gy)
+
+
+@dataclass(frozen=True)
+class ScriptInput:
+    """A gradient held piecewise constant between the rows of a script."""
+
+    times: tuple[float, ...]
+    gradients: tuple[tuple[float, float], ...]  # T/m
+    path: str = ""
+    kind: str = "script"
+
+    def gradient_at(self, t_s: float) -> tuple[float, float]:
+        # A tiny slack makes a row at t = 0.15 apply at the major step that starts at 0.15,
+        # whatever rounding produced that step's time.
+        k = bisect.bisect_right(self.times, t_s + 1e-9) - 1
+        return (0.0, 0.0) if k < 0 else self.gradients[k]
+
+    @property
+    def peak_T_per_m(self) -> float:
+        return max((math.hypot(*g) for g in self.gradients), default=0.0)
+
+
+def parse_input(spec: str, allowed: str = HEADLESS_KINDS):
+    """Turn an ``--input`` value into an input object."""
+    kind, _, arg = spec.partition(":")
+    if kind == "none" and not arg:
+        return NoInput()
+    if kind == "constant":
+        parts = arg.split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            gx, gy = (float(p) for p in parts)
+        except ValueError:
+            raise InputSpecError(
+                f"--input {spec!r}: constant needs two numbers, e.g. constant:500,0 (mT/m)"
+            ) from None
+        if not (math.isfinite(gx) and math.isfinite(gy)):
+            raise InputSpecError(f"--input {spec!r}: the gradient must be finite")
+        return ConstantInput(gx * MT, gy * MT)
+    if kind == "script" and arg:
+        return load_script(arg)
+    raise InputSpecError(f"--input {spec!r} is not available here; allowed: {allowed}")
+
+
+def load_script(path_str: str) -> ScriptInput:
+    """Read and check a gradient script; any bad row is reported with its line number."""
+    path = Path(path_str)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputSpecError(f"script {path_str}: cannot be read ({e})") from e
+    times: list[float] = []
+    grads: list[tuple[float, float]] = []
+    rows = csv.reader(text.splitlines())
+    for line_no, row in enumerate(rows, start=1):
+        cells = [c.strip() for c in row]
+        if not cells or not any(cells) or cells[0].startswith("#"):
+            continue
+        if not times and tuple(c.lower() for c in cells) == SCRIPT_HEADER:
+            continue
+        if len(cells) != 3:
+            raise InputSpecError(
+                f"script {path_str} line {line_no}: {len(cells)} columns; allowed: 3 "
+                f"({','.join(SCRIPT_HEADER)})"
+            )
+        try:
+            t, gx, gy = (float(c) for c in cells)
+        except ValueError:
+            raise InputSpecError(
+                f"script {path_str} line {line_no}: {row!r} is not three numbers"
+            ) from None
+        if not all(math.isfinite(v) for v in (t, gx, gy)):
+            raise InputSpecError(f"script {path_str} line {line_no}: values must be finite")
+        if t < 0 or (times and t <= times[-1]):
+            raise InputSpecError(
+                f"script {path_str} line {line_no}: t_s = {t:g}; allowed: >= 0 and greater "
+                "than the previous row's"
+            )
+        times.append(t)
+        grads.append((gx * MT, gy * MT))
+    if not times:
+        raise InputSpecError(f"script {path_str}: no rows; expected {','.join(SCRIPT_HEADER)}")
+    return ScriptInput(tuple(times), tuple(grads), path_str)

@@ -1,0 +1,70 @@
+"""Error types of swarm: one per failure family, each with its exit code and a one-line message.
+
+The CLI prints ``str(error)`` on one line to stderr and exits with ``error.exit_code``. Library
+code raises these instead of printing; no other module decides exit codes.
+"""
+
+from __future__ import annotations
+
+# Exit codes shared by every command.
+EXIT_OK = 0
+EXIT_FAILURE = 1  # a runtime failure that is not the user's input
+EXIT_BAD_INPUT = 2  # bad option, parameter, config, network, script or file
+EXIT_DEVICE = 3  # the haptic device failed or went away
+EXIT_INTERRUPTED = 130  # Ctrl-C
+
+
+class SwarmError(Exception):
+    """Base of every error swarm reports to a user; carries a one-line message and an exit code."""
+
+    exit_code = EXIT_FAILURE
+
+    def __init__(self, message: str):
+        # One line: a message that spans lines would break the "one clear line" contract.
+        super().__init__(" ".join(str(message).split()))
+
+    @property
+    def message(self) -> str:
+        return str(self)
+
+
+class ParameterError(SwarmError, ValueError):
+    """A physical or numerical parameter is NaN, infinite, of the wrong type or out of range."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class ConfigError(SwarmError):
+    """A config file cannot be read, is not TOML, or holds an unknown key."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class NetworkError(SwarmError):
+    """A network file is unreadable or describes an invalid vessel network."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class InputSpecError(SwarmError):
+    """An ``--input`` value or a gradient script is malformed."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class FlowFieldError(SwarmError):
+    """A flow field cannot be built, read or does not match the network grid."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class LogFileError(SwarmError):
+    """A session log is unreadable, of an unknown version, truncated or corrupt."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class DeviceError(SwarmError):
+    """The haptic device is missing, busy, not permitted, or was lost during a session."""
+
+    exit_code = EXIT_DEVICE

@@ -1,0 +1,80 @@
+"""Trial settings from defaults, a TOML config file and CLI options, in that order of precedence.
+
+The config file uses the same keys as the CLI options of ``swarm steer`` (``gradient-limit =
+500`` or ``gradient_limit = 500``), in the same units; its format is ``schemas/config-v1.md``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarmcli.core.params import SPEC_BY_KEY, Params
+from swarmcli.errors import ConfigError, ParameterError
+
+TEXT_KEYS = ("network", "goal", "start", "input", "flow-model", "drag-diameter")
+DEFAULTS = {"network": "tree5", "start": "clump", "input": "none", "flow-model": "poiseuille"}
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """Everything that defines one trial, after merging config and options."""
+
+    network: str
+    goal: str | None
+    start: str
+    input: str
+    flow_model: str
+    params: Params
+
+    def as_dict(self) -> dict[str, Any]:
+        """User-facing keys and units (what a config file would say)."""
+        return {"network": self.network, "goal": self.goal, "start": self.start,
+                "input": self.input, "flow-model": self.flow_model, **self.params.to_user()}
+
+
+def known_keys() -> tuple[str, ...]:
+    return tuple(sorted({*TEXT_KEYS, *SPEC_BY_KEY}))
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read a config file into {key: value}; unknown keys and wrong types are errors."""
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"config file {path}: cannot be read ({e})") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file {path}: not valid TOML ({e})") from e
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        norm = key.replace("_", "-")
+        if norm not in TEXT_KEYS and norm not in SPEC_BY_KEY:
+            raise ConfigError(
+                f"config file {path}: unknown key {key!r}; allowed: {', '.join(known_keys())}"
+            )
+        if norm in TEXT_KEYS and not isinstance(value, str):
+            raise ConfigError(f"config file {path}: {key} = {value!r} must be a string")
+        out[norm] = value
+    numeric = {k: v for k, v in out.items() if k in SPEC_BY_KEY or k == "drag-diameter"}
+    try:
+        Params.from_user(numeric)
+    except ParameterError as e:
+        raise ConfigError(f"config file {path}: {e}") from None
+    return out
+
+
+def resolve(options: dict[str, Any], config_path: str | Path | None = None) -> TrialSettings:
+    """Merge defaults < config file < options (an option of None was not given)."""
+    merged: dict[str, Any] = dict(DEFAULTS)
+    if config_path is not None:
+        merged.update(load_config(config_path))
+    merged.update({k.replace("_", "-"): v for k, v in options.items() if v is not None})
+    numeric = {k: v for k, v in merged.items() if k in SPEC_BY_KEY or k == "drag-diameter"}
+    params = Params.from_user(numeric)
+    return TrialSettings(merged["network"], merged.get("goal"), merged["start"],
+                         merged["input"], merged["flow-model"], params)

@@ -1,0 +1,124 @@
+"""Engine against analytic cases: free drift, Poiseuille transit, symmetric split, outcomes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmcli.core import kernels
+from swarmcli.core.engine import Simulation
+from swarmcli.core.params import Params
+from swarmcli.errors import NetworkError, ParameterError
+
+# design.md 3: drift speed (mm/s) for (B mT, gradient mT/m)
+WORKED = [(3, 1000, 1.822), (3, 500, 0.911), (3, 100, 0.1822), (2, 1000, 1.711)]
+
+
+@pytest.mark.parametrize(("field_mT", "gradient", "speed_mm_s"), WORKED)
+def test_free_drift_matches_the_worked_numbers(field_mT, gradient, speed_mm_s, rasters, flows):
+    params = Params.from_user({"field": field_mT, "gradient-limit": gradient,
+                               "particles": 200, "duration": 200, "seed": 4})
+    sim = Simulation(params, rasters("straight"), flows("straight", "zero", 0.0))
+    x_start = sim.positions[:, 0].copy()
+    g = (gradient * 1e-3, 0.0)
+    sim.major_step(g)
+    speed = (sim.positions[:, 0] - x_start) / params.major_period_s
+    assert speed == pytest.approx(speed_mm_s * 1e-3, rel=2e-3)
+    outcome = sim.run(lambda t: g)
+    assert outcome.outlets == {"out": 200} and outcome.in_network == 0
+    # Each particle exits after (10 mm - its start x) / speed; the mean matches.
+    expected = (10e-3 - x_start) / (speed_mm_s * 1e-3)
+    assert outcome.exit_time_s["out"]["mean"] == pytest.approx(expected.mean(), rel=2e-3)
+    assert sim.exit_time == pytest.approx(expected, rel=2e-3)
+
+
+def test_poiseuille_transit_time(rasters, flows):
+    speed = 0.005
+    # Heights up to 0.4 mm: closer to the wall, bilinear interpolation of the parabola between
+    # nodes 20 um apart errs by more than 0.2% of the (small) local speed.
+    heights = np.array([0.0, 0.1e-3, -0.2e-3, 0.3e-3, -0.4e-3, 0.37e-3])
+    start = np.column_stack([np.full(len(heights), 1e-3), heights])
+    params = Params(particles=len(heights), flow_m_per_s=speed)
+    sim = Simulation(params, rasters("straight"), flows("straight", "poiseuille", speed),
+                     positions=start)
+    sim.run(lambda t: (0.0, 0.0))
+    u = speed * (1 - (2 * heights / 1e-3) ** 2)
+    assert sim.exit_time == pytest.approx((10e-3 - 1e-3) / u, rel=2e-3)
+    assert (sim.status == kernels.FIRST_OUTLET).all()
+    assert np.allclose(sim.positions[:, 1], heights)  # laminar: no drift across streamlines
+
+
+def test_symmetric_y_splits_evenly_without_gradient(rasters, flows):
+    n = 4000
+    params = Params(particles=n, flow_m_per_s=0.01, duration_s=20, seed=11)
+    sim = Simulation(params, rasters("y"), flows("y", "poiseuille", 0.01))
+    outcome = sim.run(lambda t: (0.0, 0.0))
+    up, down = outcome.outlets["up"], outcome.outlets["down"]
+    out = up + down
+    assert out > 0.9 * n
+    sigma = math.sqrt(out * 0.25)  # binomial, p = 1/2
+    assert abs(up - out / 2) < 4 * sigma
+
+
+def test_trial_ends_at_the_time_limit(rasters, flows):
+    params = Params(particles=50, duration_s=1.0)
+    sim = Simulation(params, rasters("tree5"), flows("tree5", "zero", 0.0))
+    outcome = sim.run(lambda t: (0.0, 0.0))
+    assert sim.major_steps == 20 and outcome.duration_s == pytest.approx(1.0)
+    assert outcome.in_network == 50 and outcome.success_percent == 0.0
+    assert all(v is None for v in outcome.exit_time_s.values())
+
+
+def test_outcome_counts_add_up_and_name_the_goal(rasters, flows):
+    params = Params(particles=300, flow_m_per_s=0.02, duration_s=10, seed=5)
+    sim = Simulation(params, rasters("tree5"), flows("tree5", "poiseuille", 0.02), goal="o3")
+    outcome = sim.run(lambda t: (0.0, 0.0))
+    d = outcome.to_dict()
+    assert sum(d["outlets"].values()) + d["inlet"] + d["in_network"] == 300
+    assert d["goal"] == "o3"
+    assert d["success_percent"] == pytest.approx(100 * d["outlets"]["o3"] / 300)
+    for name, t in d["exit_time_s"].items():
+        if d["outlets"][name]:
+            assert 0 < t["first"] <= t["mean"] <= t["last"] <= outcome.duration_s
+
+
+def test_start_configurations(rasters, flows):
+    raster, flow = rasters("tree5"), flows("tree5", "zero", 0.0)
+    clump = Simulation(Params(particles=1000, seed=1), raster, flow, start="clump")
+    assert np.abs(clump.positions - np.array([1.5e-3, 0])).max() <= 0.4e-3
+    again = Simulation(Params(particles=1000, seed=1), raster, flow, start="clump")
+    assert np.array_equal(clump.positions, again.positions)
+    other = Simulation(Params(particles=1000, seed=2), raster, flow, start="clump")
+    assert not np.array_equal(clump.positions, other.positions)
+    split = Simulation(Params(particles=1001, seed=1), raster, flow, start="split")
+    in_clump = np.abs(split.positions - np.array([1.5e-3, 0])).max(axis=1) <= 0.4e-3
+    assert in_clump.sum() in (500, 501)
+    rest = split.positions[~in_clump]
+    assert np.hypot(*(rest - raster.network.regions["branch"].center).T).max() <= 0.57e-3
+    assert raster.contains(split.positions).all()
+    with pytest.raises(NetworkError, match="allowed: branch, clump, split"):
+        Simulation(Params(particles=10), raster, flow, start="middle")
+
+
+def test_gradient_is_clipped_to_the_limit(rasters, flows):
+    params = Params(particles=20, gradient_limit_T_per_m=0.2, seed=3)
+    a = Simulation(params, rasters("straight"), flows("straight", "zero", 0.0))
+    b = Simulation(params, rasters("straight"), flows("straight", "zero", 0.0))
+    a.major_step((0.6, 0.8))  # 1000 mT/m -> scaled to 200 mT/m along the same direction
+    b.major_step((0.12, 0.16))
+    assert np.array_equal(a.positions, b.positions)
+    assert a.clipped_steps == 1 and b.clipped_steps == 0
+
+
+def test_too_long_steps_are_refused(rasters, flows):
+    params = Params(particles=5, dt_s=0.05, flow_m_per_s=0.06)
+    with pytest.raises(ParameterError, match=r"dt = 50 ms .* allowed: at most 0.25 mm"):
+        Simulation(params, rasters("straight"), flows("straight", "uniform", 0.06))
+
+
+def test_given_positions_must_be_inside(rasters, flows):
+    with pytest.raises(ParameterError, match="inside the vessels"):
+        Simulation(Params(particles=1), rasters("straight"), flows("straight", "zero", 0.0),
+                   positions=[[5e-3, 2e-3]])

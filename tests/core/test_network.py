@@ -1,0 +1,218 @@
+"""Networks: the shipped files, validation of bad files, the region and its raster."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString
+
+from swarmcli.core import kernels
+from swarmcli.core.network import load_network, parse_network
+from swarmcli.errors import NetworkError
+
+TREE5_NODES = {
+    "in": (0, 0), "b1": (5, 0), "b2": (9.330, -2.5), "b3": (9.330, 2.5),
+    "o1": (11.830, -6.830), "o2": (14.330, -2.5), "o3": (14.330, 2.5),
+    "b4": (11.830, 6.830), "o4": (16.160, 9.330), "o5": (11.830, 11.830),
+}
+TREE5_VESSELS = {("in", "b1"), ("b1", "b2"), ("b1", "b3"), ("b2", "o1"), ("b2", "o2"),
+                 ("b3", "o3"), ("b3", "b4"), ("b4", "o4"), ("b4", "o5")}
+
+
+def tree5_doc() -> dict:
+    return json.loads(load_network("tree5").text)
+
+
+def test_tree5_is_the_design_network():
+    net = load_network("tree5")
+    assert {k: tuple(np.round(np.array(v) * 1e3, 6)) for k, v in net.nodes.items()} == {
+        k: tuple(float(c) for c in v) for k, v in TREE5_NODES.items()}
+    assert {(a, b) for a, b, _ in net.vessels} == TREE5_VESSELS
+    assert all(w == pytest.approx(1e-3) for _, _, w in net.vessels)
+    for a, b, _ in net.vessels:  # every vessel 5 mm long (to the 3 decimals of the design)
+        assert math.dist(net.nodes[a], net.nodes[b]) == pytest.approx(5e-3, abs=2e-7)
+    assert net.inlet == "in" and net.outlets == ("o1", "o2", "o3", "o4", "o5")
+    assert net.goal == "o4" and net.polygon.geom_type == "Polygon"
+    assert set(net.start_names) == {"clump", "branch", "split"}
+    branch = net.regions["branch"]
+    assert np.allclose(branch.center, (5e-3 + 1.5e-3 * math.cos(math.pi / 6),
+                                       1.5e-3 * math.sin(math.pi / 6)), atol=1e-6)
+    assert [s for _, s in net.start_plan("split")] == [0.5, 0.5]
+
+
+def test_straight_and_y():
+    straight = load_network("straight")
+    assert straight.polygon.area == pytest.approx(10e-6)
+    assert straight.outlets == ("out",)
+    assert straight.regions["clump"].center == pytest.approx((1.5e-3, 0.0))
+    assert straight.regions["clump"].size == pytest.approx(0.8e-3)
+    y = load_network("y")
+    assert y.outlets == ("up", "down")
+    up, down = np.array(y.nodes["up"]), np.array(y.nodes["down"])
+    assert up[0] == down[0] and up[1] == -down[1]
+    assert math.degrees(math.atan2(up[1], up[0] - 5e-3)) == pytest.approx(30, abs=0.01)
+
+
+@pytest.mark.parametrize("name", ["tree5", "straight", "y"])
+def test_caps_are_flat_ends_on_the_wall(name):
+    net = load_network(name)
+    assert net.caps[0].label == "inlet" and net.cap_labels[1:] == net.outlets
+    for cap in net.caps:
+        seg = LineString([cap.a, cap.b])
+        assert seg.length == pytest.approx(cap.width)
+        assert net.polygon.boundary.buffer(1e-12).covers(seg)
+        end = np.asarray(net.nodes[cap.node])
+        assert np.allclose((np.asarray(cap.a) + cap.b) / 2, end)
+
+
+def _mutate(fn):
+    doc = tree5_doc()
+    fn(doc)
+    return json.dumps(doc)
+
+
+def _set(key, value):
+    return lambda d: d.__setitem__(key, value)
+
+
+BAD_FILES = [
+    ("{not json", "not valid JSON"),
+    ("[1, 2]", "must be a JSON object"),
+    (_mutate(_set("version", 2)), "version 2 is not supported"),
+    (_mutate(_set("format", "other")), "'format' must be 'swarm-network'"),
+    (_mutate(lambda d: d.pop("inlet")), "missing required key 'inlet'"),
+    (_mutate(lambda d: d["vessels"].append({"from": "b4", "to": "b9", "width": 1})),
+     "unknown node 'b9'"),
+    (_mutate(lambda d: (d["nodes"].__setitem__("b1x", [5, 0]),
+                        d["vessels"].append({"from": "b1", "to": "b1x", "width": 1}))),
+     "zero length"),
+    (_mutate(lambda d: d["vessels"][0].__setitem__("width", -1)), "width = -1"),
+    (_mutate(lambda d: d["vessels"].append({"from": "b1", "to": "in", "width": 1})),
+     "listed twice"),
+    (_mutate(_set("inlet", "b1")), "must end exactly one vessel"),
+    (_mutate(_set("outlets", ["o1", "zz"])), "outlet 'zz' is not a node"),
+    (_mutate(_set("outlets", [])), "non-empty list"),
+    (_mutate(_set("goal", "b2")), "goal 'b2' is not one of the outlets"),
+    (_mutate(lambda d: (d["nodes"].update(p=[30, 30], q=[35, 30]),
+                        d["vessels"].append({"from": "p", "to": "q", "width": 1}))),
+     "cannot be reached from the inlet"),
+    (_mutate(lambda d: d["nodes"].__setitem__("o1", ["x", 0])), "two finite numbers"),
+    (_mutate(lambda d: d["start_regions"]["clump"].__setitem__("center", [1.5, 5])),
+     "outside the vessels"),
+    (_mutate(lambda d: d["starts"]["split"].__setitem__("elsewhere", 1)),
+     "unknown start region 'elsewhere'"),
+    # Two outlets of b2 so close in angle that their vessels overlap at the caps.
+    (_mutate(lambda d: d["nodes"].__setitem__("o1", [14.2, -3.4])), "merge"),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), BAD_FILES)
+def test_bad_network_files_get_one_clear_line(text, expected):
+    with pytest.raises(NetworkError) as info:
+        parse_network(text, source="bad.json")
+    message = str(info.value)
+    assert message.startswith("network file bad.json: ")
+    assert expected in message
+    assert "\n" not in message
+
+
+def test_outlet_blocked_by_a_vessel_beyond_it_is_rejected():
+    doc = tree5_doc()
+    # A dead-end vessel that starts just beyond outlet o3's cap.
+    doc["nodes"].update(p=[14.6, 0.0], q=[14.6, 5.0])
+    doc["vessels"].append({"from": "b3", "to": "p", "width": 1})
+    doc["vessels"].append({"from": "p", "to": "q", "width": 1})
+    with pytest.raises(NetworkError, match="o3"):
+        parse_network(json.dumps(doc))
+
+
+def test_unknown_network_name():
+    with pytest.raises(NetworkError, match="neither a shipped network"):
+        load_network("no-such-network")
+
+
+def test_a_bend_gets_a_mitre():
+    doc = {"format": "swarm-network", "version": 1, "nodes": {"a": [0, 0], "b": [5, 0],
+           "c": [5, 5]}, "vessels": [{"from": "a", "to": "b", "width": 1},
+                                     {"from": "b", "to": "c", "width": 1}],
+           "inlet": "a", "outlets": ["c"]}
+    net = parse_network(json.dumps(doc))
+    # The outer corner of the bend is filled up to the mitre point (5.5, -0.5) mm.
+    assert net.polygon.covers(shapely.Point(5.49e-3, -0.49e-3))
+    assert net.polygon.area == pytest.approx(10e-6, rel=1e-9)  # overlap 0.25, mitre 0.25 mm^2
+    assert "clump" in net.regions  # default start region
+
+
+@pytest.mark.parametrize("name", ["tree5", "straight", "y"])
+def test_raster_fields_match_the_exact_geometry(name, rasters):
+    r = rasters(name)
+    net = r.network
+    xs, ys = np.meshgrid(r.grid.xs(), r.grid.ys())
+    pts = shapely.points(xs, ys)
+    dist = shapely.distance(pts, net.polygon.boundary)
+    off_wall = dist > 1e-12
+    assert (r.inside[off_wall] == shapely.contains(net.polygon, pts)[off_wall]).all()
+    near = np.abs(r.sdf) < r.band * 0.99
+    assert np.abs(np.abs(r.sdf[near]) - dist[near]).max() < 1e-15
+    # Normals are unit vectors pointing into the vessel: stepping back from a node by its
+    # signed distance along its normal lands on the wall.
+    n = r.normal[near]
+    assert np.allclose(np.hypot(n[:, 0], n[:, 1]), 1.0)
+    foot = shapely.points(xs[near] - r.sdf[near] * n[:, 0], ys[near] - r.sdf[near] * n[:, 1])
+    assert shapely.distance(foot, net.polygon.boundary).max() < 1e-12
+    # Cap labels mark nodes just beyond each cap, outside the region.
+    for c, cap in enumerate(net.caps):
+        mask = r.cap_label == c
+        assert mask.sum() > 100 and not r.inside[mask].any()
+        beyond = (xs[mask] - cap.a[0]) * cap.outward[0] + (ys[mask] - cap.a[1]) * cap.outward[1]
+        assert (beyond >= -1e-12).all() and beyond.max() <= cap.width / 2 + 1e-12
+
+
+@pytest.mark.parametrize("name", ["tree5", "straight", "y"])
+def test_exact_containment_agrees_with_shapely(name, rasters):
+    r = rasters(name)
+    net = r.network
+    rng = np.random.default_rng(3)
+    minx, miny, maxx, maxy = net.polygon.bounds
+    far = np.column_stack([rng.uniform(minx - 1e-4, maxx + 1e-4, 100_000),
+                           rng.uniform(miny - 1e-4, maxy + 1e-4, 100_000)])
+    # Points within a few micrometres of the walls and corners, where it matters most.
+    ring = np.concatenate([np.asarray(g.coords) for g in
+                           (net.polygon.exterior, *net.polygon.interiors)])
+    walls = shapely.line_interpolate_point(net.polygon.exterior,
+                                           rng.uniform(0, 1, 50_000), normalized=True)
+    wall_xy = shapely.get_coordinates(walls)
+    near = np.concatenate([wall_xy, ring]) + rng.normal(0, 3e-6, (len(wall_xy) + len(ring), 2))
+    for pts in (far, near):
+        ours = r.contains(pts)
+        theirs = shapely.contains_xy(net.polygon, pts[:, 0], pts[:, 1])
+        on_wall = shapely.distance(shapely.points(pts), net.polygon.boundary) < 1e-15
+        assert (ours == theirs)[~on_wall].all()
+
+
+def test_cell_kinds_are_consistent(rasters):
+    r = rasters("tree5")
+    assert set(np.unique(r.cell_kind)) == {kernels.CELL_INSIDE, kernels.CELL_WALL,
+                                           kernels.CELL_CORNER, kernels.CELL_OUTSIDE}
+    inside_cells = r.cell_kind == kernels.CELL_INSIDE
+    corners = np.stack([r.inside[:-1, :-1], r.inside[:-1, 1:], r.inside[1:, :-1],
+                        r.inside[1:, 1:]])
+    assert corners[:, inside_cells].all()
+    assert not corners[:, r.cell_kind == kernels.CELL_OUTSIDE].any()
+    wall = r.cell_mixed[r.cell_kind == kernels.CELL_WALL]
+    assert np.isfinite(r.cell_line[wall]).all()
+    assert np.allclose(np.hypot(r.cell_line[wall, 0], r.cell_line[wall, 1]), 1.0)
+
+
+def test_network_text_is_kept_verbatim():
+    net = load_network("y")
+    assert json.loads(net.text)["name"] == "y"
+    assert len(net.content_hash) == 64
+    doc = copy.deepcopy(json.loads(net.text))
+    doc["description"] = "changed"
+    assert parse_network(json.dumps(doc)).content_hash != net.content_hash
