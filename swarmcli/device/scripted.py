@@ -108,7 +108,7 @@ def load_script(path_str: str) -> ScriptInput:
         cells = [c.strip() for c in row]
         if not cells or not any(cells) or cells[0].startswith("#"):
             continue
-        if not times and tuple(c.lower() for c in cells) == SCRIPT_HEADER:
+        if not times and tuple(c.lower() for c in cells) == tuple(h.lower() for h in SCRIPT_HEADER):
             continue
         if len(cells) != 3:
             raise InputSpecError(

@@ -1,0 +1,162 @@
+"""The command line: version, lazy imports, headless trials, config files and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from swarmcli import __version__
+from swarmcli.cli import app
+
+runner = CliRunner()
+REQUIRED = {"particles", "duration_s", "goal", "success_percent", "outlets", "inlet",
+            "in_network", "exit_time_s", "seed"}
+
+
+def swarm(*args: str) -> subprocess.CompletedProcess:
+    """Run the real console entry point in a fresh interpreter."""
+    return subprocess.run([sys.executable, "-m", "swarmcli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_version():
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.output.strip() == f"swarm {__version__}"
+
+
+def test_help_does_not_import_heavy_packages():
+    code = ("import sys\nfrom swarmcli.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit as e:\n    assert e.code == 0\n"
+            "heavy = [m for m in ('numba', 'h5py', 'matplotlib', 'numpy') if m in sys.modules]\n"
+            "print('heavy=' + ','.join(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip().splitlines()[-1]
+    assert out == "heavy="
+    steer_help = runner.invoke(app, ["steer", "--help"])
+    assert steer_help.exit_code == 0 and "--gradient-limit" in steer_help.output
+
+
+def test_headless_json_is_one_object_with_the_required_keys():
+    result = runner.invoke(app, ["steer", "--headless", "--json", "--network", "straight",
+                                 "--input", "constant:1000,0", "--gradient-limit", "1000",
+                                 "--particles", "64", "--flow", "0", "--seed", "7"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)  # exactly one JSON document
+    assert REQUIRED <= report.keys()
+    assert report["particles"] == 64 and report["seed"] == 7 and report["goal"] == "out"
+    assert report["outlets"] == {"out": 64} and report["success_percent"] == 100.0
+    assert report["inlet"] == 0 and report["in_network"] == 0
+    times = report["exit_time_s"]["out"]
+    # 8.1-8.9 mm from the clump to the outlet at 1.822 mm/s
+    assert 8.1 / 1.822 < times["first"] <= times["mean"] <= times["last"] < 8.9 / 1.822 + 0.01
+    assert report["duration_s"] == pytest.approx(times["last"], abs=0.05)
+
+
+def test_headless_summary_for_humans():
+    result = runner.invoke(app, ["steer", "--headless", "--network", "y", "--particles", "100",
+                                 "--input", "constant:300,400", "--duration", "20"])
+    assert result.exit_code == 0, result.output
+    assert "success:" in result.stdout and "<- goal" in result.stdout
+    assert "up" in result.stdout and "down" in result.stdout
+
+
+def test_config_file_is_used_and_options_override_it(tmp_path):
+    cfg = tmp_path / "trial.toml"
+    cfg.write_text('network = "straight"\nparticles = 30\nflow = 0.0\ngradient_limit = 1000\n'
+                   'input = "constant:1000,0"\nseed = 3\n')
+    base = ["steer", "--headless", "--json", "--config", str(cfg)]
+    from_file = json.loads(runner.invoke(app, base).stdout)
+    assert from_file["particles"] == 30 and from_file["network"] == "straight"
+    assert from_file["gradient_limit_mT_per_m"] == 1000 and from_file["seed"] == 3
+    overridden = json.loads(runner.invoke(app, [*base, "--particles", "12"]).stdout)
+    assert overridden["particles"] == 12 and overridden["network"] == "straight"
+
+
+def test_script_input_end_to_end(tmp_path):
+    script = tmp_path / "push.csv"
+    script.write_text("t_s,gx_mT_per_m,gy_mT_per_m\n0,0,0\n1.0,500,0\n")
+    result = runner.invoke(app, ["steer", "--headless", "--json", "--network", "straight",
+                                 "--flow", "0", "--particles", "20", "--input",
+                                 f"script:{script}"])
+    report = json.loads(result.stdout)
+    # Nothing moves for the first second, then 8.1-8.9 mm at 0.911 mm/s.
+    assert report["exit_time_s"]["out"]["first"] > 1.0 + 8.1 / 0.911 - 0.01
+
+
+def test_a_gradient_above_the_limit_is_clipped_with_a_warning():
+    result = runner.invoke(app, ["steer", "--headless", "--json", "--network", "straight",
+                                 "--flow", "0", "--particles", "10", "--input",
+                                 "constant:800,0", "--duration", "1"])
+    assert result.exit_code == 0
+    assert "clipped to the limit" in result.stderr
+    assert json.loads(result.stdout)["clipped_steps"] == 20
+
+
+BAD_OPTIONS = [
+    (["--flow", "-1"], "flow = -1 m/s is out of range; allowed: 0 <= flow <= 0.2 m/s"),
+    (["--flow", "nan"], "flow = nan is not finite"),
+    (["--field", "inf"], "field = inf is not finite"),
+    (["--particles", "0"], "particles = 0 is out of range"),
+    (["--gradient-limit", "2000"], "allowed: 0 < gradient-limit <= 1000 mT/m"),
+    (["--duration", "0"], "duration = 0 s is out of range"),
+    (["--friction", "-2"], "friction = -2 is out of range"),
+    (["--flow", "abc"], "'--flow'"),
+    (["--network", "nowhere"], "network 'nowhere' is neither a shipped network"),
+    (["--goal", "o9"], "goal 'o9' is not an outlet of network 'tree5'"),
+    (["--start", "middle"], "start 'middle' is not defined by network 'tree5'"),
+    (["--input", "falcon"], "--input 'falcon' is not available here"),
+    (["--flow-model", "fem"], "flow model 'fem' is not known"),
+    (["--drag-diameter", "big"], "drag-diameter = 'big' is not allowed"),
+]
+
+
+@pytest.mark.parametrize(("args", "expected"), BAD_OPTIONS)
+def test_bad_input_gets_one_line_and_exit_code_2(args, expected):
+    result = swarm("steer", "--headless", *args)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("swarm: error: ")
+    assert expected in lines[0]
+    assert result.stdout == ""
+
+
+def test_bad_network_files_through_the_cli(tmp_path):
+    cases = {
+        "version.json": '{"format": "swarm-network", "version": 9}',
+        "broken.json": '{"format": "swarm-network", "version": 1, "nodes": ',
+        "missing.json": '{"format": "swarm-network", "version": 1, "nodes": {"a": [0, 0]}, '
+                        '"vessels": [{"from": "a", "to": "b", "width": 1}], "outlets": ["b"]}',
+    }
+    expected = {"version.json": "version 9 is not supported", "broken.json": "not valid JSON",
+                "missing.json": "missing required key 'inlet'"}
+    for name, text in cases.items():
+        path = tmp_path / name
+        path.write_text(text)
+        result = runner.invoke(app, ["steer", "--headless", "--network", str(path)])
+        assert result.exit_code == 2
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and expected[name] in lines[0] and str(path) in lines[0]
+
+
+def test_bad_config_files(tmp_path):
+    cfg = tmp_path / "c.toml"
+    for text, expected in [("speed = 3\n", "unknown key 'speed'"),
+                           ("flow = 'fast'\n", "flow = 'fast' is not a number"),
+                           ("flow = 3\n", "flow = 3 m/s is out of range"),
+                           ("flow = \n", "not valid TOML"),
+                           ("network = 5\n", "network = 5 must be a string")]:
+        cfg.write_text(text)
+        result = runner.invoke(app, ["steer", "--headless", "--config", str(cfg)])
+        assert result.exit_code == 2
+        assert expected in result.stderr and str(cfg) in result.stderr
+    result = runner.invoke(app, ["steer", "--headless", "--config", str(tmp_path / "no.toml")])
+    assert result.exit_code == 2 and "does not exist" in result.stderr
+
+
+def test_live_steering_is_not_faked():
+    result = runner.invoke(app, ["steer"])
+    assert result.exit_code == 2 and "--headless" in result.stderr
