@@ -77,7 +77,8 @@ class Simulation:
         n_caps = len(self.network.caps)
         cap_status = np.arange(kernels.INLET, kernels.INLET + n_caps, dtype=np.int8)
         self._grid = raster.grid.scalars()
-        self._walls = (raster.sdf, raster.normal)
+        self._walls = raster.wall_fields
+        self._flow = flow.velocity.reshape(-1)  # C-contiguous: a view
         self._region = raster.region
         self._caps = (raster.cell_cap, cap_ends, cap_out, cap_status)
         if positions is None:
@@ -118,7 +119,7 @@ class Simulation:
         p = self.params
         kernels.advance(
             self.positions, self.status, self.exit_time, mobility * gx, mobility * gy,
-            self.time_s, p.dt_s, p.minor_steps, p.friction, self._grid, self.flow.velocity,
+            self.time_s, p.dt_s, p.minor_steps, p.friction, self._grid, self._flow,
             self._walls, self._region, self._caps,
         )
         self.major_steps += 1

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarmcli.core import kernels
+from swarmcli.core import kernels_raster
 from swarmcli.core.grid import Grid, Raster
 from swarmcli.errors import FlowFieldError
 
@@ -62,7 +62,7 @@ def analytic_flow(raster: Raster, model: str, inlet_speed_m_per_s: float) -> Flo
     elif model == "poiseuille":
         starts, ends, half, speeds = _vessel_speeds(raster, inlet_speed_m_per_s)
         best = np.full(grid.shape, np.inf)
-        kernels.raster_vessel_profiles(raster.inside, starts, ends, half, speeds, grid.x0,
+        kernels_raster.raster_vessel_profiles(raster.inside, starts, ends, half, speeds, grid.x0,
                                        grid.y0, grid.spacing, best, velocity)
     extend_through_caps(velocity, raster)
     velocity.setflags(write=False)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from swarmcli.core import kernels
+from swarmcli.core import kernels, kernels_raster
 from swarmcli.core.network import Network, cap_extension
 from swarmcli.errors import ParameterError
 
@@ -70,19 +70,28 @@ class Raster:
     normal: np.ndarray  # (ny, nx, 2) float64, unit, pointing into the vessel
     cap_label: np.ndarray  # (ny, nx) int8: -1 none, c for caps[c] (0 inlet, 1.. outlets)
     cell_kind: np.ndarray  # (ny-1, nx-1) int8: kernels.CELL_INSIDE / WALL / CORNER / OUTSIDE
-    cell_mixed: np.ndarray  # (ny-1, nx-1) int32: index m of a wall or corner cell, else -1
-    mixed_ptr: np.ndarray  # (M+1,) int32: pieces of corner cell m: mixed_pieces[ptr[m]:ptr[m+1]]
-    mixed_pieces: np.ndarray  # int32
-    cell_line: np.ndarray  # (M, 3): wall cell m: signed distance = a x + b y + c (NaN: corner)
+    cell_line: np.ndarray  # (ny-1, nx-1) int32: row of `lines` (inside: 0, wall), else -1
+    lines: np.ndarray  # (L, 3): signed distance a x + b y + c; row 0 = (0, 0, 1) for inside
+    cell_corner: np.ndarray  # (ny-1, nx-1) int32: index m of a corner cell, else -1
+    corner_ptr: np.ndarray  # (M+1,) int32: pieces of corner m: corner_pieces[ptr[m]:ptr[m+1]]
+    corner_pieces: np.ndarray  # int32
     cell_cap: np.ndarray  # (ny-1, nx-1) int8: cap whose outside strip meets the cell, or
     #                       kernels.CAP_NONE / CAP_SEVERAL
+    walls: np.ndarray  # (W, 2, 2) wall segments (the boundary less the caps), vessel on the left
+    corner_seg_ptr: np.ndarray  # (M+1,) int32: walls near corner m: corner_segs[ptr[m]:ptr[m+1]]
+    corner_segs: np.ndarray  # int32
     band: float
+
+    @property
+    def wall_fields(self) -> tuple:
+        """The wall tables as the kernels take them (see kernels.bounce_near_corner)."""
+        return (self.sdf, self.normal, self.corner_seg_ptr, self.corner_segs, self.walls)
 
     @property
     def region(self) -> tuple:
         """The region tables as the kernels take them (see kernels.inside_cell)."""
-        return (self.cell_kind, self.cell_mixed, self.mixed_ptr, self.mixed_pieces,
-                self.network.pieces, self.cell_line)
+        return (self.cell_kind, self.cell_line.reshape(-1), self.lines, self.cell_corner,
+                self.corner_ptr, self.corner_pieces, self.network.pieces)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Exact test of (K, 2) points against the closed vessel region."""
@@ -110,13 +119,13 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     pieces = network.pieces
 
     inside = np.zeros(grid.shape, dtype=np.bool_)
-    kernels.raster_inside(pieces, x0, y0, h, inside)
+    kernels_raster.raster_inside(pieces, x0, y0, h, inside)
 
     band = half + 4 * h  # every inside node is within band of a wall
     dist = np.full(grid.shape, band)
     away = np.zeros((*grid.shape, 2))
     segs = network.boundary_segments()
-    kernels.raster_wall_distance(segs, band, x0, y0, h, dist, away)
+    kernels_raster.raster_wall_distance(segs, band, x0, y0, h, dist, away)
     sdf = np.where(inside, dist, -dist)
     normal = np.ascontiguousarray(np.where(inside[..., None], away, -away))
 
@@ -124,18 +133,19 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     for c, ext in enumerate(exts):
         quad = _ccw(np.asarray(ext.exterior.coords)[:4])[None]
         mask = np.zeros(grid.shape, dtype=np.bool_)
-        kernels.raster_inside(quad, x0, y0, h, mask)
+        kernels_raster.raster_inside(quad, x0, y0, h, mask)
         cap_label[mask & ~inside] = c
 
     cell_cap = _cap_cells(exts, grid)
-    kind, cell_mixed, cell_line = _classify_cells(sdf, segs, grid, cell_cap)
-    ptr, members = _corner_pieces(kind, cell_mixed, pieces, grid)
-    arrays = (inside, sdf, normal, cap_label, kind, cell_mixed, ptr, members, cell_line,
-              cell_cap)
+    kind, cell_line, lines = _classify_cells(sdf, segs, grid, cell_cap)
+    walls = wall_segments(segs, network.caps)
+    cell_corner, ptr, members, seg_ptr, seg_ids = _corner_tables(kind, pieces, walls, grid)
+    arrays = (inside, sdf, normal, cap_label, kind, cell_line, lines, cell_corner, ptr, members,
+              cell_cap, walls, seg_ptr, seg_ids)
     for a in arrays:
         a.setflags(write=False)
-    return Raster(network, grid, inside, sdf, normal, cap_label, kind, cell_mixed, ptr,
-                  members, cell_line, cell_cap, band)
+    return Raster(network, grid, inside, sdf, normal, cap_label, kind, cell_line, lines,
+                  cell_corner, ptr, members, cell_cap, walls, seg_ptr, seg_ids, band)
 
 
 def _ccw(quad: np.ndarray) -> np.ndarray:
@@ -161,7 +171,7 @@ def _cell_window(grid: Grid, lo: np.ndarray, hi: np.ndarray, pad: float):
 
 
 def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.ndarray):
-    """Cell kinds, the index of every wall/corner cell, and the wall line of each wall cell.
+    """Cell kinds, and for inside and wall cells the row of their line in the line table.
 
     A cell is crossed by a wall only if a wall segment comes within its circumradius R of its
     centre. If exactly one segment comes within R + h (no corner near: a corner joins two
@@ -191,21 +201,33 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
     single = crossed & (count_wide == 1) & (cell_cap == kernels.CAP_NONE)
     kind[crossed] = kernels.CELL_CORNER
     kind[single] = kernels.CELL_WALL
-    cell_mixed = np.full(count.shape, -1, dtype=np.int32)
-    cell_mixed[crossed] = np.arange(int(crossed.sum()), dtype=np.int32)
-    cell_line = np.full((int(crossed.sum()), 3), np.nan)
-    seg_of = which[single]
-    a, b = segs[seg_of, 0], segs[seg_of, 1]
+    # Inside cells share row 0, a "line" (0, 0, 1) that every point is on the inner side of,
+    # so that the kernel treats inside and wall cells alike, without a branch.
+    cell_line = np.full(count.shape, -1, dtype=np.int32)
+    cell_line[kind == kernels.CELL_INSIDE] = 0
+    cell_line[single] = 1 + np.arange(int(single.sum()), dtype=np.int32)
+    a, b = segs[which[single], 0], segs[which[single], 1]
     e = b - a
     n = np.column_stack([-e[:, 1], e[:, 0]]) / np.hypot(e[:, 0], e[:, 1])[:, None]
-    cell_line[cell_mixed[single]] = np.column_stack([n, -(n * a).sum(axis=1)])
-    return kind, cell_mixed, cell_line
+    lines = np.concatenate([[[0.0, 0.0, 1.0]], np.column_stack([n, -(n * a).sum(axis=1)])])
+    return kind, cell_line, np.ascontiguousarray(lines)
 
 
-def _corner_pieces(kind: np.ndarray, cell_mixed: np.ndarray, pieces: np.ndarray, grid: Grid):
-    """For each wall or corner cell, the convex pieces whose bounding box meets it (CSR)."""
-    m_count = int(cell_mixed.max(initial=-1)) + 1
-    corner = np.where(kind == kernels.CELL_CORNER, cell_mixed, -1)
+def _csr(cells: np.ndarray, members: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Group members by cell index 0..count-1: ptr (count+1,) and members sorted by cell."""
+    order = np.argsort(cells, kind="stable")
+    ptr = np.zeros(count + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cells, minlength=count), out=ptr[1:])
+    return ptr, np.ascontiguousarray(members[order], dtype=np.int32)
+
+
+def _corner_tables(kind: np.ndarray, pieces: np.ndarray, walls: np.ndarray, grid: Grid):
+    """Index the corner cells; list for each the convex pieces whose bounding box meets it and
+    the wall segments within R + h of its centre, the ones a step ending there can cross."""
+    is_corner = kind == kernels.CELL_CORNER
+    m_count = int(is_corner.sum())
+    corner = np.full(kind.shape, -1, dtype=np.int32)
+    corner[is_corner] = np.arange(m_count, dtype=np.int32)
     cells, members = [], []
     for p, quad in enumerate(pieces):
         i0, i1, j0, j1 = _cell_window(grid, quad.min(axis=0), quad.max(axis=0), 0.0)
@@ -213,12 +235,36 @@ def _corner_pieces(kind: np.ndarray, cell_mixed: np.ndarray, pieces: np.ndarray,
         ids = block[block >= 0]
         cells.append(ids)
         members.append(np.full(ids.shape, p, dtype=np.int32))
-    cells_a, members_a = np.concatenate(cells), np.concatenate(members)
-    order = np.argsort(cells_a, kind="stable")
-    counts = np.bincount(cells_a, minlength=m_count)
-    ptr = np.zeros(m_count + 1, dtype=np.int32)
-    np.cumsum(counts, out=ptr[1:])
-    return ptr, members_a[order].astype(np.int32)
+    piece_ptr, piece_ids = _csr(np.concatenate(cells), np.concatenate(members), m_count)
+    h = grid.spacing
+    wide = h / math.sqrt(2) * (1 + 1e-9) + h
+    cells, members = [], []
+    for s, (a, b) in enumerate(walls):
+        i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), wide)
+        cx, cy = _cell_centres(grid, j0, j1, i0, i1)
+        e = b - a
+        t = np.clip(((cx - a[0]) * e[0] + (cy - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
+        near = np.hypot(cx - a[0] - t * e[0], cy - a[1] - t * e[1]) <= wide
+        block = corner[j0:j1 + 1, i0:i1 + 1]
+        ids = block[near & (block >= 0)]
+        cells.append(ids)
+        members.append(np.full(ids.shape, s, dtype=np.int32))
+    seg_ptr, seg_ids = _csr(np.concatenate(cells), np.concatenate(members), m_count)
+    return corner, piece_ptr, piece_ids, seg_ptr, seg_ids
+
+
+def wall_segments(segs: np.ndarray, caps) -> np.ndarray:
+    """The boundary segments that are walls: all but those lying on an end cap."""
+    keep = np.ones(len(segs), dtype=bool)
+    for cap in caps:
+        a, b = np.asarray(cap.a), np.asarray(cap.b)
+        e = b - a
+        for k, (p, q) in enumerate(segs):
+            on = [abs((pt - a)[0] * e[1] - (pt - a)[1] * e[0]) / np.hypot(*e) < 1e-12
+                  and -1e-12 <= (pt - a) @ e / (e @ e) <= 1 + 1e-12 for pt in (p, q)]
+            if all(on):
+                keep[k] = False
+    return np.ascontiguousarray(segs[keep])
 
 
 def _cap_cells(exts: list, grid: Grid) -> np.ndarray:

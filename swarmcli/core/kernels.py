@@ -1,4 +1,4 @@
-"""Compiled kernels (numba): the minor loop, and the rasterisation helpers it relies on.
+"""Compiled kernels (numba) of the minor loop, and the exact point-in-region test.
 
 Kernels take arrays and scalars, allocate nothing, do no I/O and never raise: they write a
 status code per particle and the engine turns codes into outcomes. All quantities are SI.
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 ACTIVE = 0  # status: still in the network
@@ -28,7 +29,7 @@ CELL_WALL = 3
 CAP_NONE = -1  # cell_cap: no cap strip near this cell
 CAP_SEVERAL = -2  # cell_cap: more than one cap strip near this cell
 
-CHUNK = 64  # particles advanced in lockstep by one thread (independent chains overlap in the CPU)
+CHUNK = 16  # particles advanced in lockstep by one thread (independent chains overlap in the CPU)
 
 _opts = dict(cache=True, nogil=True)
 
@@ -78,19 +79,21 @@ def in_convex(pieces, p, px, py):
 def inside_cell(px, py, ix, iy, region):
     """Exact test of a point known to lie in cell (ix, iy): is it in the closed region?
 
-    region = (cell_kind, cell_mixed, mixed_ptr, mixed_pieces, pieces, cell_line), see Raster.
+    region = (cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces),
+    see Raster; cell_line is flattened.
     """
-    cell_kind, cell_mixed, mixed_ptr, mixed_pieces, pieces, cell_line = region
+    cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces = region
     kind = cell_kind[iy, ix]
     if kind == CELL_INSIDE:
         return True
     if kind == CELL_OUTSIDE:
         return False
-    m = cell_mixed[iy, ix]
     if kind == CELL_WALL:
-        return cell_line[m, 0] * px + cell_line[m, 1] * py + cell_line[m, 2] >= 0.0
-    for j in range(mixed_ptr[m], mixed_ptr[m + 1]):
-        if in_convex(pieces, mixed_pieces[j], px, py):
+        li = cell_line[iy * cell_kind.shape[1] + ix]
+        return lines[li, 0] * px + lines[li, 1] * py + lines[li, 2] >= 0.0
+    m = cell_corner[iy, ix]
+    for j in range(corner_ptr[m], corner_ptr[m + 1]):
+        if in_convex(pieces, corner_pieces[j], px, py):
             return True
     return False
 
@@ -126,22 +129,26 @@ def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
 
 
 @njit(inline="always", **_opts)
-def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region):
+def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps):
     """Where a particle at (x, y), z0 from a wall of inward unit normal n, ends when its step
-    (dx, dy) would take it through that wall.
+    (dx, dy) would take it through that wall: (px, py, c, f).
 
     The step's normal component is mirrored at the wall (an elastic bounce, as in the paper);
     its tangential component loses friction * |normal component| (Coulomb friction in the
     overdamped limit: the wall's normal reaction is the drag of the blocked normal motion),
     never reversing. If the mirrored point is not inside (near corners) the particle slides
-    along the wall instead, and if that fails too it stays where it was.
+    along the wall instead. If neither is inside because the wall ends at a cap and the
+    particle passes it (sliding out of an outlet), c >= 0 names the cap and (px, py) is the
+    crossing point, at fraction f of the way; otherwise c = -1 and if nothing worked the
+    particle stays where it was.
 
     local_sq > 0 says that within sqrt(local_sq) of the step's end the wall is this straight
-    line and nothing else, so a point there on the inner side needs no further test.
+    line and nothing else (no corner, no cap), so a point there on the inner side needs no
+    further test.
     """
     dn = dx * nxv + dy * nyv
     if not dn < 0.0:
-        return x, y
+        return x, y, -1, 0.0
     tx = dx - dn * nxv
     ty = dy - dn * nyv
     tl = math.sqrt(tx * tx + ty * ty)
@@ -158,12 +165,23 @@ def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region):
     ex = rx - x - dx
     ey = ry - y - dy
     if ex * ex + ey * ey <= local_sq or inside(rx, ry, grid, region):
-        return rx, ry
+        return rx, ry, -1, 0.0
     ex = tx - dx
     ey = ty - dy
-    if ex * ex + ey * ey <= local_sq or inside(x + tx, y + ty, grid, region):
-        return x + tx, y + ty
-    return x, y
+    sx = x + tx
+    sy = y + ty
+    if ex * ex + ey * ey <= local_sq or inside(sx, sy, grid, region):
+        return sx, sy, -1, 0.0
+    cap_ends = caps[1]
+    cap_out = caps[2]
+    last = cap_ends.shape[0] - 1
+    c, f = crossed_cap(x, y, rx, ry, 0, last, cap_ends, cap_out)
+    if c >= 0:
+        return x + f * (rx - x), y + f * (ry - y), c, f
+    c, f = crossed_cap(x, y, sx, sy, 0, last, cap_ends, cap_out)
+    if c >= 0:
+        return x + f * tx, y + f * ty, c, f
+    return x, y, -1, 0.0
 
 
 @njit(**_opts)
@@ -180,15 +198,63 @@ def _grid_normal(normal, px, py, grid):
 
 
 @njit(**_opts)
-def bounce_near_corner(x, y, dx, dy, friction, grid, walls, region):
-    """reflect() with the wall normal and distance read from the rasterised wall fields."""
-    sdf, normal = walls
-    nxv, nyv = _grid_normal(normal, x + dx, y + dy, grid)
+def first_wall_crossed(x, y, dx, dy, m, walls):
+    """Of the wall segments listed for corner cell m, the one the step (x, y) + t (dx, dy),
+    0 <= t <= 1, crosses first; -1 if none."""
+    _, _, seg_ptr, seg_ids, segs = walls
+    best_t = 2.0
+    best = -1
+    for j in range(seg_ptr[m], seg_ptr[m + 1]):
+        s = seg_ids[j]
+        ax = segs[s, 0, 0]
+        ay = segs[s, 0, 1]
+        ex = segs[s, 1, 0] - ax
+        ey = segs[s, 1, 1] - ay
+        den = dx * ey - dy * ex
+        if den == 0.0:
+            continue
+        wx = ax - x
+        wy = ay - y
+        t = (wx * ey - wy * ex) / den
+        u = (wx * dy - wy * dx) / den
+        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0 and t < best_t:
+            best_t = t
+            best = s
+    return best
+
+
+@njit(**_opts)
+def bounce_near_corner(x, y, dx, dy, friction, grid, walls, region, caps):
+    """reflect() off the wall that the step crosses first, near corners and caps.
+
+    walls = (sdf, normal, corner_seg_ptr, corner_segs, wall_segments). When the step ends in
+    a corner cell and is no longer than a cell, the crossed wall is found exactly among the
+    segments listed for that cell; otherwise (a long step far through a wall) the normal and
+    distance come from the rasterised wall fields.
+    """
+    sdf, normal, _, _, segs = walls
+    qx = x + dx
+    qy = y + dy
+    x0, y0, inv_h, nx, ny = grid
+    jx, jy, _, _ = locate(qx, qy, x0, y0, inv_h, nx, ny)
+    if jx >= 0 and region[0][jy, jx] == CELL_CORNER and (dx * dx + dy * dy) * inv_h * inv_h <= 1:
+        s = first_wall_crossed(x, y, dx, dy, region[3][jy, jx], walls)
+        if s >= 0:
+            ax = segs[s, 0, 0]
+            ay = segs[s, 0, 1]
+            ex = segs[s, 1, 0] - ax
+            ey = segs[s, 1, 1] - ay
+            el = math.sqrt(ex * ex + ey * ey)
+            nxv = -ey / el  # the vessel lies on the left of every wall segment
+            nyv = ex / el
+            z0 = (x - ax) * nxv + (y - ay) * nyv
+            return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
+    nxv, nyv = _grid_normal(normal, qx, qy, grid)
     if not dx * nxv + dy * nyv < 0.0:
         nxv, nyv = _grid_normal(normal, x, y, grid)
-    ix, iy, tx, ty = locate(x, y, grid[0], grid[1], grid[2], grid[3], grid[4])
+    ix, iy, tx, ty = locate(x, y, x0, y0, inv_h, nx, ny)
     z0 = bilinear2(sdf, ix, iy, tx, ty) if ix >= 0 else 0.0
-    return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region)
+    return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
 
 
 @njit(inline="always", **_opts)
@@ -196,64 +262,70 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
                region, caps):
     """One minor step of particle i (step k of the call)."""
     x0, y0, inv_h, nx, ny = grid
-    cell_kind, cell_mixed, _, _, _, cell_line = region
+    cell_line = region[1]
+    lines = region[2]
     x = pos[i, 0]
     y = pos[i, 1]
     ix, iy, tx, ty = locate(x, y, x0, y0, inv_h, nx, ny)
     if ix < 0:
         return  # unreachable for a particle inside the region; never move it off the grid
-    dx = (bilinear(flow, ix, iy, tx, ty, 0) + vmx) * dt
-    dy = (bilinear(flow, ix, iy, tx, ty, 1) + vmy) * dt
+    # flow is the (ny, nx, 2) velocity array flattened; unsigned indices spare numba's
+    # negative-index handling on these eight loads of the hot path.
+    b0 = np.uint64(iy * nx + ix) * np.uint64(2)
+    b1 = b0 + np.uint64(2 * nx)
+    two = np.uint64(2)
+    one = np.uint64(1)
+    wx = 1.0 - tx
+    wy = 1.0 - ty
+    u = (flow[b0] * wx + flow[b0 + two] * tx) * wy + (flow[b1] * wx + flow[b1 + two] * tx) * ty
+    v = ((flow[b0 + one] * wx + flow[b0 + one + two] * tx) * wy
+         + (flow[b1 + one] * wx + flow[b1 + one + two] * tx) * ty)
+    dx = (u + vmx) * dt
+    dy = (v + vmy) * dt
     qx = x + dx
     qy = y + dy
     jx, jy, _, _ = locate(qx, qy, x0, y0, inv_h, nx, ny)
-    kind = CELL_OUTSIDE
-    if jx >= 0:
-        kind = cell_kind[jy, jx]
-        if kind == CELL_INSIDE:
+    li = cell_line[np.uint64(jy * (nx - 1) + jx)] if jx >= 0 else -1
+    if li >= 0:
+        # The common case: the step ends in an inside cell (line (0, 0, 1): never hit) or in
+        # a cell crossed by one straight wall, the only wall within h of the cell
+        # (grid._classify_cells), so that a reflection landing within h needs no more tests.
+        lx = lines[li, 0]
+        ly = lines[li, 1]
+        lc = lines[li, 2]
+        if lx * qx + ly * qy + lc >= 0.0:
             pos[i, 0] = qx
             pos[i, 1] = qy
             return
-        if kind == CELL_WALL:
-            m = cell_mixed[jy, jx]
-            lx = cell_line[m, 0]
-            ly = cell_line[m, 1]
-            lc = cell_line[m, 2]
-            if lx * qx + ly * qy + lc >= 0.0:
-                pos[i, 0] = qx
-                pos[i, 1] = qy
-                return
-            # A wall cell lies near no cap strip (those are corner cells), so this step hits
-            # the wall and no cap.
-            h = 1.0 / inv_h
-            x, y = reflect(x, y, dx, dy, lx, ly, lx * x + ly * y + lc, friction, h * h, grid,
-                           region)
-            pos[i, 0] = x
-            pos[i, 1] = y
-            return
-        elif kind == CELL_CORNER and inside_cell(qx, qy, jx, jy, region):
+        h = 1.0 / inv_h
+        x, y, c, f = reflect(x, y, dx, dy, lx, ly, lx * x + ly * y + lc, friction, h * h,
+                             grid, region, caps)
+    else:
+        if jx >= 0 and region[0][jy, jx] == CELL_CORNER and inside_cell(qx, qy, jx, jy,
+                                                                        region):
             pos[i, 0] = qx
             pos[i, 1] = qy
             return
-    # The step leaves the region: through a cap, or into a wall near a corner.
-    cell_cap, cap_ends, cap_out, cap_status = caps
-    first, last = 0, cap_ends.shape[0] - 1
-    if jx >= 0:
-        near = cell_cap[jy, jx]
-        if near == CAP_NONE:
-            last = -1
-        elif near >= 0:
-            first = last = near
-    c, f = crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out)
-    if c >= 0:
-        pos[i, 0] = x + f * dx
-        pos[i, 1] = y + f * dy
-        status[i] = cap_status[c]
-        exit_time[i] = t0 + (k + f) * dt
-        return
-    x, y = bounce_near_corner(x, y, dx, dy, friction, grid, walls, region)
+        # The step leaves the region: through a cap, or into a wall near a corner.
+        cell_cap, cap_ends, cap_out, _ = caps
+        first, last = 0, cap_ends.shape[0] - 1
+        if jx >= 0:
+            near = cell_cap[jy, jx]
+            if near == CAP_NONE:
+                last = -1
+            elif near >= 0:
+                first = last = near
+        c, f = crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out)
+        if c >= 0:
+            x += f * dx
+            y += f * dy
+        else:
+            x, y, c, f = bounce_near_corner(x, y, dx, dy, friction, grid, walls, region, caps)
     pos[i, 0] = x
     pos[i, 1] = y
+    if c >= 0:
+        status[i] = caps[3][c]
+        exit_time[i] = t0 + (k + f) * dt
 
 
 @njit(parallel=True, **_opts)
@@ -288,100 +360,3 @@ def points_inside(points, out, grid, region):
     """out[i] = whether points[i] lies in the closed vessel region."""
     for i in prange(points.shape[0]):
         out[i] = inside(points[i, 0], points[i, 1], grid, region)
-
-
-@njit(**_opts)
-def _window(ax, ay, bx, by, pad, x0, y0, h, nx, ny):
-    i0 = max(0, int(math.floor((min(ax, bx) - pad - x0) / h)))
-    i1 = min(nx - 1, int(math.ceil((max(ax, bx) + pad - x0) / h)))
-    j0 = max(0, int(math.floor((min(ay, by) - pad - y0) / h)))
-    j1 = min(ny - 1, int(math.ceil((max(ay, by) + pad - y0) / h)))
-    return i0, i1, j0, j1
-
-
-@njit(**_opts)
-def raster_inside(pieces, x0, y0, h, out):
-    """Mark out[iy, ix] for every node inside any of the convex pieces (closed)."""
-    ny, nx = out.shape
-    for p in range(pieces.shape[0]):
-        lo_x = pieces[p, :, 0].min()
-        hi_x = pieces[p, :, 0].max()
-        lo_y = pieces[p, :, 1].min()
-        hi_y = pieces[p, :, 1].max()
-        i0, i1, j0, j1 = _window(lo_x, lo_y, hi_x, hi_y, 0.0, x0, y0, h, nx, ny)
-        for iy in range(j0, j1 + 1):
-            for ix in range(i0, i1 + 1):
-                if not out[iy, ix] and in_convex(pieces, p, x0 + ix * h, y0 + iy * h):
-                    out[iy, ix] = True
-
-
-@njit(**_opts)
-def raster_wall_distance(segs, band, x0, y0, h, dist, away):
-    """Distance from every node to the nearest wall segment, capped at band.
-
-    away[iy, ix] is the unit vector from that nearest wall point to the node (for a node on
-    the wall: the wall's left normal, which points into the vessel). dist is pre-filled with
-    band, away with zeros.
-    """
-    ny, nx = dist.shape
-    for s in range(segs.shape[0]):
-        ax = segs[s, 0, 0]
-        ay = segs[s, 0, 1]
-        bx = segs[s, 1, 0]
-        by = segs[s, 1, 1]
-        ex = bx - ax
-        ey = by - ay
-        e2 = ex * ex + ey * ey
-        el = math.sqrt(e2)
-        i0, i1, j0, j1 = _window(ax, ay, bx, by, band, x0, y0, h, nx, ny)
-        for iy in range(j0, j1 + 1):
-            py = y0 + iy * h
-            for ix in range(i0, i1 + 1):
-                px = x0 + ix * h
-                t = ((px - ax) * ex + (py - ay) * ey) / e2
-                t = min(1.0, max(0.0, t))
-                wx = px - (ax + t * ex)
-                wy = py - (ay + t * ey)
-                d = math.hypot(wx, wy)
-                if d < dist[iy, ix]:
-                    dist[iy, ix] = d
-                    if d > 0.0:
-                        away[iy, ix, 0] = wx / d
-                        away[iy, ix, 1] = wy / d
-                    else:
-                        away[iy, ix, 0] = -ey / el
-                        away[iy, ix, 1] = ex / el
-
-
-@njit(**_opts)
-def raster_vessel_profiles(inside_mask, starts, ends, half_widths, speeds, x0, y0, h, best,
-                           out):
-    """Analytic flow: each inside node takes the Poiseuille profile of its nearest vessel.
-
-    Vessel v runs starts[v] -> ends[v] (downstream), half width half_widths[v], centre-line
-    speed speeds[v]; u = speed * (1 - (r / half_width)^2) along the vessel, r the distance to
-    its centre line. out (ny, nx, 2) is pre-filled with zeros, best (ny, nx) with infinity.
-    """
-    ny, nx = inside_mask.shape
-    for v in range(starts.shape[0]):
-        ax = starts[v, 0]
-        ay = starts[v, 1]
-        ex = ends[v, 0] - ax
-        ey = ends[v, 1] - ay
-        e2 = ex * ex + ey * ey
-        el = math.sqrt(e2)
-        hw = half_widths[v]
-        i0, i1, j0, j1 = _window(ax, ay, ends[v, 0], ends[v, 1], hw + 2 * h, x0, y0, h, nx, ny)
-        for iy in range(j0, j1 + 1):
-            py = y0 + iy * h
-            for ix in range(i0, i1 + 1):
-                if not inside_mask[iy, ix]:
-                    continue
-                px = x0 + ix * h
-                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / e2))
-                r = math.hypot(px - ax - t * ex, py - ay - t * ey)
-                if r < best[iy, ix]:
-                    best[iy, ix] = r
-                    s = speeds[v] * max(0.0, 1.0 - (r / hw) ** 2)
-                    out[iy, ix, 0] = s * ex / el
-                    out[iy, ix, 1] = s * ey / el

@@ -89,7 +89,7 @@ def _kernel_args(sim, gradient):
     mobility = sim.params.derived.drift_per_gradient_m_per_s_per_T_per_m
     p = sim.params
     return (mobility * gradient[0], mobility * gradient[1], 0.0, p.dt_s, 150, p.friction,
-            sim._grid, sim.flow.velocity, sim._walls, sim._region, sim._caps)
+            sim._grid, sim._flow, sim._walls, sim._region, sim._caps)
 
 
 def test_compiled_kernel_agrees_with_its_python_function(rasters, flows):

@@ -204,9 +204,11 @@ def test_cell_kinds_are_consistent(rasters):
                         r.inside[1:, 1:]])
     assert corners[:, inside_cells].all()
     assert not corners[:, r.cell_kind == kernels.CELL_OUTSIDE].any()
-    wall = r.cell_mixed[r.cell_kind == kernels.CELL_WALL]
-    assert np.isfinite(r.cell_line[wall]).all()
-    assert np.allclose(np.hypot(r.cell_line[wall, 0], r.cell_line[wall, 1]), 1.0)
+    wall = r.cell_line[r.cell_kind == kernels.CELL_WALL]
+    assert (wall >= 1).all() and (r.cell_line[inside_cells] == 0).all()
+    assert np.allclose(np.hypot(r.lines[wall, 0], r.lines[wall, 1]), 1.0)
+    assert (r.cell_line[r.cell_kind == kernels.CELL_CORNER] == -1).all()
+    assert (r.cell_corner[r.cell_kind == kernels.CELL_CORNER] >= 0).all()
 
 
 def test_network_text_is_kept_verbatim():

@@ -1,0 +1,197 @@
+"""Benchmark of the minor-loop kernel against a MATLAB-style vectorised baseline.
+
+Reports particle-steps per second in tree5 with flow and walls for several swarm sizes, for
+swarm's compiled kernel and, in the same process on the same particles, for the way the paper's
+MATLAB simulator worked: vectorised array code that looks every particle's flow up among about
+7000 scattered samples and tests every particle against the vessel polygon each step
+(matplotlib's Path.contains_points, MATLAB's inpolygon), reflecting those outside. The lookup
+is done two ways: linear interpolation over the samples' triangulation (scipy's
+LinearNDInterpolator, like MATLAB's scatteredInterpolant with its default 'linear' method),
+and the nearest sample (scipy's cKDTree, a quicker and cruder lookup): the first is the
+baseline of the ratio, the second is reported as a harder one.
+
+Two workloads: "steering" (particles spread over the network, a 500 mT/m gradient whose
+direction turns 90 degrees per second) and "pinned" (the same after 2 s of a fixed gradient,
+so that most particles press against a wall, the costly case).
+
+    python bench/kernel.py                 # N = 500, 1e4, 1e5, 1e6
+    python bench/kernel.py --json --sizes 500,100000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numba
+import numpy as np
+from matplotlib.path import Path
+from scipy.interpolate import LinearNDInterpolator
+from scipy.spatial import cKDTree
+
+from swarmcli.core import kernels
+from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import analytic_flow, sample_bilinear
+from swarmcli.core.grid import rasterise
+from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
+
+FLOW = 0.02  # m/s, the paper's Figure 8 setting
+LIMIT = 0.5  # T/m
+LOOKUP_POINTS = 7000
+
+
+def spread(raster, n, rng):
+    minx, miny, maxx, maxy = raster.network.polygon.bounds
+    out = np.zeros((0, 2))
+    while len(out) < n:
+        pts = np.column_stack([rng.uniform(minx, maxx, 3 * n + 64),
+                               rng.uniform(miny, maxy, 3 * n + 64)])
+        out = np.concatenate([out, pts[raster.contains(pts)]])
+    return out[:n]
+
+
+def gradient_at(t):
+    a = 0.3 + t * math.pi / 2
+    return (LIMIT * math.cos(a), LIMIT * math.sin(a))
+
+
+def make_sim(raster, flow, positions):
+    params = Params(particles=len(positions), flow_m_per_s=FLOW, gradient_limit_T_per_m=LIMIT,
+                    duration_s=86_400)
+    return Simulation(params, raster, flow, positions=positions)
+
+
+def time_swarm(raster, flow, positions, seconds, pinned):
+    """Particle-steps per second of Simulation.major_step (kernel plus bookkeeping)."""
+    sim = make_sim(raster, flow, positions.copy())
+    if pinned:
+        for _ in range(40):
+            sim.major_step((0.3, 0.4))
+    steps, spent = 0, 0.0
+    while spent < seconds:
+        active = sim.active
+        g = (0.3, 0.4) if pinned else gradient_at(sim.time_s)
+        t0 = time.perf_counter()
+        sim.major_step(g)
+        spent += time.perf_counter() - t0
+        steps += active * sim.params.minor_steps
+        if sim.active < 0.5 * len(positions):  # refill: keep the swarm size near N
+            sim = make_sim(raster, flow, positions.copy())
+    return steps / spent, sim
+
+
+class MatlabStyle:
+    """The paper's approach in vectorised numpy: scattered lookup table and inpolygon."""
+
+    def __init__(self, raster, flow, params, rng, lookup):
+        net = raster.network
+        self.path = Path(np.asarray(net.polygon.exterior.coords))
+        samples = spread(raster, LOOKUP_POINTS, rng)
+        table = sample_bilinear(flow.velocity, raster.grid, samples)
+        if lookup == "linear":
+            self.lookup = LinearNDInterpolator(samples, table, fill_value=0.0)
+        else:
+            tree = cKDTree(samples)
+            self.lookup = lambda p: table[tree.query(p)[1]]
+        self.segs = net.boundary_segments()
+        ends, self.cap_out = net.cap_arrays()
+        self.cap_a, self.cap_b = ends[:, 0], ends[:, 1]
+        self.mobility = params.derived.drift_per_gradient_m_per_s_per_T_per_m
+        self.dt, self.friction = params.dt_s, params.friction
+
+    def minor_step(self, pos, active, g):
+        rows = np.flatnonzero(active)
+        p = pos[rows]
+        d = (self.lookup(p) + self.mobility * np.asarray(g)) * self.dt
+        q = p + d
+        out = ~self.path.contains_points(q)
+        if out.any():
+            q[out], left = self._leave_or_bounce(p[out], d[out], q[out])
+            active[rows[np.flatnonzero(out)[left]]] = False
+        pos[rows] = q
+
+    def _leave_or_bounce(self, p, d, q):
+        left = np.zeros(len(q), dtype=bool)
+        for a, b, u in zip(self.cap_a, self.cap_b, self.cap_out, strict=True):
+            s0, s1 = (p - a) @ u, (q - a) @ u
+            e = b - a
+            lam = ((p + (s0 / (s0 - s1 + 1e-300))[:, None] * d - a) @ e) / (e @ e)
+            left |= (s0 <= 0) & (s1 > 0) & (lam >= 0) & (lam <= 1)
+        # Reflect the rest at the nearest wall segment: mirror the normal component.
+        a, b = self.segs[:, 0], self.segs[:, 1]
+        e = b - a
+        t = np.clip(((q[:, None, :] - a) * e).sum(-1) / (e * e).sum(-1), 0, 1)
+        foot = a + t[..., None] * e
+        dist = np.linalg.norm(q[:, None, :] - foot, axis=-1)
+        k = dist.argmin(axis=1)
+        n = np.column_stack([-e[k, 1], e[k, 0]]) / np.linalg.norm(e[k], axis=1)[:, None]
+        dn = (d * n).sum(1)
+        tang = d - dn[:, None] * n
+        tl = np.linalg.norm(tang, axis=1)
+        keep = np.clip(1 + self.friction * dn / np.maximum(tl, 1e-300), 0, 1)
+        z0 = ((p - a[k]) * n).sum(1)
+        r = p + keep[:, None] * tang + (-dn - 2 * z0)[:, None] * n
+        bad = ~self.path.contains_points(r)
+        r[bad] = p[bad]
+        r[left] = q[left]
+        return r, left
+
+
+def time_baseline(raster, flow, positions, seconds, rng, pinned, start_sim, lookup):
+    params = start_sim.params
+    base = MatlabStyle(raster, flow, params, rng, lookup)
+    pos = start_sim.positions.copy() if pinned else positions.copy()
+    active = start_sim.status == kernels.ACTIVE if pinned else np.ones(len(pos), dtype=bool)
+    steps, spent, t = 0, 0.0, 0.0
+    while spent < seconds:
+        g = (0.3, 0.4) if pinned else gradient_at(t)
+        n_active = int(active.sum())
+        t0 = time.perf_counter()
+        base.minor_step(pos, active, g)
+        spent += time.perf_counter() - t0
+        steps += n_active
+        t += params.dt_s
+    return steps / spent
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", default="500,10000,100000,1000000")
+    ap.add_argument("--seconds", type=float, default=2.0, help="timed seconds per measurement")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    sizes = [int(float(s)) for s in args.sizes.split(",")]
+    raster = rasterise(load_network("tree5"))
+    flow = analytic_flow(raster, "poiseuille", FLOW)
+    rng = np.random.default_rng(0)
+    make_sim(raster, flow, spread(raster, 10, rng)).major_step((0.1, 0.1))  # compile / load
+    rows = []
+    for n in sizes:
+        positions = spread(raster, n, rng)
+        for workload in ("steering", "pinned"):
+            pinned = workload == "pinned"
+            ours, sim = time_swarm(raster, flow, positions, args.seconds, pinned)
+            linear = time_baseline(raster, flow, positions, args.seconds, rng, pinned, sim,
+                                   "linear")
+            nearest = time_baseline(raster, flow, positions, args.seconds, rng, pinned, sim,
+                                    "nearest")
+            rows.append({"particles": n, "workload": workload, "swarm_steps_per_s": ours,
+                         "matlab_style_steps_per_s": linear, "ratio": ours / linear,
+                         "nearest_lookup_steps_per_s": nearest,
+                         "ratio_to_nearest_lookup": ours / nearest})
+            if not args.json:
+                print(f"N={n:>8} {workload:>8}: swarm {ours:9.3g} particle-steps/s | "
+                      f"MATLAB-style {linear:9.3g} (ratio {ours / linear:6.0f}) | "
+                      f"nearest-sample variant {nearest:9.3g} (ratio {ours / nearest:5.0f})",
+                      flush=True)
+    if args.json:
+        print(json.dumps({"network": "tree5", "flow_m_per_s": FLOW,
+                          "gradient_mT_per_m": LIMIT * 1e3, "threads": numba.get_num_threads(),
+                          "lookup_points": LOOKUP_POINTS, "results": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

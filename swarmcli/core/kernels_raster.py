@@ -1,0 +1,111 @@
+"""Compiled kernels (numba) that build a raster and the analytic flow, run once per setup.
+
+Same conventions as ``kernels``: arrays and scalars in, results written in place, SI units.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from swarmcli.core.kernels import in_convex
+
+_opts = dict(cache=True, nogil=True)
+
+
+@njit(**_opts)
+def _window(ax, ay, bx, by, pad, x0, y0, h, nx, ny):
+    i0 = max(0, int(math.floor((min(ax, bx) - pad - x0) / h)))
+    i1 = min(nx - 1, int(math.ceil((max(ax, bx) + pad - x0) / h)))
+    j0 = max(0, int(math.floor((min(ay, by) - pad - y0) / h)))
+    j1 = min(ny - 1, int(math.ceil((max(ay, by) + pad - y0) / h)))
+    return i0, i1, j0, j1
+
+
+@njit(**_opts)
+def raster_inside(pieces, x0, y0, h, out):
+    """Mark out[iy, ix] for every node inside any of the convex pieces (closed)."""
+    ny, nx = out.shape
+    for p in range(pieces.shape[0]):
+        lo_x = pieces[p, :, 0].min()
+        hi_x = pieces[p, :, 0].max()
+        lo_y = pieces[p, :, 1].min()
+        hi_y = pieces[p, :, 1].max()
+        i0, i1, j0, j1 = _window(lo_x, lo_y, hi_x, hi_y, 0.0, x0, y0, h, nx, ny)
+        for iy in range(j0, j1 + 1):
+            for ix in range(i0, i1 + 1):
+                if not out[iy, ix] and in_convex(pieces, p, x0 + ix * h, y0 + iy * h):
+                    out[iy, ix] = True
+
+
+@njit(**_opts)
+def raster_wall_distance(segs, band, x0, y0, h, dist, away):
+    """Distance from every node to the nearest wall segment, capped at band.
+
+    away[iy, ix] is the unit vector from that nearest wall point to the node (for a node on
+    the wall: the wall's left normal, which points into the vessel). dist is pre-filled with
+    band, away with zeros.
+    """
+    ny, nx = dist.shape
+    for s in range(segs.shape[0]):
+        ax = segs[s, 0, 0]
+        ay = segs[s, 0, 1]
+        bx = segs[s, 1, 0]
+        by = segs[s, 1, 1]
+        ex = bx - ax
+        ey = by - ay
+        e2 = ex * ex + ey * ey
+        el = math.sqrt(e2)
+        i0, i1, j0, j1 = _window(ax, ay, bx, by, band, x0, y0, h, nx, ny)
+        for iy in range(j0, j1 + 1):
+            py = y0 + iy * h
+            for ix in range(i0, i1 + 1):
+                px = x0 + ix * h
+                t = ((px - ax) * ex + (py - ay) * ey) / e2
+                t = min(1.0, max(0.0, t))
+                wx = px - (ax + t * ex)
+                wy = py - (ay + t * ey)
+                d = math.hypot(wx, wy)
+                if d < dist[iy, ix]:
+                    dist[iy, ix] = d
+                    if d > 0.0:
+                        away[iy, ix, 0] = wx / d
+                        away[iy, ix, 1] = wy / d
+                    else:
+                        away[iy, ix, 0] = -ey / el
+                        away[iy, ix, 1] = ex / el
+
+
+@njit(**_opts)
+def raster_vessel_profiles(inside_mask, starts, ends, half_widths, speeds, x0, y0, h, best,
+                           out):
+    """Analytic flow: each inside node takes the Poiseuille profile of its nearest vessel.
+
+    Vessel v runs starts[v] -> ends[v] (downstream), half width half_widths[v], centre-line
+    speed speeds[v]; u = speed * (1 - (r / half_width)^2) along the vessel, r the distance to
+    its centre line. out (ny, nx, 2) is pre-filled with zeros, best (ny, nx) with infinity.
+    """
+    ny, nx = inside_mask.shape
+    for v in range(starts.shape[0]):
+        ax = starts[v, 0]
+        ay = starts[v, 1]
+        ex = ends[v, 0] - ax
+        ey = ends[v, 1] - ay
+        e2 = ex * ex + ey * ey
+        el = math.sqrt(e2)
+        hw = half_widths[v]
+        i0, i1, j0, j1 = _window(ax, ay, ends[v, 0], ends[v, 1], hw + 2 * h, x0, y0, h, nx, ny)
+        for iy in range(j0, j1 + 1):
+            py = y0 + iy * h
+            for ix in range(i0, i1 + 1):
+                if not inside_mask[iy, ix]:
+                    continue
+                px = x0 + ix * h
+                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / e2))
+                r = math.hypot(px - ax - t * ex, py - ay - t * ey)
+                if r < best[iy, ix]:
+                    best[iy, ix] = r
+                    s = speeds[v] * max(0.0, 1.0 - (r / hw) ** 2)
+                    out[iy, ix, 0] = s * ex / el
+                    out[iy, ix, 1] = s * ey / el
