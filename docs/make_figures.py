@@ -1,0 +1,72 @@
+"""Make the README figure: one headless trial in tree5, particle tracks over the network.
+
+    python docs/make_figures.py            # writes docs/tree5-steer.png
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from swarmcli.core import kernels  # noqa: E402
+from swarmcli.core.engine import Simulation  # noqa: E402
+from swarmcli.core.flow import analytic_flow  # noqa: E402
+from swarmcli.core.grid import rasterise  # noqa: E402
+from swarmcli.core.network import load_network  # noqa: E402
+from swarmcli.core.params import Params  # noqa: E402
+
+GRADIENT_mT = (400.0, 300.0)
+OUT = Path(__file__).with_name("tree5-steer.png")
+
+
+def main() -> None:
+    net = load_network("tree5")
+    raster = rasterise(net)
+    params = Params(particles=500, seed=1)
+    sim = Simulation(params, raster, analytic_flow(raster, "poiseuille", params.flow_m_per_s))
+    g = (GRADIENT_mT[0] * 1e-3, GRADIENT_mT[1] * 1e-3)
+    track = [sim.positions.copy()]
+    while not sim.finished:
+        sim.major_step(g)
+        track.append(sim.positions.copy())
+    tracks = np.array(track) * 1e3  # (steps, N, 2) mm
+    outcome = sim.outcome()
+
+    fig, ax = plt.subplots(figsize=(6.4, 6.4), dpi=110)
+    x, y = net.polygon.exterior.xy
+    ax.fill(np.array(x) * 1e3, np.array(y) * 1e3, color="0.92", zorder=0)
+    ax.plot(np.array(x) * 1e3, np.array(y) * 1e3, color="0.25", lw=1.0)
+    for cap in net.caps[1:]:
+        colour = "tab:green" if cap.label == outcome.goal else "0.45"
+        ax.plot([cap.a[0] * 1e3, cap.b[0] * 1e3], [cap.a[1] * 1e3, cap.b[1] * 1e3],
+                color=colour, lw=4 if cap.label == outcome.goal else 2, solid_capstyle="butt")
+        mid = (np.add(cap.a, cap.b) / 2 + 0.6e-3 * np.asarray(cap.outward)) * 1e3
+        ax.text(*mid, f"{cap.label}\n{outcome.outlets[cap.label]}", ha="center", va="center",
+                fontsize=8, color=colour)
+    corners = net.regions["clump"].corners() * 1e3
+    ax.fill(corners[:, 0], corners[:, 1], fill=False, ec="magenta", lw=1.2)
+    for i in range(0, params.particles, 8):
+        ax.plot(tracks[:, i, 0], tracks[:, i, 1], lw=0.4, alpha=0.6,
+                color="tab:blue" if sim.status[i] == kernels.FIRST_OUTLET + 3 else "tab:red")
+    ax.annotate("", xy=(3.4, 8.4), xytext=(1.0, 6.6),
+                arrowprops=dict(arrowstyle="->", color="magenta", lw=2))
+    ax.text(0.6, 9.0, f"gradient {GRADIENT_mT[0]:g}, {GRADIENT_mT[1]:g} mT/m", color="magenta",
+            fontsize=8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(f"tree5, {params.particles} chains, flow {params.flow_m_per_s:g} m/s: "
+                 f"{outcome.success_percent:.1f}% reach {outcome.goal}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(OUT)
+    print(f"wrote {OUT} ({outcome.success_percent:.1f}% to {outcome.goal})", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
