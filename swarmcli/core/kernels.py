@@ -287,6 +287,7 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
     jx, jy, _, _ = locate(qx, qy, x0, y0, inv_h, nx, ny)
     li = cell_line[np.uint64(jy * (nx - 1) + jx)] if jx >= 0 else -1
     if li >= 0:
+        li = np.uint64(li)
         # The common case: the step ends in an inside cell (line (0, 0, 1): never hit) or in
         # a cell crossed by one straight wall, the only wall within h of the cell
         # (grid._classify_cells), so that a reflection landing within h needs no more tests.
@@ -346,8 +347,8 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
     """
     n = pos.shape[0]
     for chunk in prange((n + CHUNK - 1) // CHUNK):
-        lo = chunk * CHUNK
-        hi = min(n, lo + CHUNK)
+        lo = np.uint64(chunk * CHUNK)  # unsigned indices: no negative-index handling
+        hi = np.uint64(min(n, chunk * CHUNK + CHUNK))
         for k in range(n_steps):
             for i in range(lo, hi):
                 if status[i] == ACTIVE:
