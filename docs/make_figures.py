@@ -28,7 +28,7 @@ OUT = Path(__file__).with_name("tree5-steer.png")
 def main() -> None:
     net = load_network("tree5")
     raster = rasterise(net)
-    params = Params(particles=500, seed=1)
+    params = Params(particles=500, seed=0)
     sim = Simulation(params, raster, analytic_flow(raster, "poiseuille", params.flow_m_per_s))
     g = (GRADIENT_mT[0] * 1e-3, GRADIENT_mT[1] * 1e-3)
     track = [sim.positions.copy()]

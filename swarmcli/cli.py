@@ -111,6 +111,7 @@ def steer(
     particle_density: Annotated[float | None, _opt("particle-density", PHYSICS)] = None,
     chain_length: Annotated[int | None, _opt("chain-length", PHYSICS)] = None,
     viscosity: Annotated[float | None, _opt("viscosity", PHYSICS)] = None,
+    fluid_density: Annotated[float | None, _opt("fluid-density", PHYSICS)] = None,
     magnetization: Annotated[float | None, typer.Option(
         "--magnetization", help="override M_m (emu/g) [default: eq. 5 from the field]",
         rich_help_panel=PHYSICS, show_default=False)] = None,
@@ -134,7 +135,7 @@ def steer(
                    seed=seed, flow=flow, field=field, gradient_limit=gradient_limit,
                    duration=duration, friction=friction, flow_model=flow_model,
                    particle_diameter=particle_diameter, particle_density=particle_density,
-                   chain_length=chain_length, viscosity=viscosity,
+                   chain_length=chain_length, viscosity=viscosity, fluid_density=fluid_density,
                    magnetization=magnetization, drag_diameter=drag_diameter, dt=dt,
                    minor_steps=minor_steps, grid_spacing=grid_spacing)
     settings = resolve(options, config)
@@ -184,7 +185,7 @@ def _summary(r: dict) -> str:
         f"seed {r['seed']}",
         f"input {r['input']}, flow {r['flow_m_per_s']:g} m/s ({r['flow_model']}), field "
         f"{r['field_mT']:g} mT, limit {r['gradient_limit_mT_per_m']:g} mT/m",
-        f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({speed:.0f}x real time)",
+        f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({speed:.3g}x real time)",
         f"success: {r['success_percent']:.1f}% through {r['goal']}",
     ]
     for name, count in r["outlets"].items():

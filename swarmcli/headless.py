@@ -28,7 +28,7 @@ class HeadlessResult:
 def build_simulation(settings: TrialSettings) -> Simulation:
     """Load the network, rasterise it, build the flow field and place the particles."""
     network = load_network(settings.network)
-    goal = network.check_goal(settings.goal or network.goal)
+    goal = network.check_goal(network.goal if settings.goal is None else settings.goal)
     network.start_plan(settings.start)  # an unknown start fails before the raster is built
     params = settings.params
     raster = rasterise(network, params.grid_spacing_m)

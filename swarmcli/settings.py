@@ -49,7 +49,9 @@ def load_config(path: str | Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"config file {path}: cannot be read ({e})") from e
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"config file {path}: not valid TOML ({e})") from e
+        raise ConfigError(f"config file {path}: not valid TOML ({str(e).splitlines()[0]})") from e
+    except RecursionError:
+        raise ConfigError(f"config file {path}: not usable TOML (nested too deeply)") from None
     out: dict[str, Any] = {}
     for key, value in raw.items():
         norm = key.replace("_", "-")
@@ -57,6 +59,8 @@ def load_config(path: str | Path) -> dict[str, Any]:
             raise ConfigError(
                 f"config file {path}: unknown key {key!r}; allowed: {', '.join(known_keys())}"
             )
+        if norm in out:
+            raise ConfigError(f"config file {path}: {norm!r} is given twice ({key!r})")
         if norm in TEXT_KEYS and not isinstance(value, str):
             raise ConfigError(f"config file {path}: {key} = {value!r} must be a string")
         out[norm] = value

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import pytest
 
 from swarmcli.core.flow import analytic_flow
 from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network
+
+DATA = Path(__file__).parent / "data"
 
 
 @functools.cache

@@ -5,10 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
+import swarmcli
 from swarmcli import __version__
 from swarmcli.cli import app
 
@@ -124,22 +126,55 @@ def test_bad_input_gets_one_line_and_exit_code_2(args, expected):
     assert result.stdout == ""
 
 
-def test_bad_network_files_through_the_cli(tmp_path):
-    cases = {
-        "version.json": '{"format": "swarm-network", "version": 9}',
-        "broken.json": '{"format": "swarm-network", "version": 1, "nodes": ',
-        "missing.json": '{"format": "swarm-network", "version": 1, "nodes": {"a": [0, 0]}, '
-                        '"vessels": [{"from": "a", "to": "b", "width": 1}], "outlets": ["b"]}',
-    }
-    expected = {"version.json": "version 9 is not supported", "broken.json": "not valid JSON",
-                "missing.json": "missing required key 'inlet'"}
-    for name, text in cases.items():
-        path = tmp_path / name
-        path.write_text(text)
-        result = runner.invoke(app, ["steer", "--headless", "--network", str(path)])
-        assert result.exit_code == 2
-        lines = result.stderr.strip().splitlines()
-        assert len(lines) == 1 and expected[name] in lines[0] and str(path) in lines[0]
+def _tree5(*changes) -> dict:
+    doc = json.loads((Path(swarmcli.__file__).parent / "networks/tree5.json").read_text())
+    for change in changes:
+        change(doc)
+    return doc
+
+
+BAD_NETWORKS = {
+    "version.json": ('{"format": "swarm-network", "version": 9}', "version 9 is not supported"),
+    "broken.json": ('{"format": "swarm-network", "version": 1, "nodes": ', "not valid JSON"),
+    "no-inlet.json": (_tree5(lambda d: d.pop("inlet")), "missing required key 'inlet'"),
+    "unknown-node.json": (
+        _tree5(lambda d: d["vessels"].append({"from": "b4", "to": "b9", "width": 1})),
+        "vessel 9 names unknown node 'b9'"),
+    "zero-length.json": (
+        _tree5(lambda d: d["nodes"].__setitem__("x", [5, 0]),
+               lambda d: d["vessels"].append({"from": "b1", "to": "x", "width": 1})),
+        "vessel 9 (b1-x) has zero length"),
+    "merged.json": (_tree5(lambda d: d["nodes"].__setitem__("o1", [14.2, -3.4])),
+                    "merges 'o1' with 'o2'"),
+    "disconnected.json": (
+        _tree5(lambda d: d["nodes"].update(p=[30, 30], q=[35, 30]),
+               lambda d: d["vessels"].append({"from": "p", "to": "q", "width": 1})),
+        "node(s) p, q cannot be reached from the inlet"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_NETWORKS))
+def test_bad_network_files_through_the_cli(tmp_path, name):
+    content, expected = BAD_NETWORKS[name]
+    path = tmp_path / name
+    path.write_text(content if isinstance(content, str) else json.dumps(content))
+    result = runner.invoke(app, ["steer", "--headless", "--network", str(path)])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0] and str(path) in lines[0]
+
+
+def test_a_wall_thinner_than_a_step_is_refused(tmp_path):
+    """Two vessels 30 um apart: one step could jump the wall between them."""
+    doc = {"format": "swarm-network", "version": 1,
+           "nodes": {"in": [0, 0], "b": [8, 0], "c": [8, 1.03], "out": [0, 1.03]},
+           "vessels": [{"from": a, "to": b, "width": w}
+                       for a, b, w in [("in", "b", 1), ("b", "c", 0.3), ("c", "out", 1)]],
+           "inlet": "in", "outlets": ["out"]}
+    path = tmp_path / "u.json"
+    path.write_text(json.dumps(doc))
+    result = runner.invoke(app, ["steer", "--headless", "--network", str(path)])
+    assert result.exit_code == 2 and "thinner than the longest minor step" in result.stderr
 
 
 def test_bad_config_files(tmp_path):

@@ -15,12 +15,11 @@ import numpy as np
 
 from swarmcli.core import kernels
 from swarmcli.core.flow import FlowField
+from swarmcli.core.geometry import MAX_STEP_FRACTION, thin_walls
 from swarmcli.core.grid import Raster
 from swarmcli.core.network import StartRegion
 from swarmcli.core.params import Params
 from swarmcli.errors import FlowFieldError, ParameterError
-
-MAX_STEP_FRACTION = 0.25  # the longest minor step may cover this fraction of the narrowest vessel
 
 
 @dataclass(frozen=True)
@@ -71,7 +70,7 @@ class Simulation:
         self.network = raster.network
         self.goal = self.network.check_goal(goal or self.network.goal)
         self.start = start
-        _check_step_length(params, flow, self.network.min_width())
+        _check_step_length(params, flow, self.network)
         self._derived = params.derived
         cap_ends, cap_out = self.network.cap_arrays()
         n_caps = len(self.network.caps)
@@ -167,15 +166,24 @@ class Simulation:
                        self.active, times)
 
 
-def _check_step_length(params: Params, flow: FlowField, min_width: float) -> None:
+def _check_step_length(params: Params, flow: FlowField, network) -> None:
+    """The longest minor step must stay short against the vessels and the walls between them."""
     drift = params.derived.drift_speed_m_per_s(params.gradient_limit_T_per_m)
     step = (flow.max_speed_m_per_s + drift) * params.dt_s
-    allowed = MAX_STEP_FRACTION * min_width
+    allowed = MAX_STEP_FRACTION * network.min_width()
     if step > allowed:
         raise ParameterError(
             f"dt = {params.dt_s * 1e3:g} ms moves a particle up to {step * 1e3:.3g} mm per minor "
             f"step at this flow and gradient limit; allowed: at most {allowed * 1e3:g} mm "
             "(a quarter of the narrowest vessel): lower dt, flow or gradient-limit"
+        )
+    thin = thin_walls(network.polygon, step)
+    if thin:
+        x, y = thin[0]
+        raise ParameterError(
+            f"network {network.name!r} has a wall near ({x * 1e3:.3g}, {y * 1e3:.3g}) mm thinner "
+            f"than the longest minor step ({step * 1e3:.3g} mm at dt = {params.dt_s * 1e3:g} ms): "
+            "a particle could jump through it; lower dt, flow or gradient-limit"
         )
 
 

@@ -3,9 +3,8 @@
 A FlowField holds the fluid velocity (m/s) at every node of a network's raster grid, zero
 outside the vessels. The kernels interpolate it bilinearly. Analytic fields: ``zero``,
 ``uniform`` (one speed along the inlet vessel everywhere inside) and ``poiseuille`` (each
-vessel carries the parabolic profile of a straight channel; at every junction the flux splits
-equally among the downstream branches, which is exact for ``straight`` and for the symmetric
-``y`` and an approximation near the junctions of other networks).
+vessel carries the parabolic profile of a straight channel, joined at junctions by a stream
+function; see ``flow_analytic``).
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarmcli.core import kernels_raster
+from swarmcli.core.flow_analytic import poiseuille_velocity
 from swarmcli.core.grid import Grid, Raster
 from swarmcli.errors import FlowFieldError
 
@@ -60,10 +59,7 @@ def analytic_flow(raster: Raster, model: str, inlet_speed_m_per_s: float) -> Flo
         cap = net.caps[0]  # the inlet: its outward normal points upstream
         velocity[raster.inside] = -inlet_speed_m_per_s * np.asarray(cap.outward)
     elif model == "poiseuille":
-        starts, ends, half, speeds = _vessel_speeds(raster, inlet_speed_m_per_s)
-        best = np.full(grid.shape, np.inf)
-        kernels_raster.raster_vessel_profiles(raster.inside, starts, ends, half, speeds, grid.x0,
-                                       grid.y0, grid.spacing, best, velocity)
+        velocity = poiseuille_velocity(raster, inlet_speed_m_per_s)
     extend_through_caps(velocity, raster)
     velocity.setflags(write=False)
     return FlowField(grid, velocity, model, float(inlet_speed_m_per_s))
@@ -102,47 +98,6 @@ def sample_bilinear(values: np.ndarray, grid: Grid, points: np.ndarray) -> np.nd
     lo = values[iy, ix] * (1 - tx) + values[iy, ix + 1] * tx
     hi = values[iy + 1, ix] * (1 - tx) + values[iy + 1, ix + 1] * tx
     return lo * (1 - ty) + hi * ty
-
-
-def _vessel_speeds(raster: Raster, inlet_speed: float):
-    """Orient every vessel downstream from the inlet and give it its centre-line speed.
-
-    In 2-D a parabolic profile of centre-line speed U in a channel of width w carries a flux
-    (per unit depth) of 2/3 U w. The flux entering a node is shared equally by the branches
-    below it that lead to an outlet; branches that lead to no outlet carry none.
-    """
-    net = raster.network
-    adjacent: dict[str, list[tuple[str, float]]] = {n: [] for n in net.nodes}
-    for a, b, w in net.vessels:
-        adjacent[a].append((b, w))
-        adjacent[b].append((a, w))
-    if len(net.vessels) != len(net.nodes) - sum(1 for n in adjacent if not adjacent[n]) - 1:
-        raise FlowFieldError(
-            f"the poiseuille flow model needs a tree, and network {net.name!r} has a loop; "
-            "use a solved flow field"
-        )
-    outlets = set(net.outlets)
-
-    def leads_out(node: str, parent: str | None) -> bool:
-        return node in outlets or any(
-            leads_out(m, node) for m, _ in adjacent[node] if m != parent)
-
-    rows = []
-    inlet_w = adjacent[net.inlet][0][1]
-    todo = [(net.inlet, None, 2.0 / 3.0 * inlet_speed * inlet_w)]
-    while todo:
-        node, parent, flux = todo.pop()
-        below = [(m, w) for m, w in adjacent[node] if m != parent]
-        open_ = [(m, w) for m, w in below if leads_out(m, node)]
-        for m, w in below:
-            share = flux / len(open_) if (m, w) in open_ else 0.0
-            rows.append((net.nodes[node], net.nodes[m], w / 2, 1.5 * share / w))
-            todo.append((m, node, share))
-    starts = np.array([r[0] for r in rows], dtype=np.float64)
-    ends = np.array([r[1] for r in rows], dtype=np.float64)
-    half = np.array([r[2] for r in rows], dtype=np.float64)
-    speeds = np.array([r[3] for r in rows], dtype=np.float64)
-    return starts, ends, half, speeds
 
 
 def poiseuille_speed(y_m: float, centre_speed: float, width_m: float) -> float:

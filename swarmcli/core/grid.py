@@ -16,11 +16,15 @@ import numpy as np
 import shapely
 
 from swarmcli.core import kernels, kernels_raster
-from swarmcli.core.network import Network, cap_extension
+from swarmcli.core.geometry import MAX_STEP_FRACTION, cap_extension
+from swarmcli.core.network import Network
 from swarmcli.errors import ParameterError
 
 DEFAULT_SPACING_M = 20e-6
 PAD_CELLS = 3
+MIN_CELLS_ACROSS = 5  # the narrowest vessel spans at least this many cells
+BYTES_PER_NODE = 90  # raster, flow field and the temporaries of building them
+MAX_RASTER_BYTES = 4 * 2**30
 
 
 @dataclass(frozen=True)
@@ -77,15 +81,18 @@ class Raster:
     corner_pieces: np.ndarray  # int32
     cell_cap: np.ndarray  # (ny-1, nx-1) int8: cap whose outside strip meets the cell, or
     #                       kernels.CAP_NONE / CAP_SEVERAL
-    walls: np.ndarray  # (W, 2, 2) wall segments (the boundary less the caps), vessel on the left
-    corner_seg_ptr: np.ndarray  # (M+1,) int32: walls near corner m: corner_segs[ptr[m]:ptr[m+1]]
-    corner_segs: np.ndarray  # int32
+    segments: np.ndarray  # (S, 2, 2) boundary segments, vessel on their left
+    seg_on_cap: np.ndarray  # (S,) int8: 1 where the segment is (part of) an end cap, 0: wall
+    cell_walls: np.ndarray  # (ny-1, nx-1) int32: index k of a cell near the boundary, else -1
+    wall_ptr: np.ndarray  # (K+1,) int32: segments near cell k: wall_ids[ptr[k]:ptr[k+1]]
+    wall_ids: np.ndarray  # int32
     band: float
 
     @property
     def wall_fields(self) -> tuple:
-        """The wall tables as the kernels take them (see kernels.bounce_near_corner)."""
-        return (self.sdf, self.normal, self.corner_seg_ptr, self.corner_segs, self.walls)
+        """The wall tables as the kernels take them (see kernels.first_wall_crossed)."""
+        return (self.sdf, self.normal, self.cell_walls, self.wall_ptr, self.wall_ids,
+                self.segments, self.seg_on_cap)
 
     @property
     def region(self) -> tuple:
@@ -110,10 +117,19 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     bounds = np.array([network.polygon.bounds, *(e.bounds for e in exts)])
     grid = Grid.covering((bounds[:, 0].min(), bounds[:, 1].min(),
                           bounds[:, 2].max(), bounds[:, 3].max()), spacing)
-    if grid.nx * grid.ny > 200_000_000:
+    narrow = network.min_width()
+    if narrow < MIN_CELLS_ACROSS * spacing:
+        raise ParameterError(
+            f"grid-spacing = {spacing * 1e6:g} um is too coarse for network {network.name!r}: "
+            f"its narrowest vessel ({narrow * 1e3:g} mm) needs at most "
+            f"{narrow / MIN_CELLS_ACROSS * 1e6:g} um ({MIN_CELLS_ACROSS} cells across)"
+        )
+    nodes = grid.nx * grid.ny
+    if nodes * BYTES_PER_NODE > MAX_RASTER_BYTES:
         raise ParameterError(
             f"grid-spacing = {spacing * 1e6:g} um gives {grid.nx} x {grid.ny} nodes for network "
-            f"{network.name!r}; allowed: at most 2e8 nodes (use a coarser spacing)"
+            f"{network.name!r}, about {nodes * BYTES_PER_NODE / 2**30:.1f} GiB; allowed: at most "
+            f"{MAX_RASTER_BYTES / 2**30:g} GiB (use a coarser spacing)"
         )
     x0, y0, h = grid.x0, grid.y0, grid.spacing
     pieces = network.pieces
@@ -138,14 +154,17 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
 
     cell_cap = _cap_cells(exts, grid)
     kind, cell_line, lines = _classify_cells(sdf, segs, grid, cell_cap)
-    walls = wall_segments(segs, network.caps)
-    cell_corner, ptr, members, seg_ptr, seg_ids = _corner_tables(kind, pieces, walls, grid)
+    seg_on_cap = on_caps(segs, network.caps)
+    cell_corner, ptr, members = _corner_pieces(kind, pieces, grid)
+    reach = MAX_STEP_FRACTION * network.min_width()
+    cell_walls, wall_ptr, wall_ids = _near_walls(segs, grid, reach)
     arrays = (inside, sdf, normal, cap_label, kind, cell_line, lines, cell_corner, ptr, members,
-              cell_cap, walls, seg_ptr, seg_ids)
+              cell_cap, segs, seg_on_cap, cell_walls, wall_ptr, wall_ids)
     for a in arrays:
         a.setflags(write=False)
     return Raster(network, grid, inside, sdf, normal, cap_label, kind, cell_line, lines,
-                  cell_corner, ptr, members, cell_cap, walls, seg_ptr, seg_ids, band)
+                  cell_corner, ptr, members, cell_cap, segs, seg_on_cap, cell_walls, wall_ptr,
+                  wall_ids, band)
 
 
 def _ccw(quad: np.ndarray) -> np.ndarray:
@@ -176,7 +195,9 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
     A cell is crossed by a wall only if a wall segment comes within its circumradius R of its
     centre. If exactly one segment comes within R + h (no corner near: a corner joins two
     segments), the wall in and around the cell is that straight line: a CELL_WALL, decided by
-    one half-plane test, where a point within h of the cell needs no further test either.
+    one half-plane test, where a point within h of the cell needs no further test either, and
+    which a step no longer than h that ends in the cell crosses at most once. Inside cells
+    with two segments within R + h count as corner cells for the same reason.
     Cells near a cap's outside strip stay corner cells, so that the kernel's wall path never
     needs to look for caps.
     """
@@ -201,6 +222,9 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
     single = crossed & (count_wide == 1) & (cell_cap == kernels.CAP_NONE)
     kind[crossed] = kernels.CELL_CORNER
     kind[single] = kernels.CELL_WALL
+    # An inside cell with two walls within R + h (near a corner or the tip of a crotch) could be
+    # reached by a step that cut through both: let the exact path decide there.
+    kind[(kind == kernels.CELL_INSIDE) & (count_wide >= 2)] = kernels.CELL_CORNER
     # Inside cells share row 0, a "line" (0, 0, 1) that every point is on the inner side of,
     # so that the kernel treats inside and wall cells alike, without a branch.
     cell_line = np.full(count.shape, -1, dtype=np.int32)
@@ -221,9 +245,8 @@ def _csr(cells: np.ndarray, members: np.ndarray, count: int) -> tuple[np.ndarray
     return ptr, np.ascontiguousarray(members[order], dtype=np.int32)
 
 
-def _corner_tables(kind: np.ndarray, pieces: np.ndarray, walls: np.ndarray, grid: Grid):
-    """Index the corner cells; list for each the convex pieces whose bounding box meets it and
-    the wall segments within R + h of its centre, the ones a step ending there can cross."""
+def _corner_pieces(kind: np.ndarray, pieces: np.ndarray, grid: Grid):
+    """Index the corner cells and list for each the convex pieces whose bounding box meets it."""
     is_corner = kind == kernels.CELL_CORNER
     m_count = int(is_corner.sum())
     corner = np.full(kind.shape, -1, dtype=np.int32)
@@ -235,26 +258,38 @@ def _corner_tables(kind: np.ndarray, pieces: np.ndarray, walls: np.ndarray, grid
         ids = block[block >= 0]
         cells.append(ids)
         members.append(np.full(ids.shape, p, dtype=np.int32))
-    piece_ptr, piece_ids = _csr(np.concatenate(cells), np.concatenate(members), m_count)
-    h = grid.spacing
-    wide = h / math.sqrt(2) * (1 + 1e-9) + h
-    cells, members = [], []
+    ptr, ids = _csr(np.concatenate(cells), np.concatenate(members), m_count)
+    return corner, ptr, ids
+
+
+def _near_walls(walls: np.ndarray, grid: Grid, reach: float):
+    """For every cell within reach (plus its circumradius) of the boundary: those boundary
+    segments (CSR).
+
+    A step of length up to reach that starts in a cell can only cross segments listed for it,
+    and one that starts in a cell without a list crosses none; the kernel looks the crossed
+    wall up this way near corners and for long steps.
+    """
+    radius = grid.spacing / math.sqrt(2) * (1 + 1e-9) + reach
+    pairs_cell, pairs_wall = [], []
     for s, (a, b) in enumerate(walls):
-        i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), wide)
+        i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), radius)
         cx, cy = _cell_centres(grid, j0, j1, i0, i1)
         e = b - a
         t = np.clip(((cx - a[0]) * e[0] + (cy - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
-        near = np.hypot(cx - a[0] - t * e[0], cy - a[1] - t * e[1]) <= wide
-        block = corner[j0:j1 + 1, i0:i1 + 1]
-        ids = block[near & (block >= 0)]
-        cells.append(ids)
-        members.append(np.full(ids.shape, s, dtype=np.int32))
-    seg_ptr, seg_ids = _csr(np.concatenate(cells), np.concatenate(members), m_count)
-    return corner, piece_ptr, piece_ids, seg_ptr, seg_ids
+        jj, ii = np.nonzero(np.hypot(cx - a[0] - t * e[0], cy - a[1] - t * e[1]) <= radius)
+        pairs_cell.append((jj + j0) * (grid.nx - 1) + ii + i0)
+        pairs_wall.append(np.full(jj.shape, s, dtype=np.int32))
+    flat = np.concatenate(pairs_cell)
+    used = np.unique(flat)
+    cell_walls = np.full((grid.ny - 1) * (grid.nx - 1), -1, dtype=np.int32)
+    cell_walls[used] = np.arange(len(used), dtype=np.int32)
+    ptr, ids = _csr(cell_walls[flat], np.concatenate(pairs_wall), len(used))
+    return cell_walls.reshape(grid.ny - 1, grid.nx - 1), ptr, ids
 
 
-def wall_segments(segs: np.ndarray, caps) -> np.ndarray:
-    """The boundary segments that are walls: all but those lying on an end cap."""
+def on_caps(segs: np.ndarray, caps) -> np.ndarray:
+    """Which boundary segments lie on an end cap (the others are walls): int8 0 / 1."""
     keep = np.ones(len(segs), dtype=bool)
     for cap in caps:
         a, b = np.asarray(cap.a), np.asarray(cap.b)
@@ -264,7 +299,7 @@ def wall_segments(segs: np.ndarray, caps) -> np.ndarray:
                   and -1e-12 <= (pt - a) @ e / (e @ e) <= 1 + 1e-12 for pt in (p, q)]
             if all(on):
                 keep[k] = False
-    return np.ascontiguousarray(segs[keep])
+    return (~keep).astype(np.int8)
 
 
 def _cap_cells(exts: list, grid: Grid) -> np.ndarray:

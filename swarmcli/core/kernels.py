@@ -198,14 +198,27 @@ def _grid_normal(normal, px, py, grid):
 
 
 @njit(**_opts)
-def first_wall_crossed(x, y, dx, dy, m, walls):
-    """Of the wall segments listed for corner cell m, the one the step (x, y) + t (dx, dy),
-    0 <= t <= 1, crosses first; -1 if none."""
-    _, _, seg_ptr, seg_ids, segs = walls
+def first_wall_crossed(x, y, dx, dy, grid, walls):
+    """The wall segment that the step (x, y) + t (dx, dy), 0 <= t <= 1, crosses first, or -1.
+
+    walls = (sdf, normal, cell_walls, wall_ptr, wall_ids, segments, seg_on_cap): the
+    candidates are the boundary segments listed for the cell of (x, y), which hold every
+    segment a step up to the engine's longest step can reach; caps are not walls.
+    """
+    _, _, cell_walls, wall_ptr, wall_ids, segs, on_cap = walls
+    ix, iy, _, _ = locate(x, y, grid[0], grid[1], grid[2], grid[3], grid[4])
+    if ix < 0:
+        return -1
+    m = cell_walls[iy, ix]
+    if m < 0:
+        return -1
+
     best_t = 2.0
     best = -1
-    for j in range(seg_ptr[m], seg_ptr[m + 1]):
-        s = seg_ids[j]
+    for j in range(wall_ptr[m], wall_ptr[m + 1]):
+        s = wall_ids[j]
+        if on_cap[s]:
+            continue
         ax = segs[s, 0, 0]
         ay = segs[s, 0, 1]
         ex = segs[s, 1, 0] - ax
@@ -224,35 +237,27 @@ def first_wall_crossed(x, y, dx, dy, m, walls):
 
 
 @njit(**_opts)
-def bounce_near_corner(x, y, dx, dy, friction, grid, walls, region, caps):
-    """reflect() off the wall that the step crosses first, near corners and caps.
-
-    walls = (sdf, normal, corner_seg_ptr, corner_segs, wall_segments). When the step ends in
-    a corner cell and is no longer than a cell, the crossed wall is found exactly among the
-    segments listed for that cell; otherwise (a long step far through a wall) the normal and
-    distance come from the rasterised wall fields.
-    """
-    sdf, normal, _, _, segs = walls
-    qx = x + dx
-    qy = y + dy
-    x0, y0, inv_h, nx, ny = grid
-    jx, jy, _, _ = locate(qx, qy, x0, y0, inv_h, nx, ny)
-    if jx >= 0 and region[0][jy, jx] == CELL_CORNER and (dx * dx + dy * dy) * inv_h * inv_h <= 1:
-        s = first_wall_crossed(x, y, dx, dy, region[3][jy, jx], walls)
-        if s >= 0:
-            ax = segs[s, 0, 0]
-            ay = segs[s, 0, 1]
-            ex = segs[s, 1, 0] - ax
-            ey = segs[s, 1, 1] - ay
-            el = math.sqrt(ex * ex + ey * ey)
-            nxv = -ey / el  # the vessel lies on the left of every wall segment
-            nyv = ex / el
-            z0 = (x - ax) * nxv + (y - ay) * nyv
-            return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
-    nxv, nyv = _grid_normal(normal, qx, qy, grid)
+def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
+    """reflect() off the wall that the step crosses first, found exactly among the walls near
+    the particle; near corners, near caps and for long steps. If no listed wall is crossed
+    (an end point on a wall, rounding), the rasterised wall normal and distance stand in."""
+    sdf, normal = walls[0], walls[1]
+    segs = walls[5]
+    s = first_wall_crossed(x, y, dx, dy, grid, walls)
+    if s >= 0:
+        ax = segs[s, 0, 0]
+        ay = segs[s, 0, 1]
+        ex = segs[s, 1, 0] - ax
+        ey = segs[s, 1, 1] - ay
+        el = math.sqrt(ex * ex + ey * ey)
+        nxv = -ey / el  # the vessel lies on the left of every wall segment
+        nyv = ex / el
+        z0 = (x - ax) * nxv + (y - ay) * nyv
+        return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
+    nxv, nyv = _grid_normal(normal, x + dx, y + dy, grid)
     if not dx * nxv + dy * nyv < 0.0:
         nxv, nyv = _grid_normal(normal, x, y, grid)
-    ix, iy, tx, ty = locate(x, y, x0, y0, inv_h, nx, ny)
+    ix, iy, tx, ty = locate(x, y, grid[0], grid[1], grid[2], grid[3], grid[4])
     z0 = bilinear2(sdf, ix, iy, tx, ty) if ix >= 0 else 0.0
     return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
 
@@ -285,12 +290,15 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
     qx = x + dx
     qy = y + dy
     jx, jy, _, _ = locate(qx, qy, x0, y0, inv_h, nx, ny)
-    li = cell_line[np.uint64(jy * (nx - 1) + jx)] if jx >= 0 else -1
+    h = 1.0 / inv_h
+    short = dx * dx + dy * dy <= h * h
+    li = cell_line[np.uint64(jy * (nx - 1) + jx)] if (jx >= 0 and short) else -1
     if li >= 0:
         li = np.uint64(li)
-        # The common case: the step ends in an inside cell (line (0, 0, 1): never hit) or in
-        # a cell crossed by one straight wall, the only wall within h of the cell
-        # (grid._classify_cells), so that a reflection landing within h needs no more tests.
+        # The common case: a step no longer than a cell ends in an inside cell (line (0, 0, 1):
+        # never hit) or in a cell crossed by one straight wall, the only wall within h of the
+        # cell (grid._classify_cells), so that the step can only have crossed that wall and a
+        # reflection landing within h needs no more tests.
         lx = lines[li, 0]
         ly = lines[li, 1]
         lc = lines[li, 2]
@@ -298,12 +306,24 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
             pos[i, 0] = qx
             pos[i, 1] = qy
             return
-        h = 1.0 / inv_h
         x, y, c, f = reflect(x, y, dx, dy, lx, ly, lx * x + ly * y + lc, friction, h * h,
                              grid, region, caps)
+    elif not short and walls[2][iy, ix] < 0:
+        # A long step from a cell farther than the longest step from any wall or cap.
+        pos[i, 0] = qx
+        pos[i, 1] = qy
+        return
+    elif (not short and jx >= 0 and inside_cell(qx, qy, jx, jy, region)
+          and first_wall_crossed(x, y, dx, dy, grid, walls) < 0):
+        pos[i, 0] = qx
+        pos[i, 1] = qy
+        return
     else:
-        if jx >= 0 and region[0][jy, jx] == CELL_CORNER and inside_cell(qx, qy, jx, jy,
-                                                                        region):
+        # Near a corner the end point can be inside while the step cut through a wall (the
+        # tip of a bifurcation's crotch): accept it only if it crossed none.
+        if (jx >= 0 and region[0][jy, jx] == CELL_CORNER
+                and inside_cell(qx, qy, jx, jy, region)
+                and first_wall_crossed(x, y, dx, dy, grid, walls) < 0):
             pos[i, 0] = qx
             pos[i, 1] = qy
             return
@@ -321,7 +341,7 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
             x += f * dx
             y += f * dy
         else:
-            x, y, c, f = bounce_near_corner(x, y, dx, dy, friction, grid, walls, region, caps)
+            x, y, c, f = bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps)
     pos[i, 0] = x
     pos[i, 1] = y
     if c >= 0:
@@ -338,7 +358,7 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
     the magnetic drift velocity (m/s), constant over the call; a particle moves with the
     interpolated flow plus that drift (quasi-static drag balance, design.md 3). A particle that
     crosses cap c gets status cap_status[c], its crossing point and time, and stops.
-    grid = (x0, y0, 1/h, nx, ny); walls = (sdf, normal); region: see inside_cell;
+    grid = (x0, y0, 1/h, nx, ny); walls: see first_wall_crossed; region: see inside_cell;
     caps = (cell_cap, cap_ends, cap_out, cap_status).
 
     Each thread advances CHUNK particles in lockstep, step by step: one particle's steps form

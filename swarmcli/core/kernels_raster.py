@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) that build a raster and the analytic flow, run once per setup.
+"""Compiled kernels (numba) that rasterise a network, run once per trial setup.
 
 Same conventions as ``kernels``: arrays and scalars in, results written in place, SI units.
 """
@@ -75,37 +75,3 @@ def raster_wall_distance(segs, band, x0, y0, h, dist, away):
                     else:
                         away[iy, ix, 0] = -ey / el
                         away[iy, ix, 1] = ex / el
-
-
-@njit(**_opts)
-def raster_vessel_profiles(inside_mask, starts, ends, half_widths, speeds, x0, y0, h, best,
-                           out):
-    """Analytic flow: each inside node takes the Poiseuille profile of its nearest vessel.
-
-    Vessel v runs starts[v] -> ends[v] (downstream), half width half_widths[v], centre-line
-    speed speeds[v]; u = speed * (1 - (r / half_width)^2) along the vessel, r the distance to
-    its centre line. out (ny, nx, 2) is pre-filled with zeros, best (ny, nx) with infinity.
-    """
-    ny, nx = inside_mask.shape
-    for v in range(starts.shape[0]):
-        ax = starts[v, 0]
-        ay = starts[v, 1]
-        ex = ends[v, 0] - ax
-        ey = ends[v, 1] - ay
-        e2 = ex * ex + ey * ey
-        el = math.sqrt(e2)
-        hw = half_widths[v]
-        i0, i1, j0, j1 = _window(ax, ay, ends[v, 0], ends[v, 1], hw + 2 * h, x0, y0, h, nx, ny)
-        for iy in range(j0, j1 + 1):
-            py = y0 + iy * h
-            for ix in range(i0, i1 + 1):
-                if not inside_mask[iy, ix]:
-                    continue
-                px = x0 + ix * h
-                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / e2))
-                r = math.hypot(px - ax - t * ex, py - ay - t * ey)
-                if r < best[iy, ix]:
-                    best[iy, ix] = r
-                    s = speeds[v] * max(0.0, 1.0 - (r / hw) ** 2)
-                    out[iy, ix, 0] = s * ex / el
-                    out[iy, ix, 1] = s * ey / el

@@ -16,6 +16,7 @@ from swarmcli.errors import ParameterError
 
 MU0 = 4e-7 * math.pi  # N/A^2, vacuum permeability (Table 1); grad B = mu0 grad H, see design.md 3
 MAX_GRADIENT_T_PER_M = 1.0  # 1000 mT/m: the largest gradient the paper's simulator allows
+MAX_MAJOR_STEPS = 10_000_000  # a trial of more major steps is a mistake, not an experiment
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ SPECS: tuple[ParamSpec, ...] = (
               lo_open=True, help="fluid density (water at 293.15 K: 998 kg/m^3)"),
     ParamSpec("magnetization", "magnetization_A_m2_per_kg", "emu/g", 1.0, 0.0, 500.0,
               lo_open=True, help="override M_m; default: eq. 5 from the field"),
-    ParamSpec("dt", "dt_s", "ms", 1e-3, 0.0, 50.0, lo_open=True,
+    ParamSpec("dt", "dt_s", "ms", 1e-3, 0.01, 50.0,
               help="minor-loop time step (paper: 2 ms)"),
     ParamSpec("minor-steps", "minor_steps", "", 1, 1, 1000, integer=True,
               help="minor steps per major step (paper: 25)"),
@@ -117,6 +118,13 @@ class Params:
                 continue
             spec = SPEC_BY_ATTR[f.name]
             object.__setattr__(self, f.name, _validated(spec, value, si=True))
+        steps = self.duration_s / (self.dt_s * self.minor_steps)
+        if steps > MAX_MAJOR_STEPS:
+            raise ParameterError(
+                f"duration = {self.duration_s:g} s at dt = {self.dt_s * 1e3:g} ms x minor-steps = "
+                f"{self.minor_steps} is {steps:.3g} major steps; allowed: at most "
+                f"{MAX_MAJOR_STEPS:.0e} (shorten the trial or lengthen dt)"
+            )
         if self.drag_diameter not in DRAG_DIAMETERS:
             raise ParameterError(
                 f"drag-diameter = {self.drag_diameter!r} is not allowed; "
@@ -186,7 +194,7 @@ def _validated(spec: ParamSpec, value: Any, si: bool) -> Any:
     user = value / spec.to_si if (si and not spec.integer) else value
     lo_ok = user > spec.lo if spec.lo_open else user >= spec.lo
     # A relative slack of 1e-12 keeps SI round trips (0.2 m/s, 1000 mT/m) inside the range.
-    hi_ok = user <= spec.hi * (1 + 1e-12)
+    hi_ok = user <= spec.hi if spec.integer else user <= spec.hi * (1 + 1e-12)
     if not (lo_ok and hi_ok):
         shown = str(int(user)) if spec.integer else f"{_clean(user):g}"
         unit = f" {spec.unit}" if spec.unit else ""

@@ -103,8 +103,12 @@ def load_script(path_str: str) -> ScriptInput:
         raise InputSpecError(f"script {path_str}: cannot be read ({e})") from e
     times: list[float] = []
     grads: list[tuple[float, float]] = []
-    rows = csv.reader(text.splitlines())
-    for line_no, row in enumerate(rows, start=1):
+    lines = text.splitlines()
+    for line_no, line in enumerate(lines, start=1):
+        try:
+            row = next(csv.reader([line]), [])
+        except csv.Error as e:
+            raise InputSpecError(f"script {path_str} line {line_no}: not CSV ({e})") from None
         cells = [c.strip() for c in row]
         if not cells or not any(cells) or cells[0].startswith("#"):
             continue
@@ -119,7 +123,7 @@ def load_script(path_str: str) -> ScriptInput:
             t, gx, gy = (float(c) for c in cells)
         except ValueError:
             raise InputSpecError(
-                f"script {path_str} line {line_no}: {row!r} is not three numbers"
+                f"script {path_str} line {line_no}: {str(row)[:80]} is not three numbers"
             ) from None
         if not all(math.isfinite(v) for v in (t, gx, gy)):
             raise InputSpecError(f"script {path_str} line {line_no}: values must be finite")

@@ -85,58 +85,80 @@ def test_steady_sliding_speed_along_a_wall(rasters, flows):
                                                                                  rel=1e-9)
 
 
-def _kernel_args(sim, gradient):
-    mobility = sim.params.derived.drift_per_gradient_m_per_s_per_T_per_m
-    p = sim.params
-    return (mobility * gradient[0], mobility * gradient[1], 0.0, p.dt_s, 150, p.friction,
-            sim._grid, sim._flow, sim._walls, sim._region, sim._caps)
+def test_long_steps_slide_out_through_an_outlet_corner(rasters, flows):
+    """Steps longer than a cell near a cap corner: the crossed wall is found exactly, so
+    chains pressed into the corner slide out through the cap instead of sticking there."""
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(9.8e-3, 10e-3, 3000), rng.uniform(-0.5e-3, 0.5e-3, 3000)])
+    raster = rasters("straight")
+    pts = pts[raster.contains(pts)][:2000]
+    params = Params(particles=len(pts), dt_s=0.012, friction=0.0, gradient_limit_T_per_m=1.0,
+                    duration_s=10)
+    sim = Simulation(params, raster, flows("straight", "zero", 0.0), positions=pts)
+    sim.run(lambda t: (0.96, 0.28))
+    assert sim.active == 0 and sim.outlet_counts == {"out": len(pts)}
 
 
-def test_compiled_kernel_agrees_with_its_python_function(rasters, flows):
-    params = Params(particles=120, flow_m_per_s=0.03, friction=0.3, seed=9)
-    sim = Simulation(params, rasters("tree5"), flows("tree5", "poiseuille", 0.03))
-    # Put particles all over the network, so walls, corners and caps all play a part.
-    rng = np.random.default_rng(0)
-    minx, miny, maxx, maxy = sim.network.polygon.bounds
-    pts = np.column_stack([rng.uniform(minx, maxx, 20_000), rng.uniform(miny, maxy, 20_000)])
-    sim.positions[:] = pts[sim.raster.contains(pts)][:120]
-    args = _kernel_args(sim, (0.3, -0.4))
-    state = [(sim.positions.copy(), sim.status.copy(), sim.exit_time.copy()) for _ in range(2)]
-    kernels.advance(*state[0], *args)
-    kernels.advance.py_func(*state[1], *args)
-    (pos_c, st_c, t_c), (pos_p, st_p, t_p) = state
-    assert np.array_equal(st_c, st_p)
-    assert (st_c != kernels.ACTIVE).sum() > 5  # some particles left through caps
-    assert np.allclose(pos_c, pos_p, rtol=0, atol=1e-12)
-    assert np.allclose(t_c, t_p, rtol=0, atol=1e-12, equal_nan=True)
+def test_no_step_cuts_through_the_tip_of_a_crotch(rasters, flows):
+    """Chains in the upper branch of `y`, pushed down onto the crotch, never jump across its
+    tip into the lower branch in one step (they may go round it, through the junction)."""
+    raster = rasters("y")
+    apex_x = 5e-3 + 0.5e-3 / math.sin(math.pi / 6)
+    slope = math.tan(math.pi / 6)
+
+    def beyond(p, sign):  # past the apex, on the upper (+1) or lower (-1) side of the crotch
+        return (p[:, 0] > apex_x) & (sign * p[:, 1] > (p[:, 0] - apex_x) * slope)
+
+    rng = np.random.default_rng(2)
+    pts = np.column_stack([rng.uniform(6.0e-3, 6.4e-3, 4000), rng.uniform(0.0, 0.3e-3, 4000)])
+    pts = pts[raster.contains(pts) & beyond(pts, +1)][:500]
+    params = Params(particles=len(pts), dt_s=0.02, minor_steps=1, friction=0.0,
+                    gradient_limit_T_per_m=1.0)
+    sim = Simulation(params, raster, flows("y", "zero", 0.0), positions=pts)
+    for _ in range(100):
+        before = beyond(sim.positions, +1)
+        sim.major_step((-0.2, -0.98))
+        assert not (before & beyond(sim.positions, -1)).any()
+    assert beyond(sim.positions, -1).sum() > 10  # many did reach it: round, the long way
 
 
 _PURE = """
 import json, sys
+import numpy as np
+from swarmcli.core.engine import Simulation
 from swarmcli.core.flow import analytic_flow
 from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network
-from swarmcli.core.engine import Simulation
 from swarmcli.core.params import Params
-r = rasterise(load_network("y"), 50e-6)
-f = analytic_flow(r, "poiseuille", 0.02)
-s = Simulation(Params(particles=12, flow_m_per_s=0.02, seed=3, grid_spacing_m=50e-6), r, f)
-for _ in range(int(sys.argv[1])):
-    s.major_step((0.2, 0.3))
+r = rasterise(load_network(sys.argv[1]), 50e-6)
+f = analytic_flow(r, "poiseuille", 0.03)
+rng = np.random.default_rng(0)
+lo, hi = np.array(r.network.polygon.bounds[:2]), np.array(r.network.polygon.bounds[2:])
+pts = lo + (hi - lo) * rng.uniform(0, 1, (4000, 2))
+pts = pts[r.contains(pts)][:int(sys.argv[2])]
+p = Params(particles=len(pts), flow_m_per_s=0.03, friction=0.3, grid_spacing_m=50e-6)
+s = Simulation(p, r, f, positions=pts)
+for k in range(int(sys.argv[3])):
+    s.major_step((0.4 * np.cos(k), 0.4 * np.sin(k)))
 print(json.dumps({"pos": s.positions.tolist(), "status": s.status.tolist(),
                   "t": [None if t != t else t for t in s.exit_time.tolist()]}))
 """
 
 
-def test_whole_chain_without_jit_matches_compiled():
-    """NUMBA_DISABLE_JIT=1 runs raster, flow and kernel as plain Python: same results."""
-    steps = 16
+@pytest.mark.parametrize("network", ["tree5", "y"])
+def test_compiled_kernel_matches_plain_python(network):
+    """NUMBA_DISABLE_JIT=1 runs raster, flow and kernel as plain Python: same results.
+
+    Chains start all over the network under a turning gradient, so that walls, corners,
+    friction and caps all play a part (some leave, some press on walls).
+    """
+    args = [sys.executable, "-c", _PURE, network, "60", "12"]
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
-    pure = json.loads(subprocess.run([sys.executable, "-c", _PURE, str(steps)], env=env,
-                                     capture_output=True, text=True, check=True).stdout)
-    jit = json.loads(subprocess.run([sys.executable, "-c", _PURE, str(steps)],
-                                    capture_output=True, text=True, check=True).stdout)
+    pure = json.loads(subprocess.run(args, env=env, capture_output=True, text=True,
+                                     check=True).stdout)
+    jit = json.loads(subprocess.run(args, capture_output=True, text=True, check=True).stdout)
     assert pure["status"] == jit["status"]
+    assert sum(s != kernels.ACTIVE for s in jit["status"]) >= 3
     assert np.allclose(pure["pos"], jit["pos"], rtol=0, atol=1e-12)
     tp = [math.nan if t is None else t for t in pure["t"]]
     tj = [math.nan if t is None else t for t in jit["t"]]

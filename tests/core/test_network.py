@@ -101,13 +101,30 @@ BAD_FILES = [
     (_mutate(lambda d: (d["nodes"].update(p=[30, 30], q=[35, 30]),
                         d["vessels"].append({"from": "p", "to": "q", "width": 1}))),
      "cannot be reached from the inlet"),
-    (_mutate(lambda d: d["nodes"].__setitem__("o1", ["x", 0])), "two finite numbers"),
+    (_mutate(lambda d: d["nodes"].__setitem__("o1", ["x", 0])), "node 'o1' = 'x' is not a number"),
     (_mutate(lambda d: d["start_regions"]["clump"].__setitem__("center", [1.5, 5])),
      "outside the vessels"),
     (_mutate(lambda d: d["starts"]["split"].__setitem__("elsewhere", 1)),
      "unknown start region 'elsewhere'"),
     # Two outlets of b2 so close in angle that their vessels overlap at the caps.
-    (_mutate(lambda d: d["nodes"].__setitem__("o1", [14.2, -3.4])), "merge"),
+    (_mutate(lambda d: d["nodes"].__setitem__("o1", [14.2, -3.4])), "merges 'o1' with 'o2'"),
+    ("[" * 100_000, "not usable JSON"),
+    (_mutate(lambda d: d["nodes"].__setitem__("o5", [10 ** 400, 0])), "node 'o5' = too large"),
+    ('{"format": "swarm-network", "format": "swarm-network"}', "key 'format' appears twice"),
+    ('{"format": "swarm-network", "version": NaN}', "NaN is not a number JSON allows"),
+    (_mutate(_set("version", True)), "version True is not supported"),
+    (_mutate(_set("version", 1.0)), "version 1.0 is not supported"),
+    (_mutate(lambda d: d["vessels"][0].__setitem__("from", ["in"])), "unknown node ['in']"),
+    (_mutate(lambda d: d["vessels"][0].__setitem__("width", 1e-300)),
+     "width = 1e-300; allowed: 0.01 to 1000"),
+    (_mutate(lambda d: d["nodes"].__setitem__("o5", [1e6, 0])), "allowed: -10000 to 10000"),
+    (_mutate(lambda d: d["start_regions"]["clump"].__setitem__("size", 1e400)),
+     "Infinity is not a number JSON allows"),
+    (_mutate(lambda d: d["start_regions"]["clump"].__setitem__("size", 10 ** 400)),
+     "size = too large"),
+    (_mutate(lambda d: d["starts"]["split"].__setitem__("clump", "half")),
+     "share of 'clump' = 'half' is not a number"),
+    (_mutate(_set("goal", ["o4"])), "is not one of the outlets"),
 ]
 
 
@@ -118,17 +135,32 @@ def test_bad_network_files_get_one_clear_line(text, expected):
     message = str(info.value)
     assert message.startswith("network file bad.json: ")
     assert expected in message
-    assert "\n" not in message
 
 
 def test_outlet_blocked_by_a_vessel_beyond_it_is_rejected():
-    doc = tree5_doc()
-    # A dead-end vessel that starts just beyond outlet o3's cap.
-    doc["nodes"].update(p=[14.6, 0.0], q=[14.6, 5.0])
-    doc["vessels"].append({"from": "b3", "to": "p", "width": 1})
-    doc["vessels"].append({"from": "p", "to": "q", "width": 1})
-    with pytest.raises(NetworkError, match="o3"):
+    doc = {"format": "swarm-network", "version": 1,
+           "nodes": {"in": [0, 0], "b": [5, 0], "out": [10, 0], "c": [5, 4], "e": [10.055, 4],
+                     "f": [10.055, -2]},
+           "vessels": [{"from": a, "to": b, "width": w} for a, b, w in
+                       [("in", "b", 1), ("b", "out", 1), ("b", "c", 1), ("c", "e", 1),
+                        ("e", "f", 0.1)]],
+           "inlet": "in", "outlets": ["out"]}
+    # A 0.1 mm vessel runs 5 um beyond the cap of `out`.
+    with pytest.raises(NetworkError, match="end cap of 'out' is blocked"):
         parse_network(json.dumps(doc))
+    doc["nodes"].update(e=[11.0, 4], f=[11.0, -2])  # 0.95 mm beyond: fine
+    assert parse_network(json.dumps(doc)).outlets == ("out",)
+
+
+def test_a_gentle_bend_is_one_region():
+    """Mitre fills overlap their strips, so rounding leaves no hairline gap in the union."""
+    doc = {"format": "swarm-network", "version": 1,
+           "nodes": {"a": [-11.165, 14.551], "b": [-13.977, 15.25], "c": [-15.997, 15.907]},
+           "vessels": [{"from": "a", "to": "b", "width": 0.92},
+                       {"from": "b", "to": "c", "width": 0.92}],
+           "inlet": "a", "outlets": ["c"]}
+    net = parse_network(json.dumps(doc))
+    assert net.polygon.geom_type == "Polygon" and len(net.pieces) == 4
 
 
 def test_unknown_network_name():

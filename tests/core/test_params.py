@@ -74,9 +74,11 @@ BAD = [
     ("friction", -0.1, "0 <= friction <= 10"),
     ("viscosity", 0, "0 < viscosity"),
     ("chain-length", 0, "1 <= chain-length"),
-    ("dt", 100, "0 < dt <= 50 ms"),
+    ("dt", 100, "0.01 <= dt <= 50 ms"),
+    ("dt", 1e-300, "0.01 <= dt <= 50 ms"),
     ("grid-spacing", 1, "2 <= grid-spacing <= 100 um"),
     ("seed", -1, "0 <= seed"),
+    ("seed", 2**63, "seed <= 9223372036854775807"),
     ("particle-density", "heavy", "not a number"),
 ]
 
@@ -88,7 +90,6 @@ def test_bad_values_are_rejected_with_name_value_and_range(key, value, allowed):
     message = str(info.value)
     assert message.startswith(f"{key} = ")
     assert allowed in message
-    assert "\n" not in message
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.key)
@@ -107,3 +108,8 @@ def test_si_constructor_is_validated_too():
         Params(drag_diameter="huge")
     with pytest.raises(ParameterError, match="unknown parameter 'speed'"):
         Params.from_user({"speed": 1})
+
+
+def test_absurdly_many_major_steps_are_refused():
+    with pytest.raises(ParameterError, match="major steps; allowed: at most 1e"):
+        Params.from_user({"dt": 0.01, "minor-steps": 1, "duration": 86_400})

@@ -6,21 +6,27 @@ import math
 
 import numpy as np
 import shapely
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString
 
 from swarmcli.core import kernels
 from swarmcli.core.engine import Simulation
 from swarmcli.core.params import Params
-from tests.conftest import flow_of, raster_of
+from swarmcli.errors import ParameterError
+from tests.conftest import DATA, flow_of, raster_of
+
+# The shipped networks, and user networks with bends (mitres, a bevel), a five-way junction,
+# unequal widths and a dead end.
+NETWORKS = ["tree5", "straight", "y", *(str(DATA / f"networks/{n}.json")
+                                        for n in ("bends", "star", "mixed"))]
 
 TOL = 1e-12  # metres: a picometre of floating-point slack against shapely's own rounding
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    network=st.sampled_from(["tree5", "straight", "y"]),
+    network=st.sampled_from(NETWORKS),
     model=st.sampled_from(["poiseuille", "uniform", "zero"]),
     flow=st.sampled_from([0.0, 0.005, 0.02, 0.06]),
     angle=st.floats(0, 2 * math.pi),
@@ -30,13 +36,14 @@ TOL = 1e-12  # metres: a picometre of floating-point slack against shapely's own
     start=st.sampled_from(["clump", "split", "everywhere"]),
     turn=st.floats(-3, 3),
     seed=st.integers(0, 2**32),
+    dt_ms=st.sampled_from([2.0, 2.0, 6.0, 20.0]),
 )
 def test_particles_stay_inside_and_are_conserved(network, model, flow, angle, size, limit,
-                                                 friction, start, turn, seed):
+                                                 friction, start, turn, seed, dt_ms):
     raster = raster_of(network)
     net = raster.network
     params = Params(particles=150, flow_m_per_s=flow, gradient_limit_T_per_m=limit,
-                    friction=friction, seed=seed)
+                    friction=friction, seed=seed, dt_s=dt_ms * 1e-3)
     positions = None
     if start == "everywhere":  # all over the network, so that every corner is visited
         rng = np.random.default_rng(seed)
@@ -46,8 +53,11 @@ def test_particles_stay_inside_and_are_conserved(network, model, flow, angle, si
         start = "clump"
     elif start not in net.start_names:
         start = "clump"
-    sim = Simulation(params, raster, flow_of(network, model, flow), start=start,
-                     positions=positions)
+    try:
+        sim = Simulation(params, raster, flow_of(network, model, flow), start=start,
+                         positions=positions)
+    except ParameterError:  # a step too long for this network: refused, as it should be
+        assume(False)
     region = net.polygon
     caps = [LineString([c.a, c.b]) for c in net.caps]
     for step in range(12):
@@ -59,7 +69,6 @@ def test_particles_stay_inside_and_are_conserved(network, model, flow, angle, si
         for c, cap in enumerate(caps):
             done = sim.status == kernels.INLET + c
             assert shapely.distance(pts[done], cap).max(initial=0) <= TOL
-        assert active.sum() + (~active).sum() == params.particles
         counts = sim.outlet_counts
         assert sim.active + sim.inlet_count + sum(counts.values()) == params.particles
         assert np.isnan(sim.exit_time[active]).all()

@@ -1,0 +1,179 @@
+"""Geometry of a vessel network: the region as convex pieces and a polygon, its end caps.
+
+Each vessel is a strip of its width around its centre-line segment, with flat ends. The region
+is the union of the strips, with mitred joins: where two vessels meet at an outer corner (more
+than 180 degrees between them on that side) the gap is filled up to the mitre point, or
+bevelled where the mitre would reach beyond MITRE_LIMIT half-widths. All lengths in metres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.affinity import translate
+from shapely.geometry import LineString, Polygon
+
+from swarmcli.errors import NetworkError
+
+MITRE_LIMIT = 4.0
+# The longest minor step the engine allows, as a fraction of the narrowest vessel's width.
+MAX_STEP_FRACTION = 0.25
+INLET_LABEL = "inlet"
+WEDGE_TIP_AREA = 2.0
+
+
+@dataclass(frozen=True)
+class Cap:
+    """A flat end cap (inlet or outlet): segment a-b (m) and the unit normal pointing out."""
+
+    label: str
+    node: str
+    a: tuple[float, float]
+    b: tuple[float, float]
+    outward: tuple[float, float]
+    width: float
+
+
+def direction(p, q) -> np.ndarray:
+    d = np.subtract(q, p)
+    return d / np.hypot(*d)
+
+
+def convex_pieces(nodes: dict, vessels: tuple) -> np.ndarray:
+    """Convex pieces of the region (P, 4, 2), counter-clockwise: one rectangle per vessel
+    (rows 0..V-1, in vessel order), then the mitre or bevel fills at outer corners."""
+    quads = []
+    incident: dict[str, list[tuple[float, np.ndarray, float, float]]] = {n: [] for n in nodes}
+    for a, b, w in vessels:
+        pa, pb = np.asarray(nodes[a]), np.asarray(nodes[b])
+        u = direction(pa, pb)
+        n = np.array([-u[1], u[0]]) * (w / 2)
+        quads.append([pa - n, pb - n, pb + n, pa + n])
+        length = math.dist(pa, pb)
+        incident[a].append((math.atan2(u[1], u[0]), u, w / 2, length))
+        incident[b].append((math.atan2(-u[1], -u[0]), -u, w / 2, length))
+    for name, around in incident.items():
+        if len(around) < 2:
+            continue
+        around.sort(key=lambda item: item[0])
+        c = np.asarray(nodes[name])
+        for k, (ang_i, u_i, h_i, len_i) in enumerate(around):
+            ang_j, u_j, h_j, len_j = around[(k + 1) % len(around)]
+            if (ang_j - ang_i) % (2 * math.pi) <= math.pi + 1e-9:
+                continue  # the strips' edges meet at an inner corner: the union is mitred already
+            a_pt = c + h_i * np.array([-u_i[1], u_i[0]])  # strip i's corner facing the gap
+            b_pt = c + h_j * np.array([u_j[1], -u_j[0]])  # strip j's corner facing the gap
+            m = _intersect(a_pt, u_i, b_pt, u_j)
+            if m is None or np.hypot(*(m - c)) > MITRE_LIMIT * max(h_i, h_j):
+                quads.append([c, a_pt, b_pt, b_pt])  # bevel
+                continue
+            # Each mitre triangle reaches a little way along its strip's side (a_pt lies between
+            # m and the moved corner), so that it overlaps the strip instead of merely touching
+            # it along an edge, where rounding could leave a hairline gap in the union.
+            reach_i = a_pt + min(0.05 * h_i, 0.5 * len_i) * u_i
+            reach_j = b_pt + min(0.05 * h_j, 0.5 * len_j) * u_j
+            quads.append([c, reach_i, m, m])
+            quads.append([c, m, reach_j, reach_j])
+    return np.array([_ccw(np.array(q)) for q in quads], dtype=np.float64)
+
+
+def _intersect(p: np.ndarray, u: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+    det = u[0] * (-v[1]) - u[1] * (-v[0])
+    if abs(det) < 1e-12:
+        return None
+    rhs = q - p
+    t = (rhs[0] * (-v[1]) - rhs[1] * (-v[0])) / det
+    return p + t * u
+
+
+def _ccw(quad: np.ndarray) -> np.ndarray:
+    x, y = quad[:, 0], quad[:, 1]
+    area2 = np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    return quad if area2 >= 0 else quad[::-1].copy()
+
+
+def region_polygon(pieces: np.ndarray) -> Polygon:
+    """The union of the pieces as one polygon; NetworkError if it falls apart."""
+    polys = [Polygon(p) for p in pieces]
+    region = shapely.union_all(polys)
+    if region.geom_type != "Polygon":
+        # Pieces that only touch (bevels) can leave hairline gaps in floating point: snap.
+        region = shapely.union_all(polys, grid_size=1e-12)
+    if region.geom_type != "Polygon" or not region.is_valid:
+        raise NetworkError("the vessels do not form one connected region")
+    return region
+
+
+def end_cap(label: str, node: str, nodes: dict, vessels: tuple) -> Cap:
+    """The flat end of the one vessel that ends at node."""
+    a, b, w = next(v for v in vessels if node in v[:2])
+    other = b if node == a else a
+    u = direction(nodes[other], nodes[node])  # pointing out of the network
+    n = np.array([-u[1], u[0]]) * (w / 2)
+    p = np.asarray(nodes[node])
+    return Cap(label, node, tuple(p - n), tuple(p + n), tuple(u), w)
+
+
+def cap_extension(cap: Cap, depth: float) -> Polygon:
+    """The strip beyond a cap, ``depth`` deep: where a particle that crosses the cap lands."""
+    a, b, u = np.asarray(cap.a), np.asarray(cap.b), np.asarray(cap.outward)
+    return Polygon([a, b, b + depth * u, a + depth * u])
+
+
+def check_caps(caps: tuple[Cap, ...], polygon: Polygon, pieces: np.ndarray,
+               vessels: tuple) -> None:
+    """Every cap lies on the wall, nothing lies just beyond it, and no two caps touch."""
+    boundary = polygon.boundary
+    tol = 1e-9
+    label_of = {c.node: c.label for c in caps}
+    for cap in caps:
+        seg = LineString([cap.a, cap.b])
+        if seg.difference(boundary.buffer(tol)).length > tol:
+            for (a, b, _), rect in zip(vessels, pieces, strict=False):
+                if cap.node not in (a, b) and seg.intersection(Polygon(rect)).length > tol:
+                    others = [label_of[e] for e in (a, b) if e in label_of]
+                    merge = f"; it merges {cap.label!r} with {others[0]!r}" if others else ""
+                    raise NetworkError(
+                        f"end cap of {cap.label!r} is not on the wall: vessel {a}-{b} "
+                        f"overlaps it{merge}"
+                    )
+            raise NetworkError(f"end cap of {cap.label!r} is not on the vessel wall")
+        ext = cap_extension(cap, cap.width / 2)
+        beyond = translate(ext, *(np.asarray(cap.outward) * 10 * tol))
+        if beyond.intersection(polygon).area > 1e-9 * ext.area:
+            raise NetworkError(
+                f"end cap of {cap.label!r} is blocked: another vessel lies within half a width "
+                "beyond it"
+            )
+    for i, ci in enumerate(caps):
+        for cj in caps[i + 1:]:
+            if cap_extension(ci, ci.width / 2).distance(cap_extension(cj, cj.width / 2)) <= tol:
+                raise NetworkError(
+                    f"{ci.label!r} and {cj.label!r} merge: their end caps touch or overlap"
+                )
+
+
+def thin_walls(polygon: Polygon, thickness: float) -> list[tuple[float, float]]:
+    """Places (m) where the outside of the region is thinner than ``thickness``: walls that one
+    step of that length could cross from one vessel into another.
+
+    The outside is opened morphologically (eroded, then dilated, by thickness / 2); what the
+    opening removes is thinner than the thickness. The tip of every sharp outer corner (a
+    bifurcation's crotch) is removed too, but only over an area of order thickness^2; a wall
+    between two vessels loses a band all along itself, so only parts larger than
+    WEDGE_TIP_AREA * thickness^2 count.
+    """
+    if thickness <= 0:
+        return []
+    minx, miny, maxx, maxy = polygon.bounds
+    pad = 4 * thickness
+    outside = shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(polygon)
+    opened = outside.buffer(-thickness / 2, join_style="mitre").buffer(
+        thickness / 2, join_style="mitre")
+    thin = outside.difference(opened.buffer(thickness * 1e-6))
+    parts = getattr(thin, "geoms", [thin])
+    return [tuple(p.representative_point().coords[0]) for p in parts
+            if p.area > WEDGE_TIP_AREA * thickness ** 2]

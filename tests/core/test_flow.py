@@ -1,0 +1,83 @@
+"""Analytic flow fields: exact Poiseuille in straight vessels, fluxes split as designed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmcli.core.flow import analytic_flow, sample_bilinear
+from swarmcli.core.grid import rasterise
+from swarmcli.core.network import load_network
+from swarmcli.errors import FlowFieldError
+from tests.conftest import DATA
+
+
+def _flux(flow, raster, a, b, frac=0.5, width=1e-3):
+    """Flux (m^2/s) through the cross-section of vessel a-b at fraction frac of its length."""
+    net = raster.network
+    pa, pb = np.array(net.nodes[a]), np.array(net.nodes[b])
+    e = (pb - pa) / np.linalg.norm(pb - pa)
+    n = np.array([-e[1], e[0]])
+    s = np.linspace(-width / 2, width / 2, 4001)
+    u = sample_bilinear(flow.velocity, raster.grid, pa + frac * (pb - pa) + s[:, None] * n) @ e
+    return float(np.sum((u[1:] + u[:-1]) / 2 * np.diff(s)))
+
+
+def test_straight_vessel_is_exact_poiseuille(rasters, flows):
+    raster, flow = rasters("straight"), flows("straight", "poiseuille", 0.02)
+    xs = np.linspace(1e-3, 9e-3, 9)
+    ys = np.linspace(-0.5e-3, 0.5e-3, 41)
+    pts = np.array([(x, y) for x in xs for y in ys])
+    u = sample_bilinear(flow.velocity, raster.grid, pts)
+    expected = 0.02 * (1 - (2 * pts[:, 1] / 1e-3) ** 2)
+    assert np.abs(u[:, 0] - expected).max() < 1e-3 * 0.02  # bilinear between 20 um nodes
+    assert np.abs(u[:, 1]).max() < 1e-12
+
+
+@pytest.mark.parametrize(("network", "shares"), [
+    ("tree5", {("b2", "o1"): 0.25, ("b2", "o2"): 0.25, ("b3", "o3"): 0.25,
+               ("b4", "o4"): 0.125, ("b4", "o5"): 0.125, ("b1", "b2"): 0.5, ("b1", "b3"): 0.5}),
+    ("y", {("b", "up"): 0.5, ("b", "down"): 0.5}),
+])
+def test_flux_splits_equally_at_each_junction(rasters, flows, network, shares):
+    raster, flow = rasters(network), flows(network, "poiseuille", 0.01)
+    inflow = 2 / 3 * 0.01 * 1e-3
+    first = "b1" if network == "tree5" else "b"
+    assert _flux(flow, raster, "in", first, 0.3) == pytest.approx(inflow, rel=2e-3)
+    for (a, b), share in shares.items():
+        assert _flux(flow, raster, a, b) == pytest.approx(share * inflow, rel=5e-3)
+
+
+def test_dead_end_carries_nothing_and_does_not_still_the_main_channel():
+    raster = rasterise(load_network(DATA / "networks/mixed.json"))
+    flow = analytic_flow(raster, "poiseuille", 0.01)
+    inflow = 2 / 3 * 0.01 * 2e-3
+    assert abs(_flux(flow, raster, "s", "dead", 0.7, 0.8e-3)) < 1e-3 * inflow
+    # s-j (3 mm long, 2 mm wide) lies wholly in junction zones, where the grid's potential
+    # flow, sampled across, carries the flux to within 2%.
+    assert _flux(flow, raster, "s", "j", 0.5, 2e-3) == pytest.approx(inflow, rel=2e-2)
+    assert _flux(flow, raster, "j", "up", 0.8) == pytest.approx(inflow / 2, rel=5e-3)
+    assert _flux(flow, raster, "j", "down", 0.8, 0.6e-3) == pytest.approx(inflow / 2, rel=5e-3)
+
+
+def test_uniform_and_zero(rasters):
+    raster = rasters("y")
+    uniform = analytic_flow(raster, "uniform", 0.03)
+    assert np.allclose(uniform.velocity[raster.inside], [0.03, 0.0])
+    assert not analytic_flow(raster, "zero", 0.0).velocity.any()
+    with pytest.raises(FlowFieldError, match="allowed: poiseuille, uniform, zero"):
+        analytic_flow(raster, "fem", 0.01)
+
+
+def test_poiseuille_refuses_networks_with_loops(tmp_path):
+    doc = ('{"format": "swarm-network", "version": 1, "nodes": {"in": [0, 0], "a": [3, 0], '
+           '"b": [6, 2], "c": [6, -2], "d": [9, 0], "out": [12, 0]}, "vessels": ['
+           + ", ".join(f'{{"from": "{p}", "to": "{q}", "width": 1}}' for p, q in
+                       [("in", "a"), ("a", "b"), ("a", "c"), ("b", "d"), ("c", "d"), ("d", "out")])
+           + '], "inlet": "in", "outlets": ["out"]}')
+    path = tmp_path / "loop.json"
+    path.write_text(doc)
+    raster = rasterise(load_network(path))
+    with pytest.raises(FlowFieldError, match="has a loop; use --flow-model uniform or zero"):
+        analytic_flow(raster, "poiseuille", 0.01)
+    assert analytic_flow(raster, "uniform", 0.01).max_speed_m_per_s == pytest.approx(0.01)
