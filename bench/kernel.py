@@ -1,6 +1,7 @@
 """Benchmark of the minor-loop kernel against a MATLAB-style vectorised baseline.
 
-Reports particle-steps per second in tree5 with flow and walls for several swarm sizes, for
+Reports particle-steps per second in tree5 with flow (Table 1's 0.005 m/s unless --flow) and
+walls for several swarm sizes, for
 swarm's compiled kernel and, in the same process on the same particles, for the way the paper's
 MATLAB simulator worked: vectorised array code that looks every particle's flow up among about
 7000 scattered samples and tests every particle against the vessel polygon each step
@@ -38,7 +39,7 @@ from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network
 from swarmcli.core.params import Params
 
-FLOW = 0.02  # m/s, the paper's Figure 8 setting
+FLOW = 0.005  # m/s: Table 1's default; --flow 0.02 for the paper's Figure 8 setting
 LIMIT = 0.5  # T/m
 LOOKUP_POINTS = 7000
 
@@ -59,7 +60,8 @@ def gradient_at(t):
 
 
 def make_sim(raster, flow, positions):
-    params = Params(particles=len(positions), flow_m_per_s=FLOW, gradient_limit_T_per_m=LIMIT,
+    params = Params(particles=len(positions), flow_m_per_s=flow.inlet_speed_m_per_s,
+                    gradient_limit_T_per_m=LIMIT,
                     duration_s=86_400)
     return Simulation(params, raster, flow, positions=positions)
 
@@ -161,11 +163,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="500,10000,100000,1000000")
     ap.add_argument("--seconds", type=float, default=2.0, help="timed seconds per measurement")
+    ap.add_argument("--flow", type=float, default=FLOW, help="inlet centre-line speed, m/s")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     sizes = [int(float(s)) for s in args.sizes.split(",")]
     raster = rasterise(load_network("tree5"))
-    flow = analytic_flow(raster, "poiseuille", FLOW)
+    flow = analytic_flow(raster, "poiseuille", args.flow)
     rng = np.random.default_rng(0)
     make_sim(raster, flow, spread(raster, 10, rng)).major_step((0.1, 0.1))  # compile / load
     rows = []
@@ -188,7 +191,7 @@ def main() -> None:
                       f"nearest-sample variant {nearest:9.3g} (ratio {ours / nearest:5.0f})",
                       flush=True)
     if args.json:
-        print(json.dumps({"network": "tree5", "flow_m_per_s": FLOW,
+        print(json.dumps({"network": "tree5", "flow_m_per_s": args.flow,
                           "gradient_mT_per_m": LIMIT * 1e3, "threads": numba.get_num_threads(),
                           "lookup_points": LOOKUP_POINTS, "results": rows}, indent=2))
 

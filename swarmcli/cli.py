@@ -180,12 +180,13 @@ def _run_headless(settings, source, as_json: bool) -> None:
 
 def _summary(r: dict) -> str:
     speed = r["duration_s"] / r["wall_s"] if r["wall_s"] > 0 else math.inf
+    pace = f"{speed:.0f}" if speed >= 100 else f"{speed:.3g}"
     lines = [
         f"{r['network']}: {r['particles']} particles from {r['start']}, goal {r['goal']}, "
         f"seed {r['seed']}",
         f"input {r['input']}, flow {r['flow_m_per_s']:g} m/s ({r['flow_model']}), field "
         f"{r['field_mT']:g} mT, limit {r['gradient_limit_mT_per_m']:g} mT/m",
-        f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({speed:.3g}x real time)",
+        f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({pace}x real time)",
         f"success: {r['success_percent']:.1f}% through {r['goal']}",
     ]
     for name, count in r["outlets"].items():
