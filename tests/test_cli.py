@@ -165,7 +165,8 @@ def test_bad_network_files_through_the_cli(tmp_path, name):
 
 
 def test_a_wall_thinner_than_a_step_is_refused(tmp_path):
-    """Two vessels 30 um apart: one step could jump the wall between them."""
+    """Two vessels 30 um apart: a step of 44 um (dt 3 ms) could jump the wall between them;
+    at dt 2 ms the longest step (30 um) does not reach across, and the trial runs."""
     doc = {"format": "swarm-network", "version": 1,
            "nodes": {"in": [0, 0], "b": [8, 0], "c": [8, 1.03], "out": [0, 1.03]},
            "vessels": [{"from": a, "to": b, "width": w}
@@ -173,8 +174,11 @@ def test_a_wall_thinner_than_a_step_is_refused(tmp_path):
            "inlet": "in", "outlets": ["out"]}
     path = tmp_path / "u.json"
     path.write_text(json.dumps(doc))
-    result = runner.invoke(app, ["steer", "--headless", "--network", str(path)])
+    result = runner.invoke(app, ["steer", "--headless", "--network", str(path), "--dt", "3"])
     assert result.exit_code == 2 and "thinner than the longest minor step" in result.stderr
+    result = runner.invoke(app, ["steer", "--headless", "--network", str(path), "--dt", "2",
+                                 "--duration", "1"])
+    assert result.exit_code == 0, result.stderr
 
 
 def test_bad_config_files(tmp_path):

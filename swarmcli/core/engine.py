@@ -74,7 +74,7 @@ class Simulation:
         self._derived = params.derived
         cap_ends, cap_out = self.network.cap_arrays()
         n_caps = len(self.network.caps)
-        cap_status = np.arange(kernels.INLET, kernels.INLET + n_caps, dtype=np.int8)
+        cap_status = np.arange(kernels.INLET, kernels.INLET + n_caps, dtype=np.int16)
         self._grid = raster.grid.scalars()
         self._walls = raster.wall_fields
         self._flow = flow.velocity.reshape(-1)  # C-contiguous: a view
@@ -91,10 +91,12 @@ class Simulation:
                     f"{params.particles} positions, all inside the vessels"
                 )
         self.positions = np.ascontiguousarray(positions)
-        self.status = np.zeros(params.particles, dtype=np.int8)
+        self.status = np.zeros(params.particles, dtype=np.int16)
         self.exit_time = np.full(params.particles, np.nan)
         self.time_s = 0.0
         self.major_steps = 0
+        # The trial runs whole major steps, at least one, until the time limit is reached.
+        self._last_step = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
         self.clipped_steps = 0  # major steps whose commanded gradient exceeded the limit
         self._counts = np.zeros(1 + n_caps, dtype=np.int64)
         self._counts[kernels.ACTIVE] = params.particles
@@ -132,7 +134,7 @@ class Simulation:
     @property
     def finished(self) -> bool:
         """No particle left in the network, or the trial time limit reached."""
-        return self.active == 0 or self.time_s >= self.params.duration_s - 1e-9
+        return self.active == 0 or self.major_steps >= self._last_step
 
     def run(self, gradient_at: Callable[[float], tuple[float, float]],
             on_step: Callable[[Simulation], None] | None = None) -> Outcome:

@@ -11,13 +11,13 @@ a stream function psi, u = d psi / dy, v = -d psi / dx, which makes it divergenc
 - the walls take the stream values that the fluxes imply (the right wall of a junction's
   rightmost branch continues its parent's right wall, each further branch's right wall lies
   its right neighbour's flux higher), so the vessels' psi agree on every wall they share;
-- within 1.5 widths of a junction node (and wherever strips overlap or leave a gap), psi is
-  the harmonic function (Laplace's equation, solved on the grid) that takes those wall values
-  and joins the vessels' psi around it.
+- within 1.5 widths of a junction node (and wherever strips overlap or leave a gap), psi
+  solves the biharmonic equation on the grid, the stream-function form of Stokes flow, with
+  those wall values and no slip, joining the vessels' profiles smoothly around it.
 
 Away from junctions this is exactly Poiseuille; near them, streamlines turn from the parent into
-every branch in proportion to its flux. It is a kinematic stand-in, not a solution of the
-Stokes equations (the FEM solve is); junction zones carry potential flow (no no-slip there).
+every branch in proportion to its flux. It is a stand-in until the FEM solve of the
+Navier-Stokes equations: Stokes flow at the junctions, no inertia.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from swarmcli.core.grid import Raster
 from swarmcli.errors import FlowFieldError
 
 ZONE = 1.5  # junction zones reach this many (widest incident) widths from the junction node
+MAX_ZONE_NODES = 400_000  # grid nodes the junction solve may take (memory, time)
 
 
 def tree_vessels(raster: Raster, inlet_speed: float) -> list[dict]:
@@ -107,11 +108,15 @@ def poiseuille_velocity(raster: Raster, inlet_speed: float) -> np.ndarray:
         velocity[blk] = np.where(sel[..., None], speed[..., None] * e, velocity[blk])
     zone = _junction_zones(raster, vessels, cover)
     if zone.any():
-        walls = _wall_values(raster, vessels, frames)
-        known = np.where(raster.inside, psi, walls)
-        solved = _harmonic(known, zone)
-        zone_velocity = _curl(solved, grid.spacing)
-        velocity[zone] = zone_velocity[zone]
+        if zone.sum() > MAX_ZONE_NODES:
+            raise FlowFieldError(
+                f"the junctions of network {raster.network.name!r} cover {int(zone.sum())} grid "
+                f"nodes; the poiseuille flow model solves for at most {MAX_ZONE_NODES}: use a "
+                "coarser --grid-spacing"
+            )
+        known = np.where(raster.inside, psi, _ghost_values(raster, vessels, frames))
+        solved = _biharmonic(known, zone)
+        velocity[zone] = _curl(solved, grid.spacing)[zone]
     velocity[~raster.inside] = 0.0
     return velocity
 
@@ -151,52 +156,99 @@ def _junction_zones(raster: Raster, vessels: list, cover: np.ndarray) -> np.ndar
     return zone
 
 
-def _wall_values(raster: Raster, vessels: list, frames: list) -> np.ndarray:
-    """Stream function at every outside node: its value at the nearest point of the wall."""
-    grid = raster.grid
-    xs, ys = np.meshgrid(grid.xs(), grid.ys())
-    out = ~raster.inside
-    fx = xs[out] - raster.sdf[out] * raster.normal[out][:, 0]  # foot on the nearest wall
-    fy = ys[out] - raster.sdf[out] * raster.normal[out][:, 1]
-    best = np.full(fx.shape, np.inf)
-    value = np.zeros(fx.shape)
+def _segment_values(raster: Raster, vessels: list, frames: list) -> np.ndarray:
+    """The stream value of every wall segment (NaN for caps).
+
+    A wall is a streamline: its value is constant between two caps. Segments on a vessel's side
+    take that side's value; the others (end faces, mitre and bevel edges) take the value of the
+    wall they continue, found by walking along the boundary.
+    """
+    segs, on_cap = raster.segments, raster.seg_on_cap
+    value = np.full(len(segs), np.nan)
+    mid = segs.mean(axis=1)
     for v, (e, n, length) in zip(vessels, frames, strict=True):
-        a, w = v["a"], v["width"]
-        along = (fx - a[0]) * e[0] + (fy - a[1]) * e[1]
-        s = ((fx - a[0]) * n[0] + (fy - a[1]) * n[1]) / w + 0.5
-        # How far the foot lies from this strip (0: on its side or its end).
-        miss = (np.maximum(0, np.maximum(-along, along - length))
-                + w * np.maximum(0, np.maximum(-s, s - 1)))
-        sc = np.clip(s, 0, 1)
-        better = miss < best
-        best = np.where(better, miss, best)
-        value = np.where(better, v["psi_right"] + v["flux"] * (3 * sc ** 2 - 2 * sc ** 3), value)
-    walls = np.full(grid.shape, np.nan)
-    walls[out] = value
-    return walls
+        along = (mid - v["a"]) @ e
+        s = (mid - v["a"]) @ n / v["width"] + 0.5
+        on = (along >= -1e-9) & (along <= length + 1e-9) & (on_cap == 0)
+        value[on & (np.abs(s) < 1e-6)] = v["psi_right"]
+        value[on & (np.abs(s - 1) < 1e-6)] = v["psi_right"] + v["flux"]
+    ends: dict[tuple, list[int]] = {}
+    for k, (p, q) in enumerate(np.round(segs / 1e-12).astype(np.int64)):
+        if not on_cap[k]:
+            ends.setdefault(tuple(p), []).append(k)
+            ends.setdefault(tuple(q), []).append(k)
+    todo = [k for k in range(len(segs)) if np.isfinite(value[k])]
+    while todo:
+        k = todo.pop()
+        for end in np.round(segs[k] / 1e-12).astype(np.int64):
+            for m in ends.get(tuple(end), ()):
+                if np.isnan(value[m]):
+                    value[m] = value[k]
+                    todo.append(m)
+    return value
 
 
-def _harmonic(known: np.ndarray, zone: np.ndarray) -> np.ndarray:
-    """Solve Laplace's equation for the zone nodes, the other nodes held at known values."""
+def _ghost_values(raster: Raster, vessels: list, frames: list) -> np.ndarray:
+    """Stream function at the outside nodes near the boundary: the value of the nearest wall
+    (walls are streamlines, and holding the outside at that value makes the solved flow stick
+    to them), or beyond a cap the profile of the vessel it ends."""
+    grid = raster.grid
+    ghost = np.full(grid.shape, np.nan)
+    near = ~raster.inside & (raster.nearest_segment >= 0)
+    ghost[near] = _segment_values(raster, vessels, frames)[raster.nearest_segment[near]]
+    xs, ys = np.meshgrid(grid.xs(), grid.ys())
+    ends = {tuple(np.round(v[key] / 1e-12)): (v, f) for v, f in zip(vessels, frames, strict=True)
+            for key in ("a", "b")}
+    mid = raster.segments.mean(axis=1)
+    for cap in raster.network.caps:
+        v, (_, n, _) = ends[tuple(np.round(np.asarray(raster.network.nodes[cap.node]) / 1e-12))]
+        a, b = np.asarray(cap.a), np.asarray(cap.b)
+        rel = mid - a
+        across = rel[:, 0] * (b - a)[1] - rel[:, 1] * (b - a)[0]
+        on_this = (raster.seg_on_cap == 1) & (np.abs(across) < 1e-18)
+        beyond = near & np.isin(raster.nearest_segment, np.flatnonzero(on_this))
+        s = np.clip(((xs - v["a"][0]) * n[0] + (ys - v["a"][1]) * n[1]) / v["width"] + 0.5, 0, 1)
+        ghost[beyond] = (v["psi_right"] + v["flux"] * (3 * s ** 2 - 2 * s ** 3))[beyond]
+    return ghost
+
+
+def _biharmonic(known: np.ndarray, zone: np.ndarray) -> np.ndarray:
+    """Solve the biharmonic equation (Stokes flow's stream function) on the zone nodes, with
+    the nodes around them held at their known values.
+
+    The discrete operator is the square of the five-point Laplacian. Holding two rings of
+    nodes around the zone (the vessels' Poiseuille stream function inside, the walls' values
+    outside) matches both the value and the slope of psi there, so the velocity joins the
+    parabolic profiles smoothly and vanishes on the walls (no slip).
+    """
     ny, nx = known.shape
-    idx = -np.ones(known.shape, dtype=np.int64)
-    iy, ix = np.nonzero(zone)
-    idx[iy, ix] = np.arange(len(iy))
-    rows, cols, vals = [np.arange(len(iy))], [np.arange(len(iy))], [np.full(len(iy), 4.0)]
-    rhs = np.zeros(len(iy))
+    flat_zone = np.flatnonzero(zone)
+    ring = zone.copy()
+    ring[1:, :] |= zone[:-1, :]
+    ring[:-1, :] |= zone[1:, :]
+    ring[:, 1:] |= zone[:, :-1]
+    ring[:, :-1] |= zone[:, 1:]
+    rows_at = np.flatnonzero(ring)
+    iy, ix = np.divmod(rows_at, nx)
+    r, c, val = [rows_at], [rows_at], [np.full(len(rows_at), -4.0)]
     for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        jy, jx = np.clip(iy + dy, 0, ny - 1), np.clip(ix + dx, 0, nx - 1)
-        inner = idx[jy, jx] >= 0
-        rows.append(np.nonzero(inner)[0])
-        cols.append(idx[jy, jx][inner])
-        vals.append(np.full(int(inner.sum()), -1.0))
-        rhs[~inner] += np.nan_to_num(known[jy, jx][~inner])
-    matrix = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
-                                                       np.concatenate(cols))),
-                               shape=(len(iy), len(iy)))
-    solved = known.copy()
-    solved[iy, ix] = spsolve(matrix, rhs)
-    return solved
+        ok = (iy + dy >= 0) & (iy + dy < ny) & (ix + dx >= 0) & (ix + dx < nx)
+        r.append(rows_at[ok])
+        c.append((iy[ok] + dy) * nx + ix[ok] + dx)
+        val.append(np.ones(int(ok.sum())))
+    lap = sparse.csr_matrix((np.concatenate(val), (np.concatenate(r), np.concatenate(c))),
+                            shape=(ny * nx, ny * nx))
+    rows = (lap[flat_zone] @ lap).tocsc()
+    unknown = np.zeros(ny * nx, dtype=bool)
+    unknown[flat_zone] = True
+    held = np.flatnonzero(~unknown & (np.diff(rows.indptr) > 0))
+    values = known.reshape(-1)[held]
+    if not np.isfinite(values).all():
+        raise FlowFieldError("the junction flow lacks wall values near a junction")
+    rhs = -(rows[:, held] @ values)
+    solved = known.copy().reshape(-1)
+    solved[flat_zone] = spsolve(rows[:, flat_zone].tocsc(), rhs)
+    return solved.reshape(known.shape)
 
 
 def _curl(psi: np.ndarray, h: float) -> np.ndarray:

@@ -23,7 +23,7 @@ from swarmcli.errors import ParameterError
 DEFAULT_SPACING_M = 20e-6
 PAD_CELLS = 3
 MIN_CELLS_ACROSS = 5  # the narrowest vessel spans at least this many cells
-BYTES_PER_NODE = 90  # raster, flow field and the temporaries of building them
+BYTES_PER_NODE = 250  # raster, flow field and the temporaries of building them (measured)
 MAX_RASTER_BYTES = 4 * 2**30
 
 
@@ -72,14 +72,15 @@ class Raster:
     inside: np.ndarray  # (ny, nx) bool, closed region
     sdf: np.ndarray  # (ny, nx) float64, m, positive inside; magnitude capped at `band`
     normal: np.ndarray  # (ny, nx, 2) float64, unit, pointing into the vessel
-    cap_label: np.ndarray  # (ny, nx) int8: -1 none, c for caps[c] (0 inlet, 1.. outlets)
+    nearest_segment: np.ndarray  # (ny, nx) int32: index in `segments` of the nearest one, or -1
+    cap_label: np.ndarray  # (ny, nx) int16: -1 none, c for caps[c] (0 inlet, 1.. outlets)
     cell_kind: np.ndarray  # (ny-1, nx-1) int8: kernels.CELL_INSIDE / WALL / CORNER / OUTSIDE
     cell_line: np.ndarray  # (ny-1, nx-1) int32: row of `lines` (inside: 0, wall), else -1
     lines: np.ndarray  # (L, 3): signed distance a x + b y + c; row 0 = (0, 0, 1) for inside
     cell_corner: np.ndarray  # (ny-1, nx-1) int32: index m of a corner cell, else -1
     corner_ptr: np.ndarray  # (M+1,) int32: pieces of corner m: corner_pieces[ptr[m]:ptr[m+1]]
     corner_pieces: np.ndarray  # int32
-    cell_cap: np.ndarray  # (ny-1, nx-1) int8: cap whose outside strip meets the cell, or
+    cell_cap: np.ndarray  # (ny-1, nx-1) int16: cap whose outside strip meets the cell, or
     #                       kernels.CAP_NONE / CAP_SEVERAL
     segments: np.ndarray  # (S, 2, 2) boundary segments, vessel on their left
     seg_on_cap: np.ndarray  # (S,) int8: 1 where the segment is (part of) an end cap, 0: wall
@@ -140,12 +141,13 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     band = half + 4 * h  # every inside node is within band of a wall
     dist = np.full(grid.shape, band)
     away = np.zeros((*grid.shape, 2))
+    nearest = np.full(grid.shape, -1, dtype=np.int32)
     segs = network.boundary_segments()
-    kernels_raster.raster_wall_distance(segs, band, x0, y0, h, dist, away)
+    kernels_raster.raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest)
     sdf = np.where(inside, dist, -dist)
     normal = np.ascontiguousarray(np.where(inside[..., None], away, -away))
 
-    cap_label = np.full(grid.shape, -1, dtype=np.int8)
+    cap_label = np.full(grid.shape, -1, dtype=np.int16)
     for c, ext in enumerate(exts):
         quad = _ccw(np.asarray(ext.exterior.coords)[:4])[None]
         mask = np.zeros(grid.shape, dtype=np.bool_)
@@ -158,11 +160,11 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     cell_corner, ptr, members = _corner_pieces(kind, pieces, grid)
     reach = MAX_STEP_FRACTION * network.min_width()
     cell_walls, wall_ptr, wall_ids = _near_walls(segs, grid, reach)
-    arrays = (inside, sdf, normal, cap_label, kind, cell_line, lines, cell_corner, ptr, members,
-              cell_cap, segs, seg_on_cap, cell_walls, wall_ptr, wall_ids)
+    arrays = (inside, sdf, normal, nearest, cap_label, kind, cell_line, lines, cell_corner, ptr,
+              members, cell_cap, segs, seg_on_cap, cell_walls, wall_ptr, wall_ids)
     for a in arrays:
         a.setflags(write=False)
-    return Raster(network, grid, inside, sdf, normal, cap_label, kind, cell_line, lines,
+    return Raster(network, grid, inside, sdf, normal, nearest, cap_label, kind, cell_line, lines,
                   cell_corner, ptr, members, cell_cap, segs, seg_on_cap, cell_walls, wall_ptr,
                   wall_ids, band)
 
@@ -305,7 +307,7 @@ def on_caps(segs: np.ndarray, caps) -> np.ndarray:
 def _cap_cells(exts: list, grid: Grid) -> np.ndarray:
     """Per cell: the one cap whose outside strip may meet it, CAP_NONE, or CAP_SEVERAL."""
     radius = grid.spacing / math.sqrt(2) * (1 + 1e-6)
-    cell_cap = np.full((grid.ny - 1, grid.nx - 1), kernels.CAP_NONE, dtype=np.int8)
+    cell_cap = np.full((grid.ny - 1, grid.nx - 1), kernels.CAP_NONE, dtype=np.int16)
     for c, ext in enumerate(exts):
         lo, hi = np.asarray(ext.bounds[:2]), np.asarray(ext.bounds[2:])
         i0, i1, j0, j1 = _cell_window(grid, lo, hi, radius)

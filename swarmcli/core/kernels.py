@@ -129,7 +129,7 @@ def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
 
 
 @njit(inline="always", **_opts)
-def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps):
+def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, walls):
     """Where a particle at (x, y), z0 from a wall of inward unit normal n, ends when its step
     (dx, dy) would take it through that wall: (px, py, c, f).
 
@@ -139,8 +139,8 @@ def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps):
     never reversing. If the mirrored point is not inside (near corners) the particle slides
     along the wall instead. If neither is inside because the wall ends at a cap and the
     particle passes it (sliding out of an outlet), c >= 0 names the cap and (px, py) is the
-    crossing point, at fraction f of the way; otherwise c = -1 and if nothing worked the
-    particle stays where it was.
+    crossing point, at fraction f of the way; otherwise c = -1, and a slide that runs into the
+    next wall bounces off that one (round_corner); if nothing works the particle stays.
 
     local_sq > 0 says that within sqrt(local_sq) of the step's end the wall is this straight
     line and nothing else (no corner, no cap), so a point there on the inner side needs no
@@ -181,7 +181,41 @@ def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps):
     c, f = crossed_cap(x, y, sx, sy, 0, last, cap_ends, cap_out)
     if c >= 0:
         return x + f * tx, y + f * ty, c, f
-    return x, y, -1, 0.0
+    px, py = round_corner(x, y, tx, ty, friction, grid, walls, region)
+    return px, py, -1, 0.0
+
+
+@njit(**_opts)
+def round_corner(x, y, tx, ty, friction, grid, walls, region):
+    """A slide along one wall that runs into the next one (an obtuse outer corner of the
+    region): bounce the slide off that next wall, so the particle goes round the corner."""
+    s = first_wall_crossed(x, y, tx, ty, grid, walls)
+    if s < 0:
+        return x, y
+    segs = walls[5]
+    ax = segs[s, 0, 0]
+    ay = segs[s, 0, 1]
+    ex = segs[s, 1, 0] - ax
+    ey = segs[s, 1, 1] - ay
+    el = math.sqrt(ex * ex + ey * ey)
+    nxv = -ey / el
+    nyv = ex / el
+    dn = tx * nxv + ty * nyv
+    if not dn < 0.0:
+        return x, y
+    ux = tx - dn * nxv
+    uy = ty - dn * nyv
+    ul = math.sqrt(ux * ux + uy * uy)
+    if ul > 0.0:
+        keep = max(0.0, 1.0 + friction * dn / ul)
+        ux *= keep
+        uy *= keep
+    back = -dn - 2.0 * max(0.0, (x - ax) * nxv + (y - ay) * nyv)
+    if inside(x + ux + back * nxv, y + uy + back * nyv, grid, region):
+        return x + ux + back * nxv, y + uy + back * nyv
+    if inside(x + ux, y + uy, grid, region):
+        return x + ux, y + uy
+    return x, y
 
 
 @njit(**_opts)
@@ -253,13 +287,13 @@ def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
         nxv = -ey / el  # the vessel lies on the left of every wall segment
         nyv = ex / el
         z0 = (x - ax) * nxv + (y - ay) * nyv
-        return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
+        return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps, walls)
     nxv, nyv = _grid_normal(normal, x + dx, y + dy, grid)
     if not dx * nxv + dy * nyv < 0.0:
         nxv, nyv = _grid_normal(normal, x, y, grid)
     ix, iy, tx, ty = locate(x, y, grid[0], grid[1], grid[2], grid[3], grid[4])
     z0 = bilinear2(sdf, ix, iy, tx, ty) if ix >= 0 else 0.0
-    return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps)
+    return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps, walls)
 
 
 @njit(inline="always", **_opts)
@@ -307,7 +341,7 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
             pos[i, 1] = qy
             return
         x, y, c, f = reflect(x, y, dx, dy, lx, ly, lx * x + ly * y + lc, friction, h * h,
-                             grid, region, caps)
+                             grid, region, caps, walls)
     elif not short and walls[2][iy, ix] < 0:
         # A long step from a cell farther than the longest step from any wall or cap.
         pos[i, 0] = qx
@@ -354,7 +388,7 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
             region, caps):
     """Advance every active particle by n_steps minor steps of dt, starting at time t0.
 
-    pos (N, 2) m, status (N,) int8 and exit_time (N,) s are updated in place. (vmx, vmy) is
+    pos (N, 2) m, status (N,) int16 and exit_time (N,) s are updated in place. (vmx, vmy) is
     the magnetic drift velocity (m/s), constant over the call; a particle moves with the
     interpolated flow plus that drift (quasi-static drag balance, design.md 3). A particle that
     crosses cap c gets status cap_status[c], its crossing point and time, and stops.

@@ -40,12 +40,12 @@ def raster_inside(pieces, x0, y0, h, out):
 
 
 @njit(**_opts)
-def raster_wall_distance(segs, band, x0, y0, h, dist, away):
-    """Distance from every node to the nearest wall segment, capped at band.
+def raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
+    """Distance from every node to the nearest boundary segment, capped at band.
 
-    away[iy, ix] is the unit vector from that nearest wall point to the node (for a node on
-    the wall: the wall's left normal, which points into the vessel). dist is pre-filled with
-    band, away with zeros.
+    away[iy, ix] is the unit vector from that nearest point to the node (for a node on the
+    boundary: the segment's left normal, which points into the vessel), nearest[iy, ix] the
+    segment's index. dist is pre-filled with band, away with zeros, nearest with -1.
     """
     ny, nx = dist.shape
     for s in range(segs.shape[0]):
@@ -69,6 +69,7 @@ def raster_wall_distance(segs, band, x0, y0, h, dist, away):
                 d = math.hypot(wx, wy)
                 if d < dist[iy, ix]:
                     dist[iy, ix] = d
+                    nearest[iy, ix] = s
                     if d > 0.0:
                         away[iy, ix, 0] = wx / d
                         away[iy, ix, 1] = wy / d

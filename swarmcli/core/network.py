@@ -38,6 +38,7 @@ BUILTIN = ("tree5", "straight", "y")
 MAX_COORD_MM = 10_000.0  # 10 m: far beyond any microfluidic or vascular sample
 WIDTH_RANGE_MM = (0.01, 1000.0)
 SIZE_RANGE_MM = (0.001, MAX_COORD_MM)
+MAX_OUTLETS = 10_000  # statuses and cap labels are int16
 
 
 @dataclass(frozen=True)
@@ -198,6 +199,8 @@ def _build(doc: Any, text: str, source: str) -> Network:
     outlets = doc["outlets"]
     if not isinstance(outlets, list) or not outlets:
         raise NetworkError("'outlets' must be a non-empty list of node names")
+    if len(outlets) > MAX_OUTLETS:
+        raise NetworkError(f"{len(outlets)} outlets; allowed: at most {MAX_OUTLETS}")
     outlets = tuple(_end_node(o, "outlet", nodes, degree) for o in outlets)
     if len(set(outlets)) != len(outlets) or inlet in outlets:
         raise NetworkError("outlets must be distinct nodes, none of them the inlet")

@@ -57,7 +57,8 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("duration", "duration_s", "s", 1.0, 0.0, 86_400.0, lo_open=True,
               help="trial time limit; particles still inside then count as 'in network'"),
     ParamSpec("friction", "friction", "", 1.0, 0.0, 10.0,
-              help="Coulomb wall friction coefficient (see design notes for the default)"),
+              help="Coulomb wall friction coefficient (0.1-0.5 for oxide on glass or polymer in "
+                   "water)"),
     ParamSpec("particle-diameter", "particle_diameter_m", "nm", 1e-9, 0.0, 10_000.0,
               lo_open=True, help="particle diameter d (Table 1: 75 nm)"),
     ParamSpec("particle-density", "particle_density_kg_m3", "kg/m^3", 1.0, 0.0, 25_000.0,

@@ -71,6 +71,12 @@ def test_trial_ends_at_the_time_limit(rasters, flows):
     assert all(v is None for v in outcome.exit_time_s.values())
 
 
+def test_a_trial_shorter_than_a_major_step_runs_one(rasters, flows):
+    params = Params(particles=5, duration_s=1e-6)
+    sim = Simulation(params, rasters("tree5"), flows("tree5", "zero", 0.0))
+    assert sim.run(lambda t: (0.0, 0.0)).duration_s == pytest.approx(0.05)
+
+
 def test_outcome_counts_add_up_and_name_the_goal(rasters, flows):
     params = Params(particles=300, flow_m_per_s=0.02, duration_s=10, seed=5)
     sim = Simulation(params, rasters("tree5"), flows("tree5", "poiseuille", 0.02), goal="o3")

@@ -5,9 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarmcli.core import kernels
+from swarmcli.core.engine import Simulation
 from swarmcli.core.flow import analytic_flow, sample_bilinear
 from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
 from swarmcli.errors import FlowFieldError
 from tests.conftest import DATA
 
@@ -81,3 +84,30 @@ def test_poiseuille_refuses_networks_with_loops(tmp_path):
     with pytest.raises(FlowFieldError, match="has a loop; use --flow-model uniform or zero"):
         analytic_flow(raster, "poiseuille", 0.01)
     assert analytic_flow(raster, "uniform", 0.01).max_speed_m_per_s == pytest.approx(0.01)
+
+
+def test_junctions_keep_no_slip_and_no_speed_spikes(rasters, flows):
+    raster, flow = rasters("tree5"), flows("tree5", "poiseuille", 0.01)
+    speed = np.hypot(flow.velocity[..., 0], flow.velocity[..., 1])
+    assert speed.max() <= 1.02 * 0.01
+    on_wall = raster.seg_on_cap[raster.nearest_segment] == 0  # nearest to a wall, not a cap
+    near_wall = raster.inside & (raster.sdf < 1.01 * raster.grid.spacing) & on_wall
+    # A parabola gives 0.08 U one cell from the wall; flow turning round the outer corner of a
+    # bifurcation gives 0.21 U there; slipping (potential) flow would give about U.
+    assert speed[near_wall].max() < 0.3 * 0.01
+
+
+def test_chains_follow_their_streamlines_through_the_junctions(rasters, flows):
+    """Without a gradient a chain stays on its streamline: its place across the inlet decides
+    its outlet (bands of 1/4, 1/4, 1/4, 1/8, 1/8 of the flux, from o1 to o5)."""
+    raster = rasters("tree5")
+    n = 400
+    s = np.linspace(0.03, 0.97, n)  # across the inlet, right (y < 0) to left, looking down
+    start = np.column_stack([np.full(n, 1.0e-3), (s - 0.5) * 1e-3])
+    params = Params(particles=n, flow_m_per_s=0.005, friction=0.0, duration_s=120)
+    sim = Simulation(params, raster, flows("tree5", "poiseuille", 0.005), positions=start)
+    sim.run(lambda t: (0.0, 0.0))
+    psi = 3 * s ** 2 - 2 * s ** 3
+    band = np.searchsorted([0.25, 0.5, 0.75, 0.875], psi)
+    expected = kernels.FIRST_OUTLET + band
+    assert (sim.status == expected).mean() > 0.97

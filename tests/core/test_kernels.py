@@ -13,7 +13,11 @@ import pytest
 
 from swarmcli.core import kernels
 from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import analytic_flow
+from swarmcli.core.grid import rasterise
+from swarmcli.core.network import load_network
 from swarmcli.core.params import Params
+from tests.conftest import DATA
 
 WALL = -0.5e-3  # the lower wall of `straight`
 
@@ -97,6 +101,19 @@ def test_long_steps_slide_out_through_an_outlet_corner(rasters, flows):
     sim = Simulation(params, raster, flows("straight", "zero", 0.0), positions=pts)
     sim.run(lambda t: (0.96, 0.28))
     assert sim.active == 0 and sim.outlet_counts == {"out": len(pts)}
+
+
+def test_sliding_chains_go_round_an_obtuse_corner():
+    """Pressed onto the outer wall of a 34 degree bend and sliding along it, chains go round
+    the corner onto the next wall instead of stopping at it (friction 0)."""
+    raster = rasterise(load_network(DATA / "networks/bends.json"))
+    flow = analytic_flow(raster, "zero", 0.0)
+    start = np.column_stack([np.linspace(3.0e-3, 3.9e-3, 50), np.full(50, -0.499e-3)])
+    params = Params(particles=50, friction=0.0, gradient_limit_T_per_m=1.0, duration_s=3)
+    sim = Simulation(params, raster, flow, positions=start)
+    for _ in range(60):
+        sim.major_step((1.0, -0.1))
+    assert (sim.positions[:, 0] > 4.5e-3).all()  # past the corner at x = 4.15 mm
 
 
 def test_no_step_cuts_through_the_tip_of_a_crotch(rasters, flows):
