@@ -129,6 +129,34 @@ def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
 
 
 @njit(inline="always", **_opts)
+def slide(dx, dy, dn, nxv, nyv, friction):
+    """The tangential part of a step (dx, dy) whose normal part dn < 0 a wall blocks, less
+    Coulomb friction: friction * |dn| comes off it, never reversing it."""
+    tx = dx - dn * nxv
+    ty = dy - dn * nyv
+    tl = math.sqrt(tx * tx + ty * ty)
+    if tl > 0.0:
+        keep = max(0.0, 1.0 + friction * dn / tl)
+        tx *= keep
+        ty *= keep
+    return tx, ty
+
+
+@njit(inline="always", **_opts)
+def segment_normal(segs, s, x, y):
+    """Inward unit normal of boundary segment s (the vessel lies on its left) and the distance
+    of (x, y) from its line."""
+    ax = segs[s, 0, 0]
+    ay = segs[s, 0, 1]
+    ex = segs[s, 1, 0] - ax
+    ey = segs[s, 1, 1] - ay
+    el = math.sqrt(ex * ex + ey * ey)
+    nxv = -ey / el
+    nyv = ex / el
+    return nxv, nyv, (x - ax) * nxv + (y - ay) * nyv
+
+
+@njit(inline="always", **_opts)
 def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, walls):
     """Where a particle at (x, y), z0 from a wall of inward unit normal n, ends when its step
     (dx, dy) would take it through that wall: (px, py, c, f).
@@ -149,13 +177,7 @@ def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, 
     dn = dx * nxv + dy * nyv
     if not dn < 0.0:
         return x, y, -1, 0.0
-    tx = dx - dn * nxv
-    ty = dy - dn * nyv
-    tl = math.sqrt(tx * tx + ty * ty)
-    if tl > 0.0:
-        keep = max(0.0, 1.0 + friction * dn / tl)
-        tx *= keep
-        ty *= keep
+    tx, ty = slide(dx, dy, dn, nxv, nyv, friction)
     if not z0 >= 0.0:
         z0 = 0.0
         local_sq = -1.0  # x is not on the line's inner side: the line says nothing here
@@ -192,25 +214,12 @@ def round_corner(x, y, tx, ty, friction, grid, walls, region):
     s = first_wall_crossed(x, y, tx, ty, grid, walls)
     if s < 0:
         return x, y
-    segs = walls[5]
-    ax = segs[s, 0, 0]
-    ay = segs[s, 0, 1]
-    ex = segs[s, 1, 0] - ax
-    ey = segs[s, 1, 1] - ay
-    el = math.sqrt(ex * ex + ey * ey)
-    nxv = -ey / el
-    nyv = ex / el
+    nxv, nyv, z0 = segment_normal(walls[5], s, x, y)
     dn = tx * nxv + ty * nyv
     if not dn < 0.0:
         return x, y
-    ux = tx - dn * nxv
-    uy = ty - dn * nyv
-    ul = math.sqrt(ux * ux + uy * uy)
-    if ul > 0.0:
-        keep = max(0.0, 1.0 + friction * dn / ul)
-        ux *= keep
-        uy *= keep
-    back = -dn - 2.0 * max(0.0, (x - ax) * nxv + (y - ay) * nyv)
+    ux, uy = slide(tx, ty, dn, nxv, nyv, friction)
+    back = -dn - 2.0 * max(0.0, z0)
     if inside(x + ux + back * nxv, y + uy + back * nyv, grid, region):
         return x + ux + back * nxv, y + uy + back * nyv
     if inside(x + ux, y + uy, grid, region):
@@ -279,14 +288,7 @@ def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
     segs = walls[5]
     s = first_wall_crossed(x, y, dx, dy, grid, walls)
     if s >= 0:
-        ax = segs[s, 0, 0]
-        ay = segs[s, 0, 1]
-        ex = segs[s, 1, 0] - ax
-        ey = segs[s, 1, 1] - ay
-        el = math.sqrt(ex * ex + ey * ey)
-        nxv = -ey / el  # the vessel lies on the left of every wall segment
-        nyv = ex / el
-        z0 = (x - ax) * nxv + (y - ay) * nyv
+        nxv, nyv, z0 = segment_normal(segs, s, x, y)
         return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps, walls)
     nxv, nyv = _grid_normal(normal, x + dx, y + dy, grid)
     if not dx * nxv + dy * nyv < 0.0:
