@@ -29,11 +29,6 @@ class TrialSettings:
     flow_model: str
     params: Params
 
-    def as_dict(self) -> dict[str, Any]:
-        """User-facing keys and units (what a config file would say)."""
-        return {"network": self.network, "goal": self.goal, "start": self.start,
-                "input": self.input, "flow-model": self.flow_model, **self.params.to_user()}
-
 
 def known_keys() -> tuple[str, ...]:
     return tuple(sorted({*TEXT_KEYS, *SPEC_BY_KEY}))

@@ -9,7 +9,6 @@ function; see ``flow_analytic``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -98,13 +97,3 @@ def sample_bilinear(values: np.ndarray, grid: Grid, points: np.ndarray) -> np.nd
     lo = values[iy, ix] * (1 - tx) + values[iy, ix + 1] * tx
     hi = values[iy + 1, ix] * (1 - tx) + values[iy + 1, ix + 1] * tx
     return lo * (1 - ty) + hi * ty
-
-
-def poiseuille_speed(y_m: float, centre_speed: float, width_m: float) -> float:
-    """Analytic plane Poiseuille speed at distance y from the centre line of a channel."""
-    return centre_speed * max(0.0, 1.0 - (2.0 * y_m / width_m) ** 2)
-
-
-def reynolds_number(speed: float, width_m: float, density: float, viscosity: float) -> float:
-    """Reynolds number rho U w / eta of a channel of width w at speed U."""
-    return density * speed * width_m / viscosity if viscosity > 0 else math.inf

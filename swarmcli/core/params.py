@@ -48,7 +48,8 @@ def _fmt(x: float) -> str:
 SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("field", "field_T", "mT", 1e-3, 0.0, 100.0, lo_open=True,
               help="magnetic field B (Table 1: 3 mT); sets the magnetization by eq. 5"),
-    ParamSpec("gradient-limit", "gradient_limit_T_per_m", "mT/m", 1e-3, 0.0, 1000.0,
+    ParamSpec("gradient-limit", "gradient_limit_T_per_m", "mT/m", 1e-3, 0.0,
+              MAX_GRADIENT_T_PER_M * 1e3,
               lo_open=True, help="largest gradient an input may command (Table 3: 500 mT/m)"),
     ParamSpec("flow", "flow_m_per_s", "m/s", 1.0, 0.0, 0.2,
               help="inlet centre-line flow speed (Table 1: 0.005 m/s)"),
