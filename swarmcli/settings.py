@@ -59,12 +59,16 @@ def load_config(path: str | Path) -> dict[str, Any]:
         if norm in TEXT_KEYS and not isinstance(value, str):
             raise ConfigError(f"config file {path}: {key} = {value!r} must be a string")
         out[norm] = value
-    numeric = {k: v for k, v in out.items() if k in SPEC_BY_KEY or k == "drag-diameter"}
     try:
-        Params.from_user(numeric)
+        Params.from_user(_params_part(out))
     except ParameterError as e:
         raise ConfigError(f"config file {path}: {e}") from None
     return out
+
+
+def _params_part(values: dict[str, Any]) -> dict[str, Any]:
+    """The entries that are physical or numerical parameters (Params.from_user's keys)."""
+    return {k: v for k, v in values.items() if k in SPEC_BY_KEY or k == "drag-diameter"}
 
 
 def resolve(options: dict[str, Any], config_path: str | Path | None = None) -> TrialSettings:
@@ -73,7 +77,6 @@ def resolve(options: dict[str, Any], config_path: str | Path | None = None) -> T
     if config_path is not None:
         merged.update(load_config(config_path))
     merged.update({k.replace("_", "-"): v for k, v in options.items() if v is not None})
-    numeric = {k: v for k, v in merged.items() if k in SPEC_BY_KEY or k == "drag-diameter"}
-    params = Params.from_user(numeric)
+    params = Params.from_user(_params_part(merged))
     return TrialSettings(merged["network"], merged.get("goal"), merged["start"],
                          merged["input"], merged["flow-model"], params)

@@ -106,7 +106,8 @@ def poiseuille_velocity(raster: Raster, inlet_speed: float) -> np.ndarray:
                             psi[blk])
         speed = v["flux"] * 6 * s * (1 - s) / v["width"]
         velocity[blk] = np.where(sel[..., None], speed[..., None] * e, velocity[blk])
-    zone = _junction_zones(raster, vessels, cover)
+    xs, ys = np.meshgrid(grid.xs(), grid.ys())
+    zone = _junction_zones(raster, vessels, cover, xs, ys)
     if zone.any():
         if zone.sum() > MAX_ZONE_NODES:
             raise FlowFieldError(
@@ -114,7 +115,7 @@ def poiseuille_velocity(raster: Raster, inlet_speed: float) -> np.ndarray:
                 f"nodes; the poiseuille flow model solves for at most {MAX_ZONE_NODES}: use a "
                 "coarser --grid-spacing"
             )
-        known = np.where(raster.inside, psi, _ghost_values(raster, vessels, frames))
+        known = np.where(raster.inside, psi, _ghost_values(raster, vessels, frames, xs, ys))
         solved = _biharmonic(known, zone)
         velocity[zone] = _curl(solved, grid.spacing)[zone]
     velocity[~raster.inside] = 0.0
@@ -141,10 +142,9 @@ def _local(grid, v, e, n, length, pad):
     return (slice(j0, j1), slice(i0, i1)), along, s
 
 
-def _junction_zones(raster: Raster, vessels: list, cover: np.ndarray) -> np.ndarray:
+def _junction_zones(raster: Raster, vessels: list, cover: np.ndarray, xs: np.ndarray,
+                    ys: np.ndarray) -> np.ndarray:
     """Inside nodes near a junction node or a bend (where strips overlap or leave gaps)."""
-    grid = raster.grid
-    xs, ys = np.meshgrid(grid.xs(), grid.ys())
     zone = raster.inside & (cover != 1)  # overlaps, and mitre fills that no strip covers
     degree: dict[tuple, list[float]] = {}
     for v in vessels:
@@ -188,7 +188,8 @@ def _segment_values(raster: Raster, vessels: list, frames: list) -> np.ndarray:
     return value
 
 
-def _ghost_values(raster: Raster, vessels: list, frames: list) -> np.ndarray:
+def _ghost_values(raster: Raster, vessels: list, frames: list, xs: np.ndarray,
+                  ys: np.ndarray) -> np.ndarray:
     """Stream function at the outside nodes near the boundary: the value of the nearest wall
     (walls are streamlines, and holding the outside at that value makes the solved flow stick
     to them), or beyond a cap the profile of the vessel it ends."""
@@ -196,7 +197,6 @@ def _ghost_values(raster: Raster, vessels: list, frames: list) -> np.ndarray:
     ghost = np.full(grid.shape, np.nan)
     near = ~raster.inside & (raster.nearest_segment >= 0)
     ghost[near] = _segment_values(raster, vessels, frames)[raster.nearest_segment[near]]
-    xs, ys = np.meshgrid(grid.xs(), grid.ys())
     ends = {tuple(np.round(v[key] / 1e-12)): (v, f) for v, f in zip(vessels, frames, strict=True)
             for key in ("a", "b")}
     mid = raster.segments.mean(axis=1)

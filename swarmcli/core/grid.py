@@ -191,6 +191,17 @@ def _cell_window(grid: Grid, lo: np.ndarray, hi: np.ndarray, pad: float):
     return i0, i1, j0, j1
 
 
+def _centre_distances(grid: Grid, a: np.ndarray, b: np.ndarray, pad: float):
+    """Distances from the centres of the cells within pad of segment a-b to that segment:
+    the block of cells (slices into cell arrays) and the distances over it."""
+    i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), pad)
+    cx, cy = _cell_centres(grid, j0, j1, i0, i1)
+    e = b - a
+    t = np.clip(((cx - a[0]) * e[0] + (cy - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
+    return (slice(j0, j1 + 1), slice(i0, i1 + 1)), np.hypot(cx - a[0] - t * e[0],
+                                                             cy - a[1] - t * e[1])
+
+
 def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.ndarray):
     """Cell kinds, and for inside and wall cells the row of their line in the line table.
 
@@ -210,14 +221,10 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
     count_wide = np.zeros_like(count)
     which = np.full(count.shape, -1, dtype=np.int32)
     for s, (a, b) in enumerate(segs):
-        i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), wide)
-        cx, cy = _cell_centres(grid, j0, j1, i0, i1)
-        e = b - a
-        t = np.clip(((cx - a[0]) * e[0] + (cy - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
-        d = np.hypot(cx - a[0] - t * e[0], cy - a[1] - t * e[1])
-        count[j0:j1 + 1, i0:i1 + 1] += d <= radius
-        count_wide[j0:j1 + 1, i0:i1 + 1] += d <= wide
-        which[j0:j1 + 1, i0:i1 + 1][d <= wide] = s
+        block, d = _centre_distances(grid, a, b, wide)
+        count[block] += d <= radius
+        count_wide[block] += d <= wide
+        which[block][d <= wide] = s
     centre_sdf = 0.25 * (sdf[:-1, :-1] + sdf[:-1, 1:] + sdf[1:, :-1] + sdf[1:, 1:])
     kind = np.where(centre_sdf > 0, kernels.CELL_INSIDE, kernels.CELL_OUTSIDE).astype(np.int8)
     crossed = count >= 1
@@ -275,12 +282,9 @@ def _near_walls(walls: np.ndarray, grid: Grid, reach: float):
     radius = grid.spacing / math.sqrt(2) * (1 + 1e-9) + reach
     pairs_cell, pairs_wall = [], []
     for s, (a, b) in enumerate(walls):
-        i0, i1, j0, j1 = _cell_window(grid, np.minimum(a, b), np.maximum(a, b), radius)
-        cx, cy = _cell_centres(grid, j0, j1, i0, i1)
-        e = b - a
-        t = np.clip(((cx - a[0]) * e[0] + (cy - a[1]) * e[1]) / (e @ e), 0.0, 1.0)
-        jj, ii = np.nonzero(np.hypot(cx - a[0] - t * e[0], cy - a[1] - t * e[1]) <= radius)
-        pairs_cell.append((jj + j0) * (grid.nx - 1) + ii + i0)
+        block, d = _centre_distances(grid, a, b, radius)
+        jj, ii = np.nonzero(d <= radius)
+        pairs_cell.append((jj + block[0].start) * (grid.nx - 1) + ii + block[1].start)
         pairs_wall.append(np.full(jj.shape, s, dtype=np.int32))
     flat = np.concatenate(pairs_cell)
     used = np.unique(flat)
