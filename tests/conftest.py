@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import functools
+import os
 from pathlib import Path
 
 import pytest
 
-from swarmcli.core.flow import analytic_flow
+from swarmcli.core.flow import FlowSpec, analytic_flow, build_flow
 from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network
 
@@ -20,8 +21,27 @@ def raster_of(name: str, spacing: float = 20e-6):
 
 
 @functools.cache
+def fem_of(name: str, model: str, speed: float):
+    """A FEM flow field (no cache: built in this process once per test session)."""
+    return build_flow(raster_of(name), FlowSpec(model, speed))
+
+
+@functools.cache
 def flow_of(name: str, model: str, speed: float):
     return analytic_flow(raster_of(name), model, speed)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def flow_cache(tmp_path_factory):
+    """Solved flow fields go to one cache folder per test session, not the user's."""
+    folder = tmp_path_factory.mktemp("flow-cache")
+    old = os.environ.get("SWARM_CACHE_DIR")
+    os.environ["SWARM_CACHE_DIR"] = str(folder)
+    yield folder
+    if old is None:
+        os.environ.pop("SWARM_CACHE_DIR", None)
+    else:
+        os.environ["SWARM_CACHE_DIR"] = old
 
 
 @pytest.fixture(scope="session")
@@ -32,3 +52,8 @@ def rasters():
 @pytest.fixture(scope="session")
 def flows():
     return flow_of
+
+
+@pytest.fixture(scope="session")
+def fems():
+    return fem_of

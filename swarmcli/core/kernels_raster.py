@@ -76,3 +76,43 @@ def raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
                     else:
                         away[iy, ix, 0] = -ey / el
                         away[iy, ix, 1] = ex / el
+
+
+@njit(**_opts)
+def locate_nodes(points, triangles, x0, y0, h, mask, tind, ref):
+    """For every node with mask[iy, ix], the triangle that holds it and its coordinates there.
+
+    Triangle t has vertices points[triangles[t]]; ref[iy, ix] = (X, Y) are the reference
+    coordinates of the node (vertex 0 at (0, 0), vertex 1 at (1, 0), vertex 2 at (0, 1)). tind is
+    pre-filled with -1; nodes in no triangle (up to round-off on the boundary) keep -1.
+    """
+    ny, nx = mask.shape
+    eps = 1e-9
+    for t in range(triangles.shape[0]):
+        a = triangles[t, 0]
+        b = triangles[t, 1]
+        c = triangles[t, 2]
+        ax = points[a, 0]
+        ay = points[a, 1]
+        ex = points[b, 0] - ax
+        ey = points[b, 1] - ay
+        fx = points[c, 0] - ax
+        fy = points[c, 1] - ay
+        det = ex * fy - fx * ey
+        lo_x = min(ax, ax + ex, ax + fx)
+        hi_x = max(ax, ax + ex, ax + fx)
+        lo_y = min(ay, ay + ey, ay + fy)
+        hi_y = max(ay, ay + ey, ay + fy)
+        i0, i1, j0, j1 = _window(lo_x, lo_y, hi_x, hi_y, 0.0, x0, y0, h, nx, ny)
+        for iy in range(j0, j1 + 1):
+            py = y0 + iy * h - ay
+            for ix in range(i0, i1 + 1):
+                if not mask[iy, ix] or tind[iy, ix] >= 0:
+                    continue
+                px = x0 + ix * h - ax
+                u = (px * fy - fx * py) / det
+                v = (ex * py - px * ey) / det
+                if u >= -eps and v >= -eps and u + v <= 1.0 + eps:
+                    tind[iy, ix] = t
+                    ref[iy, ix, 0] = min(1.0, max(0.0, u))
+                    ref[iy, ix, 1] = min(1.0, max(0.0, v))

@@ -78,6 +78,9 @@ SPECS: tuple[ParamSpec, ...] = (
               help="minor steps per major step (paper: 25)"),
     ParamSpec("grid-spacing", "grid_spacing_m", "um", 1e-6, 2.0, 100.0,
               help="spacing of the simulation grid (default 20 um)"),
+    ParamSpec("mesh-size", "mesh_size_m", "mm", 1e-3, 0.0, 100.0, lo_open=True,
+              help="largest triangle edge of the FEM mesh of the flow solve; narrower vessels "
+                   "get 10 elements across"),
     ParamSpec("seed", "seed", "", 1, 0, 2**63 - 1, integer=True,
               help="seed of the start positions"),
 )
@@ -107,6 +110,7 @@ class Params:
     dt_s: float = 2e-3
     minor_steps: int = 25
     grid_spacing_m: float = 20e-6
+    mesh_size_m: float = 1e-4  # see fem.DEFAULT_MESH_SIZE_M
     seed: int = 0
     drag_diameter: str = "particle"  # eq. 6 uses d; "equivalent" uses D_eq instead
     derived: DerivedQuantities = field(init=False, repr=False, compare=False)

@@ -1,0 +1,309 @@
+"""Finite element solve of steady incompressible flow (Stokes or Navier-Stokes) in a network.
+
+The vessel polygon is meshed with ``triangle`` (quality triangles, a maximum edge length) and
+the flow solved with scikit-fem on Taylor-Hood elements (P2 velocity, P1 pressure): no slip on
+the walls, a parabolic profile at the inlet whose centre-line speed is the inlet speed, and the
+do-nothing condition (traction-free in the gradient form: zero pressure and no normal velocity
+gradient) at every outlet. Navier-Stokes is solved by Newton's method from the Stokes solution,
+with continuation in the Reynolds number when a full Newton step does not converge.
+
+The problem is solved without dimensions: lengths in mm, velocities in units of the inlet
+speed, so Re = rho * U * (1 mm) / mu. The result is a ``FemSolution``, which evaluates the
+velocity anywhere on the mesh (``sample``) and integrates the flux through every end cap.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmcli.core.network import Network
+from swarmcli.errors import FlowFieldError, ParameterError
+
+SOLVER_VERSION = "fem-1"  # change whenever a change of this module changes solutions
+LENGTH_SCALE_M = 1e-3  # the mesh is in mm
+MAX_TRIANGLES = 2_000_000
+NEWTON_TOL = 1e-10  # relative size of the last Newton update
+NEWTON_MAX_STEPS = 12
+# P2 with 10 elements across a 1 mm vessel (mesh size 0.1 mm): the outlet shares of tree5 are
+# within 0.005 percentage points of those on a mesh half as coarse (bench/flow.py)
+DEFAULT_MESH_SIZE_M = 1e-4
+ELEMENTS_ACROSS = 10  # at least, in every vessel
+
+Progress = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class FemSolution:
+    """A solved flow: the mesh (mm), P2 velocity dofs in m/s, fluxes through the caps."""
+
+    points: np.ndarray  # (V, 2) mesh vertices, m
+    triangles: np.ndarray  # (T, 3) int32
+    cap_flux_m2_per_s: tuple[float, ...]  # outward flux through caps[0] (inlet), caps[1:]...
+    model: str
+    reynolds: float
+    newton_steps: int
+    _evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray]  # (tind, ref coords) -> (K, 2)
+
+    @property
+    def inlet_flux_m2_per_s(self) -> float:
+        """Flux into the network through the inlet (positive), per unit depth."""
+        return -self.cap_flux_m2_per_s[0]
+
+    def sample(self, tind: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Velocity (m/s) at points given by triangle index and reference coordinates (K, 2)."""
+        return self._evaluate(tind, ref)
+
+
+def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """A quality triangle mesh of the vessel polygon (vertices in mm, triangles).
+
+    No triangle edge is longer than mesh_size_m, nor longer than a tenth of the width of the
+    vessel it lies in, so narrow vessels get ten elements across whatever the mesh size.
+    """
+    import triangle
+    from shapely.geometry import Polygon
+    from shapely.geometry.polygon import orient
+
+    if not (math.isfinite(mesh_size_m) and mesh_size_m > 0):
+        raise ParameterError(f"mesh-size = {mesh_size_m!r} m; allowed: a number > 0")
+    poly = orient(network.polygon, sign=1.0)
+    widths = np.array([w for _, _, w in network.vessels]) / LENGTH_SCALE_M
+    edge = np.minimum(mesh_size_m / LENGTH_SCALE_M, widths / ELEMENTS_ACROSS)
+    areas = math.sqrt(3) / 4 * edge**2  # of an equilateral triangle of that edge
+    expected = sum(w * _length(network, v) / LENGTH_SCALE_M**2 / a
+                   for v, (w, a) in enumerate(zip(widths * LENGTH_SCALE_M, areas, strict=True)))
+    if expected > MAX_TRIANGLES:
+        raise ParameterError(
+            f"mesh-size = {mesh_size_m * 1e3:g} mm gives about {expected:,.0f} triangles for "
+            f"network {network.name!r}; allowed: at most {MAX_TRIANGLES:,} (use a coarser size)"
+        )
+    verts, segs, holes = [], [], []
+    for ring in (poly.exterior, *poly.interiors):
+        xy = np.asarray(ring.coords)[:-1] / LENGTH_SCALE_M
+        n0 = sum(len(v) for v in verts)
+        verts.append(xy)
+        k = np.arange(len(xy))
+        segs.append(np.column_stack([n0 + k, n0 + (k + 1) % len(xy)]))
+    for ring in poly.interiors:
+        pt = Polygon(ring).representative_point()
+        holes.append((pt.x / LENGTH_SCALE_M, pt.y / LENGTH_SCALE_M))
+    pslg = {"vertices": np.concatenate(verts), "segments": np.concatenate(segs)}
+    if holes:
+        pslg["holes"] = np.array(holes)
+    # p: the polygon and its segments; q30: no angle below 30 degrees; a: the largest area
+    mesh = triangle.triangulate(pslg, f"pq30a{areas.max():.10f}")
+    if areas.min() < areas.max():  # refine where the vessels are narrower (r: refine, a: areas)
+        centres = mesh["vertices"][mesh["triangles"]].mean(axis=1) * LENGTH_SCALE_M
+        mesh["triangle_max_area"] = areas[_nearest_vessel(network, centres)][:, None]
+        mesh = triangle.triangulate(mesh, "rpq30a")
+    return (np.asarray(mesh["vertices"], dtype=np.float64),
+            np.asarray(mesh["triangles"], dtype=np.int32))
+
+
+def _length(network: Network, v: int) -> float:
+    a, b, _ = network.vessels[v]
+    return float(np.hypot(*np.subtract(network.nodes[b], network.nodes[a])))
+
+
+def _nearest_vessel(network: Network, pts: np.ndarray) -> np.ndarray:
+    """Index of the vessel whose centre line is nearest to each point (K, 2), metres."""
+    best = np.full(len(pts), np.inf)
+    which = np.zeros(len(pts), dtype=np.int64)
+    for v, (a, b, _) in enumerate(network.vessels):
+        pa, pb = np.asarray(network.nodes[a]), np.asarray(network.nodes[b])
+        e = pb - pa
+        t = np.clip((pts - pa) @ e / (e @ e), 0.0, 1.0)
+        d = np.hypot(*(pts - pa - t[:, None] * e).T)
+        closer = d < best
+        best[closer], which[closer] = d[closer], v
+    return which
+
+
+def _cap_facets(mesh, network: Network) -> list[np.ndarray]:
+    """Boundary facets of the mesh on each cap (inlet first), by geometry."""
+    bf = mesh.boundary_facets()
+    ends = mesh.p[:, mesh.facets[:, bf]]  # (2, 2, F): coordinate, end, facet
+    out = []
+    for cap in network.caps:
+        a = np.asarray(cap.a) / LENGTH_SCALE_M
+        b = np.asarray(cap.b) / LENGTH_SCALE_M
+        e = (b - a) / np.hypot(*(b - a))
+        nrm = np.array([-e[1], e[0]])
+        tol = 1e-9 * (1 + np.abs(a).max())
+        dist = np.abs(np.einsum("i,ijk->jk", nrm, ends - a[:, None, None]))
+        along = np.einsum("i,ijk->jk", e, ends - a[:, None, None])
+        length = cap.width / LENGTH_SCALE_M
+        on = ((dist < tol) & (along > -tol) & (along < length + tol)).all(axis=0)
+        out.append(bf[on])
+    return out
+
+
+def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_size_m: float,
+               viscosity_Pa_s: float, density_kg_m3: float,
+               progress: Progress = _quiet) -> FemSolution:
+    """Solve the steady flow of the network at an inlet centre-line speed (m/s)."""
+    from scipy.sparse import bmat
+    from skfem import (
+        Basis,
+        ElementTriP1,
+        ElementTriP2,
+        ElementVector,
+        FacetBasis,
+        Functional,
+        MeshTri,
+        condense,
+        solve,
+    )
+    from skfem.helpers import dot
+    from skfem.models.general import divergence
+    from skfem.models.poisson import vector_laplace
+
+    if model not in ("stokes", "navier-stokes"):
+        raise FlowFieldError(f"FEM flow model {model!r}; allowed: stokes, navier-stokes")
+    progress("meshing")
+    pts, tris = mesh_network(network, mesh_size_m)
+    mesh = MeshTri(pts.T.copy(), tris.T.copy())
+    re_mm = density_kg_m3 * inlet_speed_m_per_s * LENGTH_SCALE_M / viscosity_Pa_s
+    reynolds = reynolds_number(network, inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3)
+    progress(f"meshed: {mesh.t.shape[1]:,} triangles, {mesh.p.shape[1]:,} vertices")
+
+    elem_u, elem_p = ElementVector(ElementTriP2()), ElementTriP1()
+    basis_u = Basis(mesh, elem_u, intorder=4)
+    basis_p = Basis(mesh, elem_p, intorder=4)
+    n_u, n_p = basis_u.N, basis_p.N
+    progress(f"assembling: {n_u + n_p:,} unknowns")
+    lap = vector_laplace.assemble(basis_u)
+    dv = divergence.assemble(basis_u, basis_p)
+    stokes = bmat([[lap, -dv.T], [-dv, None]], "csr")
+
+    caps = _cap_facets(mesh, network)
+    outlet_facets = np.concatenate(caps[1:]) if len(caps) > 1 else np.zeros(0, np.int64)
+    dirichlet_facets = np.setdiff1d(mesh.boundary_facets(), outlet_facets)
+    fixed = basis_u.get_dofs(dirichlet_facets).all()
+    # the inlet profile, in units of the inlet speed, at the inlet's dof locations
+    x_fixed = np.zeros(n_u + n_p)
+    inlet_dofs = basis_u.get_dofs(caps[0])
+    cap = network.caps[0]
+    a = np.asarray(cap.a) / LENGTH_SCALE_M
+    e = np.subtract(cap.b, cap.a) / cap.width
+    half = cap.width / LENGTH_SCALE_M / 2
+    inward = -np.asarray(cap.outward)
+    for comp, name in enumerate(("u^1", "u^2")):
+        dofs = inlet_dofs.nodal.get(name, np.zeros(0, np.int64))
+        dofs = np.concatenate([dofs, inlet_dofs.facet.get(name, np.zeros(0, np.int64))])
+        s = (basis_u.doflocs[:, dofs] - a[:, None]).T @ e - half
+        x_fixed[dofs] = inward[comp] * np.clip(1 - (s / half) ** 2, 0.0, None)
+
+    progress("solving Stokes")
+    x = solve(*condense(stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed))
+    steps = 0
+    if model == "navier-stokes" and re_mm > 0:
+        x, steps = _newton(x, stokes, basis_u, n_u, fixed, re_mm, reynolds, progress)
+    u = x[:n_u] * inlet_speed_m_per_s
+    fluxes = []
+    for facets in caps:
+        fb = FacetBasis(mesh, elem_u, facets=facets, intorder=4)
+
+        @Functional
+        def normal_flux(w):
+            return dot(w["u"], w.n)
+
+        fluxes.append(float(normal_flux.assemble(fb, u=fb.interpolate(u))) * LENGTH_SCALE_M)
+    scalar = Basis(mesh, ElementTriP2())
+    comps = [np.zeros(scalar.N), np.zeros(scalar.N)]
+    for comp in range(2):
+        comps[comp][scalar.nodal_dofs[0]] = u[basis_u.nodal_dofs[comp]]
+        comps[comp][scalar.facet_dofs[0]] = u[basis_u.facet_dofs[comp]]
+    elem_dofs = scalar.element_dofs  # (6, T)
+    p2 = ElementTriP2()
+
+    def evaluate(tind: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(tind), 2))
+        X = np.ascontiguousarray(ref.T)
+        for i in range(elem_dofs.shape[0]):
+            phi = p2.lbasis(X, i)[0]
+            for comp in range(2):
+                out[:, comp] += phi * comps[comp][elem_dofs[i, tind]]
+        return out
+
+    return FemSolution(mesh.p.T * LENGTH_SCALE_M, mesh.t.T.astype(np.int32), tuple(fluxes),
+                       model, reynolds, steps, evaluate)
+
+
+def _mul(A, x):
+    """(A x)_i = sum_j A_ij x_j, over the leading axes of a field's grad and value."""
+    return np.einsum("ij...,j...->i...", A, x)
+
+
+def reynolds_number(network: Network, inlet_speed_m_per_s: float, viscosity_Pa_s: float,
+                    density_kg_m3: float) -> float:
+    """rho * v_f * w / mu, with the inlet's centre-line speed and width."""
+    return density_kg_m3 * inlet_speed_m_per_s * network.caps[0].width / viscosity_Pa_s
+
+
+def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress):
+    """Newton's method for the steady Navier-Stokes equations from the Stokes solution x.
+
+    Without dimensions (lengths in mm): -lap u + Re (u . grad) u + grad p = 0, div u = 0. When
+    Newton does not converge at the full Reynolds number, it is reached by continuation.
+    """
+    from scipy.sparse import bmat
+    from skfem import BilinearForm, condense, solve
+    from skfem.helpers import dot, grad
+
+    @BilinearForm
+    def advect(du, v, w):  # (w . grad) du . v
+        return dot(_mul(grad(du), w["w"]), v)
+
+    @BilinearForm
+    def stretch(du, v, w):  # (du . grad) w . v
+        return dot(_mul(w["w"].grad, du), v)
+
+    a_uu, a_up, a_pu = stokes[:n_u, :n_u], stokes[:n_u, n_u:], stokes[n_u:, :n_u]
+
+    def newton_at(x, re):
+        x = x.copy()
+        for k in range(1, NEWTON_MAX_STEPS + 1):
+            w = basis_u.interpolate(x[:n_u])
+            conv = advect.assemble(basis_u, w=w)
+            res = stokes @ x
+            res[:n_u] += re * (conv @ x[:n_u])
+            jac = bmat([[a_uu + re * (conv + stretch.assemble(basis_u, w=w)), a_up],
+                        [a_pu, None]], "csr")
+            dx = solve(*condense(jac, -res, x=np.zeros_like(x), D=fixed))
+            x += dx
+            rel = float(np.linalg.norm(dx[:n_u]) / max(np.linalg.norm(x[:n_u]), 1e-300))
+            progress(f"Newton step {k} at Re = {re / reynolds * reported_re:.3g}: relative "
+                     f"update {rel:.1e}")
+            if not math.isfinite(rel) or rel > 1e3:
+                return None, k
+            if rel < NEWTON_TOL:
+                return x, k
+        return None, NEWTON_MAX_STEPS
+
+    steps, reached, target = 0, 0.0, reynolds
+    while True:
+        x_new, used = newton_at(x, target)
+        steps += used
+        if x_new is not None:
+            x, reached = x_new, target
+            if reached == reynolds:
+                return x, steps
+            target = reynolds
+        elif target - reached < reynolds / 64:
+            raise FlowFieldError(
+                f"the Navier-Stokes solve did not converge at Re = {reported_re:.3g} (reached "
+                f"Re = {reached / reynolds * reported_re:.3g} after {steps} Newton steps); "
+                "lower --flow, use a finer "
+                "--mesh-size, or use --flow-model stokes"
+            )
+        else:
+            target = (reached + target) / 2

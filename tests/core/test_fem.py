@@ -1,0 +1,101 @@
+"""FEM flow: Poiseuille in a straight channel, conservation, symmetric split, low-Re limit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmcli.core import fem
+from swarmcli.core.flow import FlowSpec, build_flow, cap_fluxes
+from swarmcli.core.network import load_network
+from swarmcli.errors import FlowFieldError, ParameterError
+
+MODELS = ("stokes", "navier-stokes")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_straight_channel_is_poiseuille_in_its_middle_third(rasters, fems, model):
+    """u(y) = v_f (1 - (2y/w)^2), v = 0 at every grid node in the middle third, within 1% of
+    v_f, at 0.06 m/s (Re 60): what the kernels read, sampled from the P2 solution."""
+    raster, flow = rasters("straight"), fems("straight", model, 0.06)
+    g = raster.grid
+    iy, ix = np.nonzero(raster.inside)
+    x, y = g.x0 + ix * g.spacing, g.y0 + iy * g.spacing
+    mid = (x > 10e-3 / 3) & (x < 20e-3 / 3)
+    assert mid.sum() > 5000
+    exact = 0.06 * (1 - (2 * y[mid] / 1e-3) ** 2)
+    u, v = flow.velocity[iy[mid], ix[mid]].T
+    assert np.abs(u - exact).max() < 0.01 * 0.06
+    assert np.abs(v).max() < 0.01 * 0.06
+    assert flow.info["reynolds"] == pytest.approx(998 * 0.06 * 1e-3 / 1e-3)
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("network", ["tree5", "straight", "y"])
+def test_mass_is_conserved(rasters, fems, network, model):
+    """Inlet flux = sum of the outlet fluxes within 0.5%: of the FEM solution and of the grid
+    field the particles move in; the inlet carries the parabola's flux, 2/3 v_f w."""
+    flow = fems(network, model, 0.02)
+    info = flow.info
+    inflow = 2 / 3 * 0.02 * 1e-3
+    assert info["fem_inlet_flux_m2_per_s"] == pytest.approx(inflow, rel=1e-6)
+    fem_out = sum(info["fem_outlet_flux_m2_per_s"].values())
+    assert abs(info["fem_inlet_flux_m2_per_s"] - fem_out) < 5e-3 * inflow
+    grid = cap_fluxes(flow, rasters(network))
+    assert -grid[0] == pytest.approx(inflow, rel=5e-3)
+    assert abs(-grid[0] - sum(grid[1:])) < 5e-3 * -grid[0]
+    assert info["unlocated_nodes"] == 0
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_symmetric_y_splits_evenly(fems, model):
+    shares = fems("y", model, 0.06).info["outlet_share_percent"]
+    assert set(shares) == {"up", "down"}
+    for share in shares.values():
+        assert share == pytest.approx(50.0, abs=0.5)
+
+
+def test_navier_stokes_at_low_speed_is_stokes_scaled(rasters, fems):
+    """At Re 0.01 the convective term is negligible: the field equals the Stokes field times
+    the speed ratio within 0.5%; at Re 60 it is not (inertia moves flux between outlets)."""
+    slow = build_flow(rasters("tree5"), FlowSpec("navier-stokes", 1e-5))
+    stokes = fems("tree5", "stokes", 0.02)
+    scaled = stokes.velocity * (1e-5 / 0.02)
+    assert np.abs(slow.velocity - scaled).max() < 5e-3 * 1e-5
+    fast_ns, fast_stokes = fems("tree5", "navier-stokes", 0.06), build_flow(
+        rasters("tree5"), FlowSpec("stokes", 0.06))
+    moved = max(abs(fast_ns.info["outlet_share_percent"][k]
+                    - fast_stokes.info["outlet_share_percent"][k]) for k in ("o3", "o4"))
+    assert moved > 0.5
+
+
+def test_graded_mesh_puts_ten_elements_across_narrow_vessels(tmp_path):
+    """A 0.3 mm vessel after a 1 mm one: no triangle larger than an equilateral one of edge
+    0.03 mm in the narrow vessel, of 0.1 mm in the wide one."""
+    from swarmcli.core.network import parse_network
+
+    text = ('{"format": "swarm-network", "version": 1, "nodes": {"in": [0, 0], "b": [5, 0], '
+            '"out": [10, 0]}, "vessels": [{"from": "in", "to": "b", "width": 1}, {"from": "b", '
+            '"to": "out", "width": 0.3}], "inlet": "in", "outlets": ["out"]}')
+    pts, tris = fem.mesh_network(parse_network(text), 1e-4)
+    a, b, c = (pts[tris[:, k]] for k in range(3))
+    e, f = b - a, c - a
+    area = np.abs(e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]) / 2  # mm^2
+    centres = (a + b + c)[:, 0] / 3
+    wide, narrow = centres < 4.5, centres > 5.5
+    assert area[narrow].max() <= np.sqrt(3) / 4 * 0.03**2 * (1 + 1e-9)
+    assert area[wide].max() <= np.sqrt(3) / 4 * 0.1**2 * (1 + 1e-9)
+    assert area[wide].mean() > 4 * area[narrow].mean()
+
+
+def test_a_solve_that_does_not_converge_says_so(monkeypatch):
+    monkeypatch.setattr(fem, "NEWTON_MAX_STEPS", 1)
+    with pytest.raises(FlowFieldError, match=r"did not converge at Re = 59.9 .*lower --flow"):
+        fem.solve_flow(load_network("y"), 0.06, "navier-stokes", 2e-4, 1e-3, 998.0)
+
+
+def test_bad_solver_settings_are_refused():
+    with pytest.raises(ParameterError, match="about .* triangles"):
+        fem.mesh_network(load_network("tree5"), 1e-7)
+    with pytest.raises(FlowFieldError, match="allowed: navier-stokes, stokes, poiseuille"):
+        FlowSpec("fem", 0.01)
