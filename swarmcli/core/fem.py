@@ -29,9 +29,9 @@ MAX_TRIANGLES = 2_000_000
 NEWTON_TOL = 1e-10  # relative size of the last Newton update
 NEWTON_MAX_STEPS = 12
 # P2 with 10 elements across a 1 mm vessel (mesh size 0.1 mm): the outlet shares of tree5 are
-# within 0.005 percentage points of those on a mesh half as coarse (bench/flow.py)
+# within 0.005 percentage points of those on a mesh twice as fine (bench/flow.py)
 DEFAULT_MESH_SIZE_M = 1e-4
-ELEMENTS_ACROSS = 10  # at least, in every vessel
+REFERENCE_WIDTH_M = 1e-3  # narrower vessels get proportionally smaller triangles
 
 Progress = Callable[[str], None]
 
@@ -65,8 +65,9 @@ class FemSolution:
 def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.ndarray]:
     """A quality triangle mesh of the vessel polygon (vertices in mm, triangles).
 
-    No triangle edge is longer than mesh_size_m, nor longer than a tenth of the width of the
-    vessel it lies in, so narrow vessels get ten elements across whatever the mesh size.
+    mesh_size_m is the largest triangle edge in vessels of REFERENCE_WIDTH_M (1 mm) or wider;
+    in a narrower vessel it shrinks in proportion to the width, so that every vessel gets as many
+    elements across as a 1 mm vessel does (ten at the default 0.1 mm).
     """
     import triangle
     from shapely.geometry import Polygon
@@ -76,7 +77,8 @@ def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.n
         raise ParameterError(f"mesh-size = {mesh_size_m!r} m; allowed: a number > 0")
     poly = orient(network.polygon, sign=1.0)
     widths = np.array([w for _, _, w in network.vessels]) / LENGTH_SCALE_M
-    edge = np.minimum(mesh_size_m / LENGTH_SCALE_M, widths / ELEMENTS_ACROSS)
+    edge = mesh_size_m / LENGTH_SCALE_M * np.minimum(1.0, widths * LENGTH_SCALE_M
+                                                      / REFERENCE_WIDTH_M)
     areas = math.sqrt(3) / 4 * edge**2  # of an equilateral triangle of that edge
     expected = sum(w * _length(network, v) / LENGTH_SCALE_M**2 / a
                    for v, (w, a) in enumerate(zip(widths * LENGTH_SCALE_M, areas, strict=True)))

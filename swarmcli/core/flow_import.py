@@ -5,7 +5,7 @@
 parentheses or brackets (``x (mm)``, ``u [m/s]``); COMSOL's ``% Length unit: mm`` line is
 understood too. Units given as arguments must agree with the header's. ``resample`` checks that
 the points belong to the network and cover it, and interpolates them linearly onto the nodes of
-the raster grid inside the vessels.
+the raster grid inside the vessels, with the walls as points of zero velocity (no slip).
 """
 
 from __future__ import annotations
@@ -169,6 +169,54 @@ def _unit(source: str, what: str, table: dict, option: str | None, header: list)
     return found.pop()
 
 
+def wall_points(network, spacing: float) -> np.ndarray:
+    """Points (K, 2) along every wall (the boundary without the caps), at most spacing apart."""
+    segs = network.boundary_segments()
+    keep = np.ones(len(segs), dtype=bool)
+    for cap in network.caps:
+        a, b = np.asarray(cap.a), np.asarray(cap.b)
+        e = (b - a) / cap.width
+        n = np.array([-e[1], e[0]])
+        tol = 1e-9 * cap.width
+        off = np.abs((segs - a) @ n).max(axis=1)
+        along = (segs - a) @ e
+        keep &= ~((off < tol) & (along.min(axis=1) > -tol) & (along.max(axis=1) < cap.width
+                                                                  + tol))
+    out = []
+    for p, q in segs[keep]:
+        k = max(1, int(math.ceil(np.hypot(*(q - p)) / spacing)))
+        t = np.arange(k + 1) / k  # both ends: the corners with the caps too
+        out.append(p + t[:, None] * (q - p))
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def cap_profiles(network, xy: np.ndarray, uv: np.ndarray, spacing: float):
+    """Points along every cap (at most spacing apart) and velocities for them: the profile of
+    the points nearest the cap, interpolated across it (the flow runs through the caps)."""
+    pts, vals = [], []
+    for cap in network.caps:
+        a, b = np.asarray(cap.a), np.asarray(cap.b)
+        e = (b - a) / cap.width
+        depth = (a - xy) @ np.asarray(cap.outward)  # > 0 inside, distance from the cap line
+        lateral = (xy - a) @ e
+        near = (depth > -1e-12) & (lateral > 0) & (lateral < cap.width)
+        if not near.any():
+            continue
+        band = depth[near].min() + 1.5 * spacing
+        row = near & (depth <= band)
+        order = np.argsort(lateral[row])
+        s_row = np.concatenate([[0.0], lateral[row][order], [cap.width]])
+        k = max(2, int(math.ceil(cap.width / spacing)))
+        t = np.arange(1, k) / k * cap.width
+        pts.append(a + t[:, None] * e)
+        vals.append(np.column_stack([
+            np.interp(t, s_row, np.concatenate([[0.0], uv[row][order, c], [0.0]]))
+            for c in range(2)]))
+    if not pts:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(pts), np.concatenate(vals)
+
+
 def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tuple[np.ndarray,
                                                                                   dict]:
     """Interpolate point velocities linearly onto the grid nodes inside the vessels."""
@@ -208,7 +256,13 @@ def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tup
             f"the nearest point to ({x:.3g}, {y:.3g}) mm is {gap[worst] * 1e3:.3g} mm away; "
             f"allowed: at most {allowed * 1e3:g} mm (a quarter of the narrowest vessel)"
         )
-    values = LinearNDInterpolator(xy, uv)(pts)
+    # No slip: zero velocity on every wall. The caps carry the profile of the points nearest
+    # them (the flow runs through), so that nodes between the last points and a cap are not
+    # interpolated towards the zeros at the cap's ends.
+    walls = wall_points(net, grid.spacing)
+    caps, cap_uv = cap_profiles(net, xy, uv, grid.spacing)
+    values = LinearNDInterpolator(np.concatenate([xy, walls, caps]),
+                                  np.concatenate([uv, np.zeros_like(walls), cap_uv]))(pts)
     hole = ~np.isfinite(values).all(axis=1)  # outside the points' convex hull: nearest point
     if hole.any():
         _, idx = cKDTree(xy).query(pts[hole])
