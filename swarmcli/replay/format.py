@@ -1,0 +1,160 @@
+"""The session-log format v1 as data: names, dtypes, units, fill values, encodings, states.
+
+``schemas/log-v1.md`` is the written spec; this module is its single source in code. The
+writer creates exactly these datasets, the reader and ``swarm check`` expect exactly these.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+FORMAT_NAME = "swarm-log"
+FORMAT_VERSION = 1
+
+# The file's life: "recording" from creation until a clean close, then "closed";
+# a repaired copy written by ``swarm recover`` says "recovered".
+STATES = ("recording", "closed", "recovered")
+STATE_DTYPE = "S16"
+
+CHUNK_FRAMES = 20  # frames per chunk along time: 1 s at 20 Hz
+MAX_CHUNK_BYTES = 1 << 20  # a chunk of positions holds at most this many bytes
+GZIP_LEVEL = 4
+MAX_DELAY_S = 1.0  # a frame waits at most this long (wall time) in the writer's buffer
+
+# Positions are integers: micrometres relative to an integer offset (dataset attribute
+# offset_um), int16 when every position of the network fits in +-32 mm of the offset.
+POSITION_SCALE_M = 1e-6
+INT16_REACH_UM = 32_000
+POSITION_MISSING = {"int16": np.iinfo(np.int16).min, "int32": np.iinfo(np.int32).min}
+STATUS_MISSING = -1
+ACTIVE, INLET, FIRST_OUTLET = 0, 1, 2  # statuses, as in the engine
+
+KIND_LEN = 16
+TEXT_LEN = 240
+EVENT_DTYPE = np.dtype([("time", "<f8"), ("wall_time", "<f8"), ("kind", f"S{KIND_LEN}"),
+                        ("text", f"S{TEXT_LEN}")])
+EXIT_DTYPE = np.dtype([("particle", "<i4"), ("time", "<f8"), ("outlet", "<i2")])
+EXIT_INLET = -1  # the exits table's outlet for a particle that left through the inlet
+TABLE_CHUNK = 256
+SUMMARY_CHUNK = 4096
+KIND_PATTERN = re.compile(r"^[a-z][a-z0-9-]*$")
+# Kinds this version writes; readers accept any kind that matches KIND_PATTERN.
+EVENT_KINDS = ("trial-start", "trial-stop", "pause", "resume", "marker", "overrun",
+               "device-lost", "signal", "close", "recovered", "note")
+MAX_LABEL_CHARS = 200
+MAX_NOTE_CHARS = 10_000
+
+
+@dataclass(frozen=True)
+class FrameField:
+    """One per-frame dataset of /frames: its dtype, the shape of one frame, units, fill."""
+
+    name: str
+    dtype: str
+    shape: tuple  # per frame; "N" stands for the number of particles
+    units: str
+    fill: float | int
+    doc: str
+
+    def frame_shape(self, particles: int) -> tuple[int, ...]:
+        return tuple(particles if s == "N" else s for s in self.shape)
+
+
+def frame_fields(position_dtype: str = "int16") -> tuple[FrameField, ...]:
+    """The datasets of /frames, in the order the writer writes them (time last)."""
+    nan = math.nan
+    return (
+        FrameField("positions", position_dtype, ("N", 2), "um", POSITION_MISSING[position_dtype],
+                   "particle positions (x, y): value + offset_um gives micrometres"),
+        FrameField("status", "int16", ("N",), "", STATUS_MISSING,
+                   "per particle: 0 active, 1 left by the inlet, 2 + j left by outlet j"),
+        FrameField("gradient", "float64", (2,), "mT/m", nan,
+                   "commanded gradient (x, y) of the major step that ended at time"),
+        FrameField("device_position", "float32", (3,), "m", nan,
+                   "raw device position (x, y, z); NaN without a device"),
+        FrameField("device_buttons", "uint8", (), "", 0, "device buttons, bit i = button i"),
+        FrameField("device_force", "float32", (3,), "N", nan,
+                   "force sent to the device (x, y, z); NaN without a device"),
+        FrameField("wall_time", "float64", (), "s", nan,
+                   "wall time since the writer opened the file"),
+        FrameField("time", "float64", (), "s", nan, "simulated time of the frame"),
+    )
+
+
+FRAME_NAMES = tuple(f.name for f in frame_fields())
+
+# Root attributes: name -> (python type, meaning). JSON-valued ones are strings.
+ROOT_ATTRS: dict[str, tuple[type, str]] = {
+    "format": (str, f"always {FORMAT_NAME!r}"),
+    "format_version": (int, f"always {FORMAT_VERSION}"),
+    "software_version": (str, "version of swarm that wrote the file"),
+    "created_utc": (str, "creation time, ISO 8601 UTC"),
+    "mode": (str, "headless | real-time | live | sweep: who drove the session"),
+    "particles": (int, "number of particle chains N"),
+    "network_name": (str, "network name"),
+    "network_source": (str, "builtin:NAME or the network file's path"),
+    "network": (str, "the network file's content, verbatim (JSON, schemas/network-v1.md)"),
+    "network_sha256": (str, "SHA-256 of network (hex)"),
+    "outlets": (list, "outlet names in order; status 2 + j is outlet j"),
+    "goal": (str, "goal outlet"),
+    "start": (str, "start configuration or region"),
+    "seed": (int, "seed of the start positions"),
+    "parameters": (str, "JSON object: every parameter, user keys and units"),
+    "parameter_units": (str, "JSON object: parameter key -> unit"),
+    "major_period_s": (float, "simulated time of one major step (s)"),
+    "flow_model": (str, "flow model name"),
+    "flow_inlet_speed_m_per_s": (float, "inlet centre-line flow speed (m/s)"),
+    "flow_key": (str, "cache key of the flow field (empty for analytic fields)"),
+    "flow_info": (str, "JSON object: summary of the flow field"),
+    "input": (str, "the input as given (--input)"),
+    "input_kind": (str, "none | constant | script | keyboard | falcon | autopilot"),
+    "participant": (str, "participant label (may be empty)"),
+    "trial": (str, "trial label (may be empty)"),
+    "note": (str, "free-text note (may be empty)"),
+}
+OPTIONAL_ROOT_ATTRS: dict[str, tuple[type, str]] = {
+    "recovered_from": (str, "recovered files only: path of the damaged file"),
+    "recovered_utc": (str, "recovered files only: when swarm recover wrote this copy"),
+}
+
+
+def position_dtype(bounds_m: tuple[float, float, float, float]) -> tuple[str, tuple[int, int]]:
+    """The integer type and offset (um) for positions inside bounds (minx, miny, maxx, maxy)."""
+    minx, miny, maxx, maxy = bounds_m
+    offset = (round((minx + maxx) / 2 / POSITION_SCALE_M),
+              round((miny + maxy) / 2 / POSITION_SCALE_M))
+    reach = max(maxx - minx, maxy - miny) / 2 / POSITION_SCALE_M
+    return ("int16" if reach <= INT16_REACH_UM else "int32"), offset
+
+
+def encode_positions(positions_m: np.ndarray, offset_um: tuple[int, int], dtype: str,
+                     out: np.ndarray) -> None:
+    """Round positions (m) to integer micrometres minus offset into out, clipped, never wrapped."""
+    info = np.iinfo(dtype)
+    um = positions_m / POSITION_SCALE_M - np.asarray(offset_um, dtype=np.float64)
+    np.rint(um, out=um)
+    # The missing-value sentinel (the type's minimum) is never written as data.
+    np.clip(um, info.min + 1, info.max, out=um)
+    out[...] = um
+
+
+def decode_positions(raw: np.ndarray, offset_um) -> np.ndarray:
+    """Positions in metres from the stored integers."""
+    return (raw.astype(np.float64) + np.asarray(offset_um, dtype=np.float64)) * POSITION_SCALE_M
+
+
+def status_labels(outlets: list[str] | tuple[str, ...]) -> list[str]:
+    """Name of each status code: active, inlet, then the outlets."""
+    return ["active", "inlet", *outlets]
+
+
+def clean_text(text: str, limit: int) -> bytes:
+    """UTF-8 bytes of text, cut at limit bytes on a character boundary."""
+    data = str(text).encode("utf-8")
+    if len(data) <= limit:
+        return data
+    return data[:limit].decode("utf-8", errors="ignore").encode("utf-8")

@@ -1,0 +1,104 @@
+"""``swarm info``: what a session log holds, as a dict (``--json``) or as text for people.
+
+Reads the root attributes and the summary (stored at a clean close, else computed from the
+frames), never every frame of a closed file, so it is quick for long sessions too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import textwrap
+from pathlib import Path
+
+from swarmcli.replay.reader import LogReader
+
+
+def describe(path: str | Path) -> dict:
+    """Everything ``swarm info --json`` prints."""
+    with LogReader(path) as log:
+        a = log.attrs
+        stored = log.stored_summary if log.state != "recording" else None
+        s = stored if stored is not None else log.computed_summary()
+        size = os.path.getsize(log.path)
+        frames, n = log.frames, log.particles
+        d = {
+            "path": str(path),
+            "format": a["format"], "format_version": a["format_version"],
+            "software_version": a["software_version"], "created_utc": a["created_utc"],
+            "mode": a["mode"], "state": log.state, "closed_cleanly": log.closed_cleanly,
+            "close_reason": s.get("close_reason", ""),
+            "summary_source": "stored" if stored is not None else "computed",
+            "frames": frames, "duration_s": log.duration_s,
+            "rate_hz": log.rate_hz if frames > 1 else None,
+            "nominal_rate_hz": 1.0 / a["major_period_s"],
+            "wall_s": s["wall_s"], "particles": n,
+            "network": a["network_name"], "network_source": a["network_source"],
+            "network_sha256": a["network_sha256"],
+            "goal": log.goal, "start": a["start"], "seed": a["seed"],
+            "input": a["input"], "input_kind": a["input_kind"],
+            "flow_model": a["flow_model"],
+            "flow_inlet_speed_m_per_s": a["flow_inlet_speed_m_per_s"],
+            "flow_key": a["flow_key"],
+            "participant": a["participant"], "trial": a["trial"], "note": a["note"],
+            "parameters": log.parameters,
+            "success_percent": s["success_percent"], "outlets": s["outlets"],
+            "inlet": s["inlet"], "in_network": s["in_network"],
+            "exit_time_s": s["exit_time_s"], "clipped_frames": s["clipped_frames"],
+            "events": s["events"],
+            "file_bytes": size,
+            "bytes_per_particle_frame": size / (frames * n) if frames and n else None,
+        }
+        units = json.loads(a["parameter_units"])
+    d["parameter_units"] = units
+    return d
+
+
+def text(d: dict) -> str:
+    """The human-readable form of describe()."""
+    if d["closed_cleanly"]:
+        state = f"closed cleanly ({d['close_reason']})"
+    elif d["state"] == "recovered":
+        state = "recovered copy (swarm recover)"
+    else:
+        state = ("NOT closed: still being written, or the writer died; summary computed "
+                 "from the frames (swarm recover writes a clean copy)")
+    rate = f"{d['rate_hz']:.1f} Hz" if d["rate_hz"] else "-"
+    labels = [f"{k} {d[k]}" for k in ("participant", "trial") if d[k]]
+    if d["note"]:
+        labels.append(f"note {d['note']!r}")
+    lines = [
+        f"{d['path']}: {d['format']} v{d['format_version']}, {d['file_bytes'] / 1e3:.0f} kB, "
+        f"written by swarm {d['software_version']} at {d['created_utc']} ({d['mode']})",
+        f"  state      {state}",
+        f"  network    {d['network']} ({d['network_source']}), goal {d['goal']}, start "
+        f"{d['start']}, seed {d['seed']}",
+        f"  input      {d['input']}; flow {d['flow_model']} "
+        f"{d['flow_inlet_speed_m_per_s']:g} m/s",
+    ]
+    if labels:
+        lines.append(f"  labels     {', '.join(labels)}")
+    lines += [
+        f"  frames     {d['frames']} over {d['duration_s']:.2f} s ({rate}; nominal "
+        f"{d['nominal_rate_hz']:g} Hz), {d['particles']} particles, wall {d['wall_s']:.2f} s",
+        f"  outcome    {d['success_percent']:.1f}% through {d['goal']}; "
+        + ", ".join(f"{k} {v}" for k, v in d["outlets"].items())
+        + f"; inlet {d['inlet']}, inside {d['in_network']}",
+    ]
+    for name, t in d["exit_time_s"].items():
+        if t is not None:
+            lines.append(f"  {'':10} {name}: first {t['first']:.2f} s, mean {t['mean']:.2f} s, "
+                         f"last {t['last']:.2f} s")
+    units = d["parameter_units"]
+    params = ", ".join(f"{k} {_value(v)}{' ' + units.get(k, '') if units.get(k) else ''}"
+                       for k, v in d["parameters"].items() if v is not None)
+    lines += textwrap.wrap(params, 100, initial_indent="  parameters ",
+                           subsequent_indent=" " * 13, break_on_hyphens=False)
+    events = ", ".join(f"{k} {v}" for k, v in d["events"].items()) or "none"
+    lines.append(f"  events     {events}; {d['clipped_frames']} frames with the gradient "
+                 "clipped to the limit")
+    return "\n".join(lines)
+
+
+def _value(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)

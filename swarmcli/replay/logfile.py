@@ -1,0 +1,391 @@
+"""Session logs in HDF5 (schemas/log-v1.md): the crash-safe writer and the lazy reader.
+
+This is the only module that imports h5py. The writer creates every dataset up front, then
+switches the file to SWMR mode, so that a reader can follow a live session and a writer that
+dies leaves a file that opens. Frames are buffered and written in chunk-aligned blocks (gzip and
+shuffle), at most ``max_delay_s`` of wall time apart, so a crash loses at most that much.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from swarmcli.errors import LogFileError
+from swarmcli.replay import format as fmt
+from swarmcli.replay.chunks import ChunkCompressor
+from swarmcli.replay.session import RawInput, SessionMeta
+from swarmcli.replay.signals import deferred
+from swarmcli.replay.summary import summarize
+
+READ_CACHE_BYTES = 32 << 20  # per dataset: one time-row of chunks at N = 1e5 fits
+BACKGROUND_BYTES = 1 << 20  # positions of one time-chunk: compress in a worker thread above this
+
+
+class SessionWriter:
+    """Write one session to a new HDF5 file; use as a context manager or call close().
+
+    ``frame()`` takes positions (m) and statuses as the engine holds them; exits are found
+    from status changes, at the engine's interpolated ``exit_time`` when it is given.
+    """
+
+    def __init__(self, path: str | Path, meta: SessionMeta, particles: int, *,
+                 chunk_frames: int = fmt.CHUNK_FRAMES, max_delay_s: float = fmt.MAX_DELAY_S,
+                 compression: int = fmt.GZIP_LEVEL, clock: Callable[[], float] = time.monotonic,
+                 fsync: bool = False, encoding: tuple[str, tuple[int, int]] | None = None,
+                 attributes: dict[str, str] | None = None, background: bool | None = None):
+        self.path = Path(path)
+        self.particles = n = int(particles)
+        self.meta = meta
+        self._chunk, self._delay, self._clock, self._fsync = chunk_frames, max_delay_s, clock, fsync
+        self._level = compression
+        self._dtype, self._offset = encoding or fmt.position_dtype(meta.bounds_m)
+        extra = dict(attributes or {})
+        unknown = set(extra) - set(fmt.OPTIONAL_ROOT_ATTRS)
+        if unknown:
+            raise ValueError(f"attributes {sorted(unknown)} are not in the log format")
+        self._f = _create(self.path)
+        try:
+            self._layout(meta, n, compression)
+            self._f.attrs.update(extra)
+            self._f.swmr_mode = True
+        except BaseException:
+            self._f.close()
+            self.path.unlink(missing_ok=True)
+            raise
+        self._t0 = clock()
+        self._status = np.zeros(n, dtype=np.int16)
+        self._left = np.zeros(n, dtype=bool)  # each particle leaves once (one exits row)
+        self._exits = np.zeros(n, dtype=fmt.EXIT_DTYPE)  # at most one exit per particle
+        self._events: list[tuple] = []
+        self._total = 0  # frames accepted
+        self._done = (0, 0, 0)  # frames, events, exits on disk
+        self._start = 0  # the frame in slot 0 of the buffer
+        self._nexits = 0
+        self._oldest = math.inf  # wall time of the oldest item not yet on disk
+        # Large swarms: full chunks are compressed in a worker thread (chunks.py), one at a time
+        chunk_bytes = self._chunk * n * 2 * np.dtype(self._dtype).itemsize
+        if background if background is not None else chunk_bytes >= BACKGROUND_BYTES:
+            self._compressor = ChunkCompressor()
+            self._spare = {k: v.copy() for k, v in self._buf.items()}
+        else:
+            self._compressor = None
+        self._job = None  # (first frame, end frame, future) of the chunk being compressed
+        self._agg = {"t": [math.nan, math.nan], "wall": [math.nan, math.nan], "clipped": 0}
+        self._limit = float(meta.parameters.get("gradient-limit", math.inf))
+        self.closed = False
+
+    def _layout(self, meta: SessionMeta, n: int, level: int) -> None:
+        f = self._f
+        for key, value in meta.root_attributes().items():
+            f.attrs[key] = value
+        f.attrs["particles"] = n
+        group = f.create_group("frames")
+        self._buf, self._ds, self._chunks = {}, {}, {}
+        for fld in fmt.frame_fields(self._dtype):
+            shape = fld.frame_shape(n)
+            row = int(np.prod(shape[1:], dtype=np.int64)) * np.dtype(fld.dtype).itemsize
+            across = tuple(shape[:1]) if shape and fld.shape[0] == "N" else ()
+            if across:  # split a large swarm over several chunks of at most MAX_CHUNK_BYTES
+                across = (max(1, min(n, fmt.MAX_CHUNK_BYTES // (self._chunk * row))),)
+            chunks = (self._chunk, *across, *shape[len(across):])
+            ds = group.create_dataset(
+                fld.name, shape=(0, *shape), maxshape=(None, *shape), dtype=fld.dtype,
+                chunks=chunks, fillvalue=fld.fill, compression="gzip", compression_opts=level,
+                shuffle=True)
+            self._chunks[fld.name] = (chunks, fld.fill)
+            ds.attrs["units"] = fld.units
+            ds.attrs["description"] = fld.doc
+            self._ds[fld.name] = ds
+            self._buf[fld.name] = np.full((self._chunk, *shape), fld.fill, dtype=fld.dtype)
+        pos = self._ds["positions"]
+        pos.attrs["offset_um"] = np.asarray(self._offset, dtype=np.int64)
+        pos.attrs["encoding"] = "position_m = (value + offset_um) * 1e-6"
+        self._ds["status"].attrs["labels"] = fmt.status_labels(meta.outlets)
+        for name, dtype, fill, units, doc in (
+                ("exits", fmt.EXIT_DTYPE, (-1, math.nan, -32768), "time: s",
+                 "one row per particle that left: particle, time, outlet (-1: the inlet)"),
+                ("events", fmt.EVENT_DTYPE, (math.nan, math.nan, b"", b""),
+                 "time: s, wall_time: s", "time, wall_time, kind, text (UTF-8)")):
+            ds = f.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
+                                  chunks=(fmt.TABLE_CHUNK,), fillvalue=np.array(fill, dtype),
+                                  compression="gzip", compression_opts=level, shuffle=True)
+            ds.attrs["units"], ds.attrs["description"] = units, doc
+            self._ds[name] = ds
+        ds = f.create_dataset("summary", shape=(0,), maxshape=(None,), dtype="u1",
+                              chunks=(fmt.SUMMARY_CHUNK,), compression="gzip")
+        ds.attrs["units"], ds.attrs["description"] = "", "UTF-8 JSON, written at close"
+        self._ds["summary"] = ds
+        ds = f.create_dataset("state", data=np.bytes_("recording"), dtype=fmt.STATE_DTYPE)
+        ds.attrs["units"], ds.attrs["description"] = "", "recording | closed | recovered"
+        self._ds["state"] = ds
+
+    # -- writing ----------------------------------------------------------------------------
+
+    def frame(self, t_s: float, gradient_mT_per_m, positions_m: np.ndarray, status: np.ndarray,
+              raw_input: RawInput | None = None, exit_time: np.ndarray | None = None,
+              wall_time_s: float | None = None) -> None:
+        """Add one major-loop frame: the state at simulated time t_s (s), the gradient of the
+        step that led to it; wall_time_s (s since the writer opened) is the writer's clock
+        unless given (when copying a log)."""
+        self._check_open()
+        t = float(t_s)
+        positions_m, status = np.asarray(positions_m, dtype=np.float64), np.asarray(status)
+        if not math.isfinite(t) or t <= self._agg["t"][1]:
+            raise ValueError(f"frame time {t!r} s does not follow {self._agg['t'][1]!r} s")
+        if positions_m.shape != (self.particles, 2) or status.shape != (self.particles,):
+            raise ValueError(f"a frame needs ({self.particles}, 2) positions and "
+                             f"({self.particles},) statuses")
+        now = self._clock()
+        wall = now - self._t0 if wall_time_s is None else float(wall_time_s)
+        with deferred():
+            k = self._total - self._start
+            b = self._buf
+            b["time"][k], b["wall_time"][k] = t, wall
+            gx, gy = (float(g) for g in gradient_mT_per_m)
+            b["gradient"][k] = (gx, gy)
+            fmt.encode_positions(positions_m, self._offset, self._dtype, b["positions"][k])
+            b["status"][k] = status
+            if raw_input is None:
+                b["device_position"][k], b["device_buttons"][k] = math.nan, 0
+                b["device_force"][k] = math.nan
+            else:
+                b["device_position"][k] = raw_input.position_m
+                b["device_buttons"][k] = raw_input.buttons
+                b["device_force"][k] = raw_input.force_N
+            self._note_exits(status, exit_time, t)
+            agg = self._agg
+            if self._total == 0:
+                agg["t"][0], agg["wall"][0] = t, wall
+            agg["t"][1], agg["wall"][1] = t, wall
+            agg["clipped"] += math.hypot(gx, gy) > self._limit * (1 + 1e-9)
+            self._oldest = min(self._oldest, now)
+            self._total += 1
+            full = self._total % self._chunk == 0
+            late = now - self._oldest >= self._delay  # a chunk being compressed is on its way
+            self._finish_job(wait=full)
+            if full and self._compressor is not None and self._start % self._chunk == 0:
+                self._submit()
+            elif full or late:
+                self.flush()
+
+    def _note_exits(self, status: np.ndarray, exit_time, t: float) -> None:
+        new = np.flatnonzero((self._status == fmt.ACTIVE) & (status != fmt.ACTIVE) & ~self._left)
+        if new.size:
+            self._left[new] = True
+            rows = self._exits[self._nexits:self._nexits + new.size]
+            rows["particle"] = new
+            when = np.full(new.size, t) if exit_time is None else np.asarray(exit_time)[new]
+            rows["time"] = np.where(np.isfinite(when), when, t)
+            s = status[new].astype(np.int16)
+            rows["outlet"] = np.where(s == fmt.INLET, fmt.EXIT_INLET, s - fmt.FIRST_OUTLET)
+            self._nexits += new.size
+        self._status[:] = status
+
+    def event(self, t_s: float, kind: str, text: str = "", wall_time_s: float | None = None
+              ) -> None:
+        """Record an event (kind: a lower-case word such as marker, pause, overrun)."""
+        self._check_open()
+        if not fmt.KIND_PATTERN.match(kind) or len(kind) > fmt.KIND_LEN:
+            raise ValueError(f"event kind {kind!r} is not a lower-case word of at most "
+                             f"{fmt.KIND_LEN} characters")
+        now = self._clock()
+        with deferred():
+            wall = now - self._t0 if wall_time_s is None else float(wall_time_s)
+            self._events.append((float(t_s), wall, kind.encode(),
+                                 fmt.clean_text(text, fmt.TEXT_LEN)))
+            self._oldest = min(self._oldest, now)
+            if now - self._oldest >= self._delay:
+                self.flush()
+
+    def _submit(self) -> None:
+        """Hand the full chunk in the buffer to the compressor; fill the spare buffer next."""
+        future = self._compressor.submit(self._buf, self._chunks, self._level)
+        self._job = (self._start, self._total, future)
+        self._buf, self._spare = self._spare, self._buf
+        self._start, self._oldest = self._total, math.inf
+
+    def _finish_job(self, wait: bool) -> None:
+        """Store a compressed chunk (direct chunk writes) and flush, once it is ready."""
+        if self._job is None or not (wait or self._job[2].done()):
+            return
+        n0, n1, future = self._job
+        encoded = future.result()
+        try:
+            for fld in fmt.frame_fields(self._dtype):  # time last: it marks a frame
+                ds = self._ds[fld.name]
+                if ds.shape[0] < n1:
+                    ds.resize(n1, axis=0)
+                for offset, data in encoded[fld.name]:
+                    ds.id.write_direct_chunk((n0 + offset[0], *offset[1:]), data)
+        except OSError as e:
+            raise LogFileError(f"cannot write log {self.path}: {_reason(e)}") from e
+        self._write(n1, 0)
+        self._job = None
+
+    def flush(self) -> None:
+        """Write what is buffered and flush the file (idempotent if interrupted)."""
+        self._check_open()
+        with deferred():
+            self._finish_job(wait=True)
+            self._write(self._total, self._total - self._start)
+            self._start, self._oldest = self._total, math.inf
+
+    def _write(self, n1: int, k: int) -> None:
+        """Write the last k frames before frame n1 from the buffer, the new table rows, flush."""
+        with deferred():
+            n0, e0, x0 = self._done
+            e1, x1 = len(self._events), self._nexits
+            try:
+                if k:
+                    for fld in fmt.frame_fields(self._dtype):  # time last: it marks a frame
+                        _put(self._ds[fld.name], n1 - k, self._buf[fld.name][:k])
+                if e1 > e0:
+                    _put(self._ds["events"], e0, np.array(self._events[e0:e1],
+                                                          dtype=fmt.EVENT_DTYPE))
+                if x1 > x0:
+                    _put(self._ds["exits"], x0, self._exits[x0:x1])
+                self._f.flush()
+                if self._fsync:
+                    os.fsync(self._f.id.get_vfd_handle())
+            except OSError as e:
+                raise LogFileError(f"cannot write log {self.path}: {_reason(e)}") from e
+            self._done = (n1, e1, x1)
+
+    def close(self, reason: str = "finished", state: str = "closed") -> None:
+        """Record why the session ended, write the summary, mark the file closed."""
+        if self.closed:
+            return
+        with deferred():
+            try:
+                t_end = self._agg["t"][1] if self._total else 0.0
+                self.event(t_end, "close", reason)
+                self.flush()
+                data = json.dumps(self.summary(), allow_nan=False).encode()
+                self._ds["summary"].resize((len(data),))
+                self._ds["summary"][:] = np.frombuffer(data, dtype=np.uint8)
+                self._ds["state"][()] = np.bytes_(state)
+                self._f.flush()
+            except OSError as e:
+                raise LogFileError(f"cannot close log {self.path}: {_reason(e)}") from e
+            finally:
+                self.closed = True
+                self._f.close()
+                if self._compressor is not None:
+                    self._compressor.shutdown()
+
+    def summary(self) -> dict:
+        """The summary of what has been accepted so far (schemas/log-v1.md, Summary)."""
+        agg = self._agg
+        return summarize(frames=self._total, t_first=agg["t"][0], t_last=agg["t"][1],
+                         wall_first=agg["wall"][0], wall_last=agg["wall"][1],
+                         clipped_frames=agg["clipped"],
+                         last_status=self._status if self._total else None,
+                         exits=self._exits[:self._nexits],
+                         events=np.array(self._events, dtype=fmt.EVENT_DTYPE),
+                         outlets=self.meta.outlets, goal=self.meta.goal,
+                         particles=self.particles)
+
+    @property
+    def frames(self) -> int:
+        """Frames accepted so far (written or buffered)."""
+        return self._total
+
+    @property
+    def written_frames(self) -> int:
+        """Frames written and flushed to the file (what a crash would keep)."""
+        return self._done[0]
+
+    @property
+    def exit_count(self) -> int:
+        """Particles that have left so far (rows of the exits table)."""
+        return self._nexits
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise ValueError(f"log {self.path} is closed")
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        from swarmcli.replay.signals import reason_of
+
+        if exc is None:
+            self.close()
+            return
+        try:
+            self.close(reason_of(exc))
+        except Exception:  # noqa: S110 - the first error is the one to report
+            pass
+
+
+def _create(path: Path):
+    if path.exists():
+        raise LogFileError(f"log {path} exists already; a recorded session is never "
+                           "overwritten: choose another file")
+    if not path.parent.is_dir():
+        raise LogFileError(f"cannot create log {path}: folder {path.parent} does not exist")
+    try:
+        return h5py.File(path, "w-", libver="latest")
+    except OSError as e:
+        raise LogFileError(f"cannot create log {path}: {_reason(e)}") from e
+
+
+def _put(ds, start: int, rows: np.ndarray) -> None:
+    end = start + len(rows)
+    if ds.shape[0] != end:
+        ds.resize(end, axis=0)
+    ds[start:end] = rows
+
+
+def _reason(e: BaseException) -> str:
+    text = str(e)
+    if "(" in text and text.endswith(")"):
+        text = text[text.rindex("(") + 1:-1]
+    return text or type(e).__name__
+
+
+def open_file(path: str | Path):
+    """Open a log's HDF5 file for reading: (h5py.File, opened_with_swmr).
+
+    A file whose writer is still running, or died, is opened with the SWMR reader. Anything
+    that is not a readable HDF5 file raises LogFileError with one line saying why.
+    """
+    p = Path(path)
+    try:
+        with open(p, "rb") as raw:
+            empty = raw.read(1) == b""
+    except FileNotFoundError:
+        raise LogFileError(f"log {p} does not exist") from None
+    except IsADirectoryError:
+        raise LogFileError(f"log {p} is a folder, not a log file") from None
+    except OSError as e:
+        raise LogFileError(f"log {p} cannot be read: {e.strerror or e}") from None
+    if empty:
+        raise LogFileError(f"log {p} is empty (0 bytes), not an HDF5 file")
+    if not h5py.is_hdf5(p):
+        raise LogFileError(f"log {p} is not an HDF5 file (no HDF5 signature)")
+    cache = {"rdcc_nbytes": READ_CACHE_BYTES, "rdcc_nslots": 4099}
+    try:
+        return h5py.File(p, "r", **cache), False
+    except OSError as e:
+        message = str(e)
+    if "truncated file" in message:
+        m = re.search(r"eof = (\d+).*stored_eof = (\d+)", message)
+        held = f": {m[1]} of its {m[2]} bytes are there" if m else ""
+        raise LogFileError(f"log {p} is truncated{held}; it cannot be repaired, copy it again")
+    if "already open for write" in message or "consistency flags" in message:
+        try:  # the writer is running or died: SWMR files stay readable
+            return h5py.File(p, "r", libver="latest", swmr=True, **cache), True
+        except OSError as e:
+            message = str(e)
+    raise LogFileError(f"log {p} is corrupt ({_reason(OSError(message))})")

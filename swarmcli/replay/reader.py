@@ -1,0 +1,295 @@
+"""Reading session logs: lazy random access by frame or time, for closed, live and dead files.
+
+``LogReader(path)`` checks the file's format and version and reads nothing else up front;
+frames are read from the HDF5 datasets when asked for. A file whose writer is still running or
+died is opened with the SWMR reader; its incomplete last frames (the writer's unflushed buffer)
+are not counted. Every unreadable file raises ``LogFileError`` with one line naming it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from swarmcli import __version__
+from swarmcli.errors import LogFileError
+from swarmcli.replay import format as fmt
+from swarmcli.replay.logfile import open_file
+from swarmcli.replay.session import SessionMeta
+from swarmcli.replay.summary import summarize
+
+TABLES = ("exits", "events", "summary", "state")
+
+
+class Frame(NamedTuple):
+    """One major-loop frame, decoded: SI units except the gradient (mT/m)."""
+
+    index: int
+    time_s: float
+    gradient_mT_per_m: np.ndarray  # (2,)
+    positions_m: np.ndarray  # (N, 2)
+    status: np.ndarray  # (N,) int16: 0 active, 1 inlet, 2 + j outlet j
+    device_position_m: np.ndarray  # (3,), NaN without a device
+    device_buttons: int
+    device_force_N: np.ndarray  # (3,), NaN without a device
+    wall_time_s: float
+
+
+class Event(NamedTuple):
+    time_s: float
+    wall_time_s: float
+    kind: str
+    text: str
+
+
+class LogReader:
+    """A session log opened for reading; a context manager. Nothing is loaded up front."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.h5, self.swmr = open_file(self.path)
+        try:
+            self._load()
+        except LogFileError:
+            self.h5.close()
+            raise
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as e:
+            self.h5.close()
+            raise LogFileError(f"log {self.path} is corrupt ({_short(e)})") from None
+
+    def _load(self) -> None:
+        attrs = self.h5.attrs
+        name = _plain(attrs.get("format"))
+        if name != fmt.FORMAT_NAME:
+            got = "no 'format' attribute" if name is None else f"format {name!r}"
+            raise LogFileError(f"log {self.path} is not a swarm session log ({got})")
+        version = _plain(attrs.get("format_version"))
+        if version != fmt.FORMAT_VERSION:
+            raise LogFileError(f"log {self.path} has format version {version!r}; swarm "
+                               f"{__version__} reads version {fmt.FORMAT_VERSION}")
+        missing = [k for k in fmt.ROOT_ATTRS if k not in attrs]
+        missing += [f"/frames/{k}" for k in fmt.FRAME_NAMES if f"frames/{k}" not in self.h5]
+        missing += [f"/{k}" for k in TABLES if k not in self.h5]
+        if missing:
+            raise LogFileError(f"log {self.path} is not a complete swarm-log v1 file: "
+                               f"{', '.join(missing)} missing")
+        self.attrs = {k: _plain(v) for k, v in attrs.items()}
+        self.parameters = json.loads(self.attrs["parameters"])
+        self.particles = int(self.attrs["particles"])
+        self.outlets = tuple(self.attrs["outlets"])
+        self.goal = str(self.attrs["goal"])
+        self._ds = {k: self.h5[f"frames/{k}"] for k in fmt.FRAME_NAMES}
+        self._ds.update({k: self.h5[k] for k in TABLES})
+        pos = self._ds["positions"]
+        if pos.shape[1:] != (self.particles, 2) or pos.dtype.name not in fmt.POSITION_MISSING:
+            raise LogFileError(f"log {self.path} is not a valid swarm-log v1 file: positions "
+                               f"are {pos.dtype} {pos.shape}, not int16/int32 (frames, "
+                               f"{self.particles}, 2)")
+        self.offset_um = tuple(int(v) for v in pos.attrs["offset_um"])
+        self._count()
+
+    def _count(self) -> None:
+        self.state = _plain(self._ds["state"][()])
+        n = min(self._ds[k].shape[0] for k in fmt.FRAME_NAMES)
+        if self.swmr or self.state == "recording":
+            n = self._complete(n)
+        self.frames = n
+        self._times: np.ndarray | None = None
+
+    def _complete(self, n: int) -> int:
+        """Frames of a file its writer did not close: the last ones may not be written."""
+        chunk = self._ds["time"].chunks[0]
+        missing = fmt.POSITION_MISSING[self._ds["positions"].dtype.name]
+        while n > 0:
+            i0 = (n - 1) // chunk * chunk
+            try:
+                t = self._ds["time"][i0:n]
+                ok = np.isfinite(t)
+                ok &= (self._ds["status"][i0:n] != fmt.STATUS_MISSING).all(axis=1)
+                ok &= (self._ds["positions"][i0:n] != missing).all(axis=(1, 2))
+            except OSError:  # an unreadable chunk: drop the block
+                n = i0
+                continue
+            bad = np.flatnonzero(~ok)
+            if bad.size == 0:
+                return n
+            n = i0 + int(bad[0])
+            if bad[0] > 0:
+                return n
+        return 0
+
+    def refresh(self) -> None:
+        """See what the writer of a live session has flushed since (SWMR only)."""
+        if self.swmr:
+            for ds in self._ds.values():
+                ds.refresh()
+        self._count()
+
+    # -- frames -----------------------------------------------------------------------------
+
+    @property
+    def times(self) -> np.ndarray:
+        """Simulated time of every frame (s); read once."""
+        if self._times is None:
+            self._times = self._read("time", slice(0, self.frames))
+        return self._times
+
+    @property
+    def duration_s(self) -> float:
+        t = self.times
+        return float(t[-1] - t[0]) if len(t) else 0.0
+
+    @property
+    def rate_hz(self) -> float:
+        """Frames per second of simulated time, from the first to the last frame."""
+        d = self.duration_s
+        return (self.frames - 1) / d if d > 0 else math.nan
+
+    def frame(self, i: int) -> Frame:
+        """Frame i (negative: from the end)."""
+        n = self.frames
+        j = i + n if i < 0 else i
+        if not 0 <= j < n:
+            raise IndexError(f"frame {i} is outside the log's {n} frames")
+        r = {k: self._read(k, j) for k in fmt.FRAME_NAMES}
+        return Frame(j, float(r["time"]), r["gradient"],
+                     fmt.decode_positions(r["positions"], self.offset_um), r["status"],
+                     r["device_position"], int(r["device_buttons"]), r["device_force"],
+                     float(r["wall_time"]))
+
+    def index_at(self, t_s: float) -> int:
+        """The frame in force at time t_s: the last one at or before it (clamped to the log)."""
+        if self.frames == 0:
+            raise IndexError(f"log {self.path} has no frames")
+        k = int(np.searchsorted(self.times, t_s + 1e-9, side="right")) - 1
+        return min(max(k, 0), self.frames - 1)
+
+    def at_time(self, t_s: float) -> Frame:
+        return self.frame(self.index_at(t_s))
+
+    def blocks(self, start: int = 0, stop: int | None = None,
+               names=fmt.FRAME_NAMES) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+        """(first index, {dataset: rows}) for chunk-aligned blocks of frames, raw as stored."""
+        stop = self.frames if stop is None else min(stop, self.frames)
+        chunk = self._ds["time"].chunks[0]
+        i = start
+        while i < stop:
+            j = min(stop, (i // chunk + 1) * chunk)
+            yield i, {k: self._read(k, slice(i, j)) for k in names}
+            i = j
+
+    def _read(self, name: str, where):
+        try:
+            return self._ds[name][where]
+        except OSError as e:
+            raise LogFileError(f"log {self.path}: /frames/{name}[{_where(where)}] cannot be "
+                               f"read ({_short(e)})") from None
+
+    # -- tables and summary -----------------------------------------------------------------
+
+    def exits(self) -> np.ndarray:
+        """The exits table (particle, time s, outlet; -1 the inlet), up to the last frame."""
+        rows = self._table("exits")
+        ok = (rows["particle"] >= 0) & np.isfinite(rows["time"])
+        if self.frames and self.state == "recording":
+            ok &= rows["time"] <= self.times[-1] + 1e-9
+        return rows[ok]
+
+    def events_array(self) -> np.ndarray:
+        rows = self._table("events")
+        return rows[(rows["kind"] != b"") & np.isfinite(rows["time"])]
+
+    def events(self) -> list[Event]:
+        return [Event(float(r["time"]), float(r["wall_time"]), r["kind"].decode(),
+                      r["text"].decode("utf-8", errors="replace"))
+                for r in self.events_array()]
+
+    def _table(self, name: str) -> np.ndarray:
+        try:
+            return self._ds[name][:]
+        except OSError as e:
+            raise LogFileError(f"log {self.path}: /{name} cannot be read ({_short(e)})") from None
+
+    @property
+    def stored_summary(self) -> dict | None:
+        """The summary the writer stored at close, or None (writer died, or it is unreadable)."""
+        try:
+            data = self._ds["summary"][:].tobytes()
+            return json.loads(data) if data else None
+        except (OSError, ValueError):
+            return None
+
+    def computed_summary(self) -> dict:
+        """The summary computed from the datasets (schemas/log-v1.md, Summary)."""
+        n = self.frames
+        t, wall = self.times, self._read("wall_time", slice(0, n))
+        grads = self._read("gradient", slice(0, n))
+        limit = float(self.parameters.get("gradient-limit", math.inf))
+        clipped = int(np.count_nonzero(np.hypot(grads[:, 0], grads[:, 1])
+                                       > limit * (1 + 1e-9))) if n else 0
+        return summarize(frames=n, t_first=t[0] if n else 0.0, t_last=t[-1] if n else 0.0,
+                         wall_first=wall[0] if n else 0.0, wall_last=wall[-1] if n else 0.0,
+                         clipped_frames=clipped,
+                         last_status=self._read("status", n - 1) if n else None,
+                         exits=self.exits(), events=self.events_array(), outlets=self.outlets,
+                         goal=self.goal, particles=self.particles)
+
+    @property
+    def summary(self) -> dict:
+        """The stored summary of a cleanly closed log, else one computed from the datasets."""
+        stored = self.stored_summary if self.state != "recording" else None
+        return stored if stored is not None else self.computed_summary()
+
+    @property
+    def closed_cleanly(self) -> bool:
+        return self.state == "closed" and self.stored_summary is not None
+
+    def meta(self) -> SessionMeta:
+        return SessionMeta.from_attributes(self.attrs, bounds_m=(0.0, 0.0, 0.0, 0.0))
+
+    @property
+    def encoding(self) -> tuple[str, tuple[int, int]]:
+        return self._ds["positions"].dtype.name, self.offset_um
+
+    def dataset(self, name: str):
+        """The HDF5 dataset (frames: by their name; exits, events, summary, state)."""
+        return self._ds[name]
+
+    def close(self) -> None:
+        self.h5.close()
+
+    def __enter__(self) -> LogReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _plain(value):
+    """Attribute values as Python objects: str for bytes, list for arrays, int/float scalars."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _where(where) -> str:
+    if isinstance(where, slice):
+        return f"{where.start}:{where.stop}"
+    return str(where)
+
+
+def _short(e: BaseException) -> str:
+    """HDF5's reason, e.g. 'bad object header version number', in at most 160 characters."""
+    text = " ".join(str(e.args[0] if isinstance(e, KeyError) and e.args else e).split())
+    if "(" in text and text.endswith(")"):
+        text = text[text.rindex("(") + 1:-1]
+    return text if len(text) <= 160 else text[:157] + "..."

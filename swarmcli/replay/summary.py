@@ -1,0 +1,87 @@
+"""The summary of a session log, computed from its frames, exits and events (pure numpy).
+
+The writer stores this summary at a clean close; ``swarm info``, ``check`` and ``recover``
+compute it again from the datasets, so that a log whose writer died still has one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarmcli.replay import format as fmt
+
+
+def summarize(*, frames: int, t_first: float, t_last: float, wall_first: float,
+              wall_last: float, clipped_frames: int, last_status: np.ndarray | None,
+              exits: np.ndarray, events: np.ndarray, outlets, goal: str,
+              particles: int) -> dict:
+    """The summary of a log (schemas/log-v1.md, "Summary").
+
+    t_first, t_last, wall_first and wall_last are the simulated and wall times of the first
+    and last frames; last_status is every particle's status in the last frame (None without
+    frames); exits and events are the tables (EXIT_DTYPE, EVENT_DTYPE).
+    """
+    if last_status is None:
+        last_status = np.zeros(particles, dtype=np.int16)
+    counts = np.bincount(np.asarray(last_status, dtype=np.int64).clip(0),
+                         minlength=fmt.FIRST_OUTLET + len(outlets))
+    outlet_counts = {name: int(counts[fmt.FIRST_OUTLET + j]) for j, name in enumerate(outlets)}
+    exit_times: dict[str, dict[str, float] | None] = {}
+    for j, name in enumerate(outlets):
+        t = exits["time"][exits["outlet"] == j]
+        exit_times[name] = (None if t.size == 0 else
+                            {"first": float(t.min()), "mean": float(t.mean()),
+                             "last": float(t.max())})
+    kinds = [_text(k) for k in events["kind"]]
+    reasons = [_text(e["text"]) for e, k in zip(events, kinds, strict=True) if k == "close"]
+    duration = float(t_last - t_first) if frames else 0.0
+    wall = float(wall_last - wall_first) if frames else 0.0
+    return {
+        "frames": int(frames),
+        "duration_s": duration,
+        "start_time_s": float(t_first) if frames else 0.0,
+        "wall_s": wall if math.isfinite(wall) else 0.0,
+        "particles": int(particles),
+        "goal": goal,
+        "success_percent": 100.0 * outlet_counts.get(goal, 0) / particles if particles else 0.0,
+        "outlets": outlet_counts,
+        "inlet": int(counts[fmt.INLET]),
+        "in_network": int(counts[fmt.ACTIVE]),
+        "exit_time_s": exit_times,
+        "clipped_frames": int(clipped_frames),
+        "events": {k: kinds.count(k) for k in dict.fromkeys(kinds)},
+        "close_reason": reasons[-1] if reasons else "",
+    }
+
+
+def differences(stored: dict, computed: dict) -> list[str]:
+    """Where a stored summary disagrees with one computed from the datasets."""
+    out = []
+    for key, value in computed.items():
+        if key not in stored:
+            out.append(f"summary lacks {key!r}")
+        elif not _same(stored[key], value):
+            out.append(f"summary {key} = {_short(stored[key])}, but the datasets give "
+                       f"{_short(value)}")
+    return out
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, bool | str) or isinstance(b, bool | str) or a is None or b is None:
+        return a == b
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+    return a == b
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _text(raw) -> str:
+    return raw.decode("utf-8", errors="replace") if isinstance(raw, bytes) else str(raw)
