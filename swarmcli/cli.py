@@ -6,17 +6,29 @@ fast; each command imports what it needs when it runs.
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
 from swarmcli import __version__
-from swarmcli.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, SwarmError
+from swarmcli.cli_common import (
+    FLOW_FIELD_OPTION,
+    FLOW_MODEL_OPTION,
+    NO_CACHE_OPTION,
+    PHYSICS,
+    STATE,
+    TRIAL,
+    param_option,
+    reports_errors,
+    solve_progress,
+    warn,
+)
+from swarmcli.cli_flow import flow_app
+from swarmcli.errors import EXIT_BAD_INPUT
 
 app = typer.Typer(
     name="swarm",
@@ -26,10 +38,8 @@ app = typer.Typer(
     add_completion=False,
     rich_markup_mode=None,  # help texts hold "[default: ...]", which is not markup
 )
-_state = {"debug": False}
-
-PHYSICS = "Physics"
-TRIAL = "Trial"
+app.add_typer(flow_app, rich_help_panel="Flow")
+LOG = "Session log"
 
 
 def _version(value: bool) -> None:
@@ -44,40 +54,7 @@ def _root(
                                           help="Print the version and exit.")] = False,
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")] = False,
 ) -> None:
-    _state["debug"] = debug
-
-
-def reports_errors(command):
-    """Print a SwarmError as one line on stderr and exit with its code (traceback: --debug)."""
-
-    @functools.wraps(command)
-    def wrapper(*args, **kwargs):
-        try:
-            return command(*args, **kwargs)
-        except SwarmError as e:
-            if _state["debug"]:
-                raise
-            typer.echo(f"swarm: error: {e}", err=True)
-            raise typer.Exit(e.exit_code) from None
-        except KeyboardInterrupt:
-            typer.echo("swarm: interrupted", err=True)
-            raise typer.Exit(EXIT_INTERRUPTED) from None
-
-    return wrapper
-
-
-def _default(key: str) -> str:
-    from swarmcli.core.params import SPEC_BY_KEY, Params
-
-    spec = SPEC_BY_KEY[key]
-    value = Params().to_user()[key]
-    unit = f" {spec.unit}" if spec.unit else ""
-    return f"{spec.help} [default: {value:g}{unit}]"
-
-
-def _opt(key: str, panel: str = TRIAL, **kw: Any):
-    return typer.Option(f"--{key}", help=_default(key), rich_help_panel=panel,
-                        show_default=False, **kw)
+    STATE["debug"] = debug
 
 
 @app.command(rich_help_panel="Live")
@@ -98,35 +75,54 @@ def steer(
     start: Annotated[str | None, typer.Option(
         "--start", help="start configuration or region of the network, e.g. clump, split "
         "[default: clump]", rich_help_panel=TRIAL, show_default=False)] = None,
-    particles: Annotated[int | None, _opt("particles")] = None,
-    seed: Annotated[int | None, _opt("seed")] = None,
-    flow: Annotated[float | None, _opt("flow")] = None,
-    field: Annotated[float | None, _opt("field")] = None,
-    gradient_limit: Annotated[float | None, _opt("gradient-limit")] = None,
-    duration: Annotated[float | None, _opt("duration")] = None,
-    friction: Annotated[float | None, _opt("friction")] = None,
-    flow_model: Annotated[str | None, typer.Option(
-        "--flow-model", help="poiseuille | uniform | zero: analytic flow field "
-        "[default: poiseuille]", rich_help_panel=PHYSICS, show_default=False)] = None,
-    particle_diameter: Annotated[float | None, _opt("particle-diameter", PHYSICS)] = None,
-    particle_density: Annotated[float | None, _opt("particle-density", PHYSICS)] = None,
-    chain_length: Annotated[int | None, _opt("chain-length", PHYSICS)] = None,
-    viscosity: Annotated[float | None, _opt("viscosity", PHYSICS)] = None,
-    fluid_density: Annotated[float | None, _opt("fluid-density", PHYSICS)] = None,
+    particles: Annotated[int | None, param_option("particles")] = None,
+    seed: Annotated[int | None, param_option("seed")] = None,
+    flow: Annotated[float | None, param_option("flow")] = None,
+    field: Annotated[float | None, param_option("field")] = None,
+    gradient_limit: Annotated[float | None, param_option("gradient-limit")] = None,
+    duration: Annotated[float | None, param_option("duration")] = None,
+    friction: Annotated[float | None, param_option("friction")] = None,
+    flow_model: Annotated[str | None, FLOW_MODEL_OPTION] = None,
+    particle_diameter: Annotated[float | None, param_option("particle-diameter", PHYSICS)] = None,
+    particle_density: Annotated[float | None, param_option("particle-density", PHYSICS)] = None,
+    chain_length: Annotated[int | None, param_option("chain-length", PHYSICS)] = None,
+    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
+    fluid_density: Annotated[float | None, param_option("fluid-density", PHYSICS)] = None,
     magnetization: Annotated[float | None, typer.Option(
         "--magnetization", help="override M_m (emu/g) [default: eq. 5 from the field]",
         rich_help_panel=PHYSICS, show_default=False)] = None,
     drag_diameter: Annotated[str | None, typer.Option(
         "--drag-diameter", help="particle (eq. 6 as written) | equivalent (D_eq) "
         "[default: particle]", rich_help_panel=PHYSICS, show_default=False)] = None,
-    dt: Annotated[float | None, _opt("dt", PHYSICS)] = None,
-    minor_steps: Annotated[int | None, _opt("minor-steps", PHYSICS)] = None,
-    grid_spacing: Annotated[float | None, _opt("grid-spacing", PHYSICS)] = None,
+    dt: Annotated[float | None, param_option("dt", PHYSICS)] = None,
+    minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
+    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    mesh_size: Annotated[float | None, param_option("mesh-size", PHYSICS)] = None,
+    flow_field: Annotated[Path | None, FLOW_FIELD_OPTION] = None,
+    no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
     config: Annotated[Path | None, typer.Option(
         "--config", help="TOML file with the same keys as these options (options win)",
         show_default=False)] = None,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print exactly one JSON object with the outcome on stdout.")] = False,
+    log: Annotated[Path | None, typer.Option(
+        "--log", help="session log to write (HDF5, schemas/log-v1.md) [default: "
+        "sessions/<date>-<time>-<network>.h5]", rich_help_panel=LOG, show_default=False)
+    ] = None,
+    no_log: Annotated[bool, typer.Option(
+        "--no-log", help="Do not write a session log.", rich_help_panel=LOG)] = False,
+    participant: Annotated[str, typer.Option(
+        "--participant", help="participant label, stored in the log", rich_help_panel=LOG,
+        show_default=False)] = "",
+    trial: Annotated[str, typer.Option(
+        "--trial", help="trial label, stored in the log", rich_help_panel=LOG,
+        show_default=False)] = "",
+    note: Annotated[str, typer.Option(
+        "--note", help="free-text note, stored in the log", rich_help_panel=LOG,
+        show_default=False)] = "",
+    real_time: Annotated[bool, typer.Option(
+        "--real-time", help="Pace the headless trial at real time (one major step per 50 ms "
+        "of wall time), as the live loop does.")] = False,
 ) -> None:
     """Steer the swarm through a network: one trial, from an input, with its outcome."""
     from swarmcli.device.scripted import parse_input
@@ -138,7 +134,8 @@ def steer(
                    particle_diameter=particle_diameter, particle_density=particle_density,
                    chain_length=chain_length, viscosity=viscosity, fluid_density=fluid_density,
                    magnetization=magnetization, drag_diameter=drag_diameter, dt=dt,
-                   minor_steps=minor_steps, grid_spacing=grid_spacing)
+                   minor_steps=minor_steps, grid_spacing=grid_spacing, mesh_size=mesh_size,
+                   flow_field=None if flow_field is None else str(flow_field))
     settings = resolve(options, config)
     if not headless:
         typer.echo("swarm: error: the live view is not available yet; run with --headless",
@@ -150,28 +147,73 @@ def steer(
         typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
                    f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
                    "the limit", err=True)
-    _run_headless(settings, source, as_json)
+    request = _log_request(log, no_log, participant, trial, note)
+    _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
+                  real_time=real_time)
 
 
-def _run_headless(settings, source, as_json: bool) -> None:
+def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, note: str):
+    """Where steer logs to (None: --no-log); refuses to overwrite a recorded session."""
+    from swarmcli.errors import LogFileError
+    from swarmcli.replay.session import LogRequest
+
+    if no_log:
+        if log is not None:
+            raise LogFileError("--log and --no-log exclude each other")
+        return None
+    if log is not None and (log.exists() or log.is_symlink()):
+        raise LogFileError(f"log {log} exists already; a recorded session is never "
+                           "overwritten: choose another file")
+    return LogRequest(log, participant, trial, note)
+
+
+def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=None,
+                  real_time: bool = False) -> None:
     from swarmcli.headless import run_headless
+    from swarmcli.replay.signals import Terminated, terminate_on_signals
 
     progress = _Progress(settings.params.duration_s) if sys.stderr.isatty() else None
-    result = run_headless(settings, source, on_step=progress)
+    opened: list[Path] = []
+
+    def log_opened(path: Path) -> None:
+        opened.append(path)
+        typer.echo(f"swarm: logging to {path}", err=True)
+
+    try:
+        with terminate_on_signals():
+            result = run_headless(
+                settings, source, on_step=progress, use_cache=use_cache,
+                progress=solve_progress(), warn=warn, log=log, real_time=real_time,
+                on_log_open=log_opened)
+    except BaseException as e:  # interrupted or failed: the log has been closed, say where
+        if progress is not None:
+            progress.close()
+        if opened:
+            typer.echo(f"swarm: log closed: {opened[0]}", err=True)
+        if isinstance(e, Terminated):
+            typer.echo(f"swarm: terminated by {e.name}", err=True)
+            raise typer.Exit(e.exit_code) from None
+        raise
     if progress is not None:
         progress.close()
+    if result.log_path is not None:
+        size = result.log_path.stat().st_size
+        typer.echo(f"swarm: log written: {result.log_path} ({result.log_frames} frames, "
+                   f"{size / 1e3:.0f} kB)", err=True)
     outcome = result.outcome
     report = outcome.to_dict()
     report.update(
         input=settings.input,
-        flow_m_per_s=settings.params.flow_m_per_s,
-        flow_model=settings.flow_model,
+        flow_m_per_s=result.flow_m_per_s,
+        flow_model=result.flow_model,
+        flow_cached=result.flow_cached,
         field_mT=settings.params.to_user()["field"],
         gradient_limit_mT_per_m=settings.params.to_user()["gradient-limit"],
         major_steps=result.major_steps,
         clipped_steps=result.clipped_steps,
         wall_s=result.wall_s,
         setup_s=result.setup_s,
+        log=None if result.log_path is None else str(result.log_path),
     )
     if as_json:
         typer.echo(json.dumps(report, allow_nan=False))
@@ -224,6 +266,80 @@ class _Progress:
         if self._last:
             sys.stderr.write("\r\033[K")
             sys.stderr.flush()
+
+
+LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md)", show_default=False)
+
+
+@app.command(rich_help_panel="Analysis")
+@reports_errors
+def info(
+    log: Annotated[Path, LOG_ARG],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """What a session log holds: duration, frames, network, parameters, outcome, clean close."""
+    from swarmcli.replay.info import describe, text
+
+    d = describe(log)
+    typer.echo(json.dumps(d, allow_nan=False) if as_json else text(d))
+
+
+@app.command(rich_help_panel="Analysis")
+@reports_errors
+def check(
+    log: Annotated[Path, LOG_ARG],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Validate a session log against its spec, read-only: exit 0 valid and closed, 1 invalid
+    or not closed cleanly, 2 unreadable."""
+    from swarmcli.errors import EXIT_FAILURE
+    from swarmcli.replay.check import check_log
+
+    result = check_log(log)
+    typer.echo(json.dumps(result.to_dict()) if as_json else result.text())
+    if not result.ok:
+        raise typer.Exit(EXIT_FAILURE)
+
+
+@app.command(rich_help_panel="Analysis")
+@reports_errors
+def recover(
+    log: Annotated[Path, LOG_ARG],
+    output: Annotated[Path, typer.Option(
+        "-o", "--output", help="the repaired copy to write (a new file)", show_default=False)],
+) -> None:
+    """Write a repaired copy of a damaged or unclosed log (never in place); say what was
+    dropped. Exit 1 if unreadable data had to be dropped."""
+    from swarmcli.errors import EXIT_FAILURE
+    from swarmcli.replay.check import check_log
+    from swarmcli.replay.recover import recover_log
+
+    report = recover_log(log, output)
+    typer.echo(report.text())
+    result = check_log(output)
+    typer.echo(f"{output}: checks clean" if result.ok else result.text())
+    if report.partial or not result.ok:
+        raise typer.Exit(EXIT_FAILURE)
+
+
+@app.command(rich_help_panel="Analysis")
+@reports_errors
+def export(
+    log: Annotated[Path, LOG_ARG],
+    kind: Annotated[str, typer.Option(
+        "--format", help="csv: a folder of CSV files (positions, inputs, exits, events) and "
+        "meta.json | npz: one numpy archive")] = "csv",
+    output: Annotated[Path | None, typer.Option(
+        "-o", "--output", help="folder (csv) or file (npz) [default: next to the log]",
+        show_default=False)] = None,
+    every: Annotated[int, typer.Option("--every", help="keep every k-th frame", min=1)] = 1,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output.")] = False,
+) -> None:
+    """Export positions, inputs, exits and events for MATLAB, pandas or numpy."""
+    from swarmcli.replay.export import export_log
+
+    out, names = export_log(log, kind, output, every=every, force=force)
+    typer.echo(f"exported {log} -> {out}: {', '.join(names)}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -5,14 +5,18 @@ This is the wiring between the settings, the core and an input; the CLI prints w
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from swarmcli.core.engine import Outcome, Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
+from swarmcli.core.flow import FlowField
+from swarmcli.core.grid import Raster, rasterise
 from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
+from swarmcli.errors import ParameterError
 from swarmcli.settings import TrialSettings
 
 
@@ -23,26 +27,132 @@ class HeadlessResult:
     setup_s: float  # network raster, flow field and start positions
     major_steps: int
     clipped_steps: int
+    log_path: Path | None = None  # the session log written, if any
+    log_frames: int = 0
+    overruns: int = 0  # real time only: major steps that ended after their deadline
+    flow_model: str = ""  # of the field used (a field file's model, e.g. "imported")
+    flow_m_per_s: float = 0.0  # its inlet centre-line speed
+    flow_cached: bool = False  # the field came from the solve cache
 
 
-def build_simulation(settings: TrialSettings) -> Simulation:
-    """Load the network, rasterise it, build the flow field and place the particles."""
-    network = load_network(settings.network)
-    goal = network.check_goal(network.goal if settings.goal is None else settings.goal)
-    network.start_plan(settings.start)  # an unknown start fails before the raster is built
+def build_simulation(settings: TrialSettings, use_cache: bool = True,
+                     progress: Callable[[str], None] | None = None,
+                     warn: Callable[[str], None] | None = None) -> Simulation:
+    """Load the network, rasterise it, get the flow field and place the particles."""
+    raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
+    return Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
+
+
+def prepare_flow(settings: TrialSettings, use_cache: bool = True,
+                 progress: Callable[[str], None] | None = None,
+                 warn: Callable[[str], None] | None = None,
+                 check_start: bool = False) -> tuple[Raster, FlowField, Params]:
+    """The raster and flow field of a trial, and its parameters with the field's inlet speed.
+
+    The flow field is a field file (``settings.flow_field``; its own network unless one is
+    given), a cached solve or a fresh one (``use_cache=False``: neither read nor kept).
+    """
+    from swarmcli import flowstore
+
+    path = settings.flow_field
+    if path is not None and "network" not in settings.given:
+        network = flowstore.field_network(path)
+    else:
+        network = load_network(settings.network)
+    if check_start:  # an unknown goal or start fails before the raster is built
+        network.check_goal(network.goal if settings.goal is None else settings.goal)
+        network.start_plan(settings.start)
     params = settings.params
     raster = rasterise(network, params.grid_spacing_m)
-    flow = analytic_flow(raster, settings.flow_model, params.flow_m_per_s)
-    return Simulation(params, raster, flow, start=settings.start, goal=goal)
+    if path is None:
+        flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), use_cache, progress,
+                                     warn)
+        return raster, flow, params
+    if "flow-model" in settings.given:
+        raise ParameterError("flow-model and flow-field exclude each other: the field file is "
+                             "the flow")
+    flow = flowstore.load_field(path, raster)
+    speed = flow.inlet_speed_m_per_s
+    if "flow" in settings.given and abs(params.flow_m_per_s - speed) > 1e-9 + 1e-6 * speed:
+        raise ParameterError(
+            f"flow = {params.flow_m_per_s:g} m/s, but flow field {path} has an inlet speed of "
+            f"{speed:.6g} m/s; leave out flow to use the field's"
+        )
+    return raster, flow, replace(params, flow_m_per_s=speed)
 
 
 def run_headless(settings: TrialSettings, source,
                  on_step: Callable[[Simulation], None] | None = None,
-                 clock: Callable[[], float] = time.perf_counter) -> HeadlessResult:
-    """Run one trial as fast as the machine allows; ``source`` has ``gradient_at(t)`` (T/m)."""
+                 clock: Callable[[], float] = time.perf_counter, *,
+                 log=None, on_log_open: Callable[[Path], None] | None = None,
+                 real_time: bool = False, sleep: Callable[[float], None] = time.sleep,
+                 **flow_options) -> HeadlessResult:
+    """Run one trial; ``source`` has ``gradient_at(t)`` (T/m).
+
+    As fast as the machine allows, or paced at real time (one major step per major period of
+    wall time, against absolute deadlines; late steps are counted and logged as overruns).
+    ``log`` (a ``replay.session.LogRequest``) records the session to an HDF5 log, closed
+    cleanly also when the trial is interrupted; ``on_log_open(path)`` is called once it is
+    created. ``flow_options`` go to ``build_simulation`` (use_cache, progress, warn).
+    """
     t0 = clock()
-    sim = build_simulation(settings)
+    sim = build_simulation(settings, **flow_options)
     t1 = clock()
-    outcome = sim.run(source.gradient_at, on_step)
-    t2 = clock()
-    return HeadlessResult(outcome, t2 - t1, t1 - t0, sim.major_steps, sim.clipped_steps)
+    with contextlib.ExitStack() as stack:
+        writer = None
+        if log is not None:
+            writer = stack.enter_context(_open_log(sim, settings, source, log, real_time))
+            if on_log_open is not None:
+                on_log_open(writer.path)
+        overruns = _trial_loop(sim, source, writer, on_step, clock, sleep if real_time else None)
+        t2 = clock()
+    return HeadlessResult(sim.outcome(), t2 - t1, t1 - t0, sim.major_steps, sim.clipped_steps,
+                          None if writer is None else writer.path,
+                          0 if writer is None else writer.frames, overruns, sim.flow.model,
+                          sim.flow.inlet_speed_m_per_s, bool(sim.flow.info.get("cached")))
+
+
+def _open_log(sim: Simulation, settings: TrialSettings, source, log, real_time: bool):
+    from swarmcli.replay.logfile import SessionWriter
+    from swarmcli.replay.session import default_log_path, from_simulation
+
+    meta = from_simulation(sim, settings.input, getattr(source, "kind", None),
+                           participant=log.participant, trial=log.trial, note=log.note,
+                           mode="real-time" if real_time else "headless")
+    path = log.path
+    if path is None:  # named after the network actually loaded (a flow field brings its own)
+        path = default_log_path(sim.network.name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+    return SessionWriter(path, meta, sim.params.particles)
+
+
+def _trial_loop(sim: Simulation, source, writer, on_step, clock, sleep) -> int:
+    """Major steps until the trial ends, each logged as a frame; returns the overruns."""
+    period = sim.params.major_period_s
+    overruns = 0
+    if writer is not None:
+        writer.event(sim.time_s, "trial-start", f"{sim.params.particles} particles, input "
+                     f"{writer.meta.input}")
+        writer.frame(sim.time_s, (0.0, 0.0), sim.positions, sim.status)
+    start = clock()
+    while not sim.finished:
+        gx, gy = source.gradient_at(sim.time_s)
+        sim.major_step((gx, gy))
+        if writer is not None:
+            writer.frame(sim.time_s, (gx * 1e3, gy * 1e3), sim.positions, sim.status,
+                         exit_time=sim.exit_time)
+        if on_step is not None:
+            on_step(sim)
+        if sleep is not None:
+            late = clock() - (start + sim.major_steps * period)
+            if late <= 0:
+                sleep(-late)
+            else:
+                overruns += 1
+                if writer is not None:
+                    writer.event(sim.time_s, "overrun", f"major step {sim.major_steps} ended "
+                                 f"{late * 1e3:.1f} ms after its deadline")
+    if writer is not None:
+        why = "no particle left in the network" if sim.active == 0 else "time limit reached"
+        writer.event(sim.time_s, "trial-stop", why)
+    return overruns

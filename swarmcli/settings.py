@@ -14,8 +14,9 @@ from typing import Any
 from swarmcli.core.params import SPEC_BY_KEY, Params
 from swarmcli.errors import ConfigError, ParameterError
 
-TEXT_KEYS = ("network", "goal", "start", "input", "flow-model", "drag-diameter")
-DEFAULTS = {"network": "tree5", "start": "clump", "input": "none", "flow-model": "poiseuille"}
+TEXT_KEYS = ("network", "goal", "start", "input", "flow-model", "flow-field", "drag-diameter")
+DEFAULTS = {"network": "tree5", "start": "clump", "input": "none",
+            "flow-model": "navier-stokes"}
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,8 @@ class TrialSettings:
     input: str
     flow_model: str
     params: Params
+    flow_field: str | None = None  # a flow-field file to use instead of a solve
+    given: frozenset[str] = frozenset()  # keys set by the config file or an option
 
 
 def known_keys() -> tuple[str, ...]:
@@ -74,9 +77,15 @@ def _params_part(values: dict[str, Any]) -> dict[str, Any]:
 def resolve(options: dict[str, Any], config_path: str | Path | None = None) -> TrialSettings:
     """Merge defaults < config file < options (an option of None was not given)."""
     merged: dict[str, Any] = dict(DEFAULTS)
+    given: set[str] = set()
     if config_path is not None:
-        merged.update(load_config(config_path))
-    merged.update({k.replace("_", "-"): v for k, v in options.items() if v is not None})
+        config = load_config(config_path)
+        merged.update(config)
+        given.update(config)
+    chosen = {k.replace("_", "-"): v for k, v in options.items() if v is not None}
+    merged.update(chosen)
+    given.update(chosen)
     params = Params.from_user(_params_part(merged))
     return TrialSettings(merged["network"], merged.get("goal"), merged["start"],
-                         merged["input"], merged["flow-model"], params)
+                         merged["input"], merged["flow-model"], params,
+                         merged.get("flow-field"), frozenset(given))

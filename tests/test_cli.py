@@ -19,6 +19,12 @@ REQUIRED = {"particles", "duration_s", "goal", "success_percent", "outlets", "in
             "in_network", "exit_time_s", "seed"}
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp_cwd(tmp_path, monkeypatch):
+    """steer logs to ./sessions/ by default: run every test in a fresh folder, not the repo."""
+    monkeypatch.chdir(tmp_path)
+
+
 def swarm(*args: str) -> subprocess.CompletedProcess:
     """Run the real console entry point in a fresh interpreter."""
     return subprocess.run([sys.executable, "-m", "swarmcli", *args], capture_output=True,
@@ -165,8 +171,9 @@ def test_bad_network_files_through_the_cli(tmp_path, name):
 
 
 def test_a_wall_thinner_than_a_step_is_refused(tmp_path):
-    """Two vessels 30 um apart: a step of 44 um (dt 3 ms) could jump the wall between them;
-    at dt 2 ms the longest step (30 um) does not reach across, and the trial runs."""
+    """Two vessels 30 um apart, joined by one 0.3 mm wide: a step of 50 um (dt 3 ms, 15.7 mm/s
+    in the narrow vessel) could jump the wall between them; at dt 2 ms and a third of the flow
+    the longest step (13 um) does not reach across, and the trial runs."""
     doc = {"format": "swarm-network", "version": 1,
            "nodes": {"in": [0, 0], "b": [8, 0], "c": [8, 1.03], "out": [0, 1.03]},
            "vessels": [{"from": a, "to": b, "width": w}
@@ -177,7 +184,7 @@ def test_a_wall_thinner_than_a_step_is_refused(tmp_path):
     result = runner.invoke(app, ["steer", "--headless", "--network", str(path), "--dt", "3"])
     assert result.exit_code == 2 and "thinner than the longest minor step" in result.stderr
     result = runner.invoke(app, ["steer", "--headless", "--network", str(path), "--dt", "2",
-                                 "--duration", "1"])
+                                 "--flow", "0.0017", "--duration", "1"])
     assert result.exit_code == 0, result.stderr
 
 
@@ -199,3 +206,65 @@ def test_bad_config_files(tmp_path):
 def test_live_steering_is_not_faked():
     result = runner.invoke(app, ["steer"])
     assert result.exit_code == 2 and "--headless" in result.stderr
+
+
+FAST = ["steer", "--headless", "--network", "straight", "--flow-model", "poiseuille",
+        "--particles", "20", "--flow", "0", "--input", "constant:500,0", "--duration", "2"]
+
+
+def test_steer_logs_to_sessions_by_default_and_says_where(tmp_path):
+    result = runner.invoke(app, [*FAST, "--json"])
+    assert result.exit_code == 0, result.output
+    logs = list((tmp_path / "sessions").glob("*-straight.h5"))
+    assert len(logs) == 1
+    report = json.loads(result.stdout)  # still exactly one JSON object on stdout
+    assert report["log"] == str(Path("sessions") / logs[0].name)
+    lines = result.stderr.strip().splitlines()
+    assert lines[0] == f"swarm: logging to {report['log']}"
+    assert lines[-1].startswith(f"swarm: log written: {report['log']} (41 frames, ")
+    info = json.loads(runner.invoke(app, ["info", "--json", report["log"]]).stdout)
+    assert info["frames"] == 41 and info["duration_s"] == pytest.approx(2.0)
+    assert info["closed_cleanly"] is True and info["particles"] == 20
+    assert info["success_percent"] == report["success_percent"]
+    assert info["outlets"] == report["outlets"] and info["network"] == "straight"
+
+
+def test_steer_log_file_labels_and_no_log(tmp_path):
+    log = tmp_path / "p1.h5"
+    result = runner.invoke(app, [*FAST, "--log", str(log), "--participant", "P1", "--trial",
+                                 "4", "--note", "first try"])
+    assert result.exit_code == 0, result.output
+    info = json.loads(runner.invoke(app, ["info", "--json", str(log)]).stdout)
+    assert (info["participant"], info["trial"], info["note"]) == ("P1", "4", "first try")
+    assert runner.invoke(app, ["check", str(log)]).exit_code == 0
+    again = runner.invoke(app, [*FAST, "--log", str(log)])
+    assert again.exit_code == 2 and "exists already" in again.stderr
+    result = runner.invoke(app, [*FAST, "--no-log"])
+    assert result.exit_code == 0 and "logging" not in result.stderr
+    assert not (tmp_path / "sessions").exists()
+    both = runner.invoke(app, [*FAST, "--no-log", "--log", "x.h5"])
+    assert both.exit_code == 2 and "exclude each other" in both.stderr
+
+
+def test_info_check_export_on_a_steered_session(tmp_path):
+    log = tmp_path / "s.h5"
+    assert runner.invoke(app, [*FAST, "--log", str(log)]).exit_code == 0
+    text = runner.invoke(app, ["info", str(log)]).stdout
+    assert "closed cleanly (finished)" in text and "41 over 2.00 s (20.0 Hz" in text
+    check = runner.invoke(app, ["check", "--json", str(log)])
+    assert json.loads(check.stdout)["valid"] is True and check.exit_code == 0
+    result = runner.invoke(app, ["export", str(log), "--format", "csv", "-o", "out"])
+    assert result.exit_code == 0, result.output
+    rows = (tmp_path / "out" / "positions.csv").read_text().splitlines()
+    assert rows[0] == "frame,time_s,particle,x_mm,y_mm,status" and len(rows) == 1 + 41 * 20
+    result = runner.invoke(app, ["export", str(log), "--format", "npz", "--every", "10"])
+    assert result.exit_code == 0, result.output
+    import numpy as np
+
+    data = np.load(tmp_path / "s.npz", allow_pickle=False)
+    assert data["positions_mm"].shape == (5, 20, 2) and data["time_s"].tolist() == [
+        0.0, 0.5, 1.0, 1.5, 2.0]
+    again = runner.invoke(app, ["export", str(log), "--format", "npz"])
+    assert again.exit_code == 2 and "exists already" in again.stderr
+    bad = runner.invoke(app, ["export", str(log), "--format", "xlsx"])
+    assert bad.exit_code == 2 and "'xlsx' is not known" in bad.stderr

@@ -79,8 +79,8 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("grid-spacing", "grid_spacing_m", "um", 1e-6, 2.0, 100.0,
               help="spacing of the simulation grid (default 20 um)"),
     ParamSpec("mesh-size", "mesh_size_m", "mm", 1e-3, 0.0, 100.0, lo_open=True,
-              help="largest triangle edge of the FEM mesh of the flow solve; narrower vessels "
-                   "get 10 elements across"),
+              help="largest triangle edge of the FEM mesh of the flow solve, in vessels 1 mm "
+                   "wide or wider (narrower ones: in proportion to their width)"),
     ParamSpec("seed", "seed", "", 1, 0, 2**63 - 1, integer=True,
               help="seed of the start positions"),
 )

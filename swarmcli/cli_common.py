@@ -1,0 +1,83 @@
+"""Pieces every command module of the CLI shares: error reporting and parameter options."""
+
+from __future__ import annotations
+
+import functools
+import sys
+import time
+from typing import Any
+
+import typer
+
+from swarmcli.errors import EXIT_INTERRUPTED, SwarmError
+
+STATE = {"debug": False}
+
+PHYSICS = "Physics"
+TRIAL = "Trial"
+
+
+def reports_errors(command):
+    """Print a SwarmError as one line on stderr and exit with its code (traceback: --debug)."""
+
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except SwarmError as e:
+            if STATE["debug"]:
+                raise
+            typer.echo(f"swarm: error: {e}", err=True)
+            raise typer.Exit(e.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo("swarm: interrupted", err=True)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+
+    return wrapper
+
+
+def _default(key: str) -> str:
+    from swarmcli.core.params import SPEC_BY_KEY, Params
+
+    spec = SPEC_BY_KEY[key]
+    value = Params().to_user()[key]
+    unit = f" {spec.unit}" if spec.unit else ""
+    return f"{spec.help} [default: {value:g}{unit}]"
+
+
+def param_option(key: str, panel: str = TRIAL, **kw: Any):
+    return typer.Option(f"--{key}", help=_default(key), rich_help_panel=panel,
+                        show_default=False, **kw)
+
+
+
+
+FLOW_MODEL_OPTION = typer.Option(
+    "--flow-model", help="navier-stokes | stokes (FEM solve, cached) | poiseuille | uniform | "
+    "zero (analytic) [default: navier-stokes]", rich_help_panel=PHYSICS, show_default=False)
+FLOW_FIELD_OPTION = typer.Option(
+    "--flow-field", help="use this flow-field file (from swarm flow solve/import/export) "
+    "instead of a solve; its network unless --network is given", rich_help_panel=PHYSICS,
+    show_default=False)
+NO_CACHE_OPTION = typer.Option(
+    "--no-cache", help="solve the flow again; neither read nor write the flow cache",
+    rich_help_panel=PHYSICS)
+
+
+def warn(message: str) -> None:
+    typer.echo(f"swarm: warning: {message}", err=True)
+
+
+def solve_progress(always: bool = False):
+    """Progress lines of a flow solve on stderr, each with the seconds since the start.
+
+    Shown on a terminal (or always); a solve that comes from the cache says nothing more.
+    """
+    if not (always or sys.stderr.isatty()):
+        return None
+    t0 = time.perf_counter()
+
+    def say(message: str) -> None:
+        typer.echo(f"flow: {time.perf_counter() - t0:6.2f} s  {message}", err=True)
+
+    return say

@@ -1,0 +1,224 @@
+"""Flow fields on disk: the field file (NPZ, schemas/flow-field-v1.md), the solve cache, CSV.
+
+A trial's flow field comes from a field file (``--flow-field``), from the cache of solved
+fields, or from a fresh solve, which is then cached. The cache lives in ``$SWARM_CACHE_DIR``,
+else ``$XDG_CACHE_HOME/swarm``, else ``~/.cache/swarm``, under ``flow/<key>.npz``; the key is a
+digest of the network file's content, the grid, the model, the inlet speed, the mesh size, the
+fluid's viscosity and density and the solver version (``FlowSpec.key``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import json
+import os
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from swarmcli import __version__
+from swarmcli.core.flow import FEM_MODELS, FlowField, FlowSpec, build_flow, flux_summary
+from swarmcli.core.grid import Grid, Raster
+from swarmcli.core.network import Network, parse_network
+from swarmcli.errors import FlowFieldError
+
+FORMAT = "swarm-flow-field"
+VERSION = 1
+ARRAYS = ("format", "version", "software_version", "created_utc", "network_name",
+          "network_sha256", "network_text", "grid", "velocity", "model", "inlet_speed_m_per_s",
+          "info")
+
+
+def cache_dir() -> Path:
+    if os.environ.get("SWARM_CACHE_DIR"):
+        return Path(os.environ["SWARM_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "swarm"
+
+
+def _flow_cache() -> Path:
+    return cache_dir() / "flow"
+
+
+# -- field files ------------------------------------------------------------------------------
+
+def save_field(path: str | Path, flow: FlowField, network: Network) -> int:
+    """Write a field file atomically (a temporary file, then rename); returns its size."""
+    path = Path(path)
+    g = flow.grid
+    arrays = {
+        "format": np.array(FORMAT), "version": np.array(VERSION),
+        "software_version": np.array(__version__),
+        "created_utc": np.array(_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")),
+        "network_name": np.array(network.name), "network_sha256": np.array(network.content_hash),
+        "network_text": np.array(network.text),
+        "grid": np.array([g.x0, g.y0, g.spacing, g.nx, g.ny], dtype=np.float64),
+        "velocity": np.asarray(flow.velocity, dtype=np.float64), "model": np.array(flow.model),
+        "inlet_speed_m_per_s": np.array(flow.inlet_speed_m_per_s),
+        "info": np.array(json.dumps(flow.info, allow_nan=False)),
+    }
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    data = buf.getvalue()
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise FlowFieldError(f"cannot write flow field {path}: {e.strerror or e}") from None
+    return len(data)
+
+
+def read_field(path: str | Path) -> dict:
+    """The arrays of a field file, checked for format, version and shapes."""
+    path = Path(path)
+    if not path.is_file():
+        raise FlowFieldError(f"flow field {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ARRAYS if k not in z.files]
+            if "format" in missing or (not missing and str(z["format"]) != FORMAT):
+                raise FlowFieldError(f"{path} is not a swarm flow-field file")
+            if missing:
+                raise FlowFieldError(f"flow field {path} lacks {', '.join(missing)}")
+            doc = {k: z[k] for k in ARRAYS}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as e:
+        raise FlowFieldError(f"{path} is not a readable swarm flow-field file (NPZ): "
+                             f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    version = int(doc["version"])
+    if version != VERSION:
+        raise FlowFieldError(f"flow field {path} has format version {version}; this swarm "
+                             f"reads version {VERSION}")
+    x0, y0, h, nx, ny = (float(v) for v in doc["grid"])
+    doc["grid"] = Grid(x0, y0, h, int(nx), int(ny))
+    if doc["velocity"].shape != (int(ny), int(nx), 2):
+        raise FlowFieldError(f"flow field {path}: velocity has shape {doc['velocity'].shape}, "
+                             f"not the grid's {(int(ny), int(nx), 2)}")
+    try:
+        doc["info"] = json.loads(str(doc["info"]))
+    except json.JSONDecodeError:
+        raise FlowFieldError(f"flow field {path}: its info is not JSON") from None
+    return doc
+
+
+def field_network(path: str | Path) -> Network:
+    """The network a field file was made for (from the copy of its file it holds)."""
+    doc = read_field(path)
+    return parse_network(str(doc["network_text"]), source=f"{path} (network)")
+
+
+def load_field(path: str | Path, raster: Raster) -> FlowField:
+    """A field file as the flow field of a raster; it must be for the same network and grid."""
+    doc = read_field(path)
+    net = raster.network
+    if str(doc["network_sha256"]) != net.content_hash:
+        raise FlowFieldError(
+            f"flow field {path} was made for network {str(doc['network_name'])!r} (another "
+            f"file content), not for {net.name!r}; leave out --network to use its own"
+        )
+    if doc["grid"] != raster.grid:
+        raise FlowFieldError(
+            f"flow field {path} is on a grid of {doc['grid'].spacing * 1e6:g} um; this trial "
+            f"uses {raster.grid.spacing * 1e6:g} um (set --grid-spacing to match)"
+        )
+    velocity = np.ascontiguousarray(doc["velocity"], dtype=np.float64)
+    velocity.setflags(write=False)
+    return FlowField(raster.grid, velocity, str(doc["model"]),
+                     float(doc["inlet_speed_m_per_s"]), doc["info"])
+
+
+# -- cache ------------------------------------------------------------------------------------
+
+def spec_of(settings) -> FlowSpec:
+    """The flow spec of trial settings (settings.TrialSettings)."""
+    p = settings.params
+    return FlowSpec(settings.flow_model, p.flow_m_per_s, p.mesh_size_m, p.viscosity_Pa_s,
+                    p.fluid_density_kg_m3)
+
+
+def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
+                progress: Callable[[str], None] | None = None,
+                warn: Callable[[str], None] | None = None) -> FlowField:
+    """The flow field of a spec: from the cache when it holds the key, else solved (and kept)."""
+    say = progress or (lambda _: None)
+    if spec.model not in FEM_MODELS:
+        return build_flow(raster, spec)  # analytic: cheaper to build than to read
+    path = _flow_cache() / f"{spec.key(raster)}.npz"
+    if use_cache and path.is_file():
+        try:
+            flow = load_field(path, raster)
+            flow.info["cached"] = True
+            say(f"flow field from the cache: {path}")
+            return flow
+        except FlowFieldError as e:
+            if warn:
+                warn(f"ignoring a damaged cache file ({e}); solving again")
+    flow = build_flow(raster, spec, say)
+    flow.info["cached"] = False
+    if use_cache:
+        try:
+            save_field(path, flow, raster.network)
+        except FlowFieldError as e:
+            if warn:
+                warn(f"the solved field is not cached: {e}")
+    return flow
+
+
+def clear_cache() -> tuple[int, int]:
+    """Remove every cached flow field; returns (files, bytes) removed."""
+    files = size = 0
+    folder = _flow_cache()
+    if folder.is_dir():
+        for p in folder.glob("*.npz"):
+            size += p.stat().st_size
+            p.unlink()
+            files += 1
+    return files, size
+
+
+# -- CSV tables -------------------------------------------------------------------------------
+
+def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
+               velocity_unit: str | None = None) -> FlowField:
+    """Import a point table (x, y, u, v) as a flow field on the raster's grid."""
+    from swarmcli.core.flow import imported_flow
+    from swarmcli.core.flow_import import parse_table
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise FlowFieldError(f"table {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise FlowFieldError(f"table {path} cannot be read as text ({e})") from None
+    xy, uv, units = parse_table(text, str(path), length_unit, velocity_unit)
+    return imported_flow(raster, xy, uv, str(path), units)
+
+
+def write_table(path: str | Path, flow: FlowField, raster: Raster, stride: int = 1) -> int:
+    """Write the field at the grid nodes inside the vessels (every stride-th node) as CSV."""
+    g = flow.grid
+    inside = np.zeros(g.shape, dtype=bool)
+    inside[::stride, ::stride] = raster.inside[::stride, ::stride]
+    iy, ix = np.nonzero(inside)
+    table = np.column_stack([g.x0 + ix * g.spacing, g.y0 + iy * g.spacing,
+                             flow.velocity[iy, ix, 0], flow.velocity[iy, ix, 1]])
+    summary = flux_summary(flow, raster)
+    head = (f"# swarm {__version__} flow field: network {raster.network.name} "
+            f"(sha256 {raster.network.content_hash[:16]}), model {flow.model}, inlet speed "
+            f"{flow.inlet_speed_m_per_s:g} m/s, key {flow.info.get('key', '')}\n"
+            f"# {len(table)} grid nodes inside the vessels, spacing {g.spacing * 1e6:g} um x "
+            f"{stride}; max speed {summary['max_speed_m_per_s']:.6g} m/s\n"
+            "x (m),y (m),u (m/s),v (m/s)\n")
+    buf = io.StringIO()
+    np.savetxt(buf, table, delimiter=",", fmt="%.9g")
+    try:
+        Path(path).write_text(head + buf.getvalue(), encoding="utf-8")
+    except OSError as e:
+        raise FlowFieldError(f"cannot write {path}: {e.strerror or e}") from None
+    return len(table)
