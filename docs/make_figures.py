@@ -1,6 +1,7 @@
-"""Make the README figure: one headless trial in tree5, particle tracks over the network.
+"""Make the README figures: one headless trial in tree5 (particle tracks over the network) and
+its flow field (the Navier-Stokes solve of the default settings, as `swarm flow show --plot`).
 
-    python docs/make_figures.py            # writes docs/tree5-steer.png
+    python docs/make_figures.py            # writes docs/tree5-steer.png and docs/tree5-flow.png
 """
 
 from __future__ import annotations
@@ -14,22 +15,28 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from swarmcli.cli_flow import flow_report  # noqa: E402
 from swarmcli.core import kernels  # noqa: E402
 from swarmcli.core.engine import Simulation  # noqa: E402
-from swarmcli.core.flow import analytic_flow  # noqa: E402
+from swarmcli.core.flow import FlowSpec  # noqa: E402
 from swarmcli.core.grid import rasterise  # noqa: E402
 from swarmcli.core.network import load_network  # noqa: E402
 from swarmcli.core.params import Params  # noqa: E402
+from swarmcli.flowstore import cached_flow  # noqa: E402
+from swarmcli.plots import plot_flow  # noqa: E402
 
 GRADIENT_mT = (400.0, 300.0)
 OUT = Path(__file__).with_name("tree5-steer.png")
+FLOW_OUT = Path(__file__).with_name("tree5-flow.png")
 
 
 def main() -> None:
     net = load_network("tree5")
     raster = rasterise(net)
     params = Params(particles=500, seed=0)
-    sim = Simulation(params, raster, analytic_flow(raster, "poiseuille", params.flow_m_per_s))
+    flow = cached_flow(raster, FlowSpec("navier-stokes", params.flow_m_per_s))
+    plot_flow(FLOW_OUT, flow, raster, flow_report(raster, flow))
+    sim = Simulation(params, raster, flow)
     g = (GRADIENT_mT[0] * 1e-3, GRADIENT_mT[1] * 1e-3)
     track = [sim.positions.copy()]
     while not sim.finished:
@@ -65,7 +72,8 @@ def main() -> None:
                  f"{outcome.success_percent:.1f}% reach {outcome.goal}", fontsize=10)
     fig.tight_layout()
     fig.savefig(OUT)
-    print(f"wrote {OUT} ({outcome.success_percent:.1f}% to {outcome.goal})", file=sys.stderr)
+    print(f"wrote {OUT} ({outcome.success_percent:.1f}% to {outcome.goal}) and {FLOW_OUT}",
+          file=sys.stderr)
 
 
 if __name__ == "__main__":
