@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import tempfile
 import time
@@ -29,7 +30,15 @@ def main() -> None:
     parser.add_argument("--convergence", action="store_true",
                         help="also the outlet shares at three mesh sizes")
     args = parser.parse_args()
-    os.environ["SWARM_CACHE_DIR"] = tempfile.mkdtemp(prefix="swarm-bench-flow-")
+    cache = tempfile.mkdtemp(prefix="swarm-bench-flow-")
+    os.environ["SWARM_CACHE_DIR"] = cache
+    try:
+        measure(args)
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+
+
+def measure(args) -> None:
 
     from swarmcli import flowstore
     from swarmcli.core.flow import FlowSpec, analytic_flow

@@ -34,6 +34,8 @@ NETWORK_OPTION = typer.Option(
 CONFIG_OPTION = typer.Option("--config", help="TOML file with swarm steer's keys (options win)",
                              show_default=False)
 JSON_OPTION = typer.Option("--json", help="Print exactly one JSON object on stdout.")
+FORCE_OPTION = typer.Option("--force", help="Replace the output file if it exists.")
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 SUMMARY_KEYS = ("inlet_flux_m2_per_s", "outlet_flux_m2_per_s", "outlet_share_percent",
                 "max_speed_m_per_s", "reynolds")
 
@@ -48,6 +50,23 @@ def _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density, gr
                         flow_field=None if flow_field is None else str(flow_field)), config)
 
 
+def _check_output(path: Path, suffix: str, force: bool, *inputs: Path | str | None) -> None:
+    """Refuse to write over an input, over an existing file without --force, or under a name
+    whose suffix says another format."""
+    if path.suffix.lower() != suffix:
+        raise ParameterError(f"output {path}: allowed: a file name ending in {suffix}")
+    if path.is_dir():
+        raise ParameterError(f"output {path} is a folder; allowed: a file name")
+    for source in inputs:
+        if source is not None and path.exists() and Path(source).exists() and \
+                path.samefile(source):
+            raise ParameterError(f"output {path} is the input file; allowed: another file")
+    if path.exists() and not force:
+        raise ParameterError(f"output {path} exists already; use --force to replace it")
+    if not path.parent.is_dir():
+        raise ParameterError(f"output {path}: folder {path.parent} does not exist")
+
+
 def _field(settings, use_cache: bool, quiet: bool):
     from swarmcli.headless import prepare_flow
 
@@ -56,16 +75,22 @@ def _field(settings, use_cache: bool, quiet: bool):
     return raster, flow
 
 
-def flow_report(raster, flow) -> dict:
-    """The summary of a field: fluxes of the grid field the kernels read, and its provenance."""
+def flow_report(raster, flow, viscosity_Pa_s: float = 1e-3,
+                density_kg_m3: float = 998.0) -> dict:
+    """The summary of a field: fluxes of the grid field the kernels read, and its provenance.
+
+    The Reynolds number is the solve's; for analytic and imported fields it is computed with
+    the given fluid (the trial's --viscosity and --fluid-density).
+    """
     from swarmcli.core.fem import reynolds_number
     from swarmcli.core.flow import flux_summary
 
     info = flow.info
     summary = flux_summary(flow, raster)
     reynolds = info.get("reynolds")
-    if reynolds is None:  # analytic or imported: water at the default viscosity and density
-        reynolds = reynolds_number(raster.network, flow.inlet_speed_m_per_s, 1e-3, 998.0)
+    if reynolds is None:
+        reynolds = reynolds_number(raster.network, flow.inlet_speed_m_per_s, viscosity_Pa_s,
+                                   density_kg_m3)
     g = raster.grid
     report = {
         "network": raster.network.name, "model": flow.model,
@@ -74,6 +99,7 @@ def flow_report(raster, flow) -> dict:
         "grid": {"nx": g.nx, "ny": g.ny, "spacing_m": g.spacing},
     }
     for k in ("triangles", "vertices", "mesh_size_m", "newton_steps", "solve_s", "source",
+              "points", "points_used", "points_outside",
               "fem_inlet_flux_m2_per_s", "fem_outlet_flux_m2_per_s"):
         if k in info:
             report[k] = info[k]
@@ -97,7 +123,10 @@ def _print(report: dict, as_json: bool) -> None:
         f"{report['inlet_speed_m_per_s']:g} m/s, Re = {report['reynolds']:.3g}{mesh}",
         f"grid {g['nx']} x {g['ny']} nodes at {g['spacing_m'] * 1e6:g} um, "
         f"{report['grid_points']:,} inside the vessels; {origin}",
-        f"max speed {report['max_speed_m_per_s']:.4g} m/s",
+        f"max speed {report['max_speed_m_per_s']:.4g} m/s"
+        + (f"; {report['points_used']:,} of {report['points']:,} table points used, "
+           f"{report['points_outside']:,} outside the network ignored"
+           if "points_used" in report else ""),
         "flux per unit depth (m^2/s), of the grid field:",
         f"  {'inlet':>8}: {inlet:.4e}",
     ]
@@ -125,16 +154,19 @@ def solve(
     output: Annotated[Path | None, typer.Option(
         "--output", "-o", help="also write the field to this file (.npz)",
         show_default=False)] = None,
+    force: Annotated[bool, FORCE_OPTION] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
     """Solve the flow of a network (or take it from the cache) and print its summary."""
+    if output is not None:
+        _check_output(output, ".npz", force)
     settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
                          grid_spacing, None, config)
     raster, field = _field(settings, not no_cache, quiet)
     if output is not None:
         _write(output, "npz", raster, field, 1)
-    _print(flow_report(raster, field), as_json)
+    _print(_report_of(settings, raster, field), as_json)
 
 
 @flow_app.command()
@@ -158,10 +190,13 @@ def show(
 
     Of a field file (--flow-field) or of the solve the options describe (cached, or solved).
     """
+    if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
+        raise ParameterError(f"--plot {plot}: allowed: a file name ending in "
+                             f"{', '.join(PLOT_SUFFIXES)}")
     settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
                          grid_spacing, flow_field, config)
     raster, field = _field(settings, True, as_json)
-    report = flow_report(raster, field)
+    report = _report_of(settings, raster, field)
     if plot is not None:
         from swarmcli.plots import plot_flow
 
@@ -178,7 +213,9 @@ def import_(
     output: Annotated[Path, typer.Option(
         "--output", "-o", help="field file to write (.npz), for --flow-field",
         show_default=False)],
-    network: Annotated[str | None, NETWORK_OPTION] = None,
+    network: Annotated[str | None, typer.Option(
+        "--network", help="the network the table belongs to: tree5, straight, y or a network "
+        "file [default: tree5]", show_default=False)] = None,
     grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
     length_unit: Annotated[str | None, typer.Option(
         "--length-unit", help="unit of x and y: m, mm or um [default: from the header]",
@@ -186,6 +223,7 @@ def import_(
     velocity_unit: Annotated[str | None, typer.Option(
         "--velocity-unit", help="unit of u and v: m/s, mm/s or um/s [default: from the "
         "header]", show_default=False)] = None,
+    force: Annotated[bool, FORCE_OPTION] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
     """Resample a table of point velocities (COMSOL, any CFD tool) onto the network's grid."""
@@ -193,11 +231,16 @@ def import_(
     from swarmcli.core.grid import rasterise
     from swarmcli.core.network import load_network
 
+    _check_output(output, ".npz", force, table)
     settings = _settings(network, None, None, None, None, None, grid_spacing, None, None)
     raster = rasterise(load_network(settings.network), settings.params.grid_spacing_m)
     field = flowstore.read_table(table, raster, length_unit, velocity_unit)
+    outside = field.info.get("points_outside", 0)
+    if outside:
+        warn(f"{outside:,} of {field.info['points']:,} points of {table} lie outside network "
+             f"{raster.network.name!r} and are ignored")
     _write(output, "npz", raster, field, 1)
-    _print(flow_report(raster, field), as_json)
+    _print(_report_of(settings, raster, field), as_json)
 
 
 @flow_app.command()
@@ -219,15 +262,27 @@ def export(
         "--format", help="csv | npz [default: from the file name]", show_default=False)] = None,
     stride: Annotated[int, typer.Option(
         "--stride", min=1, help="CSV: every stride-th grid node in x and y")] = 1,
+    force: Annotated[bool, FORCE_OPTION] = False,
 ) -> None:
     """Write a flow field as a CSV table (for MATLAB, pandas, COMSOL) or as a field file."""
     kind = fmt or output.suffix.lstrip(".").lower()
     if kind not in ("csv", "npz"):
-        raise ParameterError(f"format {kind!r} of {output}; allowed: csv, npz")
+        raise ParameterError(
+            f"--format {kind!r}; allowed: csv, npz" if fmt else
+            f"output {output}: allowed: a file name ending in .csv or .npz (or --format)")
+    if kind == "npz" and stride != 1:
+        raise ParameterError(f"--stride {stride} applies to CSV tables; a field file keeps "
+                             "every node")
+    _check_output(output, f".{kind}", force, flow_field)
     settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
                          grid_spacing, flow_field, config)
     raster, field = _field(settings, True, False)
     _write(output, kind, raster, field, stride)
+
+
+def _report_of(settings, raster, field) -> dict:
+    p = settings.params
+    return flow_report(raster, field, p.viscosity_Pa_s, p.fluid_density_kg_m3)
 
 
 def _write(path: Path, kind: str, raster, field, stride: int) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime as _dt
 import io
 import json
+import math
 import os
 import zipfile
 from collections.abc import Callable
@@ -52,13 +53,14 @@ def save_field(path: str | Path, flow: FlowField, network: Network) -> int:
     arrays = {
         "format": np.array(FORMAT), "version": np.array(VERSION),
         "software_version": np.array(__version__),
-        "created_utc": np.array(_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")),
+        "created_utc": np.array(_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")),
         "network_name": np.array(network.name), "network_sha256": np.array(network.content_hash),
         "network_text": np.array(network.text),
         "grid": np.array([g.x0, g.y0, g.spacing, g.nx, g.ny], dtype=np.float64),
         "velocity": np.asarray(flow.velocity, dtype=np.float64), "model": np.array(flow.model),
         "inlet_speed_m_per_s": np.array(flow.inlet_speed_m_per_s),
-        "info": np.array(json.dumps(flow.info, allow_nan=False)),
+        "info": np.array(json.dumps({k: v for k, v in flow.info.items() if k != "cached"},
+                                    allow_nan=False)),
     }
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
@@ -77,8 +79,18 @@ def save_field(path: str | Path, flow: FlowField, network: Network) -> int:
 def read_field(path: str | Path) -> dict:
     """The arrays of a field file, checked for format, version and shapes."""
     path = Path(path)
+    if path.is_dir():
+        raise FlowFieldError(f"flow field {path} is a folder, not a flow-field file (.npz)")
     if not path.is_file():
         raise FlowFieldError(f"flow field {path} does not exist")
+    try:
+        with path.open("rb") as f:
+            magic = f.read(4)
+    except OSError as e:
+        raise FlowFieldError(f"flow field {path} cannot be read ({e.strerror or e})") from None
+    if magic != b"PK\x03\x04":
+        raise FlowFieldError(f"{path} is not a swarm flow-field file (an NPZ archive); point "
+                             "tables (CSV) go through swarm flow import")
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in ARRAYS if k not in z.files]
@@ -90,19 +102,35 @@ def read_field(path: str | Path) -> dict:
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as e:
         raise FlowFieldError(f"{path} is not a readable swarm flow-field file (NPZ): "
                              f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
-    version = int(doc["version"])
-    if version != VERSION:
-        raise FlowFieldError(f"flow field {path} has format version {version}; this swarm "
+    version = doc["version"]
+    if version.shape != () or version.dtype.kind not in "iu":
+        raise FlowFieldError(f"flow field {path}: version {version!r} is not a whole number")
+    if int(version) != VERSION:
+        raise FlowFieldError(f"flow field {path} has format version {int(version)}; this swarm "
                              f"reads version {VERSION}")
-    x0, y0, h, nx, ny = (float(v) for v in doc["grid"])
+    grid = doc["grid"]
+    if grid.shape != (5,) or grid.dtype.kind != "f" or not np.isfinite(grid).all():
+        raise FlowFieldError(f"flow field {path}: grid must be 5 finite numbers (x0, y0, "
+                             f"spacing, nx, ny), not {grid.dtype} of shape {grid.shape}")
+    x0, y0, h, nx, ny = (float(v) for v in grid)
+    if not (h > 0 and nx >= 2 and ny >= 2 and nx.is_integer() and ny.is_integer()):
+        raise FlowFieldError(f"flow field {path}: grid {list(grid)} is not a grid")
     doc["grid"] = Grid(x0, y0, h, int(nx), int(ny))
-    if doc["velocity"].shape != (int(ny), int(nx), 2):
-        raise FlowFieldError(f"flow field {path}: velocity has shape {doc['velocity'].shape}, "
-                             f"not the grid's {(int(ny), int(nx), 2)}")
+    velocity = doc["velocity"]
+    if velocity.shape != (int(ny), int(nx), 2) or velocity.dtype.kind != "f":
+        raise FlowFieldError(f"flow field {path}: velocity is {velocity.dtype} of shape "
+                             f"{velocity.shape}, not float of the grid's {(int(ny), int(nx), 2)}")
+    if not np.isfinite(velocity).all():
+        raise FlowFieldError(f"flow field {path}: velocity holds NaN or infinite values")
+    for key in ("format", "model", "network_text", "network_sha256", "network_name", "info"):
+        if doc[key].shape != () or doc[key].dtype.kind != "U":
+            raise FlowFieldError(f"flow field {path}: {key} is not a text")
     try:
         doc["info"] = json.loads(str(doc["info"]))
     except json.JSONDecodeError:
         raise FlowFieldError(f"flow field {path}: its info is not JSON") from None
+    if not isinstance(doc["info"], dict):
+        raise FlowFieldError(f"flow field {path}: its info is not a JSON object")
     return doc
 
 
@@ -121,15 +149,25 @@ def load_field(path: str | Path, raster: Raster) -> FlowField:
             f"flow field {path} was made for network {str(doc['network_name'])!r} (another "
             f"file content), not for {net.name!r}; leave out --network to use its own"
         )
-    if doc["grid"] != raster.grid:
+    g, r = doc["grid"], raster.grid
+    if not math.isclose(g.spacing, r.spacing, rel_tol=1e-9):
         raise FlowFieldError(
-            f"flow field {path} is on a grid of {doc['grid'].spacing * 1e6:g} um; this trial "
-            f"uses {raster.grid.spacing * 1e6:g} um (set --grid-spacing to match)"
+            f"flow field {path} is on a grid of {g.spacing * 1e6:g} um; this trial uses "
+            f"{r.spacing * 1e6:g} um (set --grid-spacing to match)"
+        )
+    tol = 1e-6 * r.spacing
+    if (g.nx, g.ny) != (r.nx, r.ny) or abs(g.x0 - r.x0) > tol or abs(g.y0 - r.y0) > tol:
+        raise FlowFieldError(
+            f"flow field {path} is on a grid of {g.nx} x {g.ny} nodes from ({g.x0 * 1e3:.6g}, "
+            f"{g.y0 * 1e3:.6g}) mm; this network's grid is {r.nx} x {r.ny} from "
+            f"({r.x0 * 1e3:.6g}, {r.y0 * 1e3:.6g}) mm"
         )
     velocity = np.ascontiguousarray(doc["velocity"], dtype=np.float64)
     velocity.setflags(write=False)
-    return FlowField(raster.grid, velocity, str(doc["model"]),
-                     float(doc["inlet_speed_m_per_s"]), doc["info"])
+    speed = doc["inlet_speed_m_per_s"]
+    if speed.shape != () or speed.dtype.kind != "f" or not (0 <= float(speed) < math.inf):
+        raise FlowFieldError(f"flow field {path}: inlet_speed_m_per_s {speed!r} is not a speed")
+    return FlowField(raster.grid, velocity, str(doc["model"]), float(speed), doc["info"])
 
 
 # -- cache ------------------------------------------------------------------------------------
@@ -159,13 +197,13 @@ def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
             if warn:
                 warn(f"ignoring a damaged cache file ({e}); solving again")
     flow = build_flow(raster, spec, say)
-    flow.info["cached"] = False
     if use_cache:
         try:
             save_field(path, flow, raster.network)
         except FlowFieldError as e:
             if warn:
                 warn(f"the solved field is not cached: {e}")
+    flow.info["cached"] = False
     return flow
 
 
@@ -174,7 +212,7 @@ def clear_cache() -> tuple[int, int]:
     files = size = 0
     folder = _flow_cache()
     if folder.is_dir():
-        for p in folder.glob("*.npz"):
+        for p in [*folder.glob("*.npz"), *folder.glob(".*.tmp")]:
             size += p.stat().st_size
             p.unlink()
             files += 1
@@ -190,12 +228,20 @@ def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
     from swarmcli.core.flow_import import parse_table
 
     path = Path(path)
+    if path.is_dir():
+        raise FlowFieldError(f"table {path} is a folder, not a table")
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise FlowFieldError(f"table {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise FlowFieldError(f"table {path} cannot be read as text ({e})") from None
+    except OSError as e:
+        raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
+    if b"\0" in data[:65536]:
+        raise FlowFieldError(f"table {path} is a binary file, not a text table (x, y, u, v)")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:  # COMSOL on Windows writes the local code page
+        text = data.decode("cp1252", errors="replace")
     xy, uv, units = parse_table(text, str(path), length_unit, velocity_unit)
     return imported_flow(raster, xy, uv, str(path), units)
 

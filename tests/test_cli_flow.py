@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -74,29 +75,114 @@ def test_export_import_and_steer_with_the_field(tmp_path):
     assert out["outlets"]["out"] > 0
 
 
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    """Good and bad input files for the cases below, made once."""
+    folder = tmp_path_factory.mktemp("flow-inputs")
+    made = runner.invoke(app, ["flow", "solve", "--network", "straight", "--flow", "0.01",
+                               "--flow-model", "stokes", "-q", "-o", str(folder / "f.npz")])
+    assert made.exit_code == 0, made.stderr
+    made = runner.invoke(app, ["flow", "export", "--flow-field", str(folder / "f.npz"), "-o",
+                               str(folder / "good.csv"), "--stride", "2"])
+    assert made.exit_code == 0, made.stderr
+    good = (folder / "good.csv").read_text()
+    (folder / "bad.csv").write_text("x (m),y (m),u (m/s)\n0.001,0,0.01\n")
+    (folder / "slow.csv").write_text(good.replace("u (m/s),v (m/s)", "u (mm/s),v (mm/s)"))
+    lines = good.splitlines()
+    rows = [",".join(f"{float(v) * (1e3 if i < 2 else 1):.9g}" for i, v in
+                     enumerate(r.split(","))) for r in lines[3:]]
+    (folder / "metres.csv").write_text("x (mm),y (mm),u (m/s),v (m/s)\n" + "\n".join(
+        f"{float(r.split(',')[0]) / 1e3:.9g},{float(r.split(',')[1]) / 1e3:.9g},"
+        f"{r.split(',')[2]},{r.split(',')[3]}" for r in rows) + "\n")
+    (folder / "empty.csv").write_text("")
+    (folder / "binary.csv").write_bytes(bytes(range(256)))
+    (folder / "table.npz").write_text(good)  # a CSV table under an .npz name
+    (folder / "adir").mkdir()
+    with np.load(folder / "f.npz") as z:
+        arrays = dict(z)
+    for name, change in [("version.npz", {"version": np.array("one")}),
+                         ("grid.npz", {"grid": arrays["grid"][:3]}),
+                         ("nan.npz", {"velocity": np.where(arrays["velocity"] > 0.009, np.nan,
+                                                           arrays["velocity"])})]:
+        np.savez(folder / name, **{**arrays, **change})
+    return folder
+
+
 @pytest.mark.parametrize("args, expected", [
     (("steer", "--headless", "--flow-field", "f.npz", "--flow", "0.03"),
      "flow = 0.03 m/s, but flow field f.npz has an inlet speed of 0.01 m/s"),
     (("steer", "--headless", "--flow-field", "f.npz", "--flow-model", "stokes"),
      "flow-model and flow-field exclude each other"),
+    (("steer", "--headless", "--flow-field", "f.npz", "--mesh-size", "0.05"),
+     "mesh-size and flow-field exclude each other"),
     (("steer", "--headless", "--flow-field", "f.npz", "--network", "y"),
      "flow field f.npz was made for network 'straight'"),
     (("steer", "--headless", "--flow-field", "missing.npz"), "flow field missing.npz does not "
      "exist"),
+    (("steer", "--headless", "--flow-field", "good.csv"), "good.csv is not a swarm flow-field "
+     "file (an NPZ archive); point tables (CSV) go through swarm flow import"),
+    (("steer", "--headless", "--flow-field", "adir"), "flow field adir is a folder"),
+    (("steer", "--headless", "--flow-field", "version.npz"), "version.npz: version "),
+    (("steer", "--headless", "--flow-field", "grid.npz"), "grid.npz: grid must be 5 finite "
+     "numbers"),
+    (("steer", "--headless", "--flow-field", "nan.npz"), "nan.npz: velocity holds NaN"),
     (("flow", "import", "bad.csv", "-o", "x.npz", "--network", "straight"),
      "bad.csv: no column 'v' in the header"),
-    (("flow", "export", "-o", "x.txt", "--network", "straight"), "format 'txt' of x.txt; "
-     "allowed: csv, npz"),
+    (("flow", "import", "slow.csv", "-o", "x.npz", "--network", "straight"),
+     "speeds at most 1e-05 m/s; allowed: a largest speed of at least 0.0001 m/s (are the "
+     "velocities in m/s, written as mm/s?"),
+    (("flow", "import", "metres.csv", "-o", "x.npz", "--network", "straight"),
+     "(wrong length unit?)"),
+    (("flow", "import", "empty.csv", "-o", "x.npz", "--network", "straight"),
+     "empty.csv: no header line naming the columns x, y, u, v"),
+    (("flow", "import", "binary.csv", "-o", "x.npz", "--network", "straight"),
+     "binary.csv is a binary file"),
+    (("flow", "import", "adir", "-o", "x.npz", "--network", "straight"), "adir is a folder"),
+    (("flow", "import", "table.npz", "-o", "table.npz", "--network", "straight"),
+     "output table.npz is the input file"),
+    (("flow", "import", "good.csv", "-o", "f.npz", "--network", "straight"),
+     "output f.npz exists already; use --force to replace it"),
+    (("flow", "import", "good.csv", "-o", "good.csv"), "output good.csv: allowed: a file name "
+     "ending in .npz"),
+    (("flow", "solve", "--network", "straight", "-o", "field.csv"), "output field.csv: allowed: "
+     "a file name ending in .npz"),
+    (("flow", "export", "-o", "x.txt", "--network", "straight"), "output x.txt: allowed: a "
+     "file name ending in .csv or .npz (or --format)"),
+    (("flow", "export", "-o", "x.npz", "--stride", "3", "--network", "straight"),
+     "--stride 3 applies to CSV tables"),
+    (("flow", "export", "-o", "nodir/x.csv", "--network", "straight"), "folder nodir does not "
+     "exist"),
+    (("flow", "show", "--network", "straight", "--plot", "x.txt"), "--plot x.txt: allowed: a "
+     "file name ending in .png, .svg, .pdf"),
     (("flow", "solve", "--network", "straight", "--mesh-size", "0"), "mesh-size = 0 mm is out "
      "of range"),
+    (("flow", "solve", "--network", "straight", "--mesh-size", "50"), "mesh-size = 50 mm leaves "
+     "0.02 elements across the 1 mm vessel in-out of network 'straight'; allowed: at most 0.25 "
+     "mm"),
 ])
-def test_bad_input_gets_one_line_and_exit_code_2(args, expected):
-    made = invoke("flow", "solve", "--network", "straight", "--flow", "0.01", "--flow-model",
-                  "stokes", "-q", "-o", "f.npz")
-    assert made.exit_code == 0, made.stderr
-    with open("bad.csv", "w") as f:
-        f.write("x (m),y (m),u (m/s)\n0.001,0,0.01\n")
+def test_bad_input_gets_one_line_and_exit_code_2(args, expected, inputs, monkeypatch):
+    monkeypatch.chdir(inputs)
     result = invoke(*args)
     assert result.exit_code == 2, result.output
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and expected in lines[0], lines
+
+
+def test_a_field_within_one_percent_of_the_flow_is_used(inputs, monkeypatch):
+    monkeypatch.chdir(inputs)
+    result = invoke("steer", "--headless", "--json", "--no-log", "--flow-field", "f.npz",
+                    "--flow", "0.01005", "--particles", "20", "--duration", "0.5")
+    assert result.exit_code == 0, result.stderr
+    assert json.loads(result.stdout)["flow_m_per_s"] == 0.01
+
+
+def test_no_cache_solves_every_time_and_keeps_nothing(tmp_path):
+    for _ in range(2):
+        result = invoke("flow", "solve", "--network", "straight", "--no-cache", "-q")
+        assert result.exit_code == 0 and "solved in" in result.stdout
+    assert not list((tmp_path / "cache").rglob("*.npz"))
+    assert "solved in" in invoke("flow", "solve", "--network", "straight", "-q").stdout
+    assert len(list((tmp_path / "cache").rglob("*.npz"))) == 1
+    assert "from the cache" in invoke("flow", "solve", "--network", "straight", "-q").stdout
+    assert "solved in" in invoke("flow", "solve", "--network", "straight", "-q",
+                                 "--no-cache").stdout

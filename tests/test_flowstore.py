@@ -86,8 +86,12 @@ def test_field_file_round_trip_and_bad_files(tmp_path, fems):
         flowstore.load_field(path, rasterise(raster.network, 25e-6))
     junk = tmp_path / "junk.npz"
     junk.write_text("not a zip")
-    with pytest.raises(FlowFieldError, match="junk.npz is not a readable swarm flow-field"):
+    with pytest.raises(FlowFieldError, match="junk.npz is not a swarm flow-field file \\(an NPZ"):
         flowstore.load_field(junk, raster)
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(path.read_bytes()[:2000])
+    with pytest.raises(FlowFieldError, match="cut.npz is not a readable swarm flow-field"):
+        flowstore.load_field(cut, raster)
     other = tmp_path / "other.npz"
     np.savez(other, a=np.zeros(3))
     with pytest.raises(FlowFieldError, match="is not a swarm flow-field file"):

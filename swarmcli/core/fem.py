@@ -32,6 +32,7 @@ NEWTON_MAX_STEPS = 12
 # within 0.005 percentage points of those on a mesh twice as fine (bench/flow.py)
 DEFAULT_MESH_SIZE_M = 1e-4
 REFERENCE_WIDTH_M = 1e-3  # narrower vessels get proportionally smaller triangles
+MIN_ELEMENTS_ACROSS = 4
 
 Progress = Callable[[str], None]
 
@@ -73,12 +74,9 @@ def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.n
     from shapely.geometry import Polygon
     from shapely.geometry.polygon import orient
 
-    if not (math.isfinite(mesh_size_m) and mesh_size_m > 0):
-        raise ParameterError(f"mesh-size = {mesh_size_m!r} m; allowed: a number > 0")
     poly = orient(network.polygon, sign=1.0)
     widths = np.array([w for _, _, w in network.vessels]) / LENGTH_SCALE_M
-    edge = mesh_size_m / LENGTH_SCALE_M * np.minimum(1.0, widths * LENGTH_SCALE_M
-                                                      / REFERENCE_WIDTH_M)
+    edge = edge_lengths(network, mesh_size_m) / LENGTH_SCALE_M
     areas = math.sqrt(3) / 4 * edge**2  # of an equilateral triangle of that edge
     expected = sum(w * _length(network, v) / LENGTH_SCALE_M**2 / a
                    for v, (w, a) in enumerate(zip(widths * LENGTH_SCALE_M, areas, strict=True)))
@@ -108,6 +106,25 @@ def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.n
         mesh = triangle.triangulate(mesh, "rpq30a")
     return (np.asarray(mesh["vertices"], dtype=np.float64),
             np.asarray(mesh["triangles"], dtype=np.int32))
+
+
+def edge_lengths(network: Network, mesh_size_m: float) -> np.ndarray:
+    """The largest triangle edge (m) in each vessel; refuses fewer than 4 elements across."""
+    if not (math.isfinite(mesh_size_m) and mesh_size_m > 0):
+        raise ParameterError(f"mesh-size = {mesh_size_m!r} m; allowed: a number > 0")
+    widths = np.array([w for _, _, w in network.vessels])
+    edge = mesh_size_m * np.minimum(1.0, widths / REFERENCE_WIDTH_M)
+    across = widths / edge
+    if across.min() < MIN_ELEMENTS_ACROSS:
+        v = int(across.argmin())
+        allowed = widths[v] / MIN_ELEMENTS_ACROSS * max(1.0, REFERENCE_WIDTH_M / widths[v])
+        raise ParameterError(
+            f"mesh-size = {mesh_size_m * 1e3:g} mm leaves {across[v]:.2g} elements across the "
+            f"{widths[v] * 1e3:g} mm vessel {network.vessels[v][0]}-{network.vessels[v][1]} of "
+            f"network {network.name!r}; allowed: at most {allowed * 1e3:g} mm "
+            f"({MIN_ELEMENTS_ACROSS} elements across)"
+        )
+    return edge
 
 
 def _length(network: Network, v: int) -> float:
@@ -170,6 +187,7 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
 
     if model not in ("stokes", "navier-stokes"):
         raise FlowFieldError(f"FEM flow model {model!r}; allowed: stokes, navier-stokes")
+    edge_lengths(network, mesh_size_m)  # a bad mesh size fails before any progress line
     progress("meshing")
     pts, tris = mesh_network(network, mesh_size_m)
     mesh = MeshTri(pts.T.copy(), tris.T.copy())

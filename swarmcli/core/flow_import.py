@@ -23,6 +23,9 @@ VELOCITY_UNITS = {"m/s": 1.0, "mm/s": 1e-3, "um/s": 1e-6, "µm/s": 1e-6}
 ALIASES = {"x": "x", "y": "y", "u": "u", "v": "v", "ux": "u", "uy": "v", "u_x": "u",
            "u_y": "v", "vx": "u", "vy": "v"}
 MAX_SPEED_M_PER_S = 0.2  # the largest inlet speed a trial allows (flow option)
+# The slowest largest speed a table may have: 50 times below the paper's slowest flow (0.005
+# m/s). Slower tables are mostly m/s written as mm/s.
+MIN_SPEED_M_PER_S = 1e-4
 MAX_OUTSIDE_SHARE = 0.5  # more points outside the network than this: wrong units or network
 COVER_FRACTION = 0.25  # every node inside needs a point within this share of the narrowest vessel
 WALL_TOLERANCE = 0.01  # points this share of the narrowest vessel outside a wall still count
@@ -217,6 +220,19 @@ def cap_profiles(network, xy: np.ndarray, uv: np.ndarray, spacing: float):
     return np.concatenate(pts), np.concatenate(vals)
 
 
+def _extent_hint(xy: np.ndarray, network) -> str:
+    """A hint when the points span a region much smaller than the network (a length unit)."""
+    if len(xy) < 2:
+        return ""
+    minx, miny, maxx, maxy = network.polygon.bounds
+    span = max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1]))
+    size = max(maxx - minx, maxy - miny)
+    if span < size / 5:
+        return (f"; the points span {span * 1e3:.3g} mm, the network {size * 1e3:.3g} mm "
+                "(wrong length unit?)")
+    return ""
+
+
 def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tuple[np.ndarray,
                                                                                   dict]:
     """Interpolate point velocities linearly onto the grid nodes inside the vessels."""
@@ -232,6 +248,12 @@ def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tup
             f"{source}: speeds up to {speed.max():.4g} m/s; allowed: at most "
             f"{MAX_SPEED_M_PER_S:g} m/s (are the velocities in mm/s? set the unit in the header "
             "or with --velocity-unit)"
+        )
+    if speed.max(initial=0.0) < MIN_SPEED_M_PER_S:
+        raise FlowFieldError(
+            f"{source}: speeds at most {speed.max(initial=0.0):.4g} m/s; allowed: a largest "
+            f"speed of at least {MIN_SPEED_M_PER_S:g} m/s (are the velocities in m/s, written "
+            "as mm/s? set the unit in the header or with --velocity-unit)"
         )
     near = net.polygon.buffer(WALL_TOLERANCE * narrow)
     ok = contains_xy(near, xy[:, 0], xy[:, 1])
@@ -255,6 +277,7 @@ def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tup
             f"{source}: {len(xy)} points inside network {net.name!r} do not cover its vessels: "
             f"the nearest point to ({x:.3g}, {y:.3g}) mm is {gap[worst] * 1e3:.3g} mm away; "
             f"allowed: at most {allowed * 1e3:g} mm (a quarter of the narrowest vessel)"
+            + _extent_hint(xy, net)
         )
     # No slip: zero velocity on every wall. The caps carry the profile of the points nearest
     # them (the flow runs through), so that nodes between the last points and a cap are not

@@ -77,7 +77,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("minor-steps", "minor_steps", "", 1, 1, 1000, integer=True,
               help="minor steps per major step (paper: 25)"),
     ParamSpec("grid-spacing", "grid_spacing_m", "um", 1e-6, 2.0, 100.0,
-              help="spacing of the simulation grid (default 20 um)"),
+              help="spacing of the simulation grid"),
     ParamSpec("mesh-size", "mesh_size_m", "mm", 1e-3, 0.0, 100.0, lo_open=True,
               help="largest triangle edge of the FEM mesh of the flow solve, in vessels 1 mm "
                    "wide or wider (narrower ones: in proportion to their width)"),
