@@ -68,16 +68,22 @@ def prepare_flow(settings: TrialSettings, use_cache: bool = True,
         flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), use_cache, progress,
                                      warn)
         return raster, flow, params
-    if "flow-model" in settings.given:
-        raise ParameterError("flow-model and flow-field exclude each other: the field file is "
-                             "the flow")
+    for key in ("flow-model", "mesh-size", "fluid-density"):
+        if key in settings.given:
+            raise ParameterError(f"{key} and flow-field exclude each other: {key} is a setting "
+                                 "of the flow solve, and the field file is the flow")
     flow = flowstore.load_field(path, raster)
     speed = flow.inlet_speed_m_per_s
-    if "flow" in settings.given and abs(params.flow_m_per_s - speed) > 1e-9 + 1e-6 * speed:
+    # an imported table's inlet speed is its interpolated centre line: within 1%
+    if "flow" in settings.given and abs(params.flow_m_per_s - speed) > 1e-9 + 0.01 * speed:
         raise ParameterError(
             f"flow = {params.flow_m_per_s:g} m/s, but flow field {path} has an inlet speed of "
-            f"{speed:.6g} m/s; leave out flow to use the field's"
+            f"{speed:.6g} m/s; allowed: within 1% of it (or leave out flow)"
         )
+    solved_with = flow.info.get("viscosity_Pa_s")
+    if warn and solved_with and abs(solved_with - params.viscosity_Pa_s) > 1e-12:
+        warn(f"flow field {path} was solved with viscosity {solved_with:g} Pa*s; the drag "
+             f"uses {params.viscosity_Pa_s:g} Pa*s")
     return raster, flow, replace(params, flow_m_per_s=speed)
 
 
@@ -127,20 +133,27 @@ def _open_log(sim: Simulation, settings: TrialSettings, source, log, real_time: 
 
 
 def _trial_loop(sim: Simulation, source, writer, on_step, clock, sleep) -> int:
-    """Major steps until the trial ends, each logged as a frame; returns the overruns."""
+    """Major steps until the trial ends, each logged as a frame; returns the overruns.
+
+    The trial is the log's next one (trial 1 in a new log), in the session's time: it starts
+    at ``writer.next_trial_start_s`` (0 for the first), which is added to the engine's times.
+    """
     period = sim.params.major_period_s
     overruns = 0
+    t0 = 0.0
     if writer is not None:
-        writer.event(sim.time_s, "trial-start", f"{sim.params.particles} particles, input "
-                     f"{writer.meta.input}")
-        writer.frame(sim.time_s, (0.0, 0.0), sim.positions, sim.status)
+        t0 = writer.next_trial_start_s
+        number = writer.trial + 1 if writer.frames else 1
+        writer.begin_trial(number, t0, f"trial {number}: {sim.params.particles} particles, "
+                           f"input {writer.meta.input}")
+        writer.frame(t0 + sim.time_s, (0.0, 0.0), sim.positions, sim.status)
     start = clock()
     while not sim.finished:
         gx, gy = source.gradient_at(sim.time_s)
         sim.major_step((gx, gy))
         if writer is not None:
-            writer.frame(sim.time_s, (gx * 1e3, gy * 1e3), sim.positions, sim.status,
-                         exit_time=sim.exit_time)
+            writer.frame(t0 + sim.time_s, (gx * 1e3, gy * 1e3), sim.positions, sim.status,
+                         exit_time=sim.exit_time + t0 if t0 else sim.exit_time)
         if on_step is not None:
             on_step(sim)
         if sleep is not None:
@@ -150,9 +163,9 @@ def _trial_loop(sim: Simulation, source, writer, on_step, clock, sleep) -> int:
             else:
                 overruns += 1
                 if writer is not None:
-                    writer.event(sim.time_s, "overrun", f"major step {sim.major_steps} ended "
-                                 f"{late * 1e3:.1f} ms after its deadline")
+                    writer.event(t0 + sim.time_s, "overrun", f"major step {sim.major_steps} "
+                                 f"ended {late * 1e3:.1f} ms after its deadline")
     if writer is not None:
         why = "no particle left in the network" if sim.active == 0 else "time limit reached"
-        writer.event(sim.time_s, "trial-stop", why)
+        writer.end_trial(t0 + sim.time_s, why)
     return overruns

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarmcli.replay import format as fmt
+from swarmcli.replay import trials
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.session import MODES
 from swarmcli.replay.summary import differences
@@ -61,8 +62,8 @@ def check_log(path) -> CheckResult:
         res = CheckResult(str(path), log.state, log.frames)
         _check_attributes(log, res.problems)
         _check_datasets(log, res.problems)
-        first_exit, last_status = _check_frames(log, res.problems)
-        _check_exits(log, first_exit, last_status, res.problems)
+        _check_frames(log, res.problems)
+        _check_trials(log, res.problems)
         _check_events(log, res.problems)
         _check_close(log, res)
     return res
@@ -122,19 +123,23 @@ def _check_datasets(log: LogReader, problems: list[str]) -> None:
         problems.append(f"frame datasets differ in length: {lengths}")
 
 
-def _check_frames(log: LogReader, problems: list[str]):
-    """Stream the frames; returns each particle's first non-active frame and last status."""
+def _check_frames(log: LogReader, problems: list[str]) -> None:
+    """Stream the frames, trial by trial: times, gradients, statuses, trial numbers; and the
+    exits of each trial against its status changes."""
     n, codes = log.particles, fmt.FIRST_OUTLET + len(log.outlets)
+    rows = log.exits()
+    row_frame = trials.exit_frames(log.times, rows["time"])
+    exits = _ExitCheck(log, rows, problems)
     prev = np.zeros(n, dtype=np.int16)
     first_exit = np.full(n, -1, dtype=np.int64)
-    last_t, last_wall = -np.inf, -np.inf
+    last_t, last_wall, last_trial, seg_first = -np.inf, -np.inf, None, 0
     found: dict[str, int] = {}
 
     def flag(key: str, count: int) -> None:
         found[key] = found.get(key, 0) + int(count)
 
     for i0, b in log.blocks():
-        t, s, wall = b["time"], b["status"], b["wall_time"]
+        t, s, wall, tr = b["time"], b["status"], b["wall_time"], b["trial"]
         flag("times that are not finite", np.count_nonzero(~np.isfinite(t)))
         steps = np.diff(np.concatenate([[last_t], t]))
         flag("times that do not increase", np.count_nonzero(~(steps > 0)))
@@ -142,50 +147,123 @@ def _check_frames(log: LogReader, problems: list[str]):
         flag("wall times that decrease", np.count_nonzero(walls < 0))
         flag("gradients that are not finite", np.count_nonzero(~np.isfinite(b["gradient"])))
         flag("statuses outside 0.." + str(codes - 1), np.count_nonzero((s < 0) | (s >= codes)))
-        rows = np.vstack([prev[None, :], s])
-        before, after = rows[:-1], rows[1:]
-        flag("particles that change status after leaving",
-             np.count_nonzero((before != fmt.ACTIVE) & (after != before)))
-        k, p = np.nonzero((before == fmt.ACTIVE) & (after != fmt.ACTIVE))
-        new = first_exit[p] < 0
-        first_exit[p[new]] = i0 + k[new]
-        prev, last_t, last_wall = s[-1].copy(), t[-1], wall[-1]
+        flag("trial numbers below 1", np.count_nonzero(tr < 1))
+        before_tr = tr[:1] if last_trial is None else np.array([last_trial], dtype=tr.dtype)
+        flag("trial numbers that decrease",
+             np.count_nonzero(np.diff(np.concatenate([before_tr, tr]).astype(np.int64)) < 0))
+        # a new trial at the block's start or inside it: statuses start again from 0
+        cuts = np.flatnonzero(np.diff(np.concatenate([before_tr, tr])) != 0)
+        if last_trial is None:
+            cuts = cuts[cuts > 0]
+        for a, z in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(t)]]),
+                        strict=True):
+            if a == z:
+                continue
+            if a in cuts:  # trial ends at frame i0 + a
+                exits.trial(first_exit, prev, row_frame, seg_first, i0 + a)
+                prev = np.zeros(n, dtype=np.int16)
+                first_exit = np.full(n, -1, dtype=np.int64)
+                seg_first = i0 + a
+            piece = np.vstack([prev[None, :], s[a:z]])
+            before, after = piece[:-1], piece[1:]
+            flag("particles that change status after leaving",
+                 np.count_nonzero((before != fmt.ACTIVE) & (after != before)))
+            k, p = np.nonzero((before == fmt.ACTIVE) & (after != fmt.ACTIVE))
+            new = first_exit[p] < 0
+            first_exit[p[new]] = i0 + a + k[new]
+            prev = s[z - 1].copy()
+        last_t, last_wall, last_trial = t[-1], wall[-1], tr[-1]
+    exits.trial(first_exit, prev, row_frame, seg_first, log.frames)
     for key, count in found.items():
         if count:
             problems.append(f"frames: {count} {key}")
-    return first_exit, prev
+    exits.report()
 
 
-def _check_exits(log: LogReader, first_exit: np.ndarray, last: np.ndarray,
-                 problems: list[str]) -> None:
-    rows = log.exits()
-    n, outlets = log.particles, len(log.outlets)
-    p = rows["particle"]
-    if np.any((p < 0) | (p >= n)) or np.any((rows["outlet"] < -1) | (rows["outlet"] >= outlets)):
-        problems.append("exits: particle or outlet out of range")
-        return
-    if len(np.unique(p)) != len(p):
-        problems.append("exits: a particle is listed more than once")
-        return
-    code = np.where(rows["outlet"] == fmt.EXIT_INLET, fmt.INLET,
-                    rows["outlet"] + fmt.FIRST_OUTLET)
-    if np.any(last[p] != code):
-        problems.append(f"exits: {np.count_nonzero(last[p] != code)} rows disagree with the "
-                        "particles' last status")
-    left = np.flatnonzero(last != fmt.ACTIVE)
-    missing = np.setdiff1d(left, p)
-    if missing.size:
-        problems.append(f"exits: {missing.size} particles that left have no row "
-                        f"(first: particle {int(missing[0])})")
-    times = log.times
-    k = first_exit[p]
-    seen = k >= 0
-    hi = times[np.clip(k, 0, None)] if len(times) else np.zeros(len(k))
-    lo = np.where(k > 0, times[np.clip(k - 1, 0, None)] if len(times) else 0.0, -np.inf)
-    bad = seen & ~((rows["time"] > lo - 1e-9) & (rows["time"] <= hi + 1e-9))
-    if np.any(bad):
-        problems.append(f"exits: {np.count_nonzero(bad)} exit times lie outside the major "
-                        "step in which the status changed")
+class _ExitCheck:
+    """The exits table against the statuses, one trial at a time: exactly one row per
+    particle that left in the trial, agreeing with its last status, in the right step."""
+
+    def __init__(self, log: LogReader, rows: np.ndarray, problems: list[str]):
+        self.log, self.rows, self.problems = log, rows, problems
+        n, outlets = log.particles, len(log.outlets)
+        p = rows["particle"]
+        self.broken = bool(np.any((p < 0) | (p >= n)) or np.any(
+            (rows["outlet"] < -1) | (rows["outlet"] >= outlets)))
+        if self.broken:
+            problems.append("exits: particle or outlet out of range")
+        self.counts = {"twice": 0, "disagree": 0, "missing": 0, "outside": 0}
+        self.first_missing: int | None = None
+
+    def trial(self, first_exit: np.ndarray, last: np.ndarray, row_frame: np.ndarray,
+              first: int, end: int) -> None:
+        if self.broken:
+            return
+        rows = self.rows[(row_frame >= first) & (row_frame < max(end, first + 1))]
+        p = rows["particle"]
+        if len(np.unique(p)) != len(p):
+            self.counts["twice"] += 1
+            return
+        code = np.where(rows["outlet"] == fmt.EXIT_INLET, fmt.INLET,
+                        rows["outlet"] + fmt.FIRST_OUTLET)
+        self.counts["disagree"] += int(np.count_nonzero(last[p] != code))
+        missing = np.setdiff1d(np.flatnonzero(last != fmt.ACTIVE), p)
+        if missing.size and self.first_missing is None:
+            self.first_missing = int(missing[0])
+        self.counts["missing"] += missing.size
+        times = self.log.times
+        k = first_exit[p]
+        seen = k >= 0
+        hi = times[np.clip(k, 0, None)] if len(times) else np.zeros(len(k))
+        lo = np.where(k > 0, times[np.clip(k - 1, 0, None)] if len(times) else 0.0, -np.inf)
+        bad = seen & ~((rows["time"] > lo - 1e-9) & (rows["time"] <= hi + 1e-9))
+        self.counts["outside"] += int(np.count_nonzero(bad))
+
+    def report(self) -> None:
+        c, out = self.counts, self.problems
+        if c["twice"]:
+            out.append("exits: a particle is listed more than once in a trial")
+        if c["disagree"]:
+            out.append(f"exits: {c['disagree']} rows disagree with the particles' last status")
+        if c["missing"]:
+            out.append(f"exits: {c['missing']} particles that left have no row "
+                       f"(first: particle {self.first_missing})")
+        if c["outside"]:
+            out.append(f"exits: {c['outside']} exit times lie outside the major step in "
+                       "which the status changed")
+
+
+def _check_trials(log: LogReader, problems: list[str]) -> None:
+    """Each trial after the first begins with a trial-start event at its first frame (the
+    first may lack one: a log written without begin_trial), numbered as the trial; no other
+    trial-start event comes before the last frame; later trials start one major period after
+    the previous trial's last frame."""
+    spans = log.spans()
+    starts = [e for e in log.events() if e.kind == "trial-start"]
+    period = log.attrs["major_period_s"]
+    for prev, s in zip(spans, spans[1:], strict=False):
+        gap = s.start_time_s - prev.last_time_s
+        if isinstance(period, float | int) and not trials.same_time(gap, period):
+            problems.append(f"trials: trial {s.trial} starts {gap:.6g} s after the last frame "
+                            f"of trial {prev.trial}, not one major period ({period:g} s)")
+    used = set()
+    for s in spans:
+        match = [i for i, e in enumerate(starts) if trials.same_time(e.time_s, s.start_time_s)]
+        if not match:
+            if s is not spans[0]:
+                problems.append(f"trials: trial {s.trial} has no trial-start event at its "
+                                f"first frame ({s.start_time_s:.6g} s)")
+            continue
+        used.add(match[0])
+        m = trials.START_TEXT.match(starts[match[0]].text)
+        if m and int(m[1]) != s.trial:
+            problems.append(f"trials: the trial-start event at {s.start_time_s:.6g} s names "
+                            f"trial {m[1]}, but its frames are trial {s.trial}")
+    last = spans[-1].last_time_s if spans else -np.inf
+    stray = [e for i, e in enumerate(starts) if i not in used and e.time_s <= last + 1e-9]
+    if stray:
+        problems.append(f"trials: {len(stray)} trial-start events are not at the first frame "
+                        f"of a trial (first at {stray[0].time_s:.6g} s)")
 
 
 def _check_events(log: LogReader, problems: list[str]) -> None:

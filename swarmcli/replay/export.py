@@ -2,7 +2,9 @@
 
 CSV (for MATLAB ``readtable`` and pandas ``read_csv``) goes to a folder: positions.csv (one row
 per particle and frame), inputs.csv (one row per frame), exits.csv, events.csv and meta.json
-(root attributes and summary). NPZ (``numpy.load``, no pickles) holds the same as arrays.
+(root attributes and summary); a log of several trials gets a last column ``trial`` in
+positions.csv and inputs.csv (a single-trial log's CSV files are as before). NPZ
+(``numpy.load``, no pickles) holds the same as arrays, ``trial`` always.
 Both are written block by block, so a large log needs little memory.
 """
 
@@ -58,22 +60,27 @@ def _meta(log: LogReader) -> dict:
 def _csv(log: LogReader, out: Path, every: int) -> list[str]:
     out.mkdir(parents=True, exist_ok=True)
     n = log.particles
+    several = len(log.spans()) > 1  # then a last column: the trial
+    tail = [",trial"] if several else [""]
     with (open(out / "positions.csv", "w", newline="") as pos,
           open(out / "inputs.csv", "w", newline="") as inp):
-        pos.write(POSITION_COLUMNS + "\n")
-        inp.write(INPUT_COLUMNS + "\n")
+        pos.write(POSITION_COLUMNS + tail[0] + "\n")
+        inp.write(INPUT_COLUMNS + tail[0] + "\n")
         for idx, b in _blocks(log, every):
             xy = fmt.decode_positions(b["positions"], log.offset_um) * 1e3
             f = len(idx)
+            trial = [np.repeat(b["trial"], n)] if several else []
             table = np.column_stack([
                 np.repeat(idx, n), np.repeat(b["time"], n), np.tile(np.arange(n), f),
-                xy.reshape(-1, 2), b["status"].reshape(-1)])
-            np.savetxt(pos, table, fmt=["%d", "%.6f", "%d", "%.3f", "%.3f", "%d"], delimiter=",")
+                xy.reshape(-1, 2), b["status"].reshape(-1), *trial])
+            np.savetxt(pos, table, delimiter=",",
+                       fmt=["%d", "%.6f", "%d", "%.3f", "%.3f", "%d"] + ["%d"] * several)
             rows = np.column_stack([idx, b["time"], b["wall_time"], b["gradient"],
                                     b["device_position"], b["device_buttons"],
-                                    b["device_force"]])
+                                    b["device_force"], *([b["trial"]] if several else [])])
             np.savetxt(inp, rows, delimiter=",",
-                       fmt=["%d", "%.6f", "%.6f"] + ["%.6g"] * 5 + ["%d"] + ["%.6g"] * 3)
+                       fmt=["%d", "%.6f", "%.6f"] + ["%.6g"] * 5 + ["%d"] + ["%.6g"] * 3
+                       + ["%d"] * several)
     labels = ["inlet", *log.outlets]
     with open(out / "exits.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -106,10 +113,11 @@ def _npz(log: LogReader, out: Path, every: int) -> list[str]:
     with zipfile.ZipFile(tmp, "w", allowZip64=True) as z:
         streams = {"time_s": ("<f8", ()), "wall_time_s": ("<f8", ()),
                    "gradient_mT_per_m": ("<f8", (2,)), "positions_mm": ("<f8", (n, 2)),
-                   "status": ("<i2", (n,)), "device_position_m": ("<f4", (3,)),
+                   "status": ("<i2", (n,)), "trial": ("<i2", ()),
+                   "device_position_m": ("<f4", (3,)),
                    "device_buttons": ("u1", ()), "device_force_N": ("<f4", (3,))}
         source = {"time_s": "time", "wall_time_s": "wall_time", "gradient_mT_per_m": "gradient",
-                  "status": "status", "device_position_m": "device_position",
+                  "status": "status", "trial": "trial", "device_position_m": "device_position",
                   "device_buttons": "device_buttons", "device_force_N": "device_force"}
         for name, (dtype, shape) in streams.items():
             with z.open(name + ".npy", "w", force_zip64=True) as fh:

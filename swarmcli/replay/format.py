@@ -32,6 +32,9 @@ INT16_REACH_UM = 32_000
 POSITION_MISSING = {"int16": np.iinfo(np.int16).min, "int32": np.iinfo(np.int32).min}
 STATUS_MISSING = -1
 ACTIVE, INLET, FIRST_OUTLET = 0, 1, 2  # statuses, as in the engine
+# Trials: /frames/trial numbers every frame's trial from 1; 0 (the fill) marks a missing value.
+TRIAL_MISSING = 0
+MAX_TRIAL = int(np.iinfo(np.int16).max)
 
 KIND_LEN = 16
 TEXT_LEN = 240
@@ -72,6 +75,8 @@ def frame_fields(position_dtype: str = "int16") -> tuple[FrameField, ...]:
                    "particle positions (x, y): value + offset_um gives micrometres"),
         FrameField("status", "int16", ("N",), "", STATUS_MISSING,
                    "per particle: 0 active, 1 left by the inlet, 2 + j left by outlet j"),
+        FrameField("trial", "int16", (), "", TRIAL_MISSING,
+                   "1-based number of the trial the frame belongs to; non-decreasing"),
         FrameField("gradient", "float64", (2,), "mT/m", nan,
                    "commanded gradient (x, y) of the major step that ended at time"),
         FrameField("device_position", "float32", (3,), "m", nan,

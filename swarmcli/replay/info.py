@@ -46,6 +46,7 @@ def describe(path: str | Path) -> dict:
             "inlet": s["inlet"], "in_network": s["in_network"],
             "exit_time_s": s["exit_time_s"], "clipped_frames": s["clipped_frames"],
             "events": s["events"],
+            "trials": s["trials"] if isinstance(s.get("trials"), list) else log.trials,
             "file_bytes": size,
             "bytes_per_particle_frame": size / (frames * n) if frames and n else None,
         }
@@ -78,13 +79,19 @@ def text(d: dict) -> str:
     ]
     if labels:
         lines.append(f"  labels     {', '.join(labels)}")
-    lines += [
+    trials = d["trials"]
+    lines.append(
         f"  frames     {d['frames']} over {d['duration_s']:.2f} s ({rate}; nominal "
-        f"{d['nominal_rate_hz']:g} Hz), {d['particles']} particles, wall {d['wall_s']:.2f} s",
-        f"  outcome    {d['success_percent']:.1f}% through {d['goal']}; "
-        + ", ".join(f"{k} {v}" for k, v in d["outlets"].items())
-        + f"; inlet {d['inlet']}, inside {d['in_network']}",
-    ]
+        f"{d['nominal_rate_hz']:g} Hz), {d['particles']} particles, wall {d['wall_s']:.2f} s"
+        + (f", {len(trials)} trials" if len(trials) > 1 else ""))
+    for t in trials if len(trials) > 1 else ():
+        stop = "not stopped" if t["stop_reason"] is None else t["stop_reason"] or "stopped"
+        lines.append(f"  trial {t['trial']:<4} {t['duration_s']:.2f} s, "
+                     f"{t['success_percent']:.1f}% through {d['goal']}, {stop}")
+    last = f"(trial {trials[-1]['trial']}) " if len(trials) > 1 else ""
+    lines.append(f"  outcome    {last}{d['success_percent']:.1f}% through {d['goal']}; "
+                 + ", ".join(f"{k} {v}" for k, v in d["outlets"].items())
+                 + f"; inlet {d['inlet']}, inside {d['in_network']}")
     for name, t in d["exit_time_s"].items():
         if t is not None:
             lines.append(f"  {'':10} {name}: first {t['first']:.2f} s, mean {t['mean']:.2f} s, "

@@ -21,6 +21,7 @@ import numpy as np
 
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
+from swarmcli.replay import trials
 from swarmcli.replay.chunks import ChunkCompressor
 from swarmcli.replay.session import RawInput, SessionMeta
 from swarmcli.replay.signals import deferred
@@ -34,7 +35,9 @@ class SessionWriter:
     """Write one session to a new HDF5 file; use as a context manager or call close().
 
     ``frame()`` takes positions (m) and statuses as the engine holds them; exits are found
-    from status changes, at the engine's interpolated ``exit_time`` when it is given.
+    from status changes, at the engine's interpolated ``exit_time`` when it is given. A session
+    holds trials one after another (``begin_trial``, ``end_trial``); without ``begin_trial``
+    every frame belongs to trial 1. Times are the session's simulated time throughout.
     """
 
     def __init__(self, path: str | Path, meta: SessionMeta, particles: int, *,
@@ -62,14 +65,12 @@ class SessionWriter:
             self.path.unlink(missing_ok=True)
             raise
         self._t0 = clock()
-        self._status = np.zeros(n, dtype=np.int16)
-        self._left = np.zeros(n, dtype=bool)  # each particle leaves once (one exits row)
-        self._exits = np.zeros(n, dtype=fmt.EXIT_DTYPE)  # at most one exit per particle
+        self._exits = trials.ExitTable(n)
+        self._book = trials.TrialBook(meta.major_period_s)
         self._events: list[tuple] = []
         self._total = 0  # frames accepted
         self._done = (0, 0, 0)  # frames, events, exits on disk
         self._start = 0  # the frame in slot 0 of the buffer
-        self._nexits = 0
         self._oldest = math.inf  # wall time of the oldest item not yet on disk
         # Large swarms: full chunks are compressed in a worker thread (chunks.py), one at a time
         chunk_bytes = self._chunk * n * 2 * np.dtype(self._dtype).itemsize
@@ -144,6 +145,9 @@ class SessionWriter:
         if positions_m.shape != (self.particles, 2) or status.shape != (self.particles,):
             raise ValueError(f"a frame needs ({self.particles}, 2) positions and "
                              f"({self.particles},) statuses")
+        self._book.check_frame(t)
+        new, when = self._exits.find(status, exit_time, t,
+                                     self._agg["t"][1] if self._total else -math.inf)
         now = self._clock()
         wall = now - self._t0 if wall_time_s is None else float(wall_time_s)
         with deferred():
@@ -154,6 +158,7 @@ class SessionWriter:
             b["gradient"][k] = (gx, gy)
             fmt.encode_positions(positions_m, self._offset, self._dtype, b["positions"][k])
             b["status"][k] = status
+            b["trial"][k] = self._book.number
             if raw_input is None:
                 b["device_position"][k], b["device_buttons"][k] = math.nan, 0
                 b["device_force"][k] = math.nan
@@ -161,7 +166,9 @@ class SessionWriter:
                 b["device_position"][k] = raw_input.position_m
                 b["device_buttons"][k] = raw_input.buttons
                 b["device_force"][k] = raw_input.force_N
-            self._note_exits(status, exit_time, t)
+            x0 = self._exits.count
+            self._exits.add(new, when, status)
+            self._book.add_frame(self._total, t, x0, self._exits.count)
             agg = self._agg
             if self._total == 0:
                 agg["t"][0], agg["wall"][0] = t, wall
@@ -177,18 +184,50 @@ class SessionWriter:
             elif full or late:
                 self.flush()
 
-    def _note_exits(self, status: np.ndarray, exit_time, t: float) -> None:
-        new = np.flatnonzero((self._status == fmt.ACTIVE) & (status != fmt.ACTIVE) & ~self._left)
-        if new.size:
-            self._left[new] = True
-            rows = self._exits[self._nexits:self._nexits + new.size]
-            rows["particle"] = new
-            when = np.full(new.size, t) if exit_time is None else np.asarray(exit_time)[new]
-            rows["time"] = np.where(np.isfinite(when), when, t)
-            s = status[new].astype(np.int16)
-            rows["outlet"] = np.where(s == fmt.INLET, fmt.EXIT_INLET, s - fmt.FIRST_OUTLET)
-            self._nexits += new.size
-        self._status[:] = status
+    # -- trials -----------------------------------------------------------------------------
+
+    def begin_trial(self, number: int, t_s: float, text: str = "") -> None:
+        """Start trial ``number`` (1, 2, ...; each larger than the last) at session time t_s:
+        a trial-start event (text ``trial N: ...``), then the following frames carry this
+        number, starting with its start state at t_s, and exits are detected afresh (statuses
+        start again from 0). The first trial starts at 0, a later one one major period after
+        the last frame (``next_trial_start_s``)."""
+        self._check_open()
+        t = float(t_s)
+        self._book.check_begin(number, t, self._agg["t"][1] if self._total else None)
+        with deferred():
+            self.switch_trial(number, t)
+            self.event(t, "trial-start", trials.start_text(number, text))
+
+    def switch_trial(self, number: int, start_s: float | None = None) -> None:
+        """Make the following frames carry trial ``number`` and detect exits afresh, without
+        an event or checks (for copying a log, whose events are copied as they are)."""
+        self._check_open()
+        cur = self._book.current
+        last = self._exits.reset()
+        if cur is not None:
+            cur.last_status = last
+        self._book.switch(number, start_s)
+
+    def end_trial(self, t_s: float, reason: str) -> None:
+        """End the current trial at its last frame's time t_s: a trial-stop event whose text is
+        the reason and the trial's outcome (from its last frame) as compact JSON."""
+        self._check_open()
+        span = self._book.check_end(float(t_s))
+        m = self.meta
+        result = trials.outcome(self._exits.status, m.outlets, m.goal, self.particles)
+        self.event(float(t_s), "trial-stop", trials.stop_text(reason, span.trial, result))
+        self._book.stopped = True
+
+    @property
+    def trial(self) -> int:
+        """The trial that the next frame belongs to."""
+        return self._book.number
+
+    @property
+    def next_trial_start_s(self) -> float:
+        """When a trial begun now starts: one major period after the last frame (else 0)."""
+        return self._book.next_start(self._agg["t"][1] if self._total else None)
 
     def event(self, t_s: float, kind: str, text: str = "", wall_time_s: float | None = None
               ) -> None:
@@ -243,7 +282,7 @@ class SessionWriter:
         """Write the last k frames before frame n1 from the buffer, the new table rows, flush."""
         with deferred():
             n0, e0, x0 = self._done
-            e1, x1 = len(self._events), self._nexits
+            e1, x1 = len(self._events), self._exits.count
             try:
                 if k:
                     for fld in fmt.frame_fields(self._dtype):  # time last: it marks a frame
@@ -252,7 +291,7 @@ class SessionWriter:
                     _put(self._ds["events"], e0, np.array(self._events[e0:e1],
                                                           dtype=fmt.EVENT_DTYPE))
                 if x1 > x0:
-                    _put(self._ds["exits"], x0, self._exits[x0:x1])
+                    _put(self._ds["exits"], x0, self._exits.rows[x0:x1])
                 self._f.flush()
                 if self._fsync:
                     os.fsync(self._f.id.get_vfd_handle())
@@ -285,14 +324,19 @@ class SessionWriter:
     def summary(self) -> dict:
         """The summary of what has been accepted so far (schemas/log-v1.md, Summary)."""
         agg = self._agg
+        spans = self._book.spans
+        events = np.array(self._events, dtype=fmt.EVENT_DTYPE)
+        statuses = [self._exits.status if s.last_status is None else s.last_status
+                    for s in spans]
+        table = trials.entries(spans, statuses, events, self.meta.outlets, self.meta.goal,
+                               self.particles)
+        x0, x1 = (spans[-1].exit0, spans[-1].exit1) if spans else (0, 0)
         return summarize(frames=self._total, t_first=agg["t"][0], t_last=agg["t"][1],
                          wall_first=agg["wall"][0], wall_last=agg["wall"][1],
                          clipped_frames=agg["clipped"],
-                         last_status=self._status if self._total else None,
-                         exits=self._exits[:self._nexits],
-                         events=np.array(self._events, dtype=fmt.EVENT_DTYPE),
-                         outlets=self.meta.outlets, goal=self.meta.goal,
-                         particles=self.particles)
+                         last_status=statuses[-1] if spans else None,
+                         exits=self._exits.rows[x0:x1], events=events, outlets=self.meta.outlets,
+                         goal=self.meta.goal, particles=self.particles, trials=table)
 
     @property
     def frames(self) -> int:
@@ -306,8 +350,8 @@ class SessionWriter:
 
     @property
     def exit_count(self) -> int:
-        """Particles that have left so far (rows of the exits table)."""
-        return self._nexits
+        """Exits so far, of every trial (rows of the exits table)."""
+        return self._exits.count
 
     def _check_open(self) -> None:
         if self.closed:

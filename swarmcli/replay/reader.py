@@ -19,6 +19,7 @@ import numpy as np
 from swarmcli import __version__
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
+from swarmcli.replay import trials as trials_
 from swarmcli.replay.logfile import open_file
 from swarmcli.replay.session import SessionMeta
 from swarmcli.replay.summary import summarize
@@ -38,6 +39,7 @@ class Frame(NamedTuple):
     device_buttons: int
     device_force_N: np.ndarray  # (3,), NaN without a device
     wall_time_s: float
+    trial: int  # 1-based number of the frame's trial
 
 
 class Event(NamedTuple):
@@ -100,6 +102,9 @@ class LogReader:
             n = self._complete(n)
         self.frames = n
         self._times: np.ndarray | None = None
+        self._numbers: np.ndarray | None = None
+        self._spans: list[trials_.Span] | None = None
+        self._trials: list[dict] | None = None
 
     def _complete(self, n: int) -> int:
         """Frames of a file its writer did not close: the last ones may not be written."""
@@ -112,6 +117,7 @@ class LogReader:
                 ok = np.isfinite(t)
                 ok &= (self._ds["status"][i0:n] != fmt.STATUS_MISSING).all(axis=1)
                 ok &= (self._ds["positions"][i0:n] != missing).all(axis=(1, 2))
+                ok &= self._ds["trial"][i0:n] != fmt.TRIAL_MISSING
             except OSError:  # an unreadable chunk: drop the block
                 n = i0
                 continue
@@ -160,7 +166,48 @@ class LogReader:
         return Frame(j, float(r["time"]), r["gradient"],
                      fmt.decode_positions(r["positions"], self.offset_um), r["status"],
                      r["device_position"], int(r["device_buttons"]), r["device_force"],
-                     float(r["wall_time"]))
+                     float(r["wall_time"]), int(r["trial"]))
+
+    @property
+    def trial_numbers(self) -> np.ndarray:
+        """The trial number of every frame; read once."""
+        if self._numbers is None:
+            self._numbers = self._read("trial", slice(0, self.frames))
+        return self._numbers
+
+    def spans(self) -> list[trials_.Span]:
+        """The frames of each trial (runs of equal trial numbers)."""
+        if self._spans is None:
+            self._spans = trials_.runs(self.trial_numbers, self.times)
+        return self._spans
+
+    @property
+    def trials(self) -> list[dict]:
+        """One object per trial, as the summary's ``trials`` (schemas/log-v1.md): number, first
+        frame, frames, start time, own duration, outcome of its last frame, stop reason."""
+        if self._trials is None:
+            spans = self.spans()
+            statuses = [self._read("status", s.end - 1) for s in spans]
+            self._trials = trials_.entries(spans, statuses, self.events_array(), self.outlets,
+                                           self.goal, self.particles)
+        return self._trials
+
+    def trial_frames(self, number: int) -> range:
+        """The frame indices of trial ``number``."""
+        for s in self.spans():
+            if s.trial == number:
+                return range(s.first_frame, s.end)
+        have = ", ".join(str(s.trial) for s in self.spans()) or "none"
+        raise IndexError(f"log {self.path} has no trial {number!r}; its trials: {have}")
+
+    def trial_exits(self, number: int | None = None) -> np.ndarray:
+        """The exits table's rows of trial ``number`` (None: the last trial)."""
+        rows, spans = self.exits(), self.spans()
+        if not spans:
+            return rows[:0]
+        frames = self.trial_frames(spans[-1].trial if number is None else number)
+        k = trials_.exit_frames(self.times, rows["time"])
+        return rows[(k >= frames.start) & (k < frames.stop)]
 
     def index_at(self, t_s: float) -> int:
         """The frame in force at time t_s: the last one at or before it (clamped to the log)."""
@@ -236,8 +283,9 @@ class LogReader:
                          wall_first=wall[0] if n else 0.0, wall_last=wall[-1] if n else 0.0,
                          clipped_frames=clipped,
                          last_status=self._read("status", n - 1) if n else None,
-                         exits=self.exits(), events=self.events_array(), outlets=self.outlets,
-                         goal=self.goal, particles=self.particles)
+                         exits=self.trial_exits(), events=self.events_array(),
+                         outlets=self.outlets, goal=self.goal, particles=self.particles,
+                         trials=self.trials)
 
     @property
     def summary(self) -> dict:

@@ -67,15 +67,16 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
     lengths = {k: log.dataset(k).shape[0] for k in fmt.FRAME_NAMES}
     report.unclosed = log.state == "recording"
     src_exits = log.exits()
+    src_exits = src_exits[np.argsort(src_exits["time"], kind="stable")]
     exit_time = np.full(log.particles, math.nan)
-    exit_time[src_exits["particle"]] = src_exits["time"]
+    next_exit = 0  # rows before this one have been handed to the writer
     meta = log.meta()
     attrs = {"recovered_from": str(log.path), "recovered_utc": utc_now()}
     chunk = log.dataset("time").chunks[0]
     wall = [0.0]  # the copy's clock: the source's wall time, so added events fit in
     with SessionWriter(tmp, meta, log.particles, encoding=log.encoding, chunk_frames=chunk,
                        attributes=attrs, clock=lambda: wall[0], max_delay_s=math.inf) as w:
-        t_prev = -math.inf
+        t_prev, trial = -math.inf, None
         blocks = log.blocks()
         while True:
             try:
@@ -88,10 +89,21 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
                 break
             for k in range(len(b["time"])):
                 t, wall[0] = float(b["time"][k]), float(b["wall_time"][k])
-                inside = (exit_time > t_prev) & (exit_time <= t + 1e-12)
+                if int(b["trial"][k]) != trial:  # a new trial: exits are detected afresh
+                    trial = int(b["trial"][k])
+                    w.switch_trial(trial)
+                # the source's exit times of this step (each exit is in the step it occurs in)
+                exit_time[:] = math.nan
+                stop = next_exit
+                while stop < len(src_exits) and src_exits["time"][stop] <= t + 1e-12:
+                    stop += 1
+                rows = src_exits[next_exit:stop]
+                rows = rows[rows["time"] > t_prev]
+                exit_time[rows["particle"]] = rows["time"]
+                next_exit = stop
                 w.frame(t, b["gradient"][k],
                         fmt.decode_positions(b["positions"][k], log.offset_um),
-                        b["status"][k], _raw(b, k), np.where(inside, exit_time, math.nan))
+                        b["status"][k], _raw(b, k), exit_time)
                 t_prev = t
             report.frames = i0 + len(b["time"])
         incomplete = max(lengths.values()) - log.frames

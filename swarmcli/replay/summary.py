@@ -1,7 +1,8 @@
 """The summary of a session log, computed from its frames, exits and events (pure numpy).
 
 The writer stores this summary at a clean close; ``swarm info``, ``check`` and ``recover``
-compute it again from the datasets, so that a log whose writer died still has one.
+compute it again from the datasets, so that a log whose writer died still has one. The
+per-trial part comes from ``trials.py``.
 """
 
 from __future__ import annotations
@@ -10,24 +11,22 @@ import math
 
 import numpy as np
 
-from swarmcli.replay import format as fmt
+from swarmcli.replay.trials import outcome
 
 
 def summarize(*, frames: int, t_first: float, t_last: float, wall_first: float,
               wall_last: float, clipped_frames: int, last_status: np.ndarray | None,
               exits: np.ndarray, events: np.ndarray, outlets, goal: str,
-              particles: int) -> dict:
+              particles: int, trials: list[dict] | None = None) -> dict:
     """The summary of a log (schemas/log-v1.md, "Summary").
 
     t_first, t_last, wall_first and wall_last are the simulated and wall times of the first
     and last frames; last_status is every particle's status in the last frame (None without
-    frames); exits and events are the tables (EXIT_DTYPE, EVENT_DTYPE).
+    frames); exits are the exits table's rows of the last trial (EXIT_DTYPE), events the events
+    table (EVENT_DTYPE); trials the per-trial objects (``trials.entries``). The outcome keys
+    (outlets, inlet, in_network, success_percent, exit_time_s) describe the last trial.
     """
-    if last_status is None:
-        last_status = np.zeros(particles, dtype=np.int16)
-    counts = np.bincount(np.asarray(last_status, dtype=np.int64).clip(0),
-                         minlength=fmt.FIRST_OUTLET + len(outlets))
-    outlet_counts = {name: int(counts[fmt.FIRST_OUTLET + j]) for j, name in enumerate(outlets)}
+    result = outcome(last_status, outlets, goal, particles)
     exit_times: dict[str, dict[str, float] | None] = {}
     for j, name in enumerate(outlets):
         t = exits["time"][exits["outlet"] == j]
@@ -45,14 +44,15 @@ def summarize(*, frames: int, t_first: float, t_last: float, wall_first: float,
         "wall_s": wall if math.isfinite(wall) else 0.0,
         "particles": int(particles),
         "goal": goal,
-        "success_percent": 100.0 * outlet_counts.get(goal, 0) / particles if particles else 0.0,
-        "outlets": outlet_counts,
-        "inlet": int(counts[fmt.INLET]),
-        "in_network": int(counts[fmt.ACTIVE]),
+        "success_percent": result["success_percent"],
+        "outlets": result["outlets"],
+        "inlet": result["inlet"],
+        "in_network": result["in_network"],
         "exit_time_s": exit_times,
         "clipped_frames": int(clipped_frames),
         "events": {k: kinds.count(k) for k in dict.fromkeys(kinds)},
         "close_reason": reasons[-1] if reasons else "",
+        "trials": list(trials or []),
     }
 
 
@@ -62,6 +62,17 @@ def differences(stored: dict, computed: dict) -> list[str]:
     for key, value in computed.items():
         if key not in stored:
             out.append(f"summary lacks {key!r}")
+        elif key == "trials" and isinstance(stored[key], list) and len(stored[key]) == len(
+                value) and not _same(stored[key], value):
+            for a, b in zip(stored[key], value, strict=True):
+                bad = [k for k in b if not isinstance(a, dict) or k not in a
+                       or not _same(a[k], b[k])]
+                if bad:
+                    k = bad[0]
+                    got = a.get(k) if isinstance(a, dict) else a
+                    out.append(f"summary trials: trial {b['trial']} {k} = {_short(got)}, but "
+                               f"the datasets give {_short(b[k])}")
+                    break
         elif not _same(stored[key], value):
             out.append(f"summary {key} = {_short(stored[key])}, but the datasets give "
                        f"{_short(value)}")
@@ -71,6 +82,8 @@ def differences(stored: dict, computed: dict) -> list[str]:
 def _same(a, b) -> bool:
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, bool | str) or isinstance(b, bool | str) or a is None or b is None:
         return a == b
     if isinstance(a, int | float) and isinstance(b, int | float):

@@ -2,12 +2,14 @@
 
     python tests/data/make_golden_log.py
 
-The straight network, 16 chains from the clump (1.1-1.9 mm from the inlet), no flow, a
-gradient of 1000 mT/m towards the inlet for 1 s (21 frames; at 1.822 mm/s every chain leaves
-through the inlet), raw device input, labels and a marker event; written with a fixed creation
-time and wall clock, so that the content does not depend on when it ran. Rerun it only to add
-a new golden file for a new format version: the committed file is what readers are tested
-against.
+The straight network, 16 chains from the clump (1.1-1.9 mm from the inlet), no flow, raw
+device input, labels and a marker event, in two trials: trial 1, 1000 mT/m towards the inlet
+until every chain has left through it (21 frames, 0-1 s; at 1.822 mm/s); trial 2, the same
+start and gradient again, stopped by the operator after 0.75 s (16 frames, 1.05-1.80 s), when
+the chains that started nearest the inlet have left (so they leave in both trials). Written
+with a fixed creation time and wall clock, so that the content does not depend on when it ran.
+Rerun it only when the format changes (and for a new version, to add its golden file): the
+committed file is what readers are tested against.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from swarmcli.replay.session import RawInput, from_simulation
 from swarmcli.settings import resolve
 
 OUT = Path(__file__).with_name("golden-v1.h5")
+TRIAL_2_STEPS = 15  # the operator stops trial 2 after 0.75 s
 
 
 def main(out: Path = OUT) -> None:
@@ -35,17 +38,23 @@ def main(out: Path = OUT) -> None:
     out.unlink(missing_ok=True)
     clock = iter(0.05 * k for k in range(10_000))  # a fixed wall clock: 20 Hz exactly
     with SessionWriter(out, meta, 16, clock=lambda: next(clock)) as w:
-        w.event(0.0, "trial-start", "golden")
-        w.frame(0.0, (0.0, 0.0), sim.positions, sim.status)
-        while not sim.finished:
-            sim.major_step((-1.0, 0.0))
-            device = RawInput((-0.01, 0.0, -0.002), buttons=1 if sim.major_steps == 10 else 0,
-                              force_N=(-0.5, 0.0, 0.0))
-            w.frame(sim.time_s, (-1000.0, 0.0), sim.positions, sim.status, device,
-                    exit_time=sim.exit_time)
-            if sim.major_steps == 10:
-                w.event(sim.time_s, "marker", "button 0 pressed")
-        w.event(sim.time_s, "trial-stop", "no particle left in the network")
+        for number in (1, 2):
+            if number == 2:
+                sim = build_simulation(settings)  # a new trial: the same start again
+            t0 = w.next_trial_start_s
+            w.begin_trial(number, t0, "16 particles, input constant:-1000,0")
+            w.frame(t0, (0.0, 0.0), sim.positions, sim.status)
+            while not sim.finished and not (number == 2 and sim.major_steps == TRIAL_2_STEPS):
+                sim.major_step((-1.0, 0.0))
+                pressed = number == 1 and sim.major_steps == 10
+                device = RawInput((-0.01, 0.0, -0.002), buttons=1 if pressed else 0,
+                                  force_N=(-0.5, 0.0, 0.0))
+                w.frame(t0 + sim.time_s, (-1000.0, 0.0), sim.positions, sim.status, device,
+                        exit_time=sim.exit_time + t0)
+                if pressed:
+                    w.event(t0 + sim.time_s, "marker", "button 0 pressed")
+            w.end_trial(t0 + sim.time_s, "no particle left in the network" if sim.active == 0
+                        else "stopped by the operator")
     print(f"wrote {out} ({out.stat().st_size} bytes, {w.frames} frames)")
 
 

@@ -39,10 +39,10 @@ def write_session(path, network="tree5", particles=100, seconds=3.0, flow=0.005,
                         "flow-model": "poiseuille", "duration": seconds, "seed": 2})
     sim = build_simulation(settings)
     times, grads, pos, stats = [0.0], [(0.0, 0.0)], [sim.positions.copy()], [sim.status.copy()]
-    events = [(0.0, "trial-start", "test")]
+    events = [(0.0, "trial-start", "trial 1: test")]
     with SessionWriter(path, from_simulation(sim, "turning", "script", **labels),
                        particles) as w:
-        w.event(*events[0])
+        w.begin_trial(1, 0.0, "test")
         w.frame(0.0, (0.0, 0.0), sim.positions, sim.status)
         while not sim.finished:
             g = gradient_at(sim.time_s)
@@ -56,6 +56,7 @@ def write_session(path, network="tree5", particles=100, seconds=3.0, flow=0.005,
             if sim.major_steps == 7:
                 events.append((sim.time_s, "marker", "seven ü"))
                 w.event(*events[-1])
+        w.end_trial(sim.time_s, "time limit reached")
     return Written(path, sim, np.array(times), np.array(grads), np.array(pos),
                    np.array(stats), events)
 

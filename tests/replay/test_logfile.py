@@ -150,27 +150,50 @@ def test_an_exception_closes_the_log_and_records_it(tmp_path):
 def test_the_golden_v1_file_still_reads():
     assert check_log(GOLDEN).ok
     with LogReader(GOLDEN) as log:
-        assert (log.frames, log.particles, log.attrs["created_utc"]) == (21, 16,
+        assert (log.frames, log.particles, log.attrs["created_utc"]) == (37, 16,
                                                                          "2026-01-01T00:00:00Z")
         assert log.attrs["format_version"] == fmt.FORMAT_VERSION
         assert log.attrs["participant"] == "P01" and log.attrs["trial"] == "golden"
-        assert [e.kind for e in log.events()] == ["trial-start", "marker", "trial-stop", "close"]
+        assert [e.kind for e in log.events()] == ["trial-start", "marker", "trial-stop",
+                                                  "trial-start", "trial-stop", "close"]
         f = log.frame(10)
-        assert f.time_s == pytest.approx(0.5) and f.device_buttons == 1
+        assert f.time_s == pytest.approx(0.5) and f.device_buttons == 1 and f.trial == 1
         np.testing.assert_allclose(f.device_position_m, [-0.01, 0.0, -0.002], rtol=1e-6)
         np.testing.assert_allclose(f.device_force_N, [-0.5, 0.0, 0.0])
         raw = log.dataset("positions")[:]
-        assert raw.shape == (21, 16, 2) and int(raw.astype(np.int64).sum()) == GOLDEN_SUM
-        # 1000 mT/m towards the inlet in still fluid: 1.822 mm/s, from 1.1-1.9 mm away
+        assert raw.shape == (37, 16, 2) and int(raw.astype(np.int64).sum()) == GOLDEN_SUM
+        # two trials; the second starts one major period after the first one's last frame
+        assert log.trial_numbers.tolist() == [1] * 21 + [2] * 16
+        assert (log.trial_frames(1), log.trial_frames(2)) == (range(0, 21), range(21, 37))
+        assert log.times[21] == pytest.approx(1.05) and log.times[-1] == pytest.approx(1.8)
+        assert log.frame(21).trial == 2 and not log.frame(21).status.any()  # a fresh start
+        t1, t2 = log.trials
+        assert (t1["frames"], t1["inlet"], t1["stop_reason"]) == (
+            21, 16, "no particle left in the network")
+        assert (t2["first_frame"], t2["frames"], t2["inlet"], t2["in_network"]) == (21, 16, 3, 13)
+        assert t2["start_time_s"] == pytest.approx(1.05)
+        assert t2["duration_s"] == pytest.approx(0.75)
+        assert t2["stop_reason"] == "stopped by the operator"
+        assert log.events()[2].text.startswith('no particle left in the network {"trial":1,')
+        # trial 1, 1000 mT/m towards the inlet in still fluid: 1.822 mm/s, from 1.1-1.9 mm away
         exits = log.exits()
-        assert sorted(exits["particle"]) == list(range(16)) and set(exits["outlet"]) == {-1}
-        x0 = log.frame(0).positions_m[exits["particle"], 0]
-        np.testing.assert_allclose(exits["time"], x0 / 1.822e-3, atol=2e-3)
-        assert log.summary["inlet"] == 16 and log.summary["success_percent"] == 0.0
+        first = exits[exits["time"] < 1.05]
+        assert sorted(first["particle"]) == list(range(16)) and set(exits["outlet"]) == {-1}
+        x0 = log.frame(0).positions_m[first["particle"], 0]
+        np.testing.assert_allclose(first["time"], x0 / 1.822e-3, atol=2e-3)
+        # trial 2 repeats trial 1's start: the nearest chains leave again, 1.05 s later
+        again = exits[exits["time"] >= 1.05]
+        assert len(again) == 3
+        np.testing.assert_allclose(again["time"] - 1.05,
+                                   first["time"][np.isin(first["particle"], again["particle"])])
+        s = log.summary
+        assert s == log.computed_summary() and s["trials"] == log.trials
+        assert s["inlet"] == 3 and s["in_network"] == 13 and s["success_percent"] == 0.0
+        assert s["frames"] == 37 and s["duration_s"] == pytest.approx(1.8)
     assert GOLDEN.stat().st_size < 100_000
 
 
-GOLDEN_SUM = -1467894  # of the committed file's stored positions (um relative to offset_um)
+GOLDEN_SUM = -2537217  # of the committed file's stored positions (um relative to offset_um)
 
 
 PLAIN_READER = r"""
