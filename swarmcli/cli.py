@@ -28,7 +28,7 @@ from swarmcli.cli_common import (
     warn,
 )
 from swarmcli.cli_flow import flow_app
-from swarmcli.errors import EXIT_BAD_INPUT
+from swarmcli.errors import EXIT_BAD_INPUT, ParameterError
 
 app = typer.Typer(
     name="swarm",
@@ -61,11 +61,15 @@ def _root(
 @reports_errors
 def steer(
     headless: Annotated[bool, typer.Option(
-        "--headless", help="Run one trial as fast as the machine allows, without a view.")
-    ] = False,
+        "--headless", help="Run one trial as fast as the machine allows, without the view "
+        "(default: live, in real time, in the terminal view).")] = False,
     input: Annotated[str | None, typer.Option(
-        "--input", help="none | constant:GX,GY (mT/m) | script:FILE (CSV t_s,gx_mT_per_m,"
-        "gy_mT_per_m) [default: none]", show_default=False)] = None,
+        "--input", help="keyboard | none | constant:GX,GY (mT/m) | script:FILE (CSV t_s,"
+        "gx_mT_per_m,gy_mT_per_m) [default: the keyboard on a terminal, else none]",
+        show_default=False)] = None,
+    trials: Annotated[int | None, typer.Option(
+        "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
+        "keyboard, until q]", show_default=False)] = None,
     network: Annotated[str | None, typer.Option(
         "--network", help="tree5, straight, y or a network file (JSON) [default: tree5]",
         rich_help_panel=TRIAL, show_default=False)] = None,
@@ -124,7 +128,12 @@ def steer(
         "--real-time", help="Pace the headless trial at real time (one major step per 50 ms "
         "of wall time), as the live loop does.")] = False,
 ) -> None:
-    """Steer the swarm through a network: one trial, from an input, with its outcome."""
+    """Steer the swarm through a network: live in the terminal view, or headless.
+
+    Live, the major loop runs every 50 ms of wall time and the view shows the vessels, the
+    swarm, the goal, the input and gauges; with the keyboard, arrows or WASD steer, +/- set
+    the size, space starts and stops a trial, r starts a new one, p pauses, q quits.
+    """
     from swarmcli.device.scripted import parse_input
     from swarmcli.settings import resolve
 
@@ -137,19 +146,44 @@ def steer(
                    minor_steps=minor_steps, grid_spacing=grid_spacing, mesh_size=mesh_size,
                    flow_field=None if flow_field is None else str(flow_field))
     settings = resolve(options, config)
+    request = _log_request(log, no_log, participant, trial, note)
     if not headless:
-        typer.echo("swarm: error: the live view is not available yet; run with --headless",
-                   err=True)
-        raise typer.Exit(EXIT_BAD_INPUT)
+        if real_time:
+            raise ParameterError("--real-time is for --headless trials; live steering always "
+                                 "runs in real time")
+        _run_live(settings, trials, request, not no_cache, as_json)
+        return
+    if trials not in (None, 1):
+        raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
+                             "a headless run is one trial")
+    if settings.input == "keyboard":
+        raise ParameterError("--input keyboard needs the live view (leave out --headless)")
     source = parse_input(settings.input)
     limit_mT = settings.params.gradient_limit_T_per_m * 1e3
     if source.peak_T_per_m * 1e3 > limit_mT * (1 + 1e-9):
         typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
                    f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
                    "the limit", err=True)
-    request = _log_request(log, no_log, participant, trial, note)
     _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
                   real_time=real_time)
+
+
+def _run_live(settings, trials, request, use_cache: bool, as_json: bool) -> None:
+    from swarmcli.steer_live import run_live, summary_lines
+
+    result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
+                      progress=solve_progress(), warn=warn,
+                      say=lambda line: typer.echo(line, err=True))
+    if result.log_path is not None:
+        typer.echo(f"swarm: log written: {result.log_path}", err=True)
+    if as_json:
+        typer.echo(json.dumps({
+            "trials": [o.to_dict() for o in result.outcomes], "major_steps": result.stats.ticks,
+            "overruns": result.stats.overruns, "jitter_p99_ms": result.stats.jitter_ms,
+            "log": None if result.log_path is None else str(result.log_path)},
+            allow_nan=False))
+        return
+    typer.echo("\n".join(summary_lines(result)))
 
 
 def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, note: str):

@@ -203,9 +203,24 @@ def test_bad_config_files(tmp_path):
     assert result.exit_code == 2 and "does not exist" in result.stderr
 
 
-def test_live_steering_is_not_faked():
-    result = runner.invoke(app, ["steer"])
-    assert result.exit_code == 2 and "--headless" in result.stderr
+@pytest.mark.parametrize("args, expected", [
+    (["steer", "--headless", "--input", "keyboard"], "--input keyboard needs the live view"),
+    (["steer", "--headless", "--trials", "3"], "--trials 3 needs the live loop"),
+    (["steer", "--real-time"], "--real-time is for --headless trials"),
+    (["steer", "--input", "keyboard:fast"], "keyboard takes no argument"),
+])
+def test_live_and_headless_options_that_do_not_mix(args, expected):
+    result = runner.invoke(app, [*args, "--no-log", "--network", "straight",
+                                 "--flow-model", "zero"])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], lines
+
+
+def test_trials_must_be_positive():
+    out_of_range = swarm("steer", "--trials", "0")  # click's own check, through main()
+    assert out_of_range.returncode == 2 and "--trials" in out_of_range.stderr
+    assert len(out_of_range.stderr.strip().splitlines()) == 1
 
 
 FAST = ["steer", "--headless", "--network", "straight", "--flow-model", "poiseuille",
