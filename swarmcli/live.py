@@ -124,6 +124,7 @@ class LiveSession:
                         f"{outcome.goal}")
         if self.writer is not None:
             self.writer.end_trial(self.session_time, reason)
+            self.writer.flush()  # no frames come while stopped: nothing waits in memory
 
     def _more_trials(self) -> bool:
         return self.trials_planned is None or self.trial < self.trials_planned
@@ -150,6 +151,8 @@ class LiveSession:
                 self.state = "paused" if paused else "running"
                 self._event("pause" if paused else "resume", f"trial {self.trial}")
                 self.message = "paused" if paused else "resumed"
+                if paused and self.writer is not None:
+                    self.writer.flush()  # no frames come while paused
             elif command == "toggle":
                 if self.state in ("running", "paused"):
                     self._end_trial("stopped by the operator")

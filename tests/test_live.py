@@ -106,3 +106,51 @@ def test_trials_limit_ends_the_session_and_seeds_differ():
     assert len(result.outcomes) == 3 and [o.seed for o in result.outcomes] == [0, 1, 2]
     assert result.stats.ticks == 30
     assert not result.quit
+
+
+class RecordingWriter:
+    """Stands in for SessionWriter: records the calls the loop makes, in order."""
+
+    path = "recording.h5"
+
+    def __init__(self):
+        self.calls: list[tuple] = []
+
+    def begin_trial(self, number, t_s, text=""):
+        self.calls.append(("begin", number, t_s))
+
+    def end_trial(self, t_s, reason):
+        self.calls.append(("end", t_s, reason))
+
+    def frame(self, t_s, gradient, positions, status, exit_time=None, raw_input=None):
+        self.calls.append(("frame", t_s))
+
+    def event(self, t_s, kind, text):
+        self.calls.append(("event", kind))
+
+    def flush(self):
+        self.calls.append(("flush",))
+
+
+def test_the_log_gets_session_time_trials_and_a_flush_when_frames_stop():
+    """Frames carry session time (trial 2 starts one period after trial 1 ended); a pause
+    and the end of a trial flush the log, since no frame follows to push the buffer out."""
+    clock = FakeClock()
+    keys = Keys({1: ["toggle"], 5: ["pause"], 8: ["pause"], 12: ["toggle"], 14: ["toggle"],
+                 18: ["quit"]})
+    s = session(clock, interactive=True, trials=None, source=keys)
+    s.writer = writer = RecordingWriter()
+    s.run()
+    calls = writer.calls
+    kinds = [c[0] for c in calls]
+    pause = calls.index(("event", "pause"))
+    assert calls[pause + 1] == ("flush",)
+    end1 = kinds.index("end")
+    assert calls[end1 + 1] == ("flush",)
+    begins = [c for c in calls if c[0] == "begin"]
+    assert begins[0] == ("begin", 1, 0.0)
+    # trial 1: ticks 1-4 and 8-11 ran (8 steps): it ended at 0.4 s; trial 2 starts at 0.45 s
+    assert calls[end1][1] == pytest.approx(0.4)
+    assert begins[1][2] == pytest.approx(0.45)
+    times = [c[1] for c in calls if c[0] == "frame"]
+    assert all(b > a for a, b in zip(times, times[1:], strict=False))
