@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from swarmcli.core import kernels
@@ -20,6 +21,12 @@ from swarmcli.core.grid import Raster
 from swarmcli.core.network import StartRegion
 from swarmcli.core.params import Params
 from swarmcli.errors import FlowFieldError, ParameterError
+
+# Below this many chains a major step runs on one thread: the work is too small to share, and
+# waking a second thread costs more than it saves, badly so when another process holds a core
+# or after the live loop has slept (500 chains: 0.5 ms on one thread, 6.8 ms on two, measured
+# on the 2-core machine with a 45 ms sleep between steps and a busy core).
+PARALLEL_MIN_PARTICLES = 16_384
 
 
 @dataclass(frozen=True)
@@ -118,14 +125,24 @@ class Simulation:
             self.clipped_steps += 1
         mobility = self._derived.drift_per_gradient_m_per_s_per_T_per_m
         p = self.params
-        kernels.advance(
-            self.positions, self.status, self.exit_time, mobility * gx, mobility * gy,
-            self.time_s, p.dt_s, p.minor_steps, p.friction, self._grid, self._flow,
-            self._walls, self._region, self._caps,
-        )
+        threads = numba.get_num_threads()
+        if p.particles < PARALLEL_MIN_PARTICLES:
+            numba.set_num_threads(1)
+        try:
+            self._advance(mobility * gx, mobility * gy)
+        finally:
+            numba.set_num_threads(threads)
         self.major_steps += 1
         self.time_s = self.major_steps * p.major_period_s  # no drift from repeated additions
         self._counts = np.bincount(self.status, minlength=len(self._counts))
+
+    def _advance(self, vx: float, vy: float) -> None:
+        p = self.params
+        kernels.advance(
+            self.positions, self.status, self.exit_time, vx, vy, self.time_s, p.dt_s,
+            p.minor_steps, p.friction, self._grid, self._flow, self._walls, self._region,
+            self._caps,
+        )
 
     @property
     def active(self) -> int:

@@ -128,3 +128,26 @@ def test_given_positions_must_be_inside(rasters, flows):
     with pytest.raises(ParameterError, match="inside the vessels"):
         Simulation(Params(particles=1), rasters("straight"), flows("straight", "zero", 0.0),
                    positions=[[5e-3, 2e-3]])
+
+
+def test_small_swarms_step_on_one_thread_and_leave_the_setting_alone(rasters, flows):
+    import numba
+
+    from swarmcli.core import engine as engine_module
+
+    seen = []
+    real = engine_module.kernels.advance
+
+    def spy(*args):
+        seen.append(numba.get_num_threads())
+        return real(*args)
+
+    before = numba.get_num_threads()
+    engine_module.kernels.advance = spy
+    try:
+        sim = Simulation(Params(particles=50), rasters("straight"),
+                         flows("straight", "poiseuille", 0.005))
+        sim.major_step((0.1, 0.0))
+    finally:
+        engine_module.kernels.advance = real
+    assert seen == [1] and numba.get_num_threads() == before
