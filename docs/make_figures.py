@@ -1,7 +1,8 @@
-"""Make the README figures: one headless trial in tree5 (particle tracks over the network) and
-its flow field (the Navier-Stokes solve of the default settings, as `swarm flow show --plot`).
+"""Make the README figures: one headless trial in tree5 (particle tracks over the network), its
+flow field (the Navier-Stokes solve of the default settings, as `swarm flow show --plot`), and
+the live view of `swarm steer` 8 s into a real-time trial (rendered at 120 x 36 as SVG).
 
-    python docs/make_figures.py            # writes docs/tree5-steer.png and docs/tree5-flow.png
+    python docs/make_figures.py   # writes docs/tree5-steer.png, tree5-flow.png, live-view.svg
 """
 
 from __future__ import annotations
@@ -28,6 +29,51 @@ from swarmcli.plots import plot_flow  # noqa: E402
 GRADIENT_mT = (400.0, 300.0)
 OUT = Path(__file__).with_name("tree5-steer.png")
 FLOW_OUT = Path(__file__).with_name("tree5-flow.png")
+VIEW_OUT = Path(__file__).with_name("live-view.svg")
+
+
+class _Stop(Exception):
+    pass
+
+
+def live_view() -> None:
+    """A real-time session (8 s of wall time) whose last view is saved as an SVG."""
+    from rich.console import Console
+
+    from swarmcli.headless import prepare_flow
+    from swarmcli.live import LiveSession
+    from swarmcli.settings import resolve
+    from swarmcli.view import render
+
+    settings = resolve(dict(input="constant:400,300"))
+    raster, flow, params = prepare_flow(settings)
+    states = []
+
+    class Recorder:
+        def update(self, state):
+            states.append(state)
+
+    def stop_at(sim):
+        if sim.major_steps == 160:
+            raise _Stop
+
+    session = LiveSession(settings, _Constant(), raster=raster, flow=flow, params=params,
+                          view=Recorder(), step_hook=stop_at)
+    try:
+        session.run()
+    except _Stop:
+        pass
+    console = Console(record=True, width=120, height=36, force_terminal=True,
+                      color_system="truecolor", file=open("/dev/null", "w"))  # noqa: SIM115
+    console.print(render(states[-1], 120, 36))
+    console.save_svg(str(VIEW_OUT), title="swarm steer")
+
+
+class _Constant:
+    kind = "constant"
+
+    def gradient_at(self, t):
+        return (GRADIENT_mT[0] * 1e-3, GRADIENT_mT[1] * 1e-3)
 
 
 def main() -> None:
@@ -72,8 +118,9 @@ def main() -> None:
                  f"{outcome.success_percent:.1f}% reach {outcome.goal}", fontsize=10)
     fig.tight_layout()
     fig.savefig(OUT)
-    print(f"wrote {OUT} ({outcome.success_percent:.1f}% to {outcome.goal}) and {FLOW_OUT}",
-          file=sys.stderr)
+    live_view()
+    print(f"wrote {OUT} ({outcome.success_percent:.1f}% to {outcome.goal}), {FLOW_OUT} and "
+          f"{VIEW_OUT}", file=sys.stderr)
 
 
 if __name__ == "__main__":
