@@ -229,7 +229,7 @@ class LiveSession:
             self._update_view(force=not going)
             now = self.clock()
             k += 1
-            if now > t0 + k * period:  # this tick ran past the next deadline
+            if going and now > t0 + k * period:  # this tick ran past the next deadline
                 late = now - (t0 + k * period)
                 self.stats.overruns += 1
                 self._event("overrun", f"major step ended {late * 1e3:.1f} ms after its deadline")
