@@ -261,6 +261,28 @@ def test_steer_log_file_labels_and_no_log(tmp_path):
     assert both.exit_code == 2 and "exclude each other" in both.stderr
 
 
+@pytest.mark.parametrize("where, expected", [
+    ("nodir/x.h5", "swarm: error: cannot create log nodir/x.h5: folder nodir does not exist"),
+    ("afolder", "swarm: error: --log afolder is a folder, not a log file; give a file name, "
+                "e.g. afolder/session.h5"),
+])
+def test_steer_checks_the_log_path_before_setting_anything_up(tmp_path, monkeypatch, where,
+                                                              expected):
+    monkeypatch.setenv("SWARM_CACHE_DIR", str(tmp_path / "cache"))
+    (tmp_path / "afolder").mkdir()
+
+    def no_setup(*args, **kwargs):
+        raise AssertionError("the flow solve and trial setup ran before --log was checked")
+
+    monkeypatch.setattr("swarmcli.headless.run_headless", no_setup)
+    monkeypatch.setattr("swarmcli.steer_live.run_live", no_setup)
+    for mode in ([*FAST], ["steer", "--input", "none"]):
+        result = runner.invoke(app, [*mode, "--log", where])
+        assert result.exit_code == 2, result.output
+        assert result.stderr.strip().splitlines() == [expected]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afolder"]
+
+
 def test_info_check_export_on_a_steered_session(tmp_path):
     log = tmp_path / "s.h5"
     assert runner.invoke(app, [*FAST, "--log", str(log)]).exit_code == 0
@@ -271,7 +293,8 @@ def test_info_check_export_on_a_steered_session(tmp_path):
     result = runner.invoke(app, ["export", str(log), "--format", "csv", "-o", "out"])
     assert result.exit_code == 0, result.output
     rows = (tmp_path / "out" / "positions.csv").read_text().splitlines()
-    assert rows[0] == "frame,time_s,particle,x_mm,y_mm,status" and len(rows) == 1 + 41 * 20
+    assert rows[0] == "frame,time_s,particle,x_mm,y_mm,status,trial"
+    assert len(rows) == 1 + 41 * 20 and rows[-1].endswith(",1")
     result = runner.invoke(app, ["export", str(log), "--format", "npz", "--every", "10"])
     assert result.exit_code == 0, result.output
     import numpy as np

@@ -2,25 +2,28 @@
 
 ``check_log(path)`` opens the file with the reader (an unreadable file raises LogFileError) and
 returns every way in which it breaks the spec, and whether it was closed. Frames are checked in
-chunk-aligned blocks, so large logs need little memory.
+chunk-aligned blocks, so large logs need little memory. A file whose attributes, frame
+datasets or tables have the wrong types or shapes (``structure.py``) is reported as invalid,
+with those defects; the checks that would read the damaged parts are left out.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
-from swarmcli.replay import trials
+from swarmcli.replay import structure, trials
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.session import MODES
 from swarmcli.replay.summary import differences
 
 MAX_LISTED = 20  # problems listed per file; the rest are counted
+NEEDED_BY_FRAMES = {"particles", "outlets", "goal", "parameters", "major_period_s"}
 
 
 @dataclass
@@ -58,33 +61,50 @@ class CheckResult:
 
 def check_log(path) -> CheckResult:
     """Validate a log; raises LogFileError if it cannot be read at all."""
-    with LogReader(path) as log:
-        res = CheckResult(str(path), log.state, log.frames)
-        _check_attributes(log, res.problems)
-        _check_datasets(log, res.problems)
-        _check_frames(log, res.problems)
-        _check_trials(log, res.problems)
-        _check_events(log, res.problems)
-        _check_close(log, res)
+    with LogReader(path, strict=False) as log:
+        res = CheckResult(str(path), _text(log.state), log.frames)
+        res.problems.extend(d.message for d in log.defects)
+        parts = {d.part for d in log.defects}
+        attributes = {d.name for d in log.defects if d.part == "attributes"}
+        datasets = {d.name for d in log.defects if d.part in ("frames", "exits", "events")}
+        # the frames can be checked unless they, or what reading them needs, are damaged
+        readable = "frames" not in parts and attributes.isdisjoint(NEEDED_BY_FRAMES)
+        sections = [(_check_attributes,), (_check_datasets, datasets)]
+        if readable:
+            sections.append((_check_frames, "exits" not in parts))
+            if "events" not in parts:
+                sections += [(_check_trials,), (_check_events,)]
+        for check, *args in sections:
+            _guarded(check, log, res.problems, *args)
+        _check_close(log, res, summary=readable and parts.isdisjoint({"exits", "events"}))
     return res
 
 
+def _guarded(check, log: LogReader, problems: list[str], *args) -> None:
+    """Run one check; what the damaged file makes it trip over is a problem, not a crash."""
+    try:
+        check(log, problems, *args)
+    except LogFileError:
+        raise
+    except (ArithmeticError, AttributeError, IndexError, KeyError, TypeError,
+            ValueError) as e:
+        problems.append(f"{check.__name__.removeprefix('_check_')}: cannot be checked "
+                        f"({type(e).__name__}: {e})")
+
+
+def _text(value) -> str:
+    return value if isinstance(value, str) else repr(value)
+
+
 def _check_attributes(log: LogReader, problems: list[str]) -> None:
+    """What the reader's structural checks (types, JSON objects) leave to check."""
     a = log.attrs
-    for key, (kind, _) in fmt.ROOT_ATTRS.items():
-        ok = isinstance(a[key], kind) or (kind is float and isinstance(a[key], int))
-        if not ok or isinstance(a[key], bool):
-            problems.append(f"root attribute {key} is {type(a[key]).__name__}, not "
-                            f"{kind.__name__}")
-    for key in ("parameters", "parameter_units", "flow_info", "network"):
-        try:
-            if not isinstance(json.loads(str(a[key])), dict):
-                problems.append(f"root attribute {key} is not a JSON object")
-        except ValueError:
-            problems.append(f"root attribute {key} is not valid JSON")
+    if isinstance(a["network"], str) and not isinstance(structure.json_object(a["network"]),
+                                                        dict):
+        problems.append("root attribute network is not a JSON object")
     if hashlib.sha256(str(a["network"]).encode()).hexdigest() != a["network_sha256"]:
         problems.append("network_sha256 does not match the network attribute")
-    if not log.outlets or log.goal not in log.outlets:
+    if isinstance(a["outlets"], list) and (not log.outlets or log.goal not in log.outlets):
         problems.append(f"goal {log.goal!r} is not one of the outlets {list(log.outlets)}")
     if log.particles < 1 or log.parameters.get("particles") != log.particles:
         problems.append(f"particles = {log.particles} disagrees with the parameters' "
@@ -95,13 +115,13 @@ def _check_attributes(log: LogReader, problems: list[str]) -> None:
         dt.datetime.fromisoformat(str(a["created_utc"]).replace("Z", "+00:00"))
     except ValueError:
         problems.append(f"created_utc {a['created_utc']!r} is not an ISO 8601 time")
-    if not isinstance(a["major_period_s"], str) and not a["major_period_s"] > 0:
-        problems.append(f"major_period_s = {a['major_period_s']!r} is not positive")
 
 
-def _check_datasets(log: LogReader, problems: list[str]) -> None:
+def _check_datasets(log: LogReader, problems: list[str], damaged: set[str]) -> None:
     n = log.particles
     for spec in fmt.frame_fields(log.encoding[0]):
+        if spec.name in damaged:
+            continue
         ds = log.dataset(spec.name)
         shape = spec.frame_shape(n)
         where = f"/frames/{spec.name}"
@@ -113,23 +133,25 @@ def _check_datasets(log: LogReader, problems: list[str]) -> None:
         if ds.attrs.get("units") != spec.units:
             problems.append(f"{where} has units {ds.attrs.get('units')!r}, not {spec.units!r}")
     for name, dtype in (("exits", fmt.EXIT_DTYPE), ("events", fmt.EVENT_DTYPE)):
+        if name in damaged:
+            continue
         ds = log.dataset(name)
         if ds.dtype != dtype or ds.ndim != 1:
             problems.append(f"/{name} is {ds.dtype}, not {dtype}")
         if "units" not in ds.attrs:
             problems.append(f"/{name} has no units attribute")
-    lengths = {k: log.dataset(k).shape[0] for k in fmt.FRAME_NAMES}
+    lengths = {k: log.dataset(k).shape[0] for k in fmt.FRAME_NAMES if k not in damaged}
     if len(set(lengths.values())) > 1 and log.state != "recording":
         problems.append(f"frame datasets differ in length: {lengths}")
 
 
-def _check_frames(log: LogReader, problems: list[str]) -> None:
+def _check_frames(log: LogReader, problems: list[str], with_exits: bool = True) -> None:
     """Stream the frames, trial by trial: times, gradients, statuses, trial numbers; and the
-    exits of each trial against its status changes."""
+    exits of each trial against its status changes (unless /exits is damaged)."""
     n, codes = log.particles, fmt.FIRST_OUTLET + len(log.outlets)
-    rows = log.exits()
+    rows = log.exits() if with_exits else np.zeros(0, dtype=fmt.EXIT_DTYPE)
     row_frame = trials.exit_frames(log.times, rows["time"])
-    exits = _ExitCheck(log, rows, problems)
+    exits = _ExitCheck(log, rows, problems, active=with_exits)
     prev = np.zeros(n, dtype=np.int16)
     first_exit = np.full(n, -1, dtype=np.int64)
     last_t, last_wall, last_trial, seg_first = -np.inf, -np.inf, None, 0
@@ -184,13 +206,14 @@ class _ExitCheck:
     """The exits table against the statuses, one trial at a time: exactly one row per
     particle that left in the trial, agreeing with its last status, in the right step."""
 
-    def __init__(self, log: LogReader, rows: np.ndarray, problems: list[str]):
+    def __init__(self, log: LogReader, rows: np.ndarray, problems: list[str],
+                 active: bool = True):
         self.log, self.rows, self.problems = log, rows, problems
         n, outlets = log.particles, len(log.outlets)
         p = rows["particle"]
-        self.broken = bool(np.any((p < 0) | (p >= n)) or np.any(
+        self.broken = not active or bool(np.any((p < 0) | (p >= n)) or np.any(
             (rows["outlet"] < -1) | (rows["outlet"] >= outlets)))
-        if self.broken:
+        if self.broken and active:
             problems.append("exits: particle or outlet out of range")
         self.counts = {"twice": 0, "disagree": 0, "missing": 0, "outside": 0}
         self.first_missing: int | None = None
@@ -280,11 +303,14 @@ def _check_events(log: LogReader, problems: list[str]) -> None:
             break
 
 
-def _check_close(log: LogReader, res: CheckResult) -> None:
+def _check_close(log: LogReader, res: CheckResult, summary: bool = True) -> None:
+    """The state, and a closed file's stored summary against the datasets (left out when
+    parts of the file are damaged: the summary cannot be computed then)."""
     if log.state not in fmt.STATES:
         res.problems.append(f"state {log.state!r} is not one of {', '.join(fmt.STATES)}")
         return
-    lengths = {log.dataset(k).shape[0] for k in fmt.FRAME_NAMES}
+    lengths = [getattr(log.dataset(k), "shape", ()) for k in fmt.FRAME_NAMES]
+    lengths = [shape[0] for shape in lengths if shape] or [0]
     if log.state == "recording":
         res.unclean.append(
             f"not closed: the writer is still running or died (state 'recording'); "
@@ -293,8 +319,15 @@ def _check_close(log: LogReader, res: CheckResult) -> None:
         return
     stored = log.stored_summary
     if stored is None:
-        res.problems.append(f"state is {log.state!r} but /summary is empty or not JSON")
+        res.problems.append(f"state is {log.state!r} but /summary is empty, unreadable or not "
+                            "a JSON object")
         return
-    res.problems.extend(differences(stored, log.computed_summary()))
-    if "close" not in stored.get("events", {}):
+    if summary:
+        _guarded(_check_summary, log, res.problems, stored)
+    events = stored.get("events")
+    if not isinstance(events, dict) or "close" not in events:
         res.problems.append("a closed log has no close event")
+
+
+def _check_summary(log: LogReader, problems: list[str], stored: dict) -> None:
+    problems.extend(differences(stored, log.computed_summary()))

@@ -1,17 +1,20 @@
 """``swarm export``: a log's positions, inputs, exits and events as CSV files or one .npz.
 
 CSV (for MATLAB ``readtable`` and pandas ``read_csv``) goes to a folder: positions.csv (one row
-per particle and frame), inputs.csv (one row per frame), exits.csv, events.csv and meta.json
-(root attributes and summary); a log of several trials gets a last column ``trial`` in
-positions.csv and inputs.csv (a single-trial log's CSV files are as before). NPZ
-(``numpy.load``, no pickles) holds the same as arrays, ``trial`` always.
-Both are written block by block, so a large log needs little memory.
+per particle and frame), inputs.csv (one row per frame), both with a last column ``trial``,
+exits.csv, events.csv and meta.json (root attributes, their JSON texts decoded, and summary).
+NPZ (``numpy.load``, no pickles) holds the same as arrays. Both are written block by block, so
+a large log needs little memory, into a temporary file or folder next to the output that is
+renamed at the end (removed if the export fails). An export never writes over its input, nor
+over any HDF5 file, ``force`` or not.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -23,9 +26,11 @@ from swarmcli.replay.reader import LogReader
 
 FORMATS = ("csv", "npz")
 CSV_FILES = ("positions.csv", "inputs.csv", "exits.csv", "events.csv", "meta.json")
-POSITION_COLUMNS = "frame,time_s,particle,x_mm,y_mm,status"
+POSITION_COLUMNS = "frame,time_s,particle,x_mm,y_mm,status,trial"
 INPUT_COLUMNS = ("frame,time_s,wall_time_s,gx_mT_per_m,gy_mT_per_m,device_x_m,device_y_m,"
-                 "device_z_m,buttons,force_x_N,force_y_N,force_z_N")
+                 "device_z_m,buttons,force_x_N,force_y_N,force_z_N,trial")
+JSON_ATTRIBUTES = ("parameters", "parameter_units", "flow_info")  # decoded in the metadata
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def default_output(log_path: Path, kind: str) -> Path:
@@ -42,58 +47,117 @@ def export_log(path: str | Path, kind: str, output: str | Path | None = None, *,
         raise LogFileError(f"--every {every} is not allowed; allowed: 1 or more")
     with LogReader(path) as log:
         out = Path(output) if output is not None else default_output(log.path, kind)
-        taken = [out / n for n in CSV_FILES] if kind == "csv" and out.is_dir() else [out]
-        taken = [p for p in taken if p.exists()]
-        if taken and not force:
-            raise LogFileError(f"{taken[0]} exists already; choose another output or add --force")
-        if kind == "csv" and out.exists() and not out.is_dir():
-            raise LogFileError(f"{out} is a file; CSV export writes a folder")
+        _check_output(log.path, out, kind, force)
+        tables = log.exits(), log.events()  # a damaged table stops the export before it starts
         if kind == "csv":
-            return out, _csv(log, out, every)
-        return out, _npz(log, out, every)
+            return out, _csv(log, out, every, *tables)
+        return out, _npz(log, out, every, *tables)
+
+
+def _check_output(source: Path, out: Path, kind: str, force: bool) -> None:
+    """Refuse an output that is the input, an HDF5 file, in a missing folder, or taken."""
+    if out.exists() and os.path.samefile(out, source):
+        raise LogFileError(f"{out} is the log being exported; an export never writes over its "
+                           "input: choose another output")
+    taken = [out / n for n in CSV_FILES] if kind == "csv" and out.is_dir() else [out]
+    taken = [p for p in taken if p.exists() or p.is_symlink()]
+    for p in taken:
+        if p.is_file() and _is_hdf5(p):
+            raise LogFileError(f"{p} is an HDF5 file (a session log?); an export never "
+                               "replaces one, --force or not: choose another output")
+    if kind == "csv" and out.exists() and not out.is_dir():
+        raise LogFileError(f"{out} is a file; CSV export writes a folder")
+    if kind == "npz" and out.is_dir():
+        raise LogFileError(f"{out} is a folder; npz export writes a file")
+    if taken and not force:
+        raise LogFileError(f"{taken[0]} exists already; choose another output or add --force")
+    folder = out.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise LogFileError(f"cannot write {out}: folder {folder} {what}")
+
+
+def _is_hdf5(path: Path) -> bool:
+    """Whether a file holds the HDF5 signature where a superblock may start (0, 512, 1024 ...)."""
+    try:
+        with open(path, "rb") as fh:
+            size, offset = os.fstat(fh.fileno()).st_size, 0
+            while offset + len(HDF5_SIGNATURE) <= size:
+                fh.seek(offset)
+                if fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
+                    return True
+                offset = 512 if offset == 0 else offset * 2
+    except OSError:
+        return False
+    return False
 
 
 def _meta(log: LogReader) -> dict:
-    return {"attributes": log.attrs, "state": log.state, "summary": log.summary}
+    """Root attributes (JSON texts decoded; ``network`` stays the file's text), state, summary."""
+    attrs = dict(log.attrs)
+    for key in JSON_ATTRIBUTES:
+        attrs[key] = json.loads(attrs[key])  # JSON objects: the reader checked
+    return {"attributes": attrs, "state": log.state, "summary": log.summary}
 
 
-def _csv(log: LogReader, out: Path, every: int) -> list[str]:
-    out.mkdir(parents=True, exist_ok=True)
+def _csv(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> list[str]:
+    """Write the CSV files into a temporary folder next to out, then move them there."""
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        _csv_files(log, tmp, every, exits, events)
+        if out.is_dir():  # --force into an existing folder: replace our files only
+            for name in CSV_FILES:
+                os.replace(tmp / name, out / name)
+            tmp.rmdir()
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return list(CSV_FILES)
+
+
+def _csv_files(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> None:
     n = log.particles
-    several = len(log.spans()) > 1  # then a last column: the trial
-    tail = [",trial"] if several else [""]
     with (open(out / "positions.csv", "w", newline="") as pos,
           open(out / "inputs.csv", "w", newline="") as inp):
-        pos.write(POSITION_COLUMNS + tail[0] + "\n")
-        inp.write(INPUT_COLUMNS + tail[0] + "\n")
+        pos.write(POSITION_COLUMNS + "\n")
+        inp.write(INPUT_COLUMNS + "\n")
         for idx, b in _blocks(log, every):
             xy = fmt.decode_positions(b["positions"], log.offset_um) * 1e3
             f = len(idx)
-            trial = [np.repeat(b["trial"], n)] if several else []
             table = np.column_stack([
                 np.repeat(idx, n), np.repeat(b["time"], n), np.tile(np.arange(n), f),
-                xy.reshape(-1, 2), b["status"].reshape(-1), *trial])
+                xy.reshape(-1, 2), b["status"].reshape(-1), np.repeat(b["trial"], n)])
             np.savetxt(pos, table, delimiter=",",
-                       fmt=["%d", "%.6f", "%d", "%.3f", "%.3f", "%d"] + ["%d"] * several)
+                       fmt=["%d", "%.6f", "%d", "%.3f", "%.3f", "%d", "%d"])
             rows = np.column_stack([idx, b["time"], b["wall_time"], b["gradient"],
                                     b["device_position"], b["device_buttons"],
-                                    b["device_force"], *([b["trial"]] if several else [])])
+                                    b["device_force"], b["trial"]])
             np.savetxt(inp, rows, delimiter=",",
                        fmt=["%d", "%.6f", "%.6f"] + ["%.6g"] * 5 + ["%d"] + ["%.6g"] * 3
-                       + ["%d"] * several)
-    labels = ["inlet", *log.outlets]
+                       + ["%d"])
+    labels = _outlet_labels(log, exits)
     with open(out / "exits.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["particle", "time_s", "outlet"])
-        for r in log.exits():
-            w.writerow([int(r["particle"]), f"{r['time']:.6f}", labels[int(r["outlet"]) + 1]])
+        for r, label in zip(exits, labels, strict=True):
+            w.writerow([int(r["particle"]), f"{r['time']:.6f}", label])
     with open(out / "events.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time_s", "wall_time_s", "kind", "text"])
-        for e in log.events():
+        for e in events:
             w.writerow([f"{e.time_s:.6f}", f"{e.wall_time_s:.6f}", e.kind, e.text])
     (out / "meta.json").write_text(json.dumps(_meta(log), indent=1) + "\n")
-    return list(CSV_FILES)
+
+
+def _outlet_labels(log: LogReader, exits: np.ndarray) -> list[str]:
+    """Each exit's outlet name ('inlet' for -1; the number where it names no outlet)."""
+    names = ["inlet", *log.outlets]
+    return [names[j + 1] if -1 <= j < len(log.outlets) else str(j)
+            for j in exits["outlet"].astype(int).tolist()]
 
 
 def _blocks(log: LogReader, every: int):
@@ -105,11 +169,22 @@ def _blocks(log: LogReader, every: int):
             yield idx[keep], {k: v[keep] for k, v in b.items()}
 
 
-def _npz(log: LogReader, out: Path, every: int) -> list[str]:
+def _npz(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> list[str]:
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.partial")
+    try:
+        names = _npz_file(log, tmp, every, exits, events)
+        os.replace(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return names
+
+
+def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: list
+              ) -> list[str]:
     frames = len(range(0, log.frames, every))
     n = log.particles
     names = []
-    tmp = out.with_name(f".{out.name}.partial")
     with zipfile.ZipFile(tmp, "w", allowZip64=True) as z:
         streams = {"time_s": ("<f8", ()), "wall_time_s": ("<f8", ()),
                    "gradient_mT_per_m": ("<f8", (2,)), "positions_mm": ("<f8", (n, 2)),
@@ -131,12 +206,11 @@ def _npz(log: LogReader, out: Path, every: int) -> list[str]:
                         block = b[source[name]]
                     fh.write(np.ascontiguousarray(block, dtype=dtype).tobytes())
             names.append(name)
-        exits, events = log.exits(), log.events()
         small = {
             "exits_particle": exits["particle"], "exits_time_s": exits["time"],
-            "exits_outlet": np.array([(["inlet", *log.outlets])[int(o) + 1]
-                                      for o in exits["outlet"]], dtype=str),
+            "exits_outlet": np.array(_outlet_labels(log, exits), dtype=str),
             "events_time_s": np.array([e.time_s for e in events]),
+            "events_wall_time_s": np.array([e.wall_time_s for e in events]),
             "events_kind": np.array([e.kind for e in events], dtype=str),
             "events_text": np.array([e.text for e in events], dtype=str),
             "outlets": np.array(log.outlets, dtype=str),
@@ -146,5 +220,4 @@ def _npz(log: LogReader, out: Path, every: int) -> list[str]:
             with z.open(name + ".npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, np.asarray(arr), allow_pickle=False)
             names.append(name)
-    tmp.replace(out)
     return names

@@ -1,12 +1,14 @@
 """``swarm info``: what a session log holds, as a dict (``--json``) or as text for people.
 
 Reads the root attributes and the summary (stored at a clean close, else computed from the
-frames), never every frame of a closed file, so it is quick for long sessions too.
+frames), never every frame of a closed file, so it is quick for long sessions too. A closed
+file whose stored summary cannot be read is told apart from one whose writer never closed it.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import textwrap
 from pathlib import Path
@@ -18,7 +20,7 @@ def describe(path: str | Path) -> dict:
     """Everything ``swarm info --json`` prints."""
     with LogReader(path) as log:
         a = log.attrs
-        stored = log.stored_summary if log.state != "recording" else None
+        stored = log.usable_summary
         s = stored if stored is not None else log.computed_summary()
         size = os.path.getsize(log.path)
         frames, n = log.frames, log.particles
@@ -29,6 +31,7 @@ def describe(path: str | Path) -> dict:
             "mode": a["mode"], "state": log.state, "closed_cleanly": log.closed_cleanly,
             "close_reason": s.get("close_reason", ""),
             "summary_source": "stored" if stored is not None else "computed",
+            "summary_unreadable": stored is None and log.state != "recording",
             "frames": frames, "duration_s": log.duration_s,
             "rate_hz": log.rate_hz if frames > 1 else None,
             "nominal_rate_hz": 1.0 / a["major_period_s"],
@@ -50,17 +53,32 @@ def describe(path: str | Path) -> dict:
             "file_bytes": size,
             "bytes_per_particle_frame": size / (frames * n) if frames and n else None,
         }
-        units = json.loads(a["parameter_units"])
+        units = json.loads(a["parameter_units"])  # a JSON object: the reader checked
     d["parameter_units"] = units
     return d
 
 
+def json_safe(value):
+    """describe() for ``json.dumps(allow_nan=False)``: NaN and infinities (a damaged file's) as
+    null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
 def text(d: dict) -> str:
     """The human-readable form of describe()."""
+    unreadable = ", but its summary is unreadable (recomputed from the frames)"
     if d["closed_cleanly"]:
         state = f"closed cleanly ({d['close_reason']})"
     elif d["state"] == "recovered":
-        state = "recovered copy (swarm recover)"
+        state = "recovered copy (swarm recover)" + (unreadable if d["summary_unreadable"] else "")
+    elif d["state"] == "closed":
+        state = "closed" + unreadable
     else:
         state = ("NOT closed: still being written, or the writer died; summary computed "
                  "from the frames (swarm recover writes a clean copy)")

@@ -3,7 +3,10 @@
 ``LogReader(path)`` checks the file's format and version and reads nothing else up front;
 frames are read from the HDF5 datasets when asked for. A file whose writer is still running or
 died is opened with the SWMR reader; its incomplete last frames (the writer's unflushed buffer)
-are not counted. Every unreadable file raises ``LogFileError`` with one line naming it.
+are not counted. Every unreadable file raises ``LogFileError`` with one line naming it, and
+so does a file whose attributes or frame datasets break the layout (``structure.py``), unless
+it is opened with ``strict=False`` (``swarm check``, which reports ``defects``); a damaged
+table (/exits, /events) raises only when it is read.
 """
 
 from __future__ import annotations
@@ -19,10 +22,11 @@ import numpy as np
 from swarmcli import __version__
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
+from swarmcli.replay import structure
 from swarmcli.replay import trials as trials_
 from swarmcli.replay.logfile import open_file
 from swarmcli.replay.session import SessionMeta
-from swarmcli.replay.summary import summarize
+from swarmcli.replay.summary import summarize, well_formed
 
 TABLES = ("exits", "events", "summary", "state")
 
@@ -52,11 +56,11 @@ class Event(NamedTuple):
 class LogReader:
     """A session log opened for reading; a context manager. Nothing is loaded up front."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, strict: bool = True):
         self.path = Path(path)
         self.h5, self.swmr = open_file(self.path)
         try:
-            self._load()
+            self._load(strict)
         except LogFileError:
             self.h5.close()
             raise
@@ -64,41 +68,60 @@ class LogReader:
             self.h5.close()
             raise LogFileError(f"log {self.path} is corrupt ({_short(e)})") from None
 
-    def _load(self) -> None:
-        attrs = self.h5.attrs
-        name = _plain(attrs.get("format"))
+    def _load(self, strict: bool) -> None:
+        try:
+            raw = {k: self.h5.attrs[k] for k in self.h5.attrs.keys()}  # noqa: SIM118
+        except (KeyError, OSError, RuntimeError) as e:
+            raise LogFileError(f"log {self.path} is corrupt: its root attributes cannot be read "
+                               f"({_short(e)})") from None
+        name = structure.plain(raw.get("format"))
         if name != fmt.FORMAT_NAME:
+            if name is None and _swarm_layout(self.h5):
+                raise LogFileError(f"log {self.path} is corrupt: it has the layout of a swarm "
+                                   "session log but no 'format' attribute")
             got = "no 'format' attribute" if name is None else f"format {name!r}"
             raise LogFileError(f"log {self.path} is not a swarm session log ({got})")
-        version = _plain(attrs.get("format_version"))
+        version = structure.plain(raw.get("format_version"))
         if version != fmt.FORMAT_VERSION:
             raise LogFileError(f"log {self.path} has format version {version!r}; swarm "
                                f"{__version__} reads version {fmt.FORMAT_VERSION}")
-        missing = [k for k in fmt.ROOT_ATTRS if k not in attrs]
+        missing = [k for k in fmt.ROOT_ATTRS if k not in raw]
         missing += [f"/frames/{k}" for k in fmt.FRAME_NAMES if f"frames/{k}" not in self.h5]
         missing += [f"/{k}" for k in TABLES if k not in self.h5]
         if missing:
             raise LogFileError(f"log {self.path} is not a complete swarm-log v1 file: "
                                f"{', '.join(missing)} missing")
-        self.attrs = {k: _plain(v) for k, v in attrs.items()}
-        self.parameters = json.loads(self.attrs["parameters"])
-        self.particles = int(self.attrs["particles"])
-        self.outlets = tuple(self.attrs["outlets"])
-        self.goal = str(self.attrs["goal"])
+        self.attrs = a = {k: structure.plain(v) for k, v in raw.items()}
+        self.defects = structure.defects(self.h5, a, raw)
+        fatal = [d for d in self.defects if d.part in structure.FATAL]
+        if strict and fatal:
+            more = f" (and {len(fatal) - 1} more)" if len(fatal) > 1 else ""
+            raise LogFileError(f"log {self.path} is not a valid swarm-log v1 file: "
+                               f"{fatal[0].message}{more}; `swarm check` lists what is wrong")
+        # (part, name) -> what is wrong; parts: attributes, frames, exits, events, state
+        self._broken = {(d.part, d.name): d.message for d in self.defects if d.part != "text"}
+
+        def ok(part: str, name: str) -> bool:
+            return (part, name) not in self._broken
+
+        self.parameters = (structure.json_object(a["parameters"])
+                           if ok("attributes", "parameters") else {})
+        self.particles = int(a["particles"]) if ok("attributes", "particles") else 0
+        self.outlets = tuple(a["outlets"]) if ok("attributes", "outlets") else ()
+        self.goal = str(a["goal"])
         self._ds = {k: self.h5[f"frames/{k}"] for k in fmt.FRAME_NAMES}
         self._ds.update({k: self.h5[k] for k in TABLES})
         pos = self._ds["positions"]
-        if pos.shape[1:] != (self.particles, 2) or pos.dtype.name not in fmt.POSITION_MISSING:
-            raise LogFileError(f"log {self.path} is not a valid swarm-log v1 file: positions "
-                               f"are {pos.dtype} {pos.shape}, not int16/int32 (frames, "
-                               f"{self.particles}, 2)")
-        self.offset_um = tuple(int(v) for v in pos.attrs["offset_um"])
+        self.offset_um = (tuple(int(v) for v in pos.attrs["offset_um"])
+                          if ok("frames", "positions") else (0, 0))
         self._count()
 
     def _count(self) -> None:
-        self.state = _plain(self._ds["state"][()])
-        n = min(self._ds[k].shape[0] for k in fmt.FRAME_NAMES)
-        if self.swmr or self.state == "recording":
+        broken = ("state", "state") in self._broken
+        self.state = "" if broken else structure.plain(self._ds["state"][()])
+        usable = [k for k in fmt.FRAME_NAMES if ("frames", k) not in self._broken]
+        n = min((self._ds[k].shape[0] for k in usable), default=0)
+        if (self.swmr or self.state == "recording") and len(usable) == len(fmt.FRAME_NAMES):
             n = self._complete(n)
         self.frames = n
         self._times: np.ndarray | None = None
@@ -108,7 +131,7 @@ class LogReader:
 
     def _complete(self, n: int) -> int:
         """Frames of a file its writer did not close: the last ones may not be written."""
-        chunk = self._ds["time"].chunks[0]
+        chunk = self._chunk()
         missing = fmt.POSITION_MISSING[self._ds["positions"].dtype.name]
         while n > 0:
             i0 = (n - 1) // chunk * chunk
@@ -223,14 +246,19 @@ class LogReader:
                names=fmt.FRAME_NAMES) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
         """(first index, {dataset: rows}) for chunk-aligned blocks of frames, raw as stored."""
         stop = self.frames if stop is None else min(stop, self.frames)
-        chunk = self._ds["time"].chunks[0]
+        chunk = self._chunk()
         i = start
         while i < stop:
             j = min(stop, (i // chunk + 1) * chunk)
             yield i, {k: self._read(k, slice(i, j)) for k in names}
             i = j
 
+    def _chunk(self) -> int:
+        return (self._ds["time"].chunks or (fmt.CHUNK_FRAMES,))[0]
+
     def _read(self, name: str, where):
+        if ("frames", name) in self._broken:
+            raise LogFileError(f"log {self.path}: {self._broken['frames', name]}")
         try:
             return self._ds[name][where]
         except OSError as e:
@@ -239,37 +267,59 @@ class LogReader:
 
     # -- tables and summary -----------------------------------------------------------------
 
-    def exits(self) -> np.ndarray:
-        """The exits table (particle, time s, outlet; -1 the inlet), up to the last frame."""
-        rows = self._table("exits")
+    def exits(self, lost: list | None = None) -> np.ndarray:
+        """The exits table (particle, time s, outlet; -1 the inlet), up to the last frame.
+        lost: a list to salvage an unreadable table into: the readable chunks are returned and
+        the (first, end) rows of each unreadable one appended to it, instead of an error."""
+        rows = self._table("exits", lost)
         ok = (rows["particle"] >= 0) & np.isfinite(rows["time"])
         if self.frames and self.state == "recording":
             ok &= rows["time"] <= self.times[-1] + 1e-9
         return rows[ok]
 
-    def events_array(self) -> np.ndarray:
-        rows = self._table("events")
+    def events_array(self, lost: list | None = None) -> np.ndarray:
+        rows = self._table("events", lost)
         return rows[(rows["kind"] != b"") & np.isfinite(rows["time"])]
 
     def events(self) -> list[Event]:
-        return [Event(float(r["time"]), float(r["wall_time"]), r["kind"].decode(),
-                      r["text"].decode("utf-8", errors="replace"))
-                for r in self.events_array()]
+        return [Event(float(r["time"]), float(r["wall_time"]), _utf8(r["kind"]),
+                      _utf8(r["text"])) for r in self.events_array()]
 
-    def _table(self, name: str) -> np.ndarray:
-        try:
-            return self._ds[name][:]
-        except OSError as e:
-            raise LogFileError(f"log {self.path}: /{name} cannot be read ({_short(e)})") from None
+    def _table(self, name: str, lost: list | None = None) -> np.ndarray:
+        if (name, name) in self._broken:
+            raise LogFileError(f"log {self.path}: {self._broken[name, name]}")
+        ds = self._ds[name]
+        if lost is None:
+            try:
+                return ds[:]
+            except OSError as e:
+                raise LogFileError(f"log {self.path}: /{name} cannot be read "
+                                   f"({_short(e)})") from None
+        step, parts = (ds.chunks or (fmt.TABLE_CHUNK,))[0], []
+        for i in range(0, ds.shape[0], step):
+            try:
+                parts.append(ds[i:i + step])
+            except OSError:
+                lost.append((i, min(i + step, ds.shape[0])))
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=ds.dtype)
 
     @property
     def stored_summary(self) -> dict | None:
-        """The summary the writer stored at close, or None (writer died, or it is unreadable)."""
+        """The summary the writer stored at close, or None (writer died, or it is unreadable or
+        not a JSON object)."""
         try:
             data = self._ds["summary"][:].tobytes()
-            return json.loads(data) if data else None
-        except (OSError, ValueError):
+            value = json.loads(data) if data else None
+        except (OSError, ValueError, TypeError, AttributeError):
             return None
+        return value if isinstance(value, dict) else None
+
+    @property
+    def usable_summary(self) -> dict | None:
+        """The stored summary of a log that is not being recorded, if it has every key (of the
+        right type) that info reads; else None."""
+        stored = self.stored_summary if self.state != "recording" else None
+        return stored if well_formed(stored) else None
 
     def computed_summary(self) -> dict:
         """The summary computed from the datasets (schemas/log-v1.md, Summary)."""
@@ -290,12 +340,12 @@ class LogReader:
     @property
     def summary(self) -> dict:
         """The stored summary of a cleanly closed log, else one computed from the datasets."""
-        stored = self.stored_summary if self.state != "recording" else None
+        stored = self.usable_summary
         return stored if stored is not None else self.computed_summary()
 
     @property
     def closed_cleanly(self) -> bool:
-        return self.state == "closed" and self.stored_summary is not None
+        return self.state == "closed" and self.usable_summary is not None
 
     def meta(self) -> SessionMeta:
         return SessionMeta.from_attributes(self.attrs, bounds_m=(0.0, 0.0, 0.0, 0.0))
@@ -318,15 +368,16 @@ class LogReader:
         self.close()
 
 
-def _plain(value):
-    """Attribute values as Python objects: str for bytes, list for arrays, int/float scalars."""
-    if isinstance(value, bytes):
-        return value.decode("utf-8", errors="replace")
-    if isinstance(value, np.ndarray):
-        return [_plain(v) for v in value.tolist()]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+def _utf8(raw: bytes) -> str:
+    return raw.decode("utf-8", errors="replace")
+
+
+def _swarm_layout(h5) -> bool:
+    """Whether a file without a readable 'format' attribute is laid out as a swarm log."""
+    try:
+        return all(k in h5 for k in ("frames", "state", "summary"))
+    except (KeyError, OSError, RuntimeError):
+        return False
 
 
 def _where(where) -> str:

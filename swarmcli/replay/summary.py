@@ -56,6 +56,43 @@ def summarize(*, frames: int, t_first: float, t_last: float, wall_first: float,
     }
 
 
+_NUMBERS = ("duration_s", "start_time_s", "wall_s", "success_percent")
+_COUNTS = ("frames", "particles", "inlet", "in_network", "clipped_frames")
+_TRIAL_NUMBERS = ("trial", "first_frame", "frames", "start_time_s", "duration_s", "inlet",
+                  "in_network", "success_percent")
+
+
+def well_formed(s) -> bool:
+    """Whether a stored summary has every key, of the right type, that readers use (a damaged
+    or hand-edited one may not; then it is computed again from the datasets)."""
+    if not isinstance(s, dict):
+        return False
+    try:
+        ok = all(_number(s[k]) for k in _NUMBERS) and all(_count(s[k]) for k in _COUNTS)
+        ok &= isinstance(s["goal"], str) and isinstance(s["close_reason"], str)
+        ok &= all(isinstance(s[k], dict) and all(_count(v) for v in s[k].values())
+                  for k in ("outlets", "events"))
+        ok &= isinstance(s["exit_time_s"], dict) and all(
+            t is None or isinstance(t, dict) and all(_number(t[k]) for k in
+                                                     ("first", "mean", "last"))
+            for t in s["exit_time_s"].values())
+        ok &= isinstance(s["trials"], list) and all(
+            isinstance(t, dict) and all(_number(t[k]) for k in _TRIAL_NUMBERS)
+            and isinstance(t["outlets"], dict) and isinstance(t["stop_reason"], str | None)
+            for t in s["trials"])
+    except (KeyError, TypeError):
+        return False
+    return bool(ok)
+
+
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
 def differences(stored: dict, computed: dict) -> list[str]:
     """Where a stored summary disagrees with one computed from the datasets."""
     out = []

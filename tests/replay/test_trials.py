@@ -274,10 +274,14 @@ def test_export_and_info_show_the_trials(tmp_path):
     assert any(x.startswith("  outcome    (trial 2) 0.0% through out") for x in lines)
 
 
-def test_a_single_trial_log_exports_as_before(written, tmp_path):
+def test_a_single_trial_log_exports_its_trial_column_too(written, tmp_path):
+    """The trial column is there whether a log holds one trial or several: one layout."""
     out, _ = export_log(written.path, "csv", tmp_path / "one")
-    assert (out / "positions.csv").read_text().split("\n", 1)[0] == (
-        "frame,time_s,particle,x_mm,y_mm,status")
+    rows = (out / "positions.csv").read_text().splitlines()
+    assert rows[0] == "frame,time_s,particle,x_mm,y_mm,status,trial"
+    assert rows[1].endswith(",1") and rows[-1].endswith(",1")
+    inputs = (out / "inputs.csv").read_text().splitlines()
+    assert inputs[0].endswith(",force_z_N,trial") and inputs[-1].endswith(",1")
     d = describe(written.path)
     assert len(d["trials"]) == 1 and d["trials"][0]["stop_reason"] == "time limit reached"
     assert "trial 1 " not in text(d)
