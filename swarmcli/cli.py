@@ -169,11 +169,16 @@ def steer(
 
 
 def _run_live(settings, trials, request, use_cache: bool, as_json: bool) -> None:
+    from swarmcli.replay.signals import Terminated
     from swarmcli.steer_live import run_live, summary_lines
 
-    result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
-                      progress=solve_progress(), warn=warn,
-                      say=lambda line: typer.echo(line, err=True))
+    try:
+        result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
+                          progress=solve_progress(), warn=warn,
+                          say=lambda line: typer.echo(line, err=True))
+    except Terminated as e:  # the view, the keyboard and the log are closed already
+        typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
+        raise typer.Exit(e.exit_code) from None
     if result.log_path is not None:
         typer.echo(f"swarm: log written: {result.log_path}", err=True)
     if as_json:
@@ -187,7 +192,8 @@ def _run_live(settings, trials, request, use_cache: bool, as_json: bool) -> None
 
 
 def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, note: str):
-    """Where steer logs to (None: --no-log); refuses to overwrite a recorded session."""
+    """Where steer logs to (None: --no-log), checked before anything is set up: refuses to
+    overwrite a recorded session, a folder, and a file in a folder that does not exist."""
     from swarmcli.errors import LogFileError
     from swarmcli.replay.session import LogRequest
 
@@ -195,9 +201,17 @@ def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, n
         if log is not None:
             raise LogFileError("--log and --no-log exclude each other")
         return None
-    if log is not None and (log.exists() or log.is_symlink()):
-        raise LogFileError(f"log {log} exists already; a recorded session is never "
-                           "overwritten: choose another file")
+    if log is not None:
+        if log.is_dir():
+            raise LogFileError(f"--log {log} is a folder, not a log file; give a file name, "
+                               f"e.g. {log / 'session.h5'}")
+        if log.exists() or log.is_symlink():
+            raise LogFileError(f"log {log} exists already; a recorded session is never "
+                               "overwritten: choose another file")
+        folder = log.parent
+        if not folder.is_dir():
+            what = "is not a folder" if folder.exists() else "does not exist"
+            raise LogFileError(f"cannot create log {log}: folder {folder} {what}")
     return LogRequest(log, participant, trial, note)
 
 
@@ -312,10 +326,10 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """What a session log holds: duration, frames, network, parameters, outcome, clean close."""
-    from swarmcli.replay.info import describe, text
+    from swarmcli.replay.info import describe, json_safe, text
 
     d = describe(log)
-    typer.echo(json.dumps(d, allow_nan=False) if as_json else text(d))
+    typer.echo(json.dumps(json_safe(d), allow_nan=False) if as_json else text(d))
 
 
 @app.command(rich_help_panel="Analysis")
@@ -343,7 +357,8 @@ def recover(
         "-o", "--output", help="the repaired copy to write (a new file)", show_default=False)],
 ) -> None:
     """Write a repaired copy of a damaged or unclosed log (never in place); say what was
-    dropped. Exit 1 if unreadable data had to be dropped."""
+    dropped and what was rebuilt. Exit 1 if damaged data (unreadable, or breaking the spec)
+    had to be dropped."""
     from swarmcli.errors import EXIT_FAILURE
     from swarmcli.replay.check import check_log
     from swarmcli.replay.recover import recover_log
@@ -367,7 +382,9 @@ def export(
         "-o", "--output", help="folder (csv) or file (npz) [default: next to the log]",
         show_default=False)] = None,
     every: Annotated[int, typer.Option("--every", help="keep every k-th frame", min=1)] = 1,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output.")] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Overwrite existing output (never the log itself, nor an HDF5 "
+        "file).")] = False,
 ) -> None:
     """Export positions, inputs, exits and events for MATLAB, pandas or numpy."""
     from swarmcli.replay.export import export_log

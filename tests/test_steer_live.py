@@ -111,3 +111,49 @@ def test_keyboard_session_in_a_terminal(tmp_path):
         assert r.trials[0]["stop_reason"].startswith("stopped by the operator")
         gradient = np.array([r.frame(i).gradient_mT_per_m for i in range(r.frames)])
         assert (gradient[:, 0] > 0).any() and np.allclose(gradient[:, 1], 0)
+
+
+def test_sigterm_gives_the_terminal_back_and_closes_the_log(tmp_path):
+    """SIGTERM during a live keyboard session: exit 143, the view leaves the alternate screen
+    and shows the cursor, the keyboard's cbreak mode is undone, the log is closed cleanly."""
+    import signal
+
+    log = tmp_path / "term.h5"
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
+    before = termios.tcgetattr(slave)
+    env = dict(os.environ, TERM="xterm-256color")
+    proc = subprocess.Popen([sys.executable, "-m", "swarmcli", "steer", "--particles", "50",
+                             "--log", str(log)], stdin=slave, stdout=slave, stderr=slave,
+                            env=env, close_fds=True, start_new_session=True)
+    out = bytearray()
+    deadline = time.monotonic() + 120
+    sent = False
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.2)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+        if not sent and b"press space" in out:
+            os.write(master, b" ")
+            time.sleep(0.5)
+            proc.send_signal(signal.SIGTERM)
+            sent = True
+        if proc.poll() is not None and not ready:
+            break
+    code = proc.wait(timeout=30)
+    after = termios.tcgetattr(slave)
+    os.close(master)
+    os.close(slave)
+    assert sent and code == 143, out.decode("utf-8", "replace")[-1500:]
+    tail = bytes(out[out.rfind(b"\x1b[?1049h"):])
+    assert b"\x1b[?1049l" in tail and b"\x1b[?25h" in tail  # alternate screen left, cursor on
+    assert after[3] & termios.ECHO and after[3] & termios.ICANON
+    assert after[3] == before[3]
+    with LogReader(log) as r:
+        assert r.closed_cleanly and r.summary["close_reason"] == "SIGTERM"
