@@ -8,8 +8,9 @@
    Target: at least 10^5.
 
 The gradient (500 mT/m) turns 90 degrees per second so that the chains keep moving. The
-baseline of the ratios, measured in the same process, is the major period itself (50 ms):
-the loop's costs are reported as shares of it.
+baseline, measured in the same process just before each run, is how late a plain
+``time.sleep`` of 45 ms wakes up (100 sleeps): the loop cannot be more punctual than the
+machine's scheduler, and on a shared machine that varies from minute to minute.
 
     python bench/realtime.py
     python bench/realtime.py --seconds 20 --sizes 50000,100000,150000 --json
@@ -38,6 +39,18 @@ class Turning:
         return (0.5 * math.cos(a), 0.5 * math.sin(a))
 
 
+def sleep_baseline(count: int = 100) -> dict:
+    """How late time.sleep(45 ms) returns: median and p99, ms."""
+    late = []
+    for _ in range(count):
+        t = time.perf_counter()
+        time.sleep(0.045)
+        late.append((time.perf_counter() - t - 0.045) * 1e3)
+    late.sort()
+    return {"sleep_late_median_ms": round(statistics.median(late), 3),
+            "sleep_late_p99_ms": round(late[int(0.99 * (count - 1))], 3)}
+
+
 def run(n: int, seconds: float, with_view: bool, folder: Path) -> dict:
     from rich.console import Console
 
@@ -49,12 +62,13 @@ def run(n: int, seconds: float, with_view: bool, folder: Path) -> dict:
     from swarmcli.settings import resolve
     from swarmcli.view import LiveView
 
+    baseline = sleep_baseline()
     settings = resolve(dict(particles=n, duration=seconds, input="script:bench",
                             flow=0.001))
     raster, flow, params = prepare_flow(settings)
     meta = from_simulation(Simulation(params, raster, flow), "bench: turning 500 mT/m",
                            "script", mode="live")
-    path = folder / f"bench-{n}-{int(with_view)}.h5"
+    path = folder / f"bench-{n}-{int(with_view)}-{seconds:g}s.h5"
     console = Console(file=io.StringIO(), width=160, height=48, force_terminal=True)
     with SessionWriter(path, meta, n) as writer:
         view = LiveView(console) if with_view else None
@@ -74,7 +88,7 @@ def run(n: int, seconds: float, with_view: bool, folder: Path) -> dict:
             "period_error_median_ms": round(statistics.median(errors), 3),
             "period_error_p99_ms": round(errors[int(0.99 * (len(errors) - 1))], 3),
             "kernel_ms_mean": round(result.stats.kernel_ms, 2),
-            "log_bytes": path.stat().st_size}
+            "log_bytes": path.stat().st_size, **baseline}
 
 
 def main() -> None:
@@ -104,11 +118,14 @@ def main() -> None:
     print(f"N = 500, view and log, {live['seconds']:g} s: {live['ticks']} ticks, "
           f"{live['overruns']} overruns, period error median {live['period_error_median_ms']} "
           f"ms, p99 {live['period_error_p99_ms']} ms (of a 50 ms period: "
-          f"{live['period_error_p99_ms'] / 50 * 100:.1f}%), kernel {live['kernel_ms_mean']} ms")
+          f"{live['period_error_p99_ms'] / 50 * 100:.1f}%), kernel {live['kernel_ms_mean']} ms; "
+          f"baseline: a plain 45 ms sleep wakes {live['sleep_late_median_ms']} ms late "
+          f"(median), {live['sleep_late_p99_ms']} ms (p99)")
     for r in report["scan"]:
         print(f"N = {r['particles']:>7}, log, no view, {r['seconds']:g} s: {r['overruns']:>3} "
               f"overruns, p99 error {r['period_error_p99_ms']} ms, kernel "
-              f"{r['kernel_ms_mean']} ms ({r['kernel_ms_mean'] / 50 * 100:.0f}% of the period)")
+              f"{r['kernel_ms_mean']} ms ({r['kernel_ms_mean'] / 50 * 100:.0f}% of the period); "
+              f"sleep p99 late {r['sleep_late_p99_ms']} ms")
     print(f"largest N without overruns: {largest:,}")
 
 
