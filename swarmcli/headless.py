@@ -95,8 +95,8 @@ def run_headless(settings: TrialSettings, source,
                  **flow_options) -> HeadlessResult:
     """Run one trial; ``source`` has ``gradient_at(t)`` (T/m).
 
-    As fast as the machine allows, or paced at real time (one major step per major period of
-    wall time, against absolute deadlines; late steps are counted and logged as overruns).
+    As fast as the machine allows, or paced at real time by the live loop without a view
+    (``live.LiveSession``: absolute deadlines, overruns counted and logged, never caught up).
     ``log`` (a ``replay.session.LogRequest``) records the session to an HDF5 log, closed
     cleanly also when the trial is interrupted; ``on_log_open(path)`` is called once it is
     created. ``flow_options`` go to ``build_simulation`` (use_cache, progress, warn).
@@ -110,7 +110,17 @@ def run_headless(settings: TrialSettings, source,
             writer = stack.enter_context(_open_log(sim, settings, source, log, real_time))
             if on_log_open is not None:
                 on_log_open(writer.path)
-        overruns = _trial_loop(sim, source, writer, on_step, clock, sleep if real_time else None)
+        if real_time:
+            from swarmcli.live import LiveSession
+
+            session = LiveSession(settings, source, raster=sim.raster, flow=sim.flow,
+                                  params=sim.params, trials=1, writer=writer, clock=clock,
+                                  sleep=sleep, step_hook=on_step)
+            overruns = session.run().stats.overruns
+            sim = session.sim
+        else:
+            _trial_loop(sim, source, writer, on_step)
+            overruns = 0
         t2 = clock()
     return HeadlessResult(sim.outcome(), t2 - t1, t1 - t0, sim.major_steps, sim.clipped_steps,
                           None if writer is None else writer.path,
@@ -132,14 +142,12 @@ def _open_log(sim: Simulation, settings: TrialSettings, source, log, real_time: 
     return SessionWriter(path, meta, sim.params.particles)
 
 
-def _trial_loop(sim: Simulation, source, writer, on_step, clock, sleep) -> int:
-    """Major steps until the trial ends, each logged as a frame; returns the overruns.
+def _trial_loop(sim: Simulation, source, writer, on_step) -> None:
+    """Major steps, as fast as they run, until the trial ends, each logged as a frame.
 
     The trial is the log's next one (trial 1 in a new log), in the session's time: it starts
     at ``writer.next_trial_start_s`` (0 for the first), which is added to the engine's times.
     """
-    period = sim.params.major_period_s
-    overruns = 0
     t0 = 0.0
     if writer is not None:
         t0 = writer.next_trial_start_s
@@ -147,7 +155,6 @@ def _trial_loop(sim: Simulation, source, writer, on_step, clock, sleep) -> int:
         writer.begin_trial(number, t0, f"trial {number}: {sim.params.particles} particles, "
                            f"input {writer.meta.input}")
         writer.frame(t0 + sim.time_s, (0.0, 0.0), sim.positions, sim.status)
-    start = clock()
     while not sim.finished:
         gx, gy = source.gradient_at(sim.time_s)
         sim.major_step((gx, gy))
@@ -156,16 +163,6 @@ def _trial_loop(sim: Simulation, source, writer, on_step, clock, sleep) -> int:
                          exit_time=sim.exit_time + t0 if t0 else sim.exit_time)
         if on_step is not None:
             on_step(sim)
-        if sleep is not None:
-            late = clock() - (start + sim.major_steps * period)
-            if late <= 0:
-                sleep(-late)
-            else:
-                overruns += 1
-                if writer is not None:
-                    writer.event(t0 + sim.time_s, "overrun", f"major step {sim.major_steps} "
-                                 f"ended {late * 1e3:.1f} ms after its deadline")
     if writer is not None:
         why = "no particle left in the network" if sim.active == 0 else "time limit reached"
         writer.end_trial(t0 + sim.time_s, why)
-    return overruns
