@@ -182,7 +182,8 @@ def show(
     grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
     config: Annotated[Path | None, CONFIG_OPTION] = None,
     plot: Annotated[Path | None, typer.Option(
-        "--plot", help="draw speed and streamlines over the vessel outline to this PNG file",
+        "--plot", help="draw speed and streamlines over the vessel outline to this file "
+        "(.png, .svg or .pdf)",
         show_default=False)] = None,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:

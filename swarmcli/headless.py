@@ -107,7 +107,8 @@ def run_headless(settings: TrialSettings, source,
     with contextlib.ExitStack() as stack:
         writer = None
         if log is not None:
-            writer = stack.enter_context(_open_log(sim, settings, source, log, real_time))
+            writer = stack.enter_context(
+                open_log(sim, settings, source, log, "real-time" if real_time else "headless"))
             if on_log_open is not None:
                 on_log_open(writer.path)
         if real_time:
@@ -128,13 +129,15 @@ def run_headless(settings: TrialSettings, source,
                           sim.flow.inlet_speed_m_per_s, bool(sim.flow.info.get("cached")))
 
 
-def _open_log(sim: Simulation, settings: TrialSettings, source, log, real_time: bool):
+def open_log(sim: Simulation, settings: TrialSettings, source, log, mode: str):
+    """The session log a LogRequest asks for, described from ``sim`` (its network, flow,
+    parameters and start), for a session of the given mode (headless, real-time, live)."""
     from swarmcli.replay.logfile import SessionWriter
     from swarmcli.replay.session import default_log_path, from_simulation
 
     meta = from_simulation(sim, settings.input, getattr(source, "kind", None),
                            participant=log.participant, trial=log.trial, note=log.note,
-                           mode="real-time" if real_time else "headless")
+                           mode=mode)
     path = log.path
     if path is None:  # named after the network actually loaded (a flow field brings its own)
         path = default_log_path(sim.network.name)

@@ -11,7 +11,6 @@ import contextlib
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 from swarmcli.errors import InputSpecError
 from swarmcli.live import LiveSession, SessionResult
@@ -69,8 +68,12 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
     with terminate_on_signals(), contextlib.ExitStack() as stack:
         writer = None
         if log is not None:
-            writer = stack.enter_context(_open_writer(settings, raster, flow, params, source,
-                                                      log))
+            from swarmcli.core.engine import Simulation
+            from swarmcli.headless import open_log
+
+            # a trial's Simulation describes the session (network, flow, parameters, start)
+            probe = Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
+            writer = stack.enter_context(open_log(probe, settings, source, log, "live"))
             say(f"swarm: logging to {writer.path}")
         if hasattr(source, "__enter__"):
             stack.enter_context(source)
@@ -80,20 +83,6 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
                               clock=clock, sleep=sleep)
         result = session.run()
     return result
-
-
-def _open_writer(settings, raster, flow, params, source, log):
-    from swarmcli.core.engine import Simulation
-    from swarmcli.replay.logfile import SessionWriter
-    from swarmcli.replay.session import default_log_path, from_simulation
-
-    probe = Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
-    meta = from_simulation(probe, settings.input, getattr(source, "kind", None),
-                           participant=log.participant, trial=log.trial, note=log.note,
-                           mode="live")
-    path = log.path or default_log_path(raster.network.name)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    return SessionWriter(path, meta, params.particles)
 
 
 def summary_lines(result: SessionResult) -> list[str]:
