@@ -65,7 +65,8 @@ def steer(
         "(default: live, in real time, in the terminal view).")] = False,
     input: Annotated[str | None, typer.Option(
         "--input", help="keyboard | none | constant:GX,GY (mT/m) | script:FILE (CSV t_s,"
-        "gx_mT_per_m,gy_mT_per_m) [default: the keyboard on a terminal, else none]",
+        "gx_mT_per_m,gy_mT_per_m) | autopilot[:NAME] [default: the keyboard on a terminal, "
+        "else none]",
         show_default=False)] = None,
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
@@ -158,9 +159,9 @@ def steer(
                              "a headless run is one trial")
     if settings.input == "keyboard":
         raise ParameterError("--input keyboard needs the live view (leave out --headless)")
-    source = parse_input(settings.input)
+    source = parse_input(settings.input, limit_T_per_m=settings.params.gradient_limit_T_per_m)
     limit_mT = settings.params.gradient_limit_T_per_m * 1e3
-    if source.peak_T_per_m * 1e3 > limit_mT * (1 + 1e-9):
+    if source.kind != "autopilot" and source.peak_T_per_m * 1e3 > limit_mT * (1 + 1e-9):
         typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
                    f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
                    "the limit", err=True)

@@ -158,7 +158,10 @@ def _trial_loop(sim: Simulation, source, writer, on_step) -> None:
         writer.begin_trial(number, t0, f"trial {number}: {sim.params.particles} particles, "
                            f"input {writer.meta.input}")
         writer.frame(t0 + sim.time_s, (0.0, 0.0), sim.positions, sim.status)
+    observe = getattr(source, "observe", None)  # an autopilot sees the particles
     while not sim.finished:
+        if observe is not None:
+            observe(sim)
         gx, gy = source.gradient_at(sim.time_s)
         sim.major_step((gx, gy))
         if writer is not None:

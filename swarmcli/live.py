@@ -169,6 +169,8 @@ class LiveSession:
         return True
 
     def _poll(self) -> tuple[tuple[float, float], list[str]]:
+        if self.sim is not None and hasattr(self.source, "observe"):  # autopilot, haptic guide
+            self.source.observe(self.sim)
         if hasattr(self.source, "poll"):  # interactive: it keeps its own clock for held keys
             return self.source.poll()
         trial_t = self.session_time - self._trial_t0

@@ -16,7 +16,7 @@ from swarmcli.errors import InputSpecError
 from swarmcli.live import LiveSession, SessionResult
 from swarmcli.settings import TrialSettings
 
-LIVE_KINDS = "keyboard, none, constant:GX,GY (mT/m), script:FILE"
+LIVE_KINDS = "keyboard, none, constant:GX,GY (mT/m), script:FILE, autopilot[:NAME]"
 
 
 def choose_input(settings: TrialSettings, stdin_is_terminal: bool) -> tuple[str, str]:
@@ -39,7 +39,7 @@ def make_input(spec: str, limit_T_per_m: float):
                              f"{LIVE_KINDS}")
     from swarmcli.device.scripted import parse_input
 
-    return parse_input(spec, allowed=LIVE_KINDS), False
+    return parse_input(spec, allowed=LIVE_KINDS, limit_T_per_m=limit_T_per_m), False
 
 
 def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache: bool = True,

@@ -18,7 +18,7 @@ from swarmcli.errors import InputSpecError
 
 MT = 1e-3  # mT/m -> T/m
 SCRIPT_HEADER = ("t_s", "gx_mT_per_m", "gy_mT_per_m")
-HEADLESS_KINDS = "none, constant:GX,GY (mT/m), script:FILE"
+HEADLESS_KINDS = "none, constant:GX,GY (mT/m), script:FILE, autopilot[:NAME]"
 
 
 @dataclass(frozen=True)
@@ -71,9 +71,13 @@ class ScriptInput:
         return max((math.hypot(*g) for g in self.gradients), default=0.0)
 
 
-def parse_input(spec: str, allowed: str = HEADLESS_KINDS):
-    """Turn an ``--input`` value into an input object."""
+def parse_input(spec: str, allowed: str = HEADLESS_KINDS, limit_T_per_m: float = 0.5):
+    """Turn an ``--input`` value into an input object (an autopilot uses the gradient limit)."""
     kind, _, arg = spec.partition(":")
+    if kind == "autopilot":
+        from swarmcli.device.autopilot import parse_autopilot
+
+        return parse_autopilot(spec, limit_T_per_m)
     if kind == "none" and not arg:
         return NoInput()
     if kind == "constant":
