@@ -68,3 +68,35 @@ class DeviceError(SwarmError):
     """The haptic device is missing, busy, not permitted, or was lost during a session."""
 
     exit_code = EXIT_DEVICE
+
+
+class DeviceNotFoundError(DeviceError):
+    """No Falcon is connected, or none matches the requested index or serial number."""
+
+
+class DevicePermissionError(DeviceError):
+    """The operating system denies access to the Falcon (on Linux: no udev rule)."""
+
+
+class DeviceBusyError(DeviceError):
+    """Another program or a kernel driver holds the Falcon's USB interface."""
+
+
+class DeviceLostError(DeviceError):
+    """The Falcon stopped answering USB requests (unplugged, powered off, reset)."""
+
+
+class FirmwareLoadError(DeviceError):
+    """The Falcon did not take a valid firmware image after every retry."""
+
+
+class FirmwareError(SwarmError):
+    """A firmware image is missing, unreadable or not a valid boot table."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class UsbBackendError(SwarmError):
+    """``SWARM_USB_BACKEND`` does not name an importable callable that returns a backend."""
+
+    exit_code = EXIT_BAD_INPUT
