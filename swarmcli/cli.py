@@ -27,6 +27,7 @@ from swarmcli.cli_common import (
     solve_progress,
     warn,
 )
+from swarmcli.cli_device import device_app
 from swarmcli.cli_flow import flow_app
 from swarmcli.errors import EXIT_BAD_INPUT, ParameterError
 
@@ -39,7 +40,9 @@ app = typer.Typer(
     rich_markup_mode=None,  # help texts hold "[default: ...]", which is not markup
 )
 app.add_typer(flow_app, rich_help_panel="Flow")
+app.add_typer(device_app, rich_help_panel="Device")
 LOG = "Session log"
+FALCON = "Falcon"
 
 
 def _version(value: bool) -> None:
@@ -64,13 +67,13 @@ def steer(
         "--headless", help="Run one trial as fast as the machine allows, without the view "
         "(default: live, in real time, in the terminal view).")] = False,
     input: Annotated[str | None, typer.Option(
-        "--input", help="keyboard | none | constant:GX,GY (mT/m) | script:FILE (CSV t_s,"
-        "gx_mT_per_m,gy_mT_per_m) | autopilot[:NAME] [default: the keyboard on a terminal, "
-        "else none]",
+        "--input", help="falcon | mock (a simulated Falcon) | keyboard | none | constant:GX,GY "
+        "(mT/m) | script:FILE (CSV t_s,gx_mT_per_m,gy_mT_per_m) | autopilot[:NAME] [default: a "
+        "Falcon if one is connected, else the keyboard on a terminal, else none]",
         show_default=False)] = None,
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
-        "keyboard, until q]", show_default=False)] = None,
+        "keyboard until q, with a Falcon until Ctrl-C]", show_default=False)] = None,
     network: Annotated[str | None, typer.Option(
         "--network", help="tree5, straight, y or a network file (JSON) [default: tree5]",
         rich_help_panel=TRIAL, show_default=False)] = None,
@@ -128,6 +131,19 @@ def steer(
     real_time: Annotated[bool, typer.Option(
         "--real-time", help="Pace the headless trial at real time (one major step per 50 ms "
         "of wall time), as the live loop does.")] = False,
+    haptics: Annotated[str, typer.Option(
+        "--haptics", help="Falcon force: spring (to the neutral position) | guide (the spring "
+        "plus a gentle pull toward the autopilot's choice) | off", rich_help_panel=FALCON)
+    ] = "spring",
+    max_force: Annotated[float, typer.Option(
+        "--max-force", help="the largest force the Falcon renders, N (the spring's force at "
+        "the workspace edge); at most 9", rich_help_panel=FALCON)] = 4.0,
+    firmware: Annotated[Path | None, typer.Option(
+        "--firmware", help="Falcon firmware image to load if none runs [default: "
+        "$SWARM_FALCON_FIRMWARE]", rich_help_panel=FALCON, show_default=False)] = None,
+    falcon: Annotated[str | None, typer.Option(
+        "--falcon", help="which Falcon: INDEX (0, 1, ...) or SERIAL [default: the first]",
+        rich_help_panel=FALCON, show_default=False)] = None,
 ) -> None:
     """Steer the swarm through a network: live in the terminal view, or headless.
 
@@ -146,13 +162,17 @@ def steer(
                    magnetization=magnetization, drag_diameter=drag_diameter, dt=dt,
                    minor_steps=minor_steps, grid_spacing=grid_spacing, mesh_size=mesh_size,
                    flow_field=None if flow_field is None else str(flow_field))
+    from swarmcli.device.falcon.input import HapticSettings
+
+    device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),
+                            falcon)
     settings = resolve(options, config)
     request = _log_request(log, no_log, participant, trial, note)
     if not headless:
         if real_time:
             raise ParameterError("--real-time is for --headless trials; live steering always "
                                  "runs in real time")
-        _run_live(settings, trials, request, not no_cache, as_json)
+        _run_live(settings, trials, request, not no_cache, as_json, device)
         return
     if trials not in (None, 1):
         raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
@@ -169,14 +189,14 @@ def steer(
                   real_time=real_time)
 
 
-def _run_live(settings, trials, request, use_cache: bool, as_json: bool) -> None:
+def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None) -> None:
     from swarmcli.replay.signals import Terminated
     from swarmcli.steer_live import run_live, summary_lines
 
     try:
         result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
                           progress=solve_progress(), warn=warn,
-                          say=lambda line: typer.echo(line, err=True))
+                          say=lambda line: typer.echo(line, err=True), haptics=device)
     except Terminated as e:  # the view, the keyboard and the log are closed already
         typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
         raise typer.Exit(e.exit_code) from None

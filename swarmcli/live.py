@@ -27,6 +27,7 @@ import numpy as np
 
 from swarmcli.core.engine import Outcome, Simulation
 from swarmcli.core.route import route_to
+from swarmcli.errors import DeviceLostError
 from swarmcli.settings import TrialSettings
 
 VIEW_PERIOD_S = 0.1  # the view refreshes about 10 times a second
@@ -172,7 +173,14 @@ class LiveSession:
         if self.sim is not None and hasattr(self.source, "observe"):  # autopilot, haptic guide
             self.source.observe(self.sim)
         if hasattr(self.source, "poll"):  # interactive: it keeps its own clock for held keys
-            return self.source.poll()
+            try:
+                return self.source.poll()
+            except DeviceLostError as e:  # unplugged: the trial ends, the log says why
+                if self.state in ("running", "paused"):
+                    self._end_trial("device lost")
+                self._event("device-lost", str(e))
+                self.state = "device lost"
+                raise
         trial_t = self.session_time - self._trial_t0
         return self.source.gradient_at(trial_t), []
 
@@ -216,7 +224,7 @@ class LiveSession:
         if not self.interactive:
             self._new_trial()
         else:
-            self.message = "press space to start trial 1"
+            self.message = getattr(self.source, "start_hint", "press space to start trial 1")
         t0 = self.clock()
         k = 0
         going = True
@@ -280,5 +288,6 @@ class LiveSession:
             overruns=self.stats.overruns, kernel_ms=self.stats.kernel_ms,
             input_name=self.settings.input,
             log_path=None if self.writer is None else str(self.writer.path),
-            message=self.message, keys_help=KEYS_HELP if self.interactive else "",
+            message=self.message, keys_help=(getattr(self.source, "keys_help", KEYS_HELP)
+                                                if self.interactive else ""),
         )

@@ -157,3 +157,21 @@ def test_sigterm_gives_the_terminal_back_and_closes_the_log(tmp_path):
     assert after[3] == before[3]
     with LogReader(log) as r:
         assert r.closed_cleanly and r.summary["close_reason"] == "SIGTERM"
+
+
+def test_falcon_session_in_a_terminal_also_takes_key_commands(tmp_path):
+    """With the mock Falcon on a terminal the grip steers and its button starts the trial;
+    the keyboard's q still ends the session (the grip has no quit button)."""
+    log = tmp_path / "mock.h5"
+    code, out = run_in_pty(
+        ["steer", "--input", "mock", "--trials", "5", "--duration", "30", "--particles", "50",
+         "--log", str(log)],
+        keys=[("running", b"q")])
+    text = out.decode("utf-8", "replace")
+    assert code == 0, text[-2000:]
+    assert "q quit" in text  # the view's help names the keys that work with a Falcon
+    with LogReader(log) as r:
+        assert r.closed_cleanly and r.attrs["input_kind"] == "mock"
+        assert [t["trial"] for t in r.trials] == [1]
+        assert r.trials[0]["stop_reason"] == "stopped: quit"
+        assert np.isfinite(r.frame(r.frames - 1).device_position_m).all()
