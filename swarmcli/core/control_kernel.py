@@ -1,0 +1,112 @@
+"""The expert autopilot's per-chain pass, compiled: one loop over the chains per command.
+
+For every chain still in the network it finds the vessel frame it is in (the plan's node
+labels), how far it is short of the goal side of the next bifurcation, how long it has until
+that bifurcation splits (from its observed speed along the vessel) and so how urgent it is, and
+sums the urgency per vessel. SI units; see ``control.ExpertController`` for the rules.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from swarmcli.core.kernels import ACTIVE
+
+DECIDE, DONE, LOST = 0, 1, 2  # roles of a vessel in the expert's plan
+
+
+@njit(cache=True, nogil=True)
+def expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down, goal_side,
+                half, length, reach, away, knobs, possible, prev_g, limit, weight, harm, samples):
+    """Sum the chains' urgency (weight) and fragility (harm) per vessel, in place.
+
+    prev (N, 2): the positions at the last command, dt seconds ago (dt <= 0: none yet).
+    knobs = (target, hopeless, slack_s, urgency_power, harm, harm_time_s, recover, rest_share);
+    a chain resting (at a wall, held by friction: moving on slower than rest_share x possible)
+    in a wrong branch just off the route (away[k] != 0) weighs ``recover``; possible: the
+    sideways drift speed at the limit (m/s; <= 0: not known yet); prev_g: the last command.
+    samples receives estimates of the drift per gradient from chains in mid-vessel (every
+    stride-th chain, stride = len(status) // len(samples) + 1). Returns (number of chains on
+    the route, their summed descent direction x, y, number of samples written).
+    """
+    x0, y0, inv_h, nx, ny = grid
+    target, hopeless, slack_min, power, harm_w, harm_time, recover, rest_share = knobs
+    n = pos.shape[0]
+    stride = n // samples.shape[0] + 1
+    weight[:] = 0.0
+    harm[:] = 0.0
+    on = 0
+    sx = 0.0
+    sy = 0.0
+    m = 0
+    known = dt > 0.0 and possible > 0.0
+    for i in range(n):
+        if status[i] != ACTIVE:
+            continue
+        px = pos[i, 0]
+        py = pos[i, 1]
+        ix = min(max(int(math.floor((px - x0) * inv_h + 0.5)), 0), nx - 1)
+        iy = min(max(int(math.floor((py - y0) * inv_h + 0.5)), 0), ny - 1)
+        k = label[iy, ix]
+        r = role[k]
+        if r == LOST:
+            if known and (away[k, 0] != 0.0 or away[k, 1] != 0.0):
+                on_ = ((px - prev[i, 0]) * away[k, 0] + (py - prev[i, 1]) * away[k, 1]) / dt
+                if on_ < rest_share * possible:
+                    weight[k] += recover
+            continue
+        on += 1
+        sx += direction[iy, ix, 0]
+        sy += direction[iy, ix, 1]
+        if r != DECIDE:
+            continue
+        rx = px - start[k, 0]
+        ry = py - start[k, 1]
+        along = rx * down[k, 0] + ry * down[k, 1]
+        side = rx * goal_side[k, 0] + ry * goal_side[k, 1]
+        hw = half[k]
+        need = max(target * hw - side, 0.0)
+        left = max(reach[k] - along, hw)
+        if dt > 0.0:
+            vx = (px - prev[i, 0]) / dt
+            vy = (py - prev[i, 1]) / dt
+            if i % stride == 0 and m < samples.shape[0] and abs(side) < 0.5 * hw:
+                g_side = prev_g[0] * goal_side[k, 0] + prev_g[1] * goal_side[k, 1]
+                if (abs(g_side) > 0.5 * limit and along > 2 * hw
+                        and along < length[k] - 2 * hw):
+                    samples[m] = (vx * goal_side[k, 0] + vy * goal_side[k, 1]) / g_side
+                    m += 1
+        if not known:
+            if need > 0.0:
+                weight[k] += 1.0
+            continue
+        fast = max(vx * down[k, 0] + vy * down[k, 1], 1e-6)
+        time_left = left / fast
+        if need > 0.0:
+            if need / time_left <= hopeless * possible:  # it can still make it
+                slack = time_left - need / possible
+                weight[k] += max(slack, slack_min) ** -power
+        elif time_left < harm_time:
+            harm[k] += harm_w * max(time_left, slack_min) ** -power
+    return on, sx, sy, m
+
+
+@njit(cache=True, nogil=True)
+def mean_direction(pos, status, grid, direction):
+    """Sum of the descent directions at the nearest nodes of the active chains, and their
+    number: (sx, sy, count)."""
+    x0, y0, inv_h, nx, ny = grid
+    sx = 0.0
+    sy = 0.0
+    count = 0
+    for i in range(pos.shape[0]):
+        if status[i] != ACTIVE:
+            continue
+        ix = min(max(int(math.floor((pos[i, 0] - x0) * inv_h + 0.5)), 0), nx - 1)
+        iy = min(max(int(math.floor((pos[i, 1] - y0) * inv_h + 0.5)), 0), ny - 1)
+        sx += direction[iy, ix, 0]
+        sy += direction[iy, ix, 1]
+        count += 1
+    return sx, sy, count
