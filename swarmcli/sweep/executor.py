@@ -1,0 +1,145 @@
+"""Where a sweep's jobs run: in this process, in a local process pool, or on a Dask cluster.
+
+This is the only module that imports dask. Jobs are ``run.PointJob``s (the trials of one grid
+point); every backend runs the same function on them, so the same seeds give the same rows
+serially, in parallel and on a cluster. A pool's processes start by spawning (no fork of a
+parent that holds threads) and ignore SIGINT, so Ctrl-C reaches only the parent, which stops
+them; numba gets cores / processes threads in each.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+
+from swarmcli.errors import ParameterError, SwarmError
+from swarmcli.sweep.run import PointJob, run_job
+
+OnRows = Callable[[list[dict]], None]
+CONNECT_TIMEOUT_S = 10  # to reach a Dask scheduler
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class Backend:
+    """serial (in this process), processes (a local pool) or dask (a cluster)."""
+
+    kind: str
+    workers: int
+    scheduler: str | None = None  # dask: "local" (a LocalCluster) or the scheduler's address
+
+    def describe(self) -> str:
+        if self.kind == "serial":
+            return "1 worker (in this process)"
+        if self.kind == "processes":
+            return f"{self.workers} worker processes"
+        if self.scheduler == "local":
+            return f"a local Dask cluster of {self.workers} workers"
+        return f"the Dask cluster at {self.scheduler}"
+
+
+def choose(workers: int | None = None, scheduler: str | None = None,
+           dask: str | None = None) -> Backend:
+    """The backend of --workers, --scheduler and --dask."""
+    if workers is not None and workers < 1:
+        raise ParameterError(f"--workers {workers}; allowed: at least 1")
+    if scheduler is not None and dask is not None:
+        raise ParameterError("--scheduler and --dask exclude each other: --scheduler uses a "
+                             "running cluster, --dask local starts one")
+    if dask is not None and dask != "local":
+        raise ParameterError(f"--dask {dask!r}; allowed: local (or --scheduler tcp://HOST:PORT "
+                             "for a running cluster)")
+    if scheduler is not None:
+        if "://" not in scheduler:
+            raise ParameterError(f"--scheduler {scheduler!r}; allowed: a Dask scheduler "
+                                 "address such as tcp://HOST:8786")
+        return Backend("dask", workers or 0, scheduler)
+    n = workers or cores()
+    if dask is not None:
+        return Backend("dask", n, "local")
+    return Backend("serial", 1) if n == 1 else Backend("processes", n)
+
+
+def run_jobs(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
+    """Run every job; ``on_rows`` gets each job's rows in the parent as soon as it is done
+    (trial by trial in this process). An exception in ``on_rows`` (Ctrl-C, a stop) ends the
+    run: the jobs still running are stopped and their rows are not delivered."""
+    if not jobs:
+        return
+    if backend.kind == "serial":
+        for job in jobs:
+            for trial in job.trials:  # one trial at a time: each row is kept as it finishes
+                on_rows(run_job(replace(job, trials=(trial,))))
+    elif backend.kind == "processes":
+        _pool(jobs, min(backend.workers, len(jobs)), on_rows)
+    else:
+        _dask(jobs, backend, on_rows)
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _pool(jobs: list[PointJob], workers: int, on_rows: OnRows) -> None:
+    import multiprocessing as mp
+
+    threads = max(1, cores() // workers)
+    jobs = [replace(j, numba_threads=threads) for j in jobs]
+    pool = mp.get_context("spawn").Pool(workers, initializer=_ignore_sigint)
+    try:
+        for rows in pool.imap_unordered(run_job, jobs):
+            on_rows(rows)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+
+
+def _dask(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
+    try:
+        import logging
+
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise ParameterError("--dask and --scheduler need dask.distributed, which is not "
+                         "installed; install it with: pip install 'swarmcli[cluster]'") from None
+    with contextlib.ExitStack() as stack:
+        if backend.scheduler == "local":
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=backend.workers, threads_per_worker=1, processes=True,
+                dashboard_address=None, silence_logs=logging.ERROR))
+            client = stack.enter_context(Client(cluster))
+            threads = max(1, cores() // backend.workers)
+            jobs = [replace(j, numba_threads=threads) for j in jobs]
+        else:
+            try:
+                client = stack.enter_context(Client(backend.scheduler,
+                                                          timeout=f"{CONNECT_TIMEOUT_S}s"))
+            except (OSError, TimeoutError) as e:
+                raise SwarmError(f"--scheduler {backend.scheduler}: cannot connect "
+                                 f"({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+                                 ) from None
+        futures = client.map(run_job, jobs, pure=False)
+        try:
+            for future in as_completed(futures):
+                on_rows(future.result())
+        except BaseException:
+            client.cancel(futures)
+            raise
+
+
+def count(jobs: Iterable[PointJob]) -> int:
+    return sum(len(j.trials) for j in jobs)

@@ -1,0 +1,169 @@
+"""A sweep's plan: the trial settings of every grid point, checked and with its flow fields
+solved before any trial runs.
+
+Settings are layered as in ``swarm steer``, with a preset below the config file: defaults <
+preset < config file < options < the point's values. Every point is resolved and built once
+in the parent (network, goal, start, step length), so a bad point fails before the sweep
+starts, and every flow field the sweep needs is solved into the cache, so workers only read it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from swarmcli.errors import ConfigError, ParameterError, SwarmError
+from swarmcli.settings import TrialSettings, load_config, resolve
+from swarmcli.sweep import grid
+from swarmcli.sweep.run import PointJob, flow_key, prepared
+
+DEFAULT_TRIALS = 10
+
+
+@dataclass(frozen=True)
+class PlannedPoint:
+    point: grid.Point
+    controller: str
+    options: dict[str, Any]  # the user-level settings, as options of swarm steer
+    settings: TrialSettings
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    axes: tuple[grid.Axis, ...]
+    preset: str | None
+    trials: int
+    controller: str
+    seed: int
+    points: tuple[PlannedPoint, ...]
+    fixed: dict[str, Any]  # every fixed setting, resolved (defaults included), user units
+    logs: bool = True
+    log_every: int = 1
+
+    @property
+    def total_trials(self) -> int:
+        return len(self.points) * self.trials
+
+    def settings(self) -> dict[str, Any]:
+        """What makes two sweeps the same sweep (stored in the manifest, compared on resume)."""
+        return {"controller": self.controller, "seed": self.seed, "trials": self.trials,
+                "preset": self.preset, "axes": {a.key: list(a.values) for a in self.axes},
+                "fixed": self.fixed, "logs": self.logs, "log_every": self.log_every}
+
+    def seeds(self, p: PlannedPoint) -> list[tuple[int, int]]:
+        return [(i, grid.trial_seed(self.seed, p.point.values, i)) for i in range(self.trials)]
+
+    def job(self, p: PlannedPoint, trials, log_dir: str | None,
+            numba_threads: int | None = None) -> PointJob:
+        return PointJob(p.point.index, p.point.label, p.settings, p.controller, tuple(trials),
+                        log_dir if self.logs else None, self.log_every, numba_threads)
+
+
+def resolved_user(settings: TrialSettings) -> dict[str, Any]:
+    """Every setting of a trial in user units (no seed, no input)."""
+    out = {"network": settings.network, "goal": settings.goal, "start": settings.start,
+           "flow-model": settings.flow_model, "flow-field": settings.flow_field}
+    out.update(settings.params.to_user())
+    out.pop("seed")
+    return out
+
+
+def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
+              vary: list[str] | None = None, presets: list[str] | None = None,
+              trials: int | None = None, controller: str | None = None,
+              seed: int | None = None, logs: bool = True, log_every: int = 1) -> SweepPlan:
+    """The plan of a sweep from the options of ``swarm sweep`` (None: not given)."""
+    from swarmcli.core.control import DEFAULT_AUTOPILOT, controller_names
+
+    preset = grid.preset_of(presets)
+    given = {k.replace("_", "-"): v for k, v in options.items() if v is not None}
+    axes = grid.axes_of(vary, preset, set(given))
+    layered = dict(load_config(config)) if config is not None else {}
+    if "input" in layered:
+        kind, _, name = str(layered.pop("input")).partition(":")
+        if kind != "autopilot":
+            raise ConfigError(f"config file {config}: input = {kind!r}; a sweep's input is its "
+                              "autopilot: allowed: autopilot[:NAME], or leave input out")
+        controller = controller or name or None
+    if seed is None:
+        seed = int(layered.get("seed", 0))
+    layered.pop("seed", None)
+    controller = controller or DEFAULT_AUTOPILOT
+    if controller not in controller_names():
+        raise ParameterError(f"--controller {controller!r} is unknown; allowed: "
+                             f"{', '.join(controller_names())}")
+    trials = trials or (preset.trials if preset else DEFAULT_TRIALS)
+    if trials < 1:
+        raise ParameterError(f"--trials {trials}; allowed: at least 1")
+    if log_every < 1:
+        raise ParameterError(f"--log-every {log_every}; allowed: at least 1")
+    base = {**(preset.fixed if preset else {}), **layered, **given}
+    planned = []
+    for point in grid.points(axes, trials):
+        values = point.values
+        ctrl = values.pop("controller", controller)
+        opts = {**base, **values}
+        try:
+            settings = resolve({**opts, "input": f"autopilot:{ctrl}"})
+        except SwarmError as e:
+            raise type(e)(f"sweep point {point.label}: {e}") from None
+        planned.append(PlannedPoint(point, ctrl, opts, settings))
+    axis_keys = {a.key for a in axes}
+    try:
+        base_settings = resolve(base)
+    except SwarmError:  # valid only with the points' values (e.g. a long duration, varied dt)
+        base_settings = planned[0].settings
+    fixed = {k: v for k, v in resolved_user(base_settings).items() if k not in axis_keys}
+    return SweepPlan(axes, preset.name if preset else None, trials, controller, int(seed),
+                     tuple(planned), fixed, logs, log_every)
+
+
+def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
+            progress: Callable[[str], None] | None = None,
+            warn: Callable[[str], None] | None = None) -> list[str]:
+    """Solve (or find in the cache) every flow field of the plan, then build every point's
+    trial once to check its network, goal, start and step length. Returns the outlets of the
+    sweep's networks, in order."""
+    from swarmcli.core.engine import Simulation
+    from swarmcli.core.network import load_network
+
+    networks: dict[str, object] = {}
+    for p in plan.points:  # goals and starts first: before any flow is solved
+        s = p.settings
+        if s.flow_field is None or "network" in s.given:
+            def names(s=s):
+                if s.network not in networks:
+                    networks[s.network] = load_network(s.network)
+                net = networks[s.network]
+                net.check_goal(net.goal if s.goal is None else s.goal)
+                net.start_plan(s.start)
+            _checked(p, names)
+    groups: dict[tuple, list[PlannedPoint]] = {}
+    for p in plan.points:
+        groups.setdefault(flow_key(p.settings), []).append(p)
+    outlets: list[str] = []
+    for k, group in enumerate(groups.values(), 1):
+        s = group[0].settings
+        if say is not None:
+            source = s.flow_field or f"{s.flow_model} at {s.params.flow_m_per_s:g} m/s"
+            say(f"flow field {k}/{len(groups)}: {source} in {s.network}")
+        _checked(group[0], lambda s=s: prepared(s, progress, warn))
+        for p in group:
+            def check(p=p):
+                raster, flow, params = prepared(p.settings)
+                Simulation(replace(params, particles=min(params.particles, 64)), raster, flow,
+                           start=p.settings.start, goal=p.settings.goal)
+                return raster.network.outlets
+            for name in _checked(p, check):
+                if name not in outlets:
+                    outlets.append(name)
+    return outlets
+
+
+def _checked(p: PlannedPoint, work):
+    try:
+        return work()
+    except SwarmError as e:
+        raise type(e)(f"sweep point {p.point.label}: {e}") from None

@@ -1,0 +1,167 @@
+"""One sweep job in a worker: the trials of one grid point, each run headless by an autopilot.
+
+Pure and picklable: a ``PointJob`` goes to a process or a Dask worker, a list of row dicts
+comes back; nothing here touches the terminal. Each trial is built exactly as
+``swarm steer --headless --input autopilot:NAME --seed SEED`` builds it (the same raster,
+flow field, parameters and trial loop), so any row can be re-run alone and gives the same
+outcome. A worker keeps the rasters and flow fields it has loaded, so the trials of a point,
+and the points that share a network and a flow, prepare them once.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from swarmcli.settings import TrialSettings
+
+KEEP_FIELDS = 4  # flow fields a worker keeps in memory (about 14 MB each for tree5)
+
+
+@dataclass(frozen=True)
+class PointJob:
+    """Trials of one grid point: ``trials`` holds (trial index, seed) pairs."""
+
+    point: int
+    label: str  # the point's values, e.g. "flow=0.005 start=clump"
+    settings: TrialSettings  # input is autopilot:<controller>; the seed is set per trial
+    controller: str
+    trials: tuple[tuple[int, int], ...]
+    log_dir: str | None = None  # None: no logs
+    log_every: int = 1
+    numba_threads: int | None = None  # set in the worker before the first trial
+
+
+def log_name(point: int, trial: int) -> str:
+    return f"p{point:04d}-t{trial:03d}.h5"
+
+
+def run_job(job: PointJob) -> list[dict]:
+    """Run the job's trials in order; one row per trial (see ``run_trial``)."""
+    if job.numba_threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
+    raster, flow, params = prepared(job.settings)
+    return [run_trial(job, raster, flow, params, trial, seed) for trial, seed in job.trials]
+
+
+def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dict:
+    """One trial: its outcome as a row (point, trial, seed, goal, success_percent, outlets,
+    inlet, in_network, duration_s, wall_s, log)."""
+    from swarmcli.core.engine import Simulation
+    from swarmcli.device.scripted import parse_input
+    from swarmcli.headless import _trial_loop
+
+    params = replace(params, seed=int(seed))
+    settings = replace(job.settings, params=params)
+    sim = Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
+    source = parse_input(f"autopilot:{job.controller}",
+                         limit_T_per_m=params.gradient_limit_T_per_m)
+    t0 = time.perf_counter()
+    log = ""
+    if job.log_dir is None:
+        _trial_loop(sim, source, None, None)
+    else:
+        log = _logged_trial(job, sim, settings, source, trial)
+    wall = time.perf_counter() - t0
+    out = sim.outcome()
+    return {"point": job.point, "trial": int(trial), "seed": int(seed), "goal": out.goal,
+            "success_percent": out.success_percent, "outlets": dict(out.outlets),
+            "inlet": out.inlet, "in_network": out.in_network, "duration_s": out.duration_s,
+            "wall_s": wall, "log": log}
+
+
+def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
+    """Run the trial into its log; the log gets its final name only once it is closed."""
+    from swarmcli.headless import _trial_loop, open_log
+    from swarmcli.replay.session import LogRequest
+
+    folder = Path(job.log_dir)
+    name = log_name(job.point, trial)
+    final, partial = folder / name, folder / f".{name}.partial"
+    partial.unlink(missing_ok=True)  # left by an interrupted run: this trial runs again
+    request = LogRequest(partial, trial=f"point {job.point} trial {trial}",
+                         note=f"sweep point {job.point}: {job.label}"[:10_000])
+    with open_log(sim, settings, source, request, "sweep") as writer:
+        _trial_loop(sim, source, Thinned(writer, job.log_every), None)
+    os.replace(partial, final)
+    return f"{folder.name}/{name}"
+
+
+class Thinned:
+    """A session writer that keeps the first frame, every k-th frame after it and the last.
+
+    The frame held back refers to the engine's arrays, which are not stepped again before
+    the next frame; so the last one, written at ``end_trial``, is the trial's end state.
+    Exits keep their exact times: the writer takes them from the engine's exit times.
+    """
+
+    def __init__(self, writer, every: int):
+        self._writer, self._every, self._calls, self._held = writer, max(1, int(every)), 0, None
+
+    def __getattr__(self, name):
+        return getattr(self._writer, name)
+
+    def frame(self, *args, **kwargs) -> None:
+        keep = self._calls % self._every == 0
+        self._calls += 1
+        if keep:
+            self._writer.frame(*args, **kwargs)
+            self._held = None
+        else:
+            self._held = (args, kwargs)
+
+    def end_trial(self, t_s: float, reason: str) -> None:
+        if self._held is not None:
+            args, kwargs = self._held
+            self._writer.frame(*args, **kwargs)
+            self._held = None
+        self._writer.end_trial(t_s, reason)
+
+
+# -- rasters and flow fields, kept per process ------------------------------------------------
+
+_rasters: dict[tuple, object] = {}
+_flows: OrderedDict[tuple, object] = OrderedDict()
+
+
+def flow_key(settings: TrialSettings) -> tuple:
+    """What a trial's raster and flow field depend on (not the start, goal or gradient)."""
+    p = settings.params
+    return (settings.network, settings.flow_field, "network" in settings.given,
+            settings.flow_model, p.grid_spacing_m, p.flow_m_per_s, p.mesh_size_m,
+            p.viscosity_Pa_s, p.fluid_density_kg_m3)
+
+
+def prepared(settings: TrialSettings, progress=None, warn=None):
+    """The raster, flow field and parameters of a trial, as ``headless.prepare_flow`` gives
+    them; the flow comes from the solve cache (solved and cached on a miss)."""
+    from swarmcli import flowstore
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.network import load_network
+    from swarmcli.headless import prepare_flow
+
+    key = flow_key(settings)
+    if key in _flows:
+        _flows.move_to_end(key)
+        raster, flow = _flows[key]
+    elif settings.flow_field is not None:
+        raster, flow, _ = prepare_flow(settings, True, progress, warn)
+    else:
+        rkey = (settings.network, settings.params.grid_spacing_m)
+        raster = _rasters.get(rkey)
+        if raster is None:
+            raster = _rasters[rkey] = rasterise(load_network(settings.network),
+                                                settings.params.grid_spacing_m)
+        flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), True, progress, warn)
+    _flows[key] = (raster, flow)
+    while len(_flows) > KEEP_FIELDS:
+        _flows.popitem(last=False)
+    params = settings.params
+    if settings.flow_field is not None:  # the field file's inlet speed, as prepare_flow does
+        params = replace(params, flow_m_per_s=flow.inlet_speed_m_per_s)
+    return raster, flow, params
