@@ -31,22 +31,10 @@ from swarmcli.core.control import (
 )
 from swarmcli.core.engine import Simulation
 from swarmcli.headless import prepare_flow
+from swarmcli.paper import PAPER_POINTS
 from swarmcli.settings import resolve
 
-# (figure, start, flow m/s, limit mT/m, paper mean %, paper SD % or None)
-PAPER = (
-    ("fig7", "clump", 0.005, 500, 99.7, 0.8),
-    ("fig7", "clump", 0.01, 500, 95.2, 6.8),
-    ("fig7", "clump", 0.055, 500, 27.0, None),
-    ("fig7", "clump", 0.06, 500, 35.2, 12.7),
-    ("fig7", "split", 0.06, 500, 58.9, None),
-    ("fig8", "clump", 0.02, 1000, 100.0, 0.0),
-    ("fig8", "clump", 0.02, 900, 100.0, 0.0),
-    ("fig8", "clump", 0.02, 800, 100.0, 0.0),
-    ("fig8", "clump", 0.02, 700, 99.2, None),
-    ("fig8", "clump", 0.02, 600, 97.7, None),
-    ("fig8", "clump", 0.02, 100, 30.8, 0.7),
-)
+PAPER = tuple(tuple(p) for p in PAPER_POINTS)
 # "split above clump beyond 0.025 m/s": both starts at these speeds, no paper number
 SPLIT_VS_CLUMP = (0.03, 0.04, 0.05)
 

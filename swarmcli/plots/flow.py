@@ -1,4 +1,4 @@
-"""Figures (matplotlib, the one module that imports it): flow fields over the vessel outline."""
+"""Flow-field figures: speed, streamlines and the vessel outline."""
 
 from __future__ import annotations
 
@@ -7,20 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import FlowFieldError
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from swarmcli.plots import pyplot
 
 
 def plot_flow(path: str | Path, flow, raster, report: dict) -> None:
     """Speed as colour, streamlines and the vessel outline, in mm; caps labelled."""
-    plt = _pyplot()
+    plt = pyplot()
     g, net = raster.grid, raster.network
     speed = np.hypot(flow.velocity[..., 0], flow.velocity[..., 1])
     shown = np.ma.masked_where(~raster.inside, speed * 1e3)
