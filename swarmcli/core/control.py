@@ -77,6 +77,9 @@ def at_limit(dx: float, dy: float, limit: float) -> tuple[float, float]:
     return clip_to_limit(dx * limit / size, dy * limit / size, limit)
 
 
+SPEED_WINDOW_S = 0.5  # the expert reads the flow's pace from the chains' first half second
+
+
 @dataclass(frozen=True)
 class ExpertTuning:
     """The expert's knobs (defaults tuned on tree5 at the paper's points, bench/autopilot.py)."""
@@ -92,9 +95,9 @@ class ExpertTuning:
     angles: int = 360  # candidate directions per command
     samples: int = 512  # chains sampled per command to learn the drift per gradient
     recover: float = 1.0  # weight of a chain resting in a wrong branch just off the route,
-    recover_drift: float = 0.5e-3  # m/s: only when the drift at the limit is at least this
-    #                       (leading chains back up a branch needs a drift well above the
-    #                       flow at the wall; at 100 mT/m, 0.18 mm/s, it only costs chains) ...
+    recover_ratio: float = 0.075  # ... only while the drift at the limit is at least this
+    #                       share of the chains' speed seen in the inlet vessel (leading chains
+    #                       back up a branch against a strong flow only costs chains) ...
     rest_share: float = 0.5  # ... "resting": moving on slower than this x the drift at the limit
     give_up_s: float = 2.0  # lead chains in wrong branches back while they gain ground ...
     gain_m: float = 50e-6  # ... at least this much mean distance to the goal per give_up_s
@@ -139,6 +142,7 @@ class ExpertController(Controller):
         self.lost_since: float | None = None  # when only chains in wrong branches were left
         self.best_d = math.inf  # their least mean geodesic distance to the goal since then
         self.mobility = 0.0  # drift speed per gradient (m/s per T/m), learnt; 0: not yet
+        self.speed = 0.0  # the chains' median speed (m/s) over the first commands: the flow's
         a = np.linspace(0.0, 2 * math.pi, t.angles, endpoint=False)
         self.candidates = np.column_stack([np.cos(a), np.sin(a)])
         self.cos = self.candidates @ self.plan.push.T  # (angles, vessels)
@@ -152,8 +156,14 @@ class ExpertController(Controller):
         dt = t_s - self.prev_t if len(self.prev) == len(pos) else 0.0
         prev = self.prev if dt > 0 else pos
         plan = self.plan
+        if dt > 0 and t_s <= SPEED_WINDOW_S:
+            moving = status == ACTIVE
+            if moving.any():
+                v = np.hypot(*(pos[moving] - prev[moving]).T) / dt
+                self.speed = max(self.speed, float(np.median(v)))
         drift = self.mobility * self.limit
-        knobs = self.knobs if drift >= self.tuning.recover_drift else self.knobs_no_recover
+        recover = drift >= self.tuning.recover_ratio * self.speed
+        knobs = self.knobs if recover else self.knobs_no_recover
         on, sx, sy, m = expert_pass(
             pos, status, prev, dt, self.raster.grid.scalars(), plan.label, self.map.direction,
             plan.role, plan.start, plan.down, plan.goal_side, plan.half_width, plan.length,
