@@ -120,7 +120,7 @@ def run_headless(settings: TrialSettings, source,
             overruns = session.run().stats.overruns
             sim = session.sim
         else:
-            _trial_loop(sim, source, writer, on_step)
+            trial_loop(sim, source, writer, on_step)
             overruns = 0
         t2 = clock()
     return HeadlessResult(sim.outcome(), t2 - t1, t1 - t0, sim.major_steps, sim.clipped_steps,
@@ -145,7 +145,7 @@ def open_log(sim: Simulation, settings: TrialSettings, source, log, mode: str):
     return SessionWriter(path, meta, sim.params.particles)
 
 
-def _trial_loop(sim: Simulation, source, writer, on_step) -> None:
+def trial_loop(sim: Simulation, source, writer, on_step) -> None:
     """Major steps, as fast as they run, until the trial ends, each logged as a frame.
 
     The trial is the log's next one (trial 1 in a new log), in the session's time: it starts

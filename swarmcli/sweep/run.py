@@ -54,7 +54,7 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     inlet, in_network, duration_s, wall_s, log)."""
     from swarmcli.core.engine import Simulation
     from swarmcli.device.scripted import parse_input
-    from swarmcli.headless import _trial_loop
+    from swarmcli.headless import trial_loop
 
     params = replace(params, seed=int(seed))
     settings = replace(job.settings, params=params)
@@ -64,7 +64,7 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     t0 = time.perf_counter()
     log = ""
     if job.log_dir is None:
-        _trial_loop(sim, source, None, None)
+        trial_loop(sim, source, None, None)
     else:
         log = _logged_trial(job, sim, settings, source, trial)
     wall = time.perf_counter() - t0
@@ -77,7 +77,7 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
 
 def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
     """Run the trial into its log; the log gets its final name only once it is closed."""
-    from swarmcli.headless import _trial_loop, open_log
+    from swarmcli.headless import trial_loop, open_log
     from swarmcli.replay.session import LogRequest
 
     folder = Path(job.log_dir)
@@ -87,7 +87,7 @@ def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
     request = LogRequest(partial, trial=f"point {job.point} trial {trial}",
                          note=f"sweep point {job.point}: {job.label}"[:10_000])
     with open_log(sim, settings, source, request, "sweep") as writer:
-        _trial_loop(sim, source, Thinned(writer, job.log_every), None)
+        trial_loop(sim, source, Thinned(writer, job.log_every), None)
     os.replace(partial, final)
     return f"{folder.name}/{name}"
 
