@@ -29,6 +29,7 @@ from swarmcli.cli_common import (
 )
 from swarmcli.cli_device import device_app
 from swarmcli.cli_flow import flow_app
+from swarmcli.cli_replay import replay
 from swarmcli.cli_sweep import sweep
 from swarmcli.errors import EXIT_BAD_INPUT, ParameterError
 
@@ -43,6 +44,7 @@ app = typer.Typer(
 app.add_typer(flow_app, rich_help_panel="Flow")
 app.command(rich_help_panel="Studies")(sweep)
 app.add_typer(device_app, rich_help_panel="Device")
+app.command(rich_help_panel="Analysis")(replay)
 LOG = "Session log"
 FALCON = "Falcon"
 

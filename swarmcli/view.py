@@ -72,6 +72,7 @@ class ViewState:
     log_path: str | None
     message: str = ""
     keys_help: str = ""
+    replay: str = ""  # a replay's status (e.g. "replay x2, paused"), shown instead of the loop
 
 
 @dataclass(frozen=True)
@@ -219,7 +220,8 @@ def _sections(s: ViewState, width: int, per_line: int = 1) -> list[list[Text]]:
     loop = [
         Text.assemble(("loop", "bold"), f" {s.loop_rate_hz:5.1f} Hz  jitter {s.jitter_ms:.2f} ms"),
         Text.assemble("overruns ", (f"{s.overruns}", warn), f"  kernel {s.kernel_ms:.2f} ms"),
-    ]
+    ] if not s.replay else [Text.assemble(("replay", "bold"), " ",
+                                          _clean(s.replay.removeprefix("replay ")))]
     log = "off" if s.log_path is None else _clean(s.log_path)
     if len(log) > width - 6:  # keep the end of the path: the file name
         log = "…" + log[-max(width - 7, 1):]
@@ -293,7 +295,7 @@ def status_line(state: ViewState) -> str:
         f"g=({gx:+.1f},{gy:+.1f}) |g|={math.hypot(gx, gy):.1f}/{s.limit_mT_per_m:g} mT/m",
         f"goal {_clean(s.goal)}: {outlets} inlet={s.inlet} network={s.in_network}/{s.particles}",
         f"loop={s.loop_rate_hz:.1f}Hz jitter={s.jitter_ms:.2f}ms overruns={s.overruns} "
-        f"kernel={s.kernel_ms:.2f}ms",
+        f"kernel={s.kernel_ms:.2f}ms" if not s.replay else _clean(s.replay),
     ]
     if s.message:
         parts.append(_clean(s.message))
