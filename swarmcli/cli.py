@@ -31,6 +31,7 @@ from swarmcli.cli_device import device_app
 from swarmcli.cli_flow import flow_app
 from swarmcli.cli_replay import replay
 from swarmcli.cli_sweep import sweep
+from swarmcli.cli_validate import validate
 from swarmcli.errors import EXIT_BAD_INPUT, ParameterError
 
 app = typer.Typer(
@@ -45,6 +46,7 @@ app.add_typer(flow_app, rich_help_panel="Flow")
 app.command(rich_help_panel="Studies")(sweep)
 app.add_typer(device_app, rich_help_panel="Device")
 app.command(rich_help_panel="Analysis")(replay)
+app.command(rich_help_panel="Analysis")(validate)
 LOG = "Session log"
 FALCON = "Falcon"
 
@@ -410,8 +412,26 @@ def export(
     force: Annotated[bool, typer.Option(
         "--force", help="Overwrite existing output (never the log itself, nor an HDF5 "
         "file).")] = False,
+    video: Annotated[Path | None, typer.Option(
+        "--video", help="write an animation instead: FILE.mp4 (needs ffmpeg) or FILE.gif "
+        "(pillow) with the outline, particles, goal, input arrow and time", show_default=False,
+        metavar="FILE")] = None,
+    fps: Annotated[float, typer.Option("--fps", help="video frames per second (20: real "
+                                       "time at --every 1)")] = 20.0,
+    width: Annotated[int, typer.Option("--width", help="video width in pixels")] = 640,
 ) -> None:
-    """Export positions, inputs, exits and events for MATLAB, pandas or numpy."""
+    """Export positions, inputs, exits and events for MATLAB, pandas or numpy, or a video."""
+    if video is not None:
+        from swarmcli.plots.video import write_video
+
+        if output is not None:
+            raise ParameterError("--video and --output exclude each other: the video is the "
+                                 "output")
+        result = write_video(log, video, fps=fps, every=every, width=width, force=force)
+        typer.echo(f"exported {log} -> {result.path}: {result.frames} frames, "
+                   f"{result.size[0]}x{result.size[1]} px, {result.fps:g} fps "
+                   f"({result.writer})")
+        return
     from swarmcli.replay.export import export_log
 
     out, names = export_log(log, kind, output, every=every, force=force)
