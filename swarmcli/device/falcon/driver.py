@@ -81,12 +81,16 @@ class Falcon:
 
     # --- opening and closing ---------------------------------------------------------------
     @classmethod
-    def open(cls, index: int = 0, serial: str | None = None, backend=None) -> Falcon:
-        """Open the Falcon with this serial, else the index-th one, in run (normal) mode."""
+    def open(cls, index: int = 0, serial: str | None = None, backend=None,
+             clock: Callable[[], float] = time.monotonic) -> Falcon:
+        """Open the Falcon with this serial, else the index-th one, in run (normal) mode.
+
+        ``clock`` bounds the waits besides the read counts (a frozen clock leaves only the
+        counts: deterministic tests against the instant fake, whatever the machine's load)."""
         if backend is None:
             backend = backend_from_env()
         link = Link.open(index, serial, backend)
-        falcon = cls(link, backend)
+        falcon = cls(link, backend, clock)
         try:
             falcon._normal_mode()
         except BaseException:

@@ -227,7 +227,8 @@ def test_partial_merged_corrupt_and_lost_frames(make_backend, options, resends):
                            buttons=_buttons, seed=3, **options)
     dev = backend.devices[0]
     sent = []
-    with Falcon.open(backend=backend) as falcon:
+    # a frozen clock: re-sends and timeouts follow the read counts alone, not the machine's load
+    with Falcon.open(backend=backend, clock=lambda: 0.0) as falcon:
         for i in range(200):
             cmd = Command((i, -i, 2 * i))
             sent.append(cmd)
