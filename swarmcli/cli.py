@@ -30,6 +30,7 @@ from swarmcli.cli_common import (
 from swarmcli.cli_device import device_app
 from swarmcli.cli_flow import flow_app
 from swarmcli.cli_replay import replay
+from swarmcli.cli_report import report
 from swarmcli.cli_sweep import sweep
 from swarmcli.cli_validate import validate
 from swarmcli.errors import EXIT_BAD_INPUT, ParameterError
@@ -46,6 +47,7 @@ app.add_typer(flow_app, rich_help_panel="Flow")
 app.command(rich_help_panel="Studies")(sweep)
 app.add_typer(device_app, rich_help_panel="Device")
 app.command(rich_help_panel="Analysis")(replay)
+app.command(rich_help_panel="Analysis")(report)
 app.command(rich_help_panel="Analysis")(validate)
 LOG = "Session log"
 FALCON = "Falcon"

@@ -1,0 +1,178 @@
+"""Report figures (swarm report): success curves, outlet shares, density, input, time to goal.
+
+``draw(report)`` returns the matplotlib Figure (one axes per panel; the input panel of
+``--kind input`` takes three), so tests can read the plotted numbers back from its artists;
+``save`` writes it (PNG, SVG or PDF by the extension) and closes it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from swarmcli.errors import ParameterError
+from swarmcli.plots import pyplot
+
+FORMATS = (".png", ".svg", ".pdf")
+# a frame's gradient was commanded for the major step that ended at its time
+STEPS = {"drawstyle": "steps-pre"}
+
+
+def draw(report):
+    plt = pyplot()
+    panels = report.panels
+    if len(panels) == 1 and panels[0].kind == "input" and panels[0].data["stacked"]:
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, dpi=120)
+        _input_stacked(axes, panels[0])
+        return fig
+    if len(panels) == 1:
+        fig, ax = plt.subplots(figsize=(7.5, 5), dpi=120)
+        DRAW[panels[0].kind](ax, panels[0])
+        return fig
+    fig, axes = plt.subplots(2, 2, figsize=(13, 9.5), dpi=110)
+    for ax, panel in zip(axes.flat, panels, strict=False):
+        DRAW[panel.kind](ax, panel)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path: str | Path) -> None:
+    plt = pyplot()
+    try:
+        fig.savefig(path, bbox_inches="tight")
+    except OSError as e:
+        raise ParameterError(f"cannot write {path}: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
+
+
+def _labels(ax, panel) -> None:
+    ax.set_title(panel.title, fontsize=10)
+    ax.set_xlabel(panel.x_label)
+    ax.set_ylabel(panel.y_label)
+
+
+def _success(ax, panel) -> None:
+    d = panel.data
+    colours = {}
+    for k, s in enumerate(d["series"]):
+        c = f"C{k % 10}"
+        colours[s.group] = c
+        ax.errorbar(s.x, s.mean, yerr=np.nan_to_num(s.sd), color=c, marker="o", ms=4,
+                    capsize=3, linewidth=1.3, label=s.group, gid=f"series:{s.group}")
+    for p in d["paper"]:
+        c = colours.get(p["start"], "black")
+        # no bar where the paper gives no SD (a NaN error draws nothing)
+        ax.errorbar(p["x"], p["mean"], yerr=p["sd"], color=c, marker="s",
+                    mfc="none", ms=7, capsize=4, linestyle="none", label=p["label"],
+                    gid=f"paper:{p['start']}")
+    _labels(ax, panel)
+    ax.set_ylim(-2, 105)
+    ax.grid(alpha=0.3)
+    if len(d["series"]) > 1 or d["paper"]:
+        ax.legend(title=d["legend"] or None, fontsize=8)
+
+
+def _outlets(ax, panel) -> None:
+    d = panel.data
+    cats, shares = d["categories"], d["shares"]
+    x = np.arange(len(cats))
+    bottom = np.zeros(len(cats))
+    for k, name in enumerate(d["outcomes"]):
+        colour = "0.75" if name == "in network" else ("0.45" if name == "inlet" else None)
+        hatch = "//" if name in d["goals"] else None
+        ax.bar(x, shares[:, k], bottom=bottom, label=name, color=colour, hatch=hatch,
+               edgecolor="white", linewidth=0.5, gid=f"outcome:{name}")
+        bottom += shares[:, k]
+    ax.set_xticks(x, cats, rotation=45 if len(cats) > 4 else 0,
+                  ha="right" if len(cats) > 4 else "center", fontsize=8)
+    _labels(ax, panel)
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+
+
+def _density(ax, panel) -> None:
+    d = panel.data
+    shown = np.ma.masked_where(~d["inside"], d["share"])
+    ex, ey = d["edges_x_mm"], d["edges_y_mm"]
+    mesh = ax.pcolormesh(ex, ey, shown, cmap="magma_r", shading="flat")
+    poly = d["network"].polygon
+    for ring in (poly.exterior, *poly.interiors):
+        x, y = np.asarray(ring.coords).T * 1e3
+        ax.plot(x, y, color="black", linewidth=0.8)
+    net = d["network"]
+    for label, cap in zip(net.cap_labels, net.caps, strict=True):
+        mid = (np.add(cap.a, cap.b) / 2 + 0.4e-3 * np.asarray(cap.outward)) * 1e3
+        ax.annotate(label, mid, ha="center", va="center", fontsize=8)
+    ax.set_aspect("equal")
+    _labels(ax, panel)
+    ax.figure.colorbar(mesh, ax=ax, label="share of chain-frames (%)", shrink=0.8)
+
+
+def _input(ax, panel) -> None:
+    traces = panel.data["traces"]
+    for k, t in enumerate(traces):
+        if len(traces) == 1:
+            ax.plot(t["t"], t["gx"], color="C0", linewidth=0.8, label="gx", **STEPS)
+            ax.plot(t["t"], t["gy"], color="C1", linewidth=0.8, label="gy", **STEPS)
+            ax.plot(t["t"], t["g"], color="black", linewidth=1.2, label="|g|", **STEPS)
+        else:
+            ax.plot(t["t"], t["g"], color=f"C{k % 10}", linewidth=1.0, label=t["label"],
+                    **STEPS)
+    _labels(ax, panel)
+    if len(traces) > 1:
+        ax.set_ylabel("|g| (mT/m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _input_stacked(axes, panel) -> None:
+    names = (("gx", "gx (mT/m)"), ("gy", "gy (mT/m)"), ("g", "|g| (mT/m)"))
+    for ax, (key, label) in zip(axes, names, strict=True):
+        for k, t in enumerate(panel.data["traces"]):
+            ax.plot(t["t"], t[key], color=f"C{k % 10}", linewidth=0.9, label=t["label"],
+                    **STEPS)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(panel.title, fontsize=10)
+    axes[-1].set_xlabel(panel.x_label)
+    if len(panel.data["traces"]) > 1:
+        axes[0].legend(fontsize=8)
+
+
+def _time_to_goal(ax, panel) -> None:
+    d = panel.data
+    edges = d["edges"]
+    for k, (group, counts) in enumerate(d["counts"].items()):
+        ax.stairs(counts, edges, color=f"C{k % 10}", linewidth=1.3, label=group,
+                  gid=f"series:{group}")
+    if not any(c.sum() for c in d["counts"].values()):
+        ax.text(0.5, 0.5, "no chain reached the goal", ha="center", va="center",
+                transform=ax.transAxes)
+        ax.set_ylim(0, 1)
+    _labels(ax, panel)
+    ax.grid(alpha=0.3)
+    if len(d["counts"]) > 1:
+        ax.legend(title=d["legend"] or None, fontsize=8)
+
+
+def _learning(ax, panel) -> None:
+    d = panel.data
+    for k, c in enumerate(d["curves"]):
+        ax.plot(c["trial"], c["success"], marker="o", ms=4, linewidth=1.0,
+                color=f"C{k % 10}", label=c["participant"], gid=f"participant:{c['participant']}")
+    s = d["cohort"]
+    if s is not None:
+        ax.errorbar(s.x, s.mean, yerr=np.nan_to_num(s.sd), color="black", linewidth=2.0,
+                    capsize=4, marker="D", ms=5, label="mean +- SD", gid="cohort")
+    _labels(ax, panel)
+    ax.set_ylim(-2, 105)
+    top = max((len(c["trial"]) for c in d["curves"]), default=1)
+    ax.set_xticks(np.arange(1, top + 1))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, title="participant")
+
+
+DRAW = {"success": _success, "outlets": _outlets, "density": _density, "input": _input,
+        "time-to-goal": _time_to_goal, "learning": _learning}
