@@ -80,9 +80,9 @@ def replay(
     from swarmcli.replay.reader import LogReader
 
     with LogReader(log) as reader:
-        from rich.console import Console
+        from swarmcli.view import console as make_console
 
-        console = Console()
+        console = make_console()
         if not console.is_terminal:
             typer.echo(json.dumps(plain_json(reader, start_at, until), allow_nan=False)
                        if as_json else plain_text(reader, start_at, until))

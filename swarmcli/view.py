@@ -364,3 +364,25 @@ class LiveView:
             self.console.set_alt_screen(False)
         finally:
             self.console.show_cursor(True)
+
+
+def console(file=None) -> Console:
+    """A rich console on stdout (or on ``file``), for the commands that draw on a terminal."""
+    return Console() if file is None else Console(file=file)
+
+
+def progress_bar(stream, label: str, unit: str):
+    """A rich progress bar on ``stream``: done/total units, elapsed time, ETA, a description."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
+                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                    TextColumn("{task.description}"), console=Console(file=stream),
+                    transient=False)

@@ -1,7 +1,8 @@
 """How far a sweep is, on stderr: a rich progress bar with ETA on a terminal, else plain lines.
 
-rich is imported only when the bar is shown. The plain tracker writes one line per finished
-grid point (its mean success) with the trials done and the time left, for logs and CI.
+rich (through ``view``, its home module) is imported only when the bar is shown. The plain
+tracker writes one line per finished grid point (its mean success) with the trials done and
+the time left, for logs and CI.
 """
 
 from __future__ import annotations
@@ -74,20 +75,9 @@ class RichTracker:
         self._stream, self._bar = stream, None
 
     def start(self, total: int, done: int, done_keys=()) -> None:
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
+        from swarmcli.view import progress_bar
 
-        self._bar = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
-                             TextColumn("trials"), TimeElapsedColumn(), TextColumn("ETA"),
-                             TimeRemainingColumn(), TextColumn("{task.description}"),
-                             console=Console(file=self._stream), transient=False)
+        self._bar = progress_bar(self._stream, "sweep", "trials")
         self._bar.start()
         self._task = self._bar.add_task("", total=total, completed=done)
 
