@@ -51,6 +51,18 @@ app.command(rich_help_panel="Analysis")(report)
 app.command(rich_help_panel="Analysis")(validate)
 LOG = "Session log"
 FALCON = "Falcon"
+BACKEND_OPTION = typer.Option(
+    "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU; pip install "
+    "'swarmcli[gpu]')", rich_help_panel=PHYSICS)
+
+
+def with_backend(settings, backend: str):
+    """The settings with a backend, checked (cuda: a usable GPU) before anything is set up."""
+    from dataclasses import replace
+
+    from swarmcli.core.backend import check_backend
+
+    return replace(settings, backend=check_backend(backend))
 
 
 def _version(value: bool) -> None:
@@ -152,6 +164,7 @@ def steer(
     falcon: Annotated[str | None, typer.Option(
         "--falcon", help="which Falcon: INDEX (0, 1, ...) or SERIAL [default: the first]",
         rich_help_panel=FALCON, show_default=False)] = None,
+    backend: Annotated[str, BACKEND_OPTION] = "cpu",
 ) -> None:
     """Steer the swarm through a network: live in the terminal view, or headless.
 
@@ -174,7 +187,7 @@ def steer(
 
     device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),
                             falcon)
-    settings = resolve(options, config)
+    settings = with_backend(resolve(options, config), backend)
     request = _log_request(log, no_log, participant, trial, note)
     if not headless:
         if real_time:

@@ -122,6 +122,10 @@ def sweep(
     config: Annotated[Path | None, typer.Option(
         "--config", help="TOML file with the keys of swarm steer's options (options win)",
         show_default=False)] = None,
+    backend_name: Annotated[str, typer.Option(
+        "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU, pip install "
+        "'swarmcli[gpu]'; the trials of a grid point run as one batch, in this process)",
+        rich_help_panel=RUN)] = "cpu",
 ) -> None:
     """Run a grid of headless trials with an autopilot: the paper's Figs. 7 and 8 or any study.
 
@@ -148,6 +152,8 @@ def sweep(
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
                      controller=controller, seed=seed, logs=not no_logs, log_every=log_every)
     backend = choose(workers, scheduler, dask)
+    if backend_name != "cpu":
+        plan, backend = on_backend(plan, backend_name, backend)
     folder = out if out is not None else default_out(plan.preset)
     _say(f"{len(plan.points)} grid points x {plan.trials} trials = {plan.total_trials} trials "
          f"of autopilot {plan.controller} into {folder}")
@@ -177,6 +183,23 @@ def sweep(
         typer.echo(json.dumps(s, allow_nan=False))
     else:
         typer.echo(table(s, [a.key for a in plan.axes]))
+
+
+def on_backend(plan, name: str, executor):
+    """The plan's trials on a minor-loop backend (checked); cuda runs them in this process,
+    one grid point's trials as one batch (one GPU: worker processes would only share it)."""
+    from dataclasses import replace
+
+    from swarmcli.core.backend import check_backend
+    from swarmcli.errors import ParameterError
+    from swarmcli.sweep.executor import Backend
+
+    name = check_backend(name)
+    if executor.kind == "dask":
+        raise ParameterError(f"--backend {name} runs the trials in this process; allowed: "
+                             "leave out --dask and --scheduler")
+    points = tuple(replace(p, settings=replace(p.settings, backend=name)) for p in plan.points)
+    return replace(plan, points=points), Backend("serial", 1)
 
 
 def table(summary: dict, keys: list[str]) -> str:

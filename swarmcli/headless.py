@@ -40,7 +40,8 @@ def build_simulation(settings: TrialSettings, use_cache: bool = True,
                      warn: Callable[[str], None] | None = None) -> Simulation:
     """Load the network, rasterise it, get the flow field and place the particles."""
     raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
-    return Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
+    return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
+                      backend=settings.backend)
 
 
 def prepare_flow(settings: TrialSettings, use_cache: bool = True,

@@ -104,7 +104,7 @@ class LiveSession:
         self.trial += 1
         params = replace(self.params, seed=self.params.seed + self.trial - 1)
         self.sim = Simulation(params, self.raster, self.flow, start=self.settings.start,
-                              goal=self.settings.goal)
+                              goal=self.settings.goal, backend=self.settings.backend)
         if self.trial > 1:
             self.session_time += self.params.major_period_s
         self._trial_t0 = self.session_time

@@ -31,6 +31,7 @@ class TrialSettings:
     params: Params
     flow_field: str | None = None  # a flow-field file to use instead of a solve
     given: frozenset[str] = frozenset()  # keys set by the config file or an option
+    backend: str = "cpu"  # where the minor loop runs: cpu | cuda (core.backend)
 
 
 def known_keys() -> tuple[str, ...]:

@@ -15,6 +15,7 @@ import numba
 import numpy as np
 
 from swarmcli.core import kernels
+from swarmcli.core.backend import check_backend
 from swarmcli.core.flow import FlowField
 from swarmcli.core.geometry import MAX_STEP_FRACTION, thin_walls
 from swarmcli.core.grid import Raster
@@ -68,7 +69,8 @@ class Simulation:
     """One trial of N particle chains in a network with a flow field."""
 
     def __init__(self, params: Params, raster: Raster, flow: FlowField, start: str = "clump",
-                 goal: str | None = None, positions: np.ndarray | None = None):
+                 goal: str | None = None, positions: np.ndarray | None = None,
+                 backend: str = "cpu", _swarm: tuple | None = None):
         if flow.grid != raster.grid:
             raise FlowFieldError("the flow field was built on another grid than the network's")
         self.params = params
@@ -97,9 +99,19 @@ class Simulation:
                     f"{len(positions)} given start positions; allowed: exactly particles = "
                     f"{params.particles} positions, all inside the vessels"
                 )
-        self.positions = np.ascontiguousarray(positions)
-        self.status = np.zeros(params.particles, dtype=np.int16)
-        self.exit_time = np.full(params.particles, np.nan)
+        self.backend = check_backend(backend)
+        # cuda: the state lives on the GPU in a DeviceSwarm, of which this trial is one of
+        # a batch (_swarm = (swarm, trial), see batch) or the only one
+        self._swarm = _swarm
+        if self.backend == "cuda" and _swarm is None:
+            from swarmcli.core.backend import DeviceSwarm, device_tables
+
+            tables = device_tables(raster, flow, cap_ends, cap_out, cap_status)
+            self._swarm = (DeviceSwarm(tables, positions), 0)
+        if self._swarm is None:
+            self._positions = np.ascontiguousarray(positions)
+            self._status = np.zeros(params.particles, dtype=np.int16)
+            self._exit_time = np.full(params.particles, np.nan)
         self.time_s = 0.0
         self.major_steps = 0
         # The trial runs whole major steps, at least one, until the time limit is reached.
@@ -108,6 +120,45 @@ class Simulation:
         self._counts = np.zeros(1 + n_caps, dtype=np.int64)
         self._counts[kernels.ACTIVE] = params.particles
 
+    @classmethod
+    def batch(cls, params: Params, raster: Raster, flow: FlowField, seeds: list[int],
+              start: str = "clump", goal: str | None = None) -> list[Simulation]:
+        """Trials of these seeds (otherwise alike) held in one DeviceSwarm on the GPU, to be
+        stepped together by ``step_batch``: one kernel launch per major step for all."""
+        from dataclasses import replace
+
+        from swarmcli.core.backend import DeviceSwarm, device_tables
+
+        check_backend("cuda")
+        starts = [Simulation(replace(params, seed=int(s)), raster, flow, start, goal)
+                  for s in seeds]
+        first = starts[0]
+        tables = device_tables(raster, flow, *first._caps[1:])
+        swarm = DeviceSwarm(tables, np.concatenate([s.positions for s in starts]), len(seeds))
+        return [cls(s.params, raster, flow, start, goal, s.positions, "cuda", (swarm, t))
+                for t, s in enumerate(starts)]
+
+    @staticmethod
+    def step_batch(sims: list[Simulation], gradients: list[tuple[float, float]]) -> None:
+        """One major step of every unfinished trial of a batch, each under its gradient
+        (T/m); finished trials stay as they are. Same results as ``major_step`` on each."""
+        swarm = sims[0]._swarm[0]
+        running = [s for s in sims if not s.finished]
+        if not running:
+            return
+        whole = len(sims) == swarm.trials and all(s._swarm is not None and s._swarm[0] is swarm
+                                                  for s in sims)
+        if not whole or len({s.major_steps for s in running}) != 1:
+            raise ParameterError("step_batch takes all the trials of one batch, in step")
+        drift = np.zeros((swarm.trials, 2))
+        for s, g in zip(sims, gradients, strict=True):
+            if not s.finished:
+                drift[s._swarm[1]] = s._drift(g)
+        p = running[0].params
+        swarm.advance(drift, running[0].time_s, p.dt_s, p.minor_steps, p.friction)
+        for s in running:
+            s._stepped()
+
     # -- stepping ---------------------------------------------------------------------------
 
     def major_step(self, gradient_T_per_m: tuple[float, float]) -> None:
@@ -115,6 +166,26 @@ class Simulation:
 
         A gradient larger than the limit is scaled down to it: the engine never applies more.
         """
+        vx, vy = self._drift(gradient_T_per_m)
+        p = self.params
+        if self._swarm is not None:
+            swarm, trial = self._swarm
+            if swarm.trials != 1:
+                raise ParameterError("a trial of a batch steps with Simulation.step_batch")
+            swarm.advance(np.array([[vx, vy]]), self.time_s, p.dt_s, p.minor_steps,
+                          p.friction)
+        else:
+            threads = numba.get_num_threads()
+            if p.particles < PARALLEL_MIN_PARTICLES:
+                numba.set_num_threads(1)
+            try:
+                self._advance(vx, vy)
+            finally:
+                numba.set_num_threads(threads)
+        self._stepped()
+
+    def _drift(self, gradient_T_per_m: tuple[float, float]) -> tuple[float, float]:
+        """The magnetic drift (m/s) under a gradient (T/m), clipped to the limit (counted)."""
         gx, gy = (float(g) for g in gradient_T_per_m)
         if not (math.isfinite(gx) and math.isfinite(gy)):
             raise ParameterError(f"gradient ({gx}, {gy}) T/m is not finite")
@@ -124,25 +195,47 @@ class Simulation:
             gx, gy = gx * limit / size, gy * limit / size
             self.clipped_steps += 1
         mobility = self._derived.drift_per_gradient_m_per_s_per_T_per_m
-        p = self.params
-        threads = numba.get_num_threads()
-        if p.particles < PARALLEL_MIN_PARTICLES:
-            numba.set_num_threads(1)
-        try:
-            self._advance(mobility * gx, mobility * gy)
-        finally:
-            numba.set_num_threads(threads)
+        return mobility * gx, mobility * gy
+
+    def _stepped(self) -> None:
         self.major_steps += 1
-        self.time_s = self.major_steps * p.major_period_s  # no drift from repeated additions
-        self._counts = np.bincount(self.status, minlength=len(self._counts))
+        self.time_s = self.major_steps * self.params.major_period_s  # no repeated additions
+        if self._swarm is None:
+            self._counts = np.bincount(self._status, minlength=len(self._counts))
+        else:
+            swarm, trial = self._swarm
+            self._counts = swarm.counts[trial].copy()
 
     def _advance(self, vx: float, vy: float) -> None:
         p = self.params
         kernels.advance(
-            self.positions, self.status, self.exit_time, vx, vy, self.time_s, p.dt_s,
+            self._positions, self._status, self._exit_time, vx, vy, self.time_s, p.dt_s,
             p.minor_steps, p.friction, self._grid, self._flow, self._walls, self._region,
             self._caps,
         )
+
+    # -- state: numpy arrays (cpu), or copies from the GPU taken on demand (cuda) ------------
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) m. With the cuda backend a read-only copy, taken once per major step."""
+        return self._positions if self._swarm is None else self._slice(self._swarm[0].positions())
+
+    @property
+    def status(self) -> np.ndarray:
+        """(N,) int16 status codes (kernels.ACTIVE, INLET, FIRST_OUTLET + j)."""
+        return self._status if self._swarm is None else self._slice(self._swarm[0].status())
+
+    @property
+    def exit_time(self) -> np.ndarray:
+        """(N,) s: when each particle left (NaN: not yet)."""
+        if self._swarm is None:
+            return self._exit_time
+        return self._slice(self._swarm[0].exit_time())
+
+    def _slice(self, a: np.ndarray) -> np.ndarray:
+        swarm, trial = self._swarm
+        return a[trial * swarm.per_trial:(trial + 1) * swarm.per_trial]
 
     @property
     def active(self) -> int:

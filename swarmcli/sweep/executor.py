@@ -77,6 +77,9 @@ def run_jobs(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
         return
     if backend.kind == "serial":
         for job in jobs:
+            if job.settings.backend == "cuda" and job.log_dir is None:
+                on_rows(run_job(job))  # the point's trials as one batch on the GPU
+                continue
             for trial in job.trials:  # one trial at a time: each row is kept as it finishes
                 on_rows(run_job(replace(job, trials=(trial,))))
     elif backend.kind == "processes":

@@ -46,6 +46,8 @@ def run_job(job: PointJob) -> list[dict]:
 
         numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
     raster, flow, params = prepared(job.settings)
+    if job.settings.backend == "cuda" and job.log_dir is None and len(job.trials) > 1:
+        return run_batch(job, raster, flow, params)
     return [run_trial(job, raster, flow, params, trial, seed) for trial, seed in job.trials]
 
 
@@ -58,7 +60,8 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
 
     params = replace(params, seed=int(seed))
     settings = replace(job.settings, params=params)
-    sim = Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
+    sim = Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
+                     backend=settings.backend)
     source = parse_input(f"autopilot:{job.controller}",
                          limit_T_per_m=params.gradient_limit_T_per_m)
     t0 = time.perf_counter()
@@ -67,12 +70,45 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
         trial_loop(sim, source, None, None)
     else:
         log = _logged_trial(job, sim, settings, source, trial)
-    wall = time.perf_counter() - t0
+    return _row(job, trial, seed, sim, time.perf_counter() - t0, log)
+
+
+def _row(job: PointJob, trial: int, seed: int, sim, wall: float, log: str) -> dict:
     out = sim.outcome()
     return {"point": job.point, "trial": int(trial), "seed": int(seed), "goal": out.goal,
             "success_percent": out.success_percent, "outlets": dict(out.outlets),
             "inlet": out.inlet, "in_network": out.in_network, "duration_s": out.duration_s,
             "wall_s": wall, "log": log}
+
+
+def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
+    """The job's trials as one batch on the GPU (cuda backend, no logs): one kernel launch
+    per major step for all of them, each trial with its own autopilot, stepped as
+    ``headless.trial_loop`` steps one; the same rows as ``run_trial`` gives one by one (the
+    batch's wall time is shared out equally)."""
+    from swarmcli.core.engine import Simulation
+    from swarmcli.device.scripted import parse_input
+
+    t0 = time.perf_counter()
+    seeds = [int(seed) for _, seed in job.trials]
+    sims = Simulation.batch(params, raster, flow, seeds, start=job.settings.start,
+                            goal=job.settings.goal)
+    sources = [parse_input(f"autopilot:{job.controller}",
+                           limit_T_per_m=params.gradient_limit_T_per_m) for _ in sims]
+    while not all(s.finished for s in sims):
+        gradients = []
+        for sim, source in zip(sims, sources, strict=True):
+            if sim.finished:
+                gradients.append((0.0, 0.0))
+                continue
+            observe = getattr(source, "observe", None)
+            if observe is not None:
+                observe(sim)
+            gradients.append(source.gradient_at(sim.time_s))
+        Simulation.step_batch(sims, gradients)
+    wall = (time.perf_counter() - t0) / len(sims)
+    return [_row(job, trial, seed, sim, wall, "")
+            for (trial, seed), sim in zip(job.trials, sims, strict=True)]
 
 
 def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:

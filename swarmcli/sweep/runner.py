@@ -63,9 +63,10 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
             todo.append((p, left))
     # Jobs of whole points, or smaller ones when there are few trials per local worker (about
     # 8 jobs per worker or more), so that rows come back steadily and Ctrl-C loses little. On
-    # a cluster of unknown size, whole points: each worker prepares a point's flow once.
+    # a cluster of unknown size, whole points: each worker prepares a point's flow once. On
+    # the GPU, whole points too: a point's trials run as one batch.
     size = plan.trials
-    if backend.workers:
+    if backend.workers and not any(p.settings.backend == "cuda" for p in plan.points):
         size = max(1, math.ceil(sum(len(t) for _, t in todo)
                                 / (JOBS_PER_WORKER * backend.workers)))
     log_dir = str(folder.log_dir.resolve()) if plan.logs else None

@@ -1,0 +1,120 @@
+"""Benchmark of the minor loop at scale: particle-steps per second for 1e5 to 1e7 chains.
+
+Runs the engine (``Simulation.major_step``) in tree5 with Poiseuille flow (0.005 m/s, Table 1)
+and walls, particles spread over the network, a 500 mT/m gradient turning 90 degrees per
+second, on every backend available here (cpu; cuda when numba finds a GPU). One major step is
+run first and not timed (compilation, upload); then ``--steps`` major steps of 25 minor steps
+are timed. The ratio column compares each run with the cpu run at the smallest N, measured in
+the same process. Issue 9's targets: cpu 2e8 particle-steps/s at 1e6 on the 2-core machine,
+cuda 5e9 at 1e7 on one H100 or H200.
+
+    python bench/scale.py                       # N = 1e5, 1e6, 1e7 on each backend
+    python bench/scale.py --sizes 100000 --steps 4 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import analytic_flow
+from swarmcli.core.grid import rasterise
+from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
+from swarmcli.errors import SwarmError
+
+SPEED = 0.005  # m/s, Table 1
+
+
+def spread(raster, n: int, seed: int = 0) -> np.ndarray:
+    """n points drawn uniformly over the vessels."""
+    rng = np.random.default_rng(seed)
+    lo = np.array(raster.network.polygon.bounds[:2])
+    hi = np.array(raster.network.polygon.bounds[2:])
+    out, have = [], 0
+    while have < n:
+        pts = lo + (hi - lo) * rng.uniform(0, 1, (max(1024, 2 * (n - have)), 2))
+        pts = pts[raster.contains(pts)]
+        out.append(pts)
+        have += len(pts)
+    return np.concatenate(out)[:n]
+
+
+def available_backends() -> dict[str, str]:
+    """backend -> "" if it runs here, else why not."""
+    from swarmcli.core.backend import check_backend
+
+    out = {"cpu": ""}
+    try:
+        check_backend("cuda")
+        out["cuda"] = ""
+    except SwarmError as e:
+        out["cuda"] = str(e)
+    return out
+
+
+def measure(backend: str, raster, flow, positions: np.ndarray, steps: int) -> dict:
+    params = Params(particles=len(positions), flow_m_per_s=SPEED, friction=0.3,
+                    gradient_limit_T_per_m=0.5, duration_s=1e4)
+    sim = Simulation(params, raster, flow, positions=positions, backend=backend)
+
+    def gradient(t):
+        return (0.5 * math.cos(math.pi / 2 * t), 0.5 * math.sin(math.pi / 2 * t))
+
+    sim.major_step(gradient(sim.time_s))  # compile, upload: not timed
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.major_step(gradient(sim.time_s))
+    _ = sim.active  # counts are on the host after every step on either backend
+    wall = time.perf_counter() - t0
+    rate = len(positions) * params.minor_steps * steps / wall
+    return {"backend": backend, "particles": len(positions), "major_steps": steps,
+            "wall_s": wall, "particle_steps_per_s": rate, "active": sim.active,
+            "real_time_factor": steps * params.major_period_s / wall}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="100000,1000000,10000000")
+    ap.add_argument("--steps", type=int, default=3, help="timed major steps per run")
+    ap.add_argument("--backends", default="cpu,cuda")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    sizes = [int(float(s)) for s in a.sizes.split(",")]
+    raster = rasterise(load_network("tree5"))
+    flow = analytic_flow(raster, "poiseuille", SPEED)
+    status = available_backends()
+    rows = []
+    for backend in a.backends.split(","):
+        if status.get(backend, f"unknown backend {backend!r}"):
+            rows.append({"backend": backend, "not_available": status.get(backend, "unknown")})
+            continue
+        for n in sizes:
+            rows.append(measure(backend, raster, flow, spread(raster, n), a.steps))
+    base = next((r for r in rows if r.get("backend") == "cpu" and "wall_s" in r), None)
+    for r in rows:
+        if base and "wall_s" in r:
+            r["ratio_to_cpu_smallest"] = r["particle_steps_per_s"] / base["particle_steps_per_s"]
+    info = {"cpus": os.cpu_count(), "load_avg": os.getloadavg(), "rows": rows}
+    if a.json:
+        print(json.dumps(info))
+        return
+    print(f"tree5, Poiseuille {SPEED} m/s, {os.cpu_count()} CPUs, load average "
+          f"{info['load_avg'][0]:.2f} at the end")
+    for r in rows:
+        if "not_available" in r:
+            print(f"{r['backend']:>5}: not available ({r['not_available']})")
+        else:
+            print(f"{r['backend']:>5}  N = {r['particles']:>9,}  {r['particle_steps_per_s']:.3g} "
+                  f"particle-steps/s  {r['real_time_factor']:.2f}x real time  ratio "
+                  f"{r.get('ratio_to_cpu_smallest', float('nan')):.2f}")
+
+
+if __name__ == "__main__":
+    main()

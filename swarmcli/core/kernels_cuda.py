@@ -1,0 +1,106 @@
+"""CUDA kernels (numba.cuda) of the minor loop: the CPU kernels' physics, one thread a chain.
+
+The physics has one source: every scalar helper of ``kernels`` (locate, bilinear, inside,
+crossed_cap, slide, reflect, round_corner, first_wall_crossed, bounce_exact, minor_step ...) is
+compiled a second time, from its Python source, as a CUDA device function. Each copy gets its
+own globals, in which the names of the other helpers are bound to their device copies, so that
+no device function ever calls a CPU-compiled one (the simulator would allow that, a GPU would
+not, and a test under the simulator would then prove nothing). The helpers allocate nothing,
+raise nothing and use only scalar maths, tuples and array indexing, which CUDA has; only
+``advance``, whose ``prange`` over chunks of particles is a CPU idea, is written again here as
+a kernel with one thread per particle.
+
+Importing this module imports numba.cuda; ``backend`` imports it only when a trial asks for
+the cuda backend. With ``NUMBA_ENABLE_CUDASIM=1`` numba's CUDA simulator runs the same code
+in plain Python, without a GPU.
+"""
+
+from __future__ import annotations
+
+import types
+
+from numba import cuda
+
+from swarmcli.core import kernels
+
+ACTIVE = kernels.ACTIVE
+THREADS_PER_BLOCK = 128
+
+# Callees before callers (the order does not matter to numba, which resolves a device
+# function's globals when it compiles the kernel, but it reads well).
+SHARED_HELPERS = ("locate", "bilinear", "bilinear2", "in_convex", "inside_cell", "inside",
+                  "crossed_cap", "slide", "segment_normal", "first_wall_crossed", "round_corner",
+                  "_grid_normal", "reflect", "bounce_exact", "minor_step")
+
+
+@cuda.jit(device=True)
+def _max2(a, b):
+    return b if b > a else a  # Python's max(a, b): the first of equals, a against NaN
+
+
+@cuda.jit(device=True)
+def _min2(a, b):
+    return b if b < a else a
+
+
+def _device_copies() -> dict:
+    """The helpers of ``kernels`` compiled from their Python source as device functions.
+
+    The builtins max and min of two numbers are bound to device functions of their own:
+    numba 0.68's CUDA target fails to type them (a signature mismatch in its overload).
+    """
+    namespace = dict(vars(kernels))  # math, np, the status and cell constants
+    namespace.update(max=_max2, min=_min2)
+    for name in SHARED_HELPERS:
+        f = getattr(kernels, name).py_func
+        clone = types.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__,
+                                   f.__closure__)
+        clone.__doc__ = f.__doc__
+        namespace[name] = cuda.jit(device=True)(clone)
+    return {name: namespace[name] for name in SHARED_HELPERS}
+
+
+DEVICE = _device_copies()
+minor_step = DEVICE["minor_step"]
+
+
+@cuda.jit
+def advance(pos, status, exit_time, drift, per_trial, counts, t0, dt, n_steps, friction,
+            x0, y0, inv_h, nx, ny, flow,
+            sdf, normal, cell_walls, wall_ptr, wall_ids, segs, seg_on_cap,
+            cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces,
+            cell_cap, cap_ends, cap_out, cap_status):
+    """Advance particle i (one thread each) by n_steps minor steps of dt from time t0.
+
+    The particles of a batch of independent trials lie one trial after the other, per_trial
+    each: particle i belongs to trial i // per_trial and drifts at drift[trial] (m/s). The
+    arguments after ``flow`` are the tables the CPU kernel takes as the tuples walls, region
+    and caps, spelt out (tuples are rebuilt here, where they cost nothing). A particle that
+    leaves moves its count in counts[trial] (int64, (trials, 1 + caps)) from ACTIVE to its
+    status, so that the host needs only that small table after each major step.
+    """
+    i = cuda.grid(1)
+    if i >= pos.shape[0] or status[i] != ACTIVE:
+        return
+    trial = i // per_trial
+    vmx = drift[trial, 0]
+    vmy = drift[trial, 1]
+    grid = (x0, y0, inv_h, nx, ny)
+    walls = (sdf, normal, cell_walls, wall_ptr, wall_ids, segs, seg_on_cap)
+    region = (cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces)
+    caps = (cell_cap, cap_ends, cap_out, cap_status)
+    for k in range(n_steps):
+        minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, flow, walls,
+                   region, caps)
+        if status[i] != ACTIVE:
+            cuda.atomic.add(counts, (trial, ACTIVE), -1)
+            cuda.atomic.add(counts, (trial, status[i]), 1)
+            return
+
+
+def launch_advance(n: int, *args) -> None:
+    """Launch ``advance`` over n particles (args as it takes them, device arrays)."""
+    if n == 0:
+        return
+    blocks = (n + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK
+    advance[blocks, THREADS_PER_BLOCK](*args)

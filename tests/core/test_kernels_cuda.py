@@ -1,0 +1,194 @@
+"""The CUDA backend against the CPU kernel, on numba's CUDA simulator (no GPU needed).
+
+The comparisons run in a subprocess with NUMBA_ENABLE_CUDASIM=1: numba reads that setting
+once, when it is first imported, and this test process has imported it for the CPU tests.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from swarmcli.cli import app
+
+
+def sim_env() -> dict:
+    """This process's environment (its flow cache folder included) with the simulator on."""
+    return {**os.environ, "NUMBA_ENABLE_CUDASIM": "1"}
+
+
+_COMPARE = """
+import json, sys
+import numpy as np
+import shapely
+from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import analytic_flow
+from swarmcli.core.grid import rasterise
+from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
+network, n, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+r = rasterise(load_network(network), 50e-6)
+f = analytic_flow(r, "poiseuille", 0.01)
+rng = np.random.default_rng(0)
+lo, hi = np.array(r.network.polygon.bounds[:2]), np.array(r.network.polygon.bounds[2:])
+pts = lo + (hi - lo) * rng.uniform(0, 1, (4000, 2))
+pts = pts[r.contains(pts)][:n]
+p = Params(particles=len(pts), flow_m_per_s=0.01, friction=0.3, grid_spacing_m=50e-6)
+out = {}
+for backend in ("cpu", "cuda"):
+    s = Simulation(p, r, f, positions=pts, backend=backend)
+    on_wall = 0
+    for k in range(steps):  # a gradient turning between major steps presses chains on walls
+        s.major_step((0.5 * np.cos(0.3 * k), 0.5 * np.sin(0.3 * k)))
+        free = s.positions[s.status == 0]
+        near = shapely.distance(r.network.polygon.boundary, shapely.points(free)) < 1e-6
+        on_wall = max(on_wall, int(near.sum()))
+    out[backend] = {"pos": s.positions.tolist(), "status": s.status.tolist(),
+                    "t": [None if t != t else t for t in s.exit_time.tolist()],
+                    "outcome": s.outcome().to_dict(), "on_wall": on_wall,
+                    "counts": [s.active, s.inlet_count, s.outlet_counts]}
+print(json.dumps(out))
+"""
+
+
+def _in_simulator(code: str, *args) -> dict:
+    run = subprocess.run([sys.executable, "-c", code, *map(str, args)], env=sim_env(),
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return json.loads(run.stdout)
+
+
+def _times(values):
+    return np.array([np.nan if t is None else t for t in values])
+
+
+@pytest.mark.parametrize(("network", "particles"), [("straight", 24), ("y", 32), ("tree5", 40)])
+def test_cuda_kernel_agrees_with_the_cpu_kernel(network, particles):
+    """1000 minor steps (40 major steps) with Poiseuille flow, friction and a turning gradient:
+    same statuses and outlets, positions within 1e-9 m, same exit times and Outcome."""
+    out = _in_simulator(_COMPARE, network, particles, 40)
+    cpu, gpu = out["cpu"], out["cuda"]
+    assert gpu["status"] == cpu["status"]
+    assert np.abs(np.array(gpu["pos"]) - np.array(cpu["pos"])).max() <= 1e-9
+    assert np.allclose(_times(gpu["t"]), _times(cpu["t"]), rtol=0, atol=1e-12, equal_nan=True)
+    assert gpu["outcome"] == cpu["outcome"] and gpu["counts"] == cpu["counts"]
+    assert cpu["on_wall"] >= 2  # some chains were pressed on a wall
+    if network != "straight":  # chains ran out through outlets and some stayed in
+        assert 0 < cpu["counts"][0] < particles
+        assert sum(cpu["counts"][2].values()) >= 3
+
+
+_BATCH = """
+import json
+from dataclasses import replace
+import numpy as np
+from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import analytic_flow
+from swarmcli.core.grid import rasterise
+from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
+r = rasterise(load_network("y"), 50e-6)
+f = analytic_flow(r, "poiseuille", 0.02)
+p = Params(particles=16, flow_m_per_s=0.02, duration_s=1.5, friction=0.3, grid_spacing_m=50e-6)
+seeds = [3, 4, 5]
+def gradient(seed, t):  # each trial its own gradient, changing every major step
+    return (0.3 * np.cos(seed + 7 * t), 0.8 * np.sin(seed * t))
+alone = []
+for seed in seeds:
+    s = Simulation(replace(p, seed=seed), r, f)
+    alone.append(s.run(lambda t, seed=seed: gradient(seed, t)).to_dict())
+batch = Simulation.batch(p, r, f, seeds)
+while not all(s.finished for s in batch):
+    Simulation.step_batch(batch, [gradient(seed, s.time_s) for seed, s in zip(seeds, batch)])
+together = [s.outcome().to_dict() for s in batch]
+print(json.dumps({"alone": alone, "together": together,
+                  "positions": [np.abs(a.positions).sum() for a in batch]}))
+"""
+
+
+def test_a_batch_of_trials_in_one_launch_gives_each_trial_its_own_outcome():
+    out = _in_simulator(_BATCH)
+    assert out["together"] == out["alone"]
+    assert len({json.dumps(o["outlets"]) for o in out["alone"]}) >= 2  # the trials differ
+
+
+_STRUCTURE = """
+import json
+from swarmcli.core import kernels, kernels_cuda
+bound = {}
+for name, dev in kernels_cuda.DEVICE.items():
+    g = dev.fn.__globals__  # the simulator keeps the Python function as .fn
+    bound[name] = all(g[other] is kernels_cuda.DEVICE[other] for other in kernels_cuda.DEVICE)
+    bound[name] = bound[name] and dev.fn.__code__ is getattr(kernels, name).py_func.__code__
+print(json.dumps(bound))
+"""
+
+
+def test_device_functions_share_the_cpu_source_and_call_only_device_functions():
+    bound = _in_simulator(_STRUCTURE)
+    assert set(bound) >= {"locate", "reflect", "round_corner", "bounce_exact", "minor_step"}
+    assert all(bound.values())
+
+
+def _swarm(args: list[str], env=None) -> subprocess.CompletedProcess:
+    run = subprocess.run([sys.executable, "-m", "swarmcli", *args], env=env,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return run
+
+
+def test_steer_headless_on_cuda_gives_the_cpu_outcome(tmp_path):
+    args = ["steer", "--headless", "--json", "--no-log", "--input", "autopilot", "--network",
+            "y", "--particles", "16", "--flow", "0.02", "--duration", "1.5", "--seed", "7"]
+    cpu = json.loads(_swarm(args).stdout)
+    gpu = json.loads(_swarm([*args, "--backend", "cuda"], sim_env()).stdout)
+    for timing in ("wall_s", "setup_s", "flow_cached"):  # the second run finds the cache
+        cpu.pop(timing), gpu.pop(timing)
+    assert gpu == cpu
+    assert 0 < sum(cpu["outlets"].values()) < 16 and cpu["major_steps"] == 30
+
+
+def _rows(folder) -> list[list[str]]:
+    lines = (folder / "summary.csv").read_text().splitlines()
+    keep = [i for i, name in enumerate(lines[0].split(",")) if name != "wall_s"]
+    return [[line.split(",")[i] for i in keep] for line in lines]
+
+
+def test_sweep_on_cuda_batches_each_point_and_gives_the_cpu_rows(tmp_path):
+    args = ["sweep", "--vary", "flow=0.005,0.02", "--trials", "3", "--particles", "16",
+            "--duration", "1.5", "--network", "y", "--no-logs", "--json"]
+    _swarm([*args, "--workers", "1", "--out", str(tmp_path / "cpu")])
+    _swarm([*args, "--backend", "cuda", "--out", str(tmp_path / "cuda")], sim_env())
+    cpu, gpu = _rows(tmp_path / "cpu"), _rows(tmp_path / "cuda")
+    assert gpu == cpu and len(cpu) == 7
+    assert len({tuple(r[5:9]) for r in cpu[1:]}) >= 3  # the trials differ
+    # one batch per point: its trials share the batch's wall time
+    lines = (tmp_path / "cuda" / "summary.csv").read_text().splitlines()
+    wall = lines[0].split(",").index("wall_s")
+    assert len({line.split(",")[wall] for line in lines[1:4]}) == 1
+
+
+@pytest.mark.parametrize("command", [
+    ["steer", "--headless", "--no-log", "--particles", "10", "--duration", "0.1"],
+    ["steer", "--input", "none", "--no-log"],
+    ["sweep", "--trials", "2", "--particles", "10", "--duration", "0.1", "--no-logs"],
+])
+def test_backend_cuda_without_a_gpu_fails_with_one_line(tmp_path, monkeypatch, command):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(app, [*command, "--backend", "cuda"])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "cuda" in lines[0] and "swarmcli[gpu]" in lines[0]
+
+
+def test_an_unknown_backend_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(app, ["steer", "--headless", "--backend", "opencl", "--no-log"])
+    assert result.exit_code == 2
+    assert "opencl" in result.output
