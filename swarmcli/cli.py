@@ -44,11 +44,6 @@ app = typer.Typer(
     rich_markup_mode=None,  # help texts hold "[default: ...]", which is not markup
 )
 app.add_typer(flow_app, rich_help_panel="Flow")
-app.command(rich_help_panel="Studies")(sweep)
-app.add_typer(device_app, rich_help_panel="Device")
-app.command(rich_help_panel="Analysis")(replay)
-app.command(rich_help_panel="Analysis")(report)
-app.command(rich_help_panel="Analysis")(validate)
 LOG = "Session log"
 FALCON = "Falcon"
 BACKEND_OPTION = typer.Option(
@@ -451,6 +446,14 @@ def export(
 
     out, names = export_log(log, kind, output, every=every, force=force)
     typer.echo(f"exported {log} -> {out}: {', '.join(names)}")
+
+
+# commands defined in their own modules, listed after steer and the log commands
+app.command(rich_help_panel="Studies")(sweep)
+app.command(rich_help_panel="Analysis")(replay)
+app.command(rich_help_panel="Analysis")(report)
+app.command(rich_help_panel="Analysis")(validate)
+app.add_typer(device_app, rich_help_panel="Device")
 
 
 def main(argv: list[str] | None = None) -> None:

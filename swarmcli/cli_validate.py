@@ -67,7 +67,7 @@ def validate(
     minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
     grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
 ) -> None:
-    """Fig. 6 check: time to travel 1 mm in free space, engine and formula.
+    """The paper's Figure 6 check: time to travel 1 mm in free space, engine and formula.
 
     The engine runs each field and gradient in a straight channel 6 mm wide with zero flow,
     the chains starting in a 0.8 mm square; the time at which their centre of mass has moved
