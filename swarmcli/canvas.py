@@ -28,6 +28,8 @@ GOAL, JUNCTION, LABEL, GOAL_LABEL = range(7, 11)
 PARTICLE_LAYERS = (PARTICLES_1, PARTICLES_FEW, PARTICLES_MANY, PARTICLES_DENSE)
 # Chains per cell at which each particle layer starts (1 chain, 2-4, 5-15, 16 or more).
 DENSITY_STEPS = (1, 2, 5, 16)
+# Above this many chains the shades count chains per cell scaled to a swarm of this size
+REFERENCE_CHAINS = 2000
 MARGIN_DOTS = (10, 6)  # free dots left and right, above and below the network: outlet labels
 
 
@@ -102,12 +104,17 @@ class _Static:
 
 def draw(network: Network, positions: np.ndarray, status: np.ndarray, goal: str,
          next_junction: tuple[float, float] | None, gradient: tuple[float, float],
-         limit: float, cols: int, rows: int) -> Canvas:
-    """Rasterise one frame onto cols x rows braille cells; positions (N, 2) in m."""
+         limit: float, cols: int, rows: int, density=None, weight: float = 1.0) -> Canvas:
+    """Rasterise one frame onto cols x rows braille cells; positions (N, 2) in m; density:
+    (counts (ny, nx), bin centres x, y in m) to draw instead of the positions; weight: what
+    one chain counts for in the shades."""
     st = _static(network, goal, max(int(cols), 1), max(int(rows), 1))
     vp = st.viewport
     wide, high = vp.dots
-    counts, dots_p = _particles(vp, positions, status)
+    if density is None:
+        counts, dots_p = _particles(vp, positions, status)
+    else:
+        counts, dots_p = _binned(vp, *density)
     dots_in = np.zeros((high, wide), dtype=bool)
     _plot(dots_in, _input_points(vp, gradient, limit))
     dots_j = np.zeros((high, wide), dtype=bool)
@@ -120,7 +127,8 @@ def draw(network: Network, positions: np.ndarray, status: np.ndarray, goal: str,
     layers = np.zeros((vp.rows, vp.cols), dtype=np.int8)
     layers[_cells(st.outline, vp)] = OUTLINE
     layers[_cells(dots_in, vp)] = INPUT
-    level = np.searchsorted(DENSITY_STEPS, counts, side="right")  # 0: none, 1..4
+    shade = counts if weight == 1.0 else np.where(counts > 0, np.maximum(counts * weight, 1), 0)
+    level = np.searchsorted(DENSITY_STEPS, shade, side="right")  # 0: none, 1..4
     layers[level > 0] = np.asarray(PARTICLE_LAYERS, dtype=np.int8)[level[level > 0] - 1]
     layers[_cells(st.goal, vp)] = GOAL
     layers[_cells(dots_j, vp)] = JUNCTION
@@ -150,6 +158,24 @@ def _particles(vp: Viewport, positions: np.ndarray,
     dots[iy * wide + ix] = True
     cells = (iy // DOTS_Y) * vp.cols + ix // DOTS_X
     counts = np.bincount(cells, minlength=vp.rows * vp.cols).astype(np.int32)
+    return counts.reshape(vp.rows, vp.cols), dots.reshape(high, wide)
+
+
+def _binned(vp: Viewport, grid: np.ndarray, xs: np.ndarray, ys: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """A density grid (counts per bin, bin centres in m) as per-cell counts and the dots of
+    the bins that hold chains."""
+    iy, ix = np.nonzero(grid)
+    weights = grid[iy, ix].astype(np.float64)
+    wide, high = vp.dots
+    x = (xs[ix] - vp.left) * vp.scale
+    y = (vp.top - ys[iy]) * vp.scale
+    ok = (x >= 0) & (x < wide) & (y >= 0) & (y < high)
+    dx, dy, weights = x[ok].astype(np.intp), y[ok].astype(np.intp), weights[ok]
+    dots = np.zeros(high * wide, dtype=bool)
+    dots[dy * wide + dx] = True
+    cells = (dy // DOTS_Y) * vp.cols + dx // DOTS_X
+    counts = np.bincount(cells, weights, minlength=vp.rows * vp.cols).round().astype(np.int32)
     return counts.reshape(vp.rows, vp.cols), dots.reshape(high, wide)
 
 

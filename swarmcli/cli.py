@@ -143,6 +143,16 @@ def steer(
     note: Annotated[str, typer.Option(
         "--note", help="free-text note, stored in the log", rich_help_panel=LOG,
         show_default=False)] = "",
+    log_sample: Annotated[int, typer.Option(
+        "--log-sample", help="large swarms: chains whose positions the log keeps (a fixed "
+        "random sample; every chain's exits, counts and density are kept)",
+        rich_help_panel=LOG)] = 2000,
+    log_threshold: Annotated[int, typer.Option(
+        "--log-threshold", help="log a sample of the positions above this many chains",
+        rich_help_panel=LOG)] = 20000,
+    log_full: Annotated[bool, typer.Option(
+        "--log-full", help="Keep every chain's positions in the log, however many.",
+        rich_help_panel=LOG)] = False,
     real_time: Annotated[bool, typer.Option(
         "--real-time", help="Pace the headless trial at real time (one major step per 50 ms "
         "of wall time), as the live loop does.")] = False,
@@ -184,6 +194,8 @@ def steer(
                             falcon)
     settings = with_backend(resolve(options, config), backend)
     request = _log_request(log, no_log, participant, trial, note)
+    if request is not None:
+        request = _log_scale(request, log_sample, log_threshold, log_full)
     if not headless:
         if real_time:
             raise ParameterError("--real-time is for --headless trials; live steering always "
@@ -250,6 +262,17 @@ def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, n
             what = "is not a folder" if folder.exists() else "does not exist"
             raise LogFileError(f"cannot create log {log}: folder {folder} {what}")
     return LogRequest(log, participant, trial, note)
+
+
+def _log_scale(request, sample: int, threshold: int, full: bool):
+    """The request with the large-swarm options, checked (schemas/log-v1.md, Large swarms)."""
+    from dataclasses import replace
+
+    if sample < 1:
+        raise ParameterError(f"--log-sample {sample}; allowed: a number of chains >= 1")
+    if threshold < 0:
+        raise ParameterError(f"--log-threshold {threshold}; allowed: a number of chains >= 0")
+    return replace(request, sample=sample, threshold=threshold, full=full)
 
 
 def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=None,

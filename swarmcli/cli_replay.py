@@ -180,7 +180,13 @@ class ReplayScreen:
 
         r, net = self.reader, self.network
         f = r.frame(ps.index)
-        counts = np.bincount(f.status.astype(np.int64).clip(0), minlength=2 + len(net.outlets))
+        density = None
+        if r.subsampled:  # every chain's counts and density; positions are the sample's
+            counts = r.counts(ps.index, ps.index + 1)[0]
+            density = (r.density(ps.index), *r.grid.centres_m())
+        else:
+            counts = np.bincount(f.status.astype(np.int64).clip(0),
+                                 minlength=2 + len(net.outlets))
         active = f.positions_m[f.status == 0]
         step = max(1, len(active) // 2000)
         gx, gy = (float(v) for v in f.gradient_mT_per_m)
@@ -204,7 +210,7 @@ class ReplayScreen:
             loop_rate_hz=0.0, jitter_ms=0.0, overruns=0, kernel_ms=0.0,
             input_name=str(r.attrs.get("input", "")), log_path=str(r.path),
             message=f"{f.time_s:7.2f} s  frame {f.index}  {message}", keys_help=KEYS_HELP,
-            replay=ps.label)
+            replay=ps.label, density=density)
 
 
 def play(reader, console, *, speed: float = 1.0, start_at: float | None = None,

@@ -133,6 +133,7 @@ def run_headless(settings: TrialSettings, source,
 def open_log(sim: Simulation, settings: TrialSettings, source, log, mode: str):
     """The session log a LogRequest asks for, described from ``sim`` (its network, flow,
     parameters and start), for a session of the given mode (headless, real-time, live)."""
+    from swarmcli.replay import scale
     from swarmcli.replay.logfile import SessionWriter
     from swarmcli.replay.session import default_log_path, from_simulation
 
@@ -143,7 +144,10 @@ def open_log(sim: Simulation, settings: TrialSettings, source, log, mode: str):
     if path is None:  # named after the network actually loaded (a flow field brings its own)
         path = default_log_path(sim.network.name)
         path.parent.mkdir(parents=True, exist_ok=True)
-    return SessionWriter(path, meta, sim.params.particles)
+    n = sim.params.particles
+    plan = scale.plan(n, meta.bounds_m, meta.seed, sample=log.sample, threshold=log.threshold,
+                      full=log.full)
+    return SessionWriter(path, meta, n, scale=plan)
 
 
 def trial_loop(sim: Simulation, source, writer, on_step) -> None:

@@ -32,6 +32,7 @@ from swarmcli.settings import TrialSettings
 
 VIEW_PERIOD_S = 0.1  # the view refreshes about 10 times a second
 STATS_WINDOW = 200  # ticks (10 s) over which rate and jitter are measured
+LARGE_VIEW = 20_000  # above this many chains the view draws a density grid (cheaper)
 KEYS_HELP = "arrows/WASD steer  +/- size  space start/stop  r new trial  p pause  m mark  q quit"
 
 
@@ -272,9 +273,19 @@ class LiveSession:
             positions, status = sim.positions, sim.status
             counts, inlet, inside = sim.outlet_counts, sim.inlet_count, sim.active
             trial_t = sim.time_s
+        density = None
+        if len(status) > LARGE_VIEW:  # a large swarm: draw a density grid of every chain
+            from swarmcli.replay.scale import Grid
+
+            if getattr(self, "_grid", None) is None:
+                self._grid = Grid.over(net.polygon.bounds)
+                self._centres = self._grid.centres_m()
+            density = (self._grid.histogram(positions, status), *self._centres)
+            thin = max(1, len(status) // 20_000)
+            positions, status = positions[::thin], status[::thin]
         active = positions[status == 0] if len(status) else positions
         step = max(1, len(active) // 2000)  # the median of a sample is enough for the marker
-        return ViewState(
+        return ViewState(density=density,
             network=net, positions=positions, status=status,
             goal=self.settings.goal or net.goal,
             next_junction=self._route.next_junction(active[::step]),

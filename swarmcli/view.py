@@ -73,6 +73,9 @@ class ViewState:
     message: str = ""
     keys_help: str = ""
     replay: str = ""  # a replay's status (e.g. "replay x2, paused"), shown instead of the loop
+    # a subsampled log's density of every active chain: (counts (ny, nx), bin centres x (nx,)
+    # and y (ny,) in m); positions then hold the sample only and the canvas draws the density
+    density: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -138,8 +141,11 @@ def _needed_cols(vp: cv.Viewport, bounds: tuple[float, float, float, float]) -> 
 
 
 def _draw(state: ViewState, cols: int, rows: int) -> cv.Canvas:
+    # shades of density for a large swarm: as many chains per cell as a reference swarm's
+    weight = min(1.0, cv.REFERENCE_CHAINS / max(state.particles, 1))
     return cv.draw(state.network, state.positions, state.status, state.goal,
-                   state.next_junction, state.gradient_mT_per_m, state.limit_mT_per_m, cols, rows)
+                   state.next_junction, state.gradient_mT_per_m, state.limit_mT_per_m, cols, rows,
+                   density=state.density, weight=weight)
 
 
 def _canvas_line(pic: cv.Canvas, r: int) -> Text:

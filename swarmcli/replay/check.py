@@ -17,7 +17,7 @@ import numpy as np
 
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
-from swarmcli.replay import structure, trials
+from swarmcli.replay import scale, structure, trials
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.session import MODES
 from swarmcli.replay.summary import differences
@@ -72,6 +72,8 @@ def check_log(path) -> CheckResult:
         sections = [(_check_attributes,), (_check_datasets, datasets)]
         if readable:
             sections.append((_check_frames, "exits" not in parts))
+            if log.subsampled or any(f"frames/{k}" in log.h5 for k in scale.NAMES):
+                sections.append((_check_scale,))
             if "events" not in parts:
                 sections += [(_check_trials,), (_check_events,)]
         for check, *args in sections:
@@ -117,8 +119,13 @@ def _check_attributes(log: LogReader, problems: list[str]) -> None:
         problems.append(f"created_utc {a['created_utc']!r} is not an ISO 8601 time")
 
 
+def _check_scale(log: LogReader, problems: list[str]) -> None:
+    """The large-swarm extension: sample, counts against exits, density against counts."""
+    problems.extend(scale.check(log))
+
+
 def _check_datasets(log: LogReader, problems: list[str], damaged: set[str]) -> None:
-    n = log.particles
+    n = log.columns
     for spec in fmt.frame_fields(log.encoding[0]):
         if spec.name in damaged:
             continue
@@ -148,8 +155,10 @@ def _check_datasets(log: LogReader, problems: list[str], damaged: set[str]) -> N
 def _check_frames(log: LogReader, problems: list[str], with_exits: bool = True) -> None:
     """Stream the frames, trial by trial: times, gradients, statuses, trial numbers; and the
     exits of each trial against its status changes (unless /exits is damaged)."""
-    n, codes = log.particles, fmt.FIRST_OUTLET + len(log.outlets)
+    n, codes = log.columns, fmt.FIRST_OUTLET + len(log.outlets)
     rows = log.exits() if with_exits else np.zeros(0, dtype=fmt.EXIT_DTYPE)
+    if log.subsampled:  # the statuses are the sample's: check the sample's exits against them
+        rows = scale.sample_rows(rows, log.sample)
     row_frame = trials.exit_frames(log.times, rows["time"])
     exits = _ExitCheck(log, rows, problems, active=with_exits)
     prev = np.zeros(n, dtype=np.int16)

@@ -107,8 +107,9 @@ def _csv(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list)
     tmp.mkdir()
     try:
         _csv_files(log, tmp, every, exits, events)
+        names = [*CSV_FILES, *(["counts.csv"] if log.subsampled else [])]
         if out.is_dir():  # --force into an existing folder: replace our files only
-            for name in CSV_FILES:
+            for name in names:
                 os.replace(tmp / name, out / name)
             tmp.rmdir()
         else:
@@ -116,11 +117,11 @@ def _csv(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return list(CSV_FILES)
+    return names
 
 
 def _csv_files(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> None:
-    n = log.particles
+    n, ids = log.columns, log.chain_ids  # a subsampled log: the sample's chains
     with (open(out / "positions.csv", "w", newline="") as pos,
           open(out / "inputs.csv", "w", newline="") as inp):
         pos.write(POSITION_COLUMNS + "\n")
@@ -129,7 +130,7 @@ def _csv_files(log: LogReader, out: Path, every: int, exits: np.ndarray, events:
             xy = fmt.decode_positions(b["positions"], log.offset_um) * 1e3
             f = len(idx)
             table = np.column_stack([
-                np.repeat(idx, n), np.repeat(b["time"], n), np.tile(np.arange(n), f),
+                np.repeat(idx, n), np.repeat(b["time"], n), np.tile(ids, f),
                 xy.reshape(-1, 2), b["status"].reshape(-1), np.repeat(b["trial"], n)])
             np.savetxt(pos, table, delimiter=",",
                        fmt=["%d", "%.6f", "%d", "%.3f", "%.3f", "%d", "%d"])
@@ -151,6 +152,13 @@ def _csv_files(log: LogReader, out: Path, every: int, exits: np.ndarray, events:
         for e in events:
             w.writerow([f"{e.time_s:.6f}", f"{e.wall_time_s:.6f}", e.kind, e.text])
     (out / "meta.json").write_text(json.dumps(_meta(log), indent=1) + "\n")
+    if log.subsampled:  # every chain's counts, per frame
+        with open(out / "counts.csv", "w", newline="") as fh:
+            fh.write(",".join(["frame", "time_s", "trial", *fmt.status_labels(log.outlets)])
+                     + "\n")
+            for idx, b in _blocks(log, every):
+                np.savetxt(fh, np.column_stack([idx, b["time"], b["trial"], b["counts"]]),
+                           delimiter=",", fmt=["%d", "%.6f"] + ["%d"] * (1 + b["counts"].shape[1]))
 
 
 def _outlet_labels(log: LogReader, exits: np.ndarray) -> list[str]:
@@ -183,7 +191,7 @@ def _npz(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list)
 def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: list
               ) -> list[str]:
     frames = len(range(0, log.frames, every))
-    n = log.particles
+    n = log.columns  # a subsampled log: its sample's chains (``sample``), counts, density
     names = []
     with zipfile.ZipFile(tmp, "w", allowZip64=True) as z:
         streams = {"time_s": ("<f8", ()), "wall_time_s": ("<f8", ()),
@@ -194,6 +202,11 @@ def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: 
         source = {"time_s": "time", "wall_time_s": "wall_time", "gradient_mT_per_m": "gradient",
                   "status": "status", "trial": "trial", "device_position_m": "device_position",
                   "device_buttons": "device_buttons", "device_force_N": "device_force"}
+        if log.subsampled:
+            dens = log.dataset("density")
+            streams["counts"] = ("<i4", (2 + len(log.outlets),))
+            streams["density"] = (dens.dtype.str, tuple(dens.shape[1:]))
+            source.update(counts="counts", density="density")
         for name, (dtype, shape) in streams.items():
             with z.open(name + ".npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array_header_1_0(
@@ -216,6 +229,9 @@ def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: 
             "outlets": np.array(log.outlets, dtype=str),
             "meta_json": np.array(json.dumps(_meta(log))),
         }
+        if log.subsampled:
+            small.update(sample=log.sample, density_bin_um=np.array(log.grid.bin_um),
+                         density_origin_um=np.array(log.grid.origin_um))
         for name, arr in small.items():
             with z.open(name + ".npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, np.asarray(arr), allow_pickle=False)

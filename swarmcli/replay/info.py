@@ -52,6 +52,7 @@ def describe(path: str | Path) -> dict:
             "trials": s["trials"] if isinstance(s.get("trials"), list) else log.trials,
             "file_bytes": size,
             "bytes_per_particle_frame": size / (frames * n) if frames and n else None,
+            "subsample": _subsample(log),
         }
         units = json.loads(a["parameter_units"])  # a JSON object: the reader checked
     d["parameter_units"] = units
@@ -114,6 +115,11 @@ def text(d: dict) -> str:
         if t is not None:
             lines.append(f"  {'':10} {name}: first {t['first']:.2f} s, mean {t['mean']:.2f} s, "
                          f"last {t['last']:.2f} s")
+    sub = d.get("subsample")
+    if sub is not None:
+        lines.append(f"  subsampled positions of {sub['sample']} of {d['particles']} chains "
+                     f"(seed {sub['seed']}); every chain's exits and counts; density grid "
+                     f"{sub['bins'][1]} x {sub['bins'][0]} bins of {sub['bin_um']} um")
     units = d["parameter_units"]
     params = ", ".join(f"{k} {_value(v)}{' ' + units.get(k, '') if units.get(k) else ''}"
                        for k, v in d["parameters"].items() if v is not None)
@@ -123,6 +129,16 @@ def text(d: dict) -> str:
     lines.append(f"  events     {events}; {d['clipped_frames']} frames with the gradient "
                  "clipped to the limit")
     return "\n".join(lines)
+
+
+def _subsample(log: LogReader) -> dict | None:
+    """A subsampled log's sample and grid (schemas/log-v1.md, Large swarms), else None."""
+    grid = log.grid if log.subsampled else None
+    if grid is None:
+        return None
+    seed = log.h5["sample"].attrs.get("seed", 0)
+    return {"sample": int(len(log.sample)), "seed": int(seed), "bin_um": grid.bin_um,
+            "bins": list(grid.shape), "origin_um": list(grid.origin_um)}
 
 
 def _value(v) -> str:

@@ -23,6 +23,8 @@ from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
 from swarmcli.replay import trials
 from swarmcli.replay.chunks import ChunkCompressor
+from swarmcli.replay.scale import Plan, write_layout
+from swarmcli.replay.scale import frame_fields as scale_fields
 from swarmcli.replay.session import RawInput, SessionMeta
 from swarmcli.replay.signals import deferred
 from swarmcli.replay.summary import summarize
@@ -44,13 +46,23 @@ class SessionWriter:
                  chunk_frames: int = fmt.CHUNK_FRAMES, max_delay_s: float = fmt.MAX_DELAY_S,
                  compression: int = fmt.GZIP_LEVEL, clock: Callable[[], float] = time.monotonic,
                  fsync: bool = False, encoding: tuple[str, tuple[int, int]] | None = None,
-                 attributes: dict[str, str] | None = None, background: bool | None = None):
+                 attributes: dict[str, str] | None = None, background: bool | None = None,
+                 scale: Plan | None = None):
         self.path = Path(path)
         self.particles = n = int(particles)
         self.meta = meta
         self._chunk, self._delay, self._clock, self._fsync = chunk_frames, max_delay_s, clock, fsync
         self._level = compression
         self._dtype, self._offset = encoding or fmt.position_dtype(meta.bounds_m)
+        # Large swarms (scale.py): positions and statuses of a sample, counts, density
+        self._scale = scale
+        self._cols = n if scale is None else scale.size
+        self._fields = fmt.frame_fields(self._dtype)
+        if scale is not None:
+            codes = fmt.FIRST_OUTLET + len(meta.outlets)
+            self._fields = (*self._fields[:-1], *scale_fields(scale, codes, n),
+                            self._fields[-1])
+            self._counts = np.zeros(codes, dtype=np.int64)
         extra = dict(attributes or {})
         unknown = set(extra) - set(fmt.OPTIONAL_ROOT_ATTRS)
         if unknown:
@@ -73,7 +85,9 @@ class SessionWriter:
         self._start = 0  # the frame in slot 0 of the buffer
         self._oldest = math.inf  # wall time of the oldest item not yet on disk
         # Large swarms: full chunks are compressed in a worker thread (chunks.py), one at a time
-        chunk_bytes = self._chunk * n * 2 * np.dtype(self._dtype).itemsize
+        chunk_bytes = self._chunk * self._cols * 2 * np.dtype(self._dtype).itemsize
+        if scale is not None:
+            chunk_bytes += self._chunk * self._buf["density"][0].nbytes
         if background if background is not None else chunk_bytes >= BACKGROUND_BYTES:
             self._compressor = ChunkCompressor()
             self._spare = {k: v.copy() for k, v in self._buf.items()}
@@ -91,12 +105,12 @@ class SessionWriter:
         f.attrs["particles"] = n
         group = f.create_group("frames")
         self._buf, self._ds, self._chunks = {}, {}, {}
-        for fld in fmt.frame_fields(self._dtype):
-            shape = fld.frame_shape(n)
+        for fld in self._fields:
+            shape = fld.frame_shape(self._cols)
             row = int(np.prod(shape[1:], dtype=np.int64)) * np.dtype(fld.dtype).itemsize
-            across = tuple(shape[:1]) if shape and fld.shape[0] == "N" else ()
-            if across:  # split a large swarm over several chunks of at most MAX_CHUNK_BYTES
-                across = (max(1, min(n, fmt.MAX_CHUNK_BYTES // (self._chunk * row))),)
+            across = ()
+            if shape:  # split a large swarm (or grid) over chunks of at most MAX_CHUNK_BYTES
+                across = (max(1, min(shape[0], fmt.MAX_CHUNK_BYTES // (self._chunk * row))),)
             chunks = (self._chunk, *across, *shape[len(across):])
             ds = group.create_dataset(
                 fld.name, shape=(0, *shape), maxshape=(None, *shape), dtype=fld.dtype,
@@ -111,6 +125,8 @@ class SessionWriter:
         pos.attrs["offset_um"] = np.asarray(self._offset, dtype=np.int64)
         pos.attrs["encoding"] = "position_m = (value + offset_um) * 1e-6"
         self._ds["status"].attrs["labels"] = fmt.status_labels(meta.outlets)
+        if self._scale is not None:
+            write_layout(f, self._ds, self._scale, meta.outlets)
         for name, dtype, fill, units, doc in (
                 ("exits", fmt.EXIT_DTYPE, (-1, math.nan, -32768), "time: s",
                  "one row per particle that left: particle, time, outlet (-1: the inlet)"),
@@ -133,18 +149,21 @@ class SessionWriter:
 
     def frame(self, t_s: float, gradient_mT_per_m, positions_m: np.ndarray, status: np.ndarray,
               raw_input: RawInput | None = None, exit_time: np.ndarray | None = None,
-              wall_time_s: float | None = None) -> None:
+              wall_time_s: float | None = None, density: np.ndarray | None = None) -> None:
         """Add one major-loop frame: the state at simulated time t_s (s), the gradient of the
         step that led to it; wall_time_s (s since the writer opened) is the writer's clock
-        unless given (when copying a log)."""
+        unless given (when copying a log). A subsampled log (``scale``) takes every chain's
+        statuses and either every chain's positions, or (copying a log) the sample's with the
+        frame's density grid."""
         self._check_open()
         t = float(t_s)
         positions_m, status = np.asarray(positions_m, dtype=np.float64), np.asarray(status)
         if not math.isfinite(t) or t <= self._agg["t"][1]:
             raise ValueError(f"frame time {t!r} s does not follow {self._agg['t'][1]!r} s")
-        if positions_m.shape != (self.particles, 2) or status.shape != (self.particles,):
-            raise ValueError(f"a frame needs ({self.particles}, 2) positions and "
-                             f"({self.particles},) statuses")
+        sc, n = self._scale, self.particles
+        rows = (n,) if sc is None or density is None else (sc.size,)
+        if positions_m.shape not in [(r, 2) for r in rows] or status.shape != (n,):
+            raise ValueError(f"a frame needs ({rows[0]}, 2) positions and ({n},) statuses")
         self._book.check_frame(t)
         new, when = self._exits.find(status, exit_time, t,
                                      self._agg["t"][1] if self._total else -math.inf)
@@ -156,8 +175,15 @@ class SessionWriter:
             b["time"][k], b["wall_time"][k] = t, wall
             gx, gy = (float(g) for g in gradient_mT_per_m)
             b["gradient"][k] = (gx, gy)
-            fmt.encode_positions(positions_m, self._offset, self._dtype, b["positions"][k])
-            b["status"][k] = status
+            if sc is None:
+                fmt.encode_positions(positions_m, self._offset, self._dtype, b["positions"][k])
+                b["status"][k] = status
+            else:
+                b["density"][k] = (sc.grid.histogram(positions_m, status) if density is None
+                                   else density)
+                mine = positions_m[sc.sample] if density is None else positions_m
+                fmt.encode_positions(mine, self._offset, self._dtype, b["positions"][k])
+                b["status"][k] = status[sc.sample]
             b["trial"][k] = self._book.number
             if raw_input is None:
                 b["device_position"][k], b["device_buttons"][k] = math.nan, 0
@@ -168,6 +194,12 @@ class SessionWriter:
                 b["device_force"][k] = raw_input.force_N
             x0 = self._exits.count
             self._exits.add(new, when, status)
+            if sc is not None:  # every chain's counts, from the exits so far this trial
+                c = self._counts
+                if new.size:
+                    c += np.bincount(status[new].astype(np.intp), minlength=len(c))[:len(c)]
+                c[fmt.ACTIVE] = n - c[1:].sum()
+                b["counts"][k] = c
             self._book.add_frame(self._total, t, x0, self._exits.count)
             agg = self._agg
             if self._total == 0:
@@ -205,6 +237,8 @@ class SessionWriter:
         self._check_open()
         cur = self._book.current
         last = self._exits.reset()
+        if self._scale is not None:
+            self._counts[:] = 0
         if cur is not None:
             cur.last_status = last
         self._book.switch(number, start_s)
@@ -259,7 +293,7 @@ class SessionWriter:
         n0, n1, future = self._job
         encoded = future.result()
         try:
-            for fld in fmt.frame_fields(self._dtype):  # time last: it marks a frame
+            for fld in self._fields:  # time last: it marks a frame
                 ds = self._ds[fld.name]
                 if ds.shape[0] < n1:
                     ds.resize(n1, axis=0)
@@ -285,7 +319,7 @@ class SessionWriter:
             e1, x1 = len(self._events), self._exits.count
             try:
                 if k:
-                    for fld in fmt.frame_fields(self._dtype):  # time last: it marks a frame
+                    for fld in self._fields:  # time last: it marks a frame
                         _put(self._ds[fld.name], n1 - k, self._buf[fld.name][:k])
                 if e1 > e0:
                     _put(self._ds["events"], e0, np.array(self._events[e0:e1],

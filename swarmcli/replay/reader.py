@@ -22,7 +22,7 @@ import numpy as np
 from swarmcli import __version__
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
-from swarmcli.replay import structure
+from swarmcli.replay import scale, structure
 from swarmcli.replay import trials as trials_
 from swarmcli.replay.logfile import open_file
 from swarmcli.replay.session import SessionMeta
@@ -109,8 +109,13 @@ class LogReader:
         self.particles = int(a["particles"]) if ok("attributes", "particles") else 0
         self.outlets = tuple(a["outlets"]) if ok("attributes", "outlets") else ()
         self.goal = str(a["goal"])
-        self._ds = {k: self.h5[f"frames/{k}"] for k in fmt.FRAME_NAMES}
+        # Large swarms (scale.py): a sample's positions and statuses, counts, density
+        self.sample = structure.sample_of(self.h5)
+        self._names = fmt.FRAME_NAMES + tuple(
+            k for k in scale.NAMES if self.sample is not None and f"frames/{k}" in self.h5)
+        self._ds = {k: self.h5[f"frames/{k}"] for k in self._names}
         self._ds.update({k: self.h5[k] for k in TABLES})
+        self._rows: tuple[np.ndarray, np.ndarray] | None = None
         pos = self._ds["positions"]
         self.offset_um = (tuple(int(v) for v in pos.attrs["offset_um"])
                           if ok("frames", "positions") else (0, 0))
@@ -119,15 +124,16 @@ class LogReader:
     def _count(self) -> None:
         broken = ("state", "state") in self._broken
         self.state = "" if broken else structure.plain(self._ds["state"][()])
-        usable = [k for k in fmt.FRAME_NAMES if ("frames", k) not in self._broken]
+        usable = [k for k in self._names if ("frames", k) not in self._broken]
         n = min((self._ds[k].shape[0] for k in usable), default=0)
-        if (self.swmr or self.state == "recording") and len(usable) == len(fmt.FRAME_NAMES):
+        if (self.swmr or self.state == "recording") and len(usable) == len(self._names):
             n = self._complete(n)
         self.frames = n
         self._times: np.ndarray | None = None
         self._numbers: np.ndarray | None = None
         self._spans: list[trials_.Span] | None = None
         self._trials: list[dict] | None = None
+        self._rows = None
 
     def _complete(self, n: int) -> int:
         """Frames of a file its writer did not close: the last ones may not be written."""
@@ -191,6 +197,68 @@ class LogReader:
                      r["device_position"], int(r["device_buttons"]), r["device_force"],
                      float(r["wall_time"]), int(r["trial"]))
 
+    # -- large swarms (scale.py) ------------------------------------------------------------
+
+    @property
+    def subsampled(self) -> bool:
+        """Whether frames hold a sample of the chains (``sample``: their indices), with
+        every chain's counts (``counts``) and a density grid (``density``, ``grid``)."""
+        return self.sample is not None
+
+    @property
+    def columns(self) -> int:
+        """Chains per frame in /frames/positions and /frames/status: N, or the sample's."""
+        return self.particles if self.sample is None else len(self.sample)
+
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        """The frame datasets of this log: the v1 ones, and counts and density if any."""
+        return self._names
+
+    @property
+    def chain_ids(self) -> np.ndarray:
+        """The chain index of each column of the frames' positions and statuses."""
+        if self.sample is None:
+            return np.arange(self.particles, dtype=np.int32)
+        return self.sample
+
+    def _exit_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._rows is None:
+            rows = self.exits()
+            self._rows = rows, trials_.exit_frames(self.times, rows["time"])
+        return self._rows
+
+    def full_status(self, i: int) -> np.ndarray:
+        """Every chain's status (N,) at frame i: stored, or (subsampled) from /exits."""
+        if self.sample is None:
+            return self._read("status", i)
+        rows, at = self._exit_rows()
+        first = next(s.first_frame for s in self.spans() if s.first_frame <= i < s.end)
+        return scale.status_at(rows, at, first, i, self.particles)
+
+    def counts(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Every chain's status counts (frames, 2 + outlets): active, inlet, outlet j."""
+        stop = self.frames if stop is None else min(stop, self.frames)
+        codes = fmt.FIRST_OUTLET + len(self.outlets)
+        if "counts" in self._ds:
+            return self._read("counts", slice(start, stop)).astype(np.int64)
+        out = [np.zeros((0, codes), dtype=np.int64)]
+        for _, b in self.blocks(start, stop, ("status",)):
+            s = b["status"].astype(np.int64).clip(0, codes - 1)
+            out.append(np.stack([np.bincount(r, minlength=codes) for r in s]))
+        return np.concatenate(out)
+
+    @property
+    def grid(self) -> scale.Grid | None:
+        """The density grid of a subsampled log, else None."""
+        return scale.grid_of(self._ds["density"]) if "density" in self._ds else None
+
+    def density(self, i) -> np.ndarray:
+        """Active chains per bin at frame i ((ny, nx)), or frames i (a slice)."""
+        if "density" not in self._ds:
+            raise LogFileError(f"log {self.path} has no density grid (it is not subsampled)")
+        return self._read("density", i)
+
     @property
     def trial_numbers(self) -> np.ndarray:
         """The trial number of every frame; read once."""
@@ -210,7 +278,7 @@ class LogReader:
         frame, frames, start time, own duration, outcome of its last frame, stop reason."""
         if self._trials is None:
             spans = self.spans()
-            statuses = [self._read("status", s.end - 1) for s in spans]
+            statuses = [self.full_status(s.end - 1) for s in spans]
             self._trials = trials_.entries(spans, statuses, self.events_array(), self.outlets,
                                            self.goal, self.particles)
         return self._trials
@@ -243,8 +311,10 @@ class LogReader:
         return self.frame(self.index_at(t_s))
 
     def blocks(self, start: int = 0, stop: int | None = None,
-               names=fmt.FRAME_NAMES) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
-        """(first index, {dataset: rows}) for chunk-aligned blocks of frames, raw as stored."""
+               names=None) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+        """(first index, {dataset: rows}) for chunk-aligned blocks of frames, raw as stored
+        (names: every frame dataset the log has, by default)."""
+        names = self._names if names is None else names
         stop = self.frames if stop is None else min(stop, self.frames)
         chunk = self._chunk()
         i = start
@@ -332,7 +402,7 @@ class LogReader:
         return summarize(frames=n, t_first=t[0] if n else 0.0, t_last=t[-1] if n else 0.0,
                          wall_first=wall[0] if n else 0.0, wall_last=wall[-1] if n else 0.0,
                          clipped_frames=clipped,
-                         last_status=self._read("status", n - 1) if n else None,
+                         last_status=self.full_status(n - 1) if n else None,
                          exits=self.trial_exits(), events=self.events_array(),
                          outlets=self.outlets, goal=self.goal, particles=self.particles,
                          trials=self.trials)

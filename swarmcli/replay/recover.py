@@ -22,7 +22,7 @@ import numpy as np
 
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
-from swarmcli.replay import trials
+from swarmcli.replay import scale, trials
 from swarmcli.replay.logfile import SessionWriter
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.salvage import ORDER_REASONS, FrameFilter, order_verdicts
@@ -98,9 +98,13 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
     attrs = {"recovered_from": str(log.path), "recovered_utc": utc_now()}
     chunk = (log.dataset("time").chunks or (fmt.CHUNK_FRAMES,))[0]
     wall = [0.0]  # the copy's clock: the source's wall time, so added events fit in
+    plan = None
+    if log.subsampled:  # keep the sample, the counts and the density grid
+        seed = int(log.h5["sample"].attrs.get("seed", 0))
+        plan = scale.Plan(log.sample.astype(np.int32), log.grid, seed)
     with SessionWriter(tmp, log.meta(), log.particles, encoding=log.encoding,
                        chunk_frames=chunk, attributes=attrs, clock=lambda: wall[0],
-                       max_delay_s=math.inf) as w:
+                       max_delay_s=math.inf, scale=plan) as w:
         first_frames = _copy_frames(log, w, src_exits, wall, report)
         incomplete = max(lengths.values()) - log.frames
         if incomplete:
@@ -129,6 +133,7 @@ def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: 
     verdicts = order_verdicts(times, numbers)
     judge = FrameFilter(len(log.outlets), log.attrs["major_period_s"])
     exit_time = np.full(log.particles, math.nan)
+    full = np.zeros(log.particles, dtype=np.int16)  # a subsampled log's statuses, from /exits
     next_exit = 0  # rows before this one have been handed to the writer
     first_frames: dict[int, tuple[float, float]] = {}
     t_prev, i0 = -math.inf, 0
@@ -160,6 +165,7 @@ def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: 
             if trial != judge.trial:  # a new trial: exits are detected afresh
                 w.switch_trial(trial)
                 first_frames[trial] = (t, wall[0])
+                full[:] = fmt.ACTIVE
             judge.accept(t, trial, status)
             # the source's exit times of this step (each exit is in the step it occurs in)
             exit_time[:] = math.nan
@@ -170,8 +176,16 @@ def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: 
             rows = rows[rows["time"] > t_prev]
             exit_time[rows["particle"]] = rows["time"]
             next_exit = stop
-            w.frame(t, b["gradient"][k], fmt.decode_positions(b["positions"][k], log.offset_um),
-                    status, _raw(b, k), exit_time)
+            xy = fmt.decode_positions(b["positions"][k], log.offset_um)
+            if log.subsampled:
+                rows = rows[(rows["particle"] >= 0) & (full[rows["particle"]] == fmt.ACTIVE)]
+                full[rows["particle"]] = scale.exit_codes(rows)
+                left = (status != fmt.ACTIVE) & (full[log.sample] == fmt.ACTIVE)
+                full[log.sample[left]] = status[left]  # exits lost from the table
+                w.frame(t, b["gradient"][k], xy, full, _raw(b, k), exit_time,
+                        density=b["density"][k])
+            else:
+                w.frame(t, b["gradient"][k], xy, status, _raw(b, k), exit_time)
             t_prev = t
         if limit < 0:  # stopped at a trial that cannot follow
             break

@@ -30,6 +30,11 @@ class LogRequest:
     participant: str = ""
     trial: str = ""
     note: str = ""
+    # large swarms (scale.py): above `threshold` chains keep `sample` chains' positions,
+    # every chain's counts and exits and a density grid; `full` keeps every position
+    sample: int = 2_000
+    threshold: int = 20_000
+    full: bool = False
 
 
 class RawInput(NamedTuple):

@@ -95,9 +95,25 @@ def text_defects(raw_attrs: dict) -> list[Defect]:
             for k, v in raw_attrs.items() if not _utf8(v)]
 
 
+def sample_of(h5) -> np.ndarray | None:
+    """The chain indices of a subsampled log's /sample (schemas/log-v1.md, Large swarms), or
+    None: no /sample, or not a 1-D integer dataset."""
+    try:
+        ds = h5["sample"] if "sample" in h5 else None
+        if not _is_dataset(ds) or ds.ndim != 1 or ds.dtype.kind not in "iu":
+            return None
+        return ds[:].astype(np.int64)
+    except (KeyError, OSError, RuntimeError, TypeError):
+        return None
+
+
 def frame_defects(h5, particles: int | None) -> list[Defect]:
-    """The frame datasets: each a chunked dataset of the right kind and per-frame shape."""
+    """The frame datasets: each a chunked dataset of the right kind and per-frame shape
+    (positions and statuses of a subsampled log: one column per sampled chain)."""
     out = []
+    sample = sample_of(h5)
+    if sample is not None:
+        particles = len(sample)
     group = h5["frames"]
     pos = group["positions"]
     pos_dtype = getattr(getattr(pos, "dtype", None), "name", "")

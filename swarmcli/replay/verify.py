@@ -6,7 +6,8 @@ same spec, or a given field file, each checked against the recorded flow key) an
 the seed (the one its trial-start event names, else seed + trial - 1, as the live loop does).
 It places the chains, then runs one major step per recorded frame under the frame's recorded
 gradient, and compares every frame's positions (rounded to whole micrometres as the log stores
-them) and statuses with the recording. On the same software version and machine the largest
+them) and statuses with the recording (a subsampled log: the sample's, and every chain's counts
+per frame). On the same software version and machine the largest
 difference is exactly zero; anything else means the log, the software or the machine differ.
 """
 
@@ -125,14 +126,16 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
             check = TrialCheck(span.trial, seed, span.frames)
             result.trials.append(check)
             t0 = span.start_time_s
-            encoded = np.empty((params.particles, 2), dtype=dtype)
-            for i0, block in r.blocks(span.first_frame, span.end,
-                                      names=("time", "gradient", "positions", "status")):
+            encoded = np.empty((r.columns, 2), dtype=dtype)
+            # a subsampled log: the sample's positions and statuses, every chain's counts
+            names = ("time", "gradient", "positions", "status",
+                     *(("counts",) if r.subsampled else ()))
+            for i0, block in r.blocks(span.first_frame, span.end, names=names):
                 for k in range(len(block["time"])):
                     i = i0 + k
                     if i > span.first_frame:
                         sim.major_step(_gradient_T_per_m(block["gradient"][k]))
-                    _compare(check, i, sim, block, k, t0, offset, dtype, encoded)
+                    _compare(check, i, sim, block, k, t0, offset, dtype, encoded, r.sample)
         return result
 
 
@@ -240,18 +243,27 @@ def _gradient_T_per_m(recorded_mT: np.ndarray) -> tuple[float, float]:
 
 
 def _compare(check: TrialCheck, i: int, sim, block: dict, k: int, t0: float, offset, dtype,
-             encoded: np.ndarray) -> None:
+             encoded: np.ndarray, sample: np.ndarray | None = None) -> None:
     from swarmcli.replay import format as fmt
 
-    fmt.encode_positions(sim.positions, offset, dtype, encoded)
+    positions, status = sim.positions, sim.status
+    if sample is not None:  # the sample's chains; statuses also compared by their counts
+        positions, status = positions[sample], status[sample]
+    fmt.encode_positions(positions, offset, dtype, encoded)
     recorded = block["positions"][k]
     diff = np.abs(encoded.astype(np.int64) - recorded.astype(np.int64)).max(axis=1)
     j = int(np.argmax(diff)) if diff.size else 0
     d = float(diff[j]) * fmt.POSITION_SCALE_M if diff.size else 0.0
     t = float(block["time"][k])
     if d > check.max_diff_m:
-        check.max_diff_m, check.at_frame, check.at_time_s, check.at_chain = d, i, t, j
-    if not np.array_equal(sim.status, block["status"][k]):
+        chain = j if sample is None else int(sample[j])
+        check.max_diff_m, check.at_frame, check.at_time_s, check.at_chain = d, i, t, chain
+    same = np.array_equal(status, block["status"][k])
+    if sample is not None:
+        codes = block["counts"].shape[1]
+        counts = np.bincount(sim.status.astype(np.intp).clip(0), minlength=codes)[:codes]
+        same = same and np.array_equal(counts, block["counts"][k])
+    if not same:
         check.status_mismatches += 1
         if check.first_status_frame < 0:
             check.first_status_frame = i

@@ -258,7 +258,8 @@ def _logs(table: TrialTable, what: str) -> list[Path]:
 
 def density(table: TrialTable) -> Panel:
     """Share of the chain-frames (active chains, every frame) in each 0.1 mm bin; the bins
-    that overlap the vessels are shown (and listed, where they hold any)."""
+    that overlap the vessels are shown (and listed, where they hold any). A subsampled log
+    gives every chain through its stored density grid (its bins' centres, weighted)."""
     import shapely
 
     from swarmcli.core.network import parse_network
@@ -266,7 +267,7 @@ def density(table: TrialTable) -> Panel:
     from swarmcli.replay.reader import LogReader
 
     logs = _logs(table, "density")
-    network, digest, points, frames = None, None, [], 0
+    network, digest, points, weights, frames = None, None, [], [], 0
     for path in logs:
         with LogReader(path) as r:
             mine = str(r.attrs.get("network_sha256", ""))
@@ -277,16 +278,28 @@ def density(table: TrialTable) -> Panel:
             elif mine != digest:
                 raise ParameterError(f"{path} is on another network than {logs[0]}; allowed "
                                      "for a density: logs of one network")
+            if r.subsampled:
+                gx, gy = r.grid.centres_m()
+                total = np.zeros(r.grid.shape, dtype=np.float64)
+                for _, b in r.blocks(names=("density",)):
+                    total += b["density"].sum(axis=0, dtype=np.float64)
+                    frames += len(b["density"])
+                iy, ix = np.nonzero(total)
+                points.append(np.column_stack([gx[ix], gy[iy]]))
+                weights.append(total[iy, ix])
+                continue
             for _, b in r.blocks(names=("positions", "status")):
                 xy = fmt_.decode_positions(b["positions"], r.offset_um)
                 points.append(xy[b["status"] == 0])
+                weights.append(np.ones(len(points[-1])))
                 frames += len(b["status"])
     xy = np.concatenate(points) * 1e3 if points else np.zeros((0, 2))
+    w = np.concatenate(weights) if weights else np.zeros(0)
     x0, y0, x1, y1 = (v * 1e3 for v in network.polygon.bounds)
     ex = np.arange(math.floor(x0 / DENSITY_BIN_MM) - 1, math.ceil(x1 / DENSITY_BIN_MM) + 2)
     ey = np.arange(math.floor(y0 / DENSITY_BIN_MM) - 1, math.ceil(y1 / DENSITY_BIN_MM) + 2)
     ex, ey = ex * DENSITY_BIN_MM, ey * DENSITY_BIN_MM
-    counts = stats.density(xy, ex, ey)
+    counts = stats.density(xy, ex, ey, w)
     cx, cy = np.meshgrid((ex[:-1] + ex[1:]) / 2e3, (ey[:-1] + ey[1:]) / 2e3)
     # a bin is shown if it overlaps the vessels (chains crowd the walls: centres would miss)
     h = DENSITY_BIN_MM / 2e3

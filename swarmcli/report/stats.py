@@ -68,8 +68,9 @@ def bin_edges(values, bins: int = 20) -> np.ndarray:
     return np.linspace(0.0, top * (1 + 1e-9) if top > 0 else 1.0, bins + 1)
 
 
-def density(xy, edges_x, edges_y) -> np.ndarray:
-    """2-D histogram (ny, nx) of points xy (P, 2): rows are y bins, columns x bins."""
+def density(xy, edges_x, edges_y, weights=None) -> np.ndarray:
+    """2-D histogram (ny, nx) of points xy (P, 2), each counting its weight (default 1): rows
+    are y bins, columns x bins."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    h, _, _ = np.histogram2d(xy[:, 1], xy[:, 0], bins=(edges_y, edges_x))
+    h, _, _ = np.histogram2d(xy[:, 1], xy[:, 0], bins=(edges_y, edges_x), weights=weights)
     return h
