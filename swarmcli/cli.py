@@ -18,10 +18,14 @@ from swarmcli import __version__
 from swarmcli.cli_common import (
     FLOW_FIELD_OPTION,
     FLOW_MODEL_OPTION,
+    LOG_FULL_OPTION,
+    LOG_SAMPLE_OPTION,
+    LOG_THRESHOLD_OPTION,
     NO_CACHE_OPTION,
     PHYSICS,
     STATE,
     TRIAL,
+    check_log_scale,
     param_option,
     reports_errors,
     solve_progress,
@@ -143,16 +147,9 @@ def steer(
     note: Annotated[str, typer.Option(
         "--note", help="free-text note, stored in the log", rich_help_panel=LOG,
         show_default=False)] = "",
-    log_sample: Annotated[int, typer.Option(
-        "--log-sample", help="large swarms: chains whose positions the log keeps (a fixed "
-        "random sample; every chain's exits, counts and density are kept)",
-        rich_help_panel=LOG)] = 2000,
-    log_threshold: Annotated[int, typer.Option(
-        "--log-threshold", help="log a sample of the positions above this many chains",
-        rich_help_panel=LOG)] = 20000,
-    log_full: Annotated[bool, typer.Option(
-        "--log-full", help="Keep every chain's positions in the log, however many.",
-        rich_help_panel=LOG)] = False,
+    log_sample: Annotated[int, LOG_SAMPLE_OPTION] = 2000,
+    log_threshold: Annotated[int, LOG_THRESHOLD_OPTION] = 20000,
+    log_full: Annotated[bool, LOG_FULL_OPTION] = False,
     real_time: Annotated[bool, typer.Option(
         "--real-time", help="Pace the headless trial at real time (one major step per 50 ms "
         "of wall time), as the live loop does.")] = False,
@@ -268,10 +265,7 @@ def _log_scale(request, sample: int, threshold: int, full: bool):
     """The request with the large-swarm options, checked (schemas/log-v1.md, Large swarms)."""
     from dataclasses import replace
 
-    if sample < 1:
-        raise ParameterError(f"--log-sample {sample}; allowed: a number of chains >= 1")
-    if threshold < 0:
-        raise ParameterError(f"--log-threshold {threshold}; allowed: a number of chains >= 0")
+    check_log_scale(sample, threshold)
     return replace(request, sample=sample, threshold=threshold, full=full)
 
 

@@ -64,6 +64,27 @@ NO_CACHE_OPTION = typer.Option(
     rich_help_panel=PHYSICS)
 
 
+LOG_SAMPLE_OPTION = typer.Option(
+    "--log-sample", help="large swarms: chains whose positions the log keeps (a fixed random "
+    "sample; every chain's exits, counts and density are kept)", rich_help_panel="Session log")
+LOG_THRESHOLD_OPTION = typer.Option(
+    "--log-threshold", help="log a sample of the positions above this many chains",
+    rich_help_panel="Session log")
+LOG_FULL_OPTION = typer.Option(
+    "--log-full", help="Keep every chain's positions in the log, however many.",
+    rich_help_panel="Session log")
+
+
+def check_log_scale(sample: int, threshold: int) -> None:
+    """The large-swarm log options (schemas/log-v1.md, Large swarms), checked."""
+    from swarmcli.errors import ParameterError
+
+    if sample < 1:
+        raise ParameterError(f"--log-sample {sample}; allowed: a number of chains >= 1")
+    if threshold < 0:
+        raise ParameterError(f"--log-threshold {threshold}; allowed: a number of chains >= 0")
+
+
 def warn(message: str) -> None:
     typer.echo(f"swarm: warning: {message}", err=True)
 

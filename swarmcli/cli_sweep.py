@@ -15,6 +15,9 @@ import typer
 from swarmcli.cli_common import (
     FLOW_FIELD_OPTION,
     FLOW_MODEL_OPTION,
+    LOG_FULL_OPTION,
+    LOG_SAMPLE_OPTION,
+    LOG_THRESHOLD_OPTION,
     PHYSICS,
     TRIAL,
     param_option,
@@ -72,6 +75,9 @@ def sweep(
     no_logs: Annotated[bool, typer.Option(
         "--no-logs", help="Write no session logs, only the summaries.",
         rich_help_panel=OUT)] = False,
+    log_sample: Annotated[int, LOG_SAMPLE_OPTION] = 2000,
+    log_threshold: Annotated[int, LOG_THRESHOLD_OPTION] = 20000,
+    log_full: Annotated[bool, LOG_FULL_OPTION] = False,
     force: Annotated[bool, typer.Option(
         "--force", help="Start over in an --out folder made with other settings.",
         rich_help_panel=OUT)] = False,
@@ -150,7 +156,8 @@ def sweep(
                    minor_steps=minor_steps, grid_spacing=grid_spacing, mesh_size=mesh_size,
                    flow_field=None if flow_field is None else str(flow_field))
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
-                     controller=controller, seed=seed, logs=not no_logs, log_every=log_every)
+                     controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
+                     log_scale=(log_sample, log_threshold, log_full))
     backend = choose(workers, scheduler, dask)
     if backend_name != "cpu":
         plan, backend = on_backend(plan, backend_name, backend)

@@ -20,6 +20,7 @@ from swarmcli.sweep import grid
 from swarmcli.sweep.run import PointJob, flow_key, prepared
 
 DEFAULT_TRIALS = 10
+LOG_SCALE = (2000, 20000, False)  # large-swarm logs: sample, threshold, full (as steer)
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class SweepPlan:
     fixed: dict[str, Any]  # every fixed setting, resolved (defaults included), user units
     logs: bool = True
     log_every: int = 1
+    log_scale: tuple[int, int, bool] = LOG_SCALE  # large swarms: sample, threshold, full
 
     @property
     def total_trials(self) -> int:
@@ -50,7 +52,8 @@ class SweepPlan:
         """What makes two sweeps the same sweep (stored in the manifest, compared on resume)."""
         return {"controller": self.controller, "seed": self.seed, "trials": self.trials,
                 "preset": self.preset, "axes": {a.key: list(a.values) for a in self.axes},
-                "fixed": self.fixed, "logs": self.logs, "log_every": self.log_every}
+                "fixed": self.fixed, "logs": self.logs, "log_every": self.log_every,
+                "log_scale": list(self.log_scale)}
 
     def seeds(self, p: PlannedPoint) -> list[tuple[int, int]]:
         return [(i, grid.trial_seed(self.seed, p.point.values, i)) for i in range(self.trials)]
@@ -58,7 +61,8 @@ class SweepPlan:
     def job(self, p: PlannedPoint, trials, log_dir: str | None,
             numba_threads: int | None = None) -> PointJob:
         return PointJob(p.point.index, p.point.label, p.settings, p.controller, tuple(trials),
-                        log_dir if self.logs else None, self.log_every, numba_threads)
+                        log_dir if self.logs else None, self.log_every, numba_threads,
+                        self.log_scale)
 
 
 def resolved_user(settings: TrialSettings) -> dict[str, Any]:
@@ -73,7 +77,8 @@ def resolved_user(settings: TrialSettings) -> dict[str, Any]:
 def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
               vary: list[str] | None = None, presets: list[str] | None = None,
               trials: int | None = None, controller: str | None = None,
-              seed: int | None = None, logs: bool = True, log_every: int = 1) -> SweepPlan:
+              seed: int | None = None, logs: bool = True, log_every: int = 1,
+              log_scale: tuple[int, int, bool] = LOG_SCALE) -> SweepPlan:
     """The plan of a sweep from the options of ``swarm sweep`` (None: not given)."""
     from swarmcli.core.control import DEFAULT_AUTOPILOT, controller_names
 
@@ -99,6 +104,9 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
         raise ParameterError(f"--trials {trials}; allowed: at least 1")
     if log_every < 1:
         raise ParameterError(f"--log-every {log_every}; allowed: at least 1")
+    if log_scale[0] < 1 or log_scale[1] < 0:
+        raise ParameterError(f"--log-sample {log_scale[0]} / --log-threshold {log_scale[1]}; "
+                             "allowed: a sample of at least 1 chain, a threshold >= 0")
     base = {**(preset.fixed if preset else {}), **layered, **given}
     planned = []
     for point in grid.points(axes, trials):
@@ -117,7 +125,7 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
         base_settings = planned[0].settings
     fixed = {k: v for k, v in resolved_user(base_settings).items() if k not in axis_keys}
     return SweepPlan(axes, preset.name if preset else None, trials, controller, int(seed),
-                     tuple(planned), fixed, logs, log_every)
+                     tuple(planned), fixed, logs, log_every, tuple(log_scale))
 
 
 def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,

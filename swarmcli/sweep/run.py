@@ -33,6 +33,8 @@ class PointJob:
     log_dir: str | None = None  # None: no logs
     log_every: int = 1
     numba_threads: int | None = None  # set in the worker before the first trial
+    log_scale: tuple[int, int, bool] = (2000, 20000, False)  # large-swarm logs: sample,
+    #                                              threshold, full (schemas/log-v1.md)
 
 
 def log_name(point: int, trial: int) -> str:
@@ -120,8 +122,10 @@ def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
     name = log_name(job.point, trial)
     final, partial = folder / name, folder / f".{name}.partial"
     partial.unlink(missing_ok=True)  # left by an interrupted run: this trial runs again
+    sample, threshold, full = job.log_scale
     request = LogRequest(partial, trial=f"point {job.point} trial {trial}",
-                         note=f"sweep point {job.point}: {job.label}"[:10_000])
+                         note=f"sweep point {job.point}: {job.label}"[:10_000],
+                         sample=sample, threshold=threshold, full=full)
     with open_log(sim, settings, source, request, "sweep") as writer:
         trial_loop(sim, source, Thinned(writer, job.log_every), None)
     os.replace(partial, final)

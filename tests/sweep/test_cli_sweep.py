@@ -200,3 +200,27 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_elsewhere():
     bar.advance({"point": 1, "trial": 0, "success_percent": 25.0})
     bar.close()
     assert "1/4" in screen.getvalue() and "flow=0.02, 25.0%" in screen.getvalue()
+
+
+def test_large_swarm_logs_of_a_sweep_keep_a_sample(tmp_path):
+    """--log-threshold and --log-sample reach every trial's log: a fixed sample of positions,
+    complete counts and exits (schemas/log-v1.md, Large swarms)."""
+    from swarmcli.replay.reader import LogReader
+
+    out = tmp_path / "s"
+    result = sweep("--trials", "2", "--workers", "1", "--out", str(out),
+                   "--log-threshold", "10", "--log-sample", "7")
+    assert result.exit_code == 0, result.output
+    rows = _csv(out / "summary.csv")
+    assert len(rows) == 2
+    for row in rows:
+        with LogReader(out / row["log"]) as r:
+            assert r.subsampled and len(r.sample) == 7
+            counts = r.counts()
+            assert (counts.sum(axis=1) == r.attrs["particles"]).all()
+            last = counts[-1]
+            assert last[1:].sum() == int(row["inlet"]) + sum(
+                int(v) for k, v in row.items() if k.startswith("outlet_") and v)
+    bad = sweep("--trials", "1", "--workers", "1", "--out", str(tmp_path / "b"),
+                "--log-sample", "0")
+    assert bad.exit_code == 2 and "--log-sample 0" in bad.output
