@@ -16,19 +16,39 @@ import typer
 
 from swarmcli import __version__
 from swarmcli.cli_common import (
-    FLOW_FIELD_OPTION,
-    FLOW_MODEL_OPTION,
     LOG_FULL_OPTION,
     LOG_SAMPLE_OPTION,
     LOG_THRESHOLD_OPTION,
     NO_CACHE_OPTION,
     PHYSICS,
     STATE,
-    TRIAL,
+    ChainLength,
+    DragDiameter,
+    Dt,
+    Duration,
+    Field,
+    Flow,
+    FlowFieldPath,
+    FlowModel,
+    FluidDensity,
+    Friction,
+    Goal,
+    GradientLimit,
+    GridSpacing,
+    Magnetization,
+    MeshSize,
+    MinorSteps,
+    Network,
+    ParticleDensity,
+    ParticleDiameter,
+    Particles,
+    Start,
+    Viscosity,
     check_log_scale,
     param_option,
     reports_errors,
     solve_progress,
+    trial_options,
     warn,
 )
 from swarmcli.cli_device import device_app
@@ -93,39 +113,29 @@ def steer(
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
         "keyboard until q, with a Falcon until Ctrl-C]", show_default=False)] = None,
-    network: Annotated[str | None, typer.Option(
-        "--network", help="tree5, straight, y or a network file (JSON) [default: tree5]",
-        rich_help_panel=TRIAL, show_default=False)] = None,
-    goal: Annotated[str | None, typer.Option(
-        "--goal", help="goal outlet [default: the network's]", rich_help_panel=TRIAL,
-        show_default=False)] = None,
-    start: Annotated[str | None, typer.Option(
-        "--start", help="start configuration or region of the network, e.g. clump, split "
-        "[default: clump]", rich_help_panel=TRIAL, show_default=False)] = None,
-    particles: Annotated[int | None, param_option("particles")] = None,
+    network: Network = None,
+    goal: Goal = None,
+    start: Start = None,
+    particles: Particles = None,
     seed: Annotated[int | None, param_option("seed")] = None,
-    flow: Annotated[float | None, param_option("flow")] = None,
-    field: Annotated[float | None, param_option("field")] = None,
-    gradient_limit: Annotated[float | None, param_option("gradient-limit")] = None,
-    duration: Annotated[float | None, param_option("duration")] = None,
-    friction: Annotated[float | None, param_option("friction")] = None,
-    flow_model: Annotated[str | None, FLOW_MODEL_OPTION] = None,
-    particle_diameter: Annotated[float | None, param_option("particle-diameter", PHYSICS)] = None,
-    particle_density: Annotated[float | None, param_option("particle-density", PHYSICS)] = None,
-    chain_length: Annotated[int | None, param_option("chain-length", PHYSICS)] = None,
-    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
-    fluid_density: Annotated[float | None, param_option("fluid-density", PHYSICS)] = None,
-    magnetization: Annotated[float | None, typer.Option(
-        "--magnetization", help="override M_m (emu/g) [default: eq. 5 from the field]",
-        rich_help_panel=PHYSICS, show_default=False)] = None,
-    drag_diameter: Annotated[str | None, typer.Option(
-        "--drag-diameter", help="particle (eq. 6 as written) | equivalent (D_eq) "
-        "[default: particle]", rich_help_panel=PHYSICS, show_default=False)] = None,
-    dt: Annotated[float | None, param_option("dt", PHYSICS)] = None,
-    minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
-    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
-    mesh_size: Annotated[float | None, param_option("mesh-size", PHYSICS)] = None,
-    flow_field: Annotated[Path | None, FLOW_FIELD_OPTION] = None,
+    flow: Flow = None,
+    field: Field = None,
+    gradient_limit: GradientLimit = None,
+    duration: Duration = None,
+    friction: Friction = None,
+    flow_model: FlowModel = None,
+    particle_diameter: ParticleDiameter = None,
+    particle_density: ParticleDensity = None,
+    chain_length: ChainLength = None,
+    viscosity: Viscosity = None,
+    fluid_density: FluidDensity = None,
+    magnetization: Magnetization = None,
+    drag_diameter: DragDiameter = None,
+    dt: Dt = None,
+    minor_steps: MinorSteps = None,
+    grid_spacing: GridSpacing = None,
+    mesh_size: MeshSize = None,
+    flow_field: FlowFieldPath = None,
     no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
     config: Annotated[Path | None, typer.Option(
         "--config", help="TOML file with the same keys as these options (options win)",
@@ -177,14 +187,7 @@ def steer(
     from swarmcli.device.scripted import parse_input
     from swarmcli.settings import resolve
 
-    options = dict(network=network, goal=goal, start=start, input=input, particles=particles,
-                   seed=seed, flow=flow, field=field, gradient_limit=gradient_limit,
-                   duration=duration, friction=friction, flow_model=flow_model,
-                   particle_diameter=particle_diameter, particle_density=particle_density,
-                   chain_length=chain_length, viscosity=viscosity, fluid_density=fluid_density,
-                   magnetization=magnetization, drag_diameter=drag_diameter, dt=dt,
-                   minor_steps=minor_steps, grid_spacing=grid_spacing, mesh_size=mesh_size,
-                   flow_field=None if flow_field is None else str(flow_field))
+    options = dict(trial_options(locals()), input=input, seed=seed)
     from swarmcli.device.falcon.input import HapticSettings
 
     device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),

@@ -5,7 +5,8 @@ from __future__ import annotations
 import functools
 import sys
 import time
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
@@ -83,6 +84,55 @@ def check_log_scale(sample: int, threshold: int) -> None:
         raise ParameterError(f"--log-sample {sample}; allowed: a number of chains >= 1")
     if threshold < 0:
         raise ParameterError(f"--log-threshold {threshold}; allowed: a number of chains >= 0")
+
+
+# The trial options of swarm steer, shared by every command that runs trials (steer, sweep):
+# one definition each; ``trial_options`` collects their values for ``settings.resolve``.
+Network = Annotated[str | None, typer.Option(
+    "--network", help="tree5, straight, y or a network file (JSON) [default: tree5]",
+    rich_help_panel=TRIAL, show_default=False)]
+Goal = Annotated[str | None, typer.Option(
+    "--goal", help="goal outlet [default: the network's]", rich_help_panel=TRIAL,
+    show_default=False)]
+Start = Annotated[str | None, typer.Option(
+    "--start", help="start configuration or region of the network, e.g. clump, split "
+    "[default: clump]", rich_help_panel=TRIAL, show_default=False)]
+Particles = Annotated[int | None, param_option("particles")]
+Flow = Annotated[float | None, param_option("flow")]
+Field = Annotated[float | None, param_option("field")]
+GradientLimit = Annotated[float | None, param_option("gradient-limit")]
+Duration = Annotated[float | None, param_option("duration")]
+Friction = Annotated[float | None, param_option("friction")]
+FlowModel = Annotated[str | None, FLOW_MODEL_OPTION]
+ParticleDiameter = Annotated[float | None, param_option("particle-diameter", PHYSICS)]
+ParticleDensity = Annotated[float | None, param_option("particle-density", PHYSICS)]
+ChainLength = Annotated[int | None, param_option("chain-length", PHYSICS)]
+Viscosity = Annotated[float | None, param_option("viscosity", PHYSICS)]
+FluidDensity = Annotated[float | None, param_option("fluid-density", PHYSICS)]
+Magnetization = Annotated[float | None, typer.Option(
+    "--magnetization", help="override M_m (emu/g) [default: eq. 5 from the field]",
+    rich_help_panel=PHYSICS, show_default=False)]
+DragDiameter = Annotated[str | None, typer.Option(
+    "--drag-diameter", help="particle (eq. 6 as written) | equivalent (D_eq) "
+    "[default: particle]", rich_help_panel=PHYSICS, show_default=False)]
+Dt = Annotated[float | None, param_option("dt", PHYSICS)]
+MinorSteps = Annotated[int | None, param_option("minor-steps", PHYSICS)]
+GridSpacing = Annotated[float | None, param_option("grid-spacing", PHYSICS)]
+MeshSize = Annotated[float | None, param_option("mesh-size", PHYSICS)]
+FlowFieldPath = Annotated[Path | None, FLOW_FIELD_OPTION]
+TRIAL_KEYS = ("network", "goal", "start", "particles", "flow", "field", "gradient_limit",
+              "duration", "friction", "flow_model", "particle_diameter", "particle_density",
+              "chain_length", "viscosity", "fluid_density", "magnetization", "drag_diameter",
+              "dt", "minor_steps", "grid_spacing", "mesh_size", "flow_field")
+
+
+def trial_options(values: dict[str, Any]) -> dict[str, Any]:
+    """The trial options among a command's arguments (``locals()``), as ``resolve`` takes
+    them (None: not given)."""
+    out = {k: values[k] for k in TRIAL_KEYS}
+    if out["flow_field"] is not None:
+        out["flow_field"] = str(out["flow_field"])
+    return out
 
 
 def warn(message: str) -> None:

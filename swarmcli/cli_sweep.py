@@ -13,16 +13,34 @@ from typing import Annotated
 import typer
 
 from swarmcli.cli_common import (
-    FLOW_FIELD_OPTION,
-    FLOW_MODEL_OPTION,
     LOG_FULL_OPTION,
     LOG_SAMPLE_OPTION,
     LOG_THRESHOLD_OPTION,
-    PHYSICS,
-    TRIAL,
-    param_option,
+    ChainLength,
+    DragDiameter,
+    Dt,
+    Duration,
+    Field,
+    Flow,
+    FlowFieldPath,
+    FlowModel,
+    FluidDensity,
+    Friction,
+    Goal,
+    GradientLimit,
+    GridSpacing,
+    Magnetization,
+    MeshSize,
+    MinorSteps,
+    Network,
+    ParticleDensity,
+    ParticleDiameter,
+    Particles,
+    Start,
+    Viscosity,
     reports_errors,
     solve_progress,
+    trial_options,
     warn,
 )
 from swarmcli.errors import EXIT_INTERRUPTED
@@ -93,38 +111,28 @@ def sweep(
     dask: Annotated[str | None, typer.Option(
         "--dask", help="local: start a local Dask cluster of --workers workers "
         "(swarm[cluster])", rich_help_panel=RUN, show_default=False)] = None,
-    network: Annotated[str | None, typer.Option(
-        "--network", help="tree5, straight, y or a network file (JSON) [default: tree5]",
-        rich_help_panel=TRIAL, show_default=False)] = None,
-    goal: Annotated[str | None, typer.Option(
-        "--goal", help="goal outlet [default: the network's]", rich_help_panel=TRIAL,
-        show_default=False)] = None,
-    start: Annotated[str | None, typer.Option(
-        "--start", help="start configuration or region of the network, e.g. clump, split "
-        "[default: clump]", rich_help_panel=TRIAL, show_default=False)] = None,
-    particles: Annotated[int | None, param_option("particles")] = None,
-    flow: Annotated[float | None, param_option("flow")] = None,
-    field: Annotated[float | None, param_option("field")] = None,
-    gradient_limit: Annotated[float | None, param_option("gradient-limit")] = None,
-    duration: Annotated[float | None, param_option("duration")] = None,
-    friction: Annotated[float | None, param_option("friction")] = None,
-    flow_model: Annotated[str | None, FLOW_MODEL_OPTION] = None,
-    particle_diameter: Annotated[float | None, param_option("particle-diameter", PHYSICS)] = None,
-    particle_density: Annotated[float | None, param_option("particle-density", PHYSICS)] = None,
-    chain_length: Annotated[int | None, param_option("chain-length", PHYSICS)] = None,
-    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
-    fluid_density: Annotated[float | None, param_option("fluid-density", PHYSICS)] = None,
-    magnetization: Annotated[float | None, typer.Option(
-        "--magnetization", help="override M_m (emu/g) [default: eq. 5 from the field]",
-        rich_help_panel=PHYSICS, show_default=False)] = None,
-    drag_diameter: Annotated[str | None, typer.Option(
-        "--drag-diameter", help="particle (eq. 6 as written) | equivalent (D_eq) "
-        "[default: particle]", rich_help_panel=PHYSICS, show_default=False)] = None,
-    dt_ms: Annotated[float | None, param_option("dt", PHYSICS)] = None,
-    minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
-    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
-    mesh_size: Annotated[float | None, param_option("mesh-size", PHYSICS)] = None,
-    flow_field: Annotated[Path | None, FLOW_FIELD_OPTION] = None,
+    network: Network = None,
+    goal: Goal = None,
+    start: Start = None,
+    particles: Particles = None,
+    flow: Flow = None,
+    field: Field = None,
+    gradient_limit: GradientLimit = None,
+    duration: Duration = None,
+    friction: Friction = None,
+    flow_model: FlowModel = None,
+    particle_diameter: ParticleDiameter = None,
+    particle_density: ParticleDensity = None,
+    chain_length: ChainLength = None,
+    viscosity: Viscosity = None,
+    fluid_density: FluidDensity = None,
+    magnetization: Magnetization = None,
+    drag_diameter: DragDiameter = None,
+    dt: Dt = None,
+    minor_steps: MinorSteps = None,
+    grid_spacing: GridSpacing = None,
+    mesh_size: MeshSize = None,
+    flow_field: FlowFieldPath = None,
     config: Annotated[Path | None, typer.Option(
         "--config", help="TOML file with the keys of swarm steer's options (options win)",
         show_default=False)] = None,
@@ -147,14 +155,7 @@ def sweep(
     from swarmcli.sweep.progress import tracker_for
     from swarmcli.sweep.runner import run_sweep
 
-    options = dict(network=network, goal=goal, start=start, particles=particles, flow=flow,
-                   field=field, gradient_limit=gradient_limit, duration=duration,
-                   friction=friction, flow_model=flow_model,
-                   particle_diameter=particle_diameter, particle_density=particle_density,
-                   chain_length=chain_length, viscosity=viscosity, fluid_density=fluid_density,
-                   magnetization=magnetization, drag_diameter=drag_diameter, dt=dt_ms,
-                   minor_steps=minor_steps, grid_spacing=grid_spacing, mesh_size=mesh_size,
-                   flow_field=None if flow_field is None else str(flow_field))
+    options = trial_options(locals())
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
                      controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
                      log_scale=(log_sample, log_threshold, log_full))
