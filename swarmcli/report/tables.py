@@ -12,11 +12,11 @@ import csv
 import io
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 from swarmcli.errors import ParameterError
+from swarmcli.fileio import write_atomic
 from swarmcli.report.panels import Report
 
 TABLE_FORMATS = ("csv", "json")
@@ -54,14 +54,7 @@ def write_table(report: Report, path: Path, kind: str) -> Path:
         raise ParameterError(f"--table {kind!r} is not known; allowed: csv, json")
     text = (json.dumps(to_json(report), indent=1, allow_nan=False) + "\n" if kind == "json"
             else to_csv(report))
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise ParameterError(f"cannot write the table {path}: {e.strerror or e}") from None
-    return path
+    return write_atomic(path, text, f"the table {path}")
 
 
 def _clean(value: Any) -> Any:

@@ -21,6 +21,7 @@ from typing import Any
 
 from swarmcli import __version__
 from swarmcli.errors import ParameterError
+from swarmcli.fileio import write_atomic
 
 FORMAT, VERSION = "swarm-sweep", 1
 MANIFEST, CSV_NAME, JSON_NAME, LOG_DIR = "sweep.json", "summary.csv", "summary.json", "logs"
@@ -48,16 +49,6 @@ def steer_args(options: dict[str, Any], controller: str, seed: int) -> list[str]
 
 def _json_copy(value: Any) -> Any:
     return json.loads(json.dumps(value, allow_nan=False))
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise ParameterError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def _difference(old: dict, new: dict, prefix: str = "") -> str:
@@ -96,10 +87,10 @@ class SweepDir:
         if not manifest.exists():
             doc = {"format": FORMAT, "version": VERSION, "software_version": __version__,
                    "settings": _json_copy(settings), "columns": cols}
-            _write_atomic(manifest, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            write_atomic(manifest, json.dumps(doc, indent=1, allow_nan=False) + "\n")
         out = cls(root, cols, values)
         if not out.csv_path.exists():
-            _write_atomic(out.csv_path, _line(cols))
+            write_atomic(out.csv_path, _line(cols))
         return out
 
     @staticmethod
@@ -184,7 +175,7 @@ class SweepDir:
 
     def write_summary(self, summary: dict) -> Path:
         path = self.root / JSON_NAME
-        _write_atomic(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
+        write_atomic(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
         return path
 
 
