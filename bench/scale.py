@@ -5,11 +5,15 @@ and walls, particles spread over the network, a 500 mT/m gradient turning 90 deg
 second, on every backend available here (cpu; cuda when numba finds a GPU). One major step is
 run first and not timed (compilation, upload); then ``--steps`` major steps of 25 minor steps
 are timed. The ratio column compares each run with the cpu run at the smallest N, measured in
-the same process. Issue 9's targets: cpu 2e8 particle-steps/s at 1e6 on the 2-core machine,
-cuda 5e9 at 1e7 on one H100 or H200.
+the same process. ``--baseline`` also runs, in the same process and on the same particles, the
+cpu kernel as it was before issue 9's optimisation (tests/core/reference_kernels.py, particles
+in their own order), as backend "cpu-before", and reports each cpu run's speed-up over it.
+Issue 9's targets: cpu 2e8 particle-steps/s at 1e6 on the 2-core machine, cuda 5e9 at 1e7 on
+one H100 or H200.
 
     python bench/scale.py                       # N = 1e5, 1e6, 1e7 on each backend
     python bench/scale.py --sizes 100000 --steps 4 --json
+    python bench/scale.py --sizes 1000000 --backends cpu --baseline
 """
 
 from __future__ import annotations
@@ -60,6 +64,8 @@ def available_backends() -> dict[str, str]:
 
 
 def measure(backend: str, raster, flow, positions: np.ndarray, steps: int) -> dict:
+    if backend == "cpu-before":
+        return _before(raster, flow, positions, steps)
     params = Params(particles=len(positions), flow_m_per_s=SPEED, friction=0.3,
                     gradient_limit_T_per_m=0.5, duration_s=1e4)
     sim = Simulation(params, raster, flow, positions=positions, backend=backend)
@@ -79,28 +85,59 @@ def measure(backend: str, raster, flow, positions: np.ndarray, steps: int) -> di
             "real_time_factor": steps * params.major_period_s / wall}
 
 
+def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
+    """measure() with the previous cpu kernel, particles unsorted (the engine as it was)."""
+    import sys
+    from pathlib import Path
+
+    from swarmcli.core import engine
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.core import reference_kernels
+
+    real, sort_min = engine.kernels.advance, engine.SORT_MIN_PARTICLES
+
+    def previous(*args):  # the previous kernel takes no fast-path table
+        reference_kernels.advance(*args[:-1])
+
+    engine.kernels.advance, engine.SORT_MIN_PARTICLES = previous, len(positions) + 1
+    try:
+        row = measure("cpu", raster, flow, positions, steps)
+    finally:
+        engine.kernels.advance, engine.SORT_MIN_PARTICLES = real, sort_min
+    return {**row, "backend": "cpu-before"}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="100000,1000000,10000000")
     ap.add_argument("--steps", type=int, default=3, help="timed major steps per run")
     ap.add_argument("--backends", default="cpu,cuda")
+    ap.add_argument("--baseline", action="store_true",
+                    help="also time the cpu kernel as it was before issue 9 (cpu-before)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     sizes = [int(float(s)) for s in a.sizes.split(",")]
     raster = rasterise(load_network("tree5"))
     flow = analytic_flow(raster, "poiseuille", SPEED)
     status = available_backends()
+    status["cpu-before"] = ""
+    backends = a.backends.split(",") + (["cpu-before"] if a.baseline else [])
     rows = []
-    for backend in a.backends.split(","):
+    for backend in backends:
         if status.get(backend, f"unknown backend {backend!r}"):
             rows.append({"backend": backend, "not_available": status.get(backend, "unknown")})
             continue
         for n in sizes:
             rows.append(measure(backend, raster, flow, spread(raster, n), a.steps))
     base = next((r for r in rows if r.get("backend") == "cpu" and "wall_s" in r), None)
+    before = {r["particles"]: r for r in rows if r.get("backend") == "cpu-before"}
     for r in rows:
         if base and "wall_s" in r:
             r["ratio_to_cpu_smallest"] = r["particle_steps_per_s"] / base["particle_steps_per_s"]
+        if r.get("backend") == "cpu" and r["particles"] in before:
+            r["speedup_over_before"] = (r["particle_steps_per_s"]
+                                        / before[r["particles"]]["particle_steps_per_s"])
     info = {"cpus": os.cpu_count(), "load_avg": os.getloadavg(), "rows": rows}
     if a.json:
         print(json.dumps(info))
@@ -111,9 +148,12 @@ def main() -> None:
         if "not_available" in r:
             print(f"{r['backend']:>5}: not available ({r['not_available']})")
         else:
-            print(f"{r['backend']:>5}  N = {r['particles']:>9,}  {r['particle_steps_per_s']:.3g} "
-                  f"particle-steps/s  {r['real_time_factor']:.2f}x real time  ratio "
-                  f"{r.get('ratio_to_cpu_smallest', float('nan')):.2f}")
+            gain = (f"  {r['speedup_over_before']:.2f}x cpu-before"
+                    if "speedup_over_before" in r else "")
+            print(f"{r['backend']:>10}  N = {r['particles']:>9,}  "
+                  f"{r['particle_steps_per_s']:.3g} particle-steps/s  "
+                  f"{r['real_time_factor']:.2f}x real time  ratio "
+                  f"{r.get('ratio_to_cpu_smallest', float('nan')):.2f}{gain}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from swarmcli.core import kernels
+from swarmcli.core import kernels, kernels_raster
 from swarmcli.core.backend import check_backend
 from swarmcli.core.flow import FlowField
 from swarmcli.core.geometry import MAX_STEP_FRACTION, thin_walls
@@ -28,6 +28,11 @@ from swarmcli.errors import FlowFieldError, ParameterError
 # or after the live loop has slept (500 chains: 0.5 ms on one thread, 6.8 ms on two, measured
 # on the 2-core machine with a 45 ms sleep between steps and a busy core).
 PARALLEL_MIN_PARTICLES = 16_384
+# From this many chains on, the cpu state is kept sorted by grid cell, re-sorted every
+# SORT_EVERY major steps (chains move a few cells per major step; neighbours in memory then
+# read the same flow table rows). Smaller swarms fit in the caches in any order.
+SORT_MIN_PARTICLES = 16_384
+SORT_EVERY = 4
 
 
 @dataclass(frozen=True)
@@ -109,9 +114,13 @@ class Simulation:
             tables = device_tables(raster, flow, cap_ends, cap_out, cap_status)
             self._swarm = (DeviceSwarm(tables, positions), 0)
         if self._swarm is None:
-            self._positions = np.ascontiguousarray(positions)
-            self._status = np.zeros(params.particles, dtype=np.int16)
-            self._exit_time = np.full(params.particles, np.nan)
+            # cpu state, in the kernel's order: slot s holds particle _perm[s] (None: s)
+            self._pos = np.ascontiguousarray(positions)
+            self._stat = np.zeros(params.particles, dtype=np.int16)
+            self._exit = np.full(params.particles, np.nan)
+            self._perm: np.ndarray | None = None
+            self._view: tuple | None = None  # (major_steps, positions, status, exit_time)
+            self._free = _free_cells(raster)
         self.time_s = 0.0
         self.major_steps = 0
         # The trial runs whole major steps, at least one, until the time limit is reached.
@@ -201,36 +210,67 @@ class Simulation:
         self.major_steps += 1
         self.time_s = self.major_steps * self.params.major_period_s  # no repeated additions
         if self._swarm is None:
-            self._counts = np.bincount(self._status, minlength=len(self._counts))
+            self._counts = np.bincount(self._stat, minlength=len(self._counts))
         else:
             swarm, trial = self._swarm
             self._counts = swarm.counts[trial].copy()
 
     def _advance(self, vx: float, vy: float) -> None:
         p = self.params
+        if p.particles >= SORT_MIN_PARTICLES and self.major_steps % SORT_EVERY == 0:
+            self._sort()
         kernels.advance(
-            self._positions, self._status, self._exit_time, vx, vy, self.time_s, p.dt_s,
-            p.minor_steps, p.friction, self._grid, self._flow, self._walls, self._region,
-            self._caps,
+            self._pos, self._stat, self._exit, vx, vy, self.time_s, p.dt_s, p.minor_steps,
+            p.friction, self._grid, self._flow, self._walls, self._region, self._caps,
+            self._free,
         )
+
+    def _sort(self) -> None:
+        """Reorder the cpu state by grid cell (exited chains last); _perm keeps track."""
+        g = self._grid
+        n = len(self._stat)
+        count = np.empty((g[3] - 1) * (g[4] - 1) + 2, dtype=np.int64)
+        perm = np.arange(n) if self._perm is None else self._perm
+        out = (np.empty_like(self._pos), np.empty_like(self._stat), np.empty_like(self._exit),
+               np.empty_like(perm))
+        kernels_raster.sort_state(self._pos, self._stat, self._exit, perm, g, count, *out)
+        self._pos, self._stat, self._exit, self._perm = out
+
+    def _in_particle_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The cpu state in particle order: the arrays themselves while unsorted, else
+        read-only copies taken once per major step."""
+        if self._perm is None:
+            return self._pos, self._stat, self._exit
+        if self._view is None or self._view[0] != self.major_steps:
+            out = (np.empty_like(self._pos), np.empty_like(self._stat), np.empty_like(self._exit))
+            kernels_raster.unsort_state(self._pos, self._stat, self._exit, self._perm, *out)
+            for a in out:
+                a.setflags(write=False)
+            self._view = (self.major_steps, *out)
+        return self._view[1:]
 
     # -- state: numpy arrays (cpu), or copies from the GPU taken on demand (cuda) ------------
 
     @property
     def positions(self) -> np.ndarray:
-        """(N, 2) m. With the cuda backend a read-only copy, taken once per major step."""
-        return self._positions if self._swarm is None else self._slice(self._swarm[0].positions())
+        """(N, 2) m. A read-only copy, taken once per major step, with the cuda backend and
+        for cpu swarms of SORT_MIN_PARTICLES or more."""
+        if self._swarm is None:
+            return self._in_particle_order()[0]
+        return self._slice(self._swarm[0].positions())
 
     @property
     def status(self) -> np.ndarray:
         """(N,) int16 status codes (kernels.ACTIVE, INLET, FIRST_OUTLET + j)."""
-        return self._status if self._swarm is None else self._slice(self._swarm[0].status())
+        if self._swarm is None:
+            return self._in_particle_order()[1]
+        return self._slice(self._swarm[0].status())
 
     @property
     def exit_time(self) -> np.ndarray:
         """(N,) s: when each particle left (NaN: not yet)."""
         if self._swarm is None:
-            return self._exit_time
+            return self._in_particle_order()[2]
         return self._slice(self._swarm[0].exit_time())
 
     def _slice(self, a: np.ndarray) -> np.ndarray:
@@ -276,6 +316,22 @@ class Simulation:
         return Outcome(self.network.name, self.start, self.goal, self.params.seed,
                        self.params.particles, self.time_s, self.outlet_counts, self.inlet_count,
                        self.active, times)
+
+
+_free: dict[int, tuple[Raster, np.ndarray]] = {}
+KEEP_TABLES = 2  # rasters whose fast-path table is kept
+
+
+def _free_cells(raster: Raster) -> np.ndarray:
+    """kernels.fast_step's table of a raster, built on first use and kept for the next trials
+    (a sweep's trials share it)."""
+    hit = _free.get(id(raster))
+    if hit is None:
+        while len(_free) >= KEEP_TABLES:
+            _free.pop(next(iter(_free)))
+        # the raster stays alive with its table, so that its id is not reused
+        hit = _free[id(raster)] = (raster, kernels_raster.free_cells(raster.cell_kind))
+    return hit[1]
 
 
 def _check_step_length(params: Params, flow: FlowField, network) -> None:

@@ -30,6 +30,8 @@ CAP_NONE = -1  # cell_cap: no cap strip near this cell
 CAP_SEVERAL = -2  # cell_cap: more than one cap strip near this cell
 
 CHUNK = 16  # particles advanced in lockstep by one thread (independent chains overlap in the CPU)
+BLOCK = 64  # chunks of neighbouring particles that one thread advances together (see advance)
+FAST_STEP = 0.99  # fast_step takes steps up to this many cells long (margin for rounding)
 
 _opts = dict(cache=True, nogil=True)
 
@@ -387,7 +389,7 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
 
 @njit(parallel=True, **_opts)
 def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, flow, walls,
-            region, caps):
+            region, caps, free):
     """Advance every active particle by n_steps minor steps of dt, starting at time t0.
 
     pos (N, 2) m, status (N,) int16 and exit_time (N,) s are updated in place. (vmx, vmy) is
@@ -395,21 +397,97 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
     interpolated flow plus that drift (quasi-static drag balance, design.md 3). A particle that
     crosses cap c gets status cap_status[c], its crossing point and time, and stops.
     grid = (x0, y0, 1/h, nx, ny); walls: see first_wall_crossed; region: see inside_cell;
-    caps = (cell_cap, cap_ends, cap_out, cap_status).
+    caps = (cell_cap, cap_ends, cap_out, cap_status); free: see fast_step.
 
     Each thread advances CHUNK particles in lockstep, step by step: one particle's steps form
     a chain of dependent operations, and interleaving independent chains lets the CPU overlap
-    them. Particles do not interact, so the order changes nothing in the results.
+    them. Particles do not interact, so the order changes nothing in the results; the engine
+    keeps them sorted by grid cell, so that neighbours in memory read the same table rows.
+    Most steps take fast_step; the others take minor_step, with the same results.
     """
     n = pos.shape[0]
-    for chunk in prange((n + CHUNK - 1) // CHUNK):
+    x0, y0, inv_h, nx, ny = grid
+    h = 1.0 / inv_h
+    fast_sq = FAST_STEP * FAST_STEP * (h * h)
+    x_end = float(nx - 1)
+    y_end = float(ny - 1)
+    cells_x = np.uint64(nx - 1)
+    chunks = (n + CHUNK - 1) // CHUNK
+    blocks = (chunks + BLOCK - 1) // BLOCK
+    stride = _coprime_stride(blocks)
+    for b in prange(blocks * BLOCK):
+        # Threads take contiguous ranges of b; block (b // BLOCK) * stride mod blocks deals
+        # the blocks of neighbouring particles out over all of them, so that the threads
+        # share the costly parts of the swarm (chains on walls) evenly.
+        chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
+        if chunk >= chunks:
+            continue
         lo = np.uint64(chunk * CHUNK)  # unsigned indices: no negative-index handling
         hi = np.uint64(min(n, chunk * CHUNK + CHUNK))
         for k in range(n_steps):
             for i in range(lo, hi):
-                if status[i] == ACTIVE:
-                    minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid,
-                               flow, walls, region, caps)
+                if status[i] != ACTIVE:
+                    continue
+                if fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x,
+                             fast_sq, flow, free):
+                    continue
+                minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid,
+                           flow, walls, region, caps)
+
+
+@njit(inline="always", **_opts)
+def _coprime_stride(m):
+    """A stride near m times the golden ratio's fractional part with no factor in common
+    with m (so that b -> b * stride mod m permutes 0..m-1)."""
+    s = max(1, int(0.618034 * m))
+    while True:
+        a, c = s, m
+        while c:
+            a, c = c, a % c
+        if a == 1:
+            return s
+        s += 1
+
+
+@njit(inline="always", **_opts)
+def fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq, flow, free):
+    """minor_step of particle i where no wall is near: move it and return True, or return
+    False (and move nothing) where minor_step must decide.
+
+    free[c] (kernels_raster.free_cells) says that cell c and its eight neighbours are
+    CELL_INSIDE cells, so that a step shorter than FAST_STEP cells from cell c ends in an
+    inside cell, where minor_step accepts it without a test: the same arithmetic and the same
+    result, without minor_step's end-cell lookups and branches.
+    """
+    x = pos[i, 0]
+    y = pos[i, 1]
+    fx = (x - x0) * inv_h
+    fy = (y - y0) * inv_h
+    if not (fx >= 0.0 and fx < x_end and fy >= 0.0 and fy < y_end):
+        return False
+    ix = np.uint64(fx)
+    iy = np.uint64(fy)
+    c = iy * cells_x + ix
+    if not free[c]:
+        return False
+    tx = fx - ix
+    ty = fy - iy
+    b0 = (c + iy) * np.uint64(2)  # node (iy, ix) of the flattened (ny, nx, 2) flow
+    b1 = b0 + (cells_x + np.uint64(1)) * np.uint64(2)
+    two = np.uint64(2)
+    one = np.uint64(1)
+    wx = 1.0 - tx
+    wy = 1.0 - ty
+    u = (flow[b0] * wx + flow[b0 + two] * tx) * wy + (flow[b1] * wx + flow[b1 + two] * tx) * ty
+    v = ((flow[b0 + one] * wx + flow[b0 + one + two] * tx) * wy
+         + (flow[b1 + one] * wx + flow[b1 + one + two] * tx) * ty)
+    dx = (u + vmx) * dt
+    dy = (v + vmy) * dt
+    if not dx * dx + dy * dy <= fast_sq:
+        return False
+    pos[i, 0] = x + dx
+    pos[i, 1] = y + dy
+    return True
 
 
 @njit(parallel=True, **_opts)

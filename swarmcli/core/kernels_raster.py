@@ -1,4 +1,5 @@
-"""Compiled kernels (numba) that rasterise a network, run once per trial setup.
+"""Compiled kernels (numba) of trial setup: rasterising a network, the fast path's table, and
+the cell order in which the engine keeps its particles.
 
 Same conventions as ``kernels``: arrays and scalars in, results written in place, SI units.
 """
@@ -7,9 +8,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+import numpy as np
+from numba import njit, prange
 
-from swarmcli.core.kernels import in_convex
+from swarmcli.core.kernels import ACTIVE, CELL_INSIDE, in_convex, locate
 
 _opts = dict(cache=True, nogil=True)
 
@@ -116,3 +118,81 @@ def locate_nodes(points, triangles, x0, y0, h, mask, tind, ref):
                     tind[iy, ix] = t
                     ref[iy, ix, 0] = min(1.0, max(0.0, u))
                     ref[iy, ix, 1] = min(1.0, max(0.0, v))
+
+
+def free_cells(cell_kind: np.ndarray) -> np.ndarray:
+    """kernels.fast_step's table: ((ny-1) (nx-1),) int8, 1 where a cell and its eight
+    neighbours are all CELL_INSIDE (cells on the grid's edge have missing neighbours: 0)."""
+    ny, nx = cell_kind.shape
+    inside = np.zeros((ny + 2, nx + 2), dtype=np.bool_)
+    inside[1:-1, 1:-1] = cell_kind == CELL_INSIDE
+    free = np.ones((ny, nx), dtype=np.bool_)
+    for dy in range(3):
+        for dx in range(3):
+            free &= inside[dy:dy + ny, dx:dx + nx]
+    out = free.astype(np.int8).reshape(-1)
+    out.setflags(write=False)
+    return out
+
+
+@njit(**_opts)
+def cell_order(pos, status, grid, count, order):
+    """order: the particle indices, active particles by grid cell (row-major), then the rest;
+    stable. count is scratch of (nx - 1) * (ny - 1) + 2 int64 (a counting sort)."""
+    _count_keys(pos, status, grid, count)
+    x0, y0, inv_h, nx, ny = grid
+    cells = (nx - 1) * (ny - 1)
+    for i in range(pos.shape[0]):
+        key = _sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells)
+        order[count[key]] = i
+        count[key] += 1
+
+
+@njit(**_opts)
+def sort_state(pos, status, exit_time, perm, grid, count, pos_out, status_out, exit_out,
+               perm_out):
+    """The state (pos, status, exit_time, perm) reordered as cell_order orders it, written to
+    the *_out arrays (count: scratch as for cell_order)."""
+    _count_keys(pos, status, grid, count)
+    x0, y0, inv_h, nx, ny = grid
+    cells = (nx - 1) * (ny - 1)
+    for i in range(pos.shape[0]):
+        key = _sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells)
+        s = count[key]
+        count[key] += 1
+        pos_out[s, 0] = pos[i, 0]
+        pos_out[s, 1] = pos[i, 1]
+        status_out[s] = status[i]
+        exit_out[s] = exit_time[i]
+        perm_out[s] = perm[i]
+
+
+@njit(parallel=True, **_opts)
+def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out):
+    """The state back in particle order: *_out[perm[s]] = state[s]."""
+    for s in prange(pos.shape[0]):
+        i = perm[s]
+        pos_out[i, 0] = pos[s, 0]
+        pos_out[i, 1] = pos[s, 1]
+        status_out[i] = status[s]
+        exit_out[i] = exit_time[s]
+
+
+@njit(inline="always", **_opts)
+def _count_keys(pos, status, grid, count):
+    """count[k] = how many particles have a sort key below k."""
+    x0, y0, inv_h, nx, ny = grid
+    cells = (nx - 1) * (ny - 1)
+    count[:] = 0
+    for i in range(pos.shape[0]):
+        count[_sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells) + 1] += 1
+    for c in range(1, cells + 2):
+        count[c] += count[c - 1]
+
+
+@njit(inline="always", **_opts)
+def _sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells):
+    if status[i] != ACTIVE:
+        return cells
+    ix, iy, _, _ = locate(pos[i, 0], pos[i, 1], x0, y0, inv_h, nx, ny)
+    return cells if ix < 0 else iy * (nx - 1) + ix
