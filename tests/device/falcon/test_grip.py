@@ -134,7 +134,8 @@ def test_spring_is_bounded_and_points_to_neutral(dx, dy, dz, max_force):
     assert size <= max_force * (1 + 1e-12)
     dx, dy, dz = (a - b for a, b in zip(p, WORKSPACE_CENTRE_M, strict=True))
     d = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if size > 0:  # exactly opposite to the displacement
+    if size > 0 and d > 1e-9:  # opposite to the displacement (below 1 nm the direction of
+        #                            a subnormal force is rounding, not physics)
         cos = -(f[0] * dx + f[1] * dy + f[2] * dz) / (size * d)
         assert cos == pytest.approx(1.0, abs=1e-9)
 
