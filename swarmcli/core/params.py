@@ -156,7 +156,7 @@ class Params:
                 allowed = ", ".join(sorted([*SPEC_BY_KEY, "drag-diameter"]))
                 raise ParameterError(f"unknown parameter {key!r}; known: {allowed}")
             user = _validated(spec, value, si=False)
-            kwargs[spec.attr] = user if spec.integer else float(user) * spec.to_si
+            kwargs[spec.attr] = user if spec.integer else to_si(float(user), spec.to_si)
         return cls(**kwargs)
 
     def to_user(self) -> dict[str, Any]:
@@ -172,6 +172,16 @@ class Params:
                 out[spec.key] = _clean(value / spec.to_si)
         out["drag-diameter"] = self.drag_diameter
         return out
+
+
+def to_si(user: float, factor: float) -> float:
+    """user * factor, correctly rounded where the factor is 1 / 10^k (mT, um, nm, ...): 20 um
+    gives 2e-05 exactly, as the literal does (20 * 1e-6 gives 1.9999999999999998e-05, another
+    grid), so a parameter given in user units, or read back from a log, equals its default."""
+    inverse = round(1.0 / factor)
+    if inverse > 1 and abs(1.0 / factor - inverse) <= 1e-9 * inverse:
+        return user / inverse
+    return user * factor
 
 
 def _clean(x: float) -> float:

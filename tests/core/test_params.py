@@ -113,3 +113,16 @@ def test_si_constructor_is_validated_too():
 def test_absurdly_many_major_steps_are_refused():
     with pytest.raises(ParameterError, match="major steps; allowed: at most 1e"):
         Params.from_user({"dt": 0.01, "minor-steps": 1, "duration": 86_400})
+
+
+def test_user_units_round_trip_exactly_to_the_defaults():
+    """A parameter given in user units (or read back from a log) is the same double as its
+    default: 20 um is 2e-05 m, not 1.9999999999999998e-05 (which is another grid)."""
+    from dataclasses import asdict
+
+    p = Params()
+    back = Params.from_user({k: v for k, v in p.to_user().items() if v is not None})
+    assert asdict(back) == asdict(p)
+    assert Params.from_user({"grid-spacing": 20}).grid_spacing_m == 2e-05
+    assert Params.from_user({"particle-diameter": 75}).particle_diameter_m == 7.5e-08
+    assert Params.from_user({"field": 3}).field_T == 0.003

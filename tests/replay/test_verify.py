@@ -142,3 +142,15 @@ def test_recorded_gradients_come_back_exactly():
         back = _gradient_T_per_m(recorded)
         assert [b * 1e3 for b in back] == recorded
         assert abs(back[0] - g) <= abs(g) * 1e-15
+
+
+def test_a_tree5_session_with_many_chains_is_reproduced_exactly(tmp_path):
+    """Enough chains in tree5 that a raster rebuilt from parameters read back in user units
+    (20 um -> 1.9999999999999998e-05 m, before the fix) showed as a 20-um difference."""
+    path = tmp_path / "tree5.h5"
+    result = runner.invoke(app, ["steer", "--headless", "--particles", "1000", "--duration", "2",
+                                 "--flow-model", "poiseuille", "--input", "constant:300,100",
+                                 "--log", str(path)])
+    assert result.exit_code == 0, result.output
+    check = verify_log(path)
+    assert check.ok and check.max_diff_m == 0.0, check.text()
