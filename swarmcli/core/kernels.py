@@ -65,6 +65,22 @@ def bilinear2(a, ix, iy, tx, ty):
 
 
 @njit(inline="always", **_opts)
+def flow_at(flow, b0, b1, tx, ty):
+    """Bilinear flow velocity (u, v) inside a cell: ``flow`` is the flattened (ny, nx, 2) array,
+    b0 / b1 the (uint64) offsets of the cell's lower-left and upper-left nodes, (tx, ty) the
+    position in the cell. One expression for the wall path and the fast path keeps them
+    bit-identical."""
+    two = np.uint64(2)
+    one = np.uint64(1)
+    wx = 1.0 - tx
+    wy = 1.0 - ty
+    u = (flow[b0] * wx + flow[b0 + two] * tx) * wy + (flow[b1] * wx + flow[b1 + two] * tx) * ty
+    v = ((flow[b0 + one] * wx + flow[b0 + one + two] * tx) * wy
+         + (flow[b1 + one] * wx + flow[b1 + one + two] * tx) * ty)
+    return u, v
+
+
+@njit(inline="always", **_opts)
 def in_convex(pieces, p, px, py):
     """Whether a point lies in the closed convex quad pieces[p] (counter-clockwise)."""
     for e in range(4):
@@ -316,13 +332,7 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
     # negative-index handling on these eight loads of the hot path.
     b0 = np.uint64(iy * nx + ix) * np.uint64(2)
     b1 = b0 + np.uint64(2 * nx)
-    two = np.uint64(2)
-    one = np.uint64(1)
-    wx = 1.0 - tx
-    wy = 1.0 - ty
-    u = (flow[b0] * wx + flow[b0 + two] * tx) * wy + (flow[b1] * wx + flow[b1 + two] * tx) * ty
-    v = ((flow[b0 + one] * wx + flow[b0 + one + two] * tx) * wy
-         + (flow[b1 + one] * wx + flow[b1 + one + two] * tx) * ty)
+    u, v = flow_at(flow, b0, b1, tx, ty)
     dx = (u + vmx) * dt
     dy = (v + vmy) * dt
     qx = x + dx
@@ -474,13 +484,7 @@ def fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_s
     ty = fy - iy
     b0 = (c + iy) * np.uint64(2)  # node (iy, ix) of the flattened (ny, nx, 2) flow
     b1 = b0 + (cells_x + np.uint64(1)) * np.uint64(2)
-    two = np.uint64(2)
-    one = np.uint64(1)
-    wx = 1.0 - tx
-    wy = 1.0 - ty
-    u = (flow[b0] * wx + flow[b0 + two] * tx) * wy + (flow[b1] * wx + flow[b1 + two] * tx) * ty
-    v = ((flow[b0 + one] * wx + flow[b0 + one + two] * tx) * wy
-         + (flow[b1 + one] * wx + flow[b1 + one + two] * tx) * ty)
+    u, v = flow_at(flow, b0, b1, tx, ty)
     dx = (u + vmx) * dt
     dy = (v + vmy) * dt
     if not dx * dx + dy * dy <= fast_sq:

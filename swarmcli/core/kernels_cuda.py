@@ -28,9 +28,9 @@ THREADS_PER_BLOCK = 128
 
 # Callees before callers (the order does not matter to numba, which resolves a device
 # function's globals when it compiles the kernel, but it reads well).
-SHARED_HELPERS = ("locate", "bilinear", "bilinear2", "in_convex", "inside_cell", "inside",
-                  "crossed_cap", "slide", "segment_normal", "first_wall_crossed", "round_corner",
-                  "_grid_normal", "reflect", "bounce_exact", "minor_step")
+SHARED_HELPERS = ("locate", "bilinear", "bilinear2", "flow_at", "in_convex", "inside_cell",
+                  "inside", "crossed_cap", "slide", "segment_normal", "first_wall_crossed",
+                  "round_corner", "_grid_normal", "reflect", "bounce_exact", "minor_step")
 
 
 @cuda.jit(device=True)
