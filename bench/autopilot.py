@@ -30,9 +30,9 @@ from swarmcli.core.control import (
     make_controller,
 )
 from swarmcli.core.engine import Simulation
-from swarmcli.headless import prepare_flow
-from swarmcli.paper import PAPER_POINTS
-from swarmcli.settings import resolve
+from swarmcli.report.paper import PAPER_POINTS
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import prepare_flow
 
 PAPER = tuple(tuple(p) for p in PAPER_POINTS)
 # "split above clump beyond 0.025 m/s": both starts at these speeds, no paper number

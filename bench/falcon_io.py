@@ -89,12 +89,12 @@ def session(kind: str, seconds: float, particles: int, folder: Path) -> dict:
     from swarmcli.core.engine import Simulation
     from swarmcli.device.falcon.input import HapticSettings, MockFalconInput
     from swarmcli.device.scripted import ConstantInput
-    from swarmcli.headless import prepare_flow
-    from swarmcli.live import LiveSession
     from swarmcli.replay.logfile import SessionWriter
-    from swarmcli.replay.session import from_simulation
-    from swarmcli.settings import resolve
-    from swarmcli.view import LiveView
+    from swarmcli.replay.meta import from_simulation
+    from swarmcli.session.realtime import LiveSession
+    from swarmcli.session.settings import resolve
+    from swarmcli.session.setup import prepare_flow
+    from swarmcli.view.terminal import LiveView
 
     spec = "mock" if kind == "falcon" else "constant:300,300"
     settings = resolve(dict(particles=particles, duration=seconds, input=spec, flow=0.001))

@@ -40,10 +40,10 @@ def main() -> None:
 
 def measure(args) -> None:
 
-    from swarmcli import flowstore
     from swarmcli.core.flow import FlowSpec, analytic_flow
     from swarmcli.core.grid import rasterise
     from swarmcli.core.network import load_network
+    from swarmcli.session import flowstore
 
     raster = rasterise(load_network("tree5"), 20e-6)
     analytic_flow(raster, "poiseuille", 0.005)  # warm up (numba, scipy)

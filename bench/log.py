@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.headless import build_simulation
 from swarmcli.replay import scale
 from swarmcli.replay.logfile import BACKGROUND_BYTES, SessionWriter
-from swarmcli.replay.session import from_simulation
-from swarmcli.settings import resolve
+from swarmcli.replay.meta import from_simulation
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import build_simulation
 
 BUDGET_S = 0.050
 RAW_BYTES = 2 * 8 + 2  # float64 x, y and an int16 status per particle and frame

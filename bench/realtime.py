@@ -28,8 +28,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from swarmcli.device.inputs import Input
 
-class Turning:
+
+class Turning(Input):
     """A 500 mT/m gradient whose direction turns 90 degrees per second."""
 
     kind = "script"
@@ -55,12 +57,12 @@ def run(n: int, seconds: float, with_view: bool, folder: Path) -> dict:
     from rich.console import Console
 
     from swarmcli.core.engine import Simulation
-    from swarmcli.headless import prepare_flow
-    from swarmcli.live import LiveSession
     from swarmcli.replay.logfile import SessionWriter
-    from swarmcli.replay.session import from_simulation
-    from swarmcli.settings import resolve
-    from swarmcli.view import LiveView
+    from swarmcli.replay.meta import from_simulation
+    from swarmcli.session.realtime import LiveSession
+    from swarmcli.session.settings import resolve
+    from swarmcli.session.setup import prepare_flow
+    from swarmcli.view.terminal import LiveView
 
     baseline = sleep_baseline()
     settings = resolve(dict(particles=n, duration=seconds, input="script:bench",

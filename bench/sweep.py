@@ -60,7 +60,7 @@ def run(folder: Path, args) -> dict:
     from swarmcli.core.params import Params
     from swarmcli.sweep.executor import choose
     from swarmcli.sweep.plan import make_plan, prepare
-    from swarmcli.sweep.runner import run_sweep
+    from swarmcli.sweep.study import run_sweep
 
     backend = choose(args.workers)
     plans = {name: make_plan({}, presets=[name], trials=args.trials,

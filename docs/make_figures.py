@@ -16,15 +16,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swarmcli.cli_flow import flow_report  # noqa: E402
+from swarmcli.cli.flow import flow_report  # noqa: E402
 from swarmcli.core import kernels  # noqa: E402
 from swarmcli.core.engine import Simulation  # noqa: E402
 from swarmcli.core.flow import FlowSpec  # noqa: E402
 from swarmcli.core.grid import rasterise  # noqa: E402
 from swarmcli.core.network import load_network  # noqa: E402
 from swarmcli.core.params import Params  # noqa: E402
-from swarmcli.flowstore import cached_flow  # noqa: E402
+from swarmcli.device.inputs import Input  # noqa: E402
 from swarmcli.plots import plot_flow  # noqa: E402
+from swarmcli.session.flowstore import cached_flow  # noqa: E402
+from swarmcli.view.state import NoView  # noqa: E402
 
 GRADIENT_mT = (400.0, 300.0)
 OUT = Path(__file__).with_name("tree5-steer.png")
@@ -40,16 +42,18 @@ def live_view() -> None:
     """A real-time session (8 s of wall time) whose last view is saved as an SVG."""
     from rich.console import Console
 
-    from swarmcli.headless import prepare_flow
-    from swarmcli.live import LiveSession
-    from swarmcli.settings import resolve
-    from swarmcli.view import render
+    from swarmcli.session.realtime import LiveSession
+    from swarmcli.session.settings import resolve
+    from swarmcli.session.setup import prepare_flow
+    from swarmcli.view.terminal import render
 
     settings = resolve(dict(input="constant:400,300"))
     raster, flow, params = prepare_flow(settings)
     states = []
 
-    class Recorder:
+    class Recorder(NoView):
+        period_s = 0.1  # as the terminal view
+
         def update(self, state):
             states.append(state)
 
@@ -69,7 +73,7 @@ def live_view() -> None:
     console.save_svg(str(VIEW_OUT), title="swarm steer")
 
 
-class _Constant:
+class _Constant(Input):
     kind = "constant"
 
     def gradient_at(self, t):

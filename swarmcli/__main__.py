@@ -1,5 +1,5 @@
 """``python -m swarmcli``: the same as the ``swarm`` command."""
 
-from swarmcli.cli import main
+from swarmcli.cli.app import main
 
 main()

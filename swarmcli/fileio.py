@@ -1,21 +1,118 @@
-"""Output files written whole or not at all: a temporary file beside the target, then a rename."""
+"""Output files written whole or not at all: a temporary beside the target, then a rename.
+
+Every writer goes through ``atomic_path``. Its temporary is hidden, in the target's folder (so
+the rename never crosses file systems), carries the process id (so two processes writing the
+same target never share one) and keeps the target's suffix (ffmpeg picks its muxer by it):
+``.{stem}.{pid}.tmp{suffix}``, e.g. ``.p0001-t00.4321.tmp.h5``. ``temporaries`` finds those a
+killed process left behind. ``check_new_output`` is the one "may this be written?" check.
+"""
 
 from __future__ import annotations
 
 import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from swarmcli.errors import ParameterError
+from swarmcli.errors import ParameterError, SwarmError
+
+TEMPORARY_MARK = ".tmp"
 
 
-def write_atomic(path: Path, text: str, what: str = "") -> Path:
-    """Write ``text`` to ``path`` (UTF-8) through a temporary file in the same folder, so a
-    reader never sees half a file; a failure is one line naming ``what`` (or the path)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def temporary_path(path: Path, pid: int | None = None) -> Path:
+    """The temporary that process ``pid`` (default: this one) writes before renaming to path."""
+    pid = os.getpid() if pid is None else pid
+    return path.with_name(f".{path.stem}.{pid}{TEMPORARY_MARK}{path.suffix}")
+
+
+def temporaries(folder: Path, names: str = "*") -> list[Path]:
+    """The temporaries in ``folder`` of targets matching the glob ``names`` (e.g. "*.npz"),
+    left by any process; a process killed before its rename leaves one."""
+    pattern = Path(names)
+    return sorted(folder.glob(f".{pattern.stem}.[0-9]*{TEMPORARY_MARK}{pattern.suffix}"))
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _remove_quietly(path: Path) -> None:
     try:
-        tmp.write_text(text, encoding="utf-8")
+        _remove(path)
+    except OSError:  # the first error is the one to report
+        pass
+
+
+@contextmanager
+def atomic_path(path: Path, what: str = "", *, error: type[SwarmError] = ParameterError
+                ) -> Iterator[Path]:
+    """Yield the temporary sibling of ``path`` to write (a file, or a folder the block makes);
+    renamed to ``path`` when the block ends without an exception, removed when it raises.
+
+    An OSError while writing or renaming becomes ``error`` with one line naming ``what`` (or
+    the path); a swarm error that names the temporary is raised again naming the target, which
+    is the name the user gave. A leftover at the temporary path (from a dead process that had
+    this process id) is removed first: a writer such as an HDF5 log refuses an existing file.
+    """
+    path = Path(path)
+    tmp = temporary_path(path)
+    try:
+        _remove(tmp)
+        yield tmp
         os.replace(tmp, path)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise ParameterError(f"cannot write {what or path}: {e.strerror or e}") from None
+        _remove_quietly(tmp)
+        why = str(e.strerror or e).replace(str(tmp), str(path))
+        raise error(f"cannot write {what or path}: {why}") from None
+    except SwarmError as e:
+        _remove_quietly(tmp)
+        if str(tmp) not in str(e):
+            raise
+        raise type(e)(str(e).replace(str(tmp), str(path))) from None
+    except BaseException:  # Ctrl-C, a signal, a bug: nothing half-written stays behind
+        _remove_quietly(tmp)
+        raise
+
+
+def write_atomic(path: Path, text: str, what: str = "", *,
+                 error: type[SwarmError] = ParameterError) -> Path:
+    """Write ``text`` to ``path`` (UTF-8, line ends as given) whole, so a reader never sees
+    half a file; a failure is one line naming ``what`` (or the path)."""
+    with atomic_path(path, what, error=error) as tmp, \
+            open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(text)
     return path
+
+
+def check_new_output(path: Path, name: str = "", *, kind: str = "a file", example: str = "",
+                     force: bool | None = None, hint: str = "", action: str = "write",
+                     error: type[SwarmError] = ParameterError) -> None:
+    """Refuse, each with one line naming the path and what is allowed: a folder given as the
+    file, an existing file or symlink (unless ``force``), and a file in a folder that does not
+    exist (or is not a folder).
+
+    name: how the command calls the value ("--log", "output"), said before the path.
+    kind: what the file is ("a log file"); example: a file name to suggest inside the folder.
+    force: None where the command has no --force (a taken name is always refused), else
+    whether --force was given. hint: what to do instead of replacing a taken file (default:
+    choose another file, or use --force where there is one). action: what cannot be done
+    without the folder ("write", "create log"). error: the caller's error class.
+    """
+    path = Path(path)
+    label = f"{name} {path}" if name else str(path)
+    if path.is_dir():
+        eg = f", e.g. {path / example}" if example else ""
+        raise error(f"{label} is a folder, not {kind}; give a file name{eg}")
+    if (path.exists() or path.is_symlink()) and not force:
+        if not hint:
+            hint = ("choose another file" if force is None else
+                    "use --force to replace it, or choose another file")
+        raise error(f"{label} exists already; {hint}")
+    folder = path.parent
+    if not folder.is_dir():
+        why = "is not a folder" if folder.exists() else "does not exist"
+        raise error(f"cannot {action} {path}: folder {folder} {why}")

@@ -7,10 +7,11 @@ the trial that is running; a new trial (a new Simulation) resets the controller.
 from __future__ import annotations
 
 from swarmcli.core.control import DEFAULT_AUTOPILOT, controller_names, make_controller
+from swarmcli.device.inputs import Input
 from swarmcli.errors import InputSpecError
 
 
-class AutopilotInput:
+class AutopilotInput(Input):
     """A controller from ``core.control`` behind the input interface of the loops."""
 
     kind = "autopilot"

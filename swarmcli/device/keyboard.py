@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
+from swarmcli.device.inputs import Input
 from swarmcli.device.scripted import HEADLESS_KINDS
 from swarmcli.errors import DeviceError, ParameterError
 
@@ -59,6 +60,7 @@ _PLAIN = {
 _ARROWS = {ord("A"): "up", ord("B"): "down", ord("C"): "right", ord("D"): "left"}
 _MAX_SEQUENCE = 32  # longer "escape sequences" are garbage; drop them rather than wait forever
 _READ_TIMEOUT_S = 0.05  # the reader thread's select timeout: how fast it notices a stop
+KEYS_HELP = "arrows/WASD steer  +/- size  space start/stop  r new trial  p pause  m mark  q quit"
 
 
 class KeyDecoder:
@@ -183,7 +185,7 @@ class _Key:
         self.held_until = now + (repeat_hold_s if repeat else hold_s)
 
 
-class KeyboardInput:
+class KeyboardInput(Input):
     """Live keyboard input: arrow keys or WASD command a gradient; other keys give commands.
 
     Use as a context manager around the live loop (it owns the terminal mode and a reader
@@ -191,6 +193,9 @@ class KeyboardInput:
     """
 
     kind = "keyboard"
+    interactive = True
+    default_trials: int | None = None  # trials until the operator quits
+    keys_help = KEYS_HELP
 
     def __init__(
         self,
@@ -268,8 +273,10 @@ class KeyboardInput:
         else:
             self._commands.append(key)
 
-    def poll(self, now: float | None = None) -> tuple[tuple[float, float], list[str]]:
-        """The gradient (gx, gy) in T/m for this major step and the commands since the last poll."""
+    def poll(self, trial_t_s: float = 0.0, *,
+             now: float | None = None) -> tuple[tuple[float, float], list[str]]:
+        """The gradient (gx, gy) in T/m for this major step and the commands since the last poll;
+        held keys are timed on the input's own clock (``now``: a time on it, for tests)."""
         with self._lock:
             if self._error is not None:
                 raise DeviceError(f"keyboard input failed: {self._error}")

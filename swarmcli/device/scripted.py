@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from swarmcli.device.inputs import Input
 from swarmcli.errors import InputSpecError
 
 MT = 1e-3  # mT/m -> T/m
@@ -22,7 +23,7 @@ HEADLESS_KINDS = "none, constant:GX,GY (mT/m), script:FILE, autopilot[:NAME]"
 
 
 @dataclass(frozen=True)
-class NoInput:
+class NoInput(Input):
     """Zero gradient: the swarm goes where the flow takes it."""
 
     kind: str = "none"
@@ -36,7 +37,7 @@ class NoInput:
 
 
 @dataclass(frozen=True)
-class ConstantInput:
+class ConstantInput(Input):
     """The same gradient (T/m) at all times."""
 
     gx: float
@@ -52,7 +53,7 @@ class ConstantInput:
 
 
 @dataclass(frozen=True)
-class ScriptInput:
+class ScriptInput(Input):
     """A gradient held piecewise constant between the rows of a script."""
 
     times: tuple[float, ...]

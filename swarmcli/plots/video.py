@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import LogFileError, ParameterError, SwarmError
+from swarmcli.fileio import atomic_path, check_new_output
 from swarmcli.plots import pyplot
 
 FORMATS = (".mp4", ".gif")
@@ -91,16 +92,10 @@ def _check_output(source: Path, out: Path, force: bool) -> None:
     if out.exists() and os.path.samefile(out, source):
         raise LogFileError(f"{out} is the log being exported; a video never writes over its "
                            "input: choose another file")
-    if out.is_dir():
-        raise LogFileError(f"--video {out} is a folder; give a file name")
     if out.is_file() and _is_hdf5(out):
         raise LogFileError(f"{out} is an HDF5 file (a session log?); a video never replaces "
                            "one, --force or not: choose another file")
-    if (out.exists() or out.is_symlink()) and not force:
-        raise LogFileError(f"{out} exists already; choose another file or add --force")
-    if not out.parent.is_dir():
-        what = "is not a folder" if out.parent.exists() else "does not exist"
-        raise LogFileError(f"cannot write {out}: folder {out.parent} {what}")
+    check_new_output(out, "--video", kind="a video file", force=force, error=LogFileError)
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -204,57 +199,43 @@ def _frames(log, every: int, renderer: _Renderer, progress, total: int
                 progress(done, total)
 
 
-def _temporary(out: Path) -> Path:
-    return out.with_name(f".{out.stem}.{os.getpid()}.partial{out.suffix}")
-
-
 def _write_gif(out: Path, frames: Iterator[np.ndarray], fps: float) -> None:
     from PIL import Image
 
     images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.FASTOCTREE)
               for f in frames]
-    tmp = _temporary(out)
-    try:
+    with atomic_path(out, error=LogFileError) as tmp:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                        duration=max(10, round(1000 / fps)), loop=0, optimize=False)
-        os.replace(tmp, out)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise LogFileError(f"cannot write {out}: {e.strerror or e}") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _write_ffmpeg(ffmpeg: str, out: Path, frames: Iterator[np.ndarray], size: tuple[int, int],
                   fps: float) -> None:
-    tmp = _temporary(out)
-    w, h = size
-    cmd = [ffmpeg, "-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo",
-           "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-", "-an",
-           "-c:v", "libx264", "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(tmp)]
-    err_path = tmp.with_suffix(".log")
-    try:
-        with open(err_path, "w+b") as err:
-            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                    stderr=err)
-            try:
-                for f in frames:
-                    proc.stdin.write(f.tobytes())
-                proc.stdin.close()
-            except BrokenPipeError:
-                pass
-            except BaseException:
-                proc.kill()
-                proc.wait()
-                raise
-            code = proc.wait()
-            err.seek(0)
-            why = err.read().decode(errors="replace").strip().splitlines()
+    with atomic_path(out, error=LogFileError) as tmp:
+        w, h = size
+        cmd = [ffmpeg, "-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo",
+               "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-", "-an",
+               "-c:v", "libx264", "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(tmp)]
+        err_path = tmp.with_suffix(".log")
+        try:
+            with open(err_path, "w+b") as err:
+                proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                        stderr=err)
+                try:
+                    for f in frames:
+                        proc.stdin.write(f.tobytes())
+                    proc.stdin.close()
+                except BrokenPipeError:
+                    pass
+                except BaseException:
+                    proc.kill()
+                    proc.wait()
+                    raise
+                code = proc.wait()
+                err.seek(0)
+                why = err.read().decode(errors="replace").strip().splitlines()
+        finally:
+            err_path.unlink(missing_ok=True)
         if code != 0 or not tmp.is_file():
             raise SwarmError(f"ffmpeg ({ffmpeg}) failed writing {out} (exit {code}): "
                              f"{why[-1] if why else 'no message'}")
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
-        err_path.unlink(missing_ok=True)

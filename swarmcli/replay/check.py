@@ -18,8 +18,8 @@ import numpy as np
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
 from swarmcli.replay import scale, structure, trials
+from swarmcli.replay.meta import MODES
 from swarmcli.replay.reader import LogReader
-from swarmcli.replay.session import MODES
 from swarmcli.replay.summary import differences
 
 MAX_LISTED = 20  # problems listed per file; the rest are counted

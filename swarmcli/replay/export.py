@@ -14,13 +14,14 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
 import zipfile
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
 from swarmcli.errors import LogFileError
+from swarmcli.fileio import atomic_path, check_new_output
 from swarmcli.replay import format as fmt
 from swarmcli.replay.reader import LogReader
 
@@ -60,21 +61,16 @@ def _check_output(source: Path, out: Path, kind: str, force: bool) -> None:
         raise LogFileError(f"{out} is the log being exported; an export never writes over its "
                            "input: choose another output")
     taken = [out / n for n in CSV_FILES] if kind == "csv" and out.is_dir() else [out]
-    taken = [p for p in taken if p.exists() or p.is_symlink()]
     for p in taken:
         if p.is_file() and _is_hdf5(p):
             raise LogFileError(f"{p} is an HDF5 file (a session log?); an export never "
                                "replaces one, --force or not: choose another output")
     if kind == "csv" and out.exists() and not out.is_dir():
         raise LogFileError(f"{out} is a file; CSV export writes a folder")
-    if kind == "npz" and out.is_dir():
-        raise LogFileError(f"{out} is a folder; npz export writes a file")
-    if taken and not force:
-        raise LogFileError(f"{taken[0]} exists already; choose another output or add --force")
-    folder = out.parent
-    if not folder.is_dir():
-        what = "is not a folder" if folder.exists() else "does not exist"
-        raise LogFileError(f"cannot write {out}: folder {folder} {what}")
+    for p in taken:  # into an existing folder (--force): each of the files it would replace
+        check_new_output(p, "output" if p == out else "",
+                         kind="an npz file" if kind == "npz" else "a file", force=force,
+                         error=LogFileError)
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -101,29 +97,27 @@ def _meta(log: LogReader) -> dict:
 
 
 def _csv(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> list[str]:
-    """Write the CSV files into a temporary folder next to out, then move them there."""
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
-        _csv_files(log, tmp, every, exits, events)
-        names = [*CSV_FILES, *(["counts.csv"] if log.subsampled else [])]
-        if out.is_dir():  # --force into an existing folder: replace our files only
-            for name in names:
-                os.replace(tmp / name, out / name)
-            tmp.rmdir()
+    """Write the CSV files into a new folder (a temporary one, renamed at the end) or, with
+    --force into an existing folder, each through a temporary of its own (others' files stay,
+    and a failure leaves ours as they were)."""
+    names = [*CSV_FILES, *(["counts.csv"] if log.subsampled else [])]
+    with ExitStack() as stack:
+        if out.is_dir():
+            paths = {n: stack.enter_context(atomic_path(out / n, error=LogFileError))
+                     for n in names}
         else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            folder = stack.enter_context(atomic_path(out, error=LogFileError))
+            folder.mkdir()
+            paths = {n: folder / n for n in names}
+        _csv_files(log, paths, every, exits, events)
     return names
 
 
-def _csv_files(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> None:
+def _csv_files(log: LogReader, paths: dict[str, Path], every: int, exits: np.ndarray,
+               events: list) -> None:
     n, ids = log.columns, log.chain_ids  # a subsampled log: the sample's chains
-    with (open(out / "positions.csv", "w", newline="") as pos,
-          open(out / "inputs.csv", "w", newline="") as inp):
+    with (open(paths["positions.csv"], "w", newline="") as pos,
+          open(paths["inputs.csv"], "w", newline="") as inp):
         pos.write(POSITION_COLUMNS + "\n")
         inp.write(INPUT_COLUMNS + "\n")
         for idx, b in _blocks(log, every):
@@ -141,19 +135,19 @@ def _csv_files(log: LogReader, out: Path, every: int, exits: np.ndarray, events:
                        fmt=["%d", "%.6f", "%.6f"] + ["%.6g"] * 5 + ["%d"] + ["%.6g"] * 3
                        + ["%d"])
     labels = _outlet_labels(log, exits)
-    with open(out / "exits.csv", "w", newline="") as fh:
+    with open(paths["exits.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["particle", "time_s", "outlet"])
         for r, label in zip(exits, labels, strict=True):
             w.writerow([int(r["particle"]), f"{r['time']:.6f}", label])
-    with open(out / "events.csv", "w", newline="") as fh:
+    with open(paths["events.csv"], "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time_s", "wall_time_s", "kind", "text"])
         for e in events:
             w.writerow([f"{e.time_s:.6f}", f"{e.wall_time_s:.6f}", e.kind, e.text])
-    (out / "meta.json").write_text(json.dumps(_meta(log), indent=1) + "\n")
+    paths["meta.json"].write_text(json.dumps(_meta(log), indent=1) + "\n")
     if log.subsampled:  # every chain's counts, per frame
-        with open(out / "counts.csv", "w", newline="") as fh:
+        with open(paths["counts.csv"], "w", newline="") as fh:
             fh.write(",".join(["frame", "time_s", "trial", *fmt.status_labels(log.outlets)])
                      + "\n")
             for idx, b in _blocks(log, every):
@@ -178,14 +172,8 @@ def _blocks(log: LogReader, every: int):
 
 
 def _npz(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list) -> list[str]:
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.partial")
-    try:
-        names = _npz_file(log, tmp, every, exits, events)
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return names
+    with atomic_path(out, error=LogFileError) as tmp:
+        return _npz_file(log, tmp, every, exits, events)
 
 
 def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: list

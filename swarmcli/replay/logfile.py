@@ -19,15 +19,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from swarmcli.device.inputs import RawInput
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
 from swarmcli.replay import trials
 from swarmcli.replay.chunks import ChunkCompressor
+from swarmcli.replay.meta import SessionMeta
 from swarmcli.replay.scale import Plan, write_layout
 from swarmcli.replay.scale import frame_fields as scale_fields
-from swarmcli.replay.session import RawInput, SessionMeta
-from swarmcli.replay.signals import deferred
 from swarmcli.replay.summary import summarize
+from swarmcli.signals import deferred
 
 READ_CACHE_BYTES = 32 << 20  # per dataset: one time-row of chunks at N = 1e5 fits
 BACKGROUND_BYTES = 1 << 20  # positions of one time-chunk: compress in a worker thread above this
@@ -395,7 +396,7 @@ class SessionWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        from swarmcli.replay.signals import reason_of
+        from swarmcli.signals import reason_of
 
         if exc is None:
             self.close()
@@ -407,11 +408,10 @@ class SessionWriter:
 
 
 def _create(path: Path):
-    if path.exists():
-        raise LogFileError(f"log {path} exists already; a recorded session is never "
-                           "overwritten: choose another file")
-    if not path.parent.is_dir():
-        raise LogFileError(f"cannot create log {path}: folder {path.parent} does not exist")
+    from swarmcli.fileio import check_new_output
+
+    check_new_output(path, "log", kind="a log file", error=LogFileError, action="create log",
+                     hint="a recorded session is never overwritten: choose another file")
     try:
         return h5py.File(path, "w-", libver="latest")
     except OSError as e:

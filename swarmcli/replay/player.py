@@ -9,7 +9,7 @@ display skips frames rather than falls behind. With ``follow`` the end of the lo
 end while its writer is still recording (SWMR): the player waits for new frames and plays them
 at their recorded pace. Clock, sleep and keys are injected: tests play in zero wall time.
 
-Keys (``ReplayKeys`` decodes terminal bytes): space/p pause, ``.`` one frame while paused,
+Keys (``device.replay_keys`` decodes terminal bytes): space/p pause, ``.`` one frame while paused,
 left/right seek 1 s, +/- or up/down speed x2 / /2, ``[``/``]`` previous/next event or trial
 start, r from the start, q quit.
 """
@@ -17,16 +17,12 @@ start, r from the start, q quit.
 from __future__ import annotations
 
 import math
-import os
-import select
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
 from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.device.keyboard import KeyDecoder, cbreak
 from swarmcli.errors import LogFileError
 from swarmcli.replay import transforms as tf
 
@@ -36,78 +32,6 @@ PREVIOUS_GRACE_S = 0.5  # [ within this long after a mark goes to the one before
 MAX_FPS = 30.0  # frames drawn per wall second at most; faster playback skips frames
 POLL_S = 0.05  # how long the loop waits for keys when no frame is due sooner
 REFRESH_S = 0.25  # following: how often to look for new frames
-KEYS_HELP = ("space pause  . step  ←/→ 1 s  +/- speed  [/] event  r restart  q quit")
-_NAMES = {"toggle": "pause", "pause": "pause", "more": "faster", "up": "faster",
-          "less": "slower", "down": "slower", "right": "forward", "left": "back",
-          "reset": "restart", "quit": "quit"}
-_EXTRA = {ord("."): "step", ord(">"): "step", ord("["): "previous", ord("]"): "next"}
-_IGNORED = frozenset(b"wasdWASDmM")  # steering and marker keys of swarm steer: no meaning here
-
-
-class ReplayKeys:
-    """Terminal bytes -> player commands, on the steering keyboard's escape-sequence decoder."""
-
-    def __init__(self) -> None:
-        self._decoder = KeyDecoder()
-
-    def feed(self, data: bytes) -> list[str]:
-        out: list[str] = []
-        for b in data:
-            if not self._decoder.pending and b in _EXTRA:
-                out.append(_EXTRA[b])
-            elif not self._decoder.pending and b in _IGNORED:
-                continue
-            else:
-                out += [_NAMES[k] for k in self._decoder.feed(bytes([b])) if k in _NAMES]
-        return out
-
-    def flush(self) -> None:
-        self._decoder.flush()
-
-
-class TerminalKeys:
-    """Keys from a terminal in cbreak mode; ``wait`` is the player's sleep (it returns early
-    when a key comes) and ``poll`` its key input. A context manager."""
-
-    def __init__(self, fd: int):
-        self.fd = fd
-        self.keys = ReplayKeys()
-        self._stack: ExitStack | None = None
-        self._closed = False
-
-    def __enter__(self) -> TerminalKeys:
-        with ExitStack() as stack:
-            stack.enter_context(cbreak(self.fd))
-            self._stack = stack.pop_all()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        stack, self._stack = self._stack, None
-        if stack is not None:
-            stack.close()
-
-    def wait(self, timeout_s: float) -> None:
-        if not self._closed:
-            select.select([self.fd], [], [], max(timeout_s, 0.0))
-        else:
-            time.sleep(max(timeout_s, 0.0))
-
-    def poll(self) -> list[str]:
-        if self._closed:
-            return ["quit"]
-        out: list[str] = []
-        while select.select([self.fd], [], [], 0)[0]:
-            try:
-                data = os.read(self.fd, 1024)
-            except OSError:
-                data = b""
-            if not data:  # the terminal is gone
-                self._closed = True
-                return [*out, "quit"]
-            out += self.keys.feed(data)
-        if not out:
-            self.keys.flush()  # a lone ESC with nothing after it is not a key
-        return out
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from swarmcli.replay import format as fmt
 from swarmcli.replay import scale, structure
 from swarmcli.replay import trials as trials_
 from swarmcli.replay.logfile import open_file
-from swarmcli.replay.session import SessionMeta
+from swarmcli.replay.meta import SessionMeta
 from swarmcli.replay.summary import summarize, well_formed
 
 TABLES = ("exits", "events", "summary", "state")
@@ -249,7 +249,7 @@ class LogReader:
         return np.concatenate(out)
 
     @property
-    def grid(self) -> scale.Grid | None:
+    def grid(self) -> scale.DensityGrid | None:
         """The density grid of a subsampled log, else None."""
         return scale.grid_of(self._ds["density"]) if "density" in self._ds else None
 

@@ -20,13 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmcli.device.inputs import RawInput
 from swarmcli.errors import LogFileError
+from swarmcli.fileio import atomic_path, check_new_output
 from swarmcli.replay import format as fmt
 from swarmcli.replay import scale, trials
 from swarmcli.replay.logfile import SessionWriter
+from swarmcli.replay.meta import utc_now
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.salvage import ORDER_REASONS, FrameFilter, order_verdicts
-from swarmcli.replay.session import RawInput, utc_now
 
 
 @dataclass
@@ -60,30 +62,14 @@ class RecoverReport:
 
 def recover_log(source: str | Path, output: str | Path) -> RecoverReport:
     src, out = Path(source), Path(output)
-    if out.is_dir():
-        raise LogFileError(f"cannot write {out}: it is a folder; recover writes a new file, "
-                           "give its name")
-    if out.exists() or out.is_symlink():
-        same = src.exists() and out.exists() and os.path.samefile(src, out)
-        raise LogFileError(f"recover never writes in place: {out} "
-                           f"{'is the input' if same else 'exists already'}; choose a new file")
-    folder = out.parent
-    if not folder.is_dir():
-        what = "is not a folder" if folder.exists() else "does not exist"
-        raise LogFileError(f"cannot write {out}: folder {folder} {what}")
+    if out.exists() and src.exists() and os.path.samefile(src, out):
+        raise LogFileError(f"recover never writes in place: {out} is the input; choose a new "
+                           "file")
+    check_new_output(out, "output", kind="a log file", hint="recover never writes in place: "
+                     "choose a new file", error=LogFileError)
     report = RecoverReport(str(src), str(out))
-    with LogReader(src) as log:
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.partial")
-        tmp.unlink(missing_ok=True)
-        try:
-            _copy(log, tmp, report)
-        except LogFileError as e:  # name the file the user asked for, not the temporary one
-            tmp.unlink(missing_ok=True)
-            raise LogFileError(str(e).replace(str(tmp), str(out))) from None
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-    os.replace(tmp, out)
+    with LogReader(src) as log, atomic_path(out, error=LogFileError) as tmp:
+        _copy(log, tmp, report)
     return report
 
 

@@ -26,7 +26,7 @@ NAMES = ("counts", "density")  # the extension's frame datasets
 
 
 @dataclass(frozen=True)
-class Grid:
+class DensityGrid:
     """Square bins of ``bin_um`` from ``origin_um`` (the lower-left corner of bin [0, 0]):
     bin [iy, ix] holds x in [x0 + ix b, x0 + (ix + 1) b), y likewise; shape (ny, nx)."""
 
@@ -36,7 +36,7 @@ class Grid:
 
     @classmethod
     def over(cls, bounds_m: tuple[float, float, float, float], bin_um: int = DEFAULT_BIN_UM
-             ) -> Grid:
+             ) -> DensityGrid:
         """The grid covering bounds (minx, miny, maxx, maxy), m, on multiples of the bin."""
         if not (isinstance(bin_um, int) and 1 <= bin_um <= 10_000):
             raise ValueError(f"density bin {bin_um!r} um is not a whole number in 1..10000")
@@ -81,7 +81,7 @@ class Plan:
     """How a large swarm is logged: the sampled chains (sorted indices) and the grid."""
 
     sample: np.ndarray  # (K,) int32, sorted, unique
-    grid: Grid
+    grid: DensityGrid
     seed: int = 0
 
     @property
@@ -106,7 +106,8 @@ def plan(particles: int, bounds_m, seed: int, *, sample: int = DEFAULT_SAMPLE,
         raise ValueError(f"log threshold {threshold!r} is negative")
     if full or particles <= threshold or sample >= particles:
         return None
-    return Plan(choose_sample(particles, sample, seed), Grid.over(bounds_m, bin_um), int(seed))
+    return Plan(choose_sample(particles, sample, seed), DensityGrid.over(bounds_m, bin_um),
+                int(seed))
 
 
 def frame_fields(plan: Plan, codes: int, particles: int) -> tuple[fmt.FrameField, ...]:
@@ -130,10 +131,10 @@ def write_layout(f, datasets: dict, plan: Plan, outlets) -> None:
     dens.attrs["origin_um"] = np.asarray(plan.grid.origin_um, dtype=np.int64)
 
 
-def grid_of(ds) -> Grid:
+def grid_of(ds) -> DensityGrid:
     """The grid of a stored /frames/density dataset, from its attributes."""
     origin = tuple(int(v) for v in np.asarray(ds.attrs["origin_um"]))
-    return Grid((origin[0], origin[1]), int(ds.attrs["bin_um"]), tuple(ds.shape[1:]))
+    return DensityGrid((origin[0], origin[1]), int(ds.attrs["bin_um"]), tuple(ds.shape[1:]))
 
 
 def sample_rows(rows: np.ndarray, sample: np.ndarray) -> np.ndarray:

@@ -182,7 +182,7 @@ def success(table: TrialTable, x: str | None, group: str | None, paper: str | No
 
 def paper_series(figure: str) -> list[dict]:
     """The paper's reported points of a figure, one series per start; SD NaN where none."""
-    from swarmcli.paper import paper_points
+    from swarmcli.report.paper import paper_points
 
     out: dict[str, dict] = {}
     for p in paper_points(figure):

@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
 from swarmcli.errors import ParameterError, SwarmError
-from swarmcli.sweep.run import PointJob, run_job
+from swarmcli.sweep.worker import PointJob, run_job
 
 OnRows = Callable[[list[dict]], None]
 CONNECT_TIMEOUT_S = 10  # to reach a Dask scheduler

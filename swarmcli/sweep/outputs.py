@@ -21,7 +21,7 @@ from typing import Any
 
 from swarmcli import __version__
 from swarmcli.errors import ParameterError
-from swarmcli.fileio import write_atomic
+from swarmcli.fileio import temporaries, write_atomic
 
 FORMAT, VERSION = "swarm-sweep", 1
 MANIFEST, CSV_NAME, JSON_NAME, LOG_DIR = "sweep.json", "summary.csv", "summary.json", "logs"
@@ -123,7 +123,7 @@ class SweepDir:
             (root / name).unlink(missing_ok=True)
         logs = root / LOG_DIR
         if logs.is_dir():
-            for p in [*logs.glob("p*-t*.h5"), *logs.glob(".p*-t*.h5.partial")]:
+            for p in [*logs.glob("p*-t*.h5"), *temporaries(logs, "p*-t*.h5")]:
                 p.unlink()
 
     def completed(self) -> dict[tuple[int, int], dict]:

@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from swarmcli.errors import ConfigError, ParameterError, SwarmError
-from swarmcli.settings import TrialSettings, load_config, resolve
+from swarmcli.session.settings import TrialSettings, load_config, resolve
 from swarmcli.sweep import grid
-from swarmcli.sweep.run import PointJob, flow_key, prepared
+from swarmcli.sweep.worker import PointJob, flow_key, prepared
 
 DEFAULT_TRIALS = 10
 LOG_SCALE = (2000, 20000, False)  # large-swarm logs: sample, threshold, full (as steer)

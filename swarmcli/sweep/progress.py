@@ -75,7 +75,7 @@ class RichTracker:
         self._stream, self._bar = stream, None
 
     def start(self, total: int, done: int, done_keys=()) -> None:
-        from swarmcli.view import progress_bar
+        from swarmcli.view.terminal import progress_bar
 
         self._bar = progress_bar(self._stream, "sweep", "trials")
         self._bar.start()

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 
 
 def sim_env() -> dict:

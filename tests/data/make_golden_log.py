@@ -18,10 +18,11 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from swarmcli.headless import build_simulation
+from swarmcli.device.inputs import RawInput
 from swarmcli.replay.logfile import SessionWriter
-from swarmcli.replay.session import RawInput, from_simulation
-from swarmcli.settings import resolve
+from swarmcli.replay.meta import from_simulation
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import build_simulation
 
 OUT = Path(__file__).with_name("golden-v1.h5")
 TRIAL_2_STEPS = 15  # the operator stops trial 2 after 0.75 s

@@ -102,21 +102,21 @@ def test_press_right_gives_plus_x_at_the_magnitude():
     kb = make()
     assert kb.magnitude_T_per_m == pytest.approx(0.25)
     assert kb.peak_T_per_m == LIMIT
-    assert kb.poll(0.0) == ((0.0, 0.0), [])
+    assert kb.poll(now=0.0) == ((0.0, 0.0), [])
     kb.feed(b"\x1b[C", now=1.0)
-    (gx, gy), cmds = kb.poll(1.05)
+    (gx, gy), cmds = kb.poll(now=1.05)
     assert (gx, gy) == pytest.approx((0.25, 0.0)) and cmds == []
     kb.feed(b"a", now=2.0)
-    assert kb.poll(2.0)[0] == pytest.approx((-0.25, 0.0))
+    assert kb.poll(now=2.0)[0] == pytest.approx((-0.25, 0.0))
     kb.feed(b"s", now=3.0)
-    assert kb.poll(3.0)[0] == pytest.approx((0.0, -0.25))
+    assert kb.poll(now=3.0)[0] == pytest.approx((0.0, -0.25))
 
 
 def test_up_and_right_give_45_degrees_at_the_magnitude():
     kb = make()
     kb.feed(b"\x1b[A", now=0.0)
     kb.feed(b"d", now=0.02)
-    (gx, gy), _ = kb.poll(0.1)
+    (gx, gy), _ = kb.poll(now=0.1)
     assert math.hypot(gx, gy) == pytest.approx(0.25)
     assert math.degrees(math.atan2(gy, gx)) == pytest.approx(45.0)
 
@@ -124,16 +124,16 @@ def test_up_and_right_give_45_degrees_at_the_magnitude():
 def test_opposite_keys_cancel():
     kb = make()
     kb.feed(b"wsd", now=0.0)
-    assert kb.poll(0.1)[0] == pytest.approx((0.25, 0.0))
+    assert kb.poll(now=0.1)[0] == pytest.approx((0.25, 0.0))
     kb.feed(b"a", now=0.2)
-    assert kb.poll(0.3)[0] == (0.0, 0.0)
+    assert kb.poll(now=0.3)[0] == (0.0, 0.0)
 
 
 def test_first_press_lasts_hold_s_only():
     kb = make(hold_s=0.6)
     kb.feed(b"d", now=10.0)
-    assert kb.poll(10.59)[0] == pytest.approx((0.25, 0.0))
-    assert kb.poll(10.61)[0] == (0.0, 0.0)
+    assert kb.poll(now=10.59)[0] == pytest.approx((0.25, 0.0))
+    assert kb.poll(now=10.61)[0] == (0.0, 0.0)
 
 
 def test_auto_repeat_keeps_it_held_and_release_drops_it():
@@ -142,11 +142,11 @@ def test_auto_repeat_keeps_it_held_and_release_drops_it():
     t = 0.5  # auto-repeat delay, then a repeat every 40 ms
     while t < 3.0:
         kb.feed(b"\x1b[C", now=t)
-        assert kb.poll(t + 0.02)[0] == pytest.approx((0.25, 0.0))
+        assert kb.poll(now=t + 0.02)[0] == pytest.approx((0.25, 0.0))
         t += 0.04
     last = t - 0.04
-    assert kb.poll(last + 0.14)[0] == pytest.approx((0.25, 0.0))  # still within repeat_hold_s
-    assert kb.poll(last + 0.16)[0] == (0.0, 0.0)  # released: no repeat for repeat_hold_s
+    assert kb.poll(now=last + 0.14)[0] == pytest.approx((0.25, 0.0))  # still within repeat_hold_s
+    assert kb.poll(now=last + 0.16)[0] == (0.0, 0.0)  # released: no repeat for repeat_hold_s
 
 
 def test_a_new_press_after_release_lasts_hold_s_again():
@@ -154,8 +154,8 @@ def test_a_new_press_after_release_lasts_hold_s_again():
     kb.feed(b"w", now=0.0)
     kb.feed(b"w", now=0.5)  # repeat: held until 0.65
     kb.feed(b"w", now=0.9)  # released at 0.65, so this is a fresh press: held until 1.5
-    assert kb.poll(1.45)[0] == pytest.approx((0.0, 0.25))
-    assert kb.poll(1.55)[0] == (0.0, 0.0)
+    assert kb.poll(now=1.45)[0] == pytest.approx((0.0, 0.25))
+    assert kb.poll(now=1.55)[0] == (0.0, 0.0)
 
 
 def test_plus_minus_change_the_magnitude_and_clamp():
@@ -165,12 +165,12 @@ def test_plus_minus_change_the_magnitude_and_clamp():
     kb.feed(b"++++++++")  # past the limit
     assert kb.magnitude_T_per_m == LIMIT
     kb.feed(b"d", now=0.0)
-    assert kb.poll(0.1)[0] == pytest.approx((LIMIT, 0.0))
+    assert kb.poll(now=0.1)[0] == pytest.approx((LIMIT, 0.0))
     kb.feed(b"-" * 9)
     assert kb.magnitude_T_per_m == pytest.approx(0.05)
     kb.feed(b"-_-")
     assert kb.magnitude_T_per_m == 0.0  # exactly zero, not a rounding residue
-    assert kb.poll(0.2) == ((0.0, 0.0), [])
+    assert kb.poll(now=0.2) == ((0.0, 0.0), [])
     kb.feed(b"=")
     assert kb.magnitude_T_per_m == pytest.approx(0.05)
     kb.magnitude_T_per_m = 7.0
@@ -181,10 +181,10 @@ def test_commands_come_back_in_order_once():
     kb = make()
     kb.feed(b" m\x1b[Ap")
     kb.feed(b"rq", now=0.1)
-    grad, cmds = kb.poll(0.2)
+    grad, cmds = kb.poll(now=0.2)
     assert cmds == ["toggle", "marker", "pause", "reset", "quit"]
     assert grad == pytest.approx((0.0, 0.25))  # "+", "-" and directions are not commands
-    assert kb.poll(0.3)[1] == []
+    assert kb.poll(now=0.3)[1] == []
 
 
 def test_default_clock_is_used_without_now():

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from swarmcli.headless import build_simulation
 from swarmcli.replay.logfile import SessionWriter
-from swarmcli.replay.session import from_simulation
-from swarmcli.settings import resolve
+from swarmcli.replay.meta import from_simulation
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import build_simulation
 
 
 @dataclass

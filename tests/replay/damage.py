@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 
 runner = CliRunner()
 

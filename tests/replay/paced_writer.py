@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 from swarmcli.replay.logfile import SessionWriter
-from swarmcli.replay.session import SessionMeta
-from swarmcli.replay.signals import terminate_on_signals
+from swarmcli.replay.meta import SessionMeta
+from swarmcli.signals import terminate_on_signals
 
 
 def meta(particles: int) -> SessionMeta:

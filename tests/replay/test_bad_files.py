@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 from swarmcli.errors import LogFileError
 from swarmcli.replay.reader import LogReader
 

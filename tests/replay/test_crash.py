@@ -16,7 +16,7 @@ import h5py
 import pytest
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 from swarmcli.replay.reader import LogReader
 
 runner = CliRunner()

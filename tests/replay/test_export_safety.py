@@ -109,7 +109,7 @@ def test_recover_into_a_missing_folder_names_the_target(log, tmp_path, monkeypat
     assert result.exit_code == 2
     line = one_line(result)
     assert line == f"swarm: error: cannot write {target}: folder nodir does not exist"
-    assert ".partial" not in line
+    assert ".tmp" not in line  # the temporary's name is never shown
     result = invoke("recover", log, "-o", tmp_path)
     assert result.exit_code == 2 and "is a folder" in one_line(result)
 
@@ -134,4 +134,4 @@ def test_exported_metadata_reads_in_one_level_and_npz_has_event_wall_times(log, 
     assert np.allclose(data["events_wall_time_s"], [float(r["wall_time_s"]) for r in rows],
                        atol=1e-6)
     assert os.listdir(tmp_path / "csv") and not any(
-        p.name.endswith(".partial") for p in tmp_path.iterdir())
+        p.name.startswith(".") for p in tmp_path.iterdir())

@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarmcli.device.replay_keys import ReplayKeys
 from swarmcli.errors import LogFileError
-from swarmcli.replay.player import LogSource, Player, ReplayKeys
+from swarmcli.replay.player import LogSource, Player
 from swarmcli.replay.reader import LogReader
 
 PERIOD = 0.05

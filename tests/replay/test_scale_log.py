@@ -11,17 +11,18 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
-from swarmcli.headless import build_simulation, open_log
+from swarmcli.cli.app import app
+from swarmcli.device.scripted import NoInput
 from swarmcli.replay import format as fmt
 from swarmcli.replay import scale
 from swarmcli.replay.check import check_log
 from swarmcli.replay.export import export_log
 from swarmcli.replay.info import describe, text
+from swarmcli.replay.meta import LogRequest
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.recover import recover_log
-from swarmcli.replay.session import LogRequest
-from swarmcli.settings import resolve
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import build_simulation, open_log
 
 N, K = 30_000, 400
 runner = CliRunner()
@@ -53,7 +54,7 @@ def big(tmp_path_factory) -> Big:
     sim = build_simulation(settings)
     counts, pos, exits = [], [], {}
     request = LogRequest(path, sample=K)
-    with open_log(sim, settings, None, request, "headless") as w:
+    with open_log(sim, settings, NoInput(), request, "headless") as w:
         sample = w._scale.sample
         for trial in (1, 2):
             if trial == 2:  # the next seed, as the live loop does
@@ -73,7 +74,7 @@ def big(tmp_path_factory) -> Big:
                         exit_time=t0 + sim.exit_time)
                 note()
                 if len(counts) == HIST + 1:
-                    grid = scale.Grid.over(w.meta.bounds_m)
+                    grid = scale.DensityGrid.over(w.meta.bounds_m)
                     x0, y0 = (v * 1e-6 for v in grid.origin_um)
                     b = grid.bin_um * 1e-6
                     ny, nx = grid.shape
@@ -215,7 +216,8 @@ def test_recover_of_a_dead_writer(tmp_path):
     path = tmp_path / "dead.h5"
     settings = _settings(600, 1.5)
     sim = build_simulation(settings)
-    w = open_log(sim, settings, None, LogRequest(path, sample=50, threshold=100), "headless")
+    w = open_log(sim, settings, NoInput(), LogRequest(path, sample=50, threshold=100),
+                 "headless")
     w.frame(0.0, (0.0, 0.0), sim.positions, sim.status)
     for _ in range(25):
         sim.major_step((-1.0, 0.0))
@@ -237,8 +239,8 @@ def test_replay_plain_json_and_view(big):
     assert summary["inlet"] == big.counts[-1][1]
     from types import SimpleNamespace
 
-    from swarmcli.cli_replay import ReplayScreen
-    from swarmcli.view import compose
+    from swarmcli.cli.replay import ReplayScreen
+    from swarmcli.view.terminal import compose
 
     with LogReader(big.path) as r:
         screen = ReplayScreen(r)
@@ -264,7 +266,7 @@ def test_report_density_uses_every_chain(big, tmp_path):
 
 
 def test_verify_compares_the_sample_and_the_counts(big, tmp_path):
-    from swarmcli.replay.verify import verify_log
+    from swarmcli.session.verify import verify_log
 
     assert verify_log(big.path).ok
     bad = tmp_path / "nudged.h5"
@@ -289,7 +291,7 @@ def test_small_swarms_and_log_full_keep_every_position(tmp_path):
     path = tmp_path / "small.h5"
     settings = _settings(300, 0.2)
     sim = build_simulation(settings)
-    with open_log(sim, settings, None, LogRequest(path, threshold=100, full=True),
+    with open_log(sim, settings, NoInput(), LogRequest(path, threshold=100, full=True),
                   "headless") as w:
         w.frame(0.0, (0.0, 0.0), sim.positions, sim.status)
     with LogReader(path) as r:
@@ -324,7 +326,7 @@ def test_steer_options(tmp_path):
 
 def test_histogram_matches_numpy():
     rng = np.random.default_rng(1)
-    grid = scale.Grid.over((-1e-3, -2e-3, 3e-3, 2e-3), 50)
+    grid = scale.DensityGrid.over((-1e-3, -2e-3, 3e-3, 2e-3), 50)
     xy = rng.uniform([-1e-3, -2e-3], [3e-3, 2e-3], size=(5000, 2))
     status = rng.integers(0, 3, size=5000).astype(np.int16)
     got = grid.histogram(xy, status)

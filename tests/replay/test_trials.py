@@ -12,15 +12,17 @@ import numpy as np
 import pytest
 
 from swarmcli.core.engine import Simulation
-from swarmcli.headless import prepare_flow, run_headless
+from swarmcli.device.inputs import Input
 from swarmcli.replay.check import check_log
 from swarmcli.replay.export import export_log
 from swarmcli.replay.info import describe, text
 from swarmcli.replay.logfile import SessionWriter
+from swarmcli.replay.meta import LogRequest, from_simulation
 from swarmcli.replay.reader import LogReader
 from swarmcli.replay.recover import recover_log
-from swarmcli.replay.session import LogRequest, from_simulation
-from swarmcli.settings import resolve
+from swarmcli.session.headless import run_headless
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import prepare_flow
 from tests.replay.paced_writer import meta
 
 GOLDEN = Path(__file__).parents[1] / "data" / "golden-v1.h5"
@@ -287,7 +289,7 @@ def test_a_single_trial_log_exports_its_trial_column_too(written, tmp_path):
     assert "trial 1 " not in text(d)
 
 
-class _Constant:
+class _Constant(Input):
     kind = "constant"
 
     def gradient_at(self, t):

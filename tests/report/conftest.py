@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 
 runner = CliRunner()
 FAST = ["--network", "y", "--particles", "16", "--duration", "3", "--flow-model", "poiseuille"]

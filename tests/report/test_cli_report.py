@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 from tests.report.conftest import HAND_FLOWS, HAND_STARTS, h5_summary, read_csv
 from tests.report.test_figures import expected_success
 

@@ -11,9 +11,9 @@ import pytest
 import shapely
 
 from swarmcli.core.network import parse_network
-from swarmcli.paper import paper_points
 from swarmcli.plots.report import draw
 from swarmcli.report import make_report
+from swarmcli.report.paper import paper_points
 from tests.report.conftest import HAND_FLOWS, HAND_STARTS, h5_arrays, h5_summary, read_csv
 
 

@@ -13,7 +13,7 @@ import time
 import pytest
 from typer.testing import CliRunner
 
-from swarmcli.cli import app
+from swarmcli.cli.app import app
 from swarmcli.sweep.plan import make_plan
 from tests.sweep.conftest import CONTROLLER, SMALL_ARGS
 
@@ -147,7 +147,7 @@ def test_presets_sit_below_the_config_file_and_options(tmp_path):
 
 
 def test_help_does_not_import_heavy_packages():
-    code = ("import sys\nfrom swarmcli.cli import main\n"
+    code = ("import sys\nfrom swarmcli.cli.app import main\n"
             "try:\n    main(['sweep', '--help'])\nexcept SystemExit as e:\n    assert e.code == 0\n"
             "print('heavy=' + ','.join(m for m in ('numpy', 'numba', 'h5py', 'rich.progress', "
             "'dask') if m in sys.modules))")

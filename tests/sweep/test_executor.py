@@ -9,7 +9,7 @@ import pytest
 
 from swarmcli.errors import ParameterError, SwarmError
 from swarmcli.sweep.executor import Backend, choose, cores
-from swarmcli.sweep.runner import run_sweep
+from swarmcli.sweep.study import run_sweep
 from tests.sweep.conftest import small_plan
 
 

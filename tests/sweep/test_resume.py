@@ -9,7 +9,7 @@ import pytest
 from swarmcli.errors import ParameterError
 from swarmcli.sweep.executor import Backend
 from swarmcli.sweep.outputs import MANIFEST, SweepDir
-from swarmcli.sweep.runner import run_sweep
+from swarmcli.sweep.study import run_sweep
 from tests.sweep.conftest import small_plan
 
 SERIAL = Backend("serial", 1)

@@ -135,7 +135,7 @@ def decode_command(frame: bytes) -> Command:
     """Parse a 16-byte command; ValueError when it is not a well-formed command frame."""
     frame = _check_frame(frame, 0x0F, 0x0F)
     flags = frame[13] - BASE
-    motors = tuple(_unpack16(frame, 1 + 4 * i) for i in range(3))
+    motors = (_unpack16(frame, 1), _unpack16(frame, 5), _unpack16(frame, 9))
     return Command(motors, leds=flags & LED_MASK, homing=bool(flags & HOMING))
 
 
@@ -150,7 +150,7 @@ def decode_reply(frame: bytes) -> Reply:
     """Parse a 16-byte reply; ValueError when it is not a well-formed reply frame."""
     frame = _check_frame(frame, 0x7F, _EXTRA_MAX)
     status = frame[13] - BASE
-    encoders = tuple(_unpack16(frame, 1 + 4 * i) for i in range(3))
+    encoders = (_unpack16(frame, 1), _unpack16(frame, 5), _unpack16(frame, 9))
     return Reply(encoders, buttons=status & 0x0F, homed=(status >> 4) & 0x07,
                  extra=frame[14] - BASE)
 

@@ -234,8 +234,7 @@ class Falcon:
         for offset in range(0, total, UPLOAD_CHUNK):
             chunk = data[offset:offset + UPLOAD_CHUNK]
             self._link.write(chunk)
-            echo = self._collect(lambda b, n=len(chunk): len(b) >= n, ECHO_WAIT_S,
-                                 LATENCY_LOAD_MS)
+            echo = self._collect(_at_least(len(chunk)), ECHO_WAIT_S, LATENCY_LOAD_MS)
             if echo != chunk:
                 raise _LoadFailure(_echo_problem(chunk, echo, offset, total))
             if progress is not None:
@@ -314,6 +313,11 @@ class Falcon:
     def lost(self) -> bool:
         """True once a USB error ended the session."""
         return self._lost
+
+
+def _at_least(n: int) -> Callable[[bytes], bool]:
+    """A ``done`` test for ``Falcon._collect``: at least n payload bytes arrived."""
+    return lambda b: len(b) >= n
 
 
 def _echo_problem(chunk: bytes, echo: bytes, offset: int, total: int) -> str:

@@ -14,9 +14,13 @@ from __future__ import annotations
 import hashlib
 import random
 from collections import deque
+from typing import TYPE_CHECKING
 
 from swarmcli.device.falcon import codec, kinematics
 from swarmcli.device.falcon.transport import baud_of_divisor
+
+if TYPE_CHECKING:
+    from swarmcli.device.falcon.fake_ftdi import _Handle
 
 HANDSHAKE_REQUEST = b"\nC\r"
 HANDSHAKE_REPLY = b"\nD,\r"
@@ -27,7 +31,7 @@ _BAUD_WINDOWS = {"handshake": (9000, 10200), "boot": (130_000, 150_000),
                  "run": (1_400_000, 1_600_000)}
 
 
-def boot_table_length(data: bytes) -> int | None:
+def boot_table_length(data: bytes | bytearray) -> int | None:
     """Bytes of the boot table at the start of ``data`` once its terminator arrived, else None."""
     if len(data) < 2 or (data[0] | data[1] << 8) != 0x08AA:
         return None
@@ -51,7 +55,7 @@ class FakeFalcon:
         # USB-level state
         self.unplugged = False
         self.kernel_driver = options.busy == "kernel"
-        self.claimed_by = None
+        self.claimed_by: _Handle | None = None
         # FTDI state
         self.baud = 9600.0
         self.latency_ms = 16
@@ -249,7 +253,9 @@ class FakeFalcon:
         t = self.time_s
         true = self._true_encoders(t)
         self._last_encoders = true
-        enc = true if self.homed else tuple(a - b for a, b in zip(true, self._origin, strict=True))
+        origin = self._origin
+        enc = true if self.homed else (true[0] - origin[0], true[1] - origin[1],
+                                       true[2] - origin[2])
         buttons = (self.opt.buttons(t) if self.opt.buttons else 0) & 0x0F
         reply = codec.Reply(enc, buttons=buttons, homed=7 if self.homed else 0)
         self.replies.append(reply)

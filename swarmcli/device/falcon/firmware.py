@@ -103,7 +103,7 @@ def validate_image(data: bytes, source: str = "<bytes>") -> FirmwareImage:
     entry = (w[9] << 16) | w[10]
     if entry != ENTRY_POINT:
         warnings.append(f"entry point {entry:#010x} differs from the known {ENTRY_POINT:#010x}")
-    blocks = []
+    blocks: list[BootBlock] = []
     i = 11
     while True:
         if i >= len(w):

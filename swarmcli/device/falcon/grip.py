@@ -55,7 +55,7 @@ class GripMapping:
     """Grip position (m, device frame) -> gradient (T/m): x right -> gx, y up -> gy."""
 
     limit_T_per_m: float
-    centre_m: tuple[float, float, float] = tuple(WORKSPACE_CENTRE_M)
+    centre_m: tuple[float, float, float] = WORKSPACE_CENTRE_M
     half_range_m: float = WORKSPACE_HALF_M
     dead_zone: float = 0.05  # fraction of the half range around the centre that commands 0
 

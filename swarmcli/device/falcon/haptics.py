@@ -194,6 +194,7 @@ class HapticLoop:
         self._why = why
         if why:
             return ZERO3, (0, 0, 0)
+        assert self._next is not None  # the chain above sets why when it is None
         force, motors = self._next
         if max(abs(m) for m in motors) > MOTOR_LIMIT or math.fsum(f * f for f in force) > (
                 self.max_force_N ** 2) * (1 + 1e-9):  # cannot happen; never send it if it does

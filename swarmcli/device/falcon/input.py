@@ -21,6 +21,7 @@ import math
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from swarmcli.device.falcon.grip import (
     BUTTON_CENTRE,
@@ -28,9 +29,13 @@ from swarmcli.device.falcon.grip import (
     GripMapping,
     check_max_force,
 )
-from swarmcli.device.falcon.haptics import HapticLoop, check_mode
+from swarmcli.device.falcon.haptics import GripState, HapticLoop, check_mode
+from swarmcli.device.inputs import Input, RawInput
 from swarmcli.errors import DeviceError
-from swarmcli.replay.session import RawInput
+
+if TYPE_CHECKING:
+    from swarmcli.core.control import Controller
+    from swarmcli.device.falcon.driver import Falcon
 
 MOCK_HOMING_COMMANDS = 300  # commands with the homing bit before the fake reports homed
 MOCK_PRESS_S = (0.6, 0.9)  # when the mock's centre button is held (simulated seconds)
@@ -58,7 +63,7 @@ class HapticSettings:
         return 0, self.falcon
 
 
-def open_falcon(settings: HapticSettings, backend=None):
+def open_falcon(settings: HapticSettings, backend=None) -> Falcon:
     """Open the Falcon the settings select (``backend`` None: SWARM_USB_BACKEND or pyusb)."""
     from swarmcli.device.falcon.driver import Falcon
 
@@ -71,11 +76,12 @@ def ensure_firmware(falcon, settings: HapticSettings) -> str:
     return falcon.ensure_firmware(settings.firmware)
 
 
-class FalconInput:
+class FalconInput(Input):
     """A Falcon driving the live loop (see the module docstring); a context manager."""
 
     kind = "falcon"
-    default_trials: int | None = None  # interactive: trials until the operator quits
+    interactive = True
+    default_trials: int | None = None  # trials until the operator quits
     start_hint = "press the grip's centre button to start trial 1"
     keys_help = "grip: centre/forward start/stop  plus mark  minus pause  Ctrl-C quit"
 
@@ -88,11 +94,11 @@ class FalconInput:
         self._prepare = prepare or (lambda falcon: ensure_firmware(falcon, settings))
         self._loop_options = loop_options
         self.loop: HapticLoop | None = None
-        self.falcon = None
+        self.falcon: Falcon | None = None
         self.firmware = ""
         self._stack: ExitStack | None = None
-        self._polled = None
-        self._controller = None
+        self._polled: GripState | None = None
+        self._controller: Controller | None = None
         self._sim = None
         self._sim_t = -math.inf
 
@@ -154,9 +160,10 @@ class FalconInput:
             raise DeviceError("the Falcon input is used before it was opened")
         return self.loop
 
-    def poll(self) -> tuple[tuple[float, float], list[str]]:
-        """The gradient (T/m) of the grip's x, y and the button commands since the last poll;
-        raises DeviceError (DeviceLostError on unplug) if the I/O loop stopped."""
+    def poll(self, trial_t_s: float = 0.0) -> tuple[tuple[float, float], list[str]]:
+        """The gradient (T/m) of the grip's x, y and the button commands since the last poll
+        (the grip keeps its own time); raises DeviceError (DeviceLostError on unplug) if the
+        I/O loop stopped."""
         loop = self._running_loop()
         loop.heartbeat()
         loop.check()
@@ -170,7 +177,8 @@ class FalconInput:
     def raw_input(self) -> RawInput:
         """The grip as polled for this frame: position (m), debounced buttons, force sent (N)."""
         state = self._polled if self._polled is not None else self._running_loop().state()
-        return RawInput(tuple(state.position_m), int(state.buttons), tuple(state.force_N))
+        p, f = state.position_m, state.force_N
+        return RawInput((p[0], p[1], p[2]), int(state.buttons), (f[0], f[1], f[2]))
 
     def observe(self, sim) -> None:
         """Guide mode: pull toward the default autopilot's command for the running trial."""
@@ -187,6 +195,7 @@ class FalconInput:
         if sim.finished or not advancing:  # stopped or paused: only the spring
             self.loop.set_guide((0.0, 0.0))
             return
+        assert self._controller is not None  # made above for a new sim, kept with self._sim
         gx, gy = self._controller.command(sim.time_s, sim.positions, sim.status)
         limit = sim.params.gradient_limit_T_per_m
         self.loop.set_guide((gx / limit, gy / limit) if limit > 0 else (0.0, 0.0))

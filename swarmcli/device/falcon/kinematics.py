@@ -14,6 +14,7 @@ with the corrected Jacobian, which converges in a few steps over the workspace.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 
@@ -106,7 +107,7 @@ def angles_of(encoders) -> np.ndarray:
 def encoders_of(p) -> tuple[int, int, int]:
     """The encoder counts the Falcon reports with the grip at p (m), rounded to integers."""
     counts = (np.degrees(inverse(p)) - THETA0_DEG) / DEG_PER_COUNT
-    return tuple(int(round(float(c))) for c in counts)
+    return cast("tuple[int, int, int]", tuple(int(round(float(c))) for c in counts))
 
 
 def _m_of_angles(theta1, theta2, theta3, lnf: bool) -> np.ndarray:
@@ -193,4 +194,4 @@ def motor_commands(p, force_N, gain: float = 10000.0, limit: int = MOTOR_LIMIT,
         raise KinematicsError(f"force {tuple(f)} N at {_as_point(p)} m is not renderable")
     if peak > limit:
         cmd = cmd * (limit / peak)
-    return tuple(max(-limit, min(limit, int(c))) for c in cmd)
+    return cast("tuple[int, int, int]", tuple(max(-limit, min(limit, int(c))) for c in cmd))

@@ -23,6 +23,11 @@ from dataclasses import dataclass
 import usb.core
 import usb.util
 
+# Exception types of pyusb, for code that must raise what pyusb raises (the fake backend).
+# Imported by name (not bound as ``USBError = usb.core.USBError``) so that mypy sees types it
+# can use in annotations: pyusb ships no type information, so they are Any to mypy.
+from usb.core import NoBackendError, USBError, USBTimeoutError
+
 from swarmcli.errors import (
     DeviceBusyError,
     DeviceError,
@@ -31,11 +36,6 @@ from swarmcli.errors import (
     DevicePermissionError,
     UsbBackendError,
 )
-
-# Exception types of pyusb, for code that must raise what pyusb raises (the fake backend).
-USBError = usb.core.USBError
-USBTimeoutError = usb.core.USBTimeoutError
-NoBackendError = usb.core.NoBackendError
 
 VID, PID = 0x0403, 0xCB48
 PRODUCT = "FALCON HAPTIC"
@@ -111,7 +111,7 @@ def backend_from_env():
     except Exception as e:  # any import failure is the user's setting, reported in one line
         raise UsbBackendError(f"{where}: cannot import {module_name!r} "
                               f"({type(e).__name__}: {e})") from None
-    func = module
+    func: object = module
     for part in attr.split("."):
         func = getattr(func, part, None)
         if func is None:

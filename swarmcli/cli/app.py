@@ -1,0 +1,95 @@
+"""The ``swarm`` Typer app: the root options, every command in its order, the entry point.
+
+Each command lives in its own module of this package (``swarm X`` in ``X.py``; the log
+commands info, check, recover and export in ``logs.py``). Only typer and the standard library
+are imported at the top, so that ``swarm --help`` stays fast; each command imports what it
+needs when it runs.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import typer
+
+from swarmcli import __version__
+from swarmcli.cli.device import device_app
+from swarmcli.cli.flow import flow_app
+from swarmcli.cli.logs import check, export, info, recover
+from swarmcli.cli.options import STATE
+from swarmcli.cli.replay import replay
+from swarmcli.cli.report import report
+from swarmcli.cli.steer import steer
+from swarmcli.cli.sweep import sweep
+from swarmcli.cli.validate import validate
+from swarmcli.errors import EXIT_BAD_INPUT
+
+app = typer.Typer(
+    name="swarm",
+    help="Steer a simulated magnetic microswarm through a vascular network.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    rich_markup_mode=None,  # help texts hold "[default: ...]", which is not markup
+)
+app.add_typer(flow_app, rich_help_panel="Flow")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"swarm {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")] = False,
+) -> None:
+    STATE["debug"] = debug
+
+
+# the order of swarm --help: steer, the log commands, then the rest
+app.command(rich_help_panel="Live")(steer)
+for _command in (info, check, recover, export):
+    app.command(rich_help_panel="Analysis")(_command)
+app.command(rich_help_panel="Studies")(sweep)
+app.command(rich_help_panel="Analysis")(replay)
+app.command(rich_help_panel="Analysis")(report)
+app.command(rich_help_panel="Analysis")(validate)
+app.add_typer(device_app, rich_help_panel="Device")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: like ``app()``, but usage errors take one line, not a panel."""
+    from typer.exceptions import TyperException
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        code = app(args=args, prog_name="swarm", standalone_mode=False)
+    except TyperException as e:  # click's usage errors: bad option, bad value, no command
+        if type(e).__name__ == "NoArgsIsHelpError":  # the help has been printed already
+            sys.exit(0)
+        message = e.format_message()
+        value = _value_of(args, getattr(getattr(e, "param", None), "opts", ()))
+        if value is not None and repr(value) not in message:
+            message = f"{message} (got {value!r})"
+        typer.echo(f"swarm: error: {message}", err=True)
+        sys.exit(getattr(e, "exit_code", EXIT_BAD_INPUT))
+    except typer.Abort:
+        typer.echo("swarm: aborted", err=True)
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _value_of(args: list[str], opts) -> str | None:
+    """The value given to an option on the command line, for error messages."""
+    for i, arg in enumerate(args):
+        for opt in opts or ():
+            if arg == opt and i + 1 < len(args):
+                return args[i + 1]
+            if arg.startswith(opt + "="):
+                return arg[len(opt) + 1:]
+    return None

@@ -1,0 +1,304 @@
+"""``swarm flow``: solve, show, import, export flow fields and clear their cache."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import (
+    FLOW_FIELD_OPTION,
+    FLOW_MODEL_OPTION,
+    NO_CACHE_OPTION,
+    PHYSICS,
+    TRIAL,
+    param_option,
+    reports_errors,
+    solve_progress,
+    warn,
+)
+from swarmcli.errors import ParameterError
+from swarmcli.fileio import check_new_output
+
+flow_app = typer.Typer(
+    name="flow",
+    help="Flow fields: FEM solves (cached), summaries and plots, CSV import and export.",
+    no_args_is_help=True,
+    rich_markup_mode=None,
+)
+
+NETWORK_OPTION = typer.Option(
+    "--network", help="tree5, straight, y or a network file (JSON) [default: tree5, or the "
+    "field file's]", rich_help_panel=TRIAL, show_default=False)
+CONFIG_OPTION = typer.Option("--config", help="TOML file with swarm steer's keys (options win)",
+                             show_default=False)
+JSON_OPTION = typer.Option("--json", help="Print exactly one JSON object on stdout.")
+FORCE_OPTION = typer.Option("--force", help="Replace the output file if it exists.")
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+SUMMARY_KEYS = ("inlet_flux_m2_per_s", "outlet_flux_m2_per_s", "outlet_share_percent",
+                "max_speed_m_per_s", "reynolds")
+
+
+def _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density, grid_spacing,
+              flow_field, config):
+    from swarmcli.session.settings import resolve
+
+    return resolve(dict(network=network, flow=flow, flow_model=flow_model, mesh_size=mesh_size,
+                        viscosity=viscosity, fluid_density=fluid_density,
+                        grid_spacing=grid_spacing,
+                        flow_field=None if flow_field is None else str(flow_field)), config)
+
+
+def _check_output(path: Path, suffix: str, force: bool, *inputs: Path | str | None) -> None:
+    """Refuse to write over an input, over an existing file without --force, or under a name
+    whose suffix says another format."""
+    if path.suffix.lower() != suffix:
+        raise ParameterError(f"output {path}: allowed: a file name ending in {suffix}")
+    for source in inputs:
+        if source is not None and path.is_file() and Path(source).exists() and \
+                path.samefile(source):
+            raise ParameterError(f"output {path} is the input file; allowed: another file")
+    check_new_output(path, "output", kind=f"a {suffix} file", force=force)
+
+
+def _field(settings, use_cache: bool, quiet: bool):
+    from swarmcli.session.setup import prepare_flow
+
+    progress = None if quiet else solve_progress(always=True)
+    raster, flow, _ = prepare_flow(settings, use_cache, progress, warn)
+    return raster, flow
+
+
+def flow_report(raster, flow, viscosity_Pa_s: float = 1e-3,
+                density_kg_m3: float = 998.0) -> dict:
+    """The summary of a field: fluxes of the grid field the kernels read, and its provenance.
+
+    The Reynolds number is the solve's; for analytic and imported fields it is computed with
+    the given fluid (the trial's --viscosity and --fluid-density).
+    """
+    from swarmcli.core.fem import reynolds_number
+    from swarmcli.core.flow import flux_summary
+
+    info = flow.info
+    summary = flux_summary(flow, raster)
+    reynolds = info.get("reynolds")
+    if reynolds is None:
+        reynolds = reynolds_number(raster.network, flow.inlet_speed_m_per_s, viscosity_Pa_s,
+                                   density_kg_m3)
+    g = raster.grid
+    report = {
+        "network": raster.network.name, "model": flow.model,
+        "inlet_speed_m_per_s": flow.inlet_speed_m_per_s, **summary, "reynolds": reynolds,
+        "key": info.get("key", ""), "cached": info.get("cached", False),
+        "grid": {"nx": g.nx, "ny": g.ny, "spacing_m": g.spacing},
+    }
+    for k in ("triangles", "vertices", "mesh_size_m", "newton_steps", "solve_s", "source",
+              "points", "points_used", "points_outside",
+              "fem_inlet_flux_m2_per_s", "fem_outlet_flux_m2_per_s"):
+        if k in info:
+            report[k] = info[k]
+    return report
+
+
+def _print(report: dict, as_json: bool) -> None:
+    if as_json:
+        typer.echo(json.dumps(report, allow_nan=False))
+        return
+    g = report["grid"]
+    mesh = (f", mesh {report['triangles']:,} triangles of at most "
+            f"{report['mesh_size_m'] * 1e3:g} mm" if "triangles" in report else "")
+    origin = ("from the cache" if report["cached"] else
+              f"solved in {report['solve_s']:.2f} s" if "solve_s" in report else
+              f"imported from {report['source']}" if "source" in report else "analytic")
+    inlet = report["inlet_flux_m2_per_s"]
+    out = sum(report["outlet_flux_m2_per_s"].values())
+    lines = [
+        f"{report['network']}: {report['model']}, inlet centre-line speed "
+        f"{report['inlet_speed_m_per_s']:g} m/s, Re = {report['reynolds']:.3g}{mesh}",
+        f"grid {g['nx']} x {g['ny']} nodes at {g['spacing_m'] * 1e6:g} um, "
+        f"{report['grid_points']:,} inside the vessels; {origin}",
+        f"max speed {report['max_speed_m_per_s']:.4g} m/s"
+        + (f"; {report['points_used']:,} of {report['points']:,} table points used, "
+           f"{report['points_outside']:,} outside the network ignored"
+           if "points_used" in report else ""),
+        "flux per unit depth (m^2/s), of the grid field:",
+        f"  {'inlet':>8}: {inlet:.4e}",
+    ]
+    for name, q in report["outlet_flux_m2_per_s"].items():
+        lines.append(f"  {name:>8}: {q:.4e}  {report['outlet_share_percent'][name]:6.2f}%")
+    if inlet > 0:
+        lines.append(f"  imbalance {100 * abs(inlet - out) / inlet:.3f}% of the inlet flux")
+    if report.get("key"):
+        lines.append(f"key {report['key']}")
+    typer.echo("\n".join(lines))
+
+
+@flow_app.command()
+@reports_errors
+def solve(
+    network: Annotated[str | None, NETWORK_OPTION] = None,
+    flow: Annotated[float | None, param_option("flow")] = None,
+    flow_model: Annotated[str | None, FLOW_MODEL_OPTION] = None,
+    mesh_size: Annotated[float | None, param_option("mesh-size", PHYSICS)] = None,
+    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
+    fluid_density: Annotated[float | None, param_option("fluid-density", PHYSICS)] = None,
+    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    config: Annotated[Path | None, CONFIG_OPTION] = None,
+    no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", help="also write the field to this file (.npz)",
+        show_default=False)] = None,
+    force: Annotated[bool, FORCE_OPTION] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Solve the flow of a network (or take it from the cache) and print its summary."""
+    if output is not None:
+        _check_output(output, ".npz", force)
+    settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
+                         grid_spacing, None, config)
+    raster, field = _field(settings, not no_cache, quiet)
+    if output is not None:
+        _write(output, "npz", raster, field, 1)
+    _print(_report_of(settings, raster, field), as_json)
+
+
+@flow_app.command()
+@reports_errors
+def show(
+    flow_field: Annotated[Path | None, FLOW_FIELD_OPTION] = None,
+    network: Annotated[str | None, NETWORK_OPTION] = None,
+    flow: Annotated[float | None, param_option("flow")] = None,
+    flow_model: Annotated[str | None, FLOW_MODEL_OPTION] = None,
+    mesh_size: Annotated[float | None, param_option("mesh-size", PHYSICS)] = None,
+    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
+    fluid_density: Annotated[float | None, param_option("fluid-density", PHYSICS)] = None,
+    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    config: Annotated[Path | None, CONFIG_OPTION] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="draw speed and streamlines over the vessel outline to this file "
+        "(.png, .svg or .pdf)",
+        show_default=False)] = None,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Fluxes through the inlet and each outlet, shares, maximum speed and Reynolds number.
+
+    Of a field file (--flow-field) or of the solve the options describe (cached, or solved).
+    """
+    if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
+        raise ParameterError(f"--plot {plot}: allowed: a file name ending in "
+                             f"{', '.join(PLOT_SUFFIXES)}")
+    settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
+                         grid_spacing, flow_field, config)
+    raster, field = _field(settings, True, as_json)
+    report = _report_of(settings, raster, field)
+    if plot is not None:
+        from swarmcli.plots import plot_flow
+
+        plot_flow(plot, field, raster, report)
+        typer.echo(f"swarm: wrote {plot}", err=True)
+    _print(report, as_json)
+
+
+@flow_app.command("import")
+@reports_errors
+def import_(
+    table: Annotated[Path, typer.Argument(help="CSV or text table with columns x, y, u, v",
+                                          show_default=False)],
+    output: Annotated[Path, typer.Option(
+        "--output", "-o", help="field file to write (.npz), for --flow-field",
+        show_default=False)],
+    network: Annotated[str | None, typer.Option(
+        "--network", help="the network the table belongs to: tree5, straight, y or a network "
+        "file [default: tree5]", show_default=False)] = None,
+    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    length_unit: Annotated[str | None, typer.Option(
+        "--length-unit", help="unit of x and y: m, mm or um [default: from the header]",
+        show_default=False)] = None,
+    velocity_unit: Annotated[str | None, typer.Option(
+        "--velocity-unit", help="unit of u and v: m/s, mm/s or um/s [default: from the "
+        "header]", show_default=False)] = None,
+    force: Annotated[bool, FORCE_OPTION] = False,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Resample a table of point velocities (COMSOL, any CFD tool) onto the network's grid."""
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.network import load_network
+    from swarmcli.session import flowstore
+
+    _check_output(output, ".npz", force, table)
+    settings = _settings(network, None, None, None, None, None, grid_spacing, None, None)
+    raster = rasterise(load_network(settings.network), settings.params.grid_spacing_m)
+    field = flowstore.read_table(table, raster, length_unit, velocity_unit)
+    outside = field.info.get("points_outside", 0)
+    if outside:
+        warn(f"{outside:,} of {field.info['points']:,} points of {table} lie outside network "
+             f"{raster.network.name!r} and are ignored")
+    _write(output, "npz", raster, field, 1)
+    _print(_report_of(settings, raster, field), as_json)
+
+
+@flow_app.command()
+@reports_errors
+def export(
+    output: Annotated[Path, typer.Option(
+        "--output", "-o", help="file to write: .csv (x, y, u, v in m and m/s) or .npz",
+        show_default=False)],
+    flow_field: Annotated[Path | None, FLOW_FIELD_OPTION] = None,
+    network: Annotated[str | None, NETWORK_OPTION] = None,
+    flow: Annotated[float | None, param_option("flow")] = None,
+    flow_model: Annotated[str | None, FLOW_MODEL_OPTION] = None,
+    mesh_size: Annotated[float | None, param_option("mesh-size", PHYSICS)] = None,
+    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
+    fluid_density: Annotated[float | None, param_option("fluid-density", PHYSICS)] = None,
+    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    config: Annotated[Path | None, CONFIG_OPTION] = None,
+    fmt: Annotated[str | None, typer.Option(
+        "--format", help="csv | npz [default: from the file name]", show_default=False)] = None,
+    stride: Annotated[int, typer.Option(
+        "--stride", min=1, help="CSV: every stride-th grid node in x and y")] = 1,
+    force: Annotated[bool, FORCE_OPTION] = False,
+) -> None:
+    """Write a flow field as a CSV table (for MATLAB, pandas, COMSOL) or as a field file."""
+    kind = fmt or output.suffix.lstrip(".").lower()
+    if kind not in ("csv", "npz"):
+        raise ParameterError(
+            f"--format {kind!r}; allowed: csv, npz" if fmt else
+            f"output {output}: allowed: a file name ending in .csv or .npz (or --format)")
+    if kind == "npz" and stride != 1:
+        raise ParameterError(f"--stride {stride} applies to CSV tables; a field file keeps "
+                             "every node")
+    _check_output(output, f".{kind}", force, flow_field)
+    settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
+                         grid_spacing, flow_field, config)
+    raster, field = _field(settings, True, False)
+    _write(output, kind, raster, field, stride)
+
+
+def _report_of(settings, raster, field) -> dict:
+    p = settings.params
+    return flow_report(raster, field, p.viscosity_Pa_s, p.fluid_density_kg_m3)
+
+
+def _write(path: Path, kind: str, raster, field, stride: int) -> None:
+    from swarmcli.session import flowstore
+
+    if kind == "csv":
+        rows = flowstore.write_table(path, field, raster, stride)
+        typer.echo(f"swarm: wrote {path}: {rows:,} points", err=True)
+    else:
+        size = flowstore.save_field(path, field, raster.network)
+        typer.echo(f"swarm: wrote {path} ({size / 1e6:.2f} MB)", err=True)
+
+
+@flow_app.command("clear-cache")
+@reports_errors
+def clear_cache() -> None:
+    """Remove every cached flow field."""
+    from swarmcli.session import flowstore
+
+    files, size = flowstore.clear_cache()
+    typer.echo(f"removed {files} cached flow field{'s' * (files != 1)} ({size / 1e6:.1f} MB) "
+               f"from {flowstore.cache_dir() / 'flow'}")

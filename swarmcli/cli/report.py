@@ -1,0 +1,82 @@
+"""The ``swarm report`` command: figures (and their numbers) from sweep folders and session logs.
+
+Only typer is imported at the top; the report package and matplotlib load when it runs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import reports_errors
+from swarmcli.errors import ParameterError
+
+FIGURE = "Figure"
+
+
+@reports_errors
+def report(
+    paths: Annotated[list[Path], typer.Argument(
+        help="sweep folders (swarm sweep --out) or session logs (.h5), not both",
+        show_default=False)],
+    out: Annotated[Path, typer.Option(
+        "--out", "-o", help="the figure to write: .png, .svg or .pdf", show_default=False)],
+    kind: Annotated[str | None, typer.Option(
+        "--kind", help="success (against --x, one line per --group) | outlets | density | "
+        "input | time-to-goal | learning | overview [default: success for sweeps, overview "
+        "(density, outlets, input, time to goal) for logs]", rich_help_panel=FIGURE,
+        show_default=False)] = None,
+    x: Annotated[str | None, typer.Option(
+        "--x", help="the parameter on the x axis (flow, gradient-limit, field, ...) "
+        "[default: the first one that varies]", rich_help_panel=FIGURE,
+        show_default=False)] = None,
+    group: Annotated[str | None, typer.Option(
+        "--group", help="one line (bar, histogram) per value of this parameter (start, "
+        "controller, sweep, participant, ...), or none [default: success: the other varied "
+        "parameters; time-to-goal: none]", rich_help_panel=FIGURE, show_default=False)
+    ] = None,
+    by: Annotated[str | None, typer.Option(
+        "--by", help="participant: success over trial number per participant (a learning "
+        "curve), from logs of swarm steer --participant", rich_help_panel=FIGURE,
+        show_default=False)] = None,
+    paper: Annotated[str | None, typer.Option(
+        "--paper", help="fig7 | fig8: overlay the paper's reported points (with their SDs)",
+        rich_help_panel=FIGURE, show_default=False)] = None,
+    table: Annotated[str | None, typer.Option(
+        "--table", help="csv | json: also write the numbers behind the figure, next to it "
+        "(FIG.csv / FIG.json) or to --table-out", show_default=False)] = None,
+    table_out: Annotated[Path | None, typer.Option(
+        "--table-out", help="where --table goes [default: the figure's path with .csv or "
+        ".json]", show_default=False)] = None,
+) -> None:
+    """Figures from sweeps and sessions: success against a parameter (the paper's Figs. 7
+    and 8), outlet shares, trajectory density, input over time, time to goal, learning
+    curves; --table writes the numbers behind them."""
+    from swarmcli.plots.report import FORMATS
+
+    suffix = out.suffix.lower()
+    if suffix not in FORMATS:
+        raise ParameterError(f"--out {out}: unknown extension {out.suffix or '(none)'!r}; "
+                             f"allowed: {', '.join(FORMATS)}")
+    if table_out is not None and table is None:
+        table = table_out.suffix.lower().lstrip(".")
+    if table is not None and table not in ("csv", "json"):
+        raise ParameterError(f"--table {table!r} is not known; allowed: csv, json")
+    if table_out is not None and table_out.resolve() == out.resolve():
+        raise ParameterError(f"--table-out {table_out} is the figure itself; allowed: "
+                             "another path")
+
+    from swarmcli.plots.report import draw, save
+    from swarmcli.report import make_report
+    from swarmcli.report.tables import table_path, write_table
+
+    result = make_report(list(paths), kind=kind, x=x, group=group, by=by, paper=paper)
+    save(draw(result), out)
+    what = ", ".join(p.kind for p in result.panels)
+    typer.echo(f"report: {result.kind} ({what}) of {result.trials} trials from "
+               f"{len(result.sources)} input(s) -> {out}")
+    if table is not None:
+        where = write_table(result, table_path(out, table, table_out), table)
+        typer.echo(f"report: numbers -> {where}")

@@ -1,0 +1,335 @@
+"""``swarm steer``: a live session in the terminal view, or one headless trial.
+
+Parses the options, checks the log request before anything is set up, and hands the trial to
+``session.steering`` (live) or ``session.headless``; prints what comes back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import (
+    LOG_FULL_OPTION,
+    LOG_SAMPLE_OPTION,
+    LOG_THRESHOLD_OPTION,
+    NO_CACHE_OPTION,
+    PHYSICS,
+    ChainLength,
+    DragDiameter,
+    Dt,
+    Duration,
+    Field,
+    Flow,
+    FlowFieldPath,
+    FlowModel,
+    FluidDensity,
+    Friction,
+    Goal,
+    GradientLimit,
+    GridSpacing,
+    Magnetization,
+    MeshSize,
+    MinorSteps,
+    Network,
+    ParticleDensity,
+    ParticleDiameter,
+    Particles,
+    Start,
+    Viscosity,
+    check_log_scale,
+    param_option,
+    reports_errors,
+    solve_progress,
+    trial_options,
+    warn,
+)
+from swarmcli.errors import ParameterError
+
+LOG = "Session log"
+FALCON = "Falcon"
+BACKEND_OPTION = typer.Option(
+    "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU; pip install "
+    "'swarmcli[gpu]')", rich_help_panel=PHYSICS)
+
+
+def with_backend(settings, backend: str):
+    """The settings with a backend, checked (cuda: a usable GPU) before anything is set up."""
+    from dataclasses import replace
+
+    from swarmcli.core.backend import check_backend
+
+    return replace(settings, backend=check_backend(backend))
+
+
+@reports_errors
+def steer(
+    headless: Annotated[bool, typer.Option(
+        "--headless", help="Run one trial as fast as the machine allows, without the view "
+        "(default: live, in real time, in the terminal view).")] = False,
+    input: Annotated[str | None, typer.Option(
+        "--input", help="falcon | mock (a simulated Falcon) | keyboard | none | constant:GX,GY "
+        "(mT/m) | script:FILE (CSV t_s,gx_mT_per_m,gy_mT_per_m) | autopilot[:NAME] [default: a "
+        "Falcon if one is connected, else the keyboard on a terminal, else none]",
+        show_default=False)] = None,
+    trials: Annotated[int | None, typer.Option(
+        "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
+        "keyboard until q, with a Falcon until Ctrl-C]", show_default=False)] = None,
+    network: Network = None,
+    goal: Goal = None,
+    start: Start = None,
+    particles: Particles = None,
+    seed: Annotated[int | None, param_option("seed")] = None,
+    flow: Flow = None,
+    field: Field = None,
+    gradient_limit: GradientLimit = None,
+    duration: Duration = None,
+    friction: Friction = None,
+    flow_model: FlowModel = None,
+    particle_diameter: ParticleDiameter = None,
+    particle_density: ParticleDensity = None,
+    chain_length: ChainLength = None,
+    viscosity: Viscosity = None,
+    fluid_density: FluidDensity = None,
+    magnetization: Magnetization = None,
+    drag_diameter: DragDiameter = None,
+    dt: Dt = None,
+    minor_steps: MinorSteps = None,
+    grid_spacing: GridSpacing = None,
+    mesh_size: MeshSize = None,
+    flow_field: FlowFieldPath = None,
+    no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
+    config: Annotated[Path | None, typer.Option(
+        "--config", help="TOML file with the same keys as these options (options win)",
+        show_default=False)] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print exactly one JSON object with the outcome on stdout.")] = False,
+    log: Annotated[Path | None, typer.Option(
+        "--log", help="session log to write (HDF5, schemas/log-v1.md) [default: "
+        "sessions/<date>-<time>-<network>.h5]", rich_help_panel=LOG, show_default=False)
+    ] = None,
+    no_log: Annotated[bool, typer.Option(
+        "--no-log", help="Do not write a session log.", rich_help_panel=LOG)] = False,
+    participant: Annotated[str, typer.Option(
+        "--participant", help="participant label, stored in the log", rich_help_panel=LOG,
+        show_default=False)] = "",
+    trial: Annotated[str, typer.Option(
+        "--trial", help="trial label, stored in the log", rich_help_panel=LOG,
+        show_default=False)] = "",
+    note: Annotated[str, typer.Option(
+        "--note", help="free-text note, stored in the log", rich_help_panel=LOG,
+        show_default=False)] = "",
+    log_sample: Annotated[int, LOG_SAMPLE_OPTION] = 2000,
+    log_threshold: Annotated[int, LOG_THRESHOLD_OPTION] = 20000,
+    log_full: Annotated[bool, LOG_FULL_OPTION] = False,
+    real_time: Annotated[bool, typer.Option(
+        "--real-time", help="Pace the headless trial at real time (one major step per 50 ms "
+        "of wall time), as the live loop does.")] = False,
+    haptics: Annotated[str, typer.Option(
+        "--haptics", help="Falcon force: spring (to the neutral position) | guide (the spring "
+        "plus a gentle pull toward the autopilot's choice) | off", rich_help_panel=FALCON)
+    ] = "spring",
+    max_force: Annotated[float, typer.Option(
+        "--max-force", help="the largest force the Falcon renders, N (the spring's force at "
+        "the workspace edge); at most 9", rich_help_panel=FALCON)] = 4.0,
+    firmware: Annotated[Path | None, typer.Option(
+        "--firmware", help="Falcon firmware image to load if none runs [default: "
+        "$SWARM_FALCON_FIRMWARE]", rich_help_panel=FALCON, show_default=False)] = None,
+    falcon: Annotated[str | None, typer.Option(
+        "--falcon", help="which Falcon: INDEX (0, 1, ...) or SERIAL [default: the first]",
+        rich_help_panel=FALCON, show_default=False)] = None,
+    backend: Annotated[str, BACKEND_OPTION] = "cpu",
+) -> None:
+    """Steer the swarm through a network: live in the terminal view, or headless.
+
+    Live, the major loop runs every 50 ms of wall time and the view shows the vessels, the
+    swarm, the goal, the input and gauges; with the keyboard, arrows or WASD steer, +/- set
+    the size, space starts and stops a trial, r starts a new one, p pauses, q quits.
+    """
+    from swarmcli.device.scripted import parse_input
+    from swarmcli.session.settings import resolve
+
+    options = dict(trial_options(locals()), input=input, seed=seed)
+    from swarmcli.device.falcon.input import HapticSettings
+
+    device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),
+                            falcon)
+    settings = with_backend(resolve(options, config), backend)
+    request = _log_request(log, no_log, participant, trial, note)
+    if request is not None:
+        request = _log_scale(request, log_sample, log_threshold, log_full)
+    if not headless:
+        if real_time:
+            raise ParameterError("--real-time is for --headless trials; live steering always "
+                                 "runs in real time")
+        _run_live(settings, trials, request, not no_cache, as_json, device)
+        return
+    if trials not in (None, 1):
+        raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
+                             "a headless run is one trial")
+    if settings.input == "keyboard":
+        raise ParameterError("--input keyboard needs the live view (leave out --headless)")
+    source = parse_input(settings.input, limit_T_per_m=settings.params.gradient_limit_T_per_m)
+    limit_mT = settings.params.gradient_limit_T_per_m * 1e3
+    if source.kind != "autopilot" and source.peak_T_per_m * 1e3 > limit_mT * (1 + 1e-9):
+        typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
+                   f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
+                   "the limit", err=True)
+    _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
+                  real_time=real_time)
+
+
+def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None) -> None:
+    from swarmcli.session.steering import run_live, summary_lines
+    from swarmcli.signals import Terminated
+
+    try:
+        result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
+                          progress=solve_progress(), warn=warn,
+                          say=lambda line: typer.echo(line, err=True), haptics=device)
+    except Terminated as e:  # the view, the keyboard and the log are closed already
+        typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
+        raise typer.Exit(e.exit_code) from None
+    if result.log_path is not None:
+        typer.echo(f"swarm: log written: {result.log_path}", err=True)
+    if as_json:
+        typer.echo(json.dumps({
+            "trials": [o.to_dict() for o in result.outcomes], "major_steps": result.stats.ticks,
+            "overruns": result.stats.overruns, "jitter_p99_ms": result.stats.jitter_ms,
+            "log": None if result.log_path is None else str(result.log_path)},
+            allow_nan=False))
+        return
+    typer.echo("\n".join(summary_lines(result)))
+
+
+def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, note: str):
+    """Where steer logs to (None: --no-log), checked before anything is set up: refuses to
+    overwrite a recorded session, a folder, and a file in a folder that does not exist."""
+    from swarmcli.errors import LogFileError
+    from swarmcli.fileio import check_new_output
+    from swarmcli.replay.meta import LogRequest
+
+    if no_log:
+        if log is not None:
+            raise LogFileError("--log and --no-log exclude each other")
+        return None
+    if log is not None:
+        check_new_output(log, "--log", kind="a log file", example="session.h5",
+                         hint="a recorded session is never overwritten: choose another file",
+                         action="create log", error=LogFileError)
+    return LogRequest(log, participant, trial, note)
+
+
+def _log_scale(request, sample: int, threshold: int, full: bool):
+    """The request with the large-swarm options, checked (schemas/log-v1.md, Large swarms)."""
+    from dataclasses import replace
+
+    check_log_scale(sample, threshold)
+    return replace(request, sample=sample, threshold=threshold, full=full)
+
+
+def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=None,
+                  real_time: bool = False) -> None:
+    from swarmcli.session.headless import run_headless
+    from swarmcli.signals import Terminated, terminate_on_signals
+
+    progress = _Progress(settings.params.duration_s) if sys.stderr.isatty() else None
+    opened: list[Path] = []
+
+    def log_opened(path: Path) -> None:
+        opened.append(path)
+        typer.echo(f"swarm: logging to {path}", err=True)
+
+    try:
+        with terminate_on_signals():
+            result = run_headless(
+                settings, source, on_step=progress, use_cache=use_cache,
+                progress=solve_progress(), warn=warn, log=log, real_time=real_time,
+                on_log_open=log_opened)
+    except BaseException as e:  # interrupted or failed: the log has been closed, say where
+        if progress is not None:
+            progress.close()
+        if opened:
+            typer.echo(f"swarm: log closed: {opened[0]}", err=True)
+        if isinstance(e, Terminated):
+            typer.echo(f"swarm: terminated by {e.name}", err=True)
+            raise typer.Exit(e.exit_code) from None
+        raise
+    if progress is not None:
+        progress.close()
+    if result.log_path is not None:
+        size = result.log_path.stat().st_size
+        typer.echo(f"swarm: log written: {result.log_path} ({result.log_frames} frames, "
+                   f"{size / 1e3:.0f} kB)", err=True)
+    outcome = result.outcome
+    report = outcome.to_dict()
+    report.update(
+        input=settings.input,
+        flow_m_per_s=result.flow_m_per_s,
+        flow_model=result.flow_model,
+        flow_cached=result.flow_cached,
+        field_mT=settings.params.to_user()["field"],
+        gradient_limit_mT_per_m=settings.params.to_user()["gradient-limit"],
+        major_steps=result.major_steps,
+        clipped_steps=result.clipped_steps,
+        wall_s=result.wall_s,
+        setup_s=result.setup_s,
+        log=None if result.log_path is None else str(result.log_path),
+    )
+    if as_json:
+        typer.echo(json.dumps(report, allow_nan=False))
+        return
+    typer.echo(_summary(report))
+
+
+def _summary(r: dict) -> str:
+    speed = r["duration_s"] / r["wall_s"] if r["wall_s"] > 0 else math.inf
+    pace = f"{speed:.0f}" if speed >= 100 else f"{speed:.3g}"
+    lines = [
+        f"{r['network']}: {r['particles']} particles from {r['start']}, goal {r['goal']}, "
+        f"seed {r['seed']}",
+        f"input {r['input']}, flow {r['flow_m_per_s']:g} m/s ({r['flow_model']}), field "
+        f"{r['field_mT']:g} mT, limit {r['gradient_limit_mT_per_m']:g} mT/m",
+        f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({pace}x real time)",
+        f"success: {r['success_percent']:.1f}% through {r['goal']}",
+    ]
+    for name, count in r["outlets"].items():
+        t = r["exit_time_s"][name]
+        when = "" if t is None else (f"  (first {t['first']:.2f} s, mean {t['mean']:.2f} s, "
+                                     f"last {t['last']:.2f} s)")
+        mark = " <- goal" if name == r["goal"] else ""
+        lines.append(f"  {name:>8}: {count:>8}{when}{mark}")
+    lines.append(f"  {'inlet':>8}: {r['inlet']:>8}")
+    lines.append(f"  {'inside':>8}: {r['in_network']:>8}  (still in the network)")
+    return "\n".join(lines)
+
+
+class _Progress:
+    """A one-line progress display on stderr for headless trials (only on a terminal)."""
+
+    def __init__(self, duration_s: float):
+        import time
+
+        self._clock = time.monotonic
+        self._duration = duration_s
+        self._last = 0.0
+
+    def __call__(self, sim) -> None:
+        now = self._clock()
+        if now - self._last < 0.25:
+            return
+        self._last = now
+        sys.stderr.write(f"\rsimulated {sim.time_s:7.2f} / {self._duration:g} s, "
+                         f"{sim.active} particles in the network ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self._last:
+            sys.stderr.write("\r\033[K")
+            sys.stderr.flush()
+

@@ -1,0 +1,228 @@
+"""The ``swarm sweep`` command: a grid of trials run by an autopilot (schemas/sweep-v1.md).
+
+Only typer is imported at the top; the sweep package is imported when the command runs.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import (
+    LOG_FULL_OPTION,
+    LOG_SAMPLE_OPTION,
+    LOG_THRESHOLD_OPTION,
+    ChainLength,
+    DragDiameter,
+    Dt,
+    Duration,
+    Field,
+    Flow,
+    FlowFieldPath,
+    FlowModel,
+    FluidDensity,
+    Friction,
+    Goal,
+    GradientLimit,
+    GridSpacing,
+    Magnetization,
+    MeshSize,
+    MinorSteps,
+    Network,
+    ParticleDensity,
+    ParticleDiameter,
+    Particles,
+    Start,
+    Viscosity,
+    reports_errors,
+    solve_progress,
+    trial_options,
+    warn,
+)
+from swarmcli.errors import EXIT_INTERRUPTED
+
+GRID = "Grid"
+RUN = "Execution"
+OUT = "Outputs"
+
+
+def _say(line: str) -> None:
+    typer.echo(f"sweep: {line}", err=True)
+
+
+def default_out(preset: str | None, now: dt.datetime | None = None) -> Path:
+    """``sweeps/<YYYYmmdd-HHMMSS>[-<preset>]``, with -2, -3 ... if that folder exists."""
+    stamp = (now or dt.datetime.now()).strftime("%Y%m%d-%H%M%S")
+    base = Path("sweeps") / (f"{stamp}-{preset}" if preset else stamp)
+    path, k = base, 2
+    while path.exists():
+        path, k = Path(f"{base}-{k}"), k + 1
+    return path
+
+
+@reports_errors
+def sweep(
+    vary: Annotated[list[str] | None, typer.Option(
+        "--vary", help="NAME=a,b,c or NAME=lo:hi:step (inclusive), repeatable; NAME is a "
+        "trial option (flow, start, gradient-limit, ...) or controller",
+        rich_help_panel=GRID, show_default=False, metavar="NAME=VALUES")] = None,
+    preset: Annotated[list[str] | None, typer.Option(
+        "--preset", help="fig7 (flow 0.005-0.06 m/s x clump, split) | fig8 (gradient limit "
+        "100-1000 mT/m at 0.02 m/s): the paper's studies, 500 chains, 10 trials",
+        rich_help_panel=GRID, show_default=False, metavar="NAME")] = None,
+    trials: Annotated[int | None, typer.Option(
+        "--trials", min=1, help="trials per grid point [default: the preset's, else 10]",
+        rich_help_panel=GRID, show_default=False)] = None,
+    controller: Annotated[str | None, typer.Option(
+        "--controller", help="the autopilot that steers every trial [default: the best one]",
+        rich_help_panel=GRID, show_default=False)] = None,
+    seed: Annotated[int | None, typer.Option(
+        "--seed", min=0, help="seed of the sweep; trial i of a point gets a seed derived "
+        "from it, the point and i (in summary.csv) [default: 0]", rich_help_panel=GRID,
+        show_default=False)] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="output folder; a rerun into it resumes [default: "
+        "sweeps/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
+    log_every: Annotated[int, typer.Option(
+        "--log-every", min=1, help="keep every K-th frame (and the last) in the trial logs",
+        rich_help_panel=OUT)] = 1,
+    no_logs: Annotated[bool, typer.Option(
+        "--no-logs", help="Write no session logs, only the summaries.",
+        rich_help_panel=OUT)] = False,
+    log_sample: Annotated[int, LOG_SAMPLE_OPTION] = 2000,
+    log_threshold: Annotated[int, LOG_THRESHOLD_OPTION] = 20000,
+    log_full: Annotated[bool, LOG_FULL_OPTION] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Start over in an --out folder made with other settings.",
+        rich_help_panel=OUT)] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print summary.json on stdout at the end.", rich_help_panel=OUT)
+    ] = False,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", min=1, help="worker processes (1: serially in this process) "
+        "[default: one per core]", rich_help_panel=RUN, show_default=False)] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="run on the Dask cluster at tcp://HOST:PORT (swarm[cluster])",
+        rich_help_panel=RUN, show_default=False)] = None,
+    dask: Annotated[str | None, typer.Option(
+        "--dask", help="local: start a local Dask cluster of --workers workers "
+        "(swarm[cluster])", rich_help_panel=RUN, show_default=False)] = None,
+    network: Network = None,
+    goal: Goal = None,
+    start: Start = None,
+    particles: Particles = None,
+    flow: Flow = None,
+    field: Field = None,
+    gradient_limit: GradientLimit = None,
+    duration: Duration = None,
+    friction: Friction = None,
+    flow_model: FlowModel = None,
+    particle_diameter: ParticleDiameter = None,
+    particle_density: ParticleDensity = None,
+    chain_length: ChainLength = None,
+    viscosity: Viscosity = None,
+    fluid_density: FluidDensity = None,
+    magnetization: Magnetization = None,
+    drag_diameter: DragDiameter = None,
+    dt: Dt = None,
+    minor_steps: MinorSteps = None,
+    grid_spacing: GridSpacing = None,
+    mesh_size: MeshSize = None,
+    flow_field: FlowFieldPath = None,
+    config: Annotated[Path | None, typer.Option(
+        "--config", help="TOML file with the keys of swarm steer's options (options win)",
+        show_default=False)] = None,
+    backend_name: Annotated[str, typer.Option(
+        "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU, pip install "
+        "'swarmcli[gpu]'; the trials of a grid point run as one batch, in this process)",
+        rich_help_panel=RUN)] = "cpu",
+) -> None:
+    """Run a grid of headless trials with an autopilot: the paper's Figs. 7 and 8 or any study.
+
+    Every grid point (each combination of the --vary values) runs --trials trials; each
+    trial's row goes to summary.csv as it finishes, its session log to logs/, and
+    summary.json holds the mean and SD of success per point. A rerun of the same command
+    with the same --out resumes an interrupted sweep. Flow fields are solved (or read from
+    the cache) once, before the trials start.
+    """
+    from swarmcli.signals import Terminated, terminate_on_signals
+    from swarmcli.sweep.executor import choose
+    from swarmcli.sweep.plan import make_plan
+    from swarmcli.sweep.progress import tracker_for
+    from swarmcli.sweep.study import run_sweep
+
+    options = trial_options(locals())
+    plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
+                     controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
+                     log_scale=(log_sample, log_threshold, log_full))
+    backend = choose(workers, scheduler, dask)
+    if backend_name != "cpu":
+        plan, backend = on_backend(plan, backend_name, backend)
+    folder = out if out is not None else default_out(plan.preset)
+    _say(f"{len(plan.points)} grid points x {plan.trials} trials = {plan.total_trials} trials "
+         f"of autopilot {plan.controller} into {folder}")
+    try:
+        with terminate_on_signals():
+            result = run_sweep(plan, folder, force=force, backend=backend,
+                               tracker=tracker_for(plan), say=_say, progress=solve_progress(),
+                               warn=warn)
+    except (KeyboardInterrupt, Terminated) as e:
+        name = "SIGINT" if isinstance(e, KeyboardInterrupt) else e.name
+        if (folder / "summary.csv").exists():
+            typer.echo(f"swarm: sweep stopped by {name}; the completed trials are kept in "
+                       f"{folder}; run the same command with --out {folder} to resume",
+                       err=True)
+        else:
+            typer.echo(f"swarm: sweep stopped by {name} before its first trial", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED if isinstance(e, KeyboardInterrupt)
+                         else e.exit_code) from None
+    s = result.summary
+    sim, wall = result.simulated_s, result.elapsed_s
+    speed = (f", {sim:.0f} s simulated ({sim / wall:.0f}x real time)"
+             if result.ran and wall > 0 else "")
+    _say(f"{result.ran} trials run in {result.elapsed_s:.1f} s{speed}"
+         + (f" ({result.skipped} done before)" if result.skipped else "")
+         + f"; results in {result.folder / 'summary.csv'} and summary.json")
+    if as_json:
+        typer.echo(json.dumps(s, allow_nan=False))
+    else:
+        typer.echo(table(s, [a.key for a in plan.axes]))
+
+
+def on_backend(plan, name: str, executor):
+    """The plan's trials on a minor-loop backend (checked); cuda runs them in this process,
+    one grid point's trials as one batch (one GPU: worker processes would only share it)."""
+    from dataclasses import replace
+
+    from swarmcli.core.backend import check_backend
+    from swarmcli.errors import ParameterError
+    from swarmcli.sweep.executor import Backend
+
+    name = check_backend(name)
+    if executor.kind == "dask":
+        raise ParameterError(f"--backend {name} runs the trials in this process; allowed: "
+                             "leave out --dask and --scheduler")
+    points = tuple(replace(p, settings=replace(p.settings, backend=name)) for p in plan.points)
+    return replace(plan, points=points), Backend("serial", 1)
+
+
+def table(summary: dict, keys: list[str]) -> str:
+    """The points of a summary as a text table: values, trials, mean and SD of success."""
+    head = ["point", *keys, "trials", "success %", "SD"]
+    rows = []
+    for p in summary["points"]:
+        m, sd = p["success_percent"]["mean"], p["success_percent"]["sd"]
+        rows.append([str(p["point"]), *(_cell(p["parameters"][k]) for k in keys),
+                     str(p["trials"]), "-" if m is None else f"{m:.1f}",
+                     "-" if sd is None else f"{sd:.1f}"])
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True))
+                     for r in [head, *rows])
+
+
+def _cell(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)

@@ -1,0 +1,192 @@
+"""The ``swarm validate`` command: the paper's Figure 6 check (time to travel 1 mm).
+
+Only typer is imported at the top; the engine, scipy and matplotlib when the command runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import PHYSICS, param_option, reports_errors
+
+OUT = "Outputs"
+PHYSICS_KEYS = ("particles", "seed", "duration", "chain-length", "particle-diameter",
+                "particle-density", "viscosity", "magnetization", "dt", "minor-steps",
+                "grid-spacing")
+PER_POINT = ("field", "gradient-limit", "flow")  # set by each point (flow: zero)
+
+
+@reports_errors
+def validate(
+    fields: Annotated[str, typer.Option(
+        "--fields", help="magnetic fields B, mT: a,b,c or lo:hi:step")] = "2,3",
+    gradients: Annotated[str, typer.Option(
+        "--gradients", help="gradients, mT/m: a,b,c or lo:hi:step (inclusive)")
+    ] = "100:1000:100",
+    distance: Annotated[float, typer.Option(
+        "--distance", help="distance the swarm's centre of mass travels, mm")] = 1.0,
+    experiment: Annotated[Path | None, typer.Option(
+        "--experiment", help="measured times: CSV with columns field_mT,gradient_mT_per_m,"
+        "seconds and optionally sd (seconds empty or nan: the particles did not move)",
+        show_default=False)] = None,
+    fit: Annotated[str | None, typer.Option(
+        "--fit", help="calibrate one parameter to the experiment by least squares on the log "
+        "of the times: chain-length | particle-diameter | particle-density | viscosity",
+        show_default=False, metavar="PARAM")] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print exactly one JSON object on stdout.", rich_help_panel=OUT)
+    ] = False,
+    table: Annotated[Path | None, typer.Option(
+        "--table", help="write the table as CSV", rich_help_panel=OUT, show_default=False,
+        metavar="FILE.csv")] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="write the figure (PNG, SVG or PDF by extension)", rich_help_panel=OUT,
+        show_default=False, metavar="FILE")] = None,
+    particles: Annotated[int | None, param_option("particles", PHYSICS)] = None,
+    seed: Annotated[int | None, param_option("seed", PHYSICS)] = None,
+    duration: Annotated[float | None, typer.Option(
+        "--duration", help="longest simulated time per point, s; a point whose swarm has not "
+        "travelled the distance by then is an error [default: 60]", rich_help_panel=PHYSICS,
+        show_default=False)] = None,
+    chain_length: Annotated[int | None, param_option("chain-length", PHYSICS)] = None,
+    particle_diameter: Annotated[float | None, param_option("particle-diameter", PHYSICS)] = None,
+    particle_density: Annotated[float | None, param_option("particle-density", PHYSICS)] = None,
+    viscosity: Annotated[float | None, param_option("viscosity", PHYSICS)] = None,
+    magnetization: Annotated[float | None, typer.Option(
+        "--magnetization", help="override M_m (emu/g) for every field [default: eq. 5 from "
+        "the field]", rich_help_panel=PHYSICS, show_default=False)] = None,
+    drag_diameter: Annotated[str | None, typer.Option(
+        "--drag-diameter", help="particle (eq. 6 as written) | equivalent (D_eq) "
+        "[default: particle]", rich_help_panel=PHYSICS, show_default=False)] = None,
+    dt: Annotated[float | None, param_option("dt", PHYSICS)] = None,
+    minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
+    grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+) -> None:
+    """The paper's Figure 6 check: time to travel 1 mm in free space, engine and formula.
+
+    The engine runs each field and gradient in a straight channel 6 mm wide with zero flow,
+    the chains starting in a 0.8 mm square; the time at which their centre of mass has moved
+    the distance is set beside distance / drift speed. With --experiment, each measured
+    point's deviation |sim - exp| / exp and the means per field, beside the paper's.
+    """
+    from swarmcli.core.params import Params
+    from swarmcli.errors import ParameterError
+    from swarmcli.plots.validate import check_figure_path
+    from swarmcli.report import fig6 as v
+
+    values = dict(zip(PHYSICS_KEYS, (particles, seed, duration, chain_length, particle_diameter,
+                                     particle_density, viscosity, magnetization, dt,
+                                     minor_steps, grid_spacing), strict=True))
+    given = {k: x for k, x in values.items() if x is not None}
+    if drag_diameter is not None:
+        given["drag-diameter"] = drag_diameter
+    base = Params.from_user(given)
+    bs = v.parse_values(fields, "fields", 0.0, 100.0)
+    gs = v.parse_values(gradients, "gradients", 0.0, 1000.0)
+    if not (math.isfinite(distance) and 0 < distance <= 3.0):
+        raise ParameterError(f"--distance {distance:g} mm; allowed: > 0 and <= 3 mm (the "
+                             "free-space channel)")
+    if fit is not None and experiment is None:
+        raise ParameterError("--fit needs --experiment FILE.csv: the times to fit to")
+    if fit is not None and fit not in v.FIT_KEYS:
+        raise ParameterError(f"--fit {fit!r} is not a parameter that can be fitted; allowed: "
+                             f"{', '.join(v.FIT_KEYS)}")
+    if table is not None:
+        if table.suffix.lower() != ".csv":
+            raise ParameterError(f"--table {table}: the table is written as CSV; give a "
+                                 "file name ending in .csv")
+        if not table.parent.is_dir():
+            raise ParameterError(f"--table {table}: folder {table.parent} does not exist")
+    if plot is not None:
+        check_figure_path(plot)
+    measured = v.read_experiment(experiment) if experiment is not None else []
+    extra = [(m.field_mT, m.gradient_mT_per_m) for m in measured]
+    space = v.free_space(base.grid_spacing_m)
+    distance_m = distance * 1e-3
+    points = v.with_experiment(v.simulate(base, bs, gs, space, distance_m, extra), measured)
+    result = None
+    fitted_points = None
+    if fit is not None:
+        result = v.fit_parameter(base, fit, measured, space, distance_m)
+        fitted_points = v.simulate(result.params, bs, gs, space, distance_m, extra)
+    if table is not None:
+        v.write_table(table, points, fitted_points)
+    if plot is not None:
+        from swarmcli.plots.validate import plot_validation
+
+        plot_validation(plot, points, distance, fitted=fitted_points)
+    report = _report(v, base, points, measured, distance, result)
+    if as_json:
+        typer.echo(json.dumps(report, allow_nan=False))
+    else:
+        typer.echo(_text(report))
+    for path, what in ((table, "table"), (plot, "figure")):
+        if path is not None:
+            typer.echo(f"swarm: {what} written: {path}", err=True)
+
+
+def _report(v, base, points, measured, distance_mm: float, fit) -> dict:
+    from swarmcli.report.paper import FIG6_MEAN_DEVIATION_PERCENT
+
+    still = [p for p in points if p.experiment_s is not None and math.isnan(p.experiment_s)]
+    return {
+        "distance_mm": distance_mm,
+        "free_space": {"channel_mm": dict(v.CHANNEL_MM), "flow_model": "zero",
+                       "particles": base.particles},
+        "parameters": {k: x for k, x in base.to_user().items() if k not in PER_POINT},
+        "points": [p.to_dict() for p in points],
+        "max_difference_percent": max(abs(p.difference_percent) for p in points),
+        "mean_deviation_percent": v.mean_deviations(points) if measured else None,
+        "paper_mean_deviation_percent": dict(FIG6_MEAN_DEVIATION_PERCENT),
+        "stationary": [{"field_mT": p.field_mT, "gradient_mT_per_m": p.gradient_mT_per_m}
+                       for p in still],
+        "fit": None if fit is None else fit.to_dict(),
+    }
+
+
+def _text(r: dict) -> str:
+    fs = r["free_space"]
+    lines = [f"time to travel {r['distance_mm']:g} mm in free space: engine ({fs['particles']} "
+             f"chains, zero flow, {fs['channel_mm']['width']:g} mm wide channel) and formula "
+             f"({r['distance_mm']:g} mm / drift speed)",
+             f"{'field':>6} {'gradient':>9} {'engine':>9} {'formula':>9} {'diff':>9} "
+             f"{'measured':>9} {'SD':>7} {'deviation':>9}",
+             f"{'mT':>6} {'mT/m':>9} {'s':>9} {'s':>9} {'%':>9} {'s':>9} {'s':>7} {'%':>9}"]
+    for p in r["points"]:
+        row = (f"{p['field_mT']:>6g} {p['gradient_mT_per_m']:>9g} {p['simulated_s']:>9.4f} "
+               f"{p['formula_s']:>9.4f} {p['difference_percent']:>+9.4f}")
+        if p["stationary"]:
+            row += f" {'(still)':>9}"
+        elif p["experiment_s"] is not None:
+            sd = "" if p["sd_s"] is None else f"{p['sd_s']:.3f}"
+            row += f" {p['experiment_s']:>9.3f} {sd:>7} {p['deviation_percent']:>9.1f}"
+        lines.append(row)
+    lines.append(f"engine against formula: largest difference {r['max_difference_percent']:.2g}%")
+    paper = r["paper_mean_deviation_percent"]
+    if r["mean_deviation_percent"] is not None:
+        lines.append("mean deviation |engine - measured| / measured: " + _means(
+            r["mean_deviation_percent"], paper))
+    for s in r["stationary"]:
+        lines.append(f"note: {s['field_mT']:g} mT, {s['gradient_mT_per_m']:g} mT/m: the "
+                     "particles stayed stationary in the experiment; left out of the deviations")
+    f = r["fit"]
+    if f is not None:
+        unit = f" {f['unit']}" if f["unit"] else ""
+        lines.append(f"fit {f['parameter']}: {f['start_value']:g} -> {f['value']:g}{unit} "
+                     f"({f['evaluations']} engine runs of the measured points)")
+        lines.append("  mean deviation before: " + _means(f["mean_deviation_before_percent"]))
+        lines.append("  mean deviation after:  " + _means(f["mean_deviation_after_percent"]))
+    return "\n".join(lines)
+
+
+def _means(means: dict[str, float], paper: dict[str, float] | None = None) -> str:
+    parts = []
+    for key, value in means.items():
+        ref = "" if paper is None or key not in paper else f" (paper {paper[key]:g}%)"
+        parts.append(f"{key} {value:.1f}%{ref}")
+    return ", ".join(parts)

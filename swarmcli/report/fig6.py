@@ -1,0 +1,389 @@
+"""``swarm validate``: the paper's Figure 6 check, the time for the swarm to travel 1 mm.
+
+The engine runs in free space, a straight channel 6 mm wide (the paper's workspace is a 6 mm
+glass slide) with the ``zero`` flow model; the chains start in a 0.8 mm square far from the
+walls and a uniform gradient pulls them along the channel. The time at which the centre of mass
+has moved the distance (1 mm) is interpolated between major steps (exact for the constant drift
+of free space) and set beside the formula's value, distance / drift speed (design.md 3). An
+experiment CSV (``field_mT,gradient_mT_per_m,seconds[,sd]``) adds measured times and their
+deviations; ``fit_parameter`` calibrates one model parameter to it by least squares on the log
+of the times.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import FlowField, analytic_flow
+from swarmcli.core.grid import Raster, rasterise
+from swarmcli.core.network import parse_network
+from swarmcli.core.params import SPEC_BY_KEY, Params
+from swarmcli.errors import ParameterError
+from swarmcli.fileio import write_atomic
+
+DISTANCE_M = 1e-3
+DEFAULT_FIELDS_MT = (2.0, 3.0)
+DEFAULT_GRADIENTS_MT_PER_M = tuple(float(g) for g in range(100, 1001, 100))
+CHANNEL_MM = {"length": 6.0, "width": 6.0, "start": 2.0, "square": 0.8}
+FIT_KEYS = ("chain-length", "particle-diameter", "particle-density", "viscosity")
+COLUMNS = ("field_mT", "gradient_mT_per_m", "seconds")
+OPEN_FLOOR = 1e-6  # a range open at 0 is bounded by this fraction of the start value in a fit
+
+
+@dataclass(frozen=True)
+class TravelTime:
+    """One grid point: simulated and formula times (s); measured time and SD where given."""
+
+    field_mT: float
+    gradient_mT_per_m: float
+    simulated_s: float
+    formula_s: float
+    experiment_s: float | None = None  # None: not measured; nan: the particles did not move
+    sd_s: float | None = None
+
+    @property
+    def difference_percent(self) -> float:
+        """Simulated against the formula, %."""
+        return 100.0 * (self.simulated_s - self.formula_s) / self.formula_s
+
+    @property
+    def deviation_percent(self) -> float | None:
+        """|simulated - measured| / measured, %; None without a usable measurement."""
+        e = self.experiment_s
+        if e is None or not math.isfinite(e):
+            return None
+        return 100.0 * abs(self.simulated_s - e) / e
+
+    def to_dict(self) -> dict:
+        def num(x):
+            return None if x is None or not math.isfinite(x) else x
+
+        return {"field_mT": self.field_mT, "gradient_mT_per_m": self.gradient_mT_per_m,
+                "simulated_s": self.simulated_s, "formula_s": self.formula_s,
+                "difference_percent": self.difference_percent,
+                "experiment_s": num(self.experiment_s), "sd_s": num(self.sd_s),
+                "stationary": self.experiment_s is not None and math.isnan(self.experiment_s),
+                "deviation_percent": self.deviation_percent}
+
+
+@dataclass(frozen=True)
+class Measured:
+    field_mT: float
+    gradient_mT_per_m: float
+    seconds: float  # nan: the particles stayed stationary
+    sd: float | None
+    line: int
+
+
+# -- free space and the measurement ---------------------------------------------------------
+
+
+def free_space(spacing_m: float = 20e-6) -> tuple[Raster, FlowField]:
+    """The free-space channel, rasterised, with zero flow (built once, shared by all points)."""
+    c = CHANNEL_MM
+    doc = {"format": "swarm-network", "version": 1, "name": "free-space",
+           "description": "validation: a wide straight channel with zero flow",
+           "nodes": {"in": [0, 0], "out": [c["length"], 0]},
+           "vessels": [{"from": "in", "to": "out", "width": c["width"]}],
+           "inlet": "in", "outlets": ["out"], "goal": "out",
+           "start_regions": {"clump": {"center": [c["start"], 0], "size": c["square"]}}}
+    raster = rasterise(parse_network(json.dumps(doc), "builtin:free-space"), spacing_m)
+    return raster, analytic_flow(raster, "zero", 0.0)
+
+
+def point_params(base: Params, field_mT: float, gradient_mT_per_m: float) -> Params:
+    """The base parameters at one field, with the gradient limit at the point's gradient."""
+    return replace(base, field_T=field_mT * 1e-3, gradient_limit_T_per_m=gradient_mT_per_m * 1e-3,
+                   flow_m_per_s=0.0)
+
+
+def formula_time(params: Params, gradient_mT_per_m: float, distance_m: float = DISTANCE_M
+                 ) -> float:
+    """distance / magnetic drift speed (s)."""
+    return distance_m / params.derived.drift_speed_m_per_s(gradient_mT_per_m * 1e-3)
+
+
+def travel_time(params: Params, gradient_mT_per_m: float, space: tuple[Raster, FlowField],
+                distance_m: float = DISTANCE_M) -> float:
+    """Simulated time (s) until the swarm's centre of mass has moved distance_m along the
+    gradient (along the channel), interpolated between major steps; nan when it does not get
+    there within the trial's duration."""
+    raster, flow = space
+    sim = Simulation(params, raster, flow, start="clump")
+    margin = (CHANNEL_MM["length"] - CHANNEL_MM["start"] - CHANNEL_MM["square"]) * 1e-3
+    per_step = params.derived.drift_speed_m_per_s(gradient_mT_per_m * 1e-3) * \
+        params.major_period_s
+    if distance_m + per_step > margin:
+        raise ParameterError(
+            f"the swarm would move {per_step * 1e3:.3g} mm per major step at "
+            f"{gradient_mT_per_m:g} mT/m; allowed: at most {(margin - distance_m) * 1e3:g} mm "
+            "for the free-space channel (lower dt or minor-steps, or the distance)")
+    start = sim.positions.mean(axis=0)
+    gradient = (gradient_mT_per_m * 1e-3, 0.0)
+    steps = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
+    t_prev, d_prev = 0.0, 0.0
+    for _ in range(steps):
+        sim.major_step(gradient)
+        if sim.active != params.particles:
+            raise ParameterError("particles left the free-space channel before the centre of "
+                                 "mass had moved the distance; shorten the distance")
+        d = float(np.linalg.norm(sim.positions.mean(axis=0) - start))
+        if d >= distance_m:
+            return t_prev + (distance_m - d_prev) / (d - d_prev) * (sim.time_s - t_prev)
+        t_prev, d_prev = sim.time_s, d
+    return math.nan
+
+
+def simulate(base: Params, fields_mT, gradients_mT_per_m, space=None,
+             distance_m: float = DISTANCE_M, extra=()) -> list[TravelTime]:
+    """Every (field, gradient) of the grid and of ``extra`` (pairs), sorted, simulated."""
+    space = space or free_space(base.grid_spacing_m)
+    pairs = sorted({(float(b), float(g)) for b in fields_mT for g in gradients_mT_per_m}
+                   | {(float(b), float(g)) for b, g in extra})
+    out = []
+    for b, g in pairs:
+        p = point_params(base, b, g)
+        t = travel_time(p, g, space, distance_m)
+        if math.isnan(t):
+            raise ParameterError(
+                f"at {b:g} mT and {g:g} mT/m the swarm does not travel {distance_m * 1e3:g} mm "
+                f"within duration = {p.duration_s:g} s; allowed: a longer --duration")
+        out.append(TravelTime(b, g, t, formula_time(p, g, distance_m)))
+    return out
+
+
+# -- experiment -----------------------------------------------------------------------------
+
+
+def read_experiment(path: str | Path) -> list[Measured]:
+    """Read an experiment CSV; any problem raises ParameterError naming file, line, problem."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise ParameterError(f"experiment file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ParameterError(f"experiment file {path}: cannot be read ({e})") from None
+    rows = [(i, r) for i, r in enumerate(csv.reader(text.splitlines()), start=1)
+            if any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    if not rows:
+        raise ParameterError(f"experiment file {path} is empty; expected a header "
+                             f"{','.join(COLUMNS)}[,sd] and one row per point")
+    head_line, head = rows[0]
+    names = [c.strip().lower() for c in head]
+    missing = [c for c in COLUMNS if c.lower() not in names]
+    if missing:
+        raise ParameterError(f"experiment file {path}, line {head_line}: missing column(s) "
+                             f"{', '.join(missing)}; expected {','.join(COLUMNS)}[,sd]")
+    doubled = sorted({n for n in names if n and names.count(n) > 1})
+    if doubled:
+        raise ParameterError(f"experiment file {path}, line {head_line}: column "
+                             f"{doubled[0]!r} appears twice")
+    col = {n: names.index(n.lower()) for n in (*COLUMNS, "sd") if n.lower() in names}
+    out: list[Measured] = []
+    seen: dict[tuple[float, float], int] = {}
+    for line, r in rows[1:]:
+        where = f"experiment file {path}, line {line}"
+        if len(r) != len(head):
+            raise ParameterError(f"{where}: {len(r)} fields; the header has {len(head)}")
+        b = _number(r[col["field_mT"]], where, "field_mT", lo=0.0, hi=100.0)
+        g = _number(r[col["gradient_mT_per_m"]], where, "gradient_mT_per_m", lo=0.0, hi=1000.0)
+        s = _number(r[col["seconds"]], where, "seconds", lo=0.0, empty_nan=True)
+        sd = _number(r[col["sd"]], where, "sd", lo=0.0, empty_nan=True, zero_ok=True) \
+            if "sd" in col else math.nan
+        key = (b, g)
+        if key in seen:
+            raise ParameterError(f"{where}: the point {b:g} mT, {g:g} mT/m is given twice "
+                                 f"(first on line {seen[key]})")
+        seen[key] = line
+        out.append(Measured(b, g, s, None if math.isnan(sd) else sd, line))
+    if not out:
+        raise ParameterError(f"experiment file {path} has a header but no points")
+    return out
+
+
+def _number(cell: str, where: str, name: str, lo: float, hi: float = math.inf,
+            empty_nan: bool = False, zero_ok: bool = False) -> float:
+    text = cell.strip()
+    if text == "" or text.lower() == "nan":
+        if empty_nan:
+            return math.nan
+        raise ParameterError(f"{where}: {name} is empty; allowed: a number")
+    try:
+        x = float(text)
+    except ValueError:
+        raise ParameterError(f"{where}: {name} = {text[:40]!r} is not a number") from None
+    low_ok = x >= lo if zero_ok else x > lo
+    if not (math.isfinite(x) and low_ok and x <= hi):
+        op = ">=" if zero_ok else ">"
+        upper = "" if math.isinf(hi) else f" and <= {hi:g}"
+        raise ParameterError(f"{where}: {name} = {text[:40]}; allowed: {op} {lo:g}{upper}"
+                             + (" (empty: the particles did not move)" if name == "seconds"
+                                else ""))
+    return x
+
+
+def with_experiment(points: list[TravelTime], experiment: list[Measured]) -> list[TravelTime]:
+    """The points with their measured times added (every measured point must be simulated)."""
+    by_key = {(m.field_mT, m.gradient_mT_per_m): m for m in experiment}
+    out = []
+    for p in points:
+        m = by_key.get((p.field_mT, p.gradient_mT_per_m))
+        out.append(p if m is None else replace(p, experiment_s=m.seconds, sd_s=m.sd))
+    return out
+
+
+def field_label(field_mT: float) -> str:
+    return f"{field_mT:g} mT"
+
+
+def mean_deviations(points: list[TravelTime]) -> dict[str, float]:
+    """Mean deviation (%) per field ('2 mT', ...) and over all measured points ('all')."""
+    groups: dict[str, list[float]] = {}
+    for p in points:
+        dev = p.deviation_percent
+        if dev is not None:
+            groups.setdefault(field_label(p.field_mT), []).append(dev)
+            groups.setdefault("all", []).append(dev)
+    return {k: float(np.mean(v)) for k, v in sorted(groups.items(), key=_all_last)}
+
+
+def _all_last(item):
+    key = item[0]
+    return (key == "all", float(key.split()[0]) if key != "all" else 0.0)
+
+
+# -- fit ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FitResult:
+    key: str
+    unit: str
+    start_value: float  # user units
+    value: float  # user units
+    before: dict[str, float]  # mean deviations, %
+    after: dict[str, float]
+    points: list[TravelTime]  # the measured points, simulated with the fitted value
+    evaluations: int
+    params: Params  # the base parameters with the fitted value
+
+    def to_dict(self) -> dict:
+        return {"parameter": self.key, "unit": self.unit, "start_value": self.start_value,
+                "value": self.value, "mean_deviation_before_percent": self.before,
+                "mean_deviation_after_percent": self.after, "evaluations": self.evaluations}
+
+
+def fit_parameter(base: Params, key: str, experiment: list[Measured], space=None,
+                  distance_m: float = DISTANCE_M) -> FitResult:
+    """Calibrate one parameter (FIT_KEYS) by least squares on log(simulated / measured time),
+    bounded by its allowed range; every evaluation runs the engine."""
+    from scipy.optimize import least_squares
+
+    if key not in FIT_KEYS:
+        raise ParameterError(f"--fit {key!r} is not a parameter that can be fitted; allowed: "
+                             f"{', '.join(FIT_KEYS)}")
+    used = [m for m in experiment if math.isfinite(m.seconds)]
+    if not used:
+        raise ParameterError("--fit needs at least one measured time; the experiment has none")
+    spec = SPEC_BY_KEY[key]
+    space = space or free_space(base.grid_spacing_m)
+    v0 = float(getattr(base, spec.attr))
+    lo = spec.lo * spec.to_si
+    lo = max(lo, v0 * OPEN_FLOOR) if (spec.lo_open or lo <= 0) else lo
+    hi = spec.hi * spec.to_si
+    # x = 1 + log(value / v0): starts at 1, so that the relative diff_step is a step in log
+    bounds = (1 + math.log(lo / v0), 1 + math.log(hi / v0))
+    log_measured = np.log([m.seconds for m in used])
+    evaluations = 0
+
+    def params_at(x: float) -> Params:
+        value = v0 * math.exp(x - 1)
+        value = min(max(value, lo), hi)
+        return replace(base, **{spec.attr: round(value) if spec.integer else value})
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        nonlocal evaluations
+        evaluations += 1
+        p = params_at(float(x[0]))
+        times = [travel_time(point_params(p, m.field_mT, m.gradient_mT_per_m),
+                             m.gradient_mT_per_m, space, distance_m) for m in used]
+        if not all(math.isfinite(t) for t in times):
+            raise ParameterError(
+                f"--fit {key}: at {key} = {getattr(p, spec.attr) / spec.to_si:g} {spec.unit} "
+                f"the swarm does not travel the distance within duration = "
+                f"{p.duration_s:g} s; give a longer --duration")
+        return np.log(times) - log_measured
+
+    # diff_step 1e-3 in log space: a 0.1% change, which an integer parameter still resolves
+    result = least_squares(residuals, x0=[1.0], bounds=bounds, diff_step=1e-3, xtol=1e-10,
+                           ftol=1e-12, gtol=1e-12)
+    fitted = params_at(float(result.x[0]))
+    extra = [(m.field_mT, m.gradient_mT_per_m) for m in experiment]
+    before_pts = with_experiment(
+        simulate(base, (), (), space, distance_m, extra), experiment)
+    after_pts = with_experiment(
+        simulate(fitted, (), (), space, distance_m, extra), experiment)
+    return FitResult(key, spec.unit, _user(v0, spec), _user(getattr(fitted, spec.attr), spec),
+                     mean_deviations(before_pts), mean_deviations(after_pts), after_pts,
+                     evaluations, fitted)
+
+
+def _user(value: float, spec) -> float:
+    return int(value) if spec.integer else float(f"{value / spec.to_si:.6g}")
+
+
+# -- outputs --------------------------------------------------------------------------------
+
+
+TABLE_COLUMNS = ("field_mT", "gradient_mT_per_m", "simulated_s", "formula_s",
+                 "difference_percent", "experiment_s", "sd_s", "deviation_percent")
+
+
+def write_table(path: str | Path, points: list[TravelTime], fitted: list[TravelTime] | None = None
+                ) -> None:
+    """The points as CSV (empty cells where there is no measurement); with a fit, the fitted
+    model's times in a last column ``fitted_s``."""
+    path = Path(path)
+    rows = [TABLE_COLUMNS + (("fitted_s",) if fitted is not None else ())]
+    again = {(p.field_mT, p.gradient_mT_per_m): p.simulated_s for p in fitted or ()}
+    for p in points:
+        d = p.to_dict()
+        row = ["" if d[c] is None else f"{d[c]:.6g}" for c in TABLE_COLUMNS]
+        if fitted is not None:
+            t = again.get((p.field_mT, p.gradient_mT_per_m))
+            row.append("" if t is None else f"{t:.6g}")
+        rows.append(row)
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows(rows)
+    write_atomic(path, buf.getvalue(), f"--table {path}")
+
+
+def parse_values(text: str, what: str, lo: float, hi: float) -> tuple[float, ...]:
+    """'2,3' or 'lo:hi:step' (inclusive) into numbers within (lo, hi]."""
+    try:
+        if ":" in text:
+            a, b, step = (float(x) for x in text.split(":"))
+            if not step > 0 or b < a:
+                raise ValueError
+            n = int(math.floor((b - a) / step + 1e-9)) + 1
+            values = tuple(float(f"{a + i * step:.12g}") for i in range(n))
+        else:
+            values = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ParameterError(f"--{what} {text!r} is not a list a,b,c nor a range lo:hi:step "
+                             "with step > 0") from None
+    bad = [v for v in values if not (math.isfinite(v) and lo < v <= hi)]
+    if not values or bad:
+        shown = f"{bad[0]:g}" if bad else "nothing"
+        raise ParameterError(f"--{what} {text!r} gives {shown}; allowed: values > {lo:g} and "
+                             f"<= {hi:g}")
+    return tuple(sorted(set(values)))

@@ -1,0 +1,268 @@
+"""Flow fields on disk: the field file (NPZ, schemas/flow-field-v1.md), the solve cache, CSV.
+
+A trial's flow field comes from a field file (``--flow-field``), from the cache of solved
+fields, or from a fresh solve, which is then cached. The cache lives in ``$SWARM_CACHE_DIR``,
+else ``$XDG_CACHE_HOME/swarm``, else ``~/.cache/swarm``, under ``flow/<key>.npz``; the key is a
+digest of the network file's content, the grid, the model, the inlet speed, the mesh size, the
+fluid's viscosity and density and the solver version (``FlowSpec.key``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import json
+import math
+import os
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from swarmcli import __version__
+from swarmcli.core.flow import FEM_MODELS, FlowField, FlowSpec, build_flow, flux_summary
+from swarmcli.core.grid import Grid, Raster
+from swarmcli.core.network import Network, parse_network
+from swarmcli.errors import FlowFieldError
+from swarmcli.fileio import atomic_path, temporaries, write_atomic
+
+FORMAT = "swarm-flow-field"
+VERSION = 1
+ARRAYS = ("format", "version", "software_version", "created_utc", "network_name",
+          "network_sha256", "network_text", "grid", "velocity", "model", "inlet_speed_m_per_s",
+          "info")
+
+
+def cache_dir() -> Path:
+    if os.environ.get("SWARM_CACHE_DIR"):
+        return Path(os.environ["SWARM_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "swarm"
+
+
+def _flow_cache() -> Path:
+    return cache_dir() / "flow"
+
+
+# -- field files ------------------------------------------------------------------------------
+
+def save_field(path: str | Path, flow: FlowField, network: Network) -> int:
+    """Write a field file atomically (a temporary file, then rename); returns its size."""
+    path = Path(path)
+    g = flow.grid
+    arrays = {
+        "format": np.array(FORMAT), "version": np.array(VERSION),
+        "software_version": np.array(__version__),
+        "created_utc": np.array(_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")),
+        "network_name": np.array(network.name), "network_sha256": np.array(network.content_hash),
+        "network_text": np.array(network.text),
+        "grid": np.array([g.x0, g.y0, g.spacing, g.nx, g.ny], dtype=np.float64),
+        "velocity": np.asarray(flow.velocity, dtype=np.float64), "model": np.array(flow.model),
+        "inlet_speed_m_per_s": np.array(flow.inlet_speed_m_per_s),
+        "info": np.array(json.dumps({k: v for k, v in flow.info.items() if k != "cached"},
+                                    allow_nan=False)),
+    }
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    data = buf.getvalue()
+    what = f"flow field {path}"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)  # the cache's folder, made on first use
+    except OSError as e:
+        raise FlowFieldError(f"cannot write {what}: {e.strerror or e}") from None
+    with atomic_path(path, what, error=FlowFieldError) as tmp:
+        tmp.write_bytes(data)
+    return len(data)
+
+
+def read_field(path: str | Path) -> dict:
+    """The arrays of a field file, checked for format, version and shapes."""
+    path = Path(path)
+    if path.is_dir():
+        raise FlowFieldError(f"flow field {path} is a folder, not a flow-field file (.npz)")
+    if not path.is_file():
+        raise FlowFieldError(f"flow field {path} does not exist")
+    try:
+        with path.open("rb") as f:
+            magic = f.read(4)
+    except OSError as e:
+        raise FlowFieldError(f"flow field {path} cannot be read ({e.strerror or e})") from None
+    if magic != b"PK\x03\x04":
+        raise FlowFieldError(f"{path} is not a swarm flow-field file (an NPZ archive); point "
+                             "tables (CSV) go through swarm flow import")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ARRAYS if k not in z.files]
+            if "format" in missing or (not missing and str(z["format"]) != FORMAT):
+                raise FlowFieldError(f"{path} is not a swarm flow-field file")
+            if missing:
+                raise FlowFieldError(f"flow field {path} lacks {', '.join(missing)}")
+            doc = {k: z[k] for k in ARRAYS}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as e:
+        raise FlowFieldError(f"{path} is not a readable swarm flow-field file (NPZ): "
+                             f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    version = doc["version"]
+    if version.shape != () or version.dtype.kind not in "iu":
+        raise FlowFieldError(f"flow field {path}: version {version!r} is not a whole number")
+    if int(version) != VERSION:
+        raise FlowFieldError(f"flow field {path} has format version {int(version)}; this swarm "
+                             f"reads version {VERSION}")
+    grid = doc["grid"]
+    if grid.shape != (5,) or grid.dtype.kind != "f" or not np.isfinite(grid).all():
+        raise FlowFieldError(f"flow field {path}: grid must be 5 finite numbers (x0, y0, "
+                             f"spacing, nx, ny), not {grid.dtype} of shape {grid.shape}")
+    x0, y0, h, nx, ny = (float(v) for v in grid)
+    if not (h > 0 and nx >= 2 and ny >= 2 and nx.is_integer() and ny.is_integer()):
+        raise FlowFieldError(f"flow field {path}: grid {list(grid)} is not a grid")
+    doc["grid"] = Grid(x0, y0, h, int(nx), int(ny))
+    velocity = doc["velocity"]
+    if velocity.shape != (int(ny), int(nx), 2) or velocity.dtype.kind != "f":
+        raise FlowFieldError(f"flow field {path}: velocity is {velocity.dtype} of shape "
+                             f"{velocity.shape}, not float of the grid's {(int(ny), int(nx), 2)}")
+    if not np.isfinite(velocity).all():
+        raise FlowFieldError(f"flow field {path}: velocity holds NaN or infinite values")
+    for key in ("format", "model", "network_text", "network_sha256", "network_name", "info"):
+        if doc[key].shape != () or doc[key].dtype.kind != "U":
+            raise FlowFieldError(f"flow field {path}: {key} is not a text")
+    try:
+        doc["info"] = json.loads(str(doc["info"]))
+    except json.JSONDecodeError:
+        raise FlowFieldError(f"flow field {path}: its info is not JSON") from None
+    if not isinstance(doc["info"], dict):
+        raise FlowFieldError(f"flow field {path}: its info is not a JSON object")
+    return doc
+
+
+def field_network(path: str | Path) -> Network:
+    """The network a field file was made for (from the copy of its file it holds)."""
+    doc = read_field(path)
+    return parse_network(str(doc["network_text"]), source=f"{path} (network)")
+
+
+def load_field(path: str | Path, raster: Raster) -> FlowField:
+    """A field file as the flow field of a raster; it must be for the same network and grid."""
+    doc = read_field(path)
+    net = raster.network
+    if str(doc["network_sha256"]) != net.content_hash:
+        raise FlowFieldError(
+            f"flow field {path} was made for network {str(doc['network_name'])!r} (another "
+            f"file content), not for {net.name!r}; leave out --network to use its own"
+        )
+    g, r = doc["grid"], raster.grid
+    if not math.isclose(g.spacing, r.spacing, rel_tol=1e-9):
+        raise FlowFieldError(
+            f"flow field {path} is on a grid of {g.spacing * 1e6:g} um; this trial uses "
+            f"{r.spacing * 1e6:g} um (set --grid-spacing to match)"
+        )
+    tol = 1e-6 * r.spacing
+    if (g.nx, g.ny) != (r.nx, r.ny) or abs(g.x0 - r.x0) > tol or abs(g.y0 - r.y0) > tol:
+        raise FlowFieldError(
+            f"flow field {path} is on a grid of {g.nx} x {g.ny} nodes from ({g.x0 * 1e3:.6g}, "
+            f"{g.y0 * 1e3:.6g}) mm; this network's grid is {r.nx} x {r.ny} from "
+            f"({r.x0 * 1e3:.6g}, {r.y0 * 1e3:.6g}) mm"
+        )
+    velocity = np.ascontiguousarray(doc["velocity"], dtype=np.float64)
+    velocity.setflags(write=False)
+    speed = doc["inlet_speed_m_per_s"]
+    if speed.shape != () or speed.dtype.kind != "f" or not (0 <= float(speed) < math.inf):
+        raise FlowFieldError(f"flow field {path}: inlet_speed_m_per_s {speed!r} is not a speed")
+    return FlowField(raster.grid, velocity, str(doc["model"]), float(speed), doc["info"])
+
+
+# -- cache ------------------------------------------------------------------------------------
+
+def spec_of(settings) -> FlowSpec:
+    """The flow spec of trial settings (settings.TrialSettings)."""
+    p = settings.params
+    return FlowSpec(settings.flow_model, p.flow_m_per_s, p.mesh_size_m, p.viscosity_Pa_s,
+                    p.fluid_density_kg_m3)
+
+
+def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
+                progress: Callable[[str], None] | None = None,
+                warn: Callable[[str], None] | None = None) -> FlowField:
+    """The flow field of a spec: from the cache when it holds the key, else solved (and kept)."""
+    say = progress or (lambda _: None)
+    if spec.model not in FEM_MODELS:
+        return build_flow(raster, spec)  # analytic: cheaper to build than to read
+    path = _flow_cache() / f"{spec.key(raster)}.npz"
+    if use_cache and path.is_file():
+        try:
+            flow = load_field(path, raster)
+            flow.info["cached"] = True
+            say(f"flow field from the cache: {path}")
+            return flow
+        except FlowFieldError as e:
+            if warn:
+                warn(f"ignoring a damaged cache file ({e}); solving again")
+    flow = build_flow(raster, spec, say)
+    if use_cache:
+        try:
+            save_field(path, flow, raster.network)
+        except FlowFieldError as e:
+            if warn:
+                warn(f"the solved field is not cached: {e}")
+    flow.info["cached"] = False
+    return flow
+
+
+def clear_cache() -> tuple[int, int]:
+    """Remove every cached flow field; returns (files, bytes) removed."""
+    files = size = 0
+    folder = _flow_cache()
+    if folder.is_dir():
+        # a temporary keeps the suffix, so "*.npz" matches those a killed solve left, too
+        for p in sorted({*folder.glob("*.npz"), *temporaries(folder, "*.npz")}):
+            size += p.stat().st_size
+            p.unlink()
+            files += 1
+    return files, size
+
+
+# -- CSV tables -------------------------------------------------------------------------------
+
+def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
+               velocity_unit: str | None = None) -> FlowField:
+    """Import a point table (x, y, u, v) as a flow field on the raster's grid."""
+    from swarmcli.core.flow import imported_flow
+    from swarmcli.core.flow_import import parse_table
+
+    path = Path(path)
+    if path.is_dir():
+        raise FlowFieldError(f"table {path} is a folder, not a table")
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise FlowFieldError(f"table {path} does not exist") from None
+    except OSError as e:
+        raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
+    if b"\0" in data[:65536]:
+        raise FlowFieldError(f"table {path} is a binary file, not a text table (x, y, u, v)")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:  # COMSOL on Windows writes the local code page
+        text = data.decode("cp1252", errors="replace")
+    xy, uv, units = parse_table(text, str(path), length_unit, velocity_unit)
+    return imported_flow(raster, xy, uv, str(path), units)
+
+
+def write_table(path: str | Path, flow: FlowField, raster: Raster, stride: int = 1) -> int:
+    """Write the field at the grid nodes inside the vessels (every stride-th node) as CSV."""
+    g = flow.grid
+    inside = np.zeros(g.shape, dtype=bool)
+    inside[::stride, ::stride] = raster.inside[::stride, ::stride]
+    iy, ix = np.nonzero(inside)
+    table = np.column_stack([g.x0 + ix * g.spacing, g.y0 + iy * g.spacing,
+                             flow.velocity[iy, ix, 0], flow.velocity[iy, ix, 1]])
+    summary = flux_summary(flow, raster)
+    head = (f"# swarm {__version__} flow field: network {raster.network.name} "
+            f"(sha256 {raster.network.content_hash[:16]}), model {flow.model}, inlet speed "
+            f"{flow.inlet_speed_m_per_s:g} m/s, key {flow.info.get('key', '')}\n"
+            f"# {len(table)} grid nodes inside the vessels, spacing {g.spacing * 1e6:g} um x "
+            f"{stride}; max speed {summary['max_speed_m_per_s']:.6g} m/s\n"
+            "x (m),y (m),u (m/s),v (m/s)\n")
+    buf = io.StringIO()
+    np.savetxt(buf, table, delimiter=",", fmt="%.9g")
+    write_atomic(Path(path), head + buf.getvalue(), error=FlowFieldError)
+    return len(table)

@@ -1,0 +1,102 @@
+"""Headless trials: one trial from settings and an input, as fast as the machine allows.
+
+The trial is built by ``setup`` (as every trial is); ``trial_loop`` steps it to its end, one
+log frame per major step. The CLI prints what ``run_headless`` returns.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarmcli.core.engine import Outcome, Simulation
+from swarmcli.device.inputs import GradientSource, LiveInput
+from swarmcli.replay.recording import NoLog, TrialLog, recording
+from swarmcli.session.settings import TrialSettings
+from swarmcli.session.setup import build_simulation, open_log
+
+
+@dataclass(frozen=True)
+class HeadlessResult:
+    outcome: Outcome
+    wall_s: float  # wall time of the trial loop, without setup
+    setup_s: float  # network raster, flow field and start positions
+    major_steps: int
+    clipped_steps: int
+    log_path: Path | None = None  # the session log written, if any
+    log_frames: int = 0
+    overruns: int = 0  # real time only: major steps that ended after their deadline
+    flow_model: str = ""  # of the field used (a field file's model, e.g. "imported")
+    flow_m_per_s: float = 0.0  # its inlet centre-line speed
+    flow_cached: bool = False  # the field came from the solve cache
+
+
+def _nothing(sim: Simulation) -> None:
+    return None
+
+
+def run_headless(settings: TrialSettings, source: LiveInput,
+                 on_step: Callable[[Simulation], None] | None = None,
+                 clock: Callable[[], float] = time.perf_counter, *,
+                 log=None, on_log_open: Callable[[Path], None] | None = None,
+                 real_time: bool = False, sleep: Callable[[float], None] = time.sleep,
+                 **flow_options) -> HeadlessResult:
+    """Run one trial of ``source`` (its ``gradient_at(t)``, T/m).
+
+    As fast as the machine allows, or paced at real time by the live loop without a view
+    (``realtime.LiveSession``: absolute deadlines, overruns counted and logged, never caught
+    up). ``log`` (a ``replay.meta.LogRequest``) records the session to an HDF5 log, closed
+    cleanly also when the trial is interrupted; ``on_log_open(path)`` is called once it is
+    created. ``flow_options`` go to ``build_simulation`` (use_cache, progress, warn).
+    """
+    t0 = clock()
+    sim = build_simulation(settings, **flow_options)
+    t1 = clock()
+    with contextlib.ExitStack() as stack:
+        writer = None
+        if log is not None:
+            writer = stack.enter_context(
+                open_log(sim, settings, source, log, "real-time" if real_time else "headless"))
+            if on_log_open is not None:
+                on_log_open(writer.path)
+        if real_time:
+            from swarmcli.session.realtime import LiveSession
+
+            session = LiveSession(settings, source, raster=sim.raster, flow=sim.flow,
+                                  params=sim.params, trials=1, interactive=False,
+                                  writer=writer, clock=clock, sleep=sleep, step_hook=on_step)
+            overruns = session.run().stats.overruns
+            sim = session.sim
+        else:
+            trial_loop(sim, source, recording(writer), on_step or _nothing)
+            overruns = 0
+        t2 = clock()
+    return HeadlessResult(sim.outcome(), t2 - t1, t1 - t0, sim.major_steps, sim.clipped_steps,
+                          None if writer is None else writer.path,
+                          0 if writer is None else writer.frames, overruns, sim.flow.model,
+                          sim.flow.inlet_speed_m_per_s, bool(sim.flow.info.get("cached")))
+
+
+def trial_loop(sim: Simulation, source: GradientSource, log: TrialLog | None = None,
+               on_step: Callable[[Simulation], None] = _nothing) -> None:
+    """Major steps, as fast as they run, until the trial ends, each logged as a frame.
+
+    The trial is the log's next one (trial 1 in a new log), in the session's time: it starts
+    at ``log.next_trial_start_s`` (0 for the first), which is added to the engine's times.
+    """
+    log = NoLog() if log is None else log
+    t0 = log.next_trial_start_s
+    number = log.trial + 1 if log.frames else 1
+    log.start_trial(number, sim, t0, f"trial {number}: {sim.params.particles} particles, "
+                    f"input {log.input_spec}")
+    while not sim.finished:
+        source.observe(sim)  # an autopilot sees the particles
+        gx, gy = source.gradient_at(sim.time_s)
+        sim.major_step((gx, gy))
+        log.frame_of(sim, t0, (gx * 1e3, gy * 1e3))
+        on_step(sim)
+    why = "no particle left in the network" if sim.active == 0 else "time limit reached"
+    log.end_trial(t0 + sim.time_s, why)

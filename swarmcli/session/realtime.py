@@ -1,0 +1,298 @@
+"""The real-time major loop of live steering: trials one after another, the view and the log.
+
+Every 50 ms of wall time (the major period) the loop reads the input, runs one major step of
+the engine (25 minor steps in one compiled call) and writes a log frame; about ten times a
+second (the view's ``period_s``) it hands a snapshot to the view. Ticks are scheduled against
+absolute deadlines, t0 + k periods, so there is no drift however long the session. A tick that
+ends after the next deadline is an overrun: it is counted, shown and logged, and the loop goes
+on at the next deadline still ahead; the simulation is never run faster to catch up, so
+simulated time stays exactly one major period per major step. The clock and sleep are injected:
+tests run the loop in zero wall time.
+
+A session holds trials numbered 1, 2, ...; each starts from new start positions (seed + trial
+number - 1) on the same raster and flow field. With an interactive input (the keyboard), space
+starts and stops a trial, r starts a new one, p pauses, q quits; other inputs start each trial
+at once and run them back to back.
+
+The input, the log and the view are protocols (``device.inputs.LiveInput``,
+``replay.recording.TrialLog``, ``view.state.View``) whose members the loop calls
+unconditionally; a session without a log or a view gets ``NoLog`` and ``NoView``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from swarmcli.core.engine import Outcome, Simulation
+from swarmcli.core.route import route_to
+from swarmcli.device.inputs import LiveInput
+from swarmcli.errors import DeviceLostError
+from swarmcli.replay.recording import TrialLog, recording
+from swarmcli.session.settings import TrialSettings
+from swarmcli.view.state import NoView, View, ViewState
+
+STATS_WINDOW = 200  # ticks (10 s) over which rate and jitter are measured
+LARGE_VIEW = 20_000  # above this many chains the view draws a density grid (cheaper)
+
+
+@dataclass
+class LoopStats:
+    """Timing of the major loop: tick start errors against the deadlines, kernel times."""
+
+    period_s: float
+    ticks: int = 0
+    overruns: int = 0
+    errors: deque = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
+    starts: deque = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
+    kernel: deque = field(default_factory=lambda: deque(maxlen=20))
+    all_errors: list = field(default_factory=list)  # every tick's error (s), for benchmarks
+
+    @property
+    def rate_hz(self) -> float:
+        if len(self.starts) < 2 or self.starts[-1] <= self.starts[0]:
+            return 0.0
+        return (len(self.starts) - 1) / (self.starts[-1] - self.starts[0])
+
+    @property
+    def jitter_ms(self) -> float:
+        """99th percentile of |tick start - deadline| over the window, ms."""
+        if not self.errors:
+            return 0.0
+        return float(np.percentile(np.abs(np.asarray(self.errors)), 99) * 1e3)
+
+    @property
+    def kernel_ms(self) -> float:
+        return float(np.mean(self.kernel) * 1e3) if self.kernel else 0.0
+
+
+@dataclass
+class SessionResult:
+    outcomes: list[Outcome]
+    stats: LoopStats
+    log_path: object = None
+    quit: bool = False
+
+
+class LiveSession:
+    """One operator session in real time (see the module docstring)."""
+
+    def __init__(self, settings: TrialSettings, source: LiveInput, *, raster, flow, params,
+                 trials: int | None = 1, interactive: bool | None = None, writer=None,
+                 view: View | None = None, clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep,
+                 step_hook: Callable[[Simulation], None] | None = None):
+        """``writer``: an open ``logfile.SessionWriter`` (None: not logged); ``interactive``
+        overrides the input's own (trials wait for the operator's start)."""
+        self.settings, self.source = settings, source
+        self.raster, self.flow, self.params = raster, flow, params
+        self.trials_planned = trials
+        self.interactive = source.interactive if interactive is None else interactive
+        self.log: TrialLog = recording(writer)
+        self.view: View = NoView() if view is None else view
+        self.clock, self.sleep, self.step_hook = clock, sleep, step_hook
+        self.stats = LoopStats(params.major_period_s)
+        self.outcomes: list[Outcome] = []
+        self.sim: Simulation | None = None
+        self.trial = 0
+        self.state = "waiting"
+        self.session_time = 0.0  # simulated session time of the log (strictly increasing)
+        self.message = ""
+        self._gradient = (0.0, 0.0)
+        self._trial_t0 = 0.0
+        self._route = route_to(raster.network, settings.goal or raster.network.goal)
+        self._last_view = -math.inf
+        self._grid = None  # the density grid of a large swarm's view, made once
+
+    # -- trials -----------------------------------------------------------------------------
+
+    def _new_trial(self) -> None:
+        self.trial += 1
+        params = replace(self.params, seed=self.params.seed + self.trial - 1)
+        self.sim = Simulation(params, self.raster, self.flow, start=self.settings.start,
+                              goal=self.settings.goal, backend=self.settings.backend)
+        if self.trial > 1:
+            self.session_time += self.params.major_period_s
+        self._trial_t0 = self.session_time
+        self._gradient = (0.0, 0.0)
+        self.state = "running"
+        self.message = f"trial {self.trial} started"
+        self.log.start_trial(self.trial, self.sim, self.session_time,
+                             f"trial {self.trial}: {params.particles} particles, seed "
+                             f"{params.seed}, input {self.settings.input}")
+
+    def _end_trial(self, reason: str) -> None:
+        outcome = self.sim.outcome()
+        self.outcomes.append(outcome)
+        self.state = "stopped"
+        self.message = (f"trial {self.trial} {reason}: {outcome.success_percent:.1f}% through "
+                        f"{outcome.goal}")
+        self.log.end_trial(self.session_time, reason)
+        self.log.flush()  # no frames come while stopped: nothing waits in memory
+
+    def _more_trials(self) -> bool:
+        return self.trials_planned is None or self.trial < self.trials_planned
+
+    # -- one tick ---------------------------------------------------------------------------
+
+    def _event(self, kind: str, text: str) -> None:
+        self.log.event(self.session_time, kind, text)
+
+    def _commands(self, commands: list[str]) -> bool:
+        """Apply the operator's commands; False once the session should end."""
+        for command in commands:
+            if command == "quit":
+                if self.state in ("running", "paused"):
+                    self._end_trial("stopped: quit")
+                self.state = "quitting"
+                return False
+            if command == "marker":
+                self._event("marker", f"operator marker in trial {self.trial}")
+                self.message = "marker"
+            elif command == "pause" and self.state in ("running", "paused"):
+                paused = self.state == "running"
+                self.state = "paused" if paused else "running"
+                self._event("pause" if paused else "resume", f"trial {self.trial}")
+                self.message = "paused" if paused else "resumed"
+                if paused:
+                    self.log.flush()  # no frames come while paused
+            elif command == "toggle":
+                if self.state in ("running", "paused"):
+                    self._end_trial("stopped by the operator")
+                elif self._more_trials():
+                    self._new_trial()
+                else:
+                    return False
+            elif command == "reset":
+                if self.state in ("running", "paused"):
+                    self._end_trial("reset by the operator")
+                if not self._more_trials():
+                    return False
+                self._new_trial()
+        return True
+
+    def _poll(self) -> tuple[tuple[float, float], list[str]]:
+        if self.sim is not None:  # an autopilot, the haptic guide see the particles
+            self.source.observe(self.sim)
+        try:
+            return self.source.poll(self.session_time - self._trial_t0)
+        except DeviceLostError as e:  # unplugged: the trial ends, the log says why
+            if self.state in ("running", "paused"):
+                self._end_trial("device lost")
+            self._event("device-lost", str(e))
+            self.state = "device lost"
+            raise
+
+    def _tick(self) -> bool:
+        """One major period: input, a major step when a trial runs, the log frame; False once
+        the session is over."""
+        gradient, commands = self._poll()
+        if not self._commands(commands):
+            return False
+        if self.state != "running":
+            return True
+        sim = self.sim
+        t = self.clock()
+        sim.major_step(gradient)
+        if self.step_hook is not None:
+            self.step_hook(sim)
+        self.stats.kernel.append(self.clock() - t)
+        self.session_time = self._trial_t0 + sim.time_s
+        limit = self.params.gradient_limit_T_per_m
+        size = math.hypot(*gradient)
+        scale = min(1.0, limit / size) if size > 0 else 1.0
+        self._gradient = (gradient[0] * scale, gradient[1] * scale)
+        self.log.frame_of(sim, self._trial_t0, (gradient[0] * 1e3, gradient[1] * 1e3),
+                          self.source.raw_input())
+        if sim.finished:
+            why = "no particle left" if sim.active == 0 else "time limit reached"
+            self._end_trial(why)
+            if not self._more_trials():
+                return False
+            if not self.interactive:
+                self._new_trial()
+        return True
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def run(self) -> SessionResult:
+        period = self.params.major_period_s
+        if not self.interactive:
+            self._new_trial()
+        else:
+            self.message = self.source.start_hint
+        t0 = self.clock()
+        k = 0
+        going = True
+        while going:
+            deadline = t0 + k * period
+            start = self.clock()
+            self.stats.ticks += 1
+            self.stats.errors.append(start - deadline)
+            self.stats.all_errors.append(start - deadline)
+            self.stats.starts.append(start)
+            going = self._tick()
+            self._update_view(force=not going)
+            now = self.clock()
+            k += 1
+            if going and now > t0 + k * period:  # this tick ran past the next deadline
+                late = now - (t0 + k * period)
+                self.stats.overruns += 1
+                self._event("overrun", f"major step ended {late * 1e3:.1f} ms after its deadline")
+                k = math.floor((now - t0) / period) + 1  # the next deadline still ahead
+            if going:
+                self.sleep(max(0.0, t0 + k * period - self.clock()))
+        return SessionResult(self.outcomes, self.stats, self.log.path,
+                             quit=self.state == "quitting")
+
+    def _update_view(self, force: bool = False) -> None:
+        now = self.clock()
+        if not force and now - self._last_view < self.view.period_s:
+            return
+        self._last_view = now
+        self.view.update(self.view_state())
+
+    def view_state(self) -> ViewState:
+        sim = self.sim
+        net = self.raster.network
+        if sim is None:
+            n = self.params.particles
+            positions, status = np.zeros((0, 2)), np.zeros(0, dtype=np.int16)
+            counts, inlet, inside, trial_t = {o: 0 for o in net.outlets}, 0, n, 0.0
+        else:
+            positions, status = sim.positions, sim.status
+            counts, inlet, inside = sim.outlet_counts, sim.inlet_count, sim.active
+            trial_t = sim.time_s
+        density = None
+        if len(status) > LARGE_VIEW:  # a large swarm: draw a density grid of every chain
+            from swarmcli.replay.scale import DensityGrid
+
+            if self._grid is None:
+                self._grid = DensityGrid.over(net.polygon.bounds)
+                self._centres = self._grid.centres_m()
+            density = (self._grid.histogram(positions, status), *self._centres)
+            thin = max(1, len(status) // 20_000)
+            positions, status = positions[::thin], status[::thin]
+        active = positions[status == 0] if len(status) else positions
+        step = max(1, len(active) // 2000)  # the median of a sample is enough for the marker
+        return ViewState(density=density,
+            network=net, positions=positions, status=status,
+            goal=self.settings.goal or net.goal,
+            next_junction=self._route.next_junction(active[::step]),
+            gradient_mT_per_m=(self._gradient[0] * 1e3, self._gradient[1] * 1e3),
+            limit_mT_per_m=self.params.gradient_limit_T_per_m * 1e3,
+            outlet_counts=counts, inlet=inlet, in_network=inside,
+            particles=self.params.particles, trial_time_s=trial_t,
+            duration_s=self.params.duration_s, trial_number=max(1, self.trial),
+            trials_planned=self.trials_planned, state=self.state,
+            loop_rate_hz=self.stats.rate_hz, jitter_ms=self.stats.jitter_ms,
+            overruns=self.stats.overruns, kernel_ms=self.stats.kernel_ms,
+            input_name=self.settings.input,
+            log_path=None if self.log.path is None else str(self.log.path),
+            message=self.message, keys_help=self.source.keys_help if self.interactive else "",
+        )

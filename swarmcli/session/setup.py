@@ -1,0 +1,94 @@
+"""What every trial shares before it runs: the raster and flow field, the engine, the log.
+
+Headless trials, live sessions, sweeps and ``replay --verify`` all build their trial here, so
+a trial is set up the same way whichever command runs it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import FlowField
+from swarmcli.core.grid import Raster, rasterise
+from swarmcli.core.network import load_network
+from swarmcli.core.params import Params
+from swarmcli.device.inputs import GradientSource
+from swarmcli.errors import ParameterError
+from swarmcli.replay.meta import LogRequest
+from swarmcli.session.settings import TrialSettings
+
+
+def build_simulation(settings: TrialSettings, use_cache: bool = True,
+                     progress: Callable[[str], None] | None = None,
+                     warn: Callable[[str], None] | None = None) -> Simulation:
+    """Load the network, rasterise it, get the flow field and place the particles."""
+    raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
+    return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
+                      backend=settings.backend)
+
+
+def prepare_flow(settings: TrialSettings, use_cache: bool = True,
+                 progress: Callable[[str], None] | None = None,
+                 warn: Callable[[str], None] | None = None,
+                 check_start: bool = False) -> tuple[Raster, FlowField, Params]:
+    """The raster and flow field of a trial, and its parameters with the field's inlet speed.
+
+    The flow field is a field file (``settings.flow_field``; its own network unless one is
+    given), a cached solve or a fresh one (``use_cache=False``: neither read nor kept).
+    """
+    from swarmcli.session import flowstore
+
+    path = settings.flow_field
+    if path is not None and "network" not in settings.given:
+        network = flowstore.field_network(path)
+    else:
+        network = load_network(settings.network)
+    if check_start:  # an unknown goal or start fails before the raster is built
+        network.check_goal(network.goal if settings.goal is None else settings.goal)
+        network.start_plan(settings.start)
+    params = settings.params
+    raster = rasterise(network, params.grid_spacing_m)
+    if path is None:
+        flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), use_cache, progress,
+                                     warn)
+        return raster, flow, params
+    for key in ("flow-model", "mesh-size", "fluid-density"):
+        if key in settings.given:
+            raise ParameterError(f"{key} and flow-field exclude each other: {key} is a setting "
+                                 "of the flow solve, and the field file is the flow")
+    flow = flowstore.load_field(path, raster)
+    speed = flow.inlet_speed_m_per_s
+    # an imported table's inlet speed is its interpolated centre line: within 1%
+    if "flow" in settings.given and abs(params.flow_m_per_s - speed) > 1e-9 + 0.01 * speed:
+        raise ParameterError(
+            f"flow = {params.flow_m_per_s:g} m/s, but flow field {path} has an inlet speed of "
+            f"{speed:.6g} m/s; allowed: within 1% of it (or leave out flow)"
+        )
+    solved_with = flow.info.get("viscosity_Pa_s")
+    if warn and solved_with and abs(solved_with - params.viscosity_Pa_s) > 1e-12:
+        warn(f"flow field {path} was solved with viscosity {solved_with:g} Pa*s; the drag "
+             f"uses {params.viscosity_Pa_s:g} Pa*s")
+    return raster, flow, replace(params, flow_m_per_s=speed)
+
+
+def open_log(sim: Simulation, settings: TrialSettings, source: GradientSource, log: LogRequest,
+             mode: str):
+    """The session log a LogRequest asks for, described from ``sim`` (its network, flow,
+    parameters and start), for a session of the given mode (headless, real-time, live)."""
+    from swarmcli.replay import scale
+    from swarmcli.replay.logfile import SessionWriter
+    from swarmcli.replay.meta import default_log_path, from_simulation
+
+    meta = from_simulation(sim, settings.input, source.kind,
+                           participant=log.participant, trial=log.trial, note=log.note,
+                           mode=mode)
+    path = log.path
+    if path is None:  # named after the network actually loaded (a flow field brings its own)
+        path = default_log_path(sim.network.name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+    n = sim.params.particles
+    plan = scale.plan(n, meta.bounds_m, meta.seed, sample=log.sample, threshold=log.threshold,
+                      full=log.full)
+    return SessionWriter(path, meta, n, scale=plan)

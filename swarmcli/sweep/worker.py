@@ -1,0 +1,212 @@
+"""One sweep job in a worker: the trials of one grid point, each run headless by an autopilot.
+
+Pure and picklable: a ``PointJob`` goes to a process or a Dask worker, a list of row dicts
+comes back; nothing here touches the terminal. Each trial is built exactly as
+``swarm steer --headless --input autopilot:NAME --seed SEED`` builds it (the same raster,
+flow field, parameters and trial loop), so any row can be re-run alone and gives the same
+outcome. A worker keeps the rasters and flow fields it has loaded, so the trials of a point,
+and the points that share a network and a flow, prepare them once.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from swarmcli.device.inputs import RawInput
+from swarmcli.replay.recording import LogRecording
+from swarmcli.session.settings import TrialSettings
+
+KEEP_FIELDS = 4  # flow fields a worker keeps in memory (about 14 MB each for tree5)
+
+
+@dataclass(frozen=True)
+class PointJob:
+    """Trials of one grid point: ``trials`` holds (trial index, seed) pairs."""
+
+    point: int
+    label: str  # the point's values, e.g. "flow=0.005 start=clump"
+    settings: TrialSettings  # input is autopilot:<controller>; the seed is set per trial
+    controller: str
+    trials: tuple[tuple[int, int], ...]
+    log_dir: str | None = None  # None: no logs
+    log_every: int = 1
+    numba_threads: int | None = None  # set in the worker before the first trial
+    log_scale: tuple[int, int, bool] = (2000, 20000, False)  # large-swarm logs: sample,
+    #                                              threshold, full (schemas/log-v1.md)
+
+
+def log_name(point: int, trial: int) -> str:
+    return f"p{point:04d}-t{trial:03d}.h5"
+
+
+def run_job(job: PointJob) -> list[dict]:
+    """Run the job's trials in order; one row per trial (see ``run_trial``)."""
+    if job.numba_threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
+    raster, flow, params = prepared(job.settings)
+    if job.settings.backend == "cuda" and job.log_dir is None and len(job.trials) > 1:
+        return run_batch(job, raster, flow, params)
+    return [run_trial(job, raster, flow, params, trial, seed) for trial, seed in job.trials]
+
+
+def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dict:
+    """One trial: its outcome as a row (point, trial, seed, goal, success_percent, outlets,
+    inlet, in_network, duration_s, wall_s, log)."""
+    from swarmcli.core.engine import Simulation
+    from swarmcli.device.scripted import parse_input
+    from swarmcli.session.headless import trial_loop
+
+    params = replace(params, seed=int(seed))
+    settings = replace(job.settings, params=params)
+    sim = Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
+                     backend=settings.backend)
+    source = parse_input(f"autopilot:{job.controller}",
+                         limit_T_per_m=params.gradient_limit_T_per_m)
+    t0 = time.perf_counter()
+    log = ""
+    if job.log_dir is None:
+        trial_loop(sim, source)
+    else:
+        log = _logged_trial(job, sim, settings, source, trial)
+    return _row(job, trial, seed, sim, time.perf_counter() - t0, log)
+
+
+def _row(job: PointJob, trial: int, seed: int, sim, wall: float, log: str) -> dict:
+    out = sim.outcome()
+    return {"point": job.point, "trial": int(trial), "seed": int(seed), "goal": out.goal,
+            "success_percent": out.success_percent, "outlets": dict(out.outlets),
+            "inlet": out.inlet, "in_network": out.in_network, "duration_s": out.duration_s,
+            "wall_s": wall, "log": log}
+
+
+def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
+    """The job's trials as one batch on the GPU (cuda backend, no logs): one kernel launch
+    per major step for all of them, each trial with its own autopilot, stepped as
+    ``headless.trial_loop`` steps one; the same rows as ``run_trial`` gives one by one (the
+    batch's wall time is shared out equally)."""
+    from swarmcli.core.engine import Simulation
+    from swarmcli.device.scripted import parse_input
+
+    t0 = time.perf_counter()
+    seeds = [int(seed) for _, seed in job.trials]
+    sims = Simulation.batch(params, raster, flow, seeds, start=job.settings.start,
+                            goal=job.settings.goal)
+    sources = [parse_input(f"autopilot:{job.controller}",
+                           limit_T_per_m=params.gradient_limit_T_per_m) for _ in sims]
+    while not all(s.finished for s in sims):
+        gradients = []
+        for sim, source in zip(sims, sources, strict=True):
+            if sim.finished:
+                gradients.append((0.0, 0.0))
+                continue
+            source.observe(sim)
+            gradients.append(source.gradient_at(sim.time_s))
+        Simulation.step_batch(sims, gradients)
+    wall = (time.perf_counter() - t0) / len(sims)
+    return [_row(job, trial, seed, sim, wall, "")
+            for (trial, seed), sim in zip(job.trials, sims, strict=True)]
+
+
+def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
+    """Run the trial into its log; the log gets its final name only once it is closed."""
+    from swarmcli.errors import LogFileError
+    from swarmcli.fileio import atomic_path, temporaries
+    from swarmcli.replay.meta import LogRequest
+    from swarmcli.session.headless import trial_loop
+    from swarmcli.session.setup import open_log
+
+    folder = Path(job.log_dir)
+    name = log_name(job.point, trial)
+    for stale in temporaries(folder, name):  # left by a killed run: this trial runs again
+        stale.unlink(missing_ok=True)
+    sample, threshold, full = job.log_scale
+    with atomic_path(folder / name, f"log {folder / name}", error=LogFileError) as tmp:
+        request = LogRequest(tmp, trial=f"point {job.point} trial {trial}",
+                             note=f"sweep point {job.point}: {job.label}"[:10_000],
+                             sample=sample, threshold=threshold, full=full)
+        with open_log(sim, settings, source, request, "sweep") as writer:
+            trial_loop(sim, source, Thinned(writer, job.log_every))
+        # the writer is closed here: only a closed log is renamed to its final name
+    return f"{folder.name}/{name}"
+
+
+class Thinned(LogRecording):
+    """A session log that keeps the start frame, every k-th frame after it and the last.
+
+    The frame held back is the latest one, and the engine is not stepped again before the
+    next frame; so the one written at ``end_trial`` is the trial's end state. Exits keep their
+    exact times: the writer takes them from the engine's exit times.
+    """
+
+    def __init__(self, writer, every: int):
+        super().__init__(writer)
+        self._every, self._calls, self._held = max(1, int(every)), 0, None
+
+    def start_trial(self, number: int, sim, t0_s: float, text: str) -> None:
+        super().start_trial(number, sim, t0_s, text)
+        self._calls = 1  # the start frame is the first one kept
+
+    def frame_of(self, sim, t0_s: float, gradient_mT_per_m: tuple[float, float],
+                 raw_input: RawInput | None = None) -> None:
+        keep = self._calls % self._every == 0
+        self._calls += 1
+        if keep:
+            super().frame_of(sim, t0_s, gradient_mT_per_m, raw_input)
+            self._held = None
+        else:
+            self._held = (sim, t0_s, gradient_mT_per_m, raw_input)
+
+    def end_trial(self, t_s: float, reason: str) -> None:
+        if self._held is not None:
+            super().frame_of(*self._held)
+            self._held = None
+        super().end_trial(t_s, reason)
+
+
+# -- rasters and flow fields, kept per process ------------------------------------------------
+
+_rasters: dict[tuple, object] = {}
+_flows: OrderedDict[tuple, object] = OrderedDict()
+
+
+def flow_key(settings: TrialSettings) -> tuple:
+    """What a trial's raster and flow field depend on (not the start, goal or gradient)."""
+    p = settings.params
+    return (settings.network, settings.flow_field, "network" in settings.given,
+            settings.flow_model, p.grid_spacing_m, p.flow_m_per_s, p.mesh_size_m,
+            p.viscosity_Pa_s, p.fluid_density_kg_m3)
+
+
+def prepared(settings: TrialSettings, progress=None, warn=None):
+    """The raster, flow field and parameters of a trial, as ``setup.prepare_flow`` gives
+    them; the flow comes from the solve cache (solved and cached on a miss)."""
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.network import load_network
+    from swarmcli.session import flowstore
+    from swarmcli.session.setup import prepare_flow
+
+    key = flow_key(settings)
+    if key in _flows:
+        _flows.move_to_end(key)
+        raster, flow = _flows[key]
+    elif settings.flow_field is not None:
+        raster, flow, _ = prepare_flow(settings, True, progress, warn)
+    else:
+        rkey = (settings.network, settings.params.grid_spacing_m)
+        raster = _rasters.get(rkey)
+        if raster is None:
+            raster = _rasters[rkey] = rasterise(load_network(settings.network),
+                                                settings.params.grid_spacing_m)
+        flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), True, progress, warn)
+    _flows[key] = (raster, flow)
+    while len(_flows) > KEEP_FIELDS:
+        _flows.popitem(last=False)
+    params = settings.params
+    if settings.flow_field is not None:  # the field file's inlet speed, as prepare_flow does
+        params = replace(params, flow_m_per_s=flow.inlet_speed_m_per_s)
+    return raster, flow, params
