@@ -90,21 +90,21 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
     import sys
     from pathlib import Path
 
-    from swarmcli.core import engine
+    from swarmcli.core import swarm
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from tests.core import reference_kernels
 
-    real, sort_min = engine.kernels.advance, engine.SORT_MIN_PARTICLES
+    real, sort_min = swarm.kernels.advance, swarm.SORT_MIN_PARTICLES
 
     def previous(*args):  # the previous kernel takes no fast-path table
         reference_kernels.advance(*args[:-1])
 
-    engine.kernels.advance, engine.SORT_MIN_PARTICLES = previous, len(positions) + 1
+    swarm.kernels.advance, swarm.SORT_MIN_PARTICLES = previous, len(positions) + 1
     try:
         row = measure("cpu", raster, flow, positions, steps)
     finally:
-        engine.kernels.advance, engine.SORT_MIN_PARTICLES = real, sort_min
+        swarm.kernels.advance, swarm.SORT_MIN_PARTICLES = real, sort_min
     return {**row, "backend": "cpu-before"}
 
 

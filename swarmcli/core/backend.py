@@ -1,21 +1,30 @@
 """Where the minor loop runs: the backend names, and the particle state kept on a CUDA GPU.
 
-``cpu`` runs ``kernels.advance`` on numpy arrays in the engine. ``cuda`` keeps positions,
-statuses and exit times on the GPU between major steps (``DeviceSwarm``): a major step is one
-kernel launch and one copy back of the per-trial counts (a few numbers); positions, statuses
-and exit times come back only when asked for (the log, the view, an autopilot, the outcome),
-at most once per major step. One DeviceSwarm can hold a batch of independent trials of the
-same network, flow field and size, stepped together in one launch (``Simulation.batch``).
+``cpu`` keeps the particle state in numpy arrays (``swarm.HostSwarm``). ``cuda`` keeps
+positions, statuses and exit times on the GPU between major steps (``DeviceSwarm``): a major
+step is one kernel launch and one copy back of the per-trial counts (a few numbers);
+positions, statuses and exit times come back only when asked for (the log, the view, an
+autopilot, the outcome), at most once per major step. Either holds a batch of independent
+trials of the same network, flow field and size (``Simulation.batch``); on the GPU they are
+stepped together in one launch.
 
 numba.cuda is imported only here and in ``kernels_cuda``, and only when a cuda backend is
-asked for. ``NUMBA_ENABLE_CUDASIM=1`` runs it on numba's CUDA simulator (slow, pure Python).
+asked for; importing this module imports neither numba nor the kernels.
+``NUMBA_ENABLE_CUDASIM=1`` runs it on numba's CUDA simulator (slow, pure Python).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from swarmcli.errors import ParameterError
+
+if TYPE_CHECKING:
+    from swarmcli.core.flow import FlowField
+    from swarmcli.core.grid import Raster
+    from swarmcli.core.tables import KernelTables
 
 BACKENDS = ("cpu", "cuda")
 INSTALL_HINT = "pip install 'swarmcli[gpu]'"
@@ -48,23 +57,26 @@ def require_cuda() -> None:
 
 
 class DeviceTables:
-    """The raster's and flow field's tables on the GPU, uploaded once per (raster, flow)."""
+    """The kernel tables of a (raster, flow) pair on the GPU, uploaded once."""
 
-    def __init__(self, raster, flow, cap_ends: np.ndarray, cap_out: np.ndarray,
-                 cap_status: np.ndarray):
+    def __init__(self, tables: KernelTables):
         from numba import cuda
 
-        up = cuda.to_device
-        g = raster.grid.scalars()
-        self.grid = (float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
-        self.flow = up(np.ascontiguousarray(flow.velocity.reshape(-1)))
-        self.walls = tuple(up(np.ascontiguousarray(a)) for a in raster.wall_fields)
-        self.region = tuple(up(np.ascontiguousarray(a)) for a in raster.region)
-        self.caps = tuple(up(np.ascontiguousarray(a)) for a in
-                          (raster.cell_cap, cap_ends, cap_out, cap_status))
-        self.n_codes = 1 + len(cap_status)  # ACTIVE and one status per cap
+        from swarmcli.core.tables import Caps, GridScalars, Region, Walls
+
+        def up(a: np.ndarray) -> Any:
+            return cuda.to_device(np.ascontiguousarray(a))
+
+        g = tables.grid
+        self.grid = GridScalars(float(g.x0), float(g.y0), float(g.inv_h), int(g.nx), int(g.ny))
+        self.flow = up(tables.flow)
+        self.walls = Walls(*(up(a) for a in tables.walls))
+        self.region = Region(*(up(a) for a in tables.region))
+        self.caps = Caps(*(up(a) for a in tables.caps))
+        self.n_codes = 1 + len(tables.caps.status)  # ACTIVE and one status per cap
 
     def arguments(self) -> tuple:
+        """The tables as kernels_cuda.advance takes them: every field, in order."""
         return (*self.grid, self.flow, *self.walls, *self.region, *self.caps)
 
 
@@ -72,7 +84,7 @@ _tables: dict[tuple[int, int], tuple[object, object, DeviceTables]] = {}
 KEEP_TABLES = 2  # (raster, flow) pairs kept on the GPU
 
 
-def device_tables(raster, flow, cap_ends, cap_out, cap_status) -> DeviceTables:
+def device_tables(raster: Raster, flow: FlowField, tables: KernelTables) -> DeviceTables:
     """The GPU tables of (raster, flow), uploaded on first use and kept for the next trials."""
     key = (id(raster), id(flow))
     hit = _tables.get(key)
@@ -80,30 +92,29 @@ def device_tables(raster, flow, cap_ends, cap_out, cap_status) -> DeviceTables:
         while len(_tables) >= KEEP_TABLES:
             _tables.pop(next(iter(_tables)))
         # keep raster and flow alive with their tables, so that their ids are not reused
-        hit = _tables[key] = (raster, flow, DeviceTables(raster, flow, cap_ends, cap_out,
-                                                         cap_status))
+        hit = _tables[key] = (raster, flow, DeviceTables(tables))
     return hit[2]
 
 
 class DeviceSwarm:
-    """Positions (N, 2), statuses and exit times of ``trials`` trials of N / trials particles
-    each, on the GPU; the host keeps only the per-trial counts."""
+    """A swarm on the GPU, stepped by kernels_cuda.advance, all trials in one launch; the
+    host keeps the per-trial counts and copies of the rest taken on demand."""
 
     def __init__(self, tables: DeviceTables, positions: np.ndarray, trials: int = 1):
         from numba import cuda
 
-        from swarmcli.core import kernels
+        from swarmcli.core.kernels_region import ACTIVE
 
         n = len(positions)
         if trials < 1 or n % trials:
             raise ParameterError(f"{n} particles do not split into {trials} equal trials")
         self.tables, self.trials, self.n = tables, trials, n
-        self.per_trial = max(1, n // trials)
+        self.per_trial = max(1, n // trials)  # divides the thread index: never 0
         self._pos = cuda.to_device(np.ascontiguousarray(positions, dtype=np.float64))
         self._status = cuda.to_device(np.zeros(n, dtype=np.int16))
         self._exit_time = cuda.to_device(np.full(n, np.nan))
         counts = np.zeros((trials, tables.n_codes), dtype=np.int64)
-        counts[:, kernels.ACTIVE] = n // trials
+        counts[:, ACTIVE] = n // trials
         self._counts = cuda.to_device(counts)
         self.counts = counts  # host copy, refreshed by every advance
         self.version = 0  # major steps run: what the host copies below were taken at
@@ -111,7 +122,6 @@ class DeviceSwarm:
 
     def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
                 friction: float) -> None:
-        """One major step of every trial: drift[t] (m/s) is trial t's magnetic drift."""
         from numba import cuda
 
         from swarmcli.core import kernels_cuda
@@ -124,19 +134,19 @@ class DeviceSwarm:
         self.counts = self._counts.copy_to_host()
         self.version += 1
 
-    def _copy(self, name: str) -> np.ndarray:
+    def _copy(self, name: str, trial: int) -> np.ndarray:
         held = self._host.get(name)
         if held is None or held[0] != self.version:
             a = getattr(self, "_" + name).copy_to_host()
             a.setflags(write=False)  # a copy: writing to it would change nothing on the GPU
             held = self._host[name] = (self.version, a)
-        return held[1]
+        return held[1][trial * self.per_trial:(trial + 1) * self.per_trial]
 
-    def positions(self) -> np.ndarray:
-        return self._copy("pos")
+    def positions(self, trial: int) -> np.ndarray:
+        return self._copy("pos", trial)
 
-    def status(self) -> np.ndarray:
-        return self._copy("status")
+    def status(self, trial: int) -> np.ndarray:
+        return self._copy("status", trial)
 
-    def exit_time(self) -> np.ndarray:
-        return self._copy("exit_time")
+    def exit_time(self, trial: int) -> np.ndarray:
+        return self._copy("exit_time", trial)

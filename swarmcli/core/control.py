@@ -15,7 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.core.control_kernel import DECIDE, DONE, LOST, expert_pass, mean_direction
+from swarmcli.core.control_kernel import (
+    DECIDE,
+    DONE,
+    LOST,
+    ExpertKnobs,
+    expert_pass,
+    mean_direction,
+)
 from swarmcli.core.control_map import GoalMap, goal_map
 from swarmcli.core.grid import Raster
 from swarmcli.core.kernels import ACTIVE
@@ -133,9 +140,9 @@ class ExpertController(Controller):
         t = self.tuning
         self.map = goal_map(raster, goal)
         self.plan = route_plan(self.map, t.tilt, t.crotch)
-        self.knobs = (t.target, t.hopeless, t.slack_s, t.urgency_power, t.harm, t.harm_time_s,
-                      t.recover, t.rest_share)
-        self.knobs_no_recover = self.knobs[:6] + (0.0, t.rest_share)
+        self.knobs = ExpertKnobs(t.target, t.hopeless, t.slack_s, t.urgency_power, t.harm,
+                                 t.harm_time_s, t.recover, t.rest_share)
+        self.knobs_no_recover = self.knobs._replace(recover=0.0)
         self.prev = np.zeros((0, 2))
         self.prev_t = 0.0
         self.prev_g = (0.0, 0.0)
@@ -291,8 +298,8 @@ def route_plan(gmap: GoalMap, tilt: float = 0.0, crotch: float = 1.0) -> RoutePl
             a_from = network.vessels[w][0] == junction  # `along` runs from the junction
             past = gmap.along if a_from else length[w] - gmap.along
             label[(gmap.vessel == w) & (past < depth)] = v
-    for a in (role, start, down, goal_side, push, half, length, reach, label, away):
-        a.setflags(write=False)
+    for table in (role, start, down, goal_side, push, half, length, reach, label, away):
+        table.setflags(write=False)
     return RoutePlan(role, start, down, goal_side, push, half, length, reach, label, away)
 
 

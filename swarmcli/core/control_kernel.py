@@ -9,12 +9,26 @@ sums the urgency per vessel. SI units; see ``control.ExpertController`` for the 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from numba import njit
 
-from swarmcli.core.kernels import ACTIVE
+from swarmcli.core.kernels_region import ACTIVE
 
 DECIDE, DONE, LOST = 0, 1, 2  # roles of a vessel in the expert's plan
+
+
+class ExpertKnobs(NamedTuple):
+    """The expert's scalar knobs as expert_pass reads them (control.ExpertTuning says more)."""
+
+    target: float  # half-widths past the centre line where the goal side begins
+    hopeless: float  # chains that need more than this x the possible drift are given up
+    slack_s: float  # s: a chain weighs 1 / (its slack, at least this) ** urgency_power
+    urgency_power: float
+    harm: float  # weight of a safe chain near its bifurcation against pushes off its side
+    harm_time_s: float  # s: "near": it reaches its bifurcation within this time
+    recover: float  # weight of a chain resting in a wrong branch just off the route (0: off)
+    rest_share: float  # "resting": moving on slower than this x the possible drift
 
 
 @njit(cache=True, nogil=True)
@@ -23,16 +37,27 @@ def expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down
     """Sum the chains' urgency (weight) and fragility (harm) per vessel, in place.
 
     prev (N, 2): the positions at the last command, dt seconds ago (dt <= 0: none yet).
-    knobs = (target, hopeless, slack_s, urgency_power, harm, harm_time_s, recover, rest_share);
-    a chain resting (at a wall, held by friction: moving on slower than rest_share x possible)
-    in a wrong branch just off the route (away[k] != 0) weighs ``recover``; possible: the
+    knobs: an ExpertKnobs; grid: a tables.GridScalars. A chain resting (at a wall, held by
+    friction: moving on slower than rest_share x possible) in a wrong branch just off the
+    route (away[k] != 0) weighs ``recover``; possible: the
     sideways drift speed at the limit (m/s; <= 0: not known yet); prev_g: the last command.
     samples receives estimates of the drift per gradient from chains in mid-vessel (every
     stride-th chain, stride = len(status) // len(samples) + 1). Returns (number of chains on
     the route, their summed descent direction x, y, number of samples written).
     """
-    x0, y0, inv_h, nx, ny = grid
-    target, hopeless, slack_min, power, harm_w, harm_time, recover, rest_share = knobs
+    x0 = grid.x0
+    y0 = grid.y0
+    inv_h = grid.inv_h
+    nx = grid.nx
+    ny = grid.ny
+    target = knobs.target
+    hopeless = knobs.hopeless
+    slack_min = knobs.slack_s
+    power = knobs.urgency_power
+    harm_w = knobs.harm
+    harm_time = knobs.harm_time_s
+    recover = knobs.recover
+    rest_share = knobs.rest_share
     n = pos.shape[0]
     stride = n // samples.shape[0] + 1
     weight[:] = 0.0
@@ -96,8 +121,12 @@ def expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down
 @njit(cache=True, nogil=True)
 def mean_direction(pos, status, grid, direction):
     """Sum of the descent directions at the nearest nodes of the active chains, and their
-    number: (sx, sy, count)."""
-    x0, y0, inv_h, nx, ny = grid
+    number: (sx, sy, count). grid: a tables.GridScalars."""
+    x0 = grid.x0
+    y0 = grid.y0
+    inv_h = grid.inv_h
+    nx = grid.nx
+    ny = grid.ny
     sx = 0.0
     sy = 0.0
     count = 0

@@ -133,7 +133,7 @@ def descent_directions(dist: np.ndarray, h: float) -> np.ndarray:
         bwd = np.roll(dist, 1, axis=axis)
         fwd_ok = np.roll(ok, -1, axis=axis)
         bwd_ok = np.roll(ok, 1, axis=axis)
-        edge = [slice(None)] * 2
+        edge: list[slice | int] = [slice(None)] * 2
         edge[axis] = -1
         fwd_ok[tuple(edge)] = False
         edge[axis] = 0

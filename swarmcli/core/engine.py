@@ -1,7 +1,8 @@
-"""The simulation engine: particle state, simulated time, one major step, trial outcomes.
+"""The simulation engine: one trial's particle state, simulated time, major steps, outcomes.
 
-``Simulation`` owns positions, statuses and exit times of every particle chain and the simulated
-time. ``major_step(gradient)`` runs one compiled call of ``minor_steps`` minor steps. The engine
+``Simulation`` holds one swarm (``swarm.Swarm``: positions, statuses and exit times of every
+particle chain, on the host or on a GPU, alike to the engine) and the simulated time.
+``major_step(gradient)`` runs one compiled call of ``minor_steps`` minor steps. The engine
 never reads a clock: whoever drives it (headless loop, live loop, sweep) owns wall time.
 """
 
@@ -9,30 +10,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-import numba
 import numpy as np
 
-from swarmcli.core import kernels, kernels_raster
+from swarmcli.core import kernels
 from swarmcli.core.backend import check_backend
 from swarmcli.core.flow import FlowField
 from swarmcli.core.geometry import MAX_STEP_FRACTION, thin_walls
 from swarmcli.core.grid import Raster
-from swarmcli.core.network import StartRegion
+from swarmcli.core.network import Network, StartRegion
 from swarmcli.core.params import Params
+from swarmcli.core.swarm import Swarm, make_swarm
 from swarmcli.errors import FlowFieldError, ParameterError
-
-# Below this many chains a major step runs on one thread: the work is too small to share, and
-# waking a second thread costs more than it saves, badly so when another process holds a core
-# or after the live loop has slept (500 chains: 0.5 ms on one thread, 6.8 ms on two, measured
-# on the 2-core machine with a 45 ms sleep between steps and a busy core).
-PARALLEL_MIN_PARTICLES = 16_384
-# From this many chains on, the cpu state is kept sorted by grid cell, re-sorted every
-# SORT_EVERY major steps (chains move a few cells per major step; neighbours in memory then
-# read the same flow table rows). Smaller swarms fit in the caches in any order.
-SORT_MIN_PARTICLES = 16_384
-SORT_EVERY = 4
 
 
 @dataclass(frozen=True)
@@ -75,7 +65,7 @@ class Simulation:
 
     def __init__(self, params: Params, raster: Raster, flow: FlowField, start: str = "clump",
                  goal: str | None = None, positions: np.ndarray | None = None,
-                 backend: str = "cpu", _swarm: tuple | None = None):
+                 backend: str = "cpu", _swarm: tuple[Swarm, int] | None = None):
         if flow.grid != raster.grid:
             raise FlowFieldError("the flow field was built on another grid than the network's")
         self.params = params
@@ -86,83 +76,48 @@ class Simulation:
         self.start = start
         _check_step_length(params, flow, self.network)
         self._derived = params.derived
-        cap_ends, cap_out = self.network.cap_arrays()
-        n_caps = len(self.network.caps)
-        cap_status = np.arange(kernels.INLET, kernels.INLET + n_caps, dtype=np.int16)
-        self._grid = raster.grid.scalars()
-        self._walls = raster.wall_fields
-        self._flow = flow.velocity.reshape(-1)  # C-contiguous: a view
-        self._region = raster.region
-        self._caps = (raster.cell_cap, cap_ends, cap_out, cap_status)
-        if positions is None:
-            rng = np.random.default_rng(params.seed)
-            positions = sample_start(raster, self.network.start_plan(start), params.particles, rng)
-        else:
-            positions = np.array(positions, dtype=np.float64).reshape(-1, 2)
-            if len(positions) != params.particles or not raster.contains(positions).all():
-                raise ParameterError(
-                    f"{len(positions)} given start positions; allowed: exactly particles = "
-                    f"{params.particles} positions, all inside the vessels"
-                )
-        self.backend = check_backend(backend)
-        # cuda: the state lives on the GPU in a DeviceSwarm, of which this trial is one of
-        # a batch (_swarm = (swarm, trial), see batch) or the only one
-        self._swarm = _swarm
-        if self.backend == "cuda" and _swarm is None:
-            from swarmcli.core.backend import DeviceSwarm, device_tables
-
-            tables = device_tables(raster, flow, cap_ends, cap_out, cap_status)
-            self._swarm = (DeviceSwarm(tables, positions), 0)
-        if self._swarm is None:
-            # cpu state, in the kernel's order: slot s holds particle _perm[s] (None: s)
-            self._pos = np.ascontiguousarray(positions)
-            self._stat = np.zeros(params.particles, dtype=np.int16)
-            self._exit = np.full(params.particles, np.nan)
-            self._perm: np.ndarray | None = None
-            self._view: tuple | None = None  # (major_steps, positions, status, exit_time)
-            self._free = _free_cells(raster)
+        if _swarm is None:
+            chains = start_positions(params, raster, start, positions)
+            _swarm = (make_swarm(check_backend(backend), raster, flow, chains), 0)
+        self.backend = backend
+        # this trial is trial _trial of the swarm's batch (0 of 1 unless made by batch)
+        self._swarm, self._trial = _swarm
         self.time_s = 0.0
         self.major_steps = 0
         # The trial runs whole major steps, at least one, until the time limit is reached.
         self._last_step = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
         self.clipped_steps = 0  # major steps whose commanded gradient exceeded the limit
-        self._counts = np.zeros(1 + n_caps, dtype=np.int64)
-        self._counts[kernels.ACTIVE] = params.particles
+        self._counts = self._swarm.counts[self._trial].copy()
 
     @classmethod
     def batch(cls, params: Params, raster: Raster, flow: FlowField, seeds: list[int],
-              start: str = "clump", goal: str | None = None) -> list[Simulation]:
-        """Trials of these seeds (otherwise alike) held in one DeviceSwarm on the GPU, to be
-        stepped together by ``step_batch``: one kernel launch per major step for all."""
-        from dataclasses import replace
-
-        from swarmcli.core.backend import DeviceSwarm, device_tables
-
-        check_backend("cuda")
-        starts = [Simulation(replace(params, seed=int(s)), raster, flow, start, goal)
-                  for s in seeds]
-        first = starts[0]
-        tables = device_tables(raster, flow, *first._caps[1:])
-        swarm = DeviceSwarm(tables, np.concatenate([s.positions for s in starts]), len(seeds))
-        return [cls(s.params, raster, flow, start, goal, s.positions, "cuda", (swarm, t))
-                for t, s in enumerate(starts)]
+              start: str = "clump", goal: str | None = None,
+              backend: str = "cuda") -> list[Simulation]:
+        """Trials of these seeds (otherwise alike) held in one swarm, to be stepped together
+        by ``step_batch``: on cuda one kernel launch per major step for all of them."""
+        check_backend(backend)
+        trials = [replace(params, seed=int(s)) for s in seeds]
+        chains = np.concatenate([start_positions(p, raster, start) for p in trials])
+        swarm = make_swarm(backend, raster, flow, chains, len(trials))
+        return [cls(p, raster, flow, start, goal, backend=backend, _swarm=(swarm, t))
+                for t, p in enumerate(trials)]
 
     @staticmethod
     def step_batch(sims: list[Simulation], gradients: list[tuple[float, float]]) -> None:
         """One major step of every unfinished trial of a batch, each under its gradient
         (T/m); finished trials stay as they are. Same results as ``major_step`` on each."""
-        swarm = sims[0]._swarm[0]
+        swarm = sims[0]._swarm
         running = [s for s in sims if not s.finished]
         if not running:
             return
-        whole = len(sims) == swarm.trials and all(s._swarm is not None and s._swarm[0] is swarm
-                                                  for s in sims)
+        whole = (all(s._swarm is swarm for s in sims)
+                 and sorted(s._trial for s in sims) == list(range(swarm.trials)))
         if not whole or len({s.major_steps for s in running}) != 1:
             raise ParameterError("step_batch takes all the trials of one batch, in step")
         drift = np.zeros((swarm.trials, 2))
         for s, g in zip(sims, gradients, strict=True):
             if not s.finished:
-                drift[s._swarm[1]] = s._drift(g)
+                drift[s._trial] = s._drift(g)
         p = running[0].params
         swarm.advance(drift, running[0].time_s, p.dt_s, p.minor_steps, p.friction)
         for s in running:
@@ -175,22 +130,11 @@ class Simulation:
 
         A gradient larger than the limit is scaled down to it: the engine never applies more.
         """
-        vx, vy = self._drift(gradient_T_per_m)
+        if self._swarm.trials != 1:
+            raise ParameterError("a trial of a batch steps with Simulation.step_batch")
         p = self.params
-        if self._swarm is not None:
-            swarm, trial = self._swarm
-            if swarm.trials != 1:
-                raise ParameterError("a trial of a batch steps with Simulation.step_batch")
-            swarm.advance(np.array([[vx, vy]]), self.time_s, p.dt_s, p.minor_steps,
-                          p.friction)
-        else:
-            threads = numba.get_num_threads()
-            if p.particles < PARALLEL_MIN_PARTICLES:
-                numba.set_num_threads(1)
-            try:
-                self._advance(vx, vy)
-            finally:
-                numba.set_num_threads(threads)
+        drift = np.array([self._drift(gradient_T_per_m)])
+        self._swarm.advance(drift, self.time_s, p.dt_s, p.minor_steps, p.friction)
         self._stepped()
 
     def _drift(self, gradient_T_per_m: tuple[float, float]) -> tuple[float, float]:
@@ -209,73 +153,25 @@ class Simulation:
     def _stepped(self) -> None:
         self.major_steps += 1
         self.time_s = self.major_steps * self.params.major_period_s  # no repeated additions
-        if self._swarm is None:
-            self._counts = np.bincount(self._stat, minlength=len(self._counts))
-        else:
-            swarm, trial = self._swarm
-            self._counts = swarm.counts[trial].copy()
+        self._counts = self._swarm.counts[self._trial].copy()
 
-    def _advance(self, vx: float, vy: float) -> None:
-        p = self.params
-        if p.particles >= SORT_MIN_PARTICLES and self.major_steps % SORT_EVERY == 0:
-            self._sort()
-        kernels.advance(
-            self._pos, self._stat, self._exit, vx, vy, self.time_s, p.dt_s, p.minor_steps,
-            p.friction, self._grid, self._flow, self._walls, self._region, self._caps,
-            self._free,
-        )
-
-    def _sort(self) -> None:
-        """Reorder the cpu state by grid cell (exited chains last); _perm keeps track."""
-        g = self._grid
-        n = len(self._stat)
-        count = np.empty((g[3] - 1) * (g[4] - 1) + 2, dtype=np.int64)
-        perm = np.arange(n) if self._perm is None else self._perm
-        out = (np.empty_like(self._pos), np.empty_like(self._stat), np.empty_like(self._exit),
-               np.empty_like(perm))
-        kernels_raster.sort_state(self._pos, self._stat, self._exit, perm, g, count, *out)
-        self._pos, self._stat, self._exit, self._perm = out
-
-    def _in_particle_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The cpu state in particle order: the arrays themselves while unsorted, else
-        read-only copies taken once per major step."""
-        if self._perm is None:
-            return self._pos, self._stat, self._exit
-        if self._view is None or self._view[0] != self.major_steps:
-            out = (np.empty_like(self._pos), np.empty_like(self._stat), np.empty_like(self._exit))
-            kernels_raster.unsort_state(self._pos, self._stat, self._exit, self._perm, *out)
-            for a in out:
-                a.setflags(write=False)
-            self._view = (self.major_steps, *out)
-        return self._view[1:]
-
-    # -- state: numpy arrays (cpu), or copies from the GPU taken on demand (cuda) ------------
+    # -- state: the swarm's arrays, or read-only copies (see swarm.HostSwarm, DeviceSwarm) ---
 
     @property
     def positions(self) -> np.ndarray:
         """(N, 2) m. A read-only copy, taken once per major step, with the cuda backend and
-        for cpu swarms of SORT_MIN_PARTICLES or more."""
-        if self._swarm is None:
-            return self._in_particle_order()[0]
-        return self._slice(self._swarm[0].positions())
+        for cpu swarms of swarm.SORT_MIN_PARTICLES or more."""
+        return self._swarm.positions(self._trial)
 
     @property
     def status(self) -> np.ndarray:
         """(N,) int16 status codes (kernels.ACTIVE, INLET, FIRST_OUTLET + j)."""
-        if self._swarm is None:
-            return self._in_particle_order()[1]
-        return self._slice(self._swarm[0].status())
+        return self._swarm.status(self._trial)
 
     @property
     def exit_time(self) -> np.ndarray:
         """(N,) s: when each particle left (NaN: not yet)."""
-        if self._swarm is None:
-            return self._in_particle_order()[2]
-        return self._slice(self._swarm[0].exit_time())
-
-    def _slice(self, a: np.ndarray) -> np.ndarray:
-        swarm, trial = self._swarm
-        return a[trial * swarm.per_trial:(trial + 1) * swarm.per_trial]
+        return self._swarm.exit_time(self._trial)
 
     @property
     def active(self) -> int:
@@ -318,23 +214,23 @@ class Simulation:
                        self.active, times)
 
 
-_free: dict[int, tuple[Raster, np.ndarray]] = {}
-KEEP_TABLES = 2  # rasters whose fast-path table is kept
+def start_positions(params: Params, raster: Raster, start: str,
+                    positions: np.ndarray | None = None) -> np.ndarray:
+    """A trial's start positions (particles, 2), m: drawn from the start configuration with
+    the trial's seed, or the given ones, checked."""
+    if positions is None:
+        rng = np.random.default_rng(params.seed)
+        return sample_start(raster, raster.network.start_plan(start), params.particles, rng)
+    chains = np.array(positions, dtype=np.float64).reshape(-1, 2)
+    if len(chains) != params.particles or not raster.contains(chains).all():
+        raise ParameterError(
+            f"{len(chains)} given start positions; allowed: exactly particles = "
+            f"{params.particles} positions, all inside the vessels"
+        )
+    return chains
 
 
-def _free_cells(raster: Raster) -> np.ndarray:
-    """kernels.fast_step's table of a raster, built on first use and kept for the next trials
-    (a sweep's trials share it)."""
-    hit = _free.get(id(raster))
-    if hit is None:
-        while len(_free) >= KEEP_TABLES:
-            _free.pop(next(iter(_free)))
-        # the raster stays alive with its table, so that its id is not reused
-        hit = _free[id(raster)] = (raster, kernels_raster.free_cells(raster.cell_kind))
-    return hit[1]
-
-
-def _check_step_length(params: Params, flow: FlowField, network) -> None:
+def _check_step_length(params: Params, flow: FlowField, network: Network) -> None:
     """The longest minor step must stay short against the vessels and the walls between them."""
     drift = params.derived.drift_speed_m_per_s(params.gradient_limit_T_per_m)
     step = (flow.max_speed_m_per_s + drift) * params.dt_s

@@ -85,7 +85,9 @@ def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.n
             f"mesh-size = {mesh_size_m * 1e3:g} mm gives about {expected:,.0f} triangles for "
             f"network {network.name!r}; allowed: at most {MAX_TRIANGLES:,} (use a coarser size)"
         )
-    verts, segs, holes = [], [], []
+    verts: list[np.ndarray] = []
+    segs: list[np.ndarray] = []
+    holes: list[tuple[float, float]] = []
     for ring in (poly.exterior, *poly.interiors):
         xy = np.asarray(ring.coords)[:-1] / LENGTH_SCALE_M
         n0 = sum(len(v) for v in verts)
@@ -300,7 +302,7 @@ def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress):
                         [a_pu, None]], "csr")
             dx = solve(*condense(jac, -res, x=np.zeros_like(x), D=fixed))
             x += dx
-            rel = float(np.linalg.norm(dx[:n_u]) / max(np.linalg.norm(x[:n_u]), 1e-300))
+            rel = float(np.linalg.norm(dx[:n_u])) / max(float(np.linalg.norm(x[:n_u])), 1e-300)
             progress(f"Newton step {k} at Re = {re / reynolds * reported_re:.3g}: relative "
                      f"update {rel:.1e}")
             if not math.isfinite(rel) or rel > 1e3:

@@ -15,9 +15,19 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from swarmcli.core import kernels, kernels_raster
+from swarmcli.core import kernels_raster
 from swarmcli.core.geometry import MAX_STEP_FRACTION, cap_extension
+from swarmcli.core.kernels_region import (
+    CAP_NONE,
+    CAP_SEVERAL,
+    CELL_CORNER,
+    CELL_INSIDE,
+    CELL_OUTSIDE,
+    CELL_WALL,
+    points_inside,
+)
 from swarmcli.core.network import Network
+from swarmcli.core.tables import GridScalars, Region, Walls
 from swarmcli.errors import ParameterError
 
 DEFAULT_SPACING_M = 20e-6
@@ -58,9 +68,9 @@ class Grid:
     def ys(self) -> np.ndarray:
         return self.y0 + self.spacing * np.arange(self.ny)
 
-    def scalars(self) -> tuple[float, float, float, int, int]:
-        """(x0, y0, 1/spacing, nx, ny) as the kernels take them."""
-        return (self.x0, self.y0, 1.0 / self.spacing, self.nx, self.ny)
+    def scalars(self) -> GridScalars:
+        """The grid as the kernels take it: (x0, y0, 1/spacing, nx, ny)."""
+        return GridScalars(self.x0, self.y0, 1.0 / self.spacing, self.nx, self.ny)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,14 +84,14 @@ class Raster:
     normal: np.ndarray  # (ny, nx, 2) float64, unit, pointing into the vessel
     nearest_segment: np.ndarray  # (ny, nx) int32: index in `segments` of the nearest one, or -1
     cap_label: np.ndarray  # (ny, nx) int16: -1 none, c for caps[c] (0 inlet, 1.. outlets)
-    cell_kind: np.ndarray  # (ny-1, nx-1) int8: kernels.CELL_INSIDE / WALL / CORNER / OUTSIDE
+    cell_kind: np.ndarray  # (ny-1, nx-1) int8: CELL_INSIDE / WALL / CORNER / OUTSIDE
     cell_line: np.ndarray  # (ny-1, nx-1) int32: row of `lines` (inside: 0, wall), else -1
     lines: np.ndarray  # (L, 3): signed distance a x + b y + c; row 0 = (0, 0, 1) for inside
     cell_corner: np.ndarray  # (ny-1, nx-1) int32: index m of a corner cell, else -1
     corner_ptr: np.ndarray  # (M+1,) int32: pieces of corner m: corner_pieces[ptr[m]:ptr[m+1]]
     corner_pieces: np.ndarray  # int32
     cell_cap: np.ndarray  # (ny-1, nx-1) int16: cap whose outside strip meets the cell, or
-    #                       kernels.CAP_NONE / CAP_SEVERAL
+    #                       CAP_NONE / CAP_SEVERAL
     segments: np.ndarray  # (S, 2, 2) boundary segments, vessel on their left
     seg_on_cap: np.ndarray  # (S,) int8: 1 where the segment is (part of) an end cap, 0: wall
     cell_walls: np.ndarray  # (ny-1, nx-1) int32: index k of a cell near the boundary, else -1
@@ -90,22 +100,22 @@ class Raster:
     band: float
 
     @property
-    def wall_fields(self) -> tuple:
-        """The wall tables as the kernels take them (see kernels.first_wall_crossed)."""
-        return (self.sdf, self.normal, self.cell_walls, self.wall_ptr, self.wall_ids,
-                self.segments, self.seg_on_cap)
+    def walls(self) -> Walls:
+        """The wall tables as the kernels take them."""
+        return Walls(self.sdf, self.normal, self.cell_walls, self.wall_ptr, self.wall_ids,
+                     self.segments, self.seg_on_cap)
 
     @property
-    def region(self) -> tuple:
-        """The region tables as the kernels take them (see kernels.inside_cell)."""
-        return (self.cell_kind, self.cell_line.reshape(-1), self.lines, self.cell_corner,
-                self.corner_ptr, self.corner_pieces, self.network.pieces)
+    def region(self) -> Region:
+        """The region tables as the kernels take them."""
+        return Region(self.cell_kind, self.cell_line.reshape(-1), self.lines, self.cell_corner,
+                      self.corner_ptr, self.corner_pieces, self.network.pieces)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Exact test of (K, 2) points against the closed vessel region."""
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
         out = np.zeros(len(pts), dtype=np.bool_)
-        kernels.points_inside(pts, out, self.grid.scalars(), self.region)
+        points_inside(pts, out, self.grid.scalars(), self.region)
         return out
 
 
@@ -226,18 +236,18 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
         count_wide[block] += d <= wide
         which[block][d <= wide] = s
     centre_sdf = 0.25 * (sdf[:-1, :-1] + sdf[:-1, 1:] + sdf[1:, :-1] + sdf[1:, 1:])
-    kind = np.where(centre_sdf > 0, kernels.CELL_INSIDE, kernels.CELL_OUTSIDE).astype(np.int8)
+    kind = np.where(centre_sdf > 0, CELL_INSIDE, CELL_OUTSIDE).astype(np.int8)
     crossed = count >= 1
-    single = crossed & (count_wide == 1) & (cell_cap == kernels.CAP_NONE)
-    kind[crossed] = kernels.CELL_CORNER
-    kind[single] = kernels.CELL_WALL
+    single = crossed & (count_wide == 1) & (cell_cap == CAP_NONE)
+    kind[crossed] = CELL_CORNER
+    kind[single] = CELL_WALL
     # An inside cell with two walls within R + h (near a corner or the tip of a crotch) could be
     # reached by a step that cut through both: let the exact path decide there.
-    kind[(kind == kernels.CELL_INSIDE) & (count_wide >= 2)] = kernels.CELL_CORNER
+    kind[(kind == CELL_INSIDE) & (count_wide >= 2)] = CELL_CORNER
     # Inside cells share row 0, a "line" (0, 0, 1) that every point is on the inner side of,
     # so that the kernel treats inside and wall cells alike, without a branch.
     cell_line = np.full(count.shape, -1, dtype=np.int32)
-    cell_line[kind == kernels.CELL_INSIDE] = 0
+    cell_line[kind == CELL_INSIDE] = 0
     cell_line[single] = 1 + np.arange(int(single.sum()), dtype=np.int32)
     a, b = segs[which[single], 0], segs[which[single], 1]
     e = b - a
@@ -256,7 +266,7 @@ def _csr(cells: np.ndarray, members: np.ndarray, count: int) -> tuple[np.ndarray
 
 def _corner_pieces(kind: np.ndarray, pieces: np.ndarray, grid: Grid):
     """Index the corner cells and list for each the convex pieces whose bounding box meets it."""
-    is_corner = kind == kernels.CELL_CORNER
+    is_corner = kind == CELL_CORNER
     m_count = int(is_corner.sum())
     corner = np.full(kind.shape, -1, dtype=np.int32)
     corner[is_corner] = np.arange(m_count, dtype=np.int32)
@@ -311,13 +321,13 @@ def on_caps(segs: np.ndarray, caps) -> np.ndarray:
 def _cap_cells(exts: list, grid: Grid) -> np.ndarray:
     """Per cell: the one cap whose outside strip may meet it, CAP_NONE, or CAP_SEVERAL."""
     radius = grid.spacing / math.sqrt(2) * (1 + 1e-6)
-    cell_cap = np.full((grid.ny - 1, grid.nx - 1), kernels.CAP_NONE, dtype=np.int16)
+    cell_cap = np.full((grid.ny - 1, grid.nx - 1), CAP_NONE, dtype=np.int16)
     for c, ext in enumerate(exts):
         lo, hi = np.asarray(ext.bounds[:2]), np.asarray(ext.bounds[2:])
         i0, i1, j0, j1 = _cell_window(grid, lo, hi, radius)
         cx, cy = _cell_centres(grid, j0, j1, i0, i1)
         near = shapely.dwithin(ext, shapely.points(cx, cy), radius)
         block = cell_cap[j0:j1 + 1, i0:i1 + 1]
-        block[near & (block != kernels.CAP_NONE)] = kernels.CAP_SEVERAL
-        block[near & (block == kernels.CAP_NONE)] = c
+        block[near & (block != CAP_NONE)] = CAP_SEVERAL
+        block[near & (block == CAP_NONE)] = c
     return cell_cap

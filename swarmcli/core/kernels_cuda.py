@@ -1,12 +1,12 @@
 """CUDA kernels (numba.cuda) of the minor loop: the CPU kernels' physics, one thread a chain.
 
-The physics has one source: every scalar helper of ``kernels`` (locate, bilinear, inside,
+The physics has one source: every scalar helper of the CPU kernels (locate, bilinear, inside,
 crossed_cap, slide, reflect, round_corner, first_wall_crossed, bounce_exact, minor_step ...) is
 compiled a second time, from its Python source, as a CUDA device function. Each copy gets its
 own globals, in which the names of the other helpers are bound to their device copies, so that
 no device function ever calls a CPU-compiled one (the simulator would allow that, a GPU would
 not, and a test under the simulator would then prove nothing). The helpers allocate nothing,
-raise nothing and use only scalar maths, tuples and array indexing, which CUDA has; only
+raise nothing and use only scalar maths, named tuples and array indexing, which CUDA has; only
 ``advance``, whose ``prange`` over chunks of particles is a CPU idea, is written again here as
 a kernel with one thread per particle.
 
@@ -18,19 +18,26 @@ in plain Python, without a GPU.
 from __future__ import annotations
 
 import types
+from typing import Any
 
 from numba import cuda
 
-from swarmcli.core import kernels
+from swarmcli.core import kernels, kernels_region, kernels_walls
+from swarmcli.core.tables import Caps, GridScalars, Region, Walls
 
 ACTIVE = kernels.ACTIVE
 THREADS_PER_BLOCK = 128
 
-# Callees before callers (the order does not matter to numba, which resolves a device
-# function's globals when it compiles the kernel, but it reads well).
-SHARED_HELPERS = ("locate", "bilinear", "bilinear2", "flow_at", "in_convex", "inside_cell",
-                  "inside", "crossed_cap", "slide", "segment_normal", "first_wall_crossed",
-                  "round_corner", "_grid_normal", "reflect", "bounce_exact", "minor_step")
+# The CPU helpers compiled again for the device, callees before callers (the order does not
+# matter to numba, which resolves a device function's globals when it compiles the kernel,
+# but it reads well), each with the module it comes from.
+SHARED_HELPERS = {
+    kernels_region: ("locate", "bilinear", "bilinear2", "flow_at", "in_convex", "inside_cell",
+                     "inside"),
+    kernels_walls: ("crossed_cap", "slide", "segment_normal", "first_wall_crossed",
+                    "round_corner", "_grid_normal", "reflect", "bounce_exact"),
+    kernels: ("minor_step",),
+}
 
 
 @cuda.jit(device=True)
@@ -43,21 +50,29 @@ def _min2(a, b):
     return b if b < a else a
 
 
-def _device_copies() -> dict:
-    """The helpers of ``kernels`` compiled from their Python source as device functions.
+def cpu_helpers() -> dict[str, Any]:
+    """The CPU dispatchers of the shared helpers, by name."""
+    return {name: getattr(module, name) for module, names in SHARED_HELPERS.items()
+            for name in names}
+
+
+def _device_copies() -> dict[str, Any]:
+    """The shared helpers compiled from their Python source as device functions.
 
     The builtins max and min of two numbers are bound to device functions of their own:
     numba 0.68's CUDA target fails to type them (a signature mismatch in its overload).
     """
-    namespace = dict(vars(kernels))  # math, np, the status and cell constants
+    namespace: dict[str, Any] = {}
+    for module in SHARED_HELPERS:  # math, np, the status and cell codes of each
+        namespace.update(vars(module))
     namespace.update(max=_max2, min=_min2)
-    for name in SHARED_HELPERS:
-        f = getattr(kernels, name).py_func
+    for name, dispatcher in cpu_helpers().items():
+        f = dispatcher.py_func
         clone = types.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__,
                                    f.__closure__)
         clone.__doc__ = f.__doc__
         namespace[name] = cuda.jit(device=True)(clone)
-    return {name: namespace[name] for name in SHARED_HELPERS}
+    return {name: namespace[name] for name in cpu_helpers()}
 
 
 DEVICE = _device_copies()
@@ -67,28 +82,32 @@ minor_step = DEVICE["minor_step"]
 @cuda.jit
 def advance(pos, status, exit_time, drift, per_trial, counts, t0, dt, n_steps, friction,
             x0, y0, inv_h, nx, ny, flow,
-            sdf, normal, cell_walls, wall_ptr, wall_ids, segs, seg_on_cap,
+            sdf, normal, cell_walls, wall_ptr, wall_ids, segments, seg_on_cap,
             cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces,
-            cell_cap, cap_ends, cap_out, cap_status):
+            cell_cap, cap_ends, cap_outward, cap_status):
     """Advance particle i (one thread each) by n_steps minor steps of dt from time t0.
 
     The particles of a batch of independent trials lie one trial after the other, per_trial
     each: particle i belongs to trial i // per_trial and drifts at drift[trial] (m/s). The
-    arguments after ``flow`` are the tables the CPU kernel takes as the tuples walls, region
-    and caps, spelt out (tuples are rebuilt here, where they cost nothing). A particle that
-    leaves moves its count in counts[trial] (int64, (trials, 1 + caps)) from ACTIVE to its
-    status, so that the host needs only that small table after each major step.
+    arguments after ``flow`` are the fields of the tables' named tuples (backend.DeviceTables
+    .arguments), spelt out and gathered into the named tuples again here, where that costs
+    nothing: plain arrays and scalars are the kernel arguments that numba's GPU target and its
+    simulator prepare alike (the simulator passes a tuple argument on as it is, arrays and
+    all). A particle that leaves moves its count in counts[trial] (int64, (trials, 1 + caps))
+    from ACTIVE to its status, so that the host needs only that small table after each major
+    step.
     """
-    i = cuda.grid(1)
+    # numba types an @intrinsic's call as its typing function's, typing context first
+    i: int = cuda.grid(1)  # type: ignore[call-arg]
     if i >= pos.shape[0] or status[i] != ACTIVE:
         return
     trial = i // per_trial
     vmx = drift[trial, 0]
     vmy = drift[trial, 1]
-    grid = (x0, y0, inv_h, nx, ny)
-    walls = (sdf, normal, cell_walls, wall_ptr, wall_ids, segs, seg_on_cap)
-    region = (cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces)
-    caps = (cell_cap, cap_ends, cap_out, cap_status)
+    grid = GridScalars(x0, y0, inv_h, nx, ny)
+    walls = Walls(sdf, normal, cell_walls, wall_ptr, wall_ids, segments, seg_on_cap)
+    region = Region(cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces)
+    caps = Caps(cell_cap, cap_ends, cap_outward, cap_status)
     for k in range(n_steps):
         minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, flow, walls,
                    region, caps)
@@ -98,7 +117,7 @@ def advance(pos, status, exit_time, drift, per_trial, counts, t0, dt, n_steps, f
             return
 
 
-def launch_advance(n: int, *args) -> None:
+def launch_advance(n: int, *args: Any) -> None:
     """Launch ``advance`` over n particles (args as it takes them, device arrays)."""
     if n == 0:
         return

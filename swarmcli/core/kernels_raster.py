@@ -1,7 +1,8 @@
 """Compiled kernels (numba) of trial setup: rasterising a network, the fast path's table, and
 the cell order in which the engine keeps its particles.
 
-Same conventions as ``kernels``: arrays and scalars in, results written in place, SI units.
+Same conventions as ``kernels_region``: arrays, scalars and the named tuples of ``tables`` in,
+results written in place, SI units.
 """
 
 from __future__ import annotations
@@ -11,12 +12,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from swarmcli.core.kernels import ACTIVE, CELL_INSIDE, in_convex, locate
-
-_opts = dict(cache=True, nogil=True)
+from swarmcli.core.kernels_region import ACTIVE, CELL_INSIDE, in_convex, locate
 
 
-@njit(**_opts)
+@njit(cache=True, nogil=True)
 def _window(ax, ay, bx, by, pad, x0, y0, h, nx, ny):
     i0 = max(0, int(math.floor((min(ax, bx) - pad - x0) / h)))
     i1 = min(nx - 1, int(math.ceil((max(ax, bx) + pad - x0) / h)))
@@ -25,7 +24,7 @@ def _window(ax, ay, bx, by, pad, x0, y0, h, nx, ny):
     return i0, i1, j0, j1
 
 
-@njit(**_opts)
+@njit(cache=True, nogil=True)
 def raster_inside(pieces, x0, y0, h, out):
     """Mark out[iy, ix] for every node inside any of the convex pieces (closed)."""
     ny, nx = out.shape
@@ -41,7 +40,7 @@ def raster_inside(pieces, x0, y0, h, out):
                     out[iy, ix] = True
 
 
-@njit(**_opts)
+@njit(cache=True, nogil=True)
 def raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
     """Distance from every node to the nearest boundary segment, capped at band.
 
@@ -80,7 +79,7 @@ def raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
                         away[iy, ix, 1] = ex / el
 
 
-@njit(**_opts)
+@njit(cache=True, nogil=True)
 def locate_nodes(points, triangles, x0, y0, h, mask, tind, ref):
     """For every node with mask[iy, ix], the triangle that holds it and its coordinates there.
 
@@ -135,29 +134,28 @@ def free_cells(cell_kind: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(**_opts)
+@njit(cache=True, nogil=True)
 def cell_order(pos, status, grid, count, order):
     """order: the particle indices, active particles by grid cell (row-major), then the rest;
-    stable. count is scratch of (nx - 1) * (ny - 1) + 2 int64 (a counting sort)."""
+    stable. grid: a tables.GridScalars; count is scratch of (nx - 1) * (ny - 1) + 2 int64 (a
+    counting sort)."""
     _count_keys(pos, status, grid, count)
-    x0, y0, inv_h, nx, ny = grid
-    cells = (nx - 1) * (ny - 1)
+    cells = (grid.nx - 1) * (grid.ny - 1)
     for i in range(pos.shape[0]):
-        key = _sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells)
+        key = _sort_key(pos, status, i, grid, cells)
         order[count[key]] = i
         count[key] += 1
 
 
-@njit(**_opts)
+@njit(cache=True, nogil=True)
 def sort_state(pos, status, exit_time, perm, grid, count, pos_out, status_out, exit_out,
                perm_out):
     """The state (pos, status, exit_time, perm) reordered as cell_order orders it, written to
     the *_out arrays (count: scratch as for cell_order)."""
     _count_keys(pos, status, grid, count)
-    x0, y0, inv_h, nx, ny = grid
-    cells = (nx - 1) * (ny - 1)
+    cells = (grid.nx - 1) * (grid.ny - 1)
     for i in range(pos.shape[0]):
-        key = _sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells)
+        key = _sort_key(pos, status, i, grid, cells)
         s = count[key]
         count[key] += 1
         pos_out[s, 0] = pos[i, 0]
@@ -167,7 +165,7 @@ def sort_state(pos, status, exit_time, perm, grid, count, pos_out, status_out, e
         perm_out[s] = perm[i]
 
 
-@njit(parallel=True, **_opts)
+@njit(parallel=True, cache=True, nogil=True)
 def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out):
     """The state back in particle order: *_out[perm[s]] = state[s]."""
     for s in prange(pos.shape[0]):
@@ -178,21 +176,20 @@ def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out):
         exit_out[i] = exit_time[s]
 
 
-@njit(inline="always", **_opts)
+@njit(inline="always", cache=True, nogil=True)
 def _count_keys(pos, status, grid, count):
     """count[k] = how many particles have a sort key below k."""
-    x0, y0, inv_h, nx, ny = grid
-    cells = (nx - 1) * (ny - 1)
+    cells = (grid.nx - 1) * (grid.ny - 1)
     count[:] = 0
     for i in range(pos.shape[0]):
-        count[_sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells) + 1] += 1
+        count[_sort_key(pos, status, i, grid, cells) + 1] += 1
     for c in range(1, cells + 2):
         count[c] += count[c - 1]
 
 
-@njit(inline="always", **_opts)
-def _sort_key(pos, status, i, x0, y0, inv_h, nx, ny, cells):
+@njit(inline="always", cache=True, nogil=True)
+def _sort_key(pos, status, i, grid, cells):
     if status[i] != ACTIVE:
         return cells
-    ix, iy, _, _ = locate(pos[i, 0], pos[i, 1], x0, y0, inv_h, nx, ny)
-    return cells if ix < 0 else iy * (nx - 1) + ix
+    ix, iy, _, _ = locate(pos[i, 0], pos[i, 1], grid.x0, grid.y0, grid.inv_h, grid.nx, grid.ny)
+    return cells if ix < 0 else iy * (grid.nx - 1) + ix

@@ -306,8 +306,8 @@ def _regions(raw: Any, nodes: dict, vessels: tuple, inlet: str,
         other = b if a == inlet else a
         u = direction(nodes[inlet], nodes[other])
         along = min(1.5 * MM, math.dist(nodes[inlet], nodes[other]) / 2)
-        centre = np.asarray(nodes[inlet]) + along * u
-        raw = {"clump": {"center": list(centre / MM), "size": 0.8 * w / MM,
+        middle = np.asarray(nodes[inlet]) + along * u
+        raw = {"clump": {"center": list(middle / MM), "size": 0.8 * w / MM,
                          "angle_deg": math.degrees(math.atan2(u[1], u[0]))}}
     if not isinstance(raw, dict) or not raw:
         raise NetworkError("'start_regions' must be a non-empty object of name: region")

@@ -1,6 +1,8 @@
-"""Session logs in HDF5 (schemas/log-v1.md): the crash-safe writer and the lazy reader.
+"""Session logs in HDF5 (schemas/log-v1.md): the crash-safe writer, and the file opener.
 
-This is the only module that imports h5py. The writer creates every dataset up front, then
+This is the only module that imports h5py, which is why the writer is one module of about 470
+lines: its buffering, SWMR switch and close are one state machine over the same datasets, and
+splitting it would spread h5py over several modules. The writer creates every dataset up front, then
 switches the file to SWMR mode, so that a reader can follow a live session and a writer that
 dies leaves a file that opens. Frames are buffered and written in chunk-aligned blocks (gzip and
 shuffle), at most ``max_delay_s`` of wall time apart, so a crash loses at most that much.

@@ -7,6 +7,11 @@ are not counted. Every unreadable file raises ``LogFileError`` with one line nam
 so does a file whose attributes or frame datasets break the layout (``structure.py``), unless
 it is opened with ``strict=False`` (``swarm check``, which reports ``defects``); a damaged
 table (/exits, /events) raises only when it is read.
+
+About 460 lines, as one class: ``LogReader`` is the single read path for every command (info,
+check, recover, export, replay, report, verify), and its lazy caches of frames, spans and
+exits are shared by its methods; the layout checks, trial spans, summaries and the large-swarm
+extension live in ``structure``, ``trials``, ``summary`` and ``scale``.
 """
 
 from __future__ import annotations

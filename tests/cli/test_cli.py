@@ -39,7 +39,8 @@ def test_version():
 def test_help_does_not_import_heavy_packages():
     code = ("import sys\nfrom swarmcli.cli.app import main\n"
             "try:\n    main(['--help'])\nexcept SystemExit as e:\n    assert e.code == 0\n"
-            "heavy = [m for m in ('numba', 'h5py', 'matplotlib', 'numpy') if m in sys.modules]\n"
+            "heavy = [m for m in ('numba', 'h5py', 'matplotlib', 'numpy', 'rich.live', 'usb')\n"
+            "         if m in sys.modules]\n"
             "print('heavy=' + ','.join(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip().splitlines()[-1]

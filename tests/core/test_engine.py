@@ -151,3 +151,57 @@ def test_small_swarms_step_on_one_thread_and_leave_the_setting_alone(rasters, fl
     finally:
         engine_module.kernels.advance = real
     assert seen == [1] and numba.get_num_threads() == before
+
+
+def test_a_cpu_batch_gives_each_trial_the_outcome_it_has_alone(rasters, flows):
+    """The cpu swarm batches trials as the cuda one does (same engine code path): stepped
+    together, each trial under its own gradient, every trial ends as it would alone."""
+    from dataclasses import replace
+
+    raster, flow = rasters("y"), flows("y", "poiseuille", 0.02)
+    params = Params(particles=40, flow_m_per_s=0.02, duration_s=1.5, friction=0.3)
+    seeds = [3, 4, 5]
+
+    def gradient(seed, t):
+        return (0.3 * math.cos(seed + 7 * t), 0.8 * math.sin(seed * t))
+
+    alone = [Simulation(replace(params, seed=s), raster, flow).run(
+        lambda t, s=s: gradient(s, t)) for s in seeds]
+    batch = Simulation.batch(params, raster, flow, seeds, backend="cpu")
+    with pytest.raises(ParameterError, match="step_batch"):
+        batch[0].major_step((0.0, 0.0))
+    with pytest.raises(ParameterError, match="all the trials of one batch"):
+        Simulation.step_batch(batch[:2], [(0.0, 0.0)] * 2)
+    while not all(s.finished for s in batch):
+        Simulation.step_batch(batch, [gradient(s, b.time_s) for s, b in zip(seeds, batch,
+                                                                            strict=True)])
+    assert [b.outcome() for b in batch] == alone
+    assert len({tuple(o.outlets.values()) for o in alone}) >= 2  # the trials differ
+    fresh = Simulation.batch(params, raster, flow, seeds, backend="cpu")
+    for b, s in zip(fresh, seeds, strict=True):  # each trial starts where it would alone
+        assert np.array_equal(b.positions, Simulation(replace(params, seed=s), raster,
+                                                      flow).positions)
+
+
+def test_a_sorted_cpu_batch_keeps_each_chain_in_its_trial(rasters, flows):
+    """Trials of SORT_MIN_PARTICLES chains or more are sorted by cell each within its own
+    slots: each still comes back in its own order, as it would alone."""
+    from dataclasses import replace
+
+    from swarmcli.core.swarm import SORT_EVERY, SORT_MIN_PARTICLES
+
+    raster, flow = rasters("y"), flows("y", "poiseuille", 0.01)
+    params = Params(particles=SORT_MIN_PARTICLES, flow_m_per_s=0.01, friction=0.3)
+    seeds = [1, 2]
+    batch = Simulation.batch(params, raster, flow, seeds, backend="cpu")
+    alone = [Simulation(replace(params, seed=s), raster, flow) for s in seeds]
+    for k in range(SORT_EVERY + 2):
+        g = (0.5 * math.cos(k), 0.5 * math.sin(k))
+        Simulation.step_batch(batch, [g, g])
+        for sim in alone:
+            sim.major_step(g)
+    assert batch[0]._swarm._perm is not None  # sorted
+    for b, a in zip(batch, alone, strict=True):
+        assert np.array_equal(b.positions, a.positions)
+        assert np.array_equal(b.status, a.status) and b.active == a.active
+        assert np.array_equal(b.exit_time, a.exit_time, equal_nan=True)

@@ -16,11 +16,13 @@ import pytest
 import shapely
 
 from swarmcli.core import kernels, kernels_raster
-from swarmcli.core.engine import SORT_EVERY, SORT_MIN_PARTICLES, Simulation
+from swarmcli.core.engine import Simulation
 from swarmcli.core.flow import analytic_flow
 from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network
 from swarmcli.core.params import Params
+from swarmcli.core.swarm import SORT_EVERY, SORT_MIN_PARTICLES, HostSwarm
+from swarmcli.core.tables import kernel_tables
 from tests.core import reference_kernels as reference
 
 POSITION_TOL_M = 1e-12
@@ -49,6 +51,8 @@ def _both(network, n, steps, speed, spacing=50e-6):
                     gradient_limit_T_per_m=1.0, duration_s=1e3)
     start = _spread(raster, n)
     sim = Simulation(params, raster, flow, positions=start)
+    # the reference reads the same named tables by index, as it read plain tuples
+    tables = kernel_tables(raster, flow)
     pos, status, exit_time = start.copy(), np.zeros(n, np.int16), np.full(n, np.nan)
     mobility = params.derived.drift_per_gradient_m_per_s_per_T_per_m
     on_wall = 0
@@ -56,8 +60,8 @@ def _both(network, n, steps, speed, spacing=50e-6):
         g = _gradient(k)
         reference.advance(pos, status, exit_time, mobility * g[0], mobility * g[1],
                           k * params.major_period_s, params.dt_s, params.minor_steps,
-                          params.friction, raster.grid.scalars(), flow.velocity.reshape(-1),
-                          sim._walls, sim._region, sim._caps)
+                          params.friction, tables.grid, tables.flow, tables.walls,
+                          tables.region, tables.caps)
         sim.major_step(g)
         free = pos[status == kernels.ACTIVE]
         near = shapely.distance(raster.network.polygon.boundary, shapely.points(free)) < 1e-6
@@ -86,7 +90,9 @@ def test_a_sorted_swarm_keeps_each_chain_in_its_place():
     n = SORT_MIN_PARTICLES + 1000
     steps = 2 * SORT_EVERY + 2
     sim, (pos, status, exit_time), _ = _both("y", n, steps, 0.005)
-    assert sim._perm is not None and not np.array_equal(sim._perm, np.arange(n))
+    assert isinstance(sim._swarm, HostSwarm)
+    perm = sim._swarm._perm  # the order of the chains in the kernel's slots
+    assert perm is not None and not np.array_equal(perm, np.arange(n))
     assert np.array_equal(sim.status, status)
     assert np.abs(sim.positions - pos).max() <= POSITION_TOL_M
     assert np.allclose(sim.exit_time, exit_time, rtol=0, atol=TIME_TOL_S, equal_nan=True)
@@ -115,11 +121,11 @@ def test_cell_order_sorts_active_chains_by_cell_and_puts_the_rest_last():
     pos = _spread(raster, 3000, seed=4)
     status = np.zeros(len(pos), np.int16)
     status[::7] = kernels.FIRST_OUTLET
-    count = np.empty((g[3] - 1) * (g[4] - 1) + 2, np.int64)
+    count = np.empty((g.nx - 1) * (g.ny - 1) + 2, np.int64)
     order = np.empty(len(pos), np.int64)
     kernels_raster.cell_order(pos, status, g, count, order)
     assert np.array_equal(np.sort(order), np.arange(len(pos)))
-    cell = (((pos[:, 1] - g[1]) * g[2]).astype(int) * (g[3] - 1)
-            + ((pos[:, 0] - g[0]) * g[2]).astype(int))
+    cell = (((pos[:, 1] - g.y0) * g.inv_h).astype(int) * (g.nx - 1)
+            + ((pos[:, 0] - g.x0) * g.inv_h).astype(int))
     key = np.where(status == kernels.ACTIVE, cell, np.iinfo(np.int64).max)
     assert np.array_equal(order, np.argsort(key, kind="stable"))

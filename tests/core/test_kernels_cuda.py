@@ -120,12 +120,14 @@ def test_a_batch_of_trials_in_one_launch_gives_each_trial_its_own_outcome():
 
 _STRUCTURE = """
 import json
-from swarmcli.core import kernels, kernels_cuda
+from swarmcli.core import kernels, kernels_cuda, kernels_region, kernels_walls
+cpu = {name: getattr(m, name) for m in (kernels_region, kernels_walls, kernels)
+       for name in dir(m) if name in kernels_cuda.DEVICE and hasattr(getattr(m, name), "py_func")}
 bound = {}
 for name, dev in kernels_cuda.DEVICE.items():
     g = dev.fn.__globals__  # the simulator keeps the Python function as .fn
     bound[name] = all(g[other] is kernels_cuda.DEVICE[other] for other in kernels_cuda.DEVICE)
-    bound[name] = bound[name] and dev.fn.__code__ is getattr(kernels, name).py_func.__code__
+    bound[name] = bound[name] and dev.fn.__code__ is cpu[name].py_func.__code__
 print(json.dumps(bound))
 """
 

@@ -1,0 +1,169 @@
+"""The particle state of a batch of trials: what the engine needs of it, and the cpu one.
+
+``Swarm`` is what the engine calls, on either backend; ``HostSwarm`` keeps the state in numpy
+arrays (``backend.DeviceSwarm`` keeps it on a GPU), and ``make_swarm`` is the one place that
+picks between them.
+
+A swarm holds positions, statuses and exit times of ``trials`` independent trials of
+``per_trial`` chains each, of one network and flow field, one trial after the other; a major
+step advances them all, each under its own magnetic drift, and refreshes the per-trial counts
+of each status code on the host. A single trial is a batch of one.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
+import numba
+import numpy as np
+
+from swarmcli.core import kernels, kernels_raster
+from swarmcli.core.tables import KernelTables, kernel_tables
+from swarmcli.errors import ParameterError
+
+if TYPE_CHECKING:
+    from swarmcli.core.flow import FlowField
+    from swarmcli.core.grid import Raster
+
+# Below this many chains a trial steps on one thread: the work is too small to share, and
+# waking a second thread costs more than it saves, badly so when another process holds a core
+# or after the live loop has slept (500 chains: 0.5 ms on one thread, 6.8 ms on two, measured
+# on the 2-core machine with a 45 ms sleep between steps and a busy core).
+PARALLEL_MIN_PARTICLES = 16_384
+# From this many chains a trial on, its state is kept sorted by grid cell, re-sorted every
+# SORT_EVERY major steps (chains move a few cells per major step; neighbours in memory then
+# read the same flow table rows). Smaller swarms fit in the caches in any order.
+SORT_MIN_PARTICLES = 16_384
+SORT_EVERY = 4
+
+
+class Swarm(Protocol):
+    """What the engine needs of a swarm, wherever its state lives."""
+
+    trials: int
+    per_trial: int  # chains per trial
+    counts: np.ndarray  # (trials, 1 + caps) int64: chains per status code, on the host
+
+    def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
+                friction: float) -> None:
+        """One major step of every trial from time t0 (s): n_steps minor steps of dt (s),
+        trial t under the magnetic drift drift[t] (m/s, (trials, 2))."""
+        ...
+
+    def positions(self, trial: int) -> np.ndarray:
+        """(per_trial, 2) m."""
+        ...
+
+    def status(self, trial: int) -> np.ndarray:
+        """(per_trial,) int16 status codes."""
+        ...
+
+    def exit_time(self, trial: int) -> np.ndarray:
+        """(per_trial,) s, NaN while in the network."""
+        ...
+
+
+def make_swarm(backend: str, raster: Raster, flow: FlowField, positions: np.ndarray,
+               trials: int = 1) -> Swarm:
+    """The swarm of a (checked) backend: ``trials`` trials starting at positions (N, 2), m,
+    one trial's chains after the other's."""
+    tables = kernel_tables(raster, flow)
+    if backend == "cuda":
+        from swarmcli.core.backend import DeviceSwarm, device_tables
+
+        return DeviceSwarm(device_tables(raster, flow, tables), positions, trials)
+    return HostSwarm(tables, positions, trials)
+
+
+def split_trials(n: int, trials: int) -> int:
+    """Chains per trial of n chains in that many trials, which must split them equally."""
+    if trials < 1 or n % trials:
+        raise ParameterError(f"{n} particles do not split into {trials} equal trials")
+    return n // trials
+
+
+class HostSwarm:
+    """A swarm in numpy arrays, stepped by kernels.advance, one call per trial.
+
+    The arrays are in the kernel's order: slot s holds chain _perm[s] (None: chain s). Large
+    trials are kept sorted by grid cell, each within its own slots; positions, statuses and
+    exit times then come back in the chains' own order as read-only copies, taken at most
+    once per major step. Small ones hand out the arrays themselves.
+    """
+
+    def __init__(self, tables: KernelTables, positions: np.ndarray, trials: int = 1):
+        n = len(positions)
+        self.per_trial = split_trials(n, trials)
+        self.tables, self.trials, self.n = tables, trials, n
+        self._pos = np.ascontiguousarray(positions, dtype=np.float64)
+        self._status = np.zeros(n, dtype=np.int16)
+        self._exit_time = np.full(n, np.nan)
+        self._perm: np.ndarray | None = None
+        self._view: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.counts = np.zeros((trials, 1 + len(tables.caps.status)), dtype=np.int64)
+        self.counts[:, kernels.ACTIVE] = self.per_trial
+        self.version = 0  # major steps run
+
+    def _slots(self, trial: int) -> slice:
+        return slice(trial * self.per_trial, (trial + 1) * self.per_trial)
+
+    def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
+                friction: float) -> None:
+        d = np.asarray(drift, dtype=np.float64).reshape(self.trials, 2)
+        if self.per_trial >= SORT_MIN_PARTICLES and self.version % SORT_EVERY == 0:
+            self._sort()
+        tb = self.tables
+        codes = self.counts.shape[1]
+        threads = numba.get_num_threads()
+        if self.per_trial < PARALLEL_MIN_PARTICLES:
+            numba.set_num_threads(1)
+        try:
+            for t in range(self.trials):
+                s = self._slots(t)
+                kernels.advance(self._pos[s], self._status[s], self._exit_time[s],
+                                float(d[t, 0]), float(d[t, 1]), t0, dt, n_steps, friction,
+                                tb.grid, tb.flow, tb.walls, tb.region, tb.caps, tb.free)
+                self.counts[t] = np.bincount(self._status[s], minlength=codes)
+        finally:
+            numba.set_num_threads(threads)
+        self.version += 1
+
+    def _sort(self) -> None:
+        """Reorder each trial's slots by grid cell (exited chains last); _perm keeps track."""
+        g = self.tables.grid
+        count = np.empty((g.nx - 1) * (g.ny - 1) + 2, dtype=np.int64)
+        perm = np.arange(self.n) if self._perm is None else self._perm
+        pos, status, exit_time = (np.empty_like(self._pos), np.empty_like(self._status),
+                                  np.empty_like(self._exit_time))
+        order = np.empty_like(perm)
+        for t in range(self.trials):
+            s = self._slots(t)
+            kernels_raster.sort_state(self._pos[s], self._status[s], self._exit_time[s],
+                                      perm[s], g, count, pos[s], status[s], exit_time[s],
+                                      order[s])
+        self._pos, self._status, self._exit_time, self._perm = pos, status, exit_time, order
+
+    def _in_particle_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._perm is None:
+            return self._pos, self._status, self._exit_time
+        if self._view is None or self._view[0] != self.version:
+            out = (np.empty_like(self._pos), np.empty_like(self._status),
+                   np.empty_like(self._exit_time))
+            kernels_raster.unsort_state(self._pos, self._status, self._exit_time, self._perm,
+                                        *out)
+            for a in out:
+                a.setflags(write=False)  # a copy: writing to it would change nothing
+            self._view = (self.version, *out)
+        return self._view[1:]
+
+    def _of_trial(self, a: np.ndarray, trial: int) -> np.ndarray:
+        return a if self.trials == 1 else a[self._slots(trial)]
+
+    def positions(self, trial: int) -> np.ndarray:
+        return self._of_trial(self._in_particle_order()[0], trial)
+
+    def status(self, trial: int) -> np.ndarray:
+        return self._of_trial(self._in_particle_order()[1], trial)
+
+    def exit_time(self, trial: int) -> np.ndarray:
+        return self._of_trial(self._in_particle_order()[2], trial)

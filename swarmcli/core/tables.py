@@ -1,0 +1,111 @@
+"""The tables the minor-loop kernels read, as named tuples: grid, walls, region, caps, flow.
+
+numba passes a NamedTuple to a compiled function (a CPU kernel or a CUDA device function) as
+a plain struct, at no cost over a tuple, and the kernels read its fields by name: a kernel
+says which table it reads, and a table added to a tuple cannot shift the others.
+
+Shapes refer to a grid of nx by ny nodes, with (ny - 1) by (nx - 1) cells; SI units.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from swarmcli.core import kernels_raster
+from swarmcli.core.kernels_region import INLET
+
+if TYPE_CHECKING:
+    from swarmcli.core.flow import FlowField
+    from swarmcli.core.grid import Raster
+
+
+class GridScalars(NamedTuple):
+    """A regular grid as the kernels take it: node (iy, ix) at (x0 + ix h, y0 + iy h)."""
+
+    x0: float  # m: x of node column 0
+    y0: float  # m: y of node row 0
+    inv_h: float  # 1/m: one over the node spacing h (the kernels multiply, never divide)
+    nx: int  # nodes along x
+    ny: int  # nodes along y
+
+
+class Walls(NamedTuple):
+    """The vessel walls: distance and normal at every node, nearby boundary segments per cell
+    (see kernels_walls.first_wall_crossed)."""
+
+    sdf: np.ndarray  # (ny, nx) float64, m: signed distance to the nearest wall, > 0 inside
+    normal: np.ndarray  # (ny, nx, 2) float64: unit wall normal, pointing into the vessel
+    cell_walls: np.ndarray  # (ny-1, nx-1) int32: index k of a cell near the boundary, else -1
+    wall_ptr: np.ndarray  # (K+1,) int32: cell k's segments are wall_ids[ptr[k]:ptr[k+1]]
+    wall_ids: np.ndarray  # (ptr[K],) int32: rows of `segments`
+    segments: np.ndarray  # (S, 2, 2) float64, m: boundary segments, the vessel on their left
+    seg_on_cap: np.ndarray  # (S,) int8: 1 where a segment lies on an end cap (not a wall)
+
+
+class Region(NamedTuple):
+    """The vessel region cell by cell, for the exact point-in-region test
+    (see kernels_region.inside_cell)."""
+
+    cell_kind: np.ndarray  # (ny-1, nx-1) int8: CELL_INSIDE, CELL_CORNER, CELL_OUTSIDE, CELL_WALL
+    cell_line: np.ndarray  # ((ny-1) (nx-1),) int32, flattened: row of `lines`, else -1
+    lines: np.ndarray  # (L, 3) float64: (a, b, c), a x + b y + c >= 0 (m) on the inner side;
+    #                    row 0 = (0, 0, 1), the line of every inside cell
+    cell_corner: np.ndarray  # (ny-1, nx-1) int32: index m of a corner cell, else -1
+    corner_ptr: np.ndarray  # (M+1,) int32: corner m's pieces are corner_pieces[ptr[m]:ptr[m+1]]
+    corner_pieces: np.ndarray  # (ptr[M],) int32: rows of `pieces`
+    pieces: np.ndarray  # (P, 4, 2) float64, m: convex quads (counter-clockwise), union = region
+
+
+class Caps(NamedTuple):
+    """The end caps, where chains leave the network: cap 0 is the inlet, 1.. the outlets."""
+
+    cell_cap: np.ndarray  # (ny-1, nx-1) int16: the cap whose outside strip meets the cell,
+    #                       else CAP_NONE or CAP_SEVERAL
+    ends: np.ndarray  # (C, 2, 2) float64, m: the two end points of each cap
+    outward: np.ndarray  # (C, 2) float64: unit normal of each cap, pointing out of the network
+    status: np.ndarray  # (C,) int16: the status code of a chain that left through cap c
+
+
+class KernelTables(NamedTuple):
+    """All that the minor loop reads besides the particle state, for one (raster, flow) pair.
+
+    Host code bundles the tables in one; the kernels take the fields one by one.
+    """
+
+    grid: GridScalars
+    flow: np.ndarray  # (ny nx 2,) float64, m/s: node velocities, the (ny, nx, 2) array flattened
+    walls: Walls
+    region: Region
+    caps: Caps
+    free: np.ndarray  # ((ny-1) (nx-1),) int8: 1 where kernels.fast_step may move a chain
+
+
+def caps_of(raster: Raster) -> Caps:
+    """The caps of a raster's network, with the status code of each."""
+    ends, outward = raster.network.cap_arrays()
+    status = np.arange(INLET, INLET + len(ends), dtype=np.int16)
+    return Caps(raster.cell_cap, ends, outward, status)
+
+
+def kernel_tables(raster: Raster, flow: FlowField) -> KernelTables:
+    """The minor loop's tables of (raster, flow); the fast path's table is built once per
+    raster and kept (a sweep's trials share it)."""
+    velocity = flow.velocity.reshape(-1)  # C-contiguous: a view
+    return KernelTables(raster.grid.scalars(), velocity, raster.walls, raster.region,
+                        caps_of(raster), _free_cells(raster))
+
+
+_free: dict[int, tuple[Raster, np.ndarray]] = {}
+KEEP_TABLES = 2  # rasters whose fast-path table is kept
+
+
+def _free_cells(raster: Raster) -> np.ndarray:
+    hit = _free.get(id(raster))
+    if hit is None:
+        while len(_free) >= KEEP_TABLES:
+            _free.pop(next(iter(_free)))
+        # the raster stays alive with its table, so that its id is not reused
+        hit = _free[id(raster)] = (raster, kernels_raster.free_cells(raster.cell_kind))
+    return hit[1]
