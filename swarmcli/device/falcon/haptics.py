@@ -116,6 +116,8 @@ class HapticLoop:
         self._position = (math.nan,) * 3
         self._kin_ok = False
         self._encoders: tuple[int, int, int] | None = None
+        self._fk_ok = False  # whether the forward kinematics of ``_encoders`` converged
+        self._last_good: tuple[float, float, float] | None = None  # their last solution
         self._next: tuple[tuple[float, float, float], tuple[int, int, int]] | None = None
         self._sent = ZERO3
         self._why = "no reply yet"
@@ -220,17 +222,17 @@ class HapticLoop:
             with self._lock:
                 self.no_reply += 1
             return False
-        position, ok = self._position, False
-        if reply.encoders == self._encoders and self._kin_ok:
-            ok = True  # the grip did not move: the same position (the solve costs ~0.3 ms)
+        if reply.encoders == self._encoders:
+            position, ok = self._position, self._fk_ok  # the grip did not move: the same answer
         else:
-            try:
-                guess = self._position if self._kin_ok else None
-                p = kinematics.forward(reply.encoders, guess=guess)
+            position, ok = self._position, False  # on failure the last position stays published
+            try:  # from the last good position, whatever failed since (then the solver's seeds)
+                p = kinematics.forward(reply.encoders, guess=self._last_good)
                 position, ok = (float(p[0]), float(p[1]), float(p[2])), True
+                self._last_good = position
             except kinematics.KinematicsError:
-                pass
-        self._encoders = reply.encoders
+                pass  # encoders no pose produces: zero force until a reply that one does
+        self._encoders, self._fk_ok = reply.encoders, ok
         with self._lock:
             self._last_reply = t
             self.replies += 1

@@ -6,13 +6,33 @@ then clockwise. Each arm's motor angle theta1 follows from the grip position in 
 encoder count is N = (theta1 [deg] - 35) / 0.0364347 after homing.
 
 Jacobian: libnifalcon's z column uses sin(theta2)^2 where the derivative of its own inverse
-kinematics gives sin(theta2) * sin(theta3); the corrected term is the default (``lnf=True`` keeps
-the original for bit-compatible force vectors). Forward kinematics is a full-step Newton iteration
-with the corrected Jacobian, which converges in a few steps over the workspace.
+kinematics gives sin(theta2) * sin(theta3); swarm uses the corrected term, and its motor commands
+are the correct tau = J^T F. ``lnf=True`` gives libnifalcon's own (wrong) force vectors instead:
+its z column, and the matrix its ``getForces`` really applies (it transposes J in place on
+column-major storage, so the upper triangle is overwritten before it is read and the matrix used
+is the symmetric one built from J's lower triangle).
+
+Forward kinematics (``forward``): with the three theta1 known, each arm's knee is fixed and the
+grip lies on a torus around it. These closure equations (the inverse kinematics restated) are
+smooth up to and past the edge of the reach, where theta1(p) has a square-root edge (an arm
+stretched) on which Newton's method on the angles stalls. Newton's method solves them, damped:
+a step is at most ``MAX_STEP_M`` long and a backtracking (Armijo) line search halves it until
+it lowers the sum of the squared closure errors enough. It starts from ``guess`` (the last good
+position: the common case, two or three steps), then from the seeds of a 2 cm table over the
+workspace nearest to the encoders in angle space. A solution counts when the inverse kinematics
+there give the encoders' angles (to 1e-7 rad; this rules out the other elbow branch) in the
+working mode (det dtheta/dp < 0, as everywhere in the workspace). The encoders are quantised:
+near the edge of the reach, rounded angles can lie just past it; a pose whose angles are within
+half a count of them produces them too, and it is searched for at the corners, then the middles
+of the edges and faces, of that half-count cube. Any other encoders are ones no pose produces:
+KinematicsError (the failure costs well under 2 ms). One gap is known: within about 1e-9 m of
+the edge, where the reach is thinner than a count (the workspace's upper corners, where a
+stretched arm meets a parallel singularity), that search can miss without a guess.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import cast
 
@@ -37,13 +57,28 @@ _COS_PHI, _SIN_PHI = np.cos(PHI), np.sin(PHI)
 
 THETA0_DEG = 35.0  # arm angle at encoder 0 after homing
 DEG_PER_COUNT = 0.0364347  # 1280 counts per motor turn, capstan ratio 7.7193
+HALF_COUNT_RAD = math.radians(DEG_PER_COUNT) / 2  # the encoders' quantisation, +- half a count
 
-_NEWTON_TOL_RAD = 1e-9
-_NEWTON_MAX_ITER = 30
+# A solution of the closure equations is the pose when the inverse kinematics there give the
+# encoders' angles to this (far below the quantisation; not tighter, because next to a
+# stretched arm theta1(p) has a square-root edge and loses half its digits).
+_MATCH_RAD = 1e-7
+_NEWTON_MAX_ITER = 12  # from a seed it takes at most 6 over the reach
+MAX_STEP_M = 0.02  # the longest Newton step per axis (a far guess cannot jump far)
+_ARMIJO = 1e-4  # sufficient decrease of the squared error: by 2 * _ARMIJO * gain of it at least
+_MIN_GAIN = 1.0 / 1024
+_CLOSURE_TOL_M = 1e-9  # Newton on the closure equations stops after a step this small (m)
+_N_SEEDS = 4  # seeds tried, nearest first, when the guess does not converge
+_N_EDGE_SEEDS = 1  # of those, tried (without a guess) for points near the edge
+_EDGE_GATE_RAD = 8 * math.radians(DEG_PER_COUNT)  # how near the edge that search is worth it
+# The seed table: a 2 cm grid over the workspace and 3 cm around it (414 poses), kept where the
+# inverse kinematics are valid and in the working mode.
+_SEED_BOX_M = ((-0.08, 0.08), (-0.08, 0.08), (0.03, 0.22))
+_SEED_STEP_M = 0.02
 
 
 class KinematicsError(ValueError):
-    """A position outside the Falcon's reach, or encoders the forward solver cannot match."""
+    """A position outside the Falcon's reach, or encoders that no pose of the Falcon produces."""
 
 
 def _as_point(p) -> tuple[float, float, float]:
@@ -58,35 +93,88 @@ def _as_point(p) -> tuple[float, float, float]:
 
 _ARMS = tuple(zip(_COS_PHI.tolist(), _SIN_PHI.tolist(), strict=True))
 _K0 = A * A + C * C - D * D - E * E - 2 * D * E
+_DE = D + E
+
+# One arm's state: theta1 (rad), cos/sin theta2, cos/sin theta3, sin(theta1 - theta2).
+_Arm = tuple[float, float, float, float, float, float]
+
+
+def _arm(cphi: float, sphi: float, x: float, y: float, z: float) -> _Arm | None:
+    """The state of the arm at angle phi with the grip at (x, y, z); None out of its reach."""
+    px = cphi * x + sphi * y - R
+    py = -sphi * x + cphi * y - S
+    c3 = (py + F) / B
+    if not -1.0 <= c3 <= 1.0:
+        return None
+    s3 = math.sqrt(1.0 - c3 * c3)
+    k = z * z + px * px + 2 * C * px + _K0 - B * B * s3 * s3 - 2 * B * _DE * s3
+    l0 = k - 2 * A * px - 2 * A * C
+    l1 = -4 * A * z
+    l2 = k + 2 * A * px + 2 * A * C
+    disc = l1 * l1 - 4 * l0 * l2
+    if disc < 0 or l2 == 0:
+        return None
+    t = (-l1 - math.sqrt(disc)) / (2 * l2)  # tan(theta1 / 2), the physical root
+    tt = 1.0 + t * t
+    c1, s1 = (1.0 - t * t) / tt, 2.0 * t / tt
+    c2 = (-px + A * c1 - C) / (-_DE - B * s3)
+    if not -1.0 <= c2 <= 1.0:
+        return None
+    s2 = math.sqrt(1.0 - c2 * c2)  # theta2 = acos(c2) lies in [0, pi]
+    return 2.0 * math.atan(t), c2, s2, c3, s3, s1 * c2 - c1 * s2
+
+
+def _state(x: float, y: float, z: float) -> tuple[_Arm, _Arm, _Arm] | None:
+    (ca, sa), (cb, sb), (cc, sc) = _ARMS
+    a1 = _arm(ca, sa, x, y, z)
+    if a1 is None:
+        return None
+    a2 = _arm(cb, sb, x, y, z)
+    if a2 is None:
+        return None
+    a3 = _arm(cc, sc, x, y, z)
+    if a3 is None:
+        return None
+    return a1, a2, a3
+
+
+def _m_rows(arms, lnf: bool = False) -> tuple[float, ...] | None:
+    """dtheta1/dp (rad/m) as 9 numbers, row by row (rows = arms); None where singular."""
+    out: list[float] = []
+    for (cphi, sphi), (_, c2, s2, c3, s3, s12) in zip(_ARMS, arms, strict=True):
+        den = -A * s3 * s12
+        if den == 0.0:
+            return None
+        out += ((cphi * c2 * s3 - sphi * c3) / den, (sphi * c2 * s3 + cphi * c3) / den,
+                (s2 * s2 if lnf else s2 * s3) / den)
+    return tuple(out)
+
+
+def _det3(m) -> float:
+    a, b, c, d, e, f, g, h, i = m
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+def _solve3(m, r0: float, r1: float, r2: float) -> tuple[float, float, float] | None:
+    """x with m x = r (Cramer's rule: no numpy call in the 1 kHz loop); None if singular."""
+    a, b, c, d, e, f, g, h, i = m
+    co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    if det == 0.0 or not math.isfinite(det):
+        return None
+    return ((co0 * r0 + (c * h - b * i) * r1 + (b * f - c * e) * r2) / det,
+            (co1 * r0 + (a * i - c * g) * r1 + (c * d - a * f) * r2) / det,
+            (co2 * r0 + (b * g - a * h) * r1 + (a * e - b * d) * r2) / det)
 
 
 def _arm_angles(p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """theta1, theta2, theta3 (rad) of the three arms at position p (scalar maths: fast)."""
+    """theta1, theta2, theta3 (rad) of the three arms at position p."""
     x, y, z = _as_point(p)
-    t1, t2, t3 = [], [], []
-    for cphi, sphi in _ARMS:
-        px = cphi * x + sphi * y - R
-        py = -sphi * x + cphi * y - S
-        c3 = (py + F) / B
-        if not -1.0 <= c3 <= 1.0:
-            raise _out_of_reach(x, y, z)
-        theta3 = math.acos(c3)
-        s3 = math.sin(theta3)
-        k = z * z + px * px + 2 * C * px + _K0 - B * B * s3 * s3 - 2 * B * (D + E) * s3
-        l0 = k - 2 * A * px - 2 * A * C
-        l1 = -4 * A * z
-        l2 = k + 2 * A * px + 2 * A * C
-        disc = l1 * l1 - 4 * l0 * l2
-        if disc < 0 or l2 == 0:
-            raise _out_of_reach(x, y, z)
-        theta1 = 2 * math.atan((-l1 - math.sqrt(disc)) / (2 * l2))
-        c2 = (-px + A * math.cos(theta1) - C) / (-D - E - B * s3)
-        if not -1.0 <= c2 <= 1.0:
-            raise _out_of_reach(x, y, z)
-        t1.append(theta1)
-        t2.append(math.acos(c2))
-        t3.append(theta3)
-    return np.array(t1), np.array(t2), np.array(t3)
+    arms = _state(x, y, z)
+    if arms is None:
+        raise _out_of_reach(x, y, z)
+    return (np.array([a[0] for a in arms]), np.array([math.acos(a[1]) for a in arms]),
+            np.array([math.acos(a[3]) for a in arms]))
 
 
 def _out_of_reach(x: float, y: float, z: float) -> KinematicsError:
@@ -96,6 +184,17 @@ def _out_of_reach(x: float, y: float, z: float) -> KinematicsError:
 def inverse(p) -> np.ndarray:
     """theta1 (rad) of each arm at grip position p (m); KinematicsError outside the reach."""
     return _arm_angles(p)[0]
+
+
+def reachable(p) -> bool:
+    """Whether the grip can be at p (m): valid inverse kinematics, in the working mode."""
+    try:
+        x, y, z = _as_point(p)
+    except KinematicsError:
+        return False
+    arms = _state(x, y, z)
+    m = None if arms is None else _m_rows(arms)
+    return m is not None and _det3(m) < 0
 
 
 def angles_of(encoders) -> np.ndarray:
@@ -110,70 +209,208 @@ def encoders_of(p) -> tuple[int, int, int]:
     return cast("tuple[int, int, int]", tuple(int(round(float(c))) for c in counts))
 
 
-def _m_of_angles(theta1, theta2, theta3, lnf: bool) -> np.ndarray:
-    """dtheta1/dp (rad/m), rows = arms, from the arm angles."""
-    s3, c3 = np.sin(theta3), np.cos(theta3)
-    c2, s2 = np.cos(theta2), np.sin(theta2)
-    den = -A * s3 * np.sin(theta1 - theta2)
-    zcol = s2 * s2 if lnf else s2 * s3
-    m = np.column_stack([_COS_PHI * c2 * s3 - _SIN_PHI * c3,
-                         _SIN_PHI * c2 * s3 + _COS_PHI * c3,
-                         zcol])
-    return m / den[:, None]
-
-
 def jacobian(p, lnf: bool = False) -> np.ndarray:
     """dp/dtheta1 (m/rad), 3x3, at p; ``lnf=True`` uses libnifalcon's (inexact) z column."""
-    m = _m_of_angles(*_arm_angles(p), lnf)
-    try:
-        j = np.linalg.inv(m)
-    except np.linalg.LinAlgError:
-        j = None
+    x, y, z = _as_point(p)
+    arms = _state(x, y, z)
+    if arms is None:
+        raise _out_of_reach(x, y, z)
+    m = _m_rows(arms, lnf)
+    j = None
+    if m is not None:
+        try:
+            j = np.linalg.inv(np.array(m).reshape(3, 3))
+        except np.linalg.LinAlgError:
+            j = None
     if j is None or not np.all(np.isfinite(j)):
-        raise KinematicsError(f"position {_as_point(p)} m is singular")
+        raise KinematicsError(f"position {(x, y, z)} m is singular")
     return j
 
 
-def forward(encoders, guess=None) -> np.ndarray:
-    """Grip position (m) from encoder counts by Newton's method; KinematicsError if it fails.
+# -- forward kinematics ---------------------------------------------------------------------
 
-    ``guess`` (the previous position, say) speeds it up; the default is the workspace centre.
-    """
-    target = angles_of(encoders)
-    if not np.all(np.isfinite(target)):
-        raise KinematicsError(f"encoder counts {encoders!r} are not finite")
-    p = np.array(_as_point(WORKSPACE_CENTRE_M if guess is None else guess))
+
+def _targets(encoders) -> tuple[float, float, float]:
     try:
-        angles = _arm_angles(p)
-    except KinematicsError:
-        p = np.array(WORKSPACE_CENTRE_M)
-        angles = _arm_angles(p)
-    err = target - angles[0]
-    worst = float(np.max(np.abs(err)))
+        n = [float(v) for v in encoders]
+    except (TypeError, ValueError):
+        n = []
+    if len(n) != 3 or not all(math.isfinite(v) for v in n):
+        raise KinematicsError(f"encoder counts are 3 finite numbers, got {encoders!r}")
+    t0, t1, t2 = (math.radians(THETA0_DEG + v * DEG_PER_COUNT) for v in n)
+    return t0, t1, t2
+
+
+_Rows = tuple[tuple[float, float, float, float], ...]
+
+
+def _knees(t0: float, t1: float, t2: float) -> _Rows:
+    """Per arm: cos phi, sin phi, and the knee's u and w (a cos theta1, a sin theta1)."""
+    return tuple((cphi, sphi, A * math.cos(t), A * math.sin(t))
+                 for (cphi, sphi), t in zip(_ARMS, (t0, t1, t2), strict=True))
+
+
+def _closure(rows: _Rows, x: float, y: float, z: float,
+             jac: list[float] | None) -> tuple[float, float, float] | None:
+    """The arms' closure h_i (m^2) at (x, y, z), and their gradients into ``jac``; None where
+    a shin cannot reach (|py + f| >= b)."""
+    h: list[float] = []
+    for cphi, sphi, ku, kw in rows:
+        v = -sphi * x + cphi * y - S + F
+        q2 = B * B - v * v
+        if q2 <= 0.0:
+            return None
+        q = math.sqrt(q2)
+        big = _DE + q
+        u = cphi * x + sphi * y - R + C - ku
+        w = z - kw
+        h.append(0.5 * (u * u + w * w - big * big))
+        if jac is not None:
+            g = big * v / q
+            jac += (u * cphi - g * sphi, u * sphi + g * cphi, w)
+    return h[0], h[1], h[2]
+
+
+def _solve_closure(rows: _Rows, x: float, y: float,
+                   z: float) -> tuple[bool, float, float, float]:
+    """Newton's method with a line search on the closure equations from (x, y, z).
+
+    With theta1 known, arm i's knee is fixed and the grip must lie on a torus around it:
+    h_i(p) = (u^2 + w^2 - L^2) / 2 = 0 with u = px + c - a cos theta1, w = pz - a sin theta1,
+    L = d + e + sqrt(b^2 - (py + f)^2) (the inverse kinematics, restated). These are smooth
+    up to and past the edge of the reach, where theta1(p) has a square-root edge (the arm
+    stretched) and a Newton iteration on the angles stalls.
+    Returns (converged, x, y, z): the solution, or the last point.
+    """
+    jac: list[float] = []
+    h = _closure(rows, x, y, z, jac)
+    if h is None:
+        return False, x, y, z
+    r2 = h[0] * h[0] + h[1] * h[1] + h[2] * h[2]
     for _ in range(_NEWTON_MAX_ITER):
-        if worst < _NEWTON_TOL_RAD:
-            return p
-        try:
-            step = np.linalg.solve(_m_of_angles(*angles, False), err)
-        except np.linalg.LinAlgError:
-            raise KinematicsError(f"forward kinematics met a singular pose for encoders "
-                                  f"{tuple(encoders)}") from None
+        step = _solve3(jac, -h[0], -h[1], -h[2])
+        if step is None:
+            break
+        dx, dy, dz = step
+        size = max(abs(dx), abs(dy), abs(dz))
+        if size < _CLOSURE_TOL_M:  # converging quadratically: this step leaves ~1e-17 m
+            return True, x + dx, y + dy, z + dz
+        if size > MAX_STEP_M:
+            dx, dy, dz = dx * MAX_STEP_M / size, dy * MAX_STEP_M / size, dz * MAX_STEP_M / size
         gain = 1.0
-        while True:  # full Newton steps; halve only when a step leaves the reach or gets worse
-            trial = p + gain * step
-            try:
-                trial_angles = _arm_angles(trial)
-                trial_err = target - trial_angles[0]
-                trial_worst = float(np.max(np.abs(trial_err)))
-                if trial_worst < worst:
+        while True:  # backtracking: halve the step until it lowers sum h^2 enough
+            xt, yt, zt = x + gain * dx, y + gain * dy, z + gain * dz
+            jac = []
+            ht = _closure(rows, xt, yt, zt, jac)
+            if ht is not None:
+                r2t = ht[0] * ht[0] + ht[1] * ht[1] + ht[2] * ht[2]
+                if r2t <= r2 * (1.0 - 2.0 * _ARMIJO * gain):
                     break
-            except KinematicsError:
-                pass
-            gain /= 2
-            if gain < 1 / 1024:
-                raise KinematicsError(f"encoders {tuple(encoders)} match no reachable position")
-        p, angles, err, worst = trial, trial_angles, trial_err, trial_worst
-    raise KinematicsError(f"forward kinematics did not converge for encoders {tuple(encoders)}")
+            gain *= 0.5
+            if gain < _MIN_GAIN:  # no descent: the tori do not meet near here
+                return False, x, y, z
+        x, y, z, h, r2 = xt, yt, zt, ht, r2t
+    return False, x, y, z
+
+
+def _error(t0: float, t1: float, t2: float, x: float, y: float, z: float) -> float:
+    """The largest error (rad) of the arm angles at (x, y, z) against t; infinite if the
+    pose is out of reach or outside the working mode (det dtheta/dp >= 0)."""
+    arms = _state(x, y, z)
+    if arms is None:
+        return math.inf
+    m = _m_rows(arms)
+    if m is None or _det3(m) >= 0:
+        return math.inf
+    return max(abs(t0 - arms[0][0]), abs(t1 - arms[1][0]), abs(t2 - arms[2][0]))
+
+
+@functools.cache
+def _seed_table() -> tuple[np.ndarray, np.ndarray]:
+    """(positions, theta1) of the seeds: a grid over the reach, in the working mode only."""
+    axes = [np.arange(lo, hi + _SEED_STEP_M / 2, _SEED_STEP_M) for lo, hi in _SEED_BOX_M]
+    pos, ang = [], []
+    for x in axes[0].tolist():
+        for y in axes[1].tolist():
+            for z in axes[2].tolist():
+                arms = _state(x, y, z)
+                if arms is None:
+                    continue
+                m = _m_rows(arms)
+                if m is not None and _det3(m) < 0:
+                    pos.append((x, y, z))
+                    ang.append([a[0] for a in arms])
+    return np.array(pos), np.array(ang)
+
+
+def _seeds_near(t0: float, t1: float, t2: float, n: int) -> list[tuple[float, float, float]]:
+    """The n seeds whose arm angles are nearest to t, nearest first."""
+    pos, ang = _seed_table()
+    d = ((ang - np.array([t0, t1, t2])) ** 2).sum(axis=1)
+    near = np.argpartition(d, n)[:n] if len(d) > n else np.arange(len(d))
+    near = near[np.argsort(d[near])]
+    return [cast("tuple[float, float, float]", tuple(pos[i].tolist())) for i in near]
+
+
+def _search(t0: float, t1: float, t2: float, starts) -> tuple[np.ndarray | None, float]:
+    """The pose with angles t from the first start that gives it; else None and the smallest
+    angle error of the closure's solutions that are not it (rad; infinite if none): a
+    solution with the elbow of an arm flipped, a little past the edge of the reach."""
+    rows = _knees(t0, t1, t2)
+    nearest = math.inf
+    for x0, y0, z0 in starts:
+        ok, x, y, z = _solve_closure(rows, x0, y0, z0)
+        if ok:
+            err = _error(t0, t1, t2, x, y, z)
+            if err < _MATCH_RAD:
+                return np.array((x, y, z)), err
+            nearest = min(nearest, err)
+    return None, nearest
+
+
+def forward(encoders, guess=None) -> np.ndarray:
+    """Grip position (m) from encoder counts; KinematicsError for encoders no pose produces.
+
+    From ``guess`` (the last good position: the common case), then from the seeds nearest to
+    the encoders; at the edge of the reach, a pose within half a count (module docstring).
+    """
+    t0, t1, t2 = _targets(encoders)
+    if max(abs(t0), abs(t1), abs(t2)) >= math.pi:  # theta1 = 2 atan(.) lies in (-pi, pi)
+        raise KinematicsError(f"encoders {tuple(encoders)} give arm angles beyond +-180 deg: "
+                              "no pose of the Falcon produces them")
+    first = [] if guess is None else [_as_point(guess)]
+    nearest = math.inf
+    if first:
+        p, nearest = _search(t0, t1, t2, first)
+        if p is not None:
+            return p
+    seeds = _seeds_near(t0, t1, t2, _N_SEEDS)
+    p, near_seeds = _search(t0, t1, t2, seeds)
+    if p is not None:
+        return p
+    nearest = min(nearest, near_seeds)
+    # Encoders are rounded: at the edge of the reach, those of a pose there can stand for
+    # angles just past it. A pose whose angles are within half a count of them does produce
+    # them. Where the edge is flat on that scale, the corner of the half-count cube of angles
+    # deepest inside the reach has one if any point of the cube has; where the reach is thin
+    # (a stretched arm near a parallel singularity), the middles of the cube's edges and faces
+    # often do.
+    if nearest < _EDGE_GATE_RAD:
+        h = HALF_COUNT_RAD - 2 * _MATCH_RAD
+        starts = first or seeds[:_N_EDGE_SEEDS]
+        for s0, s1, s2 in _HALF_COUNT_CUBE:
+            p, _ = _search(t0 + s0 * h, t1 + s1 * h, t2 + s2 * h, starts)
+            if p is not None:
+                return p
+    raise KinematicsError(f"encoders {tuple(encoders)} match no pose the Falcon can reach "
+                          "(no pose gives arm angles within half a count of them)")
+
+
+# The points of the half-count cube tried at the edge (in half counts): corners, then the
+# middles of the edges, then of the faces.
+_HALF_COUNT_CUBE = tuple(sorted(((s0, s1, s2) for s0 in (-1, 0, 1) for s1 in (-1, 0, 1)
+                                 for s2 in (-1, 0, 1) if (s0, s1, s2) != (0, 0, 0)),
+                                key=lambda s: -(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])))
 
 
 def motor_commands(p, force_N, gain: float = 10000.0, limit: int = MOTOR_LIMIT,
@@ -182,13 +419,27 @@ def motor_commands(p, force_N, gain: float = 10000.0, limit: int = MOTOR_LIMIT,
 
     tau = J^T F (N m at the arms), command = -gain * tau, scaled uniformly (direction kept) so
     that no command exceeds ``limit``, then truncated towards zero like libnifalcon.
+    ``lnf=True`` replaces J^T F by what libnifalcon's ``getForces`` computes: tau = S F, S the
+    symmetric matrix of the lower triangle of its Jacobian (with its sin(theta2)^2 z column).
+    These are libnifalcon's (wrong) motor vectors, a median 14 deg away from J^T F (random force
+    directions over the reachable +-5 cm workspace): a reference for comparisons, never a force
+    to render. They are libnifalcon's integers but where a command lies within about 1e-9 of an
+    integer (it codes pi as 3.14159265 and inverts J its own way, which moves the last bits),
+    and within ``limit``: beyond it libnifalcon scales only above 30 N m and sends the rest
+    unclamped, where this scales uniformly as above.
     """
     f = np.asarray(force_N, dtype=float).reshape(-1)
     if f.shape != (3,) or not np.all(np.isfinite(f)):
         raise KinematicsError(f"a force is 3 finite numbers in newtons, got {force_N!r}")
     if not (math.isfinite(gain) and limit >= 0):
         raise KinematicsError(f"gain {gain!r} and limit {limit!r} must be finite and >= 0")
-    cmd = -gain * (jacobian(p, lnf=lnf).T @ f)
+    j = jacobian(p, lnf=lnf)
+    if lnf:  # J.setTranspose(J.getData()) on column-major storage: the lower triangle mirrored
+        j = np.tril(j) + np.tril(j, -1).T
+        tau = j @ f
+    else:
+        tau = j.T @ f
+    cmd = -gain * tau
     peak = float(np.max(np.abs(cmd)))
     if not math.isfinite(peak):
         raise KinematicsError(f"force {tuple(f)} N at {_as_point(p)} m is not renderable")

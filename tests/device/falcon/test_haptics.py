@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarmcli.device.falcon import kinematics
 from swarmcli.device.falcon.codec import LED_GREEN, LED_RED, MOTOR_LIMIT, Command, Reply
 from swarmcli.device.falcon.grip import GripMapping
 from swarmcli.device.falcon.haptics import HapticLoop
@@ -171,6 +172,53 @@ def test_kinematics_that_do_not_converge_give_zero_force():
     assert all(c.motors == (0, 0, 0) for c in falcon.commands[11:])
     s = loop.state()
     assert not s.kinematics_ok and s.why_zero == "kinematics did not converge"
+
+
+CORNER_COUNTS = (356, 312, -2091)  # a pose near a lower corner of the +-5 cm workspace (issue 16)
+CORNER_M = (-0.0433, -0.0496, 0.0854)  # libnifalcon's answer, to 0.1 mm
+NO_POSE = (3000, -3000, 3000)  # arm angles within +-180 deg that no pose produces
+
+
+def test_the_loop_recovers_on_the_next_packet_after_a_failure(monkeypatch):
+    guesses = []
+    forward = kinematics.forward
+
+    def spy(encoders, guess=None):
+        guesses.append((tuple(encoders), guess))
+        return forward(encoders, guess=guess)
+
+    monkeypatch.setattr(kinematics, "forward", spy)
+    near_corner = encoders_of((-0.042, -0.048, 0.087))
+    clock = Clock()
+    falcon = ScriptedFalcon(clock, encoders=lambda n: near_corner if n < 10 else (
+        NO_POSE if n < 15 else CORNER_COUNTS))
+    loop, _ = make(clock, falcon)
+    run_steps(loop, 9)
+    good = loop.state()
+    assert good.kinematics_ok and falcon.commands[-1].motors != (0, 0, 0)
+    run_steps(loop, 5)  # replies 10-14: encoders no pose produces
+    s = loop.state()
+    assert not s.kinematics_ok and s.why_zero == "kinematics did not converge"
+    assert all(c.motors == (0, 0, 0) for c in falcon.commands[10:14])
+    assert s.position_m == good.position_m  # the last position stays published
+    assert [g for g in guesses if g[0] == NO_POSE] == [(NO_POSE, good.position_m)]  # one solve
+    run_steps(loop, 1)  # reply 15: the grip is at the corner
+    s = loop.state()
+    assert s.kinematics_ok and s.position_m == pytest.approx(CORNER_M, abs=1e-4)
+    assert guesses[-1] == (CORNER_COUNTS, good.position_m)  # from the last good position
+    run_steps(loop, 1)
+    assert falcon.commands[15].motors != (0, 0, 0)  # the spring is back on the next command
+    assert loop.state().why_zero == ""
+
+
+def test_a_grip_first_seen_at_a_corner_is_found():
+    clock = Clock()
+    falcon = ScriptedFalcon(clock, encoders=lambda n: CORNER_COUNTS)
+    loop, _ = make(clock, falcon, major_timeout_s=None)
+    run_steps(loop, 3, heartbeat=False)
+    s = loop.state()
+    assert s.kinematics_ok and s.to_dict()["position_m"] == pytest.approx(CORNER_M, abs=1e-4)
+    assert falcon.commands[-1].motors != (0, 0, 0)
 
 
 def test_haptics_off_sends_only_zero_force_but_reads_the_grip():
