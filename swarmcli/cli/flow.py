@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 from pathlib import Path
 from typing import Annotated
 
@@ -95,7 +97,8 @@ def flow_report(raster, flow, viscosity_Pa_s: float = 1e-3,
         "grid": {"nx": g.nx, "ny": g.ny, "spacing_m": g.spacing},
     }
     for k in ("triangles", "vertices", "mesh_size_m", "newton_steps", "solve_s", "source",
-              "points", "points_used", "points_outside",
+              "dialect", "solution", "plane", "points", "points_used", "points_outside",
+              "points_outside_fluid", "points_off_plane",
               "fem_inlet_flux_m2_per_s", "fem_outlet_flux_m2_per_s"):
         if k in info:
             report[k] = info[k]
@@ -119,10 +122,7 @@ def _print(report: dict, as_json: bool) -> None:
         f"{report['inlet_speed_m_per_s']:g} m/s, Re = {report['reynolds']:.3g}{mesh}",
         f"grid {g['nx']} x {g['ny']} nodes at {g['spacing_m'] * 1e6:g} um, "
         f"{report['grid_points']:,} inside the vessels; {origin}",
-        f"max speed {report['max_speed_m_per_s']:.4g} m/s"
-        + (f"; {report['points_used']:,} of {report['points']:,} table points used, "
-           f"{report['points_outside']:,} outside the network ignored"
-           if "points_used" in report else ""),
+        f"max speed {report['max_speed_m_per_s']:.4g} m/s" + _points_line(report),
         "flux per unit depth (m^2/s), of the grid field:",
         f"  {'inlet':>8}: {inlet:.4e}",
     ]
@@ -133,6 +133,21 @@ def _print(report: dict, as_json: bool) -> None:
     if report.get("key"):
         lines.append(f"key {report['key']}")
     typer.echo("\n".join(lines))
+
+
+def _points_line(report: dict) -> str:
+    """What an import took from its table: dialect, solution, plane, points used and not."""
+    if "points_used" not in report:
+        return ""
+    took = ", ".join(f"{k} {report[k]}" for k in ("solution", "plane") if report.get(k))
+    line = (f"; {report['dialect']} table{' (' + took + ')' if took else ''}: "
+            f"{report['points_used']:,} of {report['points']:,} points used, "
+            f"{report['points_outside']:,} outside the network ignored")
+    for key, what in (("points_outside_fluid", "outside the fluid"),
+                      ("points_off_plane", "off the plane")):
+        if report.get(key):
+            line += f", {report[key]:,} {what}"
+    return line
 
 
 @flow_app.command()
@@ -205,8 +220,9 @@ def show(
 @flow_app.command("import")
 @reports_errors
 def import_(
-    table: Annotated[Path, typer.Argument(help="CSV or text table with columns x, y, u, v",
-                                          show_default=False)],
+    table: Annotated[Path, typer.Argument(
+        help="point table: COMSOL, ParaView, OpenFOAM or Fluent export, or CSV with columns "
+        "x, y, u, v", show_default=False)],
     output: Annotated[Path, typer.Option(
         "--output", "-o", help="field file to write (.npz), for --flow-field",
         show_default=False)],
@@ -215,29 +231,65 @@ def import_(
         "file [default: tree5]", show_default=False)] = None,
     grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
     length_unit: Annotated[str | None, typer.Option(
-        "--length-unit", help="unit of x and y: m, mm or um [default: from the header]",
-        show_default=False)] = None,
+        "--length-unit", help="unit of x and y: m, cm, mm or um [default: from the header; m "
+        "for OpenFOAM and Fluent]", show_default=False)] = None,
     velocity_unit: Annotated[str | None, typer.Option(
-        "--velocity-unit", help="unit of u and v: m/s, mm/s or um/s [default: from the "
-        "header]", show_default=False)] = None,
+        "--velocity-unit", help="unit of u and v: m/s, cm/s, mm/s or um/s [default: from the "
+        "header; m/s for OpenFOAM and Fluent]", show_default=False)] = None,
+    solution: Annotated[str | None, typer.Option(
+        "--solution", help="the solution to take from a table that holds several (COMSOL's "
+        "'@' descriptors), e.g. 't=0.5'", show_default=False)] = None,
+    plane: Annotated[str | None, typer.Option(
+        "--plane", help="z=VALUE: take the points of this plane of a 3-D table (VALUE in the "
+        "table's length unit)", show_default=False)] = None,
+    plane_tolerance: Annotated[float | None, typer.Option(
+        "--plane-tolerance", help="with --plane: take the points within this distance of the "
+        "plane (the table's length unit) [default: 0.1% of the table's extent in x and y]",
+        show_default=False)] = None,
     force: Annotated[bool, FORCE_OPTION] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
-    """Resample a table of point velocities (COMSOL, any CFD tool) onto the network's grid."""
+    """Resample a table of point velocities (COMSOL, ParaView, OpenFOAM, Fluent, CSV) onto the
+    network's grid."""
     from swarmcli.core.grid import rasterise
     from swarmcli.core.network import load_network
     from swarmcli.session import flowstore
 
+    plane_z = _plane_of(plane, plane_tolerance)
     _check_output(output, ".npz", force, table)
     settings = _settings(network, None, None, None, None, None, grid_spacing, None, None)
     raster = rasterise(load_network(settings.network), settings.params.grid_spacing_m)
-    field = flowstore.read_table(table, raster, length_unit, velocity_unit)
-    outside = field.info.get("points_outside", 0)
-    if outside:
-        warn(f"{outside:,} of {field.info['points']:,} points of {table} lie outside network "
-             f"{raster.network.name!r} and are ignored")
+    field = flowstore.read_table(table, raster, length_unit, velocity_unit, solution, plane_z,
+                                 plane_tolerance, warn)
+    info = field.info
+    if info.get("points_outside_fluid"):
+        warn(f"{info['points_outside_fluid']:,} of {info['points']:,} points of {table} lie "
+             "outside the fluid (NaN, or vtkValidPointMask 0) and are ignored")
+    if info.get("points_outside"):
+        warn(f"{info['points_outside']:,} of {info['points']:,} points of {table} lie outside "
+             f"network {raster.network.name!r} and are ignored")
     _write(output, "npz", raster, field, 1)
     _print(_report_of(settings, raster, field), as_json)
+
+
+def _plane_of(plane: str | None, tolerance: float | None) -> float | None:
+    """The z of ``--plane z=VALUE`` (the table's length unit)."""
+    if tolerance is not None and plane is None:
+        raise ParameterError("--plane-tolerance applies with --plane z=VALUE")
+    if tolerance is not None and not 0 < tolerance < math.inf:
+        raise ParameterError(f"--plane-tolerance {tolerance:g}: allowed: a positive distance "
+                             "(the table's length unit)")
+    if plane is None:
+        return None
+    m = re.fullmatch(r"\s*z\s*=\s*(\S+)\s*", plane)
+    try:
+        z = float(m.group(1)) if m else math.nan
+    except ValueError:
+        z = math.nan
+    if not math.isfinite(z):
+        raise ParameterError(f"--plane {plane!r}: allowed: z=VALUE, a number in the table's "
+                             "length unit (e.g. --plane z=0.5)")
+    return z
 
 
 @flow_app.command()

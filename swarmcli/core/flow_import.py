@@ -1,27 +1,38 @@
-"""Flow fields from point tables (x, y, u, v), as COMSOL or any CFD tool exports them.
+"""Flow fields from point tables: one 2-D field of a CFD export, resampled onto a network's grid.
 
-``parse_table`` reads the text of a CSV or whitespace-separated table: comment lines start with
-``%`` (COMSOL) or ``#``; the header names the columns x, y, u, v with optional units in
-parentheses or brackets (``x (mm)``, ``u [m/s]``); COMSOL's ``% Length unit: mm`` line is
-understood too. Units given as arguments must agree with the header's. ``resample`` checks that
-the points belong to the network and cover it, and interpolates them linearly onto the nodes of
-the raster grid inside the vessels, with the walls as points of zero velocity (no slip).
+``parse_table`` reads a table in any dialect ``cfd_tables`` knows (COMSOL, ParaView, OpenFOAM,
+Fluent, plain x, y, u, v) and takes one 2-D field from it: the solution that ``solution`` names
+when the table holds several (COMSOL's ``@ t=0.5`` columns), the points of the plane
+``z = plane`` of a 3-D table (never flattened: a 3-D table without a plane is refused), without
+the points outside the fluid (NaN rows, ParaView's ``vtkValidPointMask`` 0), counted; lengths
+and velocities in the units of the header, of the tool (OpenFOAM and Fluent write SI) or of the
+options, which must agree with the header's. A 1-D profile (a line sample) is refused.
+``resample`` checks that the points belong to the network and cover it, and interpolates them
+linearly onto the nodes of the raster grid inside the vessels, with the walls as points of zero
+velocity (no slip).
 """
 
 from __future__ import annotations
 
 import math
-import re
+from collections.abc import Callable
 
 import numpy as np
 
+from swarmcli.core.cfd_field import (
+    coordinate_columns,
+    inside_fluid,
+    plane_rows,
+    refuse_line,
+    velocity_columns,
+)
+from swarmcli.core.cfd_tables import Table, read_text_table
 from swarmcli.core.grid import Raster
 from swarmcli.errors import FlowFieldError
 
-LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
-VELOCITY_UNITS = {"m/s": 1.0, "mm/s": 1e-3, "um/s": 1e-6, "µm/s": 1e-6}
-ALIASES = {"x": "x", "y": "y", "u": "u", "v": "v", "ux": "u", "uy": "v", "u_x": "u",
-           "u_y": "v", "vx": "u", "vy": "v"}
+LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
+VELOCITY_UNITS = {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3, "um/s": 1e-6, "µm/s": 1e-6}
+SI_DIALECTS = ("openfoam", "fluent")  # tools that always write metres and m/s
 MAX_SPEED_M_PER_S = 0.2  # the largest inlet speed a trial allows (flow option)
 # The slowest largest speed a table may have: 50 times below the paper's slowest flow (0.005
 # m/s). Slower tables are mostly m/s written as mm/s.
@@ -29,145 +40,90 @@ MIN_SPEED_M_PER_S = 1e-4
 MAX_OUTSIDE_SHARE = 0.5  # more points outside the network than this: wrong units or network
 COVER_FRACTION = 0.25  # every node inside needs a point within this share of the narrowest vessel
 WALL_TOLERANCE = 0.01  # points this share of the narrowest vessel outside a wall still count
+W_SHARE = 0.05  # |w| above this share of the largest in-plane speed: a warning
 
 
 def parse_table(text: str, source: str, length_unit: str | None = None,
-                velocity_unit: str | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Points (K, 2) m and velocities (K, 2) m/s from a table; also the units used."""
-    header: list[str] | None = None
-    header_line = 0
-    comment_length_unit = None
-    rows: list[list[str]] = []
-    first_row = 0
-    sep: str | None = None
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line:
-            continue
-        if line[0] in "%#":
-            body = line[1:].strip()
-            m = re.match(r"length unit\s*:\s*(\S+)", body, re.IGNORECASE)
-            if m:
-                comment_length_unit = m.group(1)
-            elif rows == [] and _looks_like_header(body):
-                header, header_line = _split(body, _sep_of(body)), number
-            continue
-        if sep is None:
-            sep = _sep_of(line)
-        cells = _split(line, sep)
-        if not rows and _looks_like_header(line):
-            header, header_line = cells, number
-            continue
-        if not rows:
-            first_row = number
-        rows.append(cells)
-    if header is None:
-        raise FlowFieldError(f"{source}: no header line naming the columns x, y, u, v")
-    columns, units = {}, {}
-    for i, name in enumerate(header):
-        key, unit = _column(name)
-        if key is not None and key not in columns:
-            columns[key] = i
-            units[key] = unit
-    missing = [k for k in ("x", "y", "u", "v") if k not in columns]
-    if missing:
+                velocity_unit: str | None = None, solution: str | None = None,
+                plane: float | None = None, plane_tolerance: float | None = None,
+                warn: Callable[[str], None] | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Points (K, 2) m and velocities (K, 2) m/s of one 2-D field of a table, and what was
+    taken: dialect, units, solution, plane, counts. ``plane`` (z) and ``plane_tolerance`` are
+    in the table's length unit."""
+    table = read_text_table(text, source)
+    coords = coordinate_columns(table)
+    velocity, label = velocity_columns(table, solution)
+    cols = {**coords, **velocity}
+    data = {k: table.values[i] for k, i in cols.items()}
+    keep, outside_fluid = inside_fluid(table, cols)
+    info: dict = {"dialect": table.dialect, "points": len(table.lines),
+                  "points_outside_fluid": outside_fluid}
+    if label is not None:
+        info["solution"] = label
+    x, y = data["x"], data["y"]
+    refuse_line(np.column_stack([data[k] for k in coords])[keep], source, "")
+    if "z" in coords:
+        keep = plane_rows(table, data, keep, plane, plane_tolerance, info)
+        if "plane" in info:
+            refuse_line(np.column_stack([x, y])[keep], source, f" in the plane {info['plane']}")
+        if "w" in data:
+            speed = float(np.hypot(data["u"][keep], data["v"][keep]).max())
+            share = float(np.abs(data["w"][keep]).max()) / speed if speed > 0 else 0.0
+            info["w_share"] = share
+            if share > W_SHARE and warn is not None:
+                warn(f"{source}: w reaches {100 * share:.3g}% of the largest in-plane speed in "
+                     f"the plane {info.get('plane', '')}; the 2-D field leaves w out (w is 0 in "
+                     "a plane of symmetry, such as the centre plane of a channel)")
+    elif plane is not None:
         raise FlowFieldError(
-            f"{source}: no column {', '.join(repr(m) for m in missing)} in the header (line "
-            f"{header_line}: {', '.join(header)}); need x, y, u, v"
-        )
-    if not rows:
-        raise FlowFieldError(f"{source}: no data rows after the header")
-    width = max(columns.values()) + 1
-    data = np.empty((len(rows), 4))
-    for r, cells in enumerate(rows):
-        if len(cells) < width:
-            raise FlowFieldError(
-                f"{source} line {first_row + r}: {len(cells)} values; the header has {width}"
-            )
-        for j, key in enumerate(("x", "y", "u", "v")):
-            try:
-                data[r, j] = float(cells[columns[key]])
-            except ValueError:
-                raise FlowFieldError(
-                    f"{source} line {first_row + r}: {key} = {cells[columns[key]]!r} is not a "
-                    "number"
-                ) from None
-    bad = ~np.isfinite(data)
-    if bad.any():
-        r, j = np.argwhere(bad)[0]
-        raise FlowFieldError(
-            f"{source}: {int(bad.any(axis=1).sum())} rows hold NaN or infinite values, the "
-            f"first at line {first_row + r} ({'xyuv'[j]}); export only points inside the "
-            "vessels"
-        )
-    lu = _unit(source, "length", LENGTH_UNITS, length_unit,
-               [units["x"], units["y"], comment_length_unit])
-    vu = _unit(source, "velocity", VELOCITY_UNITS, velocity_unit, [units["u"], units["v"]])
-    xy = data[:, :2] * LENGTH_UNITS[lu]
-    uv = data[:, 2:] * VELOCITY_UNITS[vu]
-    return xy, uv, {"length_unit": lu, "velocity_unit": vu, "points": len(rows)}
+            f"{source}: --plane z={plane:g} takes a plane of a 3-D table; this one is 2-D (no z "
+            f"column in line {table.header_line}: {table.header_text()}); leave out --plane")
+    lengths = [table.columns[i].unit for i in coords.values()] + [table.meta.get("length unit")]
+    default = table.dialect in SI_DIALECTS
+    lu = _unit(table, "length", LENGTH_UNITS, length_unit, lengths, "m" if default else None)
+    vu = _unit(table, "velocity", VELOCITY_UNITS, velocity_unit,
+               [table.columns[i].unit for i in velocity.values()], "m/s" if default else None)
+    xy = np.column_stack([x[keep], y[keep]]) * LENGTH_UNITS[lu]
+    uv = np.column_stack([data["u"][keep], data["v"][keep]]) * VELOCITY_UNITS[vu]
+    info.update(length_unit=lu, velocity_unit=vu)
+    return xy, uv, info
 
 
-def _sep_of(line: str) -> str | None:
-    for sep in (",", ";", "\t"):
-        if sep in line:
-            return sep
-    return None  # whitespace
-
-
-def _split(line: str, sep: str | None) -> list[str]:
-    if sep is None:  # whitespace: keep "x (mm)" together
-        return re.findall(r"[^\s(\[]+(?:\s*[(\[][^)\]]*[)\]])?", line)
-    return [c.strip() for c in line.split(sep)]
-
-
-def _looks_like_header(line: str) -> bool:
-    cells = _split(line, _sep_of(line))
-    return any(_column(c)[0] is not None for c in cells) and not all(_is_number(c)
-                                                                    for c in cells)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-def _column(name: str) -> tuple[str | None, str | None]:
-    m = re.match(r"\s*([^\s(\[]+)\s*(?:[(\[]\s*([^)\]]*?)\s*[)\]])?", name)
-    if not m:
-        return None, None
-    return ALIASES.get(m.group(1).lower()), (m.group(2) or None)
-
-
-def _unit(source: str, what: str, table: dict, option: str | None, header: list) -> str:
+def _unit(table: Table, what: str, units: dict, option: str | None, header: list,
+          default: str | None) -> str:
+    source = table.source
     found = {h.replace("μ", "µ") for h in header if h}
     for h in found:
-        if h not in table:
+        if h not in units:
             raise FlowFieldError(
-                f"{source}: {what} unit {h!r} is not known; allowed: {', '.join(table)}"
+                f"{source}: {what} unit {h!r} is not known; allowed: {', '.join(units)}"
             )
     if option is not None:
-        if option not in table:
+        if option not in units:
             raise FlowFieldError(
-                f"{what} unit {option!r} is not known; allowed: {', '.join(table)}"
+                f"{what} unit {option!r} is not known; allowed: {', '.join(units)}"
             )
-        if found and {table[h] for h in found} != {table[option]}:
+        if found and {units[h] for h in found} != {units[option]}:
             raise FlowFieldError(
                 f"{source}: the header gives the {what} in {', '.join(sorted(found))} but the "
                 f"option says {option}"
             )
         return option
-    if len({table[h] for h in found}) > 1:
+    if len({units[h] for h in found}) > 1:
         raise FlowFieldError(f"{source}: mixed {what} units {', '.join(sorted(found))}")
     if not found:
+        if default is not None:
+            return default
         flag = "--length-unit" if what == "length" else "--velocity-unit"
+        if table.dialect == "paraview":
+            raise FlowFieldError(
+                f"{source}: the {what} unit is not given (ParaView's CSV names no units); give "
+                f"it with {flag} ({', '.join(units)}), and the other with --"
+                f"{'velocity' if what == 'length' else 'length'}-unit (OpenFOAM data: m, m/s)")
         raise FlowFieldError(
             f"{source}: the {what} unit is not given; name it in the header (e.g. "
             f"{'x (mm)' if what == 'length' else 'u (m/s)'}) or with {flag} "
-            f"({', '.join(table)})"
+            f"({', '.join(units)})"
         )
     return found.pop()
 

@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
+from tests.conftest import DATA
 
 runner = CliRunner()
 SHOW_KEYS = {"inlet_flux_m2_per_s", "outlet_flux_m2_per_s", "outlet_share_percent",
@@ -186,3 +187,69 @@ def test_no_cache_solves_every_time_and_keeps_nothing(tmp_path):
     assert "from the cache" in invoke("flow", "solve", "--network", "straight", "-q").stdout
     assert "solved in" in invoke("flow", "solve", "--network", "straight", "-q",
                                  "--no-cache").stdout
+
+
+# -- CFD exports (tests/data/cfd/) -----------------------------------------------------------
+
+CFD = DATA / "cfd"
+
+
+def test_import_takes_the_plane_of_a_3d_comsol_table():
+    result = invoke("flow", "import", str(CFD / "comsol-duct-3d.txt"), "--network", "straight",
+                    "--plane", "z=0.5", "-o", "duct.npz", "--json")
+    assert result.exit_code == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["dialect"] == "comsol" and report["plane"] == "z=0.5"
+    assert (report["points"], report["points_used"], report["points_off_plane"]) == (468, 156,
+                                                                                     312)
+    assert report["inlet_speed_m_per_s"] == pytest.approx(0.0048)  # the rows at y = +-0.1 mm
+    (outlet,) = report["outlet_flux_m2_per_s"].values()
+    assert outlet == pytest.approx(report["inlet_flux_m2_per_s"], rel=1e-4)
+    shown = invoke("flow", "show", "--flow-field", "duct.npz", "--json")
+    assert json.loads(shown.stdout)["inlet_flux_m2_per_s"] == report["inlet_flux_m2_per_s"]
+
+
+def test_import_counts_the_points_outside_the_fluid_and_names_the_solution():
+    result = invoke("flow", "import", str(CFD / "comsol-chip.txt"), "--network", "straight",
+                    "-o", "chip.npz")
+    assert result.exit_code == 0, result.stderr
+    assert (f"swarm: warning: 104 of 390 points of {CFD / 'comsol-chip.txt'} lie outside the "
+            "fluid (NaN, or vtkValidPointMask 0) and are ignored") in result.stderr.splitlines()
+    assert ("max speed 0.005 m/s; comsol table (solution q=4): 286 of 390 points used, 0 "
+            "outside the network ignored, 104 outside the fluid") in result.stdout.splitlines()
+    picked = invoke("flow", "import", str(CFD / "comsol-transient.csv"), "--network",
+                    "straight", "--solution", "t=0.5", "-o", "t.npz", "--json")
+    assert picked.exit_code == 0, picked.stderr
+    report = json.loads(picked.stdout)
+    assert report["solution"] == "t=0.5" and report["inlet_speed_m_per_s"] == 0.0025
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("comsol-duct-3d.txt",), "comsol-duct-3d.txt: a 3-D table (COMSOL Dimension 3; z from "
+     "0.25 to 0.75 at 3 levels: 0.25, 0.5, 0.75); swarm's flow field is 2-D"),
+    (("comsol-duct-3d.txt", "--plane", "z=0.3"), "no points within 0.01 of the plane z=0.3"),
+    (("comsol-transient.csv",), "comsol-transient.csv line 9: 3 solutions in one table (t=0.25,"
+     " t=0.5, t=1); allowed: one, chosen with --solution (e.g. --solution 't=1')"),
+    (("comsol-transient.csv", "--solution", "t=2"), "comsol-transient.csv line 9: no solution "
+     "'t=2'; the table holds 3 solutions: t=0.25, t=0.5, t=1"),
+    (("paraview-line.csv", "--length-unit", "m", "--velocity-unit", "m/s"), "paraview-line.csv:"
+     " its 21 points lie on one line (a 1-D profile: a line sample); swarm needs a 2-D field"),
+    (("openfoam-lineY_U.csv",), "openfoam-lineY_U.csv line 1: a 1-D profile (one coordinate "
+     "column, 'distance': a line sample)"),
+    (("paraview-slice.csv",), "the length unit is not given (ParaView's CSV names no units); "
+     "give it with --length-unit"),
+    (("fluent-nodes.csv", "--plane", "z=0"), "fluent-nodes.csv: --plane z=0 takes a plane of a "
+     "3-D table; this one is 2-D"),
+    (("fluent-nodes.csv", "--plane", "x=1"), "--plane 'x=1': allowed: z=VALUE, a number in the "
+     "table's length unit (e.g. --plane z=0.5)"),
+    (("fluent-nodes.csv", "--plane-tolerance", "0.1"), "--plane-tolerance applies with --plane "
+     "z=VALUE"),
+    (("comsol-duct-3d.txt", "--plane", "z=0.5", "--plane-tolerance", "-1"), "--plane-tolerance "
+     "-1: allowed: a positive distance (the table's length unit)"),
+])
+def test_refused_cfd_tables_get_one_line_and_exit_code_2(args, expected):
+    result = invoke("flow", "import", str(CFD / args[0]), *args[1:], "--network", "straight",
+                    "-o", "x.npz")
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], lines
