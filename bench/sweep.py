@@ -69,7 +69,7 @@ def run(folder: Path, args) -> dict:
     load_before = _load()
     t0 = time.perf_counter()
     for plan in plans.values():
-        prepare(plan)
+        prepare(plan, backend=backend)
     prepare_s = time.perf_counter() - t0
     fields = len({(p.settings.flow_model, p.settings.params.flow_m_per_s)
                   for plan in plans.values() for p in plan.points})

@@ -5,7 +5,10 @@ the flow solved with scikit-fem on Taylor-Hood elements (P2 velocity, P1 pressur
 the walls, a parabolic profile at the inlet whose centre-line speed is the inlet speed, and the
 do-nothing condition (traction-free in the gradient form: zero pressure and no normal velocity
 gradient) at every outlet. Navier-Stokes is solved by Newton's method from the Stokes solution,
-with continuation in the Reynolds number when a full Newton step does not converge.
+with continuation in the Reynolds number when a full Newton step does not converge; or, given a
+``Guess`` (the solution at a nearby Reynolds number, or the line through two of them), from that
+guess: Newton converges to the same discrete solution (its last update below NEWTON_TOL), in
+fewer steps and without the Stokes solve, and falls back to the plain path should it fail.
 
 The problem is solved without dimensions: lengths in mm, velocities in units of the inlet
 speed, so Re = rho * U * (1 mm) / mu. The result is a ``FemSolution``, which evaluates the
@@ -14,6 +17,7 @@ velocity anywhere on the mesh (``sample``) and integrates the flux through every
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,6 +56,10 @@ class FemSolution:
     reynolds: float
     newton_steps: int
     _evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray]  # (tind, ref coords) -> (K, 2)
+    dofs: np.ndarray | None = None  # the solution without dimensions (u / inlet speed, p)
+    mesh_digest: str = ""  # what identifies the mesh (and so the meaning of the dofs)
+    re_mm: float = 0.0  # the Reynolds number of the problem without dimensions (1 mm scale)
+    started_from: str = "stokes"  # what Newton started from: stokes, or the guess's source
 
     @property
     def inlet_flux_m2_per_s(self) -> float:
@@ -61,6 +69,29 @@ class FemSolution:
     def sample(self, tind: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """Velocity (m/s) at points given by triangle index and reference coordinates (K, 2)."""
         return self._evaluate(tind, ref)
+
+
+@dataclass(frozen=True)
+class Guess:
+    """Where a Navier-Stokes solve may start: a solution at another Reynolds number.
+
+    ``dofs``: the dofs without dimensions of a solve on the mesh ``mesh_digest`` (exact); else
+    ``velocity``: the velocity in units of its inlet speed at (K, 2) points in metres (a sampled
+    field). ``re_mm`` is the Reynolds number it solves (``FemSolution.re_mm``). With
+    ``previous`` (a solution at another Reynolds number), Newton starts on the line through the
+    two (a secant predictor: about ten times nearer than the nearest solution alone).
+    """
+
+    source: str  # said in the progress lines, e.g. "0.01 m/s (in memory)"
+    re_mm: float
+    dofs: np.ndarray | None = None
+    mesh_digest: str = ""
+    velocity: Callable[[np.ndarray], np.ndarray] | None = None
+    previous: Guess | None = None
+
+    def describe(self) -> str:
+        before = self.previous
+        return self.source + (f", extrapolated from {before.source}" if before else "")
 
 
 def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -169,8 +200,9 @@ def _cap_facets(mesh, network: Network) -> list[np.ndarray]:
 
 def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_size_m: float,
                viscosity_Pa_s: float, density_kg_m3: float,
-               progress: Progress = _quiet) -> FemSolution:
-    """Solve the steady flow of the network at an inlet centre-line speed (m/s)."""
+               progress: Progress = _quiet, guess: Guess | None = None) -> FemSolution:
+    """Solve the steady flow of the network at an inlet centre-line speed (m/s); Navier-Stokes
+    from ``guess`` when one is given (see the module's text), else from Stokes."""
     from scipy.sparse import bmat
     from skfem import (
         Basis,
@@ -195,6 +227,7 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
     mesh = MeshTri(pts.T.copy(), tris.T.copy())
     re_mm = density_kg_m3 * inlet_speed_m_per_s * LENGTH_SCALE_M / viscosity_Pa_s
     reynolds = reynolds_number(network, inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3)
+    digest = hashlib.sha256(pts.tobytes() + tris.astype(np.int64).tobytes()).hexdigest()[:32]
     progress(f"meshed: {mesh.t.shape[1]:,} triangles, {mesh.p.shape[1]:,} vertices")
 
     elem_u, elem_p = ElementVector(ElementTriP2()), ElementTriP1()
@@ -224,11 +257,23 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
         s = (basis_u.doflocs[:, dofs] - a[:, None]).T @ e - half
         x_fixed[dofs] = inward[comp] * np.clip(1 - (s / half) ** 2, 0.0, None)
 
-    progress("solving Stokes")
-    x = solve(*condense(stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed))
-    steps = 0
-    if model == "navier-stokes" and re_mm > 0:
-        x, steps = _newton(x, stokes, basis_u, n_u, fixed, re_mm, reynolds, progress)
+    x, steps, started = None, 0, "stokes"
+    newton = model == "navier-stokes" and re_mm > 0
+    start = _start(guess, digest, basis_u, fixed, x_fixed, re_mm) if newton and guess else None
+    if start is not None and guess is not None:
+        progress(f"starting Newton from the solution at {guess.describe()}")
+        try:
+            x, steps = _newton(start[0], stokes, basis_u, n_u, fixed, re_mm, reynolds, progress,
+                               reached=guess.re_mm if start[1] else None)
+            started = guess.describe()
+        except FlowFieldError:
+            progress("Newton did not converge from that solution: solving from Stokes")
+    if x is None:
+        progress("solving Stokes")
+        x = solve(*condense(stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed))
+        if newton:
+            x, more = _newton(x, stokes, basis_u, n_u, fixed, re_mm, reynolds, progress)
+            steps += more
     u = x[:n_u] * inlet_speed_m_per_s
     fluxes = []
     for facets in caps:
@@ -257,7 +302,38 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
         return out
 
     return FemSolution(mesh.p.T * LENGTH_SCALE_M, mesh.t.T.astype(np.int32), tuple(fluxes),
-                       model, reynolds, steps, evaluate)
+                       model, reynolds, steps, evaluate, x, digest, re_mm, started)
+
+
+def _start(guess: Guess, digest: str, basis_u, fixed: np.ndarray, x_fixed: np.ndarray,
+           re_mm: float) -> tuple[np.ndarray, bool] | None:
+    """Newton's first iterate from a guess at Reynolds number ``re_mm``, and whether it is an
+    exact solution (at ``guess.re_mm``): its dofs (on this mesh), or its velocity sampled at
+    the velocity dofs, or the line through it and ``guess.previous`` at re_mm; the boundary
+    values are this problem's in every case. The pressure needs no guess: the equations are
+    linear in it, so Newton's first step sets it."""
+    def dofs_of(g: Guess) -> tuple[np.ndarray, bool] | None:
+        if g.dofs is not None and g.mesh_digest == digest and len(g.dofs) == len(x_fixed):
+            return np.array(g.dofs, dtype=np.float64), True
+        if g.velocity is None:
+            return None
+        x = np.zeros(len(x_fixed))
+        # P2 dofs sit at the vertices and edge midpoints, one per component at each point
+        at = [np.concatenate([basis_u.nodal_dofs[c], basis_u.facet_dofs[c]]) for c in (0, 1)]
+        vel = np.asarray(g.velocity(basis_u.doflocs[:, at[0]].T * LENGTH_SCALE_M))
+        x[at[0]], x[at[1]] = vel[:, 0], vel[:, 1]
+        return x, False
+
+    first = dofs_of(guess)
+    if first is None:
+        return None
+    (x, exact), before = first, guess.previous
+    other = dofs_of(before) if before is not None and before.re_mm != guess.re_mm else None
+    if other is not None and before is not None:  # the secant through the two, at re_mm
+        x = x + (x - other[0]) * ((re_mm - guess.re_mm) / (guess.re_mm - before.re_mm))
+        exact = False
+    x[fixed] = x_fixed[fixed]
+    return x, exact
 
 
 def _mul(A, x):
@@ -271,11 +347,13 @@ def reynolds_number(network: Network, inlet_speed_m_per_s: float, viscosity_Pa_s
     return density_kg_m3 * inlet_speed_m_per_s * network.caps[0].width / viscosity_Pa_s
 
 
-def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress):
-    """Newton's method for the steady Navier-Stokes equations from the Stokes solution x.
+def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress, reached=0.0):
+    """Newton's method for the steady Navier-Stokes equations from x: the Stokes solution, or
+    the solution at the Reynolds number ``reached`` (None: a guess that solves none exactly).
 
     Without dimensions (lengths in mm): -lap u + Re (u . grad) u + grad p = 0, div u = 0. When
-    Newton does not converge at the full Reynolds number, it is reached by continuation.
+    Newton does not converge at the full Reynolds number, it is reached by continuation (from
+    ``reached``; from a guess that solves none, the failure is raised at once).
     """
     from scipy.sparse import bmat
     from skfem import BilinearForm, condense, solve
@@ -311,7 +389,7 @@ def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress):
                 return x, k
         return None, NEWTON_MAX_STEPS
 
-    steps, reached, target = 0, 0.0, reynolds
+    steps, target = 0, reynolds
     while True:
         x_new, used = newton_at(x, target)
         steps += used
@@ -320,7 +398,8 @@ def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress):
             if reached == reynolds:
                 return x, steps
             target = reynolds
-        elif target - reached < reynolds / 64:
+        elif reached is None or abs(target - reached) < reynolds / 64:
+            reached = 0.0 if reached is None else reached
             raise FlowFieldError(
                 f"the Navier-Stokes solve did not converge at Re = {reported_re:.3g} (reached "
                 f"Re = {reached / reynolds * reported_re:.3g} after {steps} Newton steps); "

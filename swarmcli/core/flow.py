@@ -3,9 +3,11 @@
 A FlowField holds the fluid velocity (m/s) at every node of a network's raster grid, zero
 outside the vessels. The kernels interpolate it bilinearly. FEM fields (``navier-stokes``, the
 default, and ``stokes``) are solved on a triangle mesh of the network (``fem``) and sampled
-exactly (P2) at the grid nodes. Analytic fields: ``zero``, ``uniform`` (one speed along the
-inlet vessel everywhere inside) and ``poiseuille`` (each vessel carries the parabolic profile of
-a straight channel, joined at junctions by a stream function; see ``flow_analytic``).
+exactly (P2) at the grid nodes; a Navier-Stokes solve starts from the nearest solution already
+at hand (``build_flow``: continuation), which gives the same field to the solver's tolerance.
+Analytic fields: ``zero``, ``uniform`` (one speed along the inlet vessel everywhere inside) and
+``poiseuille`` (each vessel carries the parabolic profile of a straight channel, joined at
+junctions by a stream function; see ``flow_analytic``).
 """
 
 from __future__ import annotations
@@ -13,14 +15,19 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from swarmcli.core import kernels_raster
 from swarmcli.core.fem import (
     DEFAULT_MESH_SIZE_M,
+    LENGTH_SCALE_M,
     SOLVER_VERSION,
+    FemSolution,
+    Guess,
     Progress,
     reynolds_number,
     solve_flow,
@@ -32,6 +39,8 @@ from swarmcli.errors import FlowFieldError
 FEM_MODELS = ("navier-stokes", "stokes")
 ANALYTIC_MODELS = ("poiseuille", "uniform", "zero")
 FLOW_MODELS = FEM_MODELS + ANALYTIC_MODELS
+KEEP_SOLUTIONS = 8  # Navier-Stokes solutions kept in memory to start from (0.6 MB each, tree5)
+SECANT_SPAN = 3.0  # a second solution at most this many times the distance to the nearest
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,16 +104,25 @@ class FlowSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-def build_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None) -> FlowField:
-    """The field a spec describes: a FEM solve or an analytic field."""
+def build_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None, *,
+               nearby: Sequence[FlowField] = (), continuation: bool = True) -> FlowField:
+    """The field a spec describes: a FEM solve or an analytic field.
+
+    A Navier-Stokes solve starts (``continuation``) from the solution at the nearest Reynolds
+    number among those this process solved on the same mesh and ``nearby`` (solved fields of
+    the same network and grid, e.g. from the cache), when that is nearer than Stokes (Re 0);
+    Newton then converges to the same field as from Stokes, to its tolerance (fem.NEWTON_TOL),
+    in fewer steps. The field and its key do not depend on where the solve started.
+    """
     if spec.model in FEM_MODELS:
-        return fem_flow(raster, spec, progress)
+        return fem_flow(raster, spec, progress, nearby=nearby, continuation=continuation)
     flow = analytic_flow(raster, spec.model, spec.inlet_speed_m_per_s)
     flow.info.update(key=spec.key(raster), **flux_summary(flow, raster))
     return flow
 
 
-def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None) -> FlowField:
+def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None, *,
+             nearby: Sequence[FlowField] = (), continuation: bool = True) -> FlowField:
     """Solve the flow with finite elements and sample it at the nodes inside the vessels."""
     grid, network = raster.grid, raster.network
     say = progress or (lambda _: None)
@@ -114,8 +132,12 @@ def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None) -
                   "mesh_size_m": spec.mesh_size_m, "viscosity_Pa_s": spec.viscosity_Pa_s,
                   "density_kg_m3": spec.density_kg_m3}
     if spec.inlet_speed_m_per_s > 0:
+        guess = (_guess(raster, spec, nearby)
+                 if continuation and spec.model == "navier-stokes" else None)
         sol = solve_flow(network, spec.inlet_speed_m_per_s, spec.model, spec.mesh_size_m,
-                         spec.viscosity_Pa_s, spec.density_kg_m3, say)
+                         spec.viscosity_Pa_s, spec.density_kg_m3, say, guess=guess)
+        if spec.model == "navier-stokes":
+            _remember(raster, spec, sol)
         say(f"sampling onto the grid: {grid.nx} x {grid.ny} nodes")
         tind = np.full(grid.shape, -1, dtype=np.int64)
         ref = np.zeros((*grid.shape, 2))
@@ -124,8 +146,8 @@ def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None) -
         found = tind >= 0
         velocity[found] = sol.sample(tind[found], ref[found])
         info.update(triangles=len(sol.triangles), vertices=len(sol.points),
-                    newton_steps=sol.newton_steps, unlocated_nodes=int((raster.inside
-                                                                        & ~found).sum()),
+                    newton_steps=sol.newton_steps, newton_start=sol.started_from,
+                    unlocated_nodes=int((raster.inside & ~found).sum()),
                     fem_inlet_flux_m2_per_s=sol.inlet_flux_m2_per_s,
                     fem_outlet_flux_m2_per_s=dict(zip(network.outlets,
                                                       sol.cap_flux_m2_per_s[1:], strict=True)))
@@ -137,6 +159,78 @@ def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None) -
                                          spec.viscosity_Pa_s, spec.density_kg_m3),
                 solve_s=time.perf_counter() - t0)
     return flow
+
+
+# -- continuation: Navier-Stokes solutions this process has solved, per network and mesh -------
+
+# (network, mesh size) -> [(Re without dimensions, inlet speed, dofs, mesh digest)], oldest first
+_solutions: OrderedDict[tuple, list[tuple[float, float, np.ndarray, str]]] = OrderedDict()
+
+
+def _mesh_key(raster: Raster, spec: FlowSpec) -> tuple:
+    return raster.network.content_hash, float(f"{spec.mesh_size_m:.12g}")
+
+
+def _re_mm(speed: float, viscosity: float, density: float) -> float:
+    """The Reynolds number of the problem without dimensions (fem: lengths in mm)."""
+    return density * speed * LENGTH_SCALE_M / viscosity
+
+
+def _remember(raster: Raster, spec: FlowSpec, sol: FemSolution) -> None:
+    if sol.dofs is None:
+        return
+    key = _mesh_key(raster, spec)
+    kept = _solutions.setdefault(key, [])
+    kept[:] = [k for k in kept if k[0] != sol.re_mm][-(KEEP_SOLUTIONS - 1):]
+    kept.append((sol.re_mm, spec.inlet_speed_m_per_s, sol.dofs, sol.mesh_digest))
+    _solutions.move_to_end(key)
+    while sum(len(v) for v in _solutions.values()) > KEEP_SOLUTIONS:
+        oldest = next(iter(_solutions))
+        _solutions[oldest].pop(0)
+        if not _solutions[oldest]:
+            del _solutions[oldest]
+
+
+def forget_solutions() -> None:
+    """Drop the solutions kept to start from (the next solve starts from Stokes)."""
+    _solutions.clear()
+
+
+def _guess(raster: Raster, spec: FlowSpec, nearby: Sequence[FlowField]) -> Guess | None:
+    """Where to start: the nearest solution, if it is nearer than Stokes (Re 0), one this
+    process solved on the same mesh (exact dofs) or a ``nearby`` field (sampled); with the
+    next nearest as ``previous`` when the two are close enough for a secant (SECANT_SPAN)."""
+    target = _re_mm(spec.inlet_speed_m_per_s, spec.viscosity_Pa_s, spec.density_kg_m3)
+    found: list[tuple[float, int, Guess]] = []
+    for re, speed, dofs, digest in _solutions.get(_mesh_key(raster, spec), []):
+        found.append((abs(re - target), 0, Guess(f"{speed:g} m/s (in memory)", re, dofs=dofs,
+                                                 mesh_digest=digest)))
+    for other in nearby:
+        i = other.info
+        same = (other.model == "navier-stokes" and other.grid == raster.grid
+                and i.get("solver") == SOLVER_VERSION and other.inlet_speed_m_per_s > 0
+                and float(f"{i.get('mesh_size_m', -1):.12g}") == _mesh_key(raster, spec)[1])
+        if same:
+            re = _re_mm(other.inlet_speed_m_per_s, float(i["viscosity_Pa_s"]),
+                        float(i["density_kg_m3"]))
+            found.append((abs(re - target), 1, Guess(
+                f"{other.inlet_speed_m_per_s:g} m/s (from the cache)", re,
+                velocity=_sampler(other))))
+    found.sort(key=lambda c: c[:2])
+    if not found or found[0][0] >= target:
+        return None
+    best = found[0][2]
+    for _, _, g in found[1:]:
+        if g.re_mm != best.re_mm and abs(g.re_mm - best.re_mm) <= SECANT_SPAN * found[0][0]:
+            return replace(best, previous=g)
+    return best
+
+
+def _sampler(flow: FlowField):
+    """The velocity of a field in units of its inlet speed at (K, 2) points, bilinearly."""
+    def velocity(points: np.ndarray) -> np.ndarray:
+        return sample_bilinear(flow.velocity, flow.grid, points) / flow.inlet_speed_m_per_s
+    return velocity
 
 
 def imported_flow(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str,

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli import __version__
+from swarmcli.core.fem import SOLVER_VERSION
 from swarmcli.core.flow import FEM_MODELS, FlowField, FlowSpec, build_flow, flux_summary
 from swarmcli.core.grid import Grid, Raster
 from swarmcli.core.network import Network, parse_network
@@ -179,14 +180,24 @@ def spec_of(settings) -> FlowSpec:
                     p.fluid_density_kg_m3)
 
 
+def cache_path(raster: Raster, spec: FlowSpec) -> Path:
+    """Where the cache keeps the field of a spec (which may not be there yet)."""
+    return _flow_cache() / f"{spec.key(raster)}.npz"
+
+
 def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
                 progress: Callable[[str], None] | None = None,
                 warn: Callable[[str], None] | None = None) -> FlowField:
-    """The flow field of a spec: from the cache when it holds the key, else solved (and kept)."""
+    """The flow field of a spec: from the cache when it holds the key, else solved (and kept).
+
+    A Navier-Stokes solve starts from the nearest solution this process holds or the cache
+    holds (``core.flow.build_flow``: continuation); the field is the same to the solver's
+    tolerance, so it is cached under the same key.
+    """
     say = progress or (lambda _: None)
     if spec.model not in FEM_MODELS:
         return build_flow(raster, spec)  # analytic: cheaper to build than to read
-    path = _flow_cache() / f"{spec.key(raster)}.npz"
+    path = cache_path(raster, spec)
     if use_cache and path.is_file():
         try:
             flow = load_field(path, raster)
@@ -196,7 +207,8 @@ def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
         except FlowFieldError as e:
             if warn:
                 warn(f"ignoring a damaged cache file ({e}); solving again")
-    flow = build_flow(raster, spec, say)
+    nearby = _nearest_cached(raster, spec) if use_cache and spec.model == "navier-stokes" else []
+    flow = build_flow(raster, spec, say, nearby=nearby)
     if use_cache:
         try:
             save_field(path, flow, raster.network)
@@ -205,6 +217,42 @@ def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
                 warn(f"the solved field is not cached: {e}")
     flow.info["cached"] = False
     return flow
+
+
+def _nearest_cached(raster: Raster, spec: FlowSpec, count: int = 2) -> list[FlowField]:
+    """The cached Navier-Stokes fields of the same network, grid, mesh size and solver at the
+    Reynolds numbers nearest the spec's, nearer than Stokes (Re 0), at most ``count``: where a
+    solve may start from (``build_flow``). Only the small parts of each cache file are read,
+    then those fields; a file that cannot be read is passed over."""
+    folder = _flow_cache()
+    if not folder.is_dir():
+        return []
+    target = spec.density_kg_m3 * spec.inlet_speed_m_per_s / spec.viscosity_Pa_s
+    g, h = raster.grid, raster.network.content_hash
+    near: list[tuple[float, Path]] = []
+    for path in folder.glob("[!.]*.npz"):
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if (str(z["model"]) != "navier-stokes" or str(z["network_sha256"]) != h
+                        or not np.array_equal(z["grid"], [g.x0, g.y0, g.spacing, g.nx, g.ny])):
+                    continue
+                info = json.loads(str(z["info"]))
+                speed = float(z["inlet_speed_m_per_s"])
+            if (info.get("solver") != SOLVER_VERSION
+                    or not math.isclose(info["mesh_size_m"], spec.mesh_size_m, rel_tol=1e-9)):
+                continue
+            re = float(info["density_kg_m3"]) * speed / float(info["viscosity_Pa_s"])
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+            continue
+        if re > 0 and abs(re - target) < target:
+            near.append((abs(re - target), path))
+    out = []
+    for _, path in sorted(near)[:count]:
+        try:
+            out.append(load_field(path, raster))
+        except FlowFieldError:
+            continue
+    return out
 
 
 def clear_cache() -> tuple[int, int]:
@@ -223,8 +271,11 @@ def clear_cache() -> tuple[int, int]:
 # -- CSV tables -------------------------------------------------------------------------------
 
 def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
-               velocity_unit: str | None = None) -> FlowField:
-    """Import a point table (x, y, u, v) as a flow field on the raster's grid."""
+               velocity_unit: str | None = None, solution: str | None = None,
+               plane: float | None = None, plane_tolerance: float | None = None,
+               warn: Callable[[str], None] | None = None) -> FlowField:
+    """Import a point table (any dialect of ``core.cfd_tables``) as a flow field on the raster's
+    grid; ``solution``, ``plane`` and ``plane_tolerance`` as ``core.flow_import.parse_table``."""
     from swarmcli.core.flow import imported_flow
     from swarmcli.core.flow_import import parse_table
 
@@ -237,14 +288,26 @@ def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
         raise FlowFieldError(f"table {path} does not exist") from None
     except OSError as e:
         raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
+    text = _decode(data, path)
+    xy, uv, info = parse_table(text, str(path), length_unit, velocity_unit, solution, plane,
+                               plane_tolerance, warn)
+    return imported_flow(raster, xy, uv, str(path), info)
+
+
+def _decode(data: bytes, path: Path) -> str:
+    """The text of a table: UTF-16 after its byte-order mark, else UTF-8 (with or without a
+    BOM), else the Windows code page cp1252 (COMSOL and Fluent on Windows write it)."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        try:
+            return data.decode("utf-16")
+        except UnicodeDecodeError:
+            raise FlowFieldError(f"table {path} is not valid UTF-16 text") from None
     if b"\0" in data[:65536]:
         raise FlowFieldError(f"table {path} is a binary file, not a text table (x, y, u, v)")
     try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:  # COMSOL on Windows writes the local code page
-        text = data.decode("cp1252", errors="replace")
-    xy, uv, units = parse_table(text, str(path), length_unit, velocity_unit)
-    return imported_flow(raster, xy, uv, str(path), units)
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return data.decode("cp1252", errors="replace")
 
 
 def write_table(path: str | Path, flow: FlowField, raster: Raster, stride: int = 1) -> int:

@@ -1,10 +1,12 @@
 """Where a sweep's jobs run: in this process, in a local process pool, or on a Dask cluster.
 
-This is the only module that imports dask. Jobs are ``run.PointJob``s (the trials of one grid
+This is the only module that imports dask. Jobs are ``worker.PointJob``s (the trials of one grid
 point); every backend runs the same function on them, so the same seeds give the same rows
-serially, in parallel and on a cluster. A pool's processes start by spawning (no fork of a
-parent that holds threads) and ignore SIGINT, so Ctrl-C reaches only the parent, which stops
-them; numba gets cores / processes threads in each.
+serially, in parallel and on a cluster. Before them, ``solve_flows`` solves the flow fields a
+sweep lacks (``worker.FlowJob``s) on the same kind of workers, each into the shared cache. A
+pool's processes start by spawning (no fork of a parent that holds threads) and ignore SIGINT,
+so Ctrl-C reaches only the parent, which stops them; numba gets cores / processes threads in
+each.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
 from swarmcli.errors import ParameterError, SwarmError
-from swarmcli.sweep.worker import PointJob, run_job
+from swarmcli.sweep.worker import FlowJob, PointJob, run_job, solve_flow_job
 
 OnRows = Callable[[list[dict]], None]
+OnSolved = Callable[[FlowJob, dict], None]
 CONNECT_TIMEOUT_S = 10  # to reach a Dask scheduler
 
 
@@ -111,34 +114,86 @@ def _pool(jobs: list[PointJob], workers: int, on_rows: OnRows) -> None:
         pool.join()
 
 
-def _dask(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
+def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
+    """A Dask client: of a LocalCluster of ``workers`` processes (started here, closed with
+    ``stack``) or of the running cluster at ``backend.scheduler``."""
     try:
         import logging
 
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, LocalCluster
     except ImportError:
         raise ParameterError("--dask and --scheduler need dask.distributed, which is not "
                          "installed; install it with: pip install 'swarmcli[cluster]'") from None
+    if backend.scheduler == "local":
+        cluster = stack.enter_context(LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True,
+            dashboard_address=None, silence_logs=logging.ERROR))
+        return stack.enter_context(Client(cluster))
+    try:
+        return stack.enter_context(Client(backend.scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"))
+    except (OSError, TimeoutError) as e:
+        raise SwarmError(f"--scheduler {backend.scheduler}: cannot connect "
+                         f"({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+                         ) from None
+
+
+def _dask(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
     with contextlib.ExitStack() as stack:
+        client = _client(stack, backend, backend.workers)
         if backend.scheduler == "local":
-            cluster = stack.enter_context(LocalCluster(
-                n_workers=backend.workers, threads_per_worker=1, processes=True,
-                dashboard_address=None, silence_logs=logging.ERROR))
-            client = stack.enter_context(Client(cluster))
             threads = max(1, cores() // backend.workers)
             jobs = [replace(j, numba_threads=threads) for j in jobs]
-        else:
-            try:
-                client = stack.enter_context(Client(backend.scheduler,
-                                                          timeout=f"{CONNECT_TIMEOUT_S}s"))
-            except (OSError, TimeoutError) as e:
-                raise SwarmError(f"--scheduler {backend.scheduler}: cannot connect "
-                                 f"({str(e).splitlines()[0] if str(e) else type(e).__name__})"
-                                 ) from None
+        from dask.distributed import as_completed
+
         futures = client.map(run_job, jobs, pure=False)
         try:
             for future in as_completed(futures):
                 on_rows(future.result())
+        except BaseException:
+            client.cancel(futures)
+            raise
+
+
+def solve_flows(jobs: list[FlowJob], backend: Backend, on_solved: OnSolved) -> None:
+    """Solve the jobs' flow fields in parallel, each into the shared solve cache, on the
+    backend's kind of workers: a local pool of min(workers, jobs) processes, or Dask workers
+    (a LocalCluster as large, or the running cluster); serially here for the serial backend.
+    ``on_solved(job, record)`` gets each job's record (``worker.solve_flow_job``) in the parent
+    as soon as it is done. A job's error, or one in ``on_solved``, stops the others and is
+    raised. The jobs go out in their order, so put first those to start first."""
+    if not jobs:
+        return
+    if backend.kind == "serial":
+        for job in jobs:
+            on_solved(job, solve_flow_job(job))
+        return
+    n = min(backend.workers, len(jobs)) if backend.workers else len(jobs)
+    if backend.kind == "processes" or backend.scheduler == "local":
+        jobs = [replace(j, numba_threads=max(1, cores() // n)) for j in jobs]
+    by_index = {j.index: j for j in jobs}
+    if backend.kind == "processes":
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(n, initializer=_ignore_sigint)
+        try:
+            for record in pool.imap_unordered(solve_flow_job, jobs):
+                on_solved(by_index[record["index"]], record)
+            pool.close()
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
+        return
+    with contextlib.ExitStack() as stack:
+        client = _client(stack, backend, n)
+        from dask.distributed import as_completed
+
+        futures = client.map(solve_flow_job, jobs, pure=False)
+        try:
+            for future in as_completed(futures):
+                record = future.result()
+                on_solved(by_index[record["index"]], record)
         except BaseException:
             client.cancel(futures)
             raise

@@ -99,3 +99,83 @@ def test_bad_solver_settings_are_refused():
         fem.mesh_network(load_network("tree5"), 1e-7)
     with pytest.raises(FlowFieldError, match="allowed: navier-stokes, stokes, poiseuille"):
         FlowSpec("fem", 0.01)
+
+
+def _agree(a, b) -> tuple[float, float]:
+    """The largest velocity difference over the largest speed; the largest difference of the
+    outlet shares (percentage points)."""
+    du = float(np.abs(a.velocity - b.velocity).max()) / b.max_speed_m_per_s
+    shares = a.info["outlet_share_percent"]
+    return du, max(abs(v - b.info["outlet_share_percent"][k]) for k, v in shares.items())
+
+
+# What "the same field" means for a continued solve: Newton stops when its update is below
+# fem.NEWTON_TOL (1e-10) of the solution, and converges quadratically, so both solves end at the
+# discrete solution to about 1e-13 of the largest speed (measured: 1e-15); allowed here: 1e-9
+CONTINUED_TOL = 1e-9
+
+
+def test_continuation_gives_the_field_from_stokes_in_fewer_steps(rasters):
+    """tree5 (0.2 mm mesh) at 0.055 m/s, started from the solve at 0.05 m/s (its dofs kept in
+    memory, or its grid field as the cache holds it) or from the line through the solves at
+    0.045 and 0.05 m/s, is the field solved from Stokes, to the solver's tolerance, in no more
+    Newton steps and without the Stokes solve."""
+    from swarmcli.core import flow as flow_module
+
+    raster = rasters("tree5")
+    spec = FlowSpec("navier-stokes", 0.055, 2e-4)
+    plain = build_flow(raster, spec, continuation=False)
+    assert plain.info["newton_start"] == "stokes"
+    flow_module.forget_solutions()
+    before = build_flow(raster, FlowSpec("navier-stokes", 0.05, 2e-4))
+    said: dict[str, list[str]] = {"memory": [], "cache": []}
+    memory = build_flow(raster, spec, said["memory"].append)
+    flow_module.forget_solutions()
+    cache = build_flow(raster, spec, said["cache"].append, nearby=[before])
+    flow_module.forget_solutions()
+    for v in (0.045, 0.05):
+        build_flow(raster, FlowSpec("navier-stokes", v, 2e-4))
+    said["secant"] = []
+    secant = build_flow(raster, spec, said["secant"].append)
+    assert secant.info["newton_steps"] <= memory.info["newton_steps"]
+    for name, flow, start in [("memory", memory, "0.05 m/s (in memory)"),
+                              ("cache", cache, "0.05 m/s (from the cache)"),
+                              ("secant", secant, "0.05 m/s (in memory), extrapolated from "
+                               "0.045 m/s (in memory)")]:
+        assert flow.info["newton_start"] == start, name
+        assert any(line.startswith(f"starting Newton from the solution at {start}")
+                   for line in said[name])
+        assert "solving Stokes" not in said[name]
+        assert flow.info["newton_steps"] <= plain.info["newton_steps"]
+        du, dshare = _agree(flow, plain)
+        assert du < CONTINUED_TOL and dshare < 1e-7, (name, du, dshare)
+        assert flow.info["key"] == plain.info["key"]  # the same field: the same cache key
+    flow_module.forget_solutions()
+
+
+def test_a_start_farther_than_stokes_or_of_another_mesh_is_not_used(rasters):
+    from swarmcli.core import flow as flow_module
+
+    raster = rasters("y")
+    flow_module.forget_solutions()
+    build_flow(raster, FlowSpec("navier-stokes", 0.04, 2e-4))
+    build_flow(raster, FlowSpec("navier-stokes", 0.02, 2.5e-4))
+    assert build_flow(raster, FlowSpec("navier-stokes", 0.015, 2e-4)).info[
+        "newton_start"] == "stokes"  # 0.04 is farther than Stokes; 0.02 is another mesh
+    assert build_flow(raster, FlowSpec("navier-stokes", 0.035, 2e-4)).info[
+        "newton_start"] == "0.04 m/s (in memory)"
+    flow_module.forget_solutions()
+
+
+@pytest.mark.filterwarnings("ignore:Matrix is exactly singular")
+def test_a_start_newton_fails_from_falls_back_to_stokes():
+    """A guess Newton cannot converge from (here NaN) costs its steps, then the solve is the
+    plain one, exactly."""
+    net = load_network("y")
+    plain = fem.solve_flow(net, 0.04, "navier-stokes", 2e-4, 1e-3, 998.0)
+    said: list[str] = []
+    bad = fem.Guess("nowhere", 10.0, velocity=lambda pts: np.full((len(pts), 2), np.nan))
+    again = fem.solve_flow(net, 0.04, "navier-stokes", 2e-4, 1e-3, 998.0, said.append, bad)
+    assert "Newton did not converge from that solution: solving from Stokes" in said
+    assert again.started_from == "stokes" and again.newton_steps == plain.newton_steps
+    np.testing.assert_array_equal(again.dofs, plain.dofs)

@@ -13,7 +13,7 @@ from swarmcli.core.grid import rasterise
 from swarmcli.core.network import load_network, parse_network
 from swarmcli.errors import FlowFieldError
 from swarmcli.session import flowstore
-from tests.conftest import raster_of
+from tests.conftest import DATA, raster_of
 
 
 @pytest.fixture
@@ -154,8 +154,11 @@ def test_comsol_style_tables_with_units_in_the_header(tmp_path, fems):
 @pytest.mark.parametrize("text, units, expected", [
     ("x (m),y (m),u (m/s)\n0,0,1\n", {}, "no column 'v' in the header"),
     ("a,b,c,d\n1,2,3,4\n", {}, "no header line naming the columns x, y, u, v"),
-    ("x (m),y (m),u (m/s),v (m/s)\n0.001,0,nan,0\n", {}, "hold NaN or infinite values, the "
-     "first at line 2 (u)"),
+    # NaN marks points outside the fluid (dropped, counted); infinity is no velocity
+    ("x (m),y (m),u (m/s),v (m/s)\n0.001,0,nan,0\n", {}, "all 1 points lie outside the fluid "
+     "(NaN); allowed: a table with points inside the vessels"),
+    ("x (m),y (m),u (m/s),v (m/s)\n0.001,0,0.01,0\n0.002,0,inf,0\n", {}, "1 rows hold "
+     "infinite values, the first at line 3 (u)"),
     ("x (m),y (m),u (m/s),v (m/s)\n0.001,0,fast,0\n", {}, "line 2: u = 'fast' is not a number"),
     ("x,y,u,v\n0.001,0,0.01,0\n", {}, "the length unit is not given"),
     ("x (m),y (m),u (m/s),v (m/s)\n0.001,0,0.01,0\n", {"length_unit": "mm"},
@@ -208,3 +211,131 @@ def test_field_info_is_json(fems):
     info = fems("y", "navier-stokes", 0.06).info
     assert json.loads(json.dumps(info, allow_nan=False)) == info
     assert {"key", "reynolds", "triangles", "grid_points", "solve_s"} <= info.keys()
+
+
+# -- CFD exports (tests/data/cfd/, made by make_cfd_tables.py) --------------------------------
+
+CFD = DATA / "cfd"
+U_TABLES = 0.005  # m/s: the centre-line speed of the tables' Poiseuille flow
+
+
+@pytest.mark.parametrize("name, options, factor", [
+    ("comsol-chip.txt", {}, 1.0),
+    ("comsol-transient.csv", {"solution": "t=0.5"}, 0.5),
+    ("comsol-duct-3d.txt", {"plane": 0.5}, 1.0),
+    ("comsol-duct-3d.txt", {"plane": 0.25}, 0.75),
+    ("paraview-slice.csv", {"length_unit": "m", "velocity_unit": "m/s"}, 1.0),
+    ("openfoam-cloud_U.csv", {}, 1.0),
+    ("openfoam-zNormal_U.raw", {}, 1.0),
+    ("fluent-nodes.csv", {}, 1.0),
+    ("fluent-nodes.txt", {}, 1.0),
+])
+def test_cfd_exports_import_to_the_known_field(name, options, factor):
+    """At the table's points (nodes of the grid) the field is the Poiseuille flow of the table;
+    the flux is that of its profile (linear between the table's rows, zero at the walls) and
+    leaves through the outlet as it came in."""
+    raster = raster_of("straight")
+    g = raster.grid
+    field = flowstore.read_table(CFD / name, raster, **options)
+    info = field.info
+    assert info["source"] == str(CFD / name) and info["points_used"] > 100
+    assert info["points_outside"] == 0
+    points = _table_points(name, options)
+    ix = np.rint((points[:, 0] - g.x0) / g.spacing).astype(int)
+    iy = np.rint((points[:, 1] - g.y0) / g.spacing).astype(int)
+    assert np.abs(g.x0 + ix * g.spacing - points[:, 0]).max() < 1e-12  # on grid nodes
+    expected = factor * U_TABLES * (1 - (2 * points[:, 1] / 1e-3) ** 2)
+    # not on the walls (zero there) nor on the caps (the field continues through them)
+    inside = (np.abs(points[:, 1]) < 0.5e-3 - 1e-9) & (np.abs(points[:, 0] - 5e-3) < 5e-3 - 1e-9)
+    assert inside.sum() >= 69  # 23 x 3 at least
+    np.testing.assert_allclose(field.velocity[iy, ix, 0][inside], expected[inside], rtol=1e-9)
+    np.testing.assert_allclose(field.velocity[iy, ix, 1], 0, atol=1e-15)
+    rows = np.unique(np.round(points[:, 1], 9))
+    profile_y = np.unique(np.concatenate([[-0.5e-3, 0.5e-3], rows]))
+    profile_u = factor * U_TABLES * (1 - (2 * profile_y / 1e-3) ** 2)
+    flux = float(np.sum(np.diff(profile_y) * (profile_u[1:] + profile_u[:-1]) / 2))
+    inlet, (outlet,) = info["inlet_flux_m2_per_s"], info["outlet_flux_m2_per_s"].values()
+    assert inlet == pytest.approx(flux, rel=0.01)
+    assert abs(outlet - inlet) < 1e-4 * inlet
+
+
+def _table_points(name: str, options: dict) -> np.ndarray:
+    """The points (m) a table holds inside the fluid (of its plane), from its own numbers."""
+    from swarmcli.core.flow_import import parse_table
+
+    data = (CFD / name).read_bytes()
+    text = data.decode("cp1252" if name == "comsol-transient.csv" else "utf-8-sig")
+    xy, _, _ = parse_table(text, name, **options)
+    return xy
+
+
+def test_encodings_byte_order_marks_and_line_endings_read_alike(tmp_path):
+    raster = raster_of("straight")
+    text = (CFD / "comsol-chip.txt").read_text(encoding="utf-8")
+    base = flowstore.read_table(CFD / "comsol-chip.txt", raster).velocity
+    accented = text.replace("chip.mph", "puce_étude_µ.mph")
+    variants = {"crlf.txt": text.replace("\n", "\r\n").encode(),
+                "bom.txt": "\ufeff".encode() + text.encode(),
+                "utf16.txt": accented.encode("utf-16"),
+                "cp1252.txt": accented.replace("\n", "\r\n").encode("cp1252"),
+                "utf8.txt": accented.encode("utf-8")}
+    for name, data in variants.items():
+        (tmp_path / name).write_bytes(data)
+        back = flowstore.read_table(tmp_path / name, raster)
+        np.testing.assert_array_equal(back.velocity, base, err_msg=name)
+        assert back.info["points_outside_fluid"] == 104
+    # the committed tables in cp1252 with µm (and CRLF), and in UTF-8 with a BOM and µm/s
+    transient = flowstore.read_table(CFD / "comsol-transient.csv", raster, solution="t=1")
+    assert transient.info["length_unit"] == "µm"
+    duct = flowstore.read_table(CFD / "comsol-duct-3d.txt", raster, plane=0.5)
+    assert duct.info["velocity_unit"] == "µm/s"
+    assert duct.inlet_speed_m_per_s == pytest.approx(0.96 * U_TABLES)  # rows at y = +-0.1 mm
+
+
+def test_a_warning_about_w_reaches_the_caller(tmp_path):
+    lines = (CFD / "comsol-duct-3d.txt").read_text(encoding="utf-8-sig").splitlines()
+    out = []
+    for line in lines:
+        cells = line.split()
+        if line[:1].isdigit() and cells[2] == "0.25":
+            cells[5] = repr(0.1 * float(cells[3]))  # w = u / 10 in the plane z = 0.25
+            line = "  ".join(cells)
+        out.append(line)
+    (tmp_path / "w.txt").write_text("\n".join(out) + "\n", encoding="utf-8")
+    said: list[str] = []
+    field = flowstore.read_table(tmp_path / "w.txt", raster_of("straight"), plane=0.25,
+                                 warn=said.append)
+    assert field.info["w_share"] == pytest.approx(0.1)
+    assert len(said) == 1 and "w reaches 10% of the largest in-plane speed in the plane " \
+        "z=0.25" in said[0]
+
+
+def test_a_solve_starts_from_the_nearest_cached_field_and_is_cached_as_the_plain_one(solves):
+    """A process that holds no solution (a sweep's worker) starts a Navier-Stokes solve from the
+    cached field of the same network, grid and mesh at the nearest Reynolds number, when that
+    is nearer than Stokes; the field is the plain solve's to the solver's tolerance, and the
+    cache file is the one of its key."""
+    from swarmcli.core.flow import build_flow
+
+    raster = raster_of("y")
+    for spec in (FlowSpec("navier-stokes", 0.02, 2e-4), FlowSpec("navier-stokes", 0.04, 2e-4),
+                 FlowSpec("navier-stokes", 0.034, 2.5e-4), FlowSpec("stokes", 0.034, 2e-4)):
+        flowstore.cached_flow(raster, spec)
+    flow_module.forget_solutions()  # as a fresh process: only the cache
+    spec = FlowSpec("navier-stokes", 0.035, 2e-4)
+    said: list[str] = []
+    flow = flowstore.cached_flow(raster, spec, progress=said.append)
+    assert flow.info["newton_start"] == "0.04 m/s (from the cache)"  # not the other mesh's
+    assert "solving Stokes" not in said
+    flow_module.forget_solutions()
+    plain = build_flow(raster, spec, continuation=False)
+    assert np.abs(flow.velocity - plain.velocity).max() < 1e-9 * plain.max_speed_m_per_s
+    assert flow.info["key"] == plain.info["key"]
+    stored = flowstore.cached_flow(raster, spec)
+    assert stored.info["cached"] and stored.info["key"] == plain.info["key"]
+    assert flowstore.cache_path(raster, spec).name == f"{plain.info['key']}.npz"
+    flow_module.forget_solutions()
+    # 0.008: the nearest cached field (0.02) is farther than Stokes (Re 0)
+    assert flowstore.cached_flow(raster, FlowSpec("navier-stokes", 0.008, 2e-4)).info[
+        "newton_start"] == "stokes"
+    flow_module.forget_solutions()
