@@ -97,8 +97,12 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
 
     real, sort_min = swarm.kernels.advance, swarm.SORT_MIN_PARTICLES
 
-    def previous(*args):  # the previous kernel takes no fast-path table
-        reference_kernels.advance(*args[:-1])
+    def previous(*args):
+        # The previous kernel takes no fast-path table and no parts (kernels_region.in_parts):
+        # it runs over all the chains on numba's threads, called for part 0 alone.
+        *state, _free, part, _parts = args
+        if part == 0:
+            reference_kernels.advance(*state)
 
     swarm.kernels.advance, swarm.SORT_MIN_PARTICLES = previous, len(positions) + 1
     try:

@@ -250,7 +250,7 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
             result = run_headless(
                 settings, source, on_step=progress, use_cache=use_cache,
                 progress=solve_progress(), warn=warn, log=log, real_time=real_time,
-                on_log_open=log_opened)
+                on_log_open=log_opened, write=_stderr, terminal=sys.stderr.isatty())
     except BaseException as e:  # interrupted or failed: the log has been closed, say where
         if progress is not None:
             progress.close()
@@ -279,12 +279,19 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         clipped_steps=result.clipped_steps,
         wall_s=result.wall_s,
         setup_s=result.setup_s,
+        compile_s=result.compile_s,
+        kernels_compiled=result.kernels_compiled,
         log=None if result.log_path is None else str(result.log_path),
     )
     if as_json:
         typer.echo(json.dumps(report, allow_nan=False))
         return
     typer.echo(_summary(report))
+
+
+def _stderr(text: str) -> None:
+    sys.stderr.write(text)
+    sys.stderr.flush()
 
 
 def _summary(r: dict) -> str:

@@ -4,16 +4,25 @@ For every chain still in the network it finds the vessel frame it is in (the pla
 labels), how far it is short of the goal side of the next bifurcation, how long it has until
 that bifurcation splits (from its observed speed along the vessel) and so how urgent it is, and
 sums the urgency per vessel. SI units; see ``control.ExpertController`` for the rules.
+
+``expert_pass`` and ``mean_direction`` hand the compiled passes their arrays read-only and
+their scalars as floats, so that each pass is compiled for one signature whatever its caller
+holds (numba compiles a version per writability: the positions of a large or a GPU trial
+are read-only copies, and the expert's ``prev`` alternates between those and its own copy).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
+import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels_region import ACTIVE
+from swarmcli.core.kernels_region import ACTIVE, KERNEL, canonical_grid, readonly
+
+if TYPE_CHECKING:
+    from swarmcli.core.tables import GridScalars
 
 DECIDE, DONE, LOST = 0, 1, 2  # roles of a vessel in the expert's plan
 
@@ -31,9 +40,12 @@ class ExpertKnobs(NamedTuple):
     rest_share: float  # "resting": moving on slower than this x the possible drift
 
 
-@njit(cache=True, nogil=True)
-def expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down, goal_side,
-                half, length, reach, away, knobs, possible, prev_g, limit, weight, harm, samples):
+def expert_pass(pos: np.ndarray, status: np.ndarray, prev: np.ndarray, dt: float,
+                grid: GridScalars, label: np.ndarray, direction: np.ndarray, role: np.ndarray,
+                start: np.ndarray, down: np.ndarray, goal_side: np.ndarray, half: np.ndarray,
+                length: np.ndarray, reach: np.ndarray, away: np.ndarray, knobs: ExpertKnobs,
+                possible: float, prev_g: tuple[float, float], limit: float, weight: np.ndarray,
+                harm: np.ndarray, samples: np.ndarray) -> tuple[int, float, float, int]:
     """Sum the chains' urgency (weight) and fragility (harm) per vessel, in place.
 
     prev (N, 2): the positions at the last command, dt seconds ago (dt <= 0: none yet).
@@ -45,6 +57,17 @@ def expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down
     stride-th chain, stride = len(status) // len(samples) + 1). Returns (number of chains on
     the route, their summed descent direction x, y, number of samples written).
     """
+    plan = (readonly(a) for a in (label, direction, role, start, down, goal_side, half, length,
+                                  reach, away))
+    return _expert_pass(readonly(pos), readonly(status), readonly(prev), float(dt),
+                        canonical_grid(grid), *plan, ExpertKnobs(*map(float, knobs)),
+                        float(possible), (float(prev_g[0]), float(prev_g[1])), float(limit),
+                        weight, harm, samples)
+
+
+@njit(**KERNEL)
+def _expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down, goal_side,
+                 half, length, reach, away, knobs, possible, prev_g, limit, weight, harm, samples):
     x0 = grid.x0
     y0 = grid.y0
     inv_h = grid.inv_h
@@ -118,10 +141,16 @@ def expert_pass(pos, status, prev, dt, grid, label, direction, role, start, down
     return on, sx, sy, m
 
 
-@njit(cache=True, nogil=True)
-def mean_direction(pos, status, grid, direction):
+def mean_direction(pos: np.ndarray, status: np.ndarray, grid: GridScalars,
+                   direction: np.ndarray) -> tuple[float, float, int]:
     """Sum of the descent directions at the nearest nodes of the active chains, and their
-    number: (sx, sy, count). grid: a tables.GridScalars."""
+    number: (sx, sy, count)."""
+    return _mean_direction(readonly(pos), readonly(status), canonical_grid(grid),
+                           readonly(direction))
+
+
+@njit(**KERNEL)
+def _mean_direction(pos, status, grid, direction):
     x0 = grid.x0
     y0 = grid.y0
     inv_h = grid.inv_h

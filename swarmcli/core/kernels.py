@@ -10,7 +10,7 @@ them); the tables are the named tuples of ``tables``. Same conventions as ``kern
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from swarmcli.core.kernels_region import (
     ACTIVE,
@@ -22,6 +22,8 @@ from swarmcli.core.kernels_region import (
     CELL_WALL,
     FIRST_OUTLET,
     INLET,
+    INLINE,
+    KERNEL,
     flow_at,
     inside_cell,
     locate,
@@ -38,7 +40,7 @@ BLOCK = 64  # chunks of neighbouring particles that one thread advances together
 FAST_STEP = 0.99  # fast_step takes steps up to this many cells long (margin for rounding)
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, flow, walls,
                region, caps):
     """One minor step of particle i (step k of the call)."""
@@ -123,10 +125,11 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
         exit_time[i] = t0 + (k + f) * dt
 
 
-@njit(parallel=True, cache=True, nogil=True)
+@njit(**KERNEL)
 def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, flow, walls,
-            region, caps, free):
-    """Advance every active particle by n_steps minor steps of dt, starting at time t0.
+            region, caps, free, part, parts):
+    """Advance every active particle of part ``part`` of ``parts`` by n_steps minor steps of
+    dt, starting at time t0 (the parts together hold every particle once).
 
     pos (N, 2) m, status (N,) int16 and exit_time (N,) s are updated in place. (vmx, vmy) is
     the magnetic drift velocity (m/s), constant over the call; a particle moves with the
@@ -134,11 +137,14 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
     crosses cap c gets status caps.status[c], its crossing point and time, and stops.
     grid, flow, walls, region, caps, free: the fields of a tables.KernelTables.
 
-    Each thread advances CHUNK particles in lockstep, step by step: one particle's steps form
-    a chain of dependent operations, and interleaving independent chains lets the CPU overlap
+    A call advances CHUNK particles in lockstep, step by step: one particle's steps form a
+    chain of dependent operations, and interleaving independent chains lets the CPU overlap
     them. Particles do not interact, so the order changes nothing in the results; the engine
     keeps them sorted by grid cell, so that neighbours in memory read the same table rows.
-    Most steps take fast_step; the others take minor_step, with the same results.
+    Most steps take fast_step; the others take minor_step, with the same results. The parts
+    run at once on several threads (kernels_region.in_parts): numba's parallel=True compiled
+    the whole minor step into four more libraries (its gufunc and wrappers), most of the
+    compile time of this kernel.
     """
     n = pos.shape[0]
     x0 = grid.x0
@@ -152,8 +158,9 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
     chunks = (n + CHUNK - 1) // CHUNK
     blocks = (chunks + BLOCK - 1) // BLOCK
     stride = _coprime_stride(blocks)
-    for b in prange(blocks * BLOCK):
-        # Threads take contiguous ranges of b; block (b // BLOCK) * stride mod blocks deals
+    total = blocks * BLOCK
+    for b in range(part * total // parts, (part + 1) * total // parts):
+        # Parts take contiguous ranges of b; block (b // BLOCK) * stride mod blocks deals
         # the blocks of neighbouring particles out over all of them, so that the threads
         # share the costly parts of the swarm (chains on walls) evenly.
         chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
@@ -172,7 +179,7 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
                            flow, walls, region, caps)
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def _coprime_stride(m):
     """A stride near m times the golden ratio's fractional part with no factor in common
     with m (so that b -> b * stride mod m permutes 0..m-1)."""
@@ -186,7 +193,7 @@ def _coprime_stride(m):
         s += 1
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq, flow, free):
     """minor_step of particle i where no wall is near: move it and return True, or return
     False (and move nothing) where minor_step must decide.

@@ -1,14 +1,14 @@
 """CUDA kernels (numba.cuda) of the minor loop: the CPU kernels' physics, one thread a chain.
 
-The physics has one source: every scalar helper of the CPU kernels (locate, bilinear, inside,
+The physics has one source: every scalar helper of the CPU kernels (locate, bilinear_vector, inside,
 crossed_cap, slide, reflect, round_corner, first_wall_crossed, bounce_exact, minor_step ...) is
 compiled a second time, from its Python source, as a CUDA device function. Each copy gets its
 own globals, in which the names of the other helpers are bound to their device copies, so that
 no device function ever calls a CPU-compiled one (the simulator would allow that, a GPU would
 not, and a test under the simulator would then prove nothing). The helpers allocate nothing,
 raise nothing and use only scalar maths, named tuples and array indexing, which CUDA has; only
-``advance``, whose ``prange`` over chunks of particles is a CPU idea, is written again here as
-a kernel with one thread per particle.
+``advance``, whose loop over chunks of particles is a CPU idea, is written again here as a
+kernel with one thread per particle.
 
 Importing this module imports numba.cuda; ``backend`` imports it only when a trial asks for
 the cuda backend. With ``NUMBA_ENABLE_CUDASIM=1`` numba's CUDA simulator runs the same code
@@ -32,8 +32,8 @@ THREADS_PER_BLOCK = 128
 # matter to numba, which resolves a device function's globals when it compiles the kernel,
 # but it reads well), each with the module it comes from.
 SHARED_HELPERS = {
-    kernels_region: ("locate", "bilinear", "bilinear2", "flow_at", "in_convex", "inside_cell",
-                     "inside"),
+    kernels_region: ("locate", "bilinear_vector", "bilinear2", "flow_at", "in_convex",
+                     "inside_cell", "inside"),
     kernels_walls: ("crossed_cap", "slide", "segment_normal", "first_wall_crossed",
                     "round_corner", "_grid_normal", "reflect", "bounce_exact"),
     kernels: ("minor_step",),
@@ -67,7 +67,7 @@ def _device_copies() -> dict[str, Any]:
         namespace.update(vars(module))
     namespace.update(max=_max2, min=_min2)
     for name, dispatcher in cpu_helpers().items():
-        f = dispatcher.py_func
+        f = dispatcher.py_func  # the source: CPU helpers have no Python entry point
         clone = types.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__,
                                    f.__closure__)
         clone.__doc__ = f.__doc__

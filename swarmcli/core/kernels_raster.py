@@ -2,7 +2,8 @@
 the cell order in which the engine keeps its particles.
 
 Same conventions as ``kernels_region``: arrays, scalars and the named tuples of ``tables`` in,
-results written in place, SI units.
+results written in place, SI units. The setup kernels take their inputs through Python
+functions that pass them read-only (kernels_region.readonly): one compiled signature each.
 """
 
 from __future__ import annotations
@@ -10,12 +11,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from swarmcli.core.kernels_region import ACTIVE, CELL_INSIDE, in_convex, locate
+from swarmcli.core.kernels_region import (
+    ACTIVE,
+    CELL_INSIDE,
+    HELPER,
+    INLINE,
+    KERNEL,
+    in_convex,
+    locate,
+    readonly,
+)
 
 
-@njit(cache=True, nogil=True)
+@njit(**HELPER)
 def _window(ax, ay, bx, by, pad, x0, y0, h, nx, ny):
     i0 = max(0, int(math.floor((min(ax, bx) - pad - x0) / h)))
     i1 = min(nx - 1, int(math.ceil((max(ax, bx) + pad - x0) / h)))
@@ -24,30 +34,44 @@ def _window(ax, ay, bx, by, pad, x0, y0, h, nx, ny):
     return i0, i1, j0, j1
 
 
-@njit(cache=True, nogil=True)
-def raster_inside(pieces, x0, y0, h, out):
+def raster_inside(pieces: np.ndarray, x0: float, y0: float, h: float, out: np.ndarray) -> None:
     """Mark out[iy, ix] for every node inside any of the convex pieces (closed)."""
+    _raster_inside(readonly(pieces), float(x0), float(y0), float(h), out)
+
+
+@njit(**KERNEL)
+def _raster_inside(pieces, x0, y0, h, out):
     ny, nx = out.shape
     for p in range(pieces.shape[0]):
-        lo_x = pieces[p, :, 0].min()
-        hi_x = pieces[p, :, 0].max()
-        lo_y = pieces[p, :, 1].min()
-        hi_y = pieces[p, :, 1].max()
+        lo_x = hi_x = pieces[p, 0, 0]
+        lo_y = hi_y = pieces[p, 0, 1]
+        for e in range(1, pieces.shape[1]):  # loops, not numpy's min and max: less to compile
+            lo_x = min(lo_x, pieces[p, e, 0])
+            hi_x = max(hi_x, pieces[p, e, 0])
+            lo_y = min(lo_y, pieces[p, e, 1])
+            hi_y = max(hi_y, pieces[p, e, 1])
         i0, i1, j0, j1 = _window(lo_x, lo_y, hi_x, hi_y, 0.0, x0, y0, h, nx, ny)
+        q = np.int32(p)  # the type inside_cell passes: one compiled in_convex serves both
         for iy in range(j0, j1 + 1):
             for ix in range(i0, i1 + 1):
-                if not out[iy, ix] and in_convex(pieces, p, x0 + ix * h, y0 + iy * h):
+                if not out[iy, ix] and in_convex(pieces, q, x0 + ix * h, y0 + iy * h):
                     out[iy, ix] = True
 
 
-@njit(cache=True, nogil=True)
-def raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
+def raster_wall_distance(segs: np.ndarray, band: float, x0: float, y0: float, h: float,
+                         dist: np.ndarray, away: np.ndarray, nearest: np.ndarray) -> None:
     """Distance from every node to the nearest boundary segment, capped at band.
 
     away[iy, ix] is the unit vector from that nearest point to the node (for a node on the
     boundary: the segment's left normal, which points into the vessel), nearest[iy, ix] the
     segment's index. dist is pre-filled with band, away with zeros, nearest with -1.
     """
+    _raster_wall_distance(readonly(segs), float(band), float(x0), float(y0), float(h), dist,
+                          away, nearest)
+
+
+@njit(**KERNEL)
+def _raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
     ny, nx = dist.shape
     for s in range(segs.shape[0]):
         ax = segs[s, 0, 0]
@@ -79,14 +103,20 @@ def raster_wall_distance(segs, band, x0, y0, h, dist, away, nearest):
                         away[iy, ix, 1] = ex / el
 
 
-@njit(cache=True, nogil=True)
-def locate_nodes(points, triangles, x0, y0, h, mask, tind, ref):
+def locate_nodes(points: np.ndarray, triangles: np.ndarray, x0: float, y0: float, h: float,
+                 mask: np.ndarray, tind: np.ndarray, ref: np.ndarray) -> None:
     """For every node with mask[iy, ix], the triangle that holds it and its coordinates there.
 
     Triangle t has vertices points[triangles[t]]; ref[iy, ix] = (X, Y) are the reference
     coordinates of the node (vertex 0 at (0, 0), vertex 1 at (1, 0), vertex 2 at (0, 1)). tind is
     pre-filled with -1; nodes in no triangle (up to round-off on the boundary) keep -1.
     """
+    _locate_nodes(readonly(points), readonly(triangles), float(x0), float(y0), float(h),
+                  readonly(mask), tind, ref)
+
+
+@njit(**KERNEL)
+def _locate_nodes(points, triangles, x0, y0, h, mask, tind, ref):
     ny, nx = mask.shape
     eps = 1e-9
     for t in range(triangles.shape[0]):
@@ -134,7 +164,7 @@ def free_cells(cell_kind: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(**KERNEL)
 def cell_order(pos, status, grid, count, order):
     """order: the particle indices, active particles by grid cell (row-major), then the rest;
     stable. grid: a tables.GridScalars; count is scratch of (nx - 1) * (ny - 1) + 2 int64 (a
@@ -147,7 +177,7 @@ def cell_order(pos, status, grid, count, order):
         count[key] += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(**KERNEL)
 def sort_state(pos, status, exit_time, perm, grid, count, pos_out, status_out, exit_out,
                perm_out):
     """The state (pos, status, exit_time, perm) reordered as cell_order orders it, written to
@@ -165,10 +195,12 @@ def sort_state(pos, status, exit_time, perm, grid, count, pos_out, status_out, e
         perm_out[s] = perm[i]
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out):
-    """The state back in particle order: *_out[perm[s]] = state[s]."""
-    for s in prange(pos.shape[0]):
+@njit(**KERNEL)
+def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out, part, parts):
+    """The state back in particle order: *_out[perm[s]] = state[s], for the slots s of part
+    ``part`` of ``parts`` (kernels_region.in_parts)."""
+    n = pos.shape[0]
+    for s in range(part * n // parts, (part + 1) * n // parts):
         i = perm[s]
         pos_out[i, 0] = pos[s, 0]
         pos_out[i, 1] = pos[s, 1]
@@ -176,7 +208,7 @@ def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out):
         exit_out[i] = exit_time[s]
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def _count_keys(pos, status, grid, count):
     """count[k] = how many particles have a sort key below k."""
     cells = (grid.nx - 1) * (grid.ny - 1)
@@ -187,7 +219,7 @@ def _count_keys(pos, status, grid, count):
         count[c] += count[c - 1]
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def _sort_key(pos, status, i, grid, cells):
     if status[i] != ACTIVE:
         return cells

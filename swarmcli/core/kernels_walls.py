@@ -11,12 +11,20 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels_region import bilinear, bilinear2, inside, locate
+from swarmcli.core.kernels_region import (
+    HELPER,
+    INLINE,
+    bilinear2,
+    bilinear_vector,
+    inside,
+    locate,
+)
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
     """The cap among first..last that the step (x, y) -> (qx, qy) crosses, and where (0..1).
     cap_ends, cap_out: Caps.ends and Caps.outward."""
@@ -38,7 +46,7 @@ def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
     return -1, 0.0
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def slide(dx, dy, dn, nxv, nyv, friction):
     """The tangential part of a step (dx, dy) whose normal part dn < 0 a wall blocks, less
     Coulomb friction: friction * |dn| comes off it, never reversing it."""
@@ -52,7 +60,7 @@ def slide(dx, dy, dn, nxv, nyv, friction):
     return tx, ty
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def segment_normal(segs, s, x, y):
     """Inward unit normal of boundary segment s (the vessel lies on its left) and the distance
     of (x, y) from its line."""
@@ -66,7 +74,7 @@ def segment_normal(segs, s, x, y):
     return nxv, nyv, (x - ax) * nxv + (y - ay) * nyv
 
 
-@njit(inline="always", cache=True, nogil=True)
+@njit(**INLINE)
 def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, walls):
     """Where a particle at (x, y), z0 from a wall of inward unit normal n, ends when its step
     (dx, dy) would take it through that wall: (px, py, c, f).
@@ -106,18 +114,19 @@ def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, 
         return sx, sy, -1, 0.0
     cap_ends = caps.ends
     cap_out = caps.outward
+    first = np.int64(0)  # not the constant 0: numba would compile crossed_cap again for it
     last = cap_ends.shape[0] - 1
-    c, f = crossed_cap(x, y, rx, ry, 0, last, cap_ends, cap_out)
+    c, f = crossed_cap(x, y, rx, ry, first, last, cap_ends, cap_out)
     if c >= 0:
         return x + f * (rx - x), y + f * (ry - y), c, f
-    c, f = crossed_cap(x, y, sx, sy, 0, last, cap_ends, cap_out)
+    c, f = crossed_cap(x, y, sx, sy, first, last, cap_ends, cap_out)
     if c >= 0:
         return x + f * tx, y + f * ty, c, f
     px, py = round_corner(x, y, tx, ty, friction, grid, walls, region)
     return px, py, -1, 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(**HELPER)
 def round_corner(x, y, tx, ty, friction, grid, walls, region):
     """A slide along one wall that runs into the next one (an obtuse outer corner of the
     region): bounce the slide off that next wall, so the particle goes round the corner."""
@@ -137,20 +146,19 @@ def round_corner(x, y, tx, ty, friction, grid, walls, region):
     return x, y
 
 
-@njit(cache=True, nogil=True)
+@njit(**HELPER)
 def _grid_normal(normal, px, py, grid):
     ix, iy, tx, ty = locate(px, py, grid.x0, grid.y0, grid.inv_h, grid.nx, grid.ny)
     if ix < 0:
         return 0.0, 0.0
-    nxv = bilinear(normal, ix, iy, tx, ty, 0)
-    nyv = bilinear(normal, ix, iy, tx, ty, 1)
+    nxv, nyv = bilinear_vector(normal, ix, iy, tx, ty)
     ln = math.hypot(nxv, nyv)
     if ln < 1e-12:
         return 0.0, 0.0
     return nxv / ln, nyv / ln
 
 
-@njit(cache=True, nogil=True)
+@njit(**HELPER)
 def first_wall_crossed(x, y, dx, dy, grid, walls):
     """The wall segment that the step (x, y) + t (dx, dy), 0 <= t <= 1, crosses first, or -1.
 
@@ -192,7 +200,7 @@ def first_wall_crossed(x, y, dx, dy, grid, walls):
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit(**HELPER)
 def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
     """reflect() off the wall that the step crosses first, found exactly among the walls near
     the particle; near corners, near caps and for long steps. If no listed wall is crossed

@@ -14,10 +14,16 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
-import numba
 import numpy as np
 
 from swarmcli.core import kernels, kernels_raster
+from swarmcli.core.kernels_region import (
+    canonical_grid,
+    in_parts,
+    readonly,
+    readonly_table,
+    threads_for,
+)
 from swarmcli.core.tables import KernelTables, kernel_tables
 from swarmcli.errors import ParameterError
 
@@ -25,11 +31,6 @@ if TYPE_CHECKING:
     from swarmcli.core.flow import FlowField
     from swarmcli.core.grid import Raster
 
-# Below this many chains a trial steps on one thread: the work is too small to share, and
-# waking a second thread costs more than it saves, badly so when another process holds a core
-# or after the live loop has slept (500 chains: 0.5 ms on one thread, 6.8 ms on two, measured
-# on the 2-core machine with a 45 ms sleep between steps and a busy core).
-PARALLEL_MIN_PARTICLES = 16_384
 # From this many chains a trial on, its state is kept sorted by grid cell, re-sorted every
 # SORT_EVERY major steps (chains move a few cells per major step; neighbours in memory then
 # read the same flow table rows). Smaller swarms fit in the caches in any order.
@@ -82,8 +83,19 @@ def split_trials(n: int, trials: int) -> int:
     return n // trials
 
 
+def one_signature(tables: KernelTables) -> KernelTables:
+    """The tables as kernels.advance is compiled for them: every array read-only and
+    C-contiguous, the grid's numbers Python floats and ints. numba compiles a kernel again for
+    each writability and layout of an argument (20 s for advance on the 2-core machine when
+    the cache is cold): a field from another source, writable, would cost that again."""
+    return KernelTables(canonical_grid(tables.grid), readonly(tables.flow),
+                        readonly_table(tables.walls), readonly_table(tables.region),
+                        readonly_table(tables.caps), readonly(tables.free))
+
+
 class HostSwarm:
-    """A swarm in numpy arrays, stepped by kernels.advance, one call per trial.
+    """A swarm in numpy arrays, stepped by kernels.advance, one call per trial (shared among
+    threads from kernels_region.PARALLEL_MIN_PARTICLES chains per trial on).
 
     The arrays are in the kernel's order: slot s holds chain _perm[s] (None: chain s). Large
     trials are kept sorted by grid cell, each within its own slots; positions, statuses and
@@ -94,8 +106,9 @@ class HostSwarm:
     def __init__(self, tables: KernelTables, positions: np.ndarray, trials: int = 1):
         n = len(positions)
         self.per_trial = split_trials(n, trials)
-        self.tables, self.trials, self.n = tables, trials, n
-        self._pos = np.ascontiguousarray(positions, dtype=np.float64)
+        self.tables, self.trials, self.n = one_signature(tables), trials, n
+        # writable and C-contiguous (a copy only if not): what advance is compiled for
+        self._pos = np.require(positions, np.float64, ["C", "W"])
         self._status = np.zeros(n, dtype=np.int16)
         self._exit_time = np.full(n, np.nan)
         self._perm: np.ndarray | None = None
@@ -111,25 +124,22 @@ class HostSwarm:
                 friction: float) -> None:
         d = np.asarray(drift, dtype=np.float64).reshape(self.trials, 2)
         if self.per_trial >= SORT_MIN_PARTICLES and self.version % SORT_EVERY == 0:
-            self._sort()
+            self.sort()
         tb = self.tables
         codes = self.counts.shape[1]
-        threads = numba.get_num_threads()
-        if self.per_trial < PARALLEL_MIN_PARTICLES:
-            numba.set_num_threads(1)
-        try:
-            for t in range(self.trials):
-                s = self._slots(t)
-                kernels.advance(self._pos[s], self._status[s], self._exit_time[s],
-                                float(d[t, 0]), float(d[t, 1]), t0, dt, n_steps, friction,
-                                tb.grid, tb.flow, tb.walls, tb.region, tb.caps, tb.free)
-                self.counts[t] = np.bincount(self._status[s], minlength=codes)
-        finally:
-            numba.set_num_threads(threads)
+        threads = threads_for(self.per_trial)
+        for t in range(self.trials):
+            s = self._slots(t)
+            args = (self._pos[s], self._status[s], self._exit_time[s], float(d[t, 0]),
+                    float(d[t, 1]), float(t0), float(dt), int(n_steps), float(friction),
+                    tb.grid, tb.flow, tb.walls, tb.region, tb.caps, tb.free)
+            in_parts(kernels.advance, args, threads)
+            self.counts[t] = np.bincount(self._status[s], minlength=codes)
         self.version += 1
 
-    def _sort(self) -> None:
-        """Reorder each trial's slots by grid cell (exited chains last); _perm keeps track."""
+    def sort(self) -> None:
+        """Reorder each trial's slots by grid cell (exited chains last); _perm keeps track.
+        advance does this itself from SORT_MIN_PARTICLES chains per trial on."""
         g = self.tables.grid
         count = np.empty((g.nx - 1) * (g.ny - 1) + 2, dtype=np.int64)
         perm = np.arange(self.n) if self._perm is None else self._perm
@@ -149,8 +159,8 @@ class HostSwarm:
         if self._view is None or self._view[0] != self.version:
             out = (np.empty_like(self._pos), np.empty_like(self._status),
                    np.empty_like(self._exit_time))
-            kernels_raster.unsort_state(self._pos, self._status, self._exit_time, self._perm,
-                                        *out)
+            args = (self._pos, self._status, self._exit_time, self._perm, *out)
+            in_parts(kernels_raster.unsort_state, args, threads_for(self.n))
             for a in out:
                 a.setflags(write=False)  # a copy: writing to it would change nothing
             self._view = (self.version, *out)

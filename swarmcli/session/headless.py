@@ -17,6 +17,7 @@ from swarmcli.device.inputs import GradientSource, LiveInput
 from swarmcli.replay.recording import NoLog, TrialLog, recording
 from swarmcli.session.settings import TrialSettings
 from swarmcli.session.setup import build_simulation, open_log
+from swarmcli.session.warm import KernelWarmup, announce
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,9 @@ class HeadlessResult:
     flow_model: str = ""  # of the field used (a field file's model, e.g. "imported")
     flow_m_per_s: float = 0.0  # its inlet centre-line speed
     flow_cached: bool = False  # the field came from the solve cache
+    compile_s: float = 0.0  # the kernels' compile (or cache load) before the trial, overlapped
+    #                         with the setup; not part of wall_s
+    kernels_compiled: int = 0  # kernels compiled for this trial (0: all from numba's cache)
 
 
 def _nothing(sim: Simulation) -> None:
@@ -43,6 +47,7 @@ def run_headless(settings: TrialSettings, source: LiveInput,
                  clock: Callable[[], float] = time.perf_counter, *,
                  log=None, on_log_open: Callable[[Path], None] | None = None,
                  real_time: bool = False, sleep: Callable[[float], None] = time.sleep,
+                 write: Callable[[str], None] | None = None, terminal: bool = False,
                  **flow_options) -> HeadlessResult:
     """Run one trial of ``source`` (its ``gradient_at(t)``, T/m).
 
@@ -50,10 +55,15 @@ def run_headless(settings: TrialSettings, source: LiveInput,
     (``realtime.LiveSession``: absolute deadlines, overruns counted and logged, never caught
     up). ``log`` (a ``replay.meta.LogRequest``) records the session to an HDF5 log, closed
     cleanly also when the trial is interrupted; ``on_log_open(path)`` is called once it is
-    created. ``flow_options`` go to ``build_simulation`` (use_cache, progress, warn).
+    created. ``flow_options`` go to ``build_simulation`` (use_cache, progress, warn). The
+    kernels compile while the flow field is prepared; ``write`` (stderr) hears of a compile
+    (``warm.announce``), and neither it nor the setup counts in ``wall_s``.
     """
     t0 = clock()
+    kernels = KernelWarmup(settings)
     sim = build_simulation(settings, **flow_options)
+    t_setup = clock() - t0
+    compiled = announce(kernels, write, terminal=terminal)
     t1 = clock()
     with contextlib.ExitStack() as stack:
         writer = None
@@ -74,10 +84,11 @@ def run_headless(settings: TrialSettings, source: LiveInput,
             trial_loop(sim, source, recording(writer), on_step or _nothing)
             overruns = 0
         t2 = clock()
-    return HeadlessResult(sim.outcome(), t2 - t1, t1 - t0, sim.major_steps, sim.clipped_steps,
+    return HeadlessResult(sim.outcome(), t2 - t1, t_setup, sim.major_steps, sim.clipped_steps,
                           None if writer is None else writer.path,
                           0 if writer is None else writer.frames, overruns, sim.flow.model,
-                          sim.flow.inlet_speed_m_per_s, bool(sim.flow.info.get("cached")))
+                          sim.flow.inlet_speed_m_per_s, bool(sim.flow.info.get("cached")),
+                          compiled.seconds, compiled.compiled)
 
 
 def trial_loop(sim: Simulation, source: GradientSource, log: TrialLog | None = None,

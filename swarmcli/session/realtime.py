@@ -35,6 +35,7 @@ from swarmcli.device.inputs import LiveInput
 from swarmcli.errors import DeviceLostError
 from swarmcli.replay.recording import TrialLog, recording
 from swarmcli.session.settings import TrialSettings
+from swarmcli.session.warm import COMPILING_AFTER_S, KernelWarmup
 from swarmcli.view.state import NoView, View, ViewState
 
 STATS_WINDOW = 200  # ticks (10 s) over which rate and jitter are measured
@@ -86,9 +87,11 @@ class LiveSession:
                  trials: int | None = 1, interactive: bool | None = None, writer=None,
                  view: View | None = None, clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep,
-                 step_hook: Callable[[Simulation], None] | None = None):
+                 step_hook: Callable[[Simulation], None] | None = None,
+                 kernels: KernelWarmup | None = None):
         """``writer``: an open ``logfile.SessionWriter`` (None: not logged); ``interactive``
-        overrides the input's own (trials wait for the operator's start)."""
+        overrides the input's own (trials wait for the operator's start); ``kernels``: their
+        compile, still running in the background (None: ready)."""
         self.settings, self.source = settings, source
         self.raster, self.flow, self.params = raster, flow, params
         self.trials_planned = trials
@@ -108,6 +111,8 @@ class LiveSession:
         self._route = route_to(raster.network, settings.goal or raster.network.goal)
         self._last_view = -math.inf
         self._grid = None  # the density grid of a large swarm's view, made once
+        self.kernels = kernels
+        self._start_pending = False  # asked to start while the kernels compile
 
     # -- trials -----------------------------------------------------------------------------
 
@@ -188,10 +193,49 @@ class LiveSession:
             self.state = "device lost"
             raise
 
+    # -- the kernels ------------------------------------------------------------------------
+
+    def _kernels_ready(self) -> bool:
+        """Whether the kernels are compiled. Until then no trial starts and the view says why;
+        once they are, a trial the operator asked for (or the first of a non-interactive
+        session) starts at once."""
+        job = self.kernels
+        if job is None:
+            return True
+        if not job.done():
+            if job.compiling:
+                then = (f"; trial {self.trial + 1} starts when they are ready"
+                        if self._start_pending else "")
+                self.message = (f"compiling the simulation kernels, first run only: "
+                                f"{job.elapsed_s:.0f} s{then}")
+            return False
+        job.wait()  # what the compile raised, raised here
+        self.kernels = None
+        if self._start_pending or not self.interactive:
+            self._new_trial()
+        elif job.elapsed_s >= COMPILING_AFTER_S:
+            self.message = (f"kernels compiled in {job.elapsed_s:.1f} s; "
+                            f"{self.source.start_hint}")
+        return True
+
+    def _commands_while_compiling(self, commands: list[str]) -> bool:
+        """Quit at once; a start (space, r, the grip's button) waits for the kernels."""
+        for command in commands:
+            if command == "quit":
+                self.state = "quitting"
+                return False
+            if command in ("toggle", "reset") and self._more_trials():
+                self._start_pending = True
+        return True
+
+    # -- one tick ---------------------------------------------------------------------------
+
     def _tick(self) -> bool:
         """One major period: input, a major step when a trial runs, the log frame; False once
         the session is over."""
         gradient, commands = self._poll()
+        if not self._kernels_ready():
+            return self._commands_while_compiling(commands)
         if not self._commands(commands):
             return False
         if self.state != "running":
@@ -222,28 +266,33 @@ class LiveSession:
 
     def run(self) -> SessionResult:
         period = self.params.major_period_s
-        if not self.interactive:
-            self._new_trial()
-        else:
+        if self.interactive:
             self.message = self.source.start_hint
+        elif self.kernels is None:
+            self._new_trial()
         t0 = self.clock()
         k = 0
         going = True
         while going:
             deadline = t0 + k * period
             start = self.clock()
-            self.stats.ticks += 1
-            self.stats.errors.append(start - deadline)
-            self.stats.all_errors.append(start - deadline)
-            self.stats.starts.append(start)
+            # the compile holds the interpreter for long stretches: its ticks are no measure
+            timed = self.kernels is None
+            if timed:
+                self.stats.ticks += 1
+                self.stats.errors.append(start - deadline)
+                self.stats.all_errors.append(start - deadline)
+                self.stats.starts.append(start)
             going = self._tick()
             self._update_view(force=not going)
             now = self.clock()
             k += 1
             if going and now > t0 + k * period:  # this tick ran past the next deadline
                 late = now - (t0 + k * period)
-                self.stats.overruns += 1
-                self._event("overrun", f"major step ended {late * 1e3:.1f} ms after its deadline")
+                if timed:
+                    self.stats.overruns += 1
+                    self._event("overrun",
+                                f"major step ended {late * 1e3:.1f} ms after its deadline")
                 k = math.floor((now - t0) / period) + 1  # the next deadline still ahead
             if going:
                 self.sleep(max(0.0, t0 + k * period - self.clock()))

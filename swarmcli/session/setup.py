@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
-from swarmcli.core.engine import Simulation
 from swarmcli.core.flow import FlowField
 from swarmcli.core.grid import Raster, rasterise
 from swarmcli.core.network import load_network
@@ -19,12 +19,17 @@ from swarmcli.errors import ParameterError
 from swarmcli.replay.meta import LogRequest
 from swarmcli.session.settings import TrialSettings
 
+if TYPE_CHECKING:  # the engine (numba) loads when a trial is built, not for a flow look-up
+    from swarmcli.core.engine import Simulation
+
 
 def build_simulation(settings: TrialSettings, use_cache: bool = True,
                      progress: Callable[[str], None] | None = None,
                      warn: Callable[[str], None] | None = None) -> Simulation:
     """Load the network, rasterise it, get the flow field and place the particles."""
     raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
+    from swarmcli.core.engine import Simulation
+
     return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
                       backend=settings.backend)
 

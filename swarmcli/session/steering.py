@@ -15,6 +15,7 @@ from collections.abc import Callable
 from swarmcli.device.chooser import choose_input, make_input
 from swarmcli.session.realtime import LiveSession, SessionResult
 from swarmcli.session.settings import TrialSettings
+from swarmcli.session.warm import KernelWarmup
 
 
 def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache: bool = True,
@@ -38,6 +39,8 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
     given = settings.input if "input" in settings.given else None
     spec, why = choose_input(given, stdin_is_terminal, find_falcons)
     settings = replace(settings, input=spec)
+    guide = spec in ("falcon", "mock") and haptics is not None and haptics.mode == "guide"
+    kernels = KernelWarmup(settings, guide=guide)  # compiles while the rest is set up
     source = make_input(spec, settings.params.gradient_limit_T_per_m, haptics,
                         keys_on_terminal=stdin_is_terminal)
     if trials is None:  # interactive: until the operator quits (the mock: one trial)
@@ -62,7 +65,7 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
         view = stack.enter_context(LiveView(console))
         session = LiveSession(settings, source, raster=raster, flow=flow, params=params,
                               trials=trials, writer=writer, view=view,
-                              clock=clock, sleep=sleep)
+                              clock=clock, sleep=sleep, kernels=kernels)
         result = session.run()
     return result
 

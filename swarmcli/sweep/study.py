@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarmcli.errors import ParameterError
+from swarmcli.session.warm import KernelWarmup, announce
 from swarmcli.sweep.executor import Backend, choose, run_jobs
 from swarmcli.sweep.outputs import SweepDir, columns, summarize
 from swarmcli.sweep.plan import SweepPlan, prepare
@@ -46,7 +47,12 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
     backend = backend or choose()
     t0 = time.perf_counter()
     SweepDir.same(out, plan.settings(), force=force)  # refuse another sweep's folder early
-    outlets = prepare(plan, say, progress, warn)
+    # the kernels compile here, once, while the flow fields are prepared; the workers load them
+    kernels = KernelWarmup(plan.points[0].settings) if plan.points else None
+    outlets = prepare(plan, say, progress, warn, backend=backend)
+    if kernels is not None:
+        announce(kernels, None if say is None else
+                 (lambda text: say(text.rstrip("\n").removeprefix("swarm: "))))
     folder = SweepDir.open(out, plan.settings(), columns([a.key for a in plan.axes], outlets),
                            {p.point.index: p.point.values for p in plan.points}, force,
                            plan.logs)

@@ -49,6 +49,9 @@ def run_job(job: PointJob) -> list[dict]:
 
         numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
     raster, flow, params = prepared(job.settings)
+    from swarmcli.session.warm import warm_once
+
+    warm_once(job.settings)  # a worker's first trial does not pay for loading the kernels
     if job.settings.backend == "cuda" and job.log_dir is None and len(job.trials) > 1:
         return run_batch(job, raster, flow, params)
     return [run_trial(job, raster, flow, params, trial, seed) for trial, seed in job.trials]
@@ -182,11 +185,22 @@ def flow_key(settings: TrialSettings) -> tuple:
             p.viscosity_Pa_s, p.fluid_density_kg_m3)
 
 
+def raster_of(settings: TrialSettings):
+    """The raster of a trial's network and grid (not for a field file's own network), kept."""
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.network import load_network
+
+    rkey = (settings.network, settings.params.grid_spacing_m)
+    raster = _rasters.get(rkey)
+    if raster is None:
+        raster = _rasters[rkey] = rasterise(load_network(settings.network),
+                                            settings.params.grid_spacing_m)
+    return raster
+
+
 def prepared(settings: TrialSettings, progress=None, warn=None):
     """The raster, flow field and parameters of a trial, as ``setup.prepare_flow`` gives
     them; the flow comes from the solve cache (solved and cached on a miss)."""
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
     from swarmcli.session import flowstore
     from swarmcli.session.setup import prepare_flow
 
@@ -197,11 +211,7 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
     elif settings.flow_field is not None:
         raster, flow, _ = prepare_flow(settings, True, progress, warn)
     else:
-        rkey = (settings.network, settings.params.grid_spacing_m)
-        raster = _rasters.get(rkey)
-        if raster is None:
-            raster = _rasters[rkey] = rasterise(load_network(settings.network),
-                                                settings.params.grid_spacing_m)
+        raster = raster_of(settings)
         flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), True, progress, warn)
     _flows[key] = (raster, flow)
     while len(_flows) > KEEP_FIELDS:
@@ -210,3 +220,41 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
     if settings.flow_field is not None:  # the field file's inlet speed, as prepare_flow does
         params = replace(params, flow_m_per_s=flow.inlet_speed_m_per_s)
     return raster, flow, params
+
+
+@dataclass(frozen=True)
+class FlowJob:
+    """One flow field to solve into the shared solve cache, in a worker (``solve_flow_job``):
+    the settings of a grid point that needs it (only their flow part matters)."""
+
+    index: int  # the field's number in the sweep's list of flow fields (1, 2, ...)
+    settings: TrialSettings
+    numba_threads: int | None = None
+
+
+def solve_flow_job(job: FlowJob) -> dict:
+    """Solve a job's flow field into the cache (or find it there, solved meanwhile by another
+    sweep); the record of it: index, key, solved, seconds, newton_steps, newton_start, pid
+    (the process that did it), warnings and error (a swarm error, for the parent to raise with
+    the point it belongs to). The field itself stays in the cache (and in this process, to
+    start the next solve from: ``core.flow.build_flow``)."""
+    import os
+
+    from swarmcli.errors import SwarmError
+    from swarmcli.session import flowstore
+
+    if job.numba_threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
+    t0 = time.perf_counter()
+    warnings: list[str] = []
+    record: dict = {"index": job.index, "pid": os.getpid(), "warnings": warnings, "error": None}
+    try:
+        flow = flowstore.cached_flow(raster_of(job.settings), flowstore.spec_of(job.settings),
+                                     True, None, warnings.append)
+    except SwarmError as e:
+        return {**record, "error": e, "seconds": time.perf_counter() - t0}
+    return {**record, "key": flow.info["key"], "solved": not flow.info["cached"],
+            "seconds": time.perf_counter() - t0, "newton_steps": flow.info.get("newton_steps"),
+            "newton_start": flow.info.get("newton_start")}

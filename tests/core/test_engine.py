@@ -130,19 +130,21 @@ def test_given_positions_must_be_inside(rasters, flows):
                    positions=[[5e-3, 2e-3]])
 
 
-def test_small_swarms_step_on_one_thread_and_leave_the_setting_alone(rasters, flows):
-    import numba
+def test_small_swarms_step_in_one_part_on_the_calling_thread(rasters, flows):
+    """Below PARALLEL_MIN_PARTICLES chains a major step is one call of the kernel, on the
+    thread that steps the trial; from there on it is shared among numba's thread count."""
+    import threading
 
     from swarmcli.core import engine as engine_module
+    from swarmcli.core.kernels_region import PARALLEL_MIN_PARTICLES, threads_for
 
     seen = []
     real = engine_module.kernels.advance
 
     def spy(*args):
-        seen.append(numba.get_num_threads())
+        seen.append((args[-2:], threading.current_thread() is threading.main_thread()))
         return real(*args)
 
-    before = numba.get_num_threads()
     engine_module.kernels.advance = spy
     try:
         sim = Simulation(Params(particles=50), rasters("straight"),
@@ -150,7 +152,33 @@ def test_small_swarms_step_on_one_thread_and_leave_the_setting_alone(rasters, fl
         sim.major_step((0.1, 0.0))
     finally:
         engine_module.kernels.advance = real
-    assert seen == [1] and numba.get_num_threads() == before
+    assert seen == [((0, 1), True)]
+    assert threads_for(PARALLEL_MIN_PARTICLES - 1) == 1
+
+
+def test_a_large_swarm_is_shared_among_threads_with_the_results_of_one(rasters, flows):
+    """The parts of a major step (kernels_region.in_parts) hold every chain once: the same
+    results on two threads as on one."""
+    import numba
+
+    raster = rasters("y")
+    flow = flows("y", "poiseuille", 0.005)
+    rng = np.random.default_rng(3)
+    bounds = np.array(raster.network.polygon.bounds)
+    pts = bounds[:2] + (bounds[2:] - bounds[:2]) * rng.uniform(0, 1, (60_000, 2))
+    pts = pts[raster.contains(pts)][:20_000]
+    runs = []
+    threads = numba.get_num_threads()
+    for n in (1, 2):
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+        try:
+            sim = Simulation(Params(particles=len(pts)), raster, flow, positions=pts)
+            for k in range(6):
+                sim.major_step((0.4 * np.cos(k), 0.4 * np.sin(k)))
+        finally:
+            numba.set_num_threads(threads)
+        runs.append((sim.positions.copy(), sim.status.copy()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
 
 
 def test_a_cpu_batch_gives_each_trial_the_outcome_it_has_alone(rasters, flows):

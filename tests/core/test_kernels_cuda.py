@@ -150,7 +150,7 @@ def test_steer_headless_on_cuda_gives_the_cpu_outcome(tmp_path):
             "y", "--particles", "16", "--flow", "0.02", "--duration", "1.5", "--seed", "7"]
     cpu = json.loads(_swarm(args).stdout)
     gpu = json.loads(_swarm([*args, "--backend", "cuda"], sim_env()).stdout)
-    for timing in ("wall_s", "setup_s", "flow_cached"):  # the second run finds the cache
+    for timing in ("wall_s", "setup_s", "compile_s", "flow_cached"):  # and the 2nd finds the cache
         cpu.pop(timing), gpu.pop(timing)
     assert gpu == cpu
     assert 0 < sum(cpu["outlets"].values()) < 16 and cpu["major_steps"] == 30

@@ -1,0 +1,165 @@
+"""``swarm warmup``: prepare a machine before a study: compile the kernels, solve the flows.
+
+Compiles (or loads from numba's cache) every kernel of the installed backends, then solves or
+finds in the cache the flow field of each trial the options describe (a sweep preset's or
+grid's, or a single trial's), one progress line per step on stderr; ``--json`` prints what was
+done on stdout.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import (
+    ChainLength,
+    DragDiameter,
+    Dt,
+    Duration,
+    Field,
+    Flow,
+    FlowFieldPath,
+    FlowModel,
+    FluidDensity,
+    Friction,
+    Goal,
+    GradientLimit,
+    GridSpacing,
+    Magnetization,
+    MeshSize,
+    MinorSteps,
+    Network,
+    ParticleDensity,
+    ParticleDiameter,
+    Particles,
+    Start,
+    Viscosity,
+    reports_errors,
+    solve_progress,
+    trial_options,
+    warn,
+)
+
+BACKENDS = ("installed", "cpu", "cuda")
+
+
+def _say(line: str) -> None:
+    typer.echo(f"swarm: {line}", err=True)
+
+
+@reports_errors
+def warmup(
+    preset: Annotated[list[str] | None, typer.Option(
+        "--preset", help="fig7 | fig8: the flow fields of a swarm sweep preset",
+        show_default=False, metavar="NAME")] = None,
+    vary: Annotated[list[str] | None, typer.Option(
+        "--vary", help="NAME=VALUES as swarm sweep: the flow fields of every grid point",
+        show_default=False, metavar="NAME=VALUES")] = None,
+    backend: Annotated[str, typer.Option(
+        "--backend", help="installed (cpu, and cuda where a GPU and numba-cuda are there) | "
+        "cpu | cuda")] = "installed",
+    network: Network = None,
+    goal: Goal = None,
+    start: Start = None,
+    particles: Particles = None,
+    flow: Flow = None,
+    field: Field = None,
+    gradient_limit: GradientLimit = None,
+    duration: Duration = None,
+    friction: Friction = None,
+    flow_model: FlowModel = None,
+    particle_diameter: ParticleDiameter = None,
+    particle_density: ParticleDensity = None,
+    chain_length: ChainLength = None,
+    viscosity: Viscosity = None,
+    fluid_density: FluidDensity = None,
+    magnetization: Magnetization = None,
+    drag_diameter: DragDiameter = None,
+    dt: Dt = None,
+    minor_steps: MinorSteps = None,
+    grid_spacing: GridSpacing = None,
+    mesh_size: MeshSize = None,
+    flow_field: FlowFieldPath = None,
+    config: Annotated[Path | None, typer.Option(
+        "--config", help="TOML file with the keys of swarm steer's options (options win)",
+        show_default=False)] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print one JSON object with what was done.")] = False,
+) -> None:
+    """Prepare this machine before a study: compile the simulation kernels and solve (or find
+    in the cache) the flow fields of the given options, e.g. --preset fig7 or --flow 0.02."""
+    from swarmcli.errors import ParameterError
+
+    if backend not in BACKENDS:
+        raise ParameterError(f"--backend {backend!r}; allowed: {' | '.join(BACKENDS)}")
+    settings_list = _trials(trial_options(locals()), config, preset, vary)
+    kernels = []
+    for name in ("cpu", "cuda") if backend == "installed" else (backend,):
+        report = _kernels(name, required=backend != "installed")
+        if report is not None:
+            kernels.append(report)
+    flows = _flows(settings_list)
+    if as_json:
+        typer.echo(json.dumps({"kernels": kernels, "flows": flows}, allow_nan=False))
+
+
+def _trials(options: dict, config: Path | None, preset, vary) -> list:
+    """One trial's settings per distinct flow field the options describe."""
+    from swarmcli.session.settings import resolve
+
+    if not (preset or vary):
+        return [resolve(options, config)]
+    from swarmcli.sweep.plan import make_plan
+    from swarmcli.sweep.worker import flow_key
+
+    plan = make_plan(options, config, vary=vary, presets=preset, logs=False)
+    seen: dict[tuple, object] = {}
+    for p in plan.points:
+        seen.setdefault(flow_key(p.settings), p.settings)
+    return list(seen.values())
+
+
+def _kernels(backend: str, required: bool) -> dict | None:
+    """Compile (or load) the kernels of one backend; None when cuda is not installed here and
+    was not asked for by name."""
+    from swarmcli.core.backend import check_backend
+    from swarmcli.core.compile import warm_kernels
+    from swarmcli.errors import SwarmError
+
+    try:
+        check_backend(backend)
+    except SwarmError as e:
+        if required:
+            raise
+        _say(f"kernels ({backend}): skipped, {str(e).partition(';')[0]}")
+        return None
+    _say(f"kernels ({backend}): compiling or loading every kernel...")
+    report = warm_kernels(backend, autopilot=True, sort=True)
+    how = (f"compiled {report.compiled} kernels" if report.compiled else
+           f"all {report.loaded} kernels were in the cache")
+    _say(f"kernels ({backend}): {how} in {report.seconds:.1f} s; cache: {report.cache_dir}")
+    return report.to_dict()
+
+
+def _flows(settings_list: list) -> list[dict]:
+    """Solve (or find in the cache) each trial's flow field, one line each."""
+    from swarmcli.session.setup import prepare_flow
+
+    done = []
+    for k, s in enumerate(settings_list, 1):
+        what = s.flow_field or f"{s.flow_model} at {s.params.flow_m_per_s:g} m/s"
+        t0 = time.perf_counter()
+        _raster, flow, _params = prepare_flow(s, True, solve_progress(), warn)
+        seconds = time.perf_counter() - t0
+        cached = bool(flow.info.get("cached")) or s.flow_field is not None
+        how = "in the cache" if cached else "solved and cached"
+        _say(f"flow field {k}/{len(settings_list)}: {what} in {s.network}: {how} "
+             f"({seconds:.1f} s)")
+        done.append({"network": s.network, "flow_model": flow.model,
+                     "flow_m_per_s": flow.inlet_speed_m_per_s, "cached_before": cached,
+                     "seconds": round(seconds, 3), "key": str(flow.info.get("key", ""))})
+    return done

@@ -1,0 +1,135 @@
+"""The simulation kernels compiled before a trial, visibly: in the background, or with one line.
+
+numba compiles the kernels on their first call, once per machine (then they load from its
+cache in a fraction of a second). Left to the first major step, that compile would freeze the
+live view at "waiting" and count as the first trial's wall time. So every session compiles
+them first: ``KernelWarmup`` runs ``core.compile.warm_kernels`` in a background thread as
+soon as a session opens (the live loop shows it and starts the trial the moment it is done),
+and ``compile_kernels`` runs it before a headless trial or a sweep, saying so on stderr when it
+is a compile rather than a cache load.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from swarmcli.session.settings import TrialSettings
+
+# A warm-up still running after this long is a compile, not a load from numba's cache
+# (loading every kernel takes 0.4-0.6 s in a new process on the 2-core machine, under load).
+COMPILING_AFTER_S = 1.0
+COMPILE_LINE = "swarm: compiling the simulation kernels (first run only)..."
+
+
+def needs(settings: TrialSettings, guide: bool = False) -> dict[str, Any]:
+    """What ``warm_kernels`` must compile for trials of these settings (``guide``: a Falcon's
+    guide force, which runs the default autopilot)."""
+    from swarmcli.core.swarm import SORT_MIN_PARTICLES
+
+    autopilot = settings.input.startswith("autopilot") or guide
+    return {"backend": settings.backend, "autopilot": autopilot,
+            "sort": settings.params.particles >= SORT_MIN_PARTICLES}
+
+
+_warmed: dict[tuple, Any] = {}  # options -> report: this process has these kernels already
+_warming = threading.Lock()
+
+
+def _warm_kernels(**kw: Any) -> Any:
+    """``warm_kernels``, once per process and set of options (later sessions of the same
+    process, such as tests, find them compiled and report nothing done)."""
+    from dataclasses import replace
+
+    from swarmcli.core.compile import warm_kernels
+
+    key = tuple(sorted(kw.items()))
+    with _warming:
+        if key in _warmed:
+            return replace(_warmed[key], seconds=0.0, compiled=0, loaded=0)
+        _warmed[key] = report = warm_kernels(**kw)
+    return report
+
+
+def warm_once(settings: TrialSettings) -> Any:
+    """The kernels of these trials compiled or loaded in this process, without a word (a sweep
+    worker before its first trial, so that no trial's wall time holds it)."""
+    return _warm_kernels(**needs(settings))
+
+
+class KernelWarmup:
+    """``warm_kernels`` in a daemon thread, started on creation; ask ``done`` and ``wait``."""
+
+    def __init__(self, settings: TrialSettings, *, guide: bool = False,
+                 warm: Callable[..., Any] = _warm_kernels,
+                 clock: Callable[[], float] = time.monotonic):
+        self._clock = clock
+        self._warm = warm
+        self._options = needs(settings, guide)
+        self.started_s = clock()
+        self.finished_s: float | None = None
+        self.report: Any = None
+        self._error: BaseException | None = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="swarm-compile", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.report = self._warm(**self._options)
+        except BaseException as e:  # re-raised in the thread that waits
+            self._error = e
+        finally:
+            self.finished_s = self._clock()
+            self._done.set()
+
+    def done(self) -> bool:
+        """Finished (or failed: ``wait`` raises the error)."""
+        return self._done.is_set()
+
+    @property
+    def elapsed_s(self) -> float:
+        end = self.finished_s if self.finished_s is not None else self._clock()
+        return end - self.started_s
+
+    @property
+    def compiling(self) -> bool:
+        """Still running past the time a cache load takes: the view says it compiles."""
+        return not self.done() and self.elapsed_s >= COMPILING_AFTER_S
+
+    def wait(self, timeout_s: float | None = None) -> Any:
+        """The report once done (None if ``timeout_s`` passes first); raises its error."""
+        if not self._done.wait(timeout_s):
+            return None
+        if self._error is not None:
+            raise self._error
+        return self.report
+
+
+def compile_kernels(settings: TrialSettings, write: Callable[[str], None] | None = None, *,
+                    terminal: bool = False, warm: Callable[..., Any] = _warm_kernels,
+                    clock: Callable[[], float] = time.monotonic) -> Any:
+    """Compile (or load) the kernels of these trials before they run, visibly (``announce``);
+    returns the ``CompileReport``."""
+    return announce(KernelWarmup(settings, warm=warm, clock=clock), write, terminal=terminal)
+
+
+def announce(job: KernelWarmup, write: Callable[[str], None] | None = None, *,
+             terminal: bool = False) -> Any:
+    """Wait for a warm-up, telling the operator when it compiles. ``write`` gets the text (the
+    caller's stderr). On a terminal the line starts once the warm-up outlasts a cache load and
+    ends with the time it took; elsewhere the whole line is written at the end, and only if
+    kernels were compiled. Returns the ``CompileReport``."""
+    report = job.wait(max(0.0, COMPILING_AFTER_S - job.elapsed_s))
+    if report is not None:  # a cache load, or nothing to do
+        return report
+    if write is not None and terminal:
+        write(COMPILE_LINE)
+    report = job.wait()
+    if write is not None and (terminal or report.compiled):
+        took = (f" {job.elapsed_s:.1f} s\n" if report.compiled else
+                f" none needed, loaded from the cache in {job.elapsed_s:.1f} s\n")
+        write(took if terminal else COMPILE_LINE + took)
+    return report

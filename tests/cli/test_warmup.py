@@ -1,0 +1,52 @@
+"""``swarm warmup``: kernels and flow fields prepared before a study; the compile time reported."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from swarmcli.cli.app import app
+
+runner = CliRunner()
+
+
+def test_warmup_compiles_the_kernels_and_prepares_each_flow_of_a_grid():
+    r = runner.invoke(app, ["warmup", "--json", "--backend", "cpu", "--network", "straight",
+                            "--flow-model", "poiseuille", "--vary", "flow=0.004,0.008",
+                            "--vary", "gradient-limit=200,800"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout.splitlines()[-1])
+    [cpu] = out["kernels"]
+    assert cpu["backend"] == "cpu" and cpu["compiled"] + cpu["loaded"] >= 0
+    assert cpu["seconds"] >= 0 and "cache_dir" in cpu
+    # two flow fields: the gradient limit does not change the flow
+    assert [f["flow_m_per_s"] for f in out["flows"]] == [0.004, 0.008]
+    assert {f["network"] for f in out["flows"]} == {"straight"}
+    lines = [x for x in r.stderr.splitlines() if x.startswith("swarm: flow field")]
+    assert len(lines) == 2 and lines[0].startswith("swarm: flow field 1/2: poiseuille at 0.004")
+
+
+def test_warmup_of_one_trial_and_its_flow_from_the_cache_the_second_time():
+    args = ["warmup", "--json", "--backend", "cpu", "--network", "y", "--flow", "0.003",
+            "--flow-model", "stokes", "--mesh-size", "0.25"]
+    first = json.loads(runner.invoke(app, args).stdout.splitlines()[-1])
+    again = json.loads(runner.invoke(app, args).stdout.splitlines()[-1])
+    assert first["flows"][0]["key"] == again["flows"][0]["key"]
+    assert again["flows"][0]["cached_before"] is True
+
+
+def test_bad_backends_are_refused_in_one_line():
+    r = runner.invoke(app, ["warmup", "--backend", "gpu"])
+    assert r.exit_code == 2 and "installed | cpu | cuda" in r.stderr
+    r = runner.invoke(app, ["warmup", "--backend", "cuda", "--network", "straight"])
+    assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1  # no GPU here
+
+
+def test_a_headless_trial_reports_its_compile_apart_from_its_wall_time():
+    r = runner.invoke(app, ["steer", "--headless", "--json", "--no-log", "--network", "straight",
+                            "--flow-model", "zero", "--duration", "0.2", "--particles", "10"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["compile_s"] >= 0 and out["kernels_compiled"] >= 0
+    assert out["wall_s"] > 0 and out["major_steps"] == 4

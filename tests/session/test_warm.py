@@ -1,0 +1,187 @@
+"""Compiling the kernels before a trial: the line on stderr, and the live loop waiting for it."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import pytest
+
+from swarmcli.device.inputs import Input
+from swarmcli.session import warm
+from swarmcli.session.realtime import LiveSession
+from swarmcli.session.settings import resolve
+from swarmcli.session.setup import prepare_flow
+
+
+@dataclass(frozen=True)
+class Report:
+    compiled: int
+    loaded: int = 0
+    seconds: float = 0.0
+
+
+def _slow(seconds: float, compiled: int):
+    def warm_kernels(**options):
+        time.sleep(seconds)
+        return Report(compiled, 0 if compiled else 9, seconds)
+    return warm_kernels
+
+
+def test_what_a_trial_needs_compiled():
+    assert warm.needs(resolve({})) == {"backend": "cpu", "autopilot": False, "sort": False}
+    big = resolve({"input": "autopilot:greedy", "particles": 20000})
+    assert warm.needs(big) == {"backend": "cpu", "autopilot": True, "sort": True}
+    assert warm.needs(resolve({"input": "mock"}), guide=True)["autopilot"]
+
+
+def test_a_compile_on_a_terminal_is_one_line_with_its_time():
+    out: list[str] = []
+    report = warm.compile_kernels(resolve({}), out.append, terminal=True, warm=_slow(1.3, 7))
+    assert report.compiled == 7
+    line = "".join(out)
+    assert line.startswith(warm.COMPILE_LINE) and line.endswith(" s\n")
+    assert float(line[len(warm.COMPILE_LINE):].split()[0]) >= 1.3
+
+
+def test_elsewhere_the_line_comes_whole_and_only_for_a_compile():
+    out: list[str] = []
+    warm.compile_kernels(resolve({}), out.append, warm=_slow(1.3, 3))
+    assert len(out) == 1 and out[0].startswith(warm.COMPILE_LINE) and out[0].endswith(" s\n")
+    out.clear()
+    warm.compile_kernels(resolve({}), out.append, warm=_slow(1.2, 0))  # a slow cache load
+    warm.compile_kernels(resolve({}), out.append, warm=_slow(0.0, 0))
+    assert out == []
+
+
+def test_a_cache_load_says_nothing_even_on_a_terminal():
+    out: list[str] = []
+    report = warm.compile_kernels(resolve({}), out.append, terminal=True, warm=_slow(0.0, 0))
+    assert out == [] and report.loaded == 9
+
+
+def test_a_failed_compile_is_raised_where_it_is_waited_for():
+    def broken(**options):
+        raise RuntimeError("no LLVM")
+
+    job = warm.KernelWarmup(resolve({}), warm=broken)
+    with pytest.raises(RuntimeError, match="no LLVM"):
+        job.wait(5.0)
+
+
+class FakeJob:
+    """A compile that finishes after a given number of the loop's polls."""
+
+    def __init__(self, polls: int, elapsed_s: float = 7.0):
+        self.left, self.elapsed_s = polls, elapsed_s
+
+    def done(self) -> bool:
+        self.left -= 1
+        return self.left < 0
+
+    @property
+    def compiling(self) -> bool:
+        return True
+
+    def wait(self, timeout_s=None):
+        return Report(12)
+
+
+class Keys(Input):
+    """Scripted operator commands by tick; remembers the view's messages."""
+
+    kind = "keyboard"
+    interactive = True
+
+    def __init__(self, script):
+        self.script, self.ticks = script, 0
+
+    def poll(self, trial_t_s):
+        self.ticks += 1
+        return (0.0, 0.0), self.script.get(self.ticks, [])
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+    def sleep(self, dt):
+        self.now += dt
+
+
+class Messages:
+    """A view that keeps every message it is shown."""
+
+    period_s = 0.0
+
+    def __init__(self):
+        self.seen: list[tuple[str, str]] = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    def update(self, state):
+        self.seen.append((state.state, state.message))
+
+
+def _live(source, job, view, duration=0.5):
+    settings = resolve({"network": "straight", "flow_model": "zero", "particles": 20,
+                        "duration": duration})
+    raster, flow, params = prepare_flow(settings)
+    clock = Clock()
+    return LiveSession(settings, source, raster=raster, flow=flow, params=params,
+                       trials=None if source.interactive else 1,
+                       view=view, clock=clock, sleep=clock.sleep, kernels=job)
+
+
+def test_space_during_the_compile_starts_the_trial_the_moment_it_is_done():
+    view = Messages()
+    keys = Keys({2: ["toggle"], 20: ["quit"]})
+    s = _live(keys, FakeJob(polls=6), view, duration=5.0)
+    result = s.run()
+    compiling = [m for st, m in view.seen if "compiling the simulation kernels" in m]
+    assert compiling and "first run only: 7 s" in compiling[0]
+    assert any(m.endswith("; trial 1 starts when they are ready") for _, m in view.seen)
+    assert s.trial == 1 and len(result.outcomes) == 1
+    # the trial ran from the poll the compile ended at (the 7th) until the quit (the 20th)
+    assert result.outcomes[0].duration_s == pytest.approx(13 * 0.05)
+    # the loop's timing counts only the ticks after the compile
+    assert result.stats.ticks == 20 - 7 and result.stats.overruns == 0
+
+
+def test_quit_during_the_compile_ends_the_session_at_once():
+    s = _live(Keys({3: ["quit"]}), FakeJob(polls=100), Messages())
+    result = s.run()
+    assert result.quit and result.outcomes == [] and s.trial == 0
+
+
+def test_a_back_to_back_session_starts_its_first_trial_when_the_kernels_are_ready():
+    class Push(Input):
+        def gradient_at(self, t_s):
+            return (0.0, 0.0)
+
+    view = Messages()
+    s = _live(Push(), FakeJob(polls=4), view)
+    result = s.run()
+    assert len(result.outcomes) == 1 and s.sim.major_steps == 10
+    assert view.seen[0][0] == "waiting"
+
+
+def test_the_background_compile_runs_beside_the_caller():
+    release = threading.Event()
+
+    def held(**options):
+        release.wait(5.0)
+        return Report(1)
+
+    job = warm.KernelWarmup(resolve({}), warm=held)
+    assert not job.done() and job.wait(0.05) is None
+    release.set()
+    assert job.wait(5.0).compiled == 1 and job.done()
