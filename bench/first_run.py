@@ -60,11 +60,12 @@ def trial(env: dict, cwd: Path) -> dict:
             "setup_s": round(r["setup_s"], 2), "flow_cached": r["flow_cached"]}
 
 
-def study(env: dict, cwd: Path) -> float:
+def study(env: dict, cwd: Path, run: str) -> float:
+    """Both presets into new folders (a folder holding the sweep already would only resume)."""
     total = 0.0
     for preset in ("fig7", "fig8"):
-        wall, _ = swarm("sweep", "--preset", preset, "--no-logs", "--out", str(cwd / preset),
-                        "--force", env=env, cwd=cwd)
+        wall, _ = swarm("sweep", "--preset", preset, "--no-logs", "--out",
+                        str(cwd / f"{run}-{preset}"), env=env, cwd=cwd)
         total += wall
     return round(total, 1)
 
@@ -89,8 +90,8 @@ def main() -> None:
         if not args.no_study:
             env = fresh_env(root, "study")
             (root / "study").mkdir(exist_ok=True)
-            report["study_cold_s"] = study(env, root / "study")
-            report["study_warm_s"] = study(env, root / "study")
+            report["study_cold_s"] = study(env, root / "study", "cold")
+            report["study_warm_s"] = study(env, root / "study", "warm")
     report["load_after"] = os.getloadavg()
     cold, warm = report["cold_trial"], report["warm_trial"]
     report["cold_over_warm"] = round(cold["process_s"] / warm["process_s"], 1)

@@ -135,7 +135,8 @@ def _kernels(backend: str, required: bool) -> dict | None:
     except SwarmError as e:
         if required:
             raise
-        _say(f"kernels ({backend}): skipped, {str(e).partition(';')[0]}")
+        why = str(e).partition(";")[0].split(", but ", 1)[-1]  # "no usable CUDA GPU ..."
+        _say(f"kernels ({backend}): skipped: {why}")
         return None
     _say(f"kernels ({backend}): compiling or loading every kernel...")
     report = warm_kernels(backend, autopilot=True, sort=True)
