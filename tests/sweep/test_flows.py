@@ -63,8 +63,10 @@ def test_uncached_flows_are_solved_in_parallel_by_two_workers(tmp_path, cache, b
     # memory, or the other worker's in the cache)
     starts = {m[4]: m[6] for m in solved}
     assert starts["0.004"] == "Stokes"
-    assert any(re.fullmatch(r"the field at 0\.0(04|08|12) m/s \((in memory|from the cache)\)",
-                            starts[v]) for v in ("0.008", "0.012")), starts
+    # (with a secant step from a second neighbour, as the workers' timing decides)
+    neighbour = (r"the field at 0\.0(04|08|12) m/s \((in memory|from the cache)\)"
+                 r"(, extrapolated from 0\.0(04|08|12) m/s \((in memory|from the cache)\))?")
+    assert any(re.fullmatch(neighbour, starts[v]) for v in ("0.008", "0.012")), starts
     assert lines[4:] == []  # the checks read the cache and say nothing more
     assert len(list(cache.glob("*.npz"))) == 3 and not list(cache.glob(".*"))
 
