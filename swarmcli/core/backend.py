@@ -104,12 +104,12 @@ class DeviceSwarm:
         from numba import cuda
 
         from swarmcli.core.kernels_region import ACTIVE
+        from swarmcli.core.swarm import split_trials
 
         n = len(positions)
-        if trials < 1 or n % trials:
-            raise ParameterError(f"{n} particles do not split into {trials} equal trials")
         self.tables, self.trials, self.n = tables, trials, n
-        self.per_trial = max(1, n // trials)  # divides the thread index: never 0
+        # divides the thread index: never 0
+        self.per_trial = max(1, split_trials(n, trials))
         self._pos = cuda.to_device(np.ascontiguousarray(positions, dtype=np.float64))
         self._status = cuda.to_device(np.zeros(n, dtype=np.int16))
         self._exit_time = cuda.to_device(np.full(n, np.nan))

@@ -15,7 +15,6 @@ from numba import njit
 from swarmcli.core.kernels_region import (
     ACTIVE,
     CAP_NONE,
-    CAP_SEVERAL,
     CELL_CORNER,
     CELL_INSIDE,
     CELL_OUTSIDE,
@@ -27,13 +26,12 @@ from swarmcli.core.kernels_region import (
     flow_at,
     inside_cell,
     locate,
-    points_inside,
 )
 from swarmcli.core.kernels_walls import bounce_exact, crossed_cap, first_wall_crossed, reflect
 
-__all__ = ["ACTIVE", "BLOCK", "CAP_NONE", "CAP_SEVERAL", "CELL_CORNER", "CELL_INSIDE",
+__all__ = ["ACTIVE", "BLOCK", "CAP_NONE", "CELL_CORNER", "CELL_INSIDE",
            "CELL_OUTSIDE", "CELL_WALL", "CHUNK", "FAST_STEP", "FIRST_OUTLET", "INLET", "advance",
-           "fast_step", "minor_step", "points_inside"]
+           "fast_step", "minor_step"]
 
 CHUNK = 16  # particles advanced in lockstep by one thread (independent chains overlap in the CPU)
 BLOCK = 64  # chunks of neighbouring particles that one thread advances together (see advance)

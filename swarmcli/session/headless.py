@@ -14,7 +14,7 @@ from pathlib import Path
 
 from swarmcli.core.engine import Outcome, Simulation
 from swarmcli.device.inputs import GradientSource, LiveInput
-from swarmcli.replay.recording import NoLog, TrialLog, recording
+from swarmcli.replay.recording import TrialLog, recording
 from swarmcli.session.settings import TrialSettings
 from swarmcli.session.setup import build_simulation, open_log
 from swarmcli.session.warm import KernelWarmup, announce
@@ -91,14 +91,13 @@ def run_headless(settings: TrialSettings, source: LiveInput,
                           compiled.seconds, compiled.compiled)
 
 
-def trial_loop(sim: Simulation, source: GradientSource, log: TrialLog | None = None,
+def trial_loop(sim: Simulation, source: GradientSource, log: TrialLog,
                on_step: Callable[[Simulation], None] = _nothing) -> None:
     """Major steps, as fast as they run, until the trial ends, each logged as a frame.
 
     The trial is the log's next one (trial 1 in a new log), in the session's time: it starts
     at ``log.next_trial_start_s`` (0 for the first), which is added to the engine's times.
     """
-    log = NoLog() if log is None else log
     t0 = log.next_trial_start_s
     number = log.trial + 1 if log.frames else 1
     log.start_trial(number, sim, t0, f"trial {number}: {sim.params.particles} particles, "

@@ -4,9 +4,9 @@ numba compiles the kernels on their first call, once per machine (then they load
 cache in a fraction of a second). Left to the first major step, that compile would freeze the
 live view at "waiting" and count as the first trial's wall time. So every session compiles
 them first: ``KernelWarmup`` runs ``core.compile.warm_kernels`` in a background thread as
-soon as a session opens (the live loop shows it and starts the trial the moment it is done),
-and ``compile_kernels`` runs it before a headless trial or a sweep, saying so on stderr when it
-is a compile rather than a cache load.
+soon as a session opens (the live loop shows it and starts the trial the moment it is done;
+a headless trial and a sweep start it before they prepare the flow field), and ``announce``
+waits for it, saying so on stderr when it is a compile rather than a cache load.
 """
 
 from __future__ import annotations
@@ -62,12 +62,17 @@ def warm_once(settings: TrialSettings) -> Any:
 class KernelWarmup:
     """``warm_kernels`` in a daemon thread, started on creation; ask ``done`` and ``wait``."""
 
-    def __init__(self, settings: TrialSettings, *, guide: bool = False,
+    def __init__(self, settings: TrialSettings | list[TrialSettings], *, guide: bool = False,
                  warm: Callable[..., Any] = _warm_kernels,
                  clock: Callable[[], float] = time.monotonic):
+        """``settings``: of the trials to come (several: what any of them needs)."""
         self._clock = clock
         self._warm = warm
-        self._options = needs(settings, guide)
+        every = [needs(s, guide) for s in (settings if isinstance(settings, list) else
+                                            [settings])]
+        self._options = {"backend": every[0]["backend"],
+                         "autopilot": any(o["autopilot"] for o in every),
+                         "sort": any(o["sort"] for o in every)}
         self.started_s = clock()
         self.finished_s: float | None = None
         self.report: Any = None
@@ -106,14 +111,6 @@ class KernelWarmup:
         if self._error is not None:
             raise self._error
         return self.report
-
-
-def compile_kernels(settings: TrialSettings, write: Callable[[str], None] | None = None, *,
-                    terminal: bool = False, warm: Callable[..., Any] = _warm_kernels,
-                    clock: Callable[[], float] = time.monotonic) -> Any:
-    """Compile (or load) the kernels of these trials before they run, visibly (``announce``);
-    returns the ``CompileReport``."""
-    return announce(KernelWarmup(settings, warm=warm, clock=clock), write, terminal=terminal)
 
 
 def announce(job: KernelWarmup, write: Callable[[str], None] | None = None, *,

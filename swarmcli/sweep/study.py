@@ -48,7 +48,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
     t0 = time.perf_counter()
     SweepDir.same(out, plan.settings(), force=force)  # refuse another sweep's folder early
     # the kernels compile here, once, while the flow fields are prepared; the workers load them
-    kernels = KernelWarmup(plan.points[0].settings) if plan.points else None
+    kernels = KernelWarmup([p.settings for p in plan.points]) if plan.points else None
     outlets = prepare(plan, say, progress, warn, backend=backend)
     if kernels is not None:
         announce(kernels, None if say is None else

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from swarmcli.device.inputs import RawInput
-from swarmcli.replay.recording import LogRecording
+from swarmcli.replay.recording import LogRecording, NoLog
 from swarmcli.session.settings import TrialSettings
 
 KEEP_FIELDS = 4  # flow fields a worker keeps in memory (about 14 MB each for tree5)
@@ -73,7 +73,7 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     t0 = time.perf_counter()
     log = ""
     if job.log_dir is None:
-        trial_loop(sim, source)
+        trial_loop(sim, source, NoLog())
     else:
         log = _logged_trial(job, sim, settings, source, trial)
     return _row(job, trial, seed, sim, time.perf_counter() - t0, log)

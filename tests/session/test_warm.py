@@ -29,6 +29,10 @@ def _slow(seconds: float, compiled: int):
     return warm_kernels
 
 
+def _job(seconds: float, compiled: int) -> warm.KernelWarmup:
+    return warm.KernelWarmup(resolve({}), warm=_slow(seconds, compiled))
+
+
 def test_what_a_trial_needs_compiled():
     assert warm.needs(resolve({})) == {"backend": "cpu", "autopilot": False, "sort": False}
     big = resolve({"input": "autopilot:greedy", "particles": 20000})
@@ -36,9 +40,17 @@ def test_what_a_trial_needs_compiled():
     assert warm.needs(resolve({"input": "mock"}), guide=True)["autopilot"]
 
 
+def test_a_sweep_warms_what_any_of_its_points_needs():
+    seen = []
+    job = warm.KernelWarmup([resolve({}), resolve({"input": "autopilot", "particles": 20000})],
+                            warm=lambda **options: seen.append(options) or Report(0))
+    job.wait(5.0)
+    assert seen == [{"backend": "cpu", "autopilot": True, "sort": True}]
+
+
 def test_a_compile_on_a_terminal_is_one_line_with_its_time():
     out: list[str] = []
-    report = warm.compile_kernels(resolve({}), out.append, terminal=True, warm=_slow(1.3, 7))
+    report = warm.announce(_job(1.3, 7), out.append, terminal=True)
     assert report.compiled == 7
     line = "".join(out)
     assert line.startswith(warm.COMPILE_LINE) and line.endswith(" s\n")
@@ -47,17 +59,17 @@ def test_a_compile_on_a_terminal_is_one_line_with_its_time():
 
 def test_elsewhere_the_line_comes_whole_and_only_for_a_compile():
     out: list[str] = []
-    warm.compile_kernels(resolve({}), out.append, warm=_slow(1.3, 3))
+    warm.announce(_job(1.3, 3), out.append)
     assert len(out) == 1 and out[0].startswith(warm.COMPILE_LINE) and out[0].endswith(" s\n")
     out.clear()
-    warm.compile_kernels(resolve({}), out.append, warm=_slow(1.2, 0))  # a slow cache load
-    warm.compile_kernels(resolve({}), out.append, warm=_slow(0.0, 0))
+    warm.announce(_job(1.2, 0), out.append)  # a slow cache load
+    warm.announce(_job(0.0, 0), out.append)
     assert out == []
 
 
 def test_a_cache_load_says_nothing_even_on_a_terminal():
     out: list[str] = []
-    report = warm.compile_kernels(resolve({}), out.append, terminal=True, warm=_slow(0.0, 0))
+    report = warm.announce(_job(0.0, 0), out.append, terminal=True)
     assert out == [] and report.loaded == 9
 
 

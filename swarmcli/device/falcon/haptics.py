@@ -117,7 +117,6 @@ class HapticLoop:
         self._kin_ok = False
         self._encoders: tuple[int, int, int] | None = None
         self._fk_ok = False  # whether the forward kinematics of ``_encoders`` converged
-        self._last_good: tuple[float, float, float] | None = None  # their last solution
         self._next: tuple[tuple[float, float, float], tuple[int, int, int]] | None = None
         self._sent = ZERO3
         self._why = "no reply yet"
@@ -226,10 +225,12 @@ class HapticLoop:
             position, ok = self._position, self._fk_ok  # the grip did not move: the same answer
         else:
             position, ok = self._position, False  # on failure the last position stays published
-            try:  # from the last good position, whatever failed since (then the solver's seeds)
-                p = kinematics.forward(reply.encoders, guess=self._last_good)
+            # from the last good position (the one published), whatever failed since; before
+            # the first one, from the solver's seeds
+            guess = None if math.isnan(self._position[0]) else self._position
+            try:
+                p = kinematics.forward(reply.encoders, guess=guess)
                 position, ok = (float(p[0]), float(p[1]), float(p[2])), True
-                self._last_good = position
             except kinematics.KinematicsError:
                 pass  # encoders no pose produces: zero force until a reply that one does
         self._encoders, self._fk_ok = reply.encoders, ok
