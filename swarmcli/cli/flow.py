@@ -80,21 +80,55 @@ def flow_report(raster, flow, viscosity_Pa_s: float = 1e-3,
     The Reynolds number is the solve's; for analytic and imported fields it is computed with
     the given fluid (the trial's --viscosity and --fluid-density).
     """
-    from swarmcli.core.fem import reynolds_number
     from swarmcli.core.flow import flux_summary
 
+    return _report(raster.network, raster.grid, flow, flux_summary(flow, raster),
+                   viscosity_Pa_s, density_kg_m3)
+
+
+def cached_report(settings, progress) -> dict | None:
+    """``flow_report`` of the cached FEM field the settings name, without a raster (no numba):
+    the fluxes of the grid field as ``flux_summary`` sums them, and the count of nodes inside
+    the vessels that the file's info kept when the field was solved. None where this does not
+    apply (a field file, an analytic model) or the cache lacks the field, cannot read it or
+    its info lacks the count (files of older versions): then the full path reports, warns or
+    solves as before."""
+    from swarmcli.core.flow import flux_summary_of
+    from swarmcli.core.grid import grid_of
+    from swarmcli.core.network import load_network
+    from swarmcli.session import flowstore
+
+    if settings.flow_field is not None:
+        return None
+    spec = flowstore.spec_of(settings)
+    network = load_network(settings.network)
+    grid = grid_of(network, settings.params.grid_spacing_m)
+    flow = flowstore.cached_field(network, grid, spec)
+    points = None if flow is None else flow.info.get("grid_points")
+    if flow is None or type(points) is not int or points < 0:
+        return None
+    if progress is not None:
+        progress(f"flow field from the cache: {flowstore.cache_path_of(network, grid, spec)}")
+    p = settings.params
+    return _report(network, grid, flow, flux_summary_of(flow, network, grid, points),
+                   p.viscosity_Pa_s, p.fluid_density_kg_m3)
+
+
+def _report(network, grid, flow, summary: dict, viscosity_Pa_s: float,
+            density_kg_m3: float) -> dict:
+    """The report of a field and its flux summary, on a network's grid."""
+    from swarmcli.core.fem import reynolds_number
+
     info = flow.info
-    summary = flux_summary(flow, raster)
     reynolds = info.get("reynolds")
     if reynolds is None:
-        reynolds = reynolds_number(raster.network, flow.inlet_speed_m_per_s, viscosity_Pa_s,
+        reynolds = reynolds_number(network, flow.inlet_speed_m_per_s, viscosity_Pa_s,
                                    density_kg_m3)
-    g = raster.grid
     report = {
-        "network": raster.network.name, "model": flow.model,
+        "network": network.name, "model": flow.model,
         "inlet_speed_m_per_s": flow.inlet_speed_m_per_s, **summary, "reynolds": reynolds,
         "key": info.get("key", ""), "cached": info.get("cached", False),
-        "grid": {"nx": g.nx, "ny": g.ny, "spacing_m": g.spacing},
+        "grid": {"nx": grid.nx, "ny": grid.ny, "spacing_m": grid.spacing},
     }
     for k in ("triangles", "vertices", "mesh_size_m", "newton_steps", "solve_s", "source",
               "dialect", "solution", "plane", "points", "points_used", "points_outside",
@@ -207,13 +241,17 @@ def show(
                              f"{', '.join(PLOT_SUFFIXES)}")
     settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
                          grid_spacing, flow_field, config)
-    raster, field = _field(settings, True, as_json)
-    report = _report_of(settings, raster, field)
-    if plot is not None:
-        from swarmcli.plots import plot_flow
+    # a cached field needs no raster (nor numba) to be summed up; a plot draws on the raster
+    report = None if plot is not None else cached_report(
+        settings, None if as_json else solve_progress(always=True))
+    if report is None:
+        raster, field = _field(settings, True, as_json)
+        report = _report_of(settings, raster, field)
+        if plot is not None:
+            from swarmcli.plots import plot_flow
 
-        plot_flow(plot, field, raster, report)
-        typer.echo(f"swarm: wrote {plot}", err=True)
+            plot_flow(plot, field, raster, report)
+            typer.echo(f"swarm: wrote {plot}", err=True)
     _print(report, as_json)
 
 

@@ -8,6 +8,9 @@ at hand (``build_flow``: continuation), which gives the same field to the solver
 Analytic fields: ``zero``, ``uniform`` (one speed along the inlet vessel everywhere inside) and
 ``poiseuille`` (each vessel carries the parabolic profile of a straight channel, joined at
 junctions by a stream function; see ``flow_analytic``).
+
+The kernels that sample a solution onto the grid (numba) and the analytic fields (scipy) load
+when a field is built: reading a cached field and summing its fluxes needs neither.
 """
 
 from __future__ import annotations
@@ -18,10 +21,11 @@ import time
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarmcli.core import kernels_raster
 from swarmcli.core.fem import (
     DEFAULT_MESH_SIZE_M,
     LENGTH_SCALE_M,
@@ -32,9 +36,11 @@ from swarmcli.core.fem import (
     reynolds_number,
     solve_flow,
 )
-from swarmcli.core.flow_analytic import poiseuille_velocity
 from swarmcli.core.grid import Grid, Raster
 from swarmcli.errors import FlowFieldError
+
+if TYPE_CHECKING:
+    from swarmcli.core.network import Network
 
 FEM_MODELS = ("navier-stokes", "stokes")
 ANALYTIC_MODELS = ("poiseuille", "uniform", "zero")
@@ -48,7 +54,7 @@ class FlowField:
     """Fluid velocity at the nodes of a grid: velocity[iy, ix] = (u, v) in m/s."""
 
     grid: Grid
-    velocity: np.ndarray  # (ny, nx, 2) float64, C-contiguous
+    velocity: np.ndarray  # (ny, nx, 2) float64, C-contiguous, read-only (every builder sets it)
     model: str
     inlet_speed_m_per_s: float
     info: dict = field(default_factory=dict)
@@ -63,8 +69,10 @@ class FlowField:
         if not np.isfinite(v).all():
             raise FlowFieldError("flow field holds NaN or infinite velocities")
 
-    @property
+    @cached_property
     def max_speed_m_per_s(self) -> float:
+        """The largest speed of the field (m/s), computed once per field: the velocity is
+        read-only, and the scan costs about 20 ms for tree5 (every trial's setup asks)."""
         return float(np.sqrt((self.velocity ** 2).sum(axis=-1)).max(initial=0.0))
 
 
@@ -86,11 +94,14 @@ class FlowSpec:
 
     def key(self, raster: Raster) -> str:
         """A digest of everything the sampled field depends on (network text, grid, solver)."""
+        return self.key_of(raster.network, raster.grid)
+
+    def key_of(self, network: Network, grid: Grid) -> str:
+        """``key`` from the network and its grid (``grid.grid_of``) alone, without a raster."""
         doc = {
-            "network_sha256": raster.network.content_hash,
-            "grid": [float(f"{v:.12g}") for v in (raster.grid.x0, raster.grid.y0,
-                                                   raster.grid.spacing)]
-            + [raster.grid.nx, raster.grid.ny],
+            "network_sha256": network.content_hash,
+            "grid": [float(f"{v:.12g}") for v in (grid.x0, grid.y0, grid.spacing)]
+            + [grid.nx, grid.ny],
             "model": self.model,
             "inlet_speed_m_per_s": self.inlet_speed_m_per_s,
             "solver": SOLVER_VERSION if self.model in FEM_MODELS else "analytic-1",
@@ -124,6 +135,8 @@ def build_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None,
 def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None, *,
              nearby: Sequence[FlowField] = (), continuation: bool = True) -> FlowField:
     """Solve the flow with finite elements and sample it at the nodes inside the vessels."""
+    from swarmcli.core import kernels_raster
+
     grid, network = raster.grid, raster.network
     say = progress or (lambda _: None)
     t0 = time.perf_counter()
@@ -254,14 +267,21 @@ def imported_flow(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str,
 
 
 def flux_summary(flow: FlowField, raster: Raster) -> dict:
-    """Fluxes of the grid field through the inlet and each outlet, shares, largest speed."""
-    fluxes = cap_fluxes(flow, raster)
+    """Fluxes of the grid field through the inlet and each outlet, shares, largest speed, and
+    the number of grid nodes inside the vessels."""
+    return flux_summary_of(flow, raster.network, raster.grid, int(raster.inside.sum()))
+
+
+def flux_summary_of(flow: FlowField, network: Network, grid: Grid, grid_points: int) -> dict:
+    """``flux_summary`` without a raster: of the network's caps on its grid, with the count of
+    nodes inside the vessels given (a field file's ``info`` holds it)."""
+    fluxes = cap_fluxes_of(flow, network, grid)
     inlet = -fluxes[0]
-    outlets = dict(zip(raster.network.outlets, fluxes[1:], strict=True))
+    outlets = dict(zip(network.outlets, fluxes[1:], strict=True))
     share = {k: (100.0 * v / inlet if inlet > 0 else 0.0) for k, v in outlets.items()}
     return {"inlet_flux_m2_per_s": inlet, "outlet_flux_m2_per_s": outlets,
             "outlet_share_percent": share, "max_speed_m_per_s": flow.max_speed_m_per_s,
-            "grid_points": int(raster.inside.sum())}
+            "grid_points": grid_points}
 
 
 def cap_fluxes(flow: FlowField, raster: Raster, samples: int = 512) -> list[float]:
@@ -270,13 +290,19 @@ def cap_fluxes(flow: FlowField, raster: Raster, samples: int = 512) -> list[floa
     The velocity is interpolated as the kernels do (bilinearly) on a line across the vessel two
     cells inside the cap, and integrated with the midpoint rule.
     """
+    return cap_fluxes_of(flow, raster.network, raster.grid, samples)
+
+
+def cap_fluxes_of(flow: FlowField, network: Network, grid: Grid,
+                  samples: int = 512) -> list[float]:
+    """``cap_fluxes`` of the network's caps on its grid, without a raster."""
     out = []
-    h = raster.grid.spacing
-    for cap in raster.network.caps:
+    h = grid.spacing
+    for cap in network.caps:
         a, b, u = np.asarray(cap.a), np.asarray(cap.b), np.asarray(cap.outward)
         s = (np.arange(samples) + 0.5) / samples
         pts = a + s[:, None] * (b - a) - 2 * h * u
-        vel = sample_bilinear(flow.velocity, raster.grid, pts)
+        vel = sample_bilinear(flow.velocity, grid, pts)
         out.append(float((vel @ u).sum() * cap.width / samples))
     return out
 
@@ -294,6 +320,8 @@ def analytic_flow(raster: Raster, model: str, inlet_speed_m_per_s: float) -> Flo
         cap = net.caps[0]  # the inlet: its outward normal points upstream
         velocity[raster.inside] = -inlet_speed_m_per_s * np.asarray(cap.outward)
     elif model == "poiseuille":
+        from swarmcli.core.flow_analytic import poiseuille_velocity
+
         velocity = poiseuille_velocity(raster, inlet_speed_m_per_s)
     extend_through_caps(velocity, raster)
     velocity.setflags(write=False)

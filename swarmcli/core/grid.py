@@ -5,30 +5,26 @@ distance to the nearest wall (positive inside), the unit wall normal pointing in
 and the label of the end cap whose outside strip holds the node; per cell: whether it is
 entirely inside, entirely outside or crossed by a wall, and for crossed cells the convex pieces
 that the kernels test exactly.
+
+The grid alone (``grid_of``) needs no kernel: the kernel modules (numba) load when a raster is
+built or used, so that a look-up keyed by the grid (a cached flow field) starts fast.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 
-from swarmcli.core import kernels_raster
 from swarmcli.core.geometry import MAX_STEP_FRACTION, cap_extension
-from swarmcli.core.kernels_region import (
-    CAP_NONE,
-    CAP_SEVERAL,
-    CELL_CORNER,
-    CELL_INSIDE,
-    CELL_OUTSIDE,
-    CELL_WALL,
-    points_inside,
-)
 from swarmcli.core.network import Network
-from swarmcli.core.tables import GridScalars, Region, Walls
 from swarmcli.errors import ParameterError
+
+if TYPE_CHECKING:
+    from swarmcli.core.tables import GridScalars, Region, Walls
 
 DEFAULT_SPACING_M = 20e-6
 PAD_CELLS = 3
@@ -70,6 +66,8 @@ class Grid:
 
     def scalars(self) -> GridScalars:
         """The grid as the kernels take it: (x0, y0, 1/spacing, nx, ny)."""
+        from swarmcli.core.tables import GridScalars
+
         return GridScalars(self.x0, self.y0, 1.0 / self.spacing, self.nx, self.ny)
 
 
@@ -102,28 +100,35 @@ class Raster:
     @property
     def walls(self) -> Walls:
         """The wall tables as the kernels take them."""
+        from swarmcli.core.tables import Walls
+
         return Walls(self.sdf, self.normal, self.cell_walls, self.wall_ptr, self.wall_ids,
                      self.segments, self.seg_on_cap)
 
     @property
     def region(self) -> Region:
         """The region tables as the kernels take them."""
+        from swarmcli.core.tables import Region
+
         return Region(self.cell_kind, self.cell_line.reshape(-1), self.lines, self.cell_corner,
                       self.corner_ptr, self.corner_pieces, self.network.pieces)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Exact test of (K, 2) points against the closed vessel region."""
+        from swarmcli.core.kernels_region import points_inside
+
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
         out = np.zeros(len(pts), dtype=np.bool_)
         points_inside(pts, out, self.grid.scalars(), self.region)
         return out
 
 
-def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
-    """Rasterise a network onto a grid of the given spacing (m)."""
+def grid_of(network: Network, spacing: float = DEFAULT_SPACING_M) -> Grid:
+    """The grid ``rasterise`` puts a network on, checked the same way, without the raster:
+    the network's bounds with its caps' outside strips, padded and snapped (``Grid.covering``).
+    """
     if not (math.isfinite(spacing) and spacing > 0):
         raise ParameterError(f"grid-spacing = {spacing!r} m; allowed: a number > 0")
-    half = max(w for _, _, w in network.vessels) / 2
     exts = [cap_extension(c, c.width / 2) for c in network.caps]
     bounds = np.array([network.polygon.bounds, *(e.bounds for e in exts)])
     grid = Grid.covering((bounds[:, 0].min(), bounds[:, 1].min(),
@@ -142,6 +147,16 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
             f"{network.name!r}, about {nodes * BYTES_PER_NODE / 2**30:.1f} GiB; allowed: at most "
             f"{MAX_RASTER_BYTES / 2**30:g} GiB (use a coarser spacing)"
         )
+    return grid
+
+
+def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
+    """Rasterise a network onto a grid of the given spacing (m): ``grid_of`` the network."""
+    from swarmcli.core import kernels_raster
+
+    grid = grid_of(network, spacing)
+    half = max(w for _, _, w in network.vessels) / 2
+    exts = [cap_extension(c, c.width / 2) for c in network.caps]
     x0, y0, h = grid.x0, grid.y0, grid.spacing
     pieces = network.pieces
 
@@ -224,6 +239,14 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
     Cells near a cap's outside strip stay corner cells, so that the kernel's wall path never
     needs to look for caps.
     """
+    from swarmcli.core.kernels_region import (
+        CAP_NONE,
+        CELL_CORNER,
+        CELL_INSIDE,
+        CELL_OUTSIDE,
+        CELL_WALL,
+    )
+
     h = grid.spacing
     radius = h / math.sqrt(2) * (1 + 1e-9)
     wide = radius + h
@@ -266,6 +289,8 @@ def _csr(cells: np.ndarray, members: np.ndarray, count: int) -> tuple[np.ndarray
 
 def _corner_pieces(kind: np.ndarray, pieces: np.ndarray, grid: Grid):
     """Index the corner cells and list for each the convex pieces whose bounding box meets it."""
+    from swarmcli.core.kernels_region import CELL_CORNER
+
     is_corner = kind == CELL_CORNER
     m_count = int(is_corner.sum())
     corner = np.full(kind.shape, -1, dtype=np.int32)
@@ -320,6 +345,8 @@ def on_caps(segs: np.ndarray, caps) -> np.ndarray:
 
 def _cap_cells(exts: list, grid: Grid) -> np.ndarray:
     """Per cell: the one cap whose outside strip may meet it, CAP_NONE, or CAP_SEVERAL."""
+    from swarmcli.core.kernels_region import CAP_NONE, CAP_SEVERAL
+
     radius = grid.spacing / math.sqrt(2) * (1 + 1e-6)
     cell_cap = np.full((grid.ny - 1, grid.nx - 1), CAP_NONE, dtype=np.int16)
     for c, ext in enumerate(exts):

@@ -143,14 +143,18 @@ def field_network(path: str | Path) -> Network:
 
 def load_field(path: str | Path, raster: Raster) -> FlowField:
     """A field file as the flow field of a raster; it must be for the same network and grid."""
+    return load_field_of(path, raster.network, raster.grid)
+
+
+def load_field_of(path: str | Path, network: Network, grid: Grid) -> FlowField:
+    """``load_field`` for a network and its grid (``core.grid.grid_of``), without a raster."""
     doc = read_field(path)
-    net = raster.network
-    if str(doc["network_sha256"]) != net.content_hash:
+    if str(doc["network_sha256"]) != network.content_hash:
         raise FlowFieldError(
             f"flow field {path} was made for network {str(doc['network_name'])!r} (another "
-            f"file content), not for {net.name!r}; leave out --network to use its own"
+            f"file content), not for {network.name!r}; leave out --network to use its own"
         )
-    g, r = doc["grid"], raster.grid
+    g, r = doc["grid"], grid
     if not math.isclose(g.spacing, r.spacing, rel_tol=1e-9):
         raise FlowFieldError(
             f"flow field {path} is on a grid of {g.spacing * 1e6:g} um; this trial uses "
@@ -168,7 +172,7 @@ def load_field(path: str | Path, raster: Raster) -> FlowField:
     speed = doc["inlet_speed_m_per_s"]
     if speed.shape != () or speed.dtype.kind != "f" or not (0 <= float(speed) < math.inf):
         raise FlowFieldError(f"flow field {path}: inlet_speed_m_per_s {speed!r} is not a speed")
-    return FlowField(raster.grid, velocity, str(doc["model"]), float(speed), doc["info"])
+    return FlowField(r, velocity, str(doc["model"]), float(speed), doc["info"])
 
 
 # -- cache ------------------------------------------------------------------------------------
@@ -182,7 +186,29 @@ def spec_of(settings) -> FlowSpec:
 
 def cache_path(raster: Raster, spec: FlowSpec) -> Path:
     """Where the cache keeps the field of a spec (which may not be there yet)."""
-    return _flow_cache() / f"{spec.key(raster)}.npz"
+    return cache_path_of(raster.network, raster.grid, spec)
+
+
+def cache_path_of(network: Network, grid: Grid, spec: FlowSpec) -> Path:
+    """``cache_path`` for a network and its grid (``core.grid.grid_of``), without a raster."""
+    return _flow_cache() / f"{spec.key_of(network, grid)}.npz"
+
+
+def cached_field(network: Network, grid: Grid, spec: FlowSpec) -> FlowField | None:
+    """The cached FEM field of a spec on a network's grid (``core.grid.grid_of``), read without
+    a raster, or None where the cache lacks it or cannot read it: ``cached_flow`` then says why
+    and solves. What ``cached_flow`` returns from the cache, the same field."""
+    if spec.model not in FEM_MODELS:
+        return None
+    path = cache_path_of(network, grid, spec)
+    if not path.is_file():
+        return None
+    try:
+        flow = load_field_of(path, network, grid)
+    except FlowFieldError:
+        return None
+    flow.info["cached"] = True
+    return flow
 
 
 def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,

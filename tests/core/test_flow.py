@@ -7,11 +7,17 @@ import pytest
 
 from swarmcli.core import kernels
 from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow, sample_bilinear
-from swarmcli.core.grid import rasterise
+from swarmcli.core.flow import (
+    FlowSpec,
+    analytic_flow,
+    flux_summary,
+    flux_summary_of,
+    sample_bilinear,
+)
+from swarmcli.core.grid import grid_of, rasterise
 from swarmcli.core.network import load_network
 from swarmcli.core.params import Params
-from swarmcli.errors import FlowFieldError
+from swarmcli.errors import FlowFieldError, ParameterError
 from tests.conftest import DATA
 
 
@@ -111,3 +117,37 @@ def test_chains_follow_their_streamlines_through_the_junctions(rasters, flows):
     band = np.searchsorted([0.25, 0.5, 0.75, 0.875], psi)
     expected = kernels.FIRST_OUTLET + band
     assert (sim.status == expected).mean() > 0.97
+
+
+@pytest.mark.parametrize("network", ["tree5", "y", "straight"])
+@pytest.mark.parametrize("spacing", [20e-6, 33e-6])
+def test_the_grid_alone_is_the_rasters_grid_and_keys_the_same(rasters, network, spacing):
+    raster = rasters(network, spacing)
+    assert grid_of(raster.network, spacing) == raster.grid
+    spec = FlowSpec("navier-stokes", 0.004)
+    assert spec.key_of(raster.network, raster.grid) == spec.key(raster)
+
+
+@pytest.mark.parametrize("spacing", [0.0, -1e-6, float("nan"), 250e-6, 0.3e-6])
+def test_the_grid_alone_refuses_what_rasterise_refuses(spacing):
+    """Too coarse for a 1 mm vessel, a grid too large, or not a spacing: the same line."""
+    network = load_network("straight")
+    with pytest.raises(ParameterError) as alone:
+        grid_of(network, spacing)
+    with pytest.raises(ParameterError) as raster:
+        rasterise(network, spacing)
+    assert str(alone.value) == str(raster.value)
+
+
+def test_fluxes_without_the_raster_are_the_rasters(rasters, flows):
+    raster, flow = rasters("tree5"), flows("tree5", "poiseuille", 0.01)
+    light = flux_summary_of(flow, raster.network, raster.grid, int(raster.inside.sum()))
+    assert light == flux_summary(flow, raster)
+
+
+def test_max_speed_is_the_largest_speed_computed_once(rasters):
+    flow = analytic_flow(rasters("y"), "poiseuille", 0.02)
+    v = flow.velocity
+    assert flow.max_speed_m_per_s == float(np.sqrt((v ** 2).sum(axis=-1)).max(initial=0.0))
+    assert "max_speed_m_per_s" in vars(flow)  # kept: a trial asks for it once more
+    assert analytic_flow(rasters("y"), "zero", 0.0).max_speed_m_per_s == 0.0
