@@ -100,9 +100,11 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
     def previous(*args):
         # The previous kernel takes no fast-path table and no parts (kernels_region.in_parts):
         # it runs over all the chains on numba's threads, called for part 0 alone.
-        *state, _free, part, _parts = args
+        # A cpu swarm here is one trial: drift holds its one drift velocity.
+        pos, status, exit_time, drift, _per_trial, *rest, _free, part, _parts = args
         if part == 0:
-            reference_kernels.advance(*state)
+            reference_kernels.advance(pos, status, exit_time, float(drift[0, 0]),
+                                      float(drift[0, 1]), *rest)
 
     swarm.kernels.advance, swarm.SORT_MIN_PARTICLES = previous, len(positions) + 1
     try:

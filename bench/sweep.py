@@ -12,6 +12,11 @@ shared machine's other work slows the run.
     python bench/sweep.py
     python bench/sweep.py --workers 2 --no-logs --json
     python bench/sweep.py --fresh-cache      # time the 13 flow solves too (minutes)
+    python bench/sweep.py --no-logs --baseline  # batched trials against one by one
+
+Without logs the trials of a job run as one batch (one kernel call per major step for all of
+them, sweep/worker.run_batch); ``--baseline`` runs both presets again with each job's trials
+one after the other, in the same process, and checks that every trial's row is the same.
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ def main() -> None:
     ap.add_argument("--no-logs", action="store_true", help="write no session logs")
     ap.add_argument("--fresh-cache", action="store_true",
                     help="solve every flow field into an empty cache (times the solves)")
+    ap.add_argument("--baseline", action="store_true",
+                    help="also run both presets with each job's trials one after the other "
+                    "(the sweep path before batching) in this process, and compare the rows")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -54,6 +62,10 @@ def main() -> None:
     print(f"  all: {report['trials']} trials in {report['wall_s']:.1f} s (target 60 s), "
           f"{report['simulated_s']:.0f} s simulated: {report['ratio']:.0f}x real time "
           "(target 100x)")
+    if "baseline" in report:
+        print(f"  baseline (each job's trials one after the other, same process): "
+              f"{report['baseline_wall_s']:.1f} s; batched {report['speedup']:.2f}x faster; "
+              f"per-trial rows {'identical' if report['rows_identical'] else 'DIFFERENT'}")
 
 
 def run(folder: Path, args) -> dict:
@@ -73,22 +85,43 @@ def run(folder: Path, args) -> dict:
     prepare_s = time.perf_counter() - t0
     fields = len({(p.settings.flow_model, p.settings.params.flow_m_per_s)
                   for plan in plans.values() for p in plan.points})
-    sweeps = {}
-    for name, plan in plans.items():
-        r = run_sweep(plan, folder / name, backend=backend)
+    sweeps, baseline, same = {}, {}, None
+    runs = [(name, True) for name in plans]
+    if args.baseline:
+        runs += [(name, False) for name in plans]
+    for name, batch in runs:
+        out = folder / (name if batch else f"{name}-baseline")
+        r = run_sweep(plans[name], out, backend=backend, batch=batch)
         means = [p["success_percent"]["mean"] for p in r.summary["points"]]
-        sweeps[name] = {"trials": r.ran, "wall_s": r.elapsed_s, "simulated_s": r.simulated_s,
-                        "mean_success": sum(means) / len(means)}
+        (sweeps if batch else baseline)[name] = {
+            "trials": r.ran, "wall_s": r.elapsed_s, "simulated_s": r.simulated_s,
+            "mean_success": sum(means) / len(means)}
+        if not batch:
+            same = (same is not False) and _rows(out) == _rows(folder / name)
     wall = sum(s["wall_s"] for s in sweeps.values())
     simulated = sum(s["simulated_s"] for s in sweeps.values())
     plan = plans["fig7"]
-    return {"trials": sum(s["trials"] for s in sweeps.values()),
+    extra = {}
+    if baseline:
+        base_wall = sum(s["wall_s"] for s in baseline.values())
+        extra = {"baseline": baseline, "baseline_wall_s": base_wall,
+                 "speedup": base_wall / wall, "rows_identical": same}
+    return {**extra, "trials": sum(s["trials"] for s in sweeps.values()),
             "particles": plan.points[0].settings.params.particles,
             "controller": plan.controller, "backend": backend.describe(),
             "logs": not args.no_logs, "flow_fields": fields, "prepare_s": prepare_s,
             "sweeps": sweeps, "wall_s": wall, "simulated_s": simulated,
             "ratio": simulated / wall, "load_before": load_before, "load_after": _load(),
             "default_particles": Params().particles}
+
+
+def _rows(folder: Path) -> list[tuple]:
+    """Every trial's outcome in a sweep folder's summary.csv (not its wall time), in order."""
+    import csv
+
+    with open(folder / "summary.csv", newline="") as f:
+        rows = [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+    return sorted(tuple(sorted(r.items())) for r in rows)
 
 
 def _load() -> str:

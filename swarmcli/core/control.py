@@ -20,7 +20,9 @@ from swarmcli.core.control_kernel import (
     DONE,
     LOST,
     ExpertKnobs,
+    expert_knobs,
     expert_pass,
+    expert_tables,
     mean_direction,
 )
 from swarmcli.core.control_map import GoalMap, goal_map
@@ -140,9 +142,14 @@ class ExpertController(Controller):
         t = self.tuning
         self.map = goal_map(raster, goal)
         self.plan = route_plan(self.map, t.tilt, t.crotch)
-        self.knobs = ExpertKnobs(t.target, t.hopeless, t.slack_s, t.urgency_power, t.harm,
-                                 t.harm_time_s, t.recover, t.rest_share)
+        self.knobs = expert_knobs(ExpertKnobs(t.target, t.hopeless, t.slack_s,
+                                              t.urgency_power, t.harm, t.harm_time_s,
+                                              t.recover, t.rest_share))
         self.knobs_no_recover = self.knobs._replace(recover=0.0)
+        plan = self.plan
+        self.tables = expert_tables(raster.grid.scalars(), plan.label, self.map.direction,
+                                    plan.role, plan.start, plan.down, plan.goal_side,
+                                    plan.half_width, plan.length, plan.reach, plan.away)
         self.prev = np.zeros((0, 2))
         self.prev_t = 0.0
         self.prev_g = (0.0, 0.0)
@@ -153,6 +160,7 @@ class ExpertController(Controller):
         a = np.linspace(0.0, 2 * math.pi, t.angles, endpoint=False)
         self.candidates = np.column_stack([np.cos(a), np.sin(a)])
         self.cos = self.candidates @ self.plan.push.T  # (angles, vessels)
+        self.cos_against = np.minimum(self.cos, 0.0)  # harm counts only against pushes
         k = len(self.plan.role)
         self.weight, self.harm = np.zeros(k), np.zeros(k)
         self.samples = np.zeros(t.samples)
@@ -162,7 +170,6 @@ class ExpertController(Controller):
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         dt = t_s - self.prev_t if len(self.prev) == len(pos) else 0.0
         prev = self.prev if dt > 0 else pos
-        plan = self.plan
         if dt > 0 and t_s <= SPEED_WINDOW_S:
             moving = status == ACTIVE
             if moving.any():
@@ -171,11 +178,9 @@ class ExpertController(Controller):
         drift = self.mobility * self.limit
         recover = drift >= self.tuning.recover_ratio * self.speed
         knobs = self.knobs if recover else self.knobs_no_recover
-        on, sx, sy, m = expert_pass(
-            pos, status, prev, dt, self.raster.grid.scalars(), plan.label, self.map.direction,
-            plan.role, plan.start, plan.down, plan.goal_side, plan.half_width, plan.length,
-            plan.reach, plan.away, knobs, drift, self.prev_g, self.limit,
-            self.weight, self.harm, self.samples)
+        on, sx, sy, m = expert_pass(pos, status, prev, dt, self.tables, knobs, drift,
+                                    self.prev_g, self.limit, self.weight, self.harm,
+                                    self.samples)
         if m >= 5:
             est = float(np.median(self.samples[:m]))
             if est > 0:
@@ -184,7 +189,7 @@ class ExpertController(Controller):
         self.prev_t = t_s
         if self.weight.any() or self.harm.any():
             # harm counts only against pushes off a safe chain's side
-            score = self.cos @ self.weight + np.minimum(self.cos, 0.0) @ self.harm
+            score = self.cos @ self.weight + self.cos_against @ self.harm
             gx, gy = self.candidates[int(np.argmax(score))]
         elif on:
             gx, gy = sx, sy

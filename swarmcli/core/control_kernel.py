@@ -40,29 +40,57 @@ class ExpertKnobs(NamedTuple):
     rest_share: float  # "resting": moving on slower than this x the possible drift
 
 
+class ExpertTables(NamedTuple):
+    """What expert_pass reads of the grid and the plan, as its kernel is compiled for it
+    (canonical grid numbers, every array read-only): made once per trial, not per command."""
+
+    grid: GridScalars
+    label: np.ndarray  # (ny, nx) vessel of each node
+    direction: np.ndarray  # (ny, nx, 2) descent direction of the goal map
+    role: np.ndarray
+    start: np.ndarray
+    down: np.ndarray
+    goal_side: np.ndarray
+    half: np.ndarray
+    length: np.ndarray
+    reach: np.ndarray
+    away: np.ndarray
+
+
+def expert_tables(grid: GridScalars, label: np.ndarray, direction: np.ndarray,
+                  role: np.ndarray, start: np.ndarray, down: np.ndarray, goal_side: np.ndarray,
+                  half: np.ndarray, length: np.ndarray, reach: np.ndarray,
+                  away: np.ndarray) -> ExpertTables:
+    """The grid and the plan's arrays as expert_pass takes them."""
+    plan = (readonly(a) for a in (label, direction, role, start, down, goal_side, half, length,
+                                  reach, away))
+    return ExpertTables(canonical_grid(grid), *plan)
+
+
+def expert_knobs(knobs: ExpertKnobs) -> ExpertKnobs:
+    """The knobs as expert_pass takes them: every one a float."""
+    return ExpertKnobs(*map(float, knobs))
+
+
 def expert_pass(pos: np.ndarray, status: np.ndarray, prev: np.ndarray, dt: float,
-                grid: GridScalars, label: np.ndarray, direction: np.ndarray, role: np.ndarray,
-                start: np.ndarray, down: np.ndarray, goal_side: np.ndarray, half: np.ndarray,
-                length: np.ndarray, reach: np.ndarray, away: np.ndarray, knobs: ExpertKnobs,
-                possible: float, prev_g: tuple[float, float], limit: float, weight: np.ndarray,
+                tables: ExpertTables, knobs: ExpertKnobs, possible: float,
+                prev_g: tuple[float, float], limit: float, weight: np.ndarray,
                 harm: np.ndarray, samples: np.ndarray) -> tuple[int, float, float, int]:
     """Sum the chains' urgency (weight) and fragility (harm) per vessel, in place.
 
     prev (N, 2): the positions at the last command, dt seconds ago (dt <= 0: none yet).
-    knobs: an ExpertKnobs; grid: a tables.GridScalars. A chain resting (at a wall, held by
-    friction: moving on slower than rest_share x possible) in a wrong branch just off the
-    route (away[k] != 0) weighs ``recover``; possible: the
-    sideways drift speed at the limit (m/s; <= 0: not known yet); prev_g: the last command.
-    samples receives estimates of the drift per gradient from chains in mid-vessel (every
-    stride-th chain, stride = len(status) // len(samples) + 1). Returns (number of chains on
-    the route, their summed descent direction x, y, number of samples written).
+    tables: from expert_tables (the plan's per-vessel arrays: control.RoutePlan); knobs: an
+    ExpertKnobs of floats (expert_knobs). A chain resting (at a wall, held by friction:
+    moving on slower than rest_share x possible) in a wrong branch just off the route
+    (away[k] != 0) weighs ``recover``; possible: the sideways drift speed at the limit (m/s;
+    <= 0: not known yet); prev_g: the last command. samples receives estimates of the drift
+    per gradient from chains in mid-vessel (every stride-th chain, stride = len(status) //
+    len(samples) + 1). Returns (number of chains on the route, their summed descent direction
+    x, y, number of samples written).
     """
-    plan = (readonly(a) for a in (label, direction, role, start, down, goal_side, half, length,
-                                  reach, away))
-    return _expert_pass(readonly(pos), readonly(status), readonly(prev), float(dt),
-                        canonical_grid(grid), *plan, ExpertKnobs(*map(float, knobs)),
-                        float(possible), (float(prev_g[0]), float(prev_g[1])), float(limit),
-                        weight, harm, samples)
+    return _expert_pass(readonly(pos), readonly(status), readonly(prev), float(dt), *tables,
+                        knobs, float(possible), (float(prev_g[0]), float(prev_g[1])),
+                        float(limit), weight, harm, samples)
 
 
 @njit(**KERNEL)

@@ -92,9 +92,10 @@ class Simulation:
     @classmethod
     def batch(cls, params: Params, raster: Raster, flow: FlowField, seeds: list[int],
               start: str = "clump", goal: str | None = None,
-              backend: str = "cuda") -> list[Simulation]:
+              backend: str = "cpu") -> list[Simulation]:
         """Trials of these seeds (otherwise alike) held in one swarm, to be stepped together
-        by ``step_batch``: on cuda one kernel launch per major step for all of them."""
+        by ``step_batch``: one kernel call (cpu) or launch (cuda) per major step for all of
+        them."""
         check_backend(backend)
         trials = [replace(params, seed=int(s)) for s in seeds]
         chains = np.concatenate([start_positions(p, raster, start) for p in trials])

@@ -124,25 +124,29 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
 
 
 @njit(**KERNEL)
-def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, flow, walls,
-            region, caps, free, part, parts):
+def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction, grid, flow,
+            walls, region, caps, free, part, parts):
     """Advance every active particle of part ``part`` of ``parts`` by n_steps minor steps of
     dt, starting at time t0 (the parts together hold every particle once).
 
-    pos (N, 2) m, status (N,) int16 and exit_time (N,) s are updated in place. (vmx, vmy) is
-    the magnetic drift velocity (m/s), constant over the call; a particle moves with the
-    interpolated flow plus that drift (quasi-static drag balance, design.md 3). A particle that
-    crosses cap c gets status caps.status[c], its crossing point and time, and stops.
-    grid, flow, walls, region, caps, free: the fields of a tables.KernelTables.
+    pos (N, 2) m, status (N,) int16 and exit_time (N,) s are updated in place. The particles
+    are those of a batch of independent trials, one trial after the other, per_trial each:
+    particle i belongs to trial i // per_trial and has the magnetic drift velocity
+    drift[trial] (m/s, (trials, 2)), constant over the call (a single trial is a batch of
+    one). A particle moves with the interpolated flow plus that drift (quasi-static drag
+    balance, design.md 3). A particle that crosses cap c gets status caps.status[c], its
+    crossing point and time, and stops. grid, flow, walls, region, caps, free: the fields of
+    a tables.KernelTables.
 
-    A call advances CHUNK particles in lockstep, step by step: one particle's steps form a
-    chain of dependent operations, and interleaving independent chains lets the CPU overlap
-    them. Particles do not interact, so the order changes nothing in the results; the engine
-    keeps them sorted by grid cell, so that neighbours in memory read the same table rows.
-    Most steps take fast_step; the others take minor_step, with the same results. The parts
-    run at once on several threads (kernels_region.in_parts): numba's parallel=True compiled
-    the whole minor step into four more libraries (its gufunc and wrappers), most of the
-    compile time of this kernel.
+    A call advances CHUNK particles of one trial in lockstep, step by step: one particle's
+    steps form a chain of dependent operations, and interleaving independent chains lets the
+    CPU overlap them. Particles do not interact, so the order changes nothing in the
+    results; the engine keeps large trials sorted by grid cell, so that neighbours in memory
+    read the same table rows. Most steps take fast_step; the others take minor_step, with the
+    same results. The parts run at once on several threads (kernels_region.in_parts): numba's
+    parallel=True compiled the whole minor step into four more libraries (its gufunc and
+    wrappers), most of the compile time of this kernel. A batch of small trials is one call,
+    so that the per-call cost is paid once per major step of the batch, not once per trial.
     """
     n = pos.shape[0]
     x0 = grid.x0
@@ -153,7 +157,9 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
     x_end = float(grid.nx - 1)
     y_end = float(grid.ny - 1)
     cells_x = np.uint64(grid.nx - 1)
-    chunks = (n + CHUNK - 1) // CHUNK
+    trials = n // per_trial if per_trial > 0 else 0
+    per_chunks = (per_trial + CHUNK - 1) // CHUNK  # chunks of one trial
+    chunks = trials * per_chunks
     blocks = (chunks + BLOCK - 1) // BLOCK
     stride = _coprime_stride(blocks)
     total = blocks * BLOCK
@@ -164,8 +170,12 @@ def advance(pos, status, exit_time, vmx, vmy, t0, dt, n_steps, friction, grid, f
         chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
         if chunk >= chunks:
             continue
-        lo = np.uint64(chunk * CHUNK)  # unsigned indices: no negative-index handling
-        hi = np.uint64(min(n, chunk * CHUNK + CHUNK))
+        trial = chunk // per_chunks
+        first = trial * per_trial + (chunk - trial * per_chunks) * CHUNK
+        lo = np.uint64(first)  # unsigned indices: no negative-index handling
+        hi = np.uint64(min((trial + 1) * per_trial, first + CHUNK))
+        vmx = drift[trial, 0]
+        vmy = drift[trial, 1]
         for k in range(n_steps):
             for i in range(lo, hi):
                 if status[i] != ACTIVE:

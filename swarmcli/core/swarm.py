@@ -94,8 +94,9 @@ def one_signature(tables: KernelTables) -> KernelTables:
 
 
 class HostSwarm:
-    """A swarm in numpy arrays, stepped by kernels.advance, one call per trial (shared among
-    threads from kernels_region.PARALLEL_MIN_PARTICLES chains per trial on).
+    """A swarm in numpy arrays, stepped by kernels.advance, one call per major step for every
+    trial of the batch (shared among threads from kernels_region.PARALLEL_MIN_PARTICLES chains
+    on).
 
     The arrays are in the kernel's order: slot s holds chain _perm[s] (None: chain s). Large
     trials are kept sorted by grid cell, each within its own slots; positions, statuses and
@@ -116,25 +117,30 @@ class HostSwarm:
         self.counts = np.zeros((trials, 1 + len(tables.caps.status)), dtype=np.int64)
         self.counts[:, kernels.ACTIVE] = self.per_trial
         self.version = 0  # major steps run
+        self._code_base: np.ndarray | None = None  # per slot: its trial x status codes
 
     def _slots(self, trial: int) -> slice:
         return slice(trial * self.per_trial, (trial + 1) * self.per_trial)
 
     def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
                 friction: float) -> None:
-        d = np.asarray(drift, dtype=np.float64).reshape(self.trials, 2)
+        d = readonly(np.asarray(drift, dtype=np.float64).reshape(self.trials, 2))
         if self.per_trial >= SORT_MIN_PARTICLES and self.version % SORT_EVERY == 0:
             self.sort()
         tb = self.tables
+        args = (self._pos, self._status, self._exit_time, d, self.per_trial, float(t0),
+                float(dt), int(n_steps), float(friction), tb.grid, tb.flow, tb.walls,
+                tb.region, tb.caps, tb.free)
+        in_parts(kernels.advance, args, threads_for(self.n))
         codes = self.counts.shape[1]
-        threads = threads_for(self.per_trial)
-        for t in range(self.trials):
-            s = self._slots(t)
-            args = (self._pos[s], self._status[s], self._exit_time[s], float(d[t, 0]),
-                    float(d[t, 1]), float(t0), float(dt), int(n_steps), float(friction),
-                    tb.grid, tb.flow, tb.walls, tb.region, tb.caps, tb.free)
-            in_parts(kernels.advance, args, threads)
-            self.counts[t] = np.bincount(self._status[s], minlength=codes)
+        if self.trials == 1:
+            self.counts[0] = np.bincount(self._status, minlength=codes)
+        else:  # one count over the batch: status code + codes x trial
+            if self._code_base is None:
+                self._code_base = np.repeat(np.arange(self.trials) * codes, self.per_trial)
+            self.counts[:] = np.bincount(self._status + self._code_base,
+                                         minlength=codes * self.trials).reshape(self.trials,
+                                                                                codes)
         self.version += 1
 
     def sort(self) -> None:

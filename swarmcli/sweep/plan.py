@@ -62,10 +62,10 @@ class SweepPlan:
         return [(i, grid.trial_seed(self.seed, p.point.values, i)) for i in range(self.trials)]
 
     def job(self, p: PlannedPoint, trials, log_dir: str | None,
-            numba_threads: int | None = None) -> PointJob:
+            numba_threads: int | None = None, batch: bool = True) -> PointJob:
         return PointJob(p.point.index, p.point.label, p.settings, p.controller, tuple(trials),
                         log_dir if self.logs else None, self.log_every, numba_threads,
-                        self.log_scale)
+                        self.log_scale, batch)
 
 
 def resolved_user(settings: TrialSettings) -> dict[str, Any]:

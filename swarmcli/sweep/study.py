@@ -37,8 +37,11 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
               say: Callable[[str], None] | None = None,
               progress: Callable[[str], None] | None = None,
               warn: Callable[[str], None] | None = None,
-              max_trials: int | None = None) -> SweepResult:
+              max_trials: int | None = None, batch: bool = True) -> SweepResult:
     """Run the trials of ``plan`` that ``out`` does not hold yet (at most ``max_trials``).
+
+    Without logs the trials of a job run as one batch (``worker.run_batch``; ``batch=False``:
+    one after the other, as bench/sweep.py's baseline), with the same rows either way.
 
     Each row is appended to summary.csv as its trial finishes; summary.json is written at
     the end, also when the run is interrupted (then ``complete`` is false) and the exception
@@ -76,7 +79,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
         size = max(1, math.ceil(sum(len(t) for _, t in todo)
                                 / (JOBS_PER_WORKER * backend.workers)))
     log_dir = str(folder.log_dir.resolve()) if plan.logs else None
-    jobs = [plan.job(p, left[k:k + size], log_dir)
+    jobs = [plan.job(p, left[k:k + size], log_dir, batch=batch)
             for p, left in todo for k in range(0, len(left), size)]
     if tracker is not None:
         tracker.start(plan.total_trials, skipped, list(done))

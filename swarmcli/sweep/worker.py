@@ -36,6 +36,7 @@ class PointJob:
     numba_threads: int | None = None  # set in the worker before the first trial
     log_scale: tuple[int, int, bool] = (2000, 20000, False)  # large-swarm logs: sample,
     #                                              threshold, full (schemas/log-v1.md)
+    batch: bool = True  # without logs, run the trials as one batch (run_batch); False: in turn
 
 
 def log_name(point: int, trial: int) -> str:
@@ -52,7 +53,7 @@ def run_job(job: PointJob) -> list[dict]:
     from swarmcli.session.warm import warm_once
 
     warm_once(job.settings)  # a worker's first trial does not pay for loading the kernels
-    if job.settings.backend == "cuda" and job.log_dir is None and len(job.trials) > 1:
+    if job.batch and job.log_dir is None and len(job.trials) > 1:
         return run_batch(job, raster, flow, params)
     return [run_trial(job, raster, flow, params, trial, seed) for trial, seed in job.trials]
 
@@ -88,8 +89,8 @@ def _row(job: PointJob, trial: int, seed: int, sim, wall: float, log: str) -> di
 
 
 def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
-    """The job's trials as one batch on the GPU (cuda backend, no logs): one kernel launch
-    per major step for all of them, each trial with its own autopilot, stepped as
+    """The job's trials as one batch (no logs): one kernel call (cpu) or launch (cuda) per
+    major step for all of them, each trial with its own autopilot, stepped as
     ``headless.trial_loop`` steps one; the same rows as ``run_trial`` gives one by one (the
     batch's wall time is shared out equally)."""
     from swarmcli.core.engine import Simulation
@@ -98,7 +99,7 @@ def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
     t0 = time.perf_counter()
     seeds = [int(seed) for _, seed in job.trials]
     sims = Simulation.batch(params, raster, flow, seeds, start=job.settings.start,
-                            goal=job.settings.goal)
+                            goal=job.settings.goal, backend=job.settings.backend)
     sources = [parse_input(f"autopilot:{job.controller}",
                            limit_T_per_m=params.gradient_limit_T_per_m) for _ in sims]
     while not all(s.finished for s in sims):

@@ -103,7 +103,7 @@ alone = []
 for seed in seeds:
     s = Simulation(replace(p, seed=seed), r, f)
     alone.append(s.run(lambda t, seed=seed: gradient(seed, t)).to_dict())
-batch = Simulation.batch(p, r, f, seeds)
+batch = Simulation.batch(p, r, f, seeds, backend="cuda")
 while not all(s.finished for s in batch):
     Simulation.step_batch(batch, [gradient(seed, s.time_s) for seed, s in zip(seeds, batch)])
 together = [s.outcome().to_dict() for s in batch]

@@ -43,6 +43,34 @@ def test_a_job_is_picklable_and_gives_the_same_rows_again():
     assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in run_job(again)]
 
 
+def test_a_jobs_trials_run_as_one_batch_with_the_rows_of_each_alone(monkeypatch):
+    """Without logs a job's trials are one batch of swarms (one kernel call per major step
+    for all of them), each stepped by its own autopilot: the rows are those of each trial
+    run alone, as ``swarm steer --headless`` runs it."""
+    from swarmcli.core import swarm as swarm_module
+    from swarmcli.sweep.worker import prepared, run_trial
+
+    plan = small_plan(trials=3)
+    prepare(plan)
+    job = _job(plan, 3)
+    raster, flow, params = prepared(job.settings)
+    alone = [run_trial(job, raster, flow, params, t, s) for t, s in job.trials]
+    calls = []
+    real = swarm_module.kernels.advance
+
+    def spy(*args):
+        calls.append(len(args[0]))  # chains stepped by the call
+        return real(*args)
+
+    monkeypatch.setattr(swarm_module.kernels, "advance", spy)
+    together = run_job(job)
+    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in together]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in alone]
+    assert set(calls) == {3 * 40}  # every call stepped the three trials' chains at once
+    assert len(calls) == max(round(r["duration_s"] / params.major_period_s) for r in alone)
+    assert len({tuple(r["outlets"].values()) for r in together}) > 1  # the trials differ
+
+
 class _Recorder:
     """Stands in for a SessionWriter: the times of the frames written."""
 
