@@ -3,7 +3,8 @@
 Compiles (or loads from numba's cache) every kernel of the installed backends, then solves or
 finds in the cache the flow field of each trial the options describe (a sweep preset's or
 grid's, or a single trial's), one progress line per step on stderr; ``--json`` prints what was
-done on stdout.
+done on stdout (per backend: its ``CompileReport``; ``helper_process``: a second process compiled
+part of the kernels beside this one, as a cold cache on two CPUs or more does).
 """
 
 from __future__ import annotations
@@ -142,7 +143,9 @@ def _kernels(backend: str, required: bool) -> dict | None:
     report = warm_kernels(backend, autopilot=True, sort=True)
     how = (f"compiled {report.compiled} kernels" if report.compiled else
            f"all {report.loaded} kernels were in the cache")
-    _say(f"kernels ({backend}): {how} in {report.seconds:.1f} s; cache: {report.cache_dir}")
+    where = " in two processes" if report.helper_process else ""
+    _say(f"kernels ({backend}): {how} in {report.seconds:.1f} s{where}; "
+         f"cache: {report.cache_dir}")
     return report.to_dict()
 
 

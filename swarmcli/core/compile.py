@@ -20,10 +20,28 @@ if that is writable, else (a read-only install) numba's user-wide cache folder,
 Whether everything is cached cannot be known without trying: numba has no public way to look
 a signature up in its cache without loading it, so there is no ``kernels_cached``; a warm-up
 with everything cached costs a load (``CompileReport.seconds``, a fraction of a second).
+
+numba compiles under one lock per process, so one process compiles serially (8 s on the 2-core
+machine). When the cache looks cold (``kernels.advance`` neither compiled here nor in a current
+index file of the cache folder, read through numba's internals: ``_cached``) and this process
+may use two CPUs or more, a helper process compiles the raster and start-position kernels, the
+autopilots' passes and the sort kernels (``_helper_main``) while this one compiles the minor
+loop (``advance`` and its helpers, half of the whole) on empty tables of the real tables' types
+(``_minor_loop``: no raster needed first); then this process runs the whole tiny trial, which
+loads the helper's kernels from the cache. On the quiet 2-core machine a cold warm-up then
+takes about 4.8 s instead of 8: this process's part (numba's start-up, then the minor loop) is
+the longer, the helper's takes about 4 s. The helper imports the modules this process imported
+(its ``sys.path`` is this one's, its environment the same), so numba picks the same cache
+folder; that is checked. A helper that fails, outlasts HELPER_TIMEOUT_S or caches elsewhere
+costs only its time: this process compiles what is missing, as it would alone.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -37,9 +55,11 @@ class CompileReport:
 
     backend: str  # "cpu" or "cuda"
     seconds: float  # wall time of the warm-up
-    compiled: int  # functions compiled now (numba cache misses; helpers count too)
-    loaded: int  # functions loaded from numba's on-disk cache
+    compiled: int  # functions compiled now, here or in the helper process (numba cache
+    # misses; helpers count too; one that both processes compiled counts once)
+    loaded: int  # functions loaded from numba's on-disk cache (not those the helper compiled)
     cache_dir: str  # where numba keeps these kernels' cache files ("" under NUMBA_DISABLE_JIT)
+    helper_process: bool = False  # a second process compiled part of them (counted above)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -52,7 +72,8 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     That is the raster and start-position kernels and the minor loop (kernels.advance, or on
     cuda kernels_cuda.advance), plus, if ``autopilot``, the passes of every autopilot and, if
     ``sort``, the kernels that keep large cpu swarms (swarm.SORT_MIN_PARTICLES chains and
-    more) sorted by cell. Safe to call from a background thread. The cuda kernel is compiled
+    more) sorted by cell; on a cold cache with two CPUs, partly in a helper process (see the
+    module's docstring). Safe to call from a background thread. The cuda kernel is compiled
     again in every process (numba's cache is not enabled for it: it was never tried on a GPU
     here); raises ParameterError where the backend cannot run (backend.check_backend).
     """
@@ -61,9 +82,27 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     check_backend(backend)
     start = time.perf_counter()
     before = _cache_counts(backend)
+    helper = _start_helper(autopilot, sort) if _helper_pays(backend, autopilot, sort) else None
+    theirs: dict[str, int] | None = None
+    if helper is not None:
+        try:
+            _minor_loop()
+        except Exception:  # the whole tiny trial below compiles it (and says what is wrong)
+            pass
+        except BaseException:
+            _stop(helper)
+            raise
+        theirs = _helper_result(helper, start + HELPER_TIMEOUT_S - time.perf_counter())
     _tiny_trial(backend, autopilot, sort)
-    hits, misses = (a - b for a, b in zip(_cache_counts(backend), before, strict=True))
-    return CompileReport(backend, time.perf_counter() - start, misses, hits, cache_dir())
+    after = _cache_counts(backend)
+    hits = {k: h - before.get(k, (0, 0))[0] for k, (h, _) in after.items()}
+    compiled = {k: m - before.get(k, (0, 0))[1] for k, (_, m) in after.items()}
+    for k, m in (theirs or {}).items():
+        compiled[k] = max(compiled.get(k, 0), m)
+    # loading what the helper has just compiled is no load from an earlier run's cache
+    loaded = sum(n for k, n in hits.items() if not compiled.get(k))
+    return CompileReport(backend, time.perf_counter() - start, sum(compiled.values()), loaded,
+                         cache_dir(), theirs is not None)
 
 
 def cache_dir() -> str:
@@ -102,19 +141,35 @@ def kernel_dispatchers(backend: str = "cpu") -> list[Any]:
     return list(found.values())
 
 
-def _cache_counts(backend: str) -> tuple[int, int]:
-    """(cache hits, cache misses) summed over every signature of every kernel dispatcher."""
-    hits = misses = 0
+def _cache_counts(backend: str) -> dict[str, tuple[int, int]]:
+    """module.qualname -> (cache hits, cache misses) summed over its signatures, for every
+    kernel dispatcher (the same names in the helper process)."""
+    counts = {}
     for d in kernel_dispatchers(backend):
         stats = d.stats
-        hits += sum(stats.cache_hits.values())
-        misses += sum(stats.cache_misses.values())
-    return hits, misses
+        counts[f"{d.py_func.__module__}.{d.py_func.__qualname__}"] = (
+            sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+    return counts
 
 
-def _tiny_trial(backend: str, autopilot: bool, sort: bool) -> None:
+def _minor_loop() -> None:
+    """The cpu minor loop (kernels.advance and its helpers) compiled before any other kernel:
+    one major step of a swarm of no chains on empty tables of the real tables' types
+    (tables.empty_tables), as ``Simulation.major_step`` steps a swarm, so that no raster (and
+    none of the raster kernels, which the helper process compiles meanwhile) comes first."""
+    from swarmcli.core.params import Params
+    from swarmcli.core.swarm import HostSwarm
+    from swarmcli.core.tables import empty_tables
+
+    params = Params()
+    swarm = HostSwarm(empty_tables(), np.zeros((0, 2)))
+    swarm.advance(np.zeros((1, 2)), 0.0, params.dt_s, params.minor_steps, params.friction)
+
+
+def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = True) -> None:
     """One major step of a few chains in ``straight`` (and what the options add): the same
-    kernels and signatures as any trial of that backend."""
+    kernels and signatures as any trial of that backend. Without ``minor_loop``, no major step
+    (the helper process): the autopilots command and the swarm is sorted, but nothing moves."""
     from swarmcli.core.engine import Simulation
     from swarmcli.core.flow import analytic_flow
     from swarmcli.core.grid import rasterise
@@ -131,8 +186,11 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool) -> None:
         for name in controller_names():
             pilot = make_controller(name)
             pilot.reset(raster, sim.goal, params.gradient_limit_T_per_m)
-            sim.major_step(pilot.command(sim.time_s, sim.positions, sim.status))
-    sim.major_step((params.gradient_limit_T_per_m, 0.0))
+            command = pilot.command(sim.time_s, sim.positions, sim.status)
+            if minor_loop:
+                sim.major_step(command)
+    if minor_loop:
+        sim.major_step((params.gradient_limit_T_per_m, 0.0))
     if sort and backend == "cpu":
         from swarmcli.core.swarm import HostSwarm
         from swarmcli.core.tables import kernel_tables
@@ -140,3 +198,102 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool) -> None:
         host = HostSwarm(kernel_tables(raster, flow), np.array(sim.positions))
         host.sort()
         host.positions(0)  # back in the chains' order: unsort_state
+
+
+# A helper still compiling after this long (from the warm-up's start) is stopped and this
+# process compiles the rest itself: its part takes 3-4 s on the quiet 2-core machine.
+HELPER_TIMEOUT_S = 60.0
+# The helper's program: this process's sys.path, exactly (-P: not its working folder first),
+# so that it imports these very modules and numba gives their kernels the same cache files.
+_HELPER_CODE = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); "
+                "from swarmcli.core.compile import _helper_main; _helper_main(sys.argv[2])")
+
+
+def _helper_pays(backend: str, autopilot: bool, sort: bool) -> bool:
+    """A helper process would compile for real beside this one: a cpu warm-up, two usable
+    CPUs, and a cold cache for the minor loop and for some of the helper's part (the raster,
+    start-position and sort kernels, and the autopilots' passes if ``autopilot``). On any
+    doubt (numba's internals not as expected): no."""
+    if backend != "cpu" or _usable_cpus() < 2:
+        return False
+    try:
+        from numba.core.dispatcher import Dispatcher
+
+        from swarmcli.core import control_kernel, kernels, kernels_raster, kernels_region
+
+        # under NUMBA_DISABLE_JIT a kernel is its Python function: nothing to compile
+        if not isinstance(kernels.advance, Dispatcher) or _cached(kernels.advance):
+            return False
+        theirs = {kernels_raster.__name__, kernels_region.__name__}
+        if autopilot:
+            theirs.add(control_kernel.__name__)
+        return any(not _cached(d) for d in kernel_dispatchers(backend)
+                   if d.py_func.__module__ in theirs)
+    except Exception:  # a numba without these internals: the serial warm-up, as before
+        return False
+
+
+def _usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity, where the system has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _cached(dispatcher: Any) -> bool:
+    """Compiled in this process, or a current index of cached signatures in numba's cache
+    folder (its version, this source): what numba would load instead of compiling."""
+    return bool(dispatcher.signatures) or bool(dispatcher._cache._cache_file._load_index())
+
+
+def _start_helper(autopilot: bool, sort: bool) -> subprocess.Popen | None:
+    """The helper process, started (None if it cannot be)."""
+    if not sys.executable:
+        return None
+    options = json.dumps({"autopilot": autopilot, "sort": sort})
+    try:
+        return subprocess.Popen([sys.executable, "-P", "-c", _HELPER_CODE,
+                                 json.dumps(sys.path), options],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, text=True)
+    except OSError:
+        return None
+
+
+def _helper_result(helper: subprocess.Popen, timeout_s: float) -> dict[str, int] | None:
+    """module.qualname -> functions the helper compiled, once it has ended; None if it
+    failed, outlasted ``timeout_s`` (then it is stopped) or cached in another folder."""
+    try:
+        out, _ = helper.communicate(timeout=max(0.0, timeout_s))
+    except subprocess.TimeoutExpired:
+        _stop(helper)
+        return None
+    except BaseException:
+        _stop(helper)
+        raise
+    if helper.returncode != 0:
+        return None
+    try:
+        report = json.loads(out.splitlines()[-1])
+        if report["cache_dir"] != cache_dir():
+            return None
+        return {str(k): int(v) for k, v in report["compiled"].items()}
+    except (ValueError, LookupError, TypeError, AttributeError):
+        return None
+
+
+def _stop(helper: subprocess.Popen) -> None:
+    helper.kill()
+    helper.communicate()
+
+
+def _helper_main(options: str) -> None:
+    """The helper process: the tiny trial without its minor loop; prints one JSON line with
+    what it compiled (module.qualname -> count) and its cache folder."""
+    kw = json.loads(options)
+    before = _cache_counts("cpu")
+    _tiny_trial("cpu", bool(kw["autopilot"]), bool(kw["sort"]), minor_loop=False)
+    compiled = {k: m - before.get(k, (0, 0))[1] for k, (_, m) in _cache_counts("cpu").items()}
+    print(json.dumps({"compiled": {k: n for k, n in compiled.items() if n},
+                      "cache_dir": cache_dir()}), flush=True)

@@ -97,6 +97,23 @@ def kernel_tables(raster: Raster, flow: FlowField) -> KernelTables:
                         caps_of(raster), _free_cells(raster))
 
 
+def empty_tables() -> KernelTables:
+    """Tables of no grid at all (every array empty, of the dtype and rank documented above):
+    what kernels.advance can be compiled for, over no chains, before any raster exists
+    (compile.warm_kernels). The types are those of every real table set (a test checks it
+    against kernel_tables of a raster)."""
+
+    def a(dtype, *shape: int) -> np.ndarray:
+        return np.zeros(shape or (0,), dtype=dtype)
+
+    f8, i4, i1, i2 = np.float64, np.int32, np.int8, np.int16
+    return KernelTables(
+        GridScalars(0.0, 0.0, 1.0, 1, 1), a(f8),
+        Walls(a(f8, 0, 0), a(f8, 0, 0, 2), a(i4, 0, 0), a(i4), a(i4), a(f8, 0, 2, 2), a(i1)),
+        Region(a(i1, 0, 0), a(i4), a(f8, 0, 3), a(i4, 0, 0), a(i4), a(i4), a(f8, 0, 4, 2)),
+        Caps(a(i2, 0, 0), a(f8, 0, 2, 2), a(f8, 0, 2), a(i2)), a(i1))
+
+
 _free: dict[int, tuple[Raster, np.ndarray]] = {}
 KEEP_TABLES = 2  # rasters whose fast-path table is kept
 

@@ -48,7 +48,8 @@ def _warm_kernels(**kw: Any) -> Any:
     key = tuple(sorted(kw.items()))
     with _warming:
         if key in _warmed:
-            return replace(_warmed[key], seconds=0.0, compiled=0, loaded=0)
+            return replace(_warmed[key], seconds=0.0, compiled=0, loaded=0,
+                           helper_process=False)
         _warmed[key] = report = warm_kernels(**kw)
     return report
 

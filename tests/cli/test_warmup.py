@@ -19,7 +19,7 @@ def test_warmup_compiles_the_kernels_and_prepares_each_flow_of_a_grid():
     out = json.loads(r.stdout.splitlines()[-1])
     [cpu] = out["kernels"]
     assert cpu["backend"] == "cpu" and cpu["compiled"] + cpu["loaded"] >= 0
-    assert cpu["seconds"] >= 0 and "cache_dir" in cpu
+    assert cpu["seconds"] >= 0 and "cache_dir" in cpu and isinstance(cpu["helper_process"], bool)
     # two flow fields: the gradient limit does not change the flow
     assert [f["flow_m_per_s"] for f in out["flows"]] == [0.004, 0.008]
     assert {f["network"] for f in out["flows"]} == {"straight"}
@@ -34,6 +34,21 @@ def test_warmup_of_one_trial_and_its_flow_from_the_cache_the_second_time():
     again = json.loads(runner.invoke(app, args).stdout.splitlines()[-1])
     assert first["flows"][0]["key"] == again["flows"][0]["key"]
     assert again["flows"][0]["cached_before"] is True
+
+
+def test_warmup_says_when_a_helper_process_compiled_beside_it(monkeypatch):
+    from swarmcli.core import compile as compile_
+
+    def warm_kernels(backend, **options):
+        return compile_.CompileReport(backend, 5.2, 29, 0, "/tmp/numba", True)
+
+    monkeypatch.setattr(compile_, "warm_kernels", warm_kernels)
+    r = runner.invoke(app, ["warmup", "--json", "--backend", "cpu", "--network", "straight",
+                            "--flow-model", "zero"])
+    assert r.exit_code == 0, r.output
+    assert ("swarm: kernels (cpu): compiled 29 kernels in 5.2 s in two processes; "
+            "cache: /tmp/numba") in r.stderr.splitlines()
+    assert json.loads(r.stdout.splitlines()[-1])["kernels"][0]["helper_process"] is True
 
 
 def test_bad_backends_are_refused_in_one_line():

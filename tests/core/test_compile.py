@@ -3,7 +3,8 @@ leaves to do, and where numba's cache goes when the package is installed read-on
 
 Each compile runs in a subprocess with a cache of its own: this test process has compiled or
 loaded the kernels already, which would hide what a fresh process does. A compile costs
-10-40 s on the 2-core machine; there are two (a fresh cache, a read-only install).
+6-40 s on the 2-core machine; there are four (a fresh cache with a helper process, one CPU,
+a helper that fails, a read-only install).
 """
 
 from __future__ import annotations
@@ -18,13 +19,15 @@ from pathlib import Path
 import pytest
 
 import swarmcli
+from swarmcli.core import compile as compile_
 from swarmcli.core.compile import CompileReport, kernel_dispatchers
 
 # A warm-up in a background thread beside a trial's setup; after it, trials of every kind (an
 # autopilot, a sorted swarm, a writable flow field, start positions given read-only, points
 # in Fortran order) must compile and load nothing more, and no kernel holds a second signature.
+# Options: warm_kernels's, and one_cpu (this process may run on one CPU only: no helper).
 _WARM_THEN_TRIALS = """
-import json, sys, threading
+import json, os, sys, threading
 from dataclasses import replace
 import numpy as np
 from swarmcli.core.compile import kernel_dispatchers, warm_kernels
@@ -36,9 +39,12 @@ from swarmcli.core.network import load_network
 from swarmcli.core.params import Params
 from swarmcli.core.swarm import SORT_MIN_PARTICLES
 
+options = json.loads(sys.argv[1])
+if options.pop("one_cpu", False):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 # in a background thread, as the live view runs it, while this thread sets a trial up
 done = {}
-warm = threading.Thread(target=lambda: done.update(report=warm_kernels(**json.loads(sys.argv[1]))))
+warm = threading.Thread(target=lambda: done.update(report=warm_kernels(**options)))
 warm.start()
 raster = rasterise(load_network("tree5"))
 flow = analytic_flow(raster, "poiseuille", 0.005)
@@ -90,15 +96,22 @@ def _env(**changes: str | None) -> dict:
     return env
 
 
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0))
+
+
 def test_a_warm_up_compiles_once_then_loads_and_leaves_trials_nothing_to_compile(tmp_path):
     env = _env(NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     options = json.dumps({"autopilot": True, "sort": True})
     fresh = _run(_WARM_THEN_TRIALS, options, env=env)
     cached = _run(_WARM_THEN_TRIALS, options, env=env)
     first, second = fresh["report"], cached["report"]
+    # a cold cache on two CPUs: a helper process compiled the autopilots' and sort kernels
+    assert first["helper_process"] is (_cpus() >= 2)
     assert first["compiled"] > 0 and first["loaded"] == 0
     assert second["compiled"] == 0 and second["loaded"] > 0
-    # loading takes a fraction of compiling (about 1/15 on the 2-core machine)
+    assert second["helper_process"] is False  # nothing to compile: no helper
+    # loading takes a fraction of compiling (about 1/10 on the 2-core machine)
     assert second["seconds"] < first["seconds"] / 4
     assert first["cache_dir"] == second["cache_dir"]
     assert Path(first["cache_dir"]).is_relative_to(tmp_path / "numba")
@@ -106,6 +119,13 @@ def test_a_warm_up_compiles_once_then_loads_and_leaves_trials_nothing_to_compile
         assert run["changed"] == []  # the trials compiled nothing and loaded nothing
         assert max(run["signatures"].values()) == 1, run["signatures"]
     assert "advance" in fresh["signatures"] and "_expert_pass" in fresh["signatures"]
+    # on one CPU, one process compiles the same kernels, counted alike
+    alone = _run(_WARM_THEN_TRIALS, json.dumps({"autopilot": True, "sort": True,
+                                                "one_cpu": True}),
+                 env=_env(NUMBA_CACHE_DIR=str(tmp_path / "one-cpu")))
+    assert alone["report"]["helper_process"] is False
+    assert alone["report"]["compiled"] == first["compiled"] and alone["report"]["loaded"] == 0
+    assert alone["changed"] == [] and max(alone["signatures"].values()) == 1
     # the cuda backend, on numba's CUDA simulator: its cpu kernels come from the same cache
     gpu = _run(_WARM_CUDA, env={**env, "NUMBA_ENABLE_CUDASIM": "1"})
     assert gpu["report"]["backend"] == "cuda" and gpu["report"]["compiled"] == 0
@@ -141,7 +161,7 @@ _WARM = """
 import json, sys
 import swarmcli
 from swarmcli.core.compile import warm_kernels
-report = warm_kernels(autopilot=False, sort=False)
+report = warm_kernels(autopilot=False, sort=True)
 print(json.dumps({**report.to_dict(), "package": swarmcli.__file__,
                   "package_writable": __import__("os").access(swarmcli.__file__, 2)}))
 """
@@ -183,15 +203,95 @@ def test_a_read_only_install_caches_in_the_user_cache_folder(tmp_path):
     assert Path(first["cache_dir"]).is_relative_to(user_cache / "numba")
     assert any(Path(first["cache_dir"]).glob("kernels.advance-*.nbi"))
     assert not list(site.rglob("*.nbi"))  # nothing written beside the sources
-    assert first["compiled"] > 0
+    assert first["compiled"] > 0 and first["loaded"] == 0
+    # the helper process (sorting kernels) cached in the same user-wide folder: all loaded
+    assert first["helper_process"] is (_cpus() >= 2)
     assert second["compiled"] == 0 and second["loaded"] > 0
     assert second["cache_dir"] == first["cache_dir"]
 
 
+# The helper process fails at once (its entry point replaced): this process compiles it all.
+_FAILING_HELPER = """
+import json, sys
+import swarmcli.core.compile as compile_
+compile_._HELPER_CODE = "raise SystemExit(3)"
+print(json.dumps(compile_.warm_kernels(autopilot=True, sort=True).to_dict()))
+"""
+
+
+def test_a_failed_helper_leaves_the_whole_compile_to_this_process(tmp_path):
+    if _cpus() < 2:
+        pytest.skip("one CPU: no helper process to fail")
+    env = _env(NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    first = _run(_FAILING_HELPER, env=env)
+    assert first["helper_process"] is False
+    assert first["compiled"] > 0 and first["loaded"] == 0
+    # everything is cached: the next warm-up (no helper: the cache is warm) loads it all
+    second = _run(_FAILING_HELPER, env=env)
+    assert second["compiled"] == 0 and second["loaded"] > 0
+    assert second["helper_process"] is False and second["cache_dir"] == first["cache_dir"]
+
+
+def _helper(code: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+
+
+def test_a_helper_that_hangs_is_stopped_and_one_that_says_nonsense_is_ignored():
+    hung = _helper("import time; time.sleep(60)")
+    assert compile_._helper_result(hung, 0.2) is None
+    assert hung.returncode is not None  # stopped, not left behind
+    for out in ("", "not json", '{"compiled": {}}', '{"compiled": 3, "cache_dir": ""}',
+                json.dumps({"compiled": {}, "cache_dir": "/elsewhere"})):
+        assert compile_._helper_result(_helper(f"print({out!r})"), 30.0) is None, out
+    ok = json.dumps({"compiled": {"m.f": 1}, "cache_dir": compile_.cache_dir()})
+    assert compile_._helper_result(_helper(f"print({ok!r})"), 30.0) == {"m.f": 1}
+    assert compile_._helper_result(_helper(f"print({ok!r}); raise SystemExit(1)"),
+                                   30.0) is None
+
+
+def test_no_helper_where_it_cannot_help(monkeypatch):
+    assert not compile_._helper_pays("cuda", True, True)
+    monkeypatch.setattr(compile_, "_usable_cpus", lambda: 1)
+    assert not compile_._helper_pays("cpu", True, True)
+
+
+def test_the_minor_loop_alone_compiles_the_signature_a_trial_runs():
+    from swarmcli.core import kernels
+    from swarmcli.core.engine import Simulation
+    from swarmcli.core.flow import analytic_flow
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.network import load_network
+    from swarmcli.core.params import Params
+
+    compile_._minor_loop()  # raises where the engine's calls have drifted from it
+    raster = rasterise(load_network("straight"))
+    Simulation(Params(particles=4), raster, analytic_flow(raster, "poiseuille", 0.005)
+               ).major_step((0.3, 0.0))
+    if hasattr(kernels.advance, "signatures"):  # not under NUMBA_DISABLE_JIT
+        assert len(kernels.advance.signatures) == 1
+
+
+@pytest.mark.parametrize("network", ["straight", "tree5"])
+def test_the_empty_tables_have_the_types_of_every_real_table_set(network):
+    """The minor loop is compiled on tables.empty_tables before any raster exists: their
+    numba types must be those of a real network's tables, or a trial would compile again."""
+    numba = pytest.importorskip("numba")
+    from swarmcli.core.flow import analytic_flow
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.network import load_network
+    from swarmcli.core.swarm import one_signature
+    from swarmcli.core.tables import empty_tables, kernel_tables
+
+    raster = rasterise(load_network(network))
+    real = one_signature(kernel_tables(raster, analytic_flow(raster, "poiseuille", 0.005)))
+    assert numba.typeof(one_signature(empty_tables())) == numba.typeof(real)
+
+
 def test_the_report_is_plain_data():
-    report = CompileReport("cpu", 1.5, 3, 4, "/tmp/numba")
+    report = CompileReport("cpu", 1.5, 3, 4, "/tmp/numba", True)
     assert report.to_dict() == {"backend": "cpu", "seconds": 1.5, "compiled": 3, "loaded": 4,
-                                "cache_dir": "/tmp/numba"}
+                                "cache_dir": "/tmp/numba", "helper_process": True}
     assert json.loads(json.dumps(report.to_dict())) == report.to_dict()
 
 
