@@ -38,6 +38,7 @@ costs only its time: this process compiles what is missing, as it would alone.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -203,6 +204,7 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = Tr
 # A helper still compiling after this long (from the warm-up's start) is stopped and this
 # process compiles the rest itself: its part takes 3-4 s on the quiet 2-core machine.
 HELPER_TIMEOUT_S = 60.0
+HELPER_NICE = 5  # the helper's priority below this process's (os.nice)
 # The helper's program: this process's sys.path, exactly (-P: not its working folder first),
 # so that it imports these very modules and numba gives their kernels the same cache files.
 _HELPER_CODE = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); "
@@ -230,6 +232,20 @@ def _helper_pays(backend: str, autopilot: bool, sort: bool) -> bool:
         return any(not _cached(d) for d in kernel_dispatchers(backend)
                    if d.py_func.__module__ in theirs)
     except Exception:  # a numba without these internals: the serial warm-up, as before
+        return False
+
+
+def kernels_look_cached() -> bool:
+    """Whether numba's cache holds the cpu minor loop (a current index file for
+    kernels.advance, or compiled in this process): a warm-up would then load rather than
+    compile. False on any doubt (numba's internals not as expected, NUMBA_DISABLE_JIT)."""
+    try:
+        from numba.core.dispatcher import Dispatcher
+
+        from swarmcli.core import kernels
+
+        return isinstance(kernels.advance, Dispatcher) and _cached(kernels.advance)
+    except Exception:
         return False
 
 
@@ -290,8 +306,12 @@ def _stop(helper: subprocess.Popen) -> None:
 
 def _helper_main(options: str) -> None:
     """The helper process: the tiny trial without its minor loop; prints one JSON line with
-    what it compiled (module.qualname -> count) and its cache folder."""
+    what it compiled (module.qualname -> count) and its cache folder. It runs at a lower
+    priority (HELPER_NICE): its part is the shorter, and where other work holds a core the
+    minor loop, which decides when the warm-up ends, keeps the CPU it needs."""
     kw = json.loads(options)
+    with contextlib.suppress(AttributeError, OSError):  # no nice() on this system: as is
+        os.nice(HELPER_NICE)
     before = _cache_counts("cpu")
     _tiny_trial("cpu", bool(kw["autopilot"]), bool(kw["sort"]), minor_loop=False)
     compiled = {k: m - before.get(k, (0, 0))[1] for k, (_, m) in _cache_counts("cpu").items()}

@@ -60,6 +60,19 @@ def warm_once(settings: TrialSettings) -> Any:
     return _warm_kernels(**needs(settings))
 
 
+def load_cached_kernels() -> bool:
+    """In a new worker process: the kernels of an autopilot trial loaded now, if numba's cache
+    holds them (a cold cache is left to the first job, which comes once the parent has
+    compiled them: two processes compiling the same kernels would only slow each other).
+    Returns whether they were loaded."""
+    from swarmcli.core.compile import kernels_look_cached
+
+    if not kernels_look_cached():
+        return False
+    _warm_kernels(backend="cpu", autopilot=True, sort=False)
+    return True
+
+
 class KernelWarmup:
     """``warm_kernels`` in a daemon thread, started on creation; ask ``done`` and ``wait``."""
 

@@ -6,15 +6,18 @@ serially, in parallel and on a cluster. Before them, ``solve_flows`` solves the 
 sweep lacks (``worker.FlowJob``s) on the same kind of workers, each into the shared cache. A
 pool's processes start by spawning (no fork of a parent that holds threads) and ignore SIGINT,
 so Ctrl-C reaches only the parent, which stops them; numba gets cores / processes threads in
-each.
+each. A sweep opens one pool for all its work (``local_pool``) before it prepares anything, so
+that the workers start (import, and load the kernels where numba's cache holds them) while
+the parent reads or solves the flow fields, and the flow solves and the trials share them.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
+from typing import Any
 
 from swarmcli.errors import ParameterError, SwarmError
 from swarmcli.sweep.worker import FlowJob, PointJob, run_job, solve_flow_job
@@ -72,10 +75,43 @@ def choose(workers: int | None = None, scheduler: str | None = None,
     return Backend("serial", 1) if n == 1 else Backend("processes", n)
 
 
-def run_jobs(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
+@contextlib.contextmanager
+def local_pool(backend: Backend) -> Iterator[Any]:
+    """The process pool of a ``processes`` backend (None for the others), started now and
+    shared by run_jobs and solve_flows within the block: its workers start meanwhile (each
+    imports the engine and, where numba's cache holds them, loads the kernels: _start_worker).
+    Closed when the block ends; stopped at once if it raises (Ctrl-C)."""
+    if backend.kind != "processes":
+        yield None
+        return
+    import multiprocessing as mp
+
+    pool = mp.get_context("spawn").Pool(backend.workers, initializer=_start_worker)
+    try:
+        yield pool
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+
+
+def _start_worker() -> None:
+    """A pool worker's start: SIGINT ignored; the kernels loaded if numba's cache holds them
+    (a cold cache is being filled by the parent meanwhile: the first job loads them then)."""
+    _ignore_sigint()
+    from swarmcli.session.warm import load_cached_kernels
+
+    load_cached_kernels()
+
+
+def run_jobs(jobs: list[PointJob], backend: Backend, on_rows: OnRows,
+             pool: Any = None) -> None:
     """Run every job; ``on_rows`` gets each job's rows in the parent as soon as it is done
     (trial by trial in this process). An exception in ``on_rows`` (Ctrl-C, a stop) ends the
-    run: the jobs still running are stopped and their rows are not delivered."""
+    run: the jobs still running are stopped and their rows are not delivered. ``pool``: a
+    ``local_pool`` to run them on (processes backend), else one is opened for them."""
     if not jobs:
         return
     if backend.kind == "serial":
@@ -86,7 +122,7 @@ def run_jobs(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
             for trial in job.trials:  # one trial at a time: each row is kept as it finishes
                 on_rows(run_job(replace(job, trials=(trial,))))
     elif backend.kind == "processes":
-        _pool(jobs, min(backend.workers, len(jobs)), on_rows)
+        _pool(jobs, min(backend.workers, len(jobs)), on_rows, pool)
     else:
         _dask(jobs, backend, on_rows)
 
@@ -97,21 +133,14 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _pool(jobs: list[PointJob], workers: int, on_rows: OnRows) -> None:
-    import multiprocessing as mp
-
+def _pool(jobs: list[PointJob], workers: int, on_rows: OnRows, pool: Any = None) -> None:
     threads = max(1, cores() // workers)
     jobs = [replace(j, numba_threads=threads) for j in jobs]
-    pool = mp.get_context("spawn").Pool(workers, initializer=_ignore_sigint)
-    try:
+    with contextlib.ExitStack() as stack:
+        if pool is None:
+            pool = stack.enter_context(local_pool(Backend("processes", workers)))
         for rows in pool.imap_unordered(run_job, jobs):
             on_rows(rows)
-        pool.close()
-    except BaseException:
-        pool.terminate()
-        raise
-    finally:
-        pool.join()
 
 
 def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
@@ -154,7 +183,8 @@ def _dask(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
             raise
 
 
-def solve_flows(jobs: list[FlowJob], backend: Backend, on_solved: OnSolved) -> None:
+def solve_flows(jobs: list[FlowJob], backend: Backend, on_solved: OnSolved,
+                pool: Any = None) -> None:
     """Solve the jobs' flow fields in parallel, each into the shared solve cache, on the
     backend's kind of workers: a local pool of min(workers, jobs) processes, or Dask workers
     (a LocalCluster as large, or the running cluster); serially here for the serial backend.
@@ -172,18 +202,11 @@ def solve_flows(jobs: list[FlowJob], backend: Backend, on_solved: OnSolved) -> N
         jobs = [replace(j, numba_threads=max(1, cores() // n)) for j in jobs]
     by_index = {j.index: j for j in jobs}
     if backend.kind == "processes":
-        import multiprocessing as mp
-
-        pool = mp.get_context("spawn").Pool(n, initializer=_ignore_sigint)
-        try:
+        with contextlib.ExitStack() as stack:
+            if pool is None:
+                pool = stack.enter_context(local_pool(Backend("processes", n)))
             for record in pool.imap_unordered(solve_flow_job, jobs):
                 on_solved(by_index[record["index"]], record)
-            pool.close()
-        except BaseException:
-            pool.terminate()
-            raise
-        finally:
-            pool.join()
         return
     with contextlib.ExitStack() as stack:
         client = _client(stack, backend, n)

@@ -134,14 +134,15 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
 def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
             progress: Callable[[str], None] | None = None,
             warn: Callable[[str], None] | None = None,
-            backend: Backend | None = None) -> list[str]:
+            backend: Backend | None = None, pool: Any = None) -> list[str]:
     """Solve (or find in the cache) every flow field of the plan, then build every point's
     trial once to check its network, goal, start and step length. Returns the outlets of the
     sweep's networks, in order.
 
     With a ``backend`` of several workers, the fields not in the cache (two at least) are
     solved in parallel on its workers first (``solve_in_parallel``); else, and for the rest,
-    one after another here (None: here, as one worker)."""
+    one after another here (None: here, as one worker); ``pool``: the backend's open
+    ``executor.local_pool``, if the caller holds one."""
     from swarmcli.core.engine import Simulation
     from swarmcli.core.network import load_network
 
@@ -161,7 +162,7 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
         groups.setdefault(flow_key(p.settings), []).append(p)
     solved = set()
     if backend is not None and backend.kind != "serial":
-        solved = solve_in_parallel(list(groups.values()), backend, say, warn)
+        solved = solve_in_parallel(list(groups.values()), backend, say, warn, pool)
     outlets: list[str] = []
     for k, group in enumerate(groups.values(), 1):
         s = group[0].settings
@@ -186,7 +187,8 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
 
 def solve_in_parallel(groups: list[list[PlannedPoint]], backend: Backend,
                       say: Callable[[str], None] | None = None,
-                      warn: Callable[[str], None] | None = None) -> set[int]:
+                      warn: Callable[[str], None] | None = None,
+                      pool: Any = None) -> set[int]:
     """Solve the finite element fields of the groups (points that share a flow field, numbered
     from 1) that are not in the cache, on the backend's workers, each into the cache; one
     solve per cache key (``FlowSpec.key``), however many groups need it. Fewer than two such
@@ -244,7 +246,7 @@ def solve_in_parallel(groups: list[list[PlannedPoint]], backend: Backend,
                 f"{record['seconds']:.1f} s by worker process {record['pid']}{how}")
         done.update(wanted[number[job.index]])
 
-    solve_flows(jobs, backend, on_solved)
+    solve_flows(jobs, backend, on_solved, pool)
     shared = set()
     for k in done:
         s = groups[k - 1][0].settings

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from swarmcli.errors import ParameterError
 from swarmcli.session.warm import KernelWarmup, announce
-from swarmcli.sweep.executor import Backend, choose, run_jobs
+from swarmcli.sweep.executor import Backend, choose, local_pool, run_jobs
 from swarmcli.sweep.outputs import SweepDir, columns, summarize
 from swarmcli.sweep.plan import SweepPlan, prepare
 
@@ -50,9 +50,17 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
     backend = backend or choose()
     t0 = time.perf_counter()
     SweepDir.same(out, plan.settings(), force=force)  # refuse another sweep's folder early
+    # one pool for the flow solves and the trials, its workers starting while we prepare
+    with local_pool(backend if plan.points else Backend("serial", 1)) as pool:
+        return _run(plan, out, force, backend, pool, tracker, say, progress, warn,
+                    max_trials, batch, t0)
+
+
+def _run(plan: SweepPlan, out: str | Path, force: bool, backend: Backend, pool, tracker,
+         say, progress, warn, max_trials: int | None, batch: bool, t0: float) -> SweepResult:
     # the kernels compile here, once, while the flow fields are prepared; the workers load them
     kernels = KernelWarmup([p.settings for p in plan.points]) if plan.points else None
-    outlets = prepare(plan, say, progress, warn, backend=backend)
+    outlets = prepare(plan, say, progress, warn, backend=backend, pool=pool)
     if kernels is not None:
         announce(kernels, None if say is None else
                  (lambda text: say(text.rstrip("\n").removeprefix("swarm: "))))
@@ -101,7 +109,10 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
             left = sum(len(j.trials) for j in jobs)
             say(f"running {left} of {plan.total_trials} trials on {backend.describe()}"
                 + (f" ({skipped} done already)" if skipped else ""))
-        run_jobs(jobs, backend, on_rows)
+        if jobs:
+            run_jobs(jobs, backend, on_rows, pool)
+        elif pool is not None:
+            pool.terminate()  # nothing left to run: the workers need not finish starting
     finally:
         elapsed = time.perf_counter() - t1
         if tracker is not None:

@@ -300,3 +300,29 @@ def test_every_kernel_and_helper_is_counted_and_cached():
     assert {"advance", "minor_step", "fast_step", "reflect", "_points_inside",
             "_raster_inside", "sort_state", "unsort_state", "_expert_pass"} <= set(found)
     assert all(d.stats.cache_path for d in found.values())  # cache=True: a cache folder
+
+
+def test_a_new_worker_loads_the_kernels_only_from_a_warm_cache(tmp_path):
+    """A sweep's pool worker (executor._start_worker) loads the kernels as it starts if
+    numba's cache holds them, and compiles nothing while the cache is cold (the parent is
+    compiling them then)."""
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        pytest.skip("no compiled kernels to load")
+    code = ("import json; from swarmcli.session.warm import load_cached_kernels, _warmed; "
+            "from swarmcli.core.compile import warm_kernels; "
+            "loaded = load_cached_kernels(); print(json.dumps({'loaded': loaded, "
+            "'warmed': [r.to_dict() for r in _warmed.values()]}))")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+
+    def worker() -> dict:
+        done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                              text=True, check=True)
+        return json.loads(done.stdout.splitlines()[-1])
+
+    cold = worker()
+    assert cold == {"loaded": False, "warmed": []}
+    subprocess.run([sys.executable, "-c", "from swarmcli.core.compile import warm_kernels; "
+                    "warm_kernels(autopilot=True, sort=False)"], env=env, check=True)
+    warm = worker()
+    assert warm["loaded"] is True
+    assert [r["compiled"] for r in warm["warmed"]] == [0] and warm["warmed"][0]["loaded"] > 0

@@ -138,3 +138,27 @@ def test_the_solves_go_out_as_runs_of_neighbouring_speeds():
     assert _continuation_order(first, 2) == [f"key{k}" for k in (1, 5, 2, 6, 3, 7, 4)]
     assert _continuation_order(first, 1) == [f"key{k}" for k in range(1, 8)]
     assert _continuation_order(first, 9) == [f"key{k}" for k in range(1, 8)]
+
+
+def test_a_cold_sweep_solves_and_runs_on_one_pool_of_workers(tmp_path, cache, monkeypatch):
+    """One pool for the whole sweep (executor.local_pool), opened before the flows are
+    prepared: the same worker processes solve the missing fields and then run the trials."""
+    from swarmcli.sweep import executor, study
+
+    opened = []
+    real = executor.local_pool
+
+    def counted(backend):
+        opened.append(backend.kind)
+        return real(backend)
+
+    monkeypatch.setattr(executor, "local_pool", counted)  # what run_jobs/solve_flows would open
+    monkeypatch.setattr(study, "local_pool", counted)
+    lines: list[str] = []
+    result = run_sweep(_plan(flows=("0.004", "0.008")), tmp_path / "out",
+                       backend=Backend("processes", 2), say=lines.append)
+    assert opened == ["processes"]  # once, by the sweep: neither the solves nor the trials
+    #                                 opened a pool of their own
+    assert result.ran == 8
+    solvers = {int(m[5]) for m in map(SOLVED.match, lines) if m}
+    assert len(solvers) == 2 and os.getpid() not in solvers
