@@ -14,9 +14,11 @@ from typing import Annotated
 import typer
 
 from swarmcli import __version__
+from swarmcli.cli import network_import  # noqa: F401  (registers swarm network from-*)
 from swarmcli.cli.device import device_app
 from swarmcli.cli.flow import flow_app
 from swarmcli.cli.logs import check, export, info, recover
+from swarmcli.cli.network import network_app
 from swarmcli.cli.options import STATE
 from swarmcli.cli.replay import replay
 from swarmcli.cli.report import report
@@ -35,6 +37,7 @@ app = typer.Typer(
     rich_markup_mode=None,  # help texts hold "[default: ...]", which is not markup
 )
 app.add_typer(flow_app, rich_help_panel="Flow")
+app.add_typer(network_app, rich_help_panel="Network")
 
 
 def _version(value: bool) -> None:
