@@ -6,7 +6,15 @@
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+from swarmcli.cli.options import reports_errors
+from swarmcli.errors import EXIT_FAILURE, ParameterError
 
 network_app = typer.Typer(
     name="network",
@@ -14,3 +22,145 @@ network_app = typer.Typer(
     no_args_is_help=True,
     rich_markup_mode=None,
 )
+
+NET_ARGUMENT = typer.Argument(help="tree5, straight, y or a network file (JSON)",
+                              show_default=False)
+JSON_OPTION = typer.Option("--json", help="Print exactly one JSON object on stdout.")
+
+
+@network_app.command()
+@reports_errors
+def show(
+    net: Annotated[str, NET_ARGUMENT],
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="draw the outline with its labels to this file (.png, .svg or .pdf)",
+        show_default=False)] = None,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Nodes, vessels, inlet, outlets, goal, start regions, the narrowest vessel and the step
+    and grid it allows, loops and dead ends."""
+    from swarmcli.core.network import load_network
+    from swarmcli.core.network_info import summary
+
+    if plot is not None:
+        from swarmcli.plots.validate import check_figure_path
+
+        check_figure_path(plot)
+    network = load_network(net)
+    info = summary(network)
+    if plot is not None:
+        from swarmcli.plots.network import plot_network
+
+        plot_network(plot, network, info)
+        typer.echo(f"swarm: wrote {plot}", err=True)
+    typer.echo(json.dumps(info, allow_nan=False) if as_json else "\n".join(_show_lines(info)))
+
+
+def _xy(p) -> str:
+    return f"({p[0]:g}, {p[1]:g})"
+
+
+def _show_lines(info: dict) -> list[str]:
+    vessels = info["vessels"]
+    lines = [f"network {info['network']} ({info['source']}): {len(info['nodes_mm'])} nodes, "
+             f"{len(vessels)} vessels, {info['centre_line_length_mm']:.4g} mm of centre line, "
+             f"{info['area_mm2']:.4g} mm^2"]
+    if info["description"]:
+        lines.append(f"  {info['description']}")
+    role = {info["inlet"]: "inlet", **{o: "outlet" for o in info["outlets"]},
+            **{d: "dead end" for d in info["dead_ends"]}}
+    role[info["goal"]] = "outlet, goal"
+    width = max(len(n) for n in info["nodes_mm"])
+    lines.append("nodes (mm):")
+    lines += [f"  {n:<{width}}  {_xy(p):<20} {role.get(n, '')}".rstrip()
+              for n, p in info["nodes_mm"].items()]
+    lines.append("vessels:")
+    lines.append(f"  {'#':>4}  {'from':<{width}}  {'to':<{width}}  {'length mm':>9}  "
+                 f"{'width mm':>8}")
+    lines += [f"  {v['index']:>4}  {v['from']:<{width}}  {v['to']:<{width}}  "
+              f"{v['length_mm']:9.4g}  {v['width_mm']:8.4g}" for v in vessels]
+    lines.append(f"inlet: {info['inlet']}")
+    lines.append(f"outlets: {', '.join(info['outlets'])}")
+    lines.append(f"goal: {info['goal']}")
+    regions = [f"{k} {r['size_mm']:g} mm square at {_xy(r['center_mm'])} mm"
+               + (f", turned {r['angle_deg']:g} deg" if r["angle_deg"] else "")
+               for k, r in info["start_regions"].items()]
+    lines.append(f"start regions: {'; '.join(regions)}")
+    if info["starts"]:
+        lines.append("starts: " + "; ".join(
+            f"{k} = " + " + ".join(f"{100 * s:g}% {r}" for r, s in mix.items())
+            for k, mix in info["starts"].items()))
+    n = info["narrowest_vessel"]
+    alike = info["vessels_as_narrow"]
+    lines.append(f"narrowest vessel: {n['index']} ({n['from']}-{n['to']}), {n['width_mm']:g} mm"
+                 + (f" ({alike} of {len(vessels)} vessels as narrow)" if alike > 1 else ""))
+    lines.append(f"largest minor step it allows: {info['max_minor_step_mm']:g} mm "
+                 "(a quarter of the narrowest vessel)")
+    lines.append(f"grid spacing it needs: at most {info['max_grid_spacing_um']:g} um "
+                 f"({info['min_cells_across']} cells across the narrowest vessel)")
+    loops = info["loops"]
+    lines.append(f"loops: {info['loop_count']}" + "".join(
+        f"\n  {' - '.join([*c, c[0]])}" for c in loops) if loops else "loops: none")
+    lines.append(f"dead ends: {', '.join(info['dead_ends']) or 'none'}")
+    return lines
+
+
+@network_app.command()
+@reports_errors
+def check(
+    file: Annotated[str, typer.Argument(
+        help="network file (JSON) to check, or a shipped name (tree5, straight, y)",
+        show_default=False)],
+    grid_spacing: Annotated[float | None, typer.Option(
+        "--grid-spacing", help="check vessel widths against this grid spacing in um "
+        "[default: 20 um]", show_default=False)] = None,
+) -> None:
+    """Validate a network file (schemas/network-v1.md and the geometry rules): every problem
+    on its own line, exit 1 if there is any."""
+    from swarmcli.core.network_info import check_network, summary
+
+    if grid_spacing is not None and not 0 < grid_spacing < math.inf:
+        raise ParameterError(f"--grid-spacing {grid_spacing:g}: allowed: a spacing > 0 um")
+    spacing_m = (grid_spacing if grid_spacing is not None else 20.0) * 1e-6
+    text, problems = _read(file)
+    network = None
+    if text is not None:
+        result = check_network(text, _source(file), spacing_m)
+        problems, network = result.problems, result.network
+    for p in problems:
+        typer.echo(f"{file}: {p}")
+    if problems:
+        typer.echo(f"{file}: {len(problems)} problem{'s' * (len(problems) != 1)}; "
+                   "see schemas/network-v1.md")
+        raise typer.Exit(EXIT_FAILURE)
+    assert network is not None
+    info = summary(network)
+    n = info["narrowest_vessel"]
+    typer.echo(f"{file}: valid: network {info['network']}, {len(info['nodes_mm'])} nodes, "
+               f"{len(info['vessels'])} vessels, {len(info['outlets'])} outlets, narrowest "
+               f"{n['width_mm']:g} mm ({n['from']}-{n['to']}), step at most "
+               f"{info['max_minor_step_mm']:g} mm, grid spacing at most "
+               f"{info['max_grid_spacing_um']:g} um, {info['loop_count']} loops, "
+               f"{len(info['dead_ends'])} dead ends")
+
+
+def _source(file: str) -> str:
+    from swarmcli.core.network import BUILTIN
+
+    return f"builtin:{file}" if file in BUILTIN else file  # as load_network reads it
+
+
+def _read(file: str) -> tuple[str | None, list[str]]:
+    """The file's text, or the one problem that it cannot be read."""
+    from importlib import resources
+
+    from swarmcli.core.network import BUILTIN
+
+    if file in BUILTIN:
+        return resources.files("swarmcli.networks").joinpath(f"{file}.json").read_text(), []
+    try:
+        return Path(file).read_text(encoding="utf-8-sig"), []
+    except FileNotFoundError:
+        return None, ["no such file"]
+    except (OSError, UnicodeDecodeError) as e:
+        return None, [f"cannot be read ({getattr(e, 'strerror', None) or e})"]

@@ -11,10 +11,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from shapely.geometry import Polygon
@@ -23,6 +24,7 @@ from shapely.geometry.polygon import orient
 from swarmcli.core.geometry import (
     INLET_LABEL,
     Cap,
+    cap_extension,
     check_caps,
     convex_pieces,
     direction,
@@ -39,6 +41,7 @@ MAX_COORD_MM = 10_000.0  # 10 m: far beyond any microfluidic or vascular sample
 WIDTH_RANGE_MM = (0.01, 1000.0)
 SIZE_RANGE_MM = (0.001, MAX_COORD_MM)
 MAX_OUTLETS = 10_000  # statuses and cap labels are int16
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -148,17 +151,73 @@ def parse_network(text: str, source: str = "<string>") -> Network:
     """Parse and validate network JSON text; any problem raises NetworkError naming it."""
     where = source.removeprefix("builtin:")
     try:
-        doc = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
+        draft = _build(_decode(text), text, source, _Problems(collect=False))
+    except NetworkError as e:
+        raise NetworkError(f"network file {where}: {e}") from e.__cause__
+    assert draft.network is not None  # the strict collector raised otherwise
+    return draft.network
+
+
+def validate_network(text: str, source: str = "<string>") -> Draft:
+    """Every problem ``parse_network`` would stop at, collected (each without the file name),
+    with the parts that could be built; ``Draft.network`` is set where there is none.
+
+    A problem with the nodes or the vessels (the graph is incomplete) stops the checks that
+    need the whole graph; the others go on, so that one pass names every independent problem.
+    """
+    try:
+        doc = _decode(text)
+    except NetworkError as e:
+        return Draft(problems=[str(e)])
+    return _build(doc, text, source, _Problems(collect=True))
+
+
+def _decode(text: str) -> Any:
+    try:
+        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
     except json.JSONDecodeError as e:
         raise NetworkError(
-            f"network file {where}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno})"
-        ) from e
+            f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})") from e
     except (ValueError, RecursionError) as e:  # numbers too long, nesting too deep, ...
-        raise NetworkError(f"network file {where}: not usable JSON ({_short(e)})") from e
-    try:
-        return _build(doc, text, source)
-    except NetworkError as e:
-        raise NetworkError(f"network file {where}: {e}") from None
+        raise NetworkError(f"not usable JSON ({_short(e)})") from e
+
+
+class _Problems:
+    """Where validation reports a problem: raised at once (``parse_network``) or kept while
+    the checks go on (``validate_network``)."""
+
+    def __init__(self, collect: bool):
+        self.collect = collect
+        self.found: list[str] = []
+
+    def add(self, message: str) -> None:
+        if not self.collect:
+            raise NetworkError(message)
+        self.found.append(str(NetworkError(message)))
+
+    def attempt(self, check: Callable[..., T], *args: Any) -> T | None:
+        """check(*args), or None (the problem kept) where it raises NetworkError."""
+        try:
+            return check(*args)
+        except NetworkError as e:
+            if not self.collect:
+                raise
+            self.found.append(str(e))
+            return None
+
+
+@dataclass
+class Draft:
+    """What validation found: the problems, and the parts built (the network if none)."""
+
+    problems: list[str] = field(default_factory=list)
+    nodes: dict[str, tuple[float, float]] = field(default_factory=dict)
+    vessels: tuple[tuple[str, str, float], ...] = ()
+    inlet: str | None = None
+    outlets: tuple[str, ...] = ()
+    polygon: Polygon | None = None
+    regions: dict[str, StartRegion] = field(default_factory=dict)
+    network: Network | None = None
 
 
 def _short(e: BaseException) -> str:
@@ -178,48 +237,107 @@ def _no_constant(name: str) -> float:
     raise ValueError(f"{name} is not a number JSON allows")
 
 
-def _build(doc: Any, text: str, source: str) -> Network:
+def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
+    """The checks of schemas/network-v1.md in order; each problem goes to ``problems``."""
+    draft = Draft(problems=problems.found)
     if not isinstance(doc, dict):
-        raise NetworkError("the top level must be a JSON object")
+        problems.add("the top level must be a JSON object")
+        return draft
     if doc.get("format") != FORMAT:
-        raise NetworkError(f"'format' must be {FORMAT!r}, found {doc.get('format')!r}")
+        problems.add(f"'format' must be {FORMAT!r}, found {doc.get('format')!r}")
     version = doc.get("version")
     if type(version) is not int or version != VERSION:
-        raise NetworkError(f"version {version!r} is not supported; this swarm reads version 1")
+        problems.add(f"version {version!r} is not supported; this swarm reads version 1")
     for key in ("nodes", "vessels", "inlet", "outlets"):
         if key not in doc:
-            raise NetworkError(f"missing required key {key!r}")
-    nodes = _nodes(doc["nodes"])
-    vessels = _vessels(doc["vessels"], nodes)
+            problems.add(f"missing required key {key!r}")
+    if "nodes" not in doc or "vessels" not in doc:
+        return draft
+    nodes = draft.nodes = _nodes(doc["nodes"], problems)
+    bad_nodes = set(doc["nodes"]) - set(nodes) if isinstance(doc["nodes"], dict) else set()
+    vessels = draft.vessels = _vessels(doc["vessels"], nodes, bad_nodes, problems)
+    if problems.found or "inlet" not in doc or "outlets" not in doc:
+        return draft  # an incomplete graph: degrees, reach and region would mislead
     degree: dict[str, int] = {n: 0 for n in nodes}
     for a, b, _ in vessels:
         degree[a] += 1
         degree[b] += 1
-    inlet = _end_node(doc["inlet"], "inlet", nodes, degree)
-    outlets = doc["outlets"]
-    if not isinstance(outlets, list) or not outlets:
-        raise NetworkError("'outlets' must be a non-empty list of node names")
-    if len(outlets) > MAX_OUTLETS:
-        raise NetworkError(f"{len(outlets)} outlets; allowed: at most {MAX_OUTLETS}")
-    outlets = tuple(_end_node(o, "outlet", nodes, degree) for o in outlets)
+    inlet = draft.inlet = problems.attempt(_end_node, doc["inlet"], "inlet", nodes, degree)
+    raw_outlets = doc["outlets"]
+    outlets: tuple[str, ...] = ()
+    if not isinstance(raw_outlets, list) or not raw_outlets:
+        problems.add("'outlets' must be a non-empty list of node names")
+        raw_outlets = []
+    elif len(raw_outlets) > MAX_OUTLETS:
+        problems.add(f"{len(raw_outlets)} outlets; allowed: at most {MAX_OUTLETS}")
+        raw_outlets = []
+    else:
+        ends = (problems.attempt(_end_node, o, "outlet", nodes, degree) for o in raw_outlets)
+        outlets = draft.outlets = tuple(o for o in ends if o is not None)
     if len(set(outlets)) != len(outlets) or inlet in outlets:
-        raise NetworkError("outlets must be distinct nodes, none of them the inlet")
-    goal = doc.get("goal", outlets[0])
+        problems.add("outlets must be distinct nodes, none of them the inlet")
+    goal = doc.get("goal", raw_outlets[0] if raw_outlets else None)
     if not isinstance(goal, str) or goal not in outlets:
-        raise NetworkError(f"goal {goal!r} is not one of the outlets {', '.join(outlets)}")
-    _check_connected(nodes, vessels, inlet)
+        # collecting: a goal among the outlets already reported as bad is not a problem more
+        if not (problems.collect and (goal in raw_outlets or goal is None and not raw_outlets)):
+            problems.add(f"goal {goal!r} is not one of the outlets {', '.join(outlets)}")
+    if inlet is not None:
+        problems.attempt(_check_connected, nodes, vessels, inlet)
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
-        raise NetworkError(f"'name' must be a string, found {name!r}")
+        problems.add(f"'name' must be a string, found {name!r}")
     pieces = convex_pieces(nodes, vessels)
-    polygon = region_polygon(pieces)
-    caps = tuple(end_cap(label, node, nodes, vessels)
-                 for label, node in ((INLET_LABEL, inlet), *((o, o) for o in outlets)))
-    check_caps(caps, polygon, pieces, vessels)
-    regions = _regions(doc.get("start_regions"), nodes, vessels, inlet, polygon)
-    starts = _starts(doc.get("starts", {}), regions)
-    return Network(name, source, text, nodes, vessels, inlet, outlets, goal, regions, starts,
-                   polygon, pieces, caps)
+    polygon = draft.polygon = problems.attempt(region_polygon, pieces)
+    if polygon is None:
+        return draft
+    ends_of = ((INLET_LABEL, inlet), *((o, o) for o in outlets)) if inlet is not None else \
+        tuple((o, o) for o in outlets)
+    caps = tuple(end_cap(label, node, nodes, vessels) for label, node in ends_of)
+    if problems.collect:
+        _collect_cap_problems(caps, polygon, pieces, vessels, problems)
+    else:
+        check_caps(caps, polygon, pieces, vessels)
+    raw_regions = doc.get("start_regions")
+    regions: dict[str, StartRegion] = {}
+    if raw_regions is not None or inlet is not None:
+        regions = draft.regions = _regions(raw_regions, nodes, vessels, inlet, polygon, problems)
+    known = set(raw_regions) if isinstance(raw_regions, dict) else set(regions)
+    starts = _starts(doc.get("starts", {}), regions, known, problems)
+    if problems.found:
+        return draft
+    assert inlet is not None and isinstance(goal, str) and isinstance(name, str)
+    draft.network = Network(name, source, text, nodes, vessels, inlet, outlets, goal, regions,
+                            starts, polygon, pieces, caps)
+    return draft
+
+
+def _collect_cap_problems(caps: tuple[Cap, ...], polygon: Polygon, pieces: np.ndarray,
+                          vessels: tuple, problems: _Problems) -> None:
+    """``check_caps``, keeping every problem: the caps one after another (each checked among
+    all of them, so that a message names the cap it merges with), then the pairs of sound caps.
+    A cap found bad moves to the end of the order; when the check stops at one of those
+    again, every other cap is sound."""
+    bad: list[Cap] = []
+    while True:
+        try:
+            check_caps((*(c for c in caps if c not in bad), *bad), polygon, pieces, vessels)
+            return  # caps and pairs are all sound
+        except NetworkError as e:
+            message = str(e)
+        culprit = next((c for c in caps if c not in bad
+                        and message.startswith(f"end cap of {c.label!r} ")), None)
+        if culprit is None:
+            break
+        problems.add(message)
+        bad.append(culprit)
+    sound = [c for c in caps if c not in bad]
+    reach = [cap_extension(c, c.width / 2).bounds for c in sound]
+    for i, ci in enumerate(sound):
+        for j in range(i + 1, len(sound)):
+            (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = reach[i], reach[j]
+            if ax0 > bx1 + 1e-9 or bx0 > ax1 + 1e-9 or ay0 > by1 + 1e-9 or by0 > ay1 + 1e-9:
+                continue  # their boxes are apart: the pair cannot touch
+            problems.attempt(check_caps, (ci, sound[j]), polygon, pieces, vessels)
 
 
 def _number(value: Any, what: str, lo: float, hi: float) -> float:
@@ -243,31 +361,46 @@ def _number_pair(value: Any, what: str) -> tuple[float, float]:
     return x * MM, y * MM
 
 
-def _nodes(raw: Any) -> dict[str, tuple[float, float]]:
+def _nodes(raw: Any, problems: _Problems) -> dict[str, tuple[float, float]]:
     if not isinstance(raw, dict) or not raw:
-        raise NetworkError("'nodes' must be a non-empty object of name: [x, y] in mm")
-    return {k: _number_pair(v, f"node {k!r}") for k, v in raw.items()}
+        problems.add("'nodes' must be a non-empty object of name: [x, y] in mm")
+        return {}
+    pairs = {k: problems.attempt(_number_pair, v, f"node {k!r}") for k, v in raw.items()}
+    return {k: xy for k, xy in pairs.items() if xy is not None}
 
 
-def _vessels(raw: Any, nodes: dict) -> tuple[tuple[str, str, float], ...]:
+def _vessels(raw: Any, nodes: dict, bad_nodes: set, problems: _Problems
+             ) -> tuple[tuple[str, str, float], ...]:
     if not isinstance(raw, list) or not raw:
-        raise NetworkError("'vessels' must be a non-empty list")
-    out, seen = [], set()
+        problems.add("'vessels' must be a non-empty list")
+        return ()
+    out: list[tuple[str, str, float]] = []
+    seen: set[frozenset] = set()
     for i, v in enumerate(raw):
-        if not isinstance(v, dict) or not {"from", "to", "width"} <= v.keys():
-            raise NetworkError(f"vessel {i} must be an object with 'from', 'to' and 'width'")
-        a, b = v["from"], v["to"]
-        for end in (a, b):
-            if not isinstance(end, str) or end not in nodes:
-                raise NetworkError(f"vessel {i} names unknown node {end!r}")
-        w = _number(v["width"], f"vessel {i} ({a}-{b}) width", *WIDTH_RANGE_MM)
-        if math.dist(nodes[a], nodes[b]) <= 1e-9:
-            raise NetworkError(f"vessel {i} ({a}-{b}) has zero length")
-        if frozenset((a, b)) in seen:
-            raise NetworkError(f"vessel {i} ({a}-{b}) is listed twice")
-        seen.add(frozenset((a, b)))
-        out.append((a, b, w * MM))
+        vessel = problems.attempt(_vessel, i, v, nodes, bad_nodes, seen)
+        if vessel is not None:
+            out.append(vessel)
     return tuple(out)
+
+
+def _vessel(i: int, v: Any, nodes: dict, bad_nodes: set, seen: set
+            ) -> tuple[str, str, float] | None:
+    """Vessel i, checked; None for one that names a node already reported as bad."""
+    if not isinstance(v, dict) or not {"from", "to", "width"} <= v.keys():
+        raise NetworkError(f"vessel {i} must be an object with 'from', 'to' and 'width'")
+    a, b = v["from"], v["to"]
+    for end in (a, b):
+        if isinstance(end, str) and end in bad_nodes:
+            return None
+        if not isinstance(end, str) or end not in nodes:
+            raise NetworkError(f"vessel {i} names unknown node {end!r}")
+    w = _number(v["width"], f"vessel {i} ({a}-{b}) width", *WIDTH_RANGE_MM)
+    if math.dist(nodes[a], nodes[b]) <= 1e-9:
+        raise NetworkError(f"vessel {i} ({a}-{b}) has zero length")
+    if frozenset((a, b)) in seen:
+        raise NetworkError(f"vessel {i} ({a}-{b}) is listed twice")
+    seen.add(frozenset((a, b)))
+    return a, b, w * MM
 
 
 def _end_node(name: Any, role: str, nodes: dict, degree: dict) -> str:
@@ -299,9 +432,9 @@ def _check_connected(nodes: dict, vessels: tuple, inlet: str) -> None:
         )
 
 
-def _regions(raw: Any, nodes: dict, vessels: tuple, inlet: str,
-             polygon: Polygon) -> dict[str, StartRegion]:
-    if raw is None:  # default: a clump 1.5 mm into the inlet vessel, 80% of its width
+def _regions(raw: Any, nodes: dict, vessels: tuple, inlet: str | None, polygon: Polygon,
+             problems: _Problems) -> dict[str, StartRegion]:
+    if raw is None and inlet is not None:  # default: a clump 1.5 mm into the inlet vessel
         a, b, w = next(v for v in vessels if inlet in v[:2])
         other = b if a == inlet else a
         u = direction(nodes[inlet], nodes[other])
@@ -310,37 +443,57 @@ def _regions(raw: Any, nodes: dict, vessels: tuple, inlet: str,
         raw = {"clump": {"center": list(middle / MM), "size": 0.8 * w / MM,
                          "angle_deg": math.degrees(math.atan2(u[1], u[0]))}}
     if not isinstance(raw, dict) or not raw:
-        raise NetworkError("'start_regions' must be a non-empty object of name: region")
+        problems.add("'start_regions' must be a non-empty object of name: region")
+        return {}
     regions = {}
     for name, r in raw.items():
-        if not isinstance(r, dict) or "center" not in r or "size" not in r:
-            raise NetworkError(f"start region {name!r} needs 'center' [x, y] and 'size' in mm")
-        centre = _number_pair(r["center"], f"start region {name!r} center")
-        size = _number(r["size"], f"start region {name!r} size", *SIZE_RANGE_MM) * MM
-        angle = _number(r.get("angle_deg", 0.0), f"start region {name!r} angle_deg", -360, 360)
-        region = StartRegion(name, centre, size, math.radians(angle))
-        overlap = Polygon(region.corners()).intersection(polygon).area
-        if overlap < 0.05 * region.size ** 2:
-            raise NetworkError(f"start region {name!r} lies (almost) outside the vessels")
-        regions[name] = region
+        region = problems.attempt(_region, name, r, polygon)
+        if region is not None:
+            regions[name] = region
     return regions
 
 
-def _starts(raw: Any, regions: dict) -> dict[str, tuple[tuple[str, float], ...]]:
+def _region(name: str, r: Any, polygon: Polygon) -> StartRegion:
+    if not isinstance(r, dict) or "center" not in r or "size" not in r:
+        raise NetworkError(f"start region {name!r} needs 'center' [x, y] and 'size' in mm")
+    centre = _number_pair(r["center"], f"start region {name!r} center")
+    size = _number(r["size"], f"start region {name!r} size", *SIZE_RANGE_MM) * MM
+    angle = _number(r.get("angle_deg", 0.0), f"start region {name!r} angle_deg", -360, 360)
+    region = StartRegion(name, centre, size, math.radians(angle))
+    overlap = Polygon(region.corners()).intersection(polygon).area
+    if overlap < 0.05 * region.size ** 2:
+        raise NetworkError(f"start region {name!r} lies (almost) outside the vessels")
+    return region
+
+
+def _starts(raw: Any, regions: dict, known: set, problems: _Problems
+            ) -> dict[str, tuple[tuple[str, float], ...]]:
+    """The starts; ``known``: every region the file names (those already reported as bad
+    make no problem more here)."""
     if not isinstance(raw, dict):
-        raise NetworkError("'starts' must be an object of name: {region: share}")
+        problems.add("'starts' must be an object of name: {region: share}")
+        return {}
     out = {}
     for name, mix in raw.items():
-        if not isinstance(mix, dict) or not mix:
-            raise NetworkError(f"start {name!r} must map region names to shares")
-        shares = {}
-        for region, share in mix.items():
-            if region not in regions:
-                raise NetworkError(f"start {name!r} names unknown start region {region!r}")
-            shares[region] = _number(share, f"start {name!r} share of {region!r}", 0, 1e300)
-            if shares[region] <= 0:
-                raise NetworkError(f"start {name!r} share of {region!r} must be above 0")
-        top = max(shares.values())  # normalise by the largest first: sums cannot overflow
-        total = sum(s / top for s in shares.values())
-        out[name] = tuple((r, s / top / total) for r, s in shares.items())
+        start = problems.attempt(_start, name, mix, regions, known)
+        if start is not None:
+            out[name] = start
     return out
+
+
+def _start(name: str, mix: Any, regions: dict, known: set
+           ) -> tuple[tuple[str, float], ...] | None:
+    if not isinstance(mix, dict) or not mix:
+        raise NetworkError(f"start {name!r} must map region names to shares")
+    shares = {}
+    for region, share in mix.items():
+        if region not in regions:
+            if region in known:
+                return None
+            raise NetworkError(f"start {name!r} names unknown start region {region!r}")
+        shares[region] = _number(share, f"start {name!r} share of {region!r}", 0, 1e300)
+        if shares[region] <= 0:
+            raise NetworkError(f"start {name!r} share of {region!r} must be above 0")
+    top = max(shares.values())  # normalise by the largest first: sums cannot overflow
+    total = sum(s / top for s in shares.values())
+    return tuple((r, s / top / total) for r, s in shares.items())
