@@ -120,7 +120,7 @@ def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.n
     segs: list[np.ndarray] = []
     holes: list[tuple[float, float]] = []
     for ring in (poly.exterior, *poly.interiors):
-        xy = np.asarray(ring.coords)[:-1] / LENGTH_SCALE_M
+        xy = _distinct_vertices(np.asarray(ring.coords)[:-1] / LENGTH_SCALE_M)
         n0 = sum(len(v) for v in verts)
         verts.append(xy)
         k = np.arange(len(xy))
@@ -139,6 +139,25 @@ def mesh_network(network: Network, mesh_size_m: float) -> tuple[np.ndarray, np.n
         mesh = triangle.triangulate(mesh, "rpq30a")
     return (np.asarray(mesh["vertices"], dtype=np.float64),
             np.asarray(mesh["triangles"], dtype=np.int32))
+
+
+# Ring vertices closer than this (mm) to the one before are one vertex to the mesher: the union
+# of the strips of vessels that meet at an angle or change width gives such pairs, 1e-16 mm
+# apart, and triangle crashes (a segmentation fault) on a polygon with (almost) repeated
+# vertices. 1 nm: far below any mesh edge, so a polygon without such pairs meshes as before.
+DISTINCT_VERTEX_MM = 1e-6
+
+
+def _distinct_vertices(xy: np.ndarray) -> np.ndarray:
+    """A closed ring's vertices (K, 2), mm, without those within DISTINCT_VERTEX_MM of the
+    vertex kept before them (nor a last one that close to the first)."""
+    keep = [0]
+    for i in range(1, len(xy)):
+        if np.hypot(*(xy[i] - xy[keep[-1]])) >= DISTINCT_VERTEX_MM:
+            keep.append(i)
+    if len(keep) > 1 and np.hypot(*(xy[keep[-1]] - xy[0])) < DISTINCT_VERTEX_MM:
+        keep.pop()
+    return xy[keep]
 
 
 def edge_lengths(network: Network, mesh_size_m: float) -> np.ndarray:

@@ -179,3 +179,35 @@ def test_a_start_newton_fails_from_falls_back_to_stokes():
     assert "Newton did not converge from that solution: solving from Stokes" in said
     assert again.started_from == "stokes" and again.newton_steps == plain.newton_steps
     np.testing.assert_array_equal(again.dofs, plain.dofs)
+
+
+def test_a_curved_tapering_drawn_vessel_meshes(tmp_path):
+    """A drawn vessel is a chain of short vessels whose widths step down: the union of their
+    strips has vertex pairs 1e-16 mm apart, on which the mesher crashed; they are one vertex
+    to it now, and polygons without such pairs keep every vertex."""
+    import json
+    import math
+
+    from shapely.geometry.polygon import orient
+
+    nodes, vessels, prev = {"in": [0, 0], "j": [6, 0]}, [{"from": "in", "to": "j",
+                                                          "width": 1.0}], "j"
+    for k in range(1, 9):  # a quarter ellipse (8 by 5 mm), 1.0 mm wide down to 0.7 mm
+        a = math.pi / 2 * k / 8
+        nodes[f"u{k}"] = [round(6 + 8 * math.sin(a), 4), round(5 - 5 * math.cos(a), 4)]
+        vessels.append({"from": prev, "to": f"u{k}", "width": round(1.0 - 0.3 * k / 8, 3)})
+        prev = f"u{k}"
+    nodes["out"] = [18, 5]
+    vessels.append({"from": prev, "to": "out", "width": 0.7})
+    prev = "out"
+    path = tmp_path / "curved.json"
+    path.write_text(json.dumps({"format": "swarm-network", "version": 1, "nodes": nodes,
+                                "vessels": vessels, "inlet": "in", "outlets": [prev]}))
+    net = load_network(str(path))
+    ring = np.asarray(orient(net.polygon, 1.0).exterior.coords)[:-1] * 1e3
+    assert len(fem._distinct_vertices(ring)) < len(ring)  # the near-repeats are there
+    vertices, triangles = fem.mesh_network(net, 1e-4)
+    assert len(triangles) > 1000 and np.isfinite(vertices).all()
+    for name in ("tree5", "y", "straight"):  # nothing to merge: meshed as before
+        ring = np.asarray(orient(load_network(name).polygon, 1.0).exterior.coords)[:-1]
+        assert np.array_equal(fem._distinct_vertices(ring * 1e3), ring * 1e3)
