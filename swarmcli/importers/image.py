@@ -1,0 +1,340 @@
+"""Vessel centre lines from a picture: threshold, skeleton, distance transform (scikit-image).
+
+The vessels are the bright pixels (or the dark ones) after a threshold (Otsu's by default);
+specks apart from the largest connected region and small holes in it are ignored. The
+skeleton gives the centre lines, twice the distance to the nearest background pixel along it
+the widths. Skeleton pixels with three or more neighbours are junctions (touching ones merged
+into one node); terminal branches shorter than ``min_branch`` (default 1.5 local widths) are
+spurs of the thinning and are pruned; free ends are extended along the vessel to its tip (the
+skeleton stops about half a width short of it). Pixel (row r, column c) has its centre at
+x = (c + 0.5) s, y = (H - r - 0.5) s mm: the origin at the bottom-left corner, y up.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from swarmcli.errors import ParameterError
+from swarmcli.importers.graph import CentreLines, Path
+
+NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+
+
+def read_gray(path: str | FilePath) -> tuple[np.ndarray, float]:
+    """The picture as grey levels (float) and its full-scale value (255 for 8-bit, 1 for float)."""
+    from skimage import io
+
+    try:
+        image = io.imread(str(path))
+    except (OSError, ValueError, SyntaxError) as e:
+        raise ParameterError(f"image {path}: cannot be read as a picture ({e})") from None
+    full = float(np.iinfo(image.dtype).max) if image.dtype.kind in "ui" else 1.0
+    image = image.astype(np.float64)
+    if image.ndim == 3:
+        if image.shape[2] == 4:  # transparent pixels count as black
+            image = image[..., :3] * (image[..., 3:] / full)
+        image = image[..., :3] @ np.array([0.2125, 0.7154, 0.0721]) if image.shape[2] >= 3 \
+            else image[..., 0]
+    if image.ndim != 2 or min(image.shape) < 3:
+        raise ParameterError(f"image {path}: shape {image.shape}; allowed: a 2-D picture of at "
+                             "least 3 x 3 pixels")
+    return image, full
+
+
+def vessel_mask(image: np.ndarray, full: float, threshold: float | None = None,
+                dark: bool = False) -> tuple[np.ndarray, float]:
+    """The vessel pixels and the threshold used (in the image's units). ``threshold`` in 0..1
+    is a fraction of full scale, above 1 a grey level (0..255 for 8-bit pictures)."""
+    from skimage.filters import threshold_otsu
+
+    if threshold is None:
+        if float(image.max()) - float(image.min()) <= 1e-12 * max(full, 1.0):
+            raise ParameterError("the image is one flat grey: no vessel pixels to find")
+        level = float(threshold_otsu(image))
+    else:
+        if not (math.isfinite(threshold) and 0 <= threshold <= full):
+            raise ParameterError(f"--threshold {threshold:g}; allowed: 0 to 1 (a fraction of "
+                                 f"full scale) or a grey level up to {full:g}")
+        level = threshold * full if threshold <= 1 else threshold
+    mask = image < level if dark else image > level
+    return mask, level
+
+
+def clean_mask(mask: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """The largest 8-connected region with its small holes filled; notes on what was dropped."""
+    from scipy import ndimage
+
+    labels, count = ndimage.label(mask, structure=np.ones((3, 3)))
+    if count == 0:
+        raise ParameterError("no vessel pixels after the threshold; allowed: a picture with "
+                             "vessels brighter than the background (or darker, with --dark)")
+    if mask.all():
+        raise ParameterError("every pixel is a vessel pixel after the threshold; try --dark "
+                             "or --threshold")
+    sizes = np.bincount(labels.ravel())[1:]
+    keep = labels == int(np.argmax(sizes)) + 1
+    notes = []
+    if count > 1:
+        notes.append(f"ignored {count - 1} speck(s) apart from the vessels "
+                     f"({int(sizes.sum() - sizes.max())} pixels)")
+    holes = ndimage.binary_fill_holes(keep) & ~keep
+    hole_labels, n_holes = ndimage.label(holes)
+    if n_holes:  # holes a few pixels across are noise; larger ones are loops of the network
+        hole_sizes = np.bincount(hole_labels.ravel())[1:]
+        small = np.flatnonzero(hole_sizes <= 16) + 1
+        keep |= np.isin(hole_labels, small)
+    return keep, notes
+
+
+def _neighbours(on: set, p: tuple[int, int]) -> list[tuple[int, int]]:
+    return [(p[0] + dr, p[1] + dc) for dr, dc in NEIGHBOURS if (p[0] + dr, p[1] + dc) in on]
+
+
+def skeleton_graph(skeleton: np.ndarray) -> tuple[list[np.ndarray], list[tuple[int, int, list]]]:
+    """Nodes (each an array of its pixels) and edges (node, node, pixel path between them)."""
+    on = set(zip(*np.nonzero(skeleton), strict=True))
+    on = {(int(r), int(c)) for r, c in on}
+    special = {p for p in on if len(_neighbours(on, p)) != 2}
+    node_of: dict[tuple[int, int], int] = {}
+    nodes: list[np.ndarray] = []
+    for p in special:  # touching special pixels are one node
+        if p in node_of:
+            continue
+        group, todo = [p], [p]
+        node_of[p] = len(nodes)
+        while todo:
+            for q in _neighbours(on, todo.pop()):
+                if q in special and q not in node_of:
+                    node_of[q] = len(nodes)
+                    group.append(q)
+                    todo.append(q)
+        nodes.append(np.array(group, dtype=float))
+    edges: list[tuple[int, int, list]] = []
+    visited: set = set()
+    direct: set = set()
+
+    def walk(start_node: int, first: tuple[int, int], prev: tuple[int, int]) -> None:
+        path, cur = [prev], first
+        while cur not in node_of:  # cur has exactly two neighbours: where it came from, next
+            visited.add(cur)
+            path.append(cur)
+            cur = next(q for q in _neighbours(on, cur) if q != path[-2])
+        path.append(cur)
+        if node_of[cur] != start_node or len(path) > 4:  # not a knot of pixel noise
+            edges.append((start_node, node_of[cur], path))
+
+    def rings_left() -> list[tuple[int, int]]:
+        return [p for p in on if p not in node_of and p not in visited]
+
+    while True:
+        for p, k in list(node_of.items()):
+            for q in _neighbours(on, p):
+                if q in node_of:
+                    pair = frozenset((k, node_of[q]))
+                    if node_of[q] != k and pair not in direct:
+                        direct.add(pair)
+                        edges.append((k, node_of[q], [p, q]))
+                elif q not in visited:
+                    walk(k, q, p)
+        left = rings_left()
+        if not left:
+            break
+        p = left[0]  # a ring without a junction: one of its pixels becomes a node
+        node_of[p] = len(nodes)
+        nodes.append(np.array([p], dtype=float))
+    return nodes, edges
+
+
+def _merge_chains(nodes: list, edges: list) -> list:
+    """Join edges through nodes where exactly two meet (left by pruning, or pixel noise)."""
+    while True:
+        degree: dict[int, list[int]] = {}
+        for i, (a, b, _) in enumerate(edges):
+            degree.setdefault(a, []).append(i)
+            degree.setdefault(b, []).append(i)
+        k = next((n for n, es in degree.items() if len(es) == 2 and es[0] != es[1]), None)
+        if k is None:
+            return edges
+        i, j = degree[k]
+        a, b, pi = edges[i]
+        c, d, pj = edges[j]
+        pi = pi if b == k else pi[::-1]
+        pj = pj if c == k else pj[::-1]
+        first, last = (a if b == k else b), (d if c == k else c)
+        edges = [e for n, e in enumerate(edges) if n not in (i, j)]
+        edges.append((first, last, pi + pj[1:]))
+
+
+def _length(pixels: list) -> float:
+    p = np.asarray(pixels, dtype=float)
+    return float(np.sum(np.hypot(*np.diff(p, axis=0).T)))
+
+
+def prune(nodes: list, edges: list, radius: np.ndarray, min_branch_px: float | None) -> list:
+    """Remove terminal branches shorter than min_branch (default 1.5 widths at their junction)
+    until none is left; never the last branch."""
+    while True:
+        edges = _merge_chains(nodes, edges)
+        degree: dict[int, int] = {}
+        for a, b, _ in edges:
+            degree[a] = degree.get(a, 0) + 1
+            degree[b] = degree.get(b, 0) + 1
+        spurs = []
+        for i, (a, b, pixels) in enumerate(edges):
+            ends = [n for n in (a, b) if degree[n] == 1]
+            if len(ends) != 1 or a == b:
+                continue
+            junction = pixels[-1] if degree[a] == 1 else pixels[0]
+            limit = min_branch_px if min_branch_px is not None else 3.0 * radius[junction]
+            if _length(pixels) < limit:
+                spurs.append((_length(pixels), i))
+        if not spurs or len(edges) <= 1:
+            return edges
+        edges = [e for n, e in enumerate(edges) if n != min(spurs)[1]]
+
+
+def _cut_tip(pixels: list, radius: np.ndarray) -> list:
+    """The path without its last 1.5 widths: there the skeleton bends towards a corner of
+    the vessel's end (an oblique cut by the image border bends it furthest)."""
+    tip = pixels[-1]
+    for k in range(len(pixels) - 1, 1, -1):
+        if math.dist(pixels[k], tip) >= 3 * radius[tuple(pixels[k])]:
+            return pixels[:k + 1]
+    return pixels[:2] if len(pixels) > 2 else pixels
+
+
+def _extend(pixels: list, mask: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The end point of a free end moved along the vessel to its tip (float row, column)."""
+    p = np.asarray(pixels, dtype=float)
+    tip = p[-1]
+    back = p[0]
+    for q in p[::-1]:  # the direction over about one width, not the last pixel's step
+        back = q
+        if math.dist(q, tip) >= max(2.0, 4 * radius[tuple(pixels[-1])]):
+            break
+    d = tip - back
+    if np.hypot(*d) < 1e-9:
+        return tip
+    d /= np.hypot(*d)
+    h, w = mask.shape
+    x = tip.copy()
+    while True:
+        y = x + 0.25 * d
+        r, c = int(round(y[0])), int(round(y[1]))
+        if not (0 <= r < h and 0 <= c < w and mask[r, c]):
+            break
+        x = y
+    x = x + 0.5 * d
+    return np.clip(x, -0.5, [h - 0.5, w - 0.5])
+
+
+def _clamp_ends(widths: np.ndarray, arc: np.ndarray, radii: tuple[float, float]) -> None:
+    """Widths near a node read the inscribed circle of the junction (too wide) or of the
+    tip (too narrow): use the first width beyond that circle instead."""
+    for end, r in enumerate(radii):
+        s = arc if end == 0 else arc[-1] - arc
+        inside = s < r
+        outside = np.flatnonzero(~inside)
+        if len(outside) and inside.any():
+            widths[inside] = widths[outside[0] if end == 0 else outside[-1]]
+
+
+def _smooth(rc: np.ndarray, half: int = 2) -> np.ndarray:
+    """Pixel steps averaged over 2 half + 1 samples (fewer near the ends, which stay put):
+    the staircase of a slanted skeleton is not a bend of the vessel."""
+    n = len(rc)
+    if n < 3:
+        return rc
+    c = np.concatenate([np.zeros((1, 2)), np.cumsum(rc, axis=0)])
+    i = np.arange(n)
+    k = np.minimum(np.minimum(i, n - 1 - i), half)
+    return (c[i + k + 1] - c[i - k]) / (2 * k + 1)[:, None]
+
+
+def lines_from_mask(mask: np.ndarray, mm_per_px: float, min_branch_mm: float | None = None,
+                    origin_mm: tuple[float, float] = (0.0, 0.0)) -> CentreLines:
+    """The centre lines of the vessel pixels of ``mask`` (row 0 at the top)."""
+    from scipy import ndimage
+    from skimage.morphology import skeletonize
+
+    h, w = mask.shape
+    # widths at the border: the vessel runs on beyond it (edge pixels repeated), so the border
+    # is not a wall for the distance transform
+    pad = int(min(max(h, w), 4 + 2 * ndimage.distance_transform_edt(mask).max()))
+    padded = np.pad(mask, pad, mode="edge")
+    distance = ndimage.distance_transform_edt(padded)[pad:pad + h, pad:pad + w]
+    # the centre pixel of a strip W pixels wide is (W + 1) / 2 from the first background
+    # pixel for odd W, W / 2 for even W: 2 d - 0.5 is within half a pixel of W either way
+    width_px = np.maximum(2.0 * distance - 0.5, 1.0)
+    skeleton = skeletonize(mask)
+    if not skeleton.any():
+        raise ParameterError("the vessels have no centre line (too thin?)")
+    nodes, edges = skeleton_graph(skeleton)
+    min_px = None if min_branch_mm is None else min_branch_mm / mm_per_px
+    edges = prune(nodes, edges, distance, min_px)
+    degree: dict[int, int] = {}
+    for a, b, _ in edges:
+        degree[a] = degree.get(a, 0) + 1
+        degree[b] = degree.get(b, 0) + 1
+    used = sorted(degree)
+    index = {n: i for i, n in enumerate(used)}
+    centre = {n: nodes[n].mean(axis=0) for n in used}
+    for i, (a, b, pixels) in enumerate(edges):  # free ends move to the tip of their vessel
+        for n, first in ((a, True), (b, False)):
+            if degree[n] == 1 and a != b:
+                seq = _cut_tip(pixels[::-1] if first else pixels, distance)
+                centre[n] = _extend(seq, mask, distance)
+                pixels = seq[::-1] if first else seq
+        edges[i] = (a, b, pixels)
+
+    def to_mm(rc: np.ndarray) -> np.ndarray:
+        rc = np.atleast_2d(rc)
+        return np.stack([origin_mm[0] + (rc[:, 1] + 0.5) * mm_per_px,
+                         origin_mm[1] + (h - rc[:, 0] - 0.5) * mm_per_px], axis=1)
+
+    paths = []
+    for a, b, pixels in edges:
+        rc = np.asarray(pixels, dtype=float)
+        wid = width_px[tuple(np.asarray(pixels).T)].astype(float)
+        rc = _smooth(rc)
+        rc[0], rc[-1] = centre[a], centre[b]
+        near = np.zeros(len(rc), dtype=bool)  # inside a junction's circle the skeleton bends:
+        for n, i in ((a, 0), (b, -1)):  # its legs run straight from the node instead
+            if degree[n] > 1:
+                near |= np.hypot(*(rc - rc[i]).T) < distance[tuple(pixels[i])]
+        near[[0, -1]] = False
+        if len(rc) - near.sum() >= 2:
+            rc, wid = rc[~near], wid[~near]
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rc, axis=0).T))])
+        tip = 0.6 * float(np.median(wid))
+        radii = tuple(float(distance[tuple(pixels[i])]) if degree[n] > 1 else tip
+                      for n, i in ((a, 0), (b, -1)))
+        _clamp_ends(wid, arc, radii)  # type: ignore[arg-type]
+        paths.append(Path(index[a], index[b], to_mm(rc), wid * mm_per_px))
+    frame = (origin_mm[0], origin_mm[1], origin_mm[0] + w * mm_per_px,
+             origin_mm[1] + h * mm_per_px)
+    return CentreLines([tuple(to_mm(centre[n])[0]) for n in used], paths, frame,
+                       border_mm=2.0 * mm_per_px)
+
+
+def lines_from_image(path: str | FilePath, *, scale_um: float | None, width_mm: float | None,
+                     threshold: float | None = None, dark: bool = False,
+                     min_branch_mm: float | None = None
+                     ) -> tuple[CentreLines, np.ndarray, float]:
+    """The centre lines of a picture, its vessel mask and its scale (mm per pixel)."""
+    if (scale_um is None) == (width_mm is None):
+        raise ParameterError("give the picture's scale: --scale UM_PER_PIXEL or --width-mm MM "
+                             "(the whole image's width), one of the two")
+    for value, what in ((scale_um, "--scale"), (width_mm, "--width-mm")):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{what} {value:g}; allowed: a number above 0")
+    image, full = read_gray(path)
+    mm_per_px = scale_um / 1000 if scale_um is not None else width_mm / image.shape[1]
+    mask, _ = vessel_mask(image, full, threshold, dark)
+    mask, notes = clean_mask(mask)
+    lines = lines_from_mask(mask, mm_per_px, min_branch_mm)
+    lines.notes[:0] = notes
+    return lines, mask, mm_per_px

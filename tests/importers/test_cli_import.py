@@ -1,0 +1,79 @@
+"""swarm network from-image / from-svg / from-dxf through the CLI: output, errors, a trial."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from swarmcli.cli.app import app
+from swarmcli.core.network import load_network
+from tests.importers.drawing import arc, paint, to_image
+
+DATA = Path(__file__).parent.parent / "data" / "networks"
+
+
+def _run(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture
+def t_image(tmp_path):
+    mask = paint((300, 600), [([(0, 3), (5, 3)], 0.8), ([(5, 3), (5, 6)], (0.8, 0.3)),
+                              (arc((5, -1), 4, 90, 10), 0.5)], 0.02)
+    path = tmp_path / "t.png"
+    Image.fromarray(to_image(mask, dark=True)).save(path)
+    return path
+
+
+def test_from_image_writes_a_network_and_a_preview(tmp_path, t_image):
+    out, plot = tmp_path / "t.json", tmp_path / "t-preview.png"
+    r = _run("network", "from-image", t_image, "--dark", "--scale", 20, "-o", out,
+             "--plot", plot)
+    assert r.exit_code == 0, r.output
+    assert "3 free ends:" in r.output and "inlet" in r.output
+    assert "600 x 300 pixels, 20 um per pixel" in r.output
+    net = load_network(out)
+    assert len(net.outlets) == 2
+    doc = json.loads(out.read_text())
+    assert doc["version"] == 1 and "from-image from t.png" in doc["description"]
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    again = _run("network", "from-image", t_image, "--dark", "--scale", 20, "-o", out)
+    assert again.exit_code == 2 and "exists already" in again.output
+    assert _run("network", "from-image", t_image, "--dark", "--scale", 20, "-o", out,
+                "--force").exit_code == 0
+
+
+def test_a_headless_trial_runs_on_the_imported_network(tmp_path, t_image):
+    out = tmp_path / "t.json"
+    assert _run("network", "from-image", t_image, "--dark", "--scale", 20, "-o", out
+                ).exit_code == 0
+    r = _run("steer", "--headless", "--network", out, "--flow-model", "poiseuille",
+             "--duration", 0.5, "--no-log")
+    assert r.exit_code == 0, r.output
+    assert "o1:" in r.output and "o2:" in r.output
+
+
+@pytest.mark.parametrize("args, message", [
+    ([], "--scale UM_PER_PIXEL or --width-mm"),
+    (["--scale", "0"], "--scale 0; allowed: a number above 0"),
+    (["--scale", "20", "--outlets", "1,x"], "--outlets '1,x'; allowed"),
+    (["--scale", "20", "--width-tolerance", "-1"], "--width-tolerance -1"),
+])
+def test_from_image_bad_input_is_one_line(tmp_path, t_image, args, message):
+    r = _run("network", "from-image", t_image, "--dark", "-o", tmp_path / "n.json", *args)
+    assert r.exit_code == 2
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], r.output
+    assert not (tmp_path / "n.json").exists()
+
+
+def test_from_image_empty_picture(tmp_path):
+    path = tmp_path / "black.png"
+    Image.new("L", (40, 30)).save(path)
+    r = _run("network", "from-image", path, "--scale", 20, "-o", tmp_path / "n.json")
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
+    assert "no vessel pixels" in r.output or "flat grey" in r.output

@@ -1,0 +1,162 @@
+"""from-image's pipeline on drawn pictures: geometry, widths, tapers, spurs, specks, errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from swarmcli.core.network import parse_network
+from swarmcli.errors import ParameterError
+from swarmcli.importers.graph import to_document
+from swarmcli.importers.image import lines_from_image
+from tests.importers.drawing import arc, paint, to_image
+
+S = 0.02  # mm per pixel (20 um)
+PX = S
+
+
+def _save(tmp_path, mask, name="v.png", **kw):
+    path = tmp_path / name
+    Image.fromarray(to_image(mask, **kw)).save(path)
+    return path
+
+
+def _import(path, inlet="auto", outlets="auto", **kw):
+    lines, mask, mm = lines_from_image(path, scale_um=kw.pop("scale_um", 20),
+                                       width_mm=kw.pop("width_mm", None), **kw)
+    imported = to_document(lines, name="t", description="test", inlet=inlet, outlets=outlets,
+                           tolerance=0.75 * mm)
+    import json
+
+    parse_network(json.dumps(imported.document))
+    return imported.document, imported.summary
+
+
+def _y_mask():
+    return paint((300, 500), [([(0, 3), (4, 3)], 0.6), ([(4, 3), (10, 5.5)], 0.5),
+                              ([(4, 3), (10, 0.5)], 0.5)], S)
+
+
+def _t_mask():
+    """A T: inlet 0.8 mm, a branch up that tapers 0.8 -> 0.3 mm, a curved branch down, a dead
+    end down from x = 2."""
+    return paint((300, 600), [([(0, 3), (5, 3)], 0.8), ([(5, 3), (5, 6)], (0.8, 0.3)),
+                              (arc((5, -1), 4, 90, 10), 0.5), ([(2, 3), (2, 1.5)], 0.4)], S)
+
+
+def test_y_free_ends_and_widths(tmp_path):
+    doc, summary = _import(_save(tmp_path, _y_mask()))
+    nodes = doc["nodes"]
+    assert math.dist(nodes["in"], (0, 3)) <= PX
+    assert math.dist(nodes["o1"], (10, 5.5)) <= PX
+    assert math.dist(nodes["o2"], (10, 0.5)) <= PX
+    assert doc["outlets"] == ["o1", "o2"]
+    inlet_vessel = next(v for v in doc["vessels"] if "in" in (v["from"], v["to"]))
+    assert inlet_vessel["width"] == pytest.approx(0.6, rel=0.1)
+    assert all(v["width"] == pytest.approx(0.5, rel=0.1) for v in doc["vessels"]
+               if "in" not in (v["from"], v["to"]))
+    assert summary["loops"] == 0
+    # centre line straight: a handful of vessels, not one per pixel
+    assert len(doc["vessels"]) <= 8
+
+
+def test_dark_t_taper_curve_dead_end_speck(tmp_path):
+    mask = _t_mask()
+    mask[20:24, 500:504] = True  # a speck apart from the vessels
+    doc, summary = _import(_save(tmp_path, mask, dark=True, noise=8.0), dark=True)
+    roles = {e["node"]: e["role"] for e in summary["free_ends"]}
+    assert sorted(roles.values()) == ["dead end", "inlet", "outlet", "outlet"]
+    nodes = doc["nodes"]
+    dead = next(n for n, r in roles.items() if r == "dead end")
+    assert math.dist(nodes[dead], (2, 1.5 - 0.2)) <= 2 * PX  # the round tip of the dead end
+    top = doc["outlets"][0]
+    assert math.dist(nodes[top], (5, 6)) <= PX
+    assert any("speck" in n for n in summary["notes"])
+    # the taper: several segments, narrowing towards the outlet, within 10% of the drawing
+    chain, widths, node = [top], [], top
+    while True:
+        v = next((v for v in doc["vessels"] if node in (v["from"], v["to"])
+                  and ({v["from"], v["to"]} - {node}).pop() not in chain), None)
+        other = ({v["from"], v["to"]} - {node}).pop() if v else None
+        if v is None or other.startswith("j"):
+            widths.append(v["width"] if v else None)
+            break
+        widths.append(v["width"])
+        chain.append(other)
+        node = other
+    widths = [w for w in widths if w is not None]
+    assert len(widths) >= 3
+    assert widths == sorted(widths)
+    assert widths[0] < 0.5 < widths[-1]
+    # the curved branch: its nodes lie on the arc, within a pixel and a half
+    curve = [n for n in nodes if n.startswith("n") and nodes[n][0] > 5.3]
+    assert len(curve) >= 4
+    for n in curve:
+        assert abs(math.dist(nodes[n], (5, -1)) - 4) <= 1.5 * PX
+
+
+def test_spur_pruned_and_min_branch(tmp_path):
+    # a 0.25 mm stub on a 0.5 mm vessel is below 1.5 widths: pruned by default
+    mask = paint((200, 500), [([(0, 2), (10, 2)], 0.5), ([(5, 2), (5, 2.5)], 0.3)], S)
+    doc, summary = _import(_save(tmp_path, mask))
+    assert len(summary["free_ends"]) == 2
+    doc, summary = _import(_save(tmp_path, mask, "w.png"), min_branch_mm=0.05,
+                           outlets="all")
+    assert len(summary["free_ends"]) == 3
+
+
+def test_inlet_and_outlet_choices(tmp_path):
+    path = _save(tmp_path, _y_mask())
+    doc, _ = _import(path, inlet="10,0.5", outlets="10,5.5")
+    assert math.dist(doc["nodes"]["in"], (10, 0.5)) <= PX
+    assert doc["outlets"] == ["o1"] and math.dist(doc["nodes"]["o1"], (10, 5.5)) <= PX
+    roles = [v for v in doc["nodes"] if v.startswith("d")]
+    assert len(roles) == 1  # the left end became a closed dead end
+    with pytest.raises(ParameterError, match="chosen already"):
+        _import(path, outlets="10,5.5;10,5.4")
+
+
+def test_loop_is_kept(tmp_path):
+    mask = paint((300, 500), [([(0, 3), (3, 3)], 0.5), ([(3, 3), (5, 4.5), (7, 3)], 0.4),
+                              ([(3, 3), (5, 1.5), (7, 3)], 0.4), ([(7, 3), (10, 3)], 0.5)], S)
+    doc, summary = _import(_save(tmp_path, mask))
+    assert summary["loops"] == 1
+    assert doc["outlets"] == ["o1"]
+
+
+def test_width_mm_gives_the_scale(tmp_path):
+    path = _save(tmp_path, _y_mask())
+    doc, _ = _import(path, scale_um=None, width_mm=10.0)
+    assert math.dist(doc["nodes"]["o1"], (10, 5.5)) <= PX
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(scale_um=None), "--scale UM_PER_PIXEL or --width-mm"),
+    (dict(scale_um=20, width_mm=10), "one of the two"),
+    (dict(scale_um=0.0), "--scale 0"),
+    (dict(scale_um=20, threshold=300.0), "--threshold 300"),
+])
+def test_bad_options(tmp_path, kw, message):
+    path = _save(tmp_path, _y_mask())
+    kw.setdefault("width_mm", None)
+    with pytest.raises(ParameterError, match=message):
+        lines_from_image(path, **kw)
+
+
+def test_empty_and_full_images(tmp_path):
+    empty = _save(tmp_path, np.zeros((50, 50), dtype=bool))
+    with pytest.raises(ParameterError, match="flat grey"):
+        lines_from_image(empty, scale_um=20, width_mm=None)
+    with pytest.raises(ParameterError, match="no vessel pixels"):
+        lines_from_image(empty, scale_um=20, width_mm=None, threshold=0.5)
+
+
+def test_no_free_end_on_the_border(tmp_path):
+    mask = paint((200, 400), [([(1, 2), (7, 2)], 0.5)], S)
+    with pytest.raises(ParameterError, match="lies on the border"):
+        _import(_save(tmp_path, mask))
+    doc, _ = _import(_save(tmp_path, mask, "b.png"), outlets="all")
+    assert math.dist(doc["nodes"]["in"], (1 - 0.25, 2)) <= 2 * PX
