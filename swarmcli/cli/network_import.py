@@ -111,6 +111,9 @@ def from_image(
     force: Force = False,
 ) -> None:
     """A network file from a picture of vessels: threshold, skeleton, widths, junctions."""
+    from swarmcli.importers import require
+
+    require("image", "swarm network from-image")
     from swarmcli.importers.graph import to_document
     from swarmcli.importers.image import lines_from_image
 
@@ -174,6 +177,9 @@ def from_svg(
     force: Force = False,
 ) -> None:
     """A network file from an SVG drawing: stroked centre lines, or filled channel outlines."""
+    from swarmcli.importers import require
+
+    require("svg", "swarm network from-svg")
     from swarmcli.importers.svg import lines_from_svg, unit_mm
 
     _positive(tolerance, "--tolerance")
@@ -183,4 +189,47 @@ def from_svg(
     _check_outputs(output, plot, force, drawing)
     lines, raster = lines_from_svg(drawing, tolerance, units, pixel_um)
     _from_drawing("svg", drawing, lines, raster, output, plot, inlet, outlets, name, tolerance,
+                  width_tolerance)
+
+
+@network_app.command("from-dxf")
+@reports_errors
+def from_dxf(
+    drawing: Annotated[Path, typer.Argument(help="DXF drawing of the vessels' centre lines "
+                                                 "(LINE, LWPOLYLINE, ARC) or outlines (closed "
+                                                 "LWPOLYLINE without width, HATCH)")],
+    output: Output,
+    width: Annotated[float | None, typer.Option(
+        "--width", help="the width (mm) of centre lines without one of their own (LINE, ARC, "
+        "LWPOLYLINE without a constant width)", show_default=False)] = None,
+    layer: Annotated[str | None, typer.Option(
+        "--layer", help="only the entities on this layer [default: all]",
+        show_default=False)] = None,
+    units: Annotated[str | None, typer.Option(
+        "--units", help="mm | um | cm | m | in: what one unit of the drawing is [default: the "
+        "file's $INSUNITS]", show_default=False)] = None,
+    tolerance: Tolerance = 0.05,
+    pixel_um: PixelUm = None,
+    width_tolerance: WidthTolerance = 0.2,
+    inlet: Inlet = "auto",
+    outlets: Outlets = "auto",
+    name: Name = None,
+    plot: Plot = None,
+    force: Force = False,
+) -> None:
+    """A network file from a DXF drawing: centre lines, or closed channel outlines and hatches."""
+    from swarmcli.importers import require
+
+    require("dxf", "swarm network from-dxf")
+    from swarmcli.importers.dxf import lines_from_dxf, unit_mm
+
+    _positive(tolerance, "--tolerance")
+    _positive(pixel_um, "--pixel-um")
+    _positive(width, "--width")
+    _positive(width_tolerance, "--width-tolerance")
+    unit_mm(units)
+    _check_ends(inlet, outlets)
+    _check_outputs(output, plot, force, drawing)
+    lines, raster = lines_from_dxf(drawing, tolerance, units, width, layer, pixel_um)
+    _from_drawing("dxf", drawing, lines, raster, output, plot, inlet, outlets, name, tolerance,
                   width_tolerance)
