@@ -3,3 +3,25 @@
 
 The image and CAD libraries are imported here only, lazily, by the module that needs them.
 """
+
+import importlib.util
+
+from swarmcli.errors import ParameterError
+
+INSTALL_HINT = "pip install 'swarmcli[import]'"
+# import name -> the package to install, per importer
+NEEDS = {
+    "image": {"skimage": "scikit-image", "networkx": "networkx"},
+    "svg": {"svgelements": "svgelements", "skimage": "scikit-image", "networkx": "networkx"},
+    "dxf": {"ezdxf": "ezdxf", "skimage": "scikit-image", "networkx": "networkx"},
+}
+
+
+def require(importer: str, command: str) -> None:
+    """Stop with one line naming the extra if a library the importer needs is not installed
+    (they are the optional extra ``swarmcli[import]``)."""
+    missing = [package for module, package in NEEDS[importer].items()
+               if importlib.util.find_spec(module) is None]
+    if missing:
+        raise ParameterError(f"{command} needs {', '.join(missing)}, which is not installed; "
+                             f"allowed: install the importers with {INSTALL_HINT}")

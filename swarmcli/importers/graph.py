@@ -170,7 +170,25 @@ def _pieces(path: Path, free: tuple[bool, bool], tolerance: float,
         keep = sorted({0, *(int(np.searchsorted(s, f * s[-1])) for f in (1 / 3, 2 / 3)),
                        len(s) - 1})
     widths = [width(i, i + 1) for i in range(len(keep) - 1)]
-    return keep, widths
+    return keep, _level(keep, widths, path.width, width_tolerance)
+
+
+def _level(keep: list[int], widths: list[float], samples: np.ndarray,
+           width_tolerance: float) -> list[float]:
+    """The pieces' widths, levelled: a run of consecutive pieces, each within
+    ``width_tolerance`` of the run's median, shares the median of its samples. A width step
+    between two pieces is a ledge on the vessel wall, where a chain pressed on the wall is
+    held; only a real change of width (beyond the tolerance) keeps one."""
+    out: list[float] = []
+    start = 0
+    for k in range(1, len(widths) + 1):
+        if k < len(widths):
+            middle = float(np.median(widths[start:k + 1]))
+            if all(abs(w - middle) <= width_tolerance * middle for w in widths[start:k + 1]):
+                continue
+        out += [float(np.median(samples[keep[start]:keep[k] + 1]))] * (k - start)
+        start = k
+    return out
 
 
 def _choose(ends: dict[int, tuple[float, float]], wanted: list[tuple[float, float]],

@@ -77,3 +77,25 @@ def test_from_image_empty_picture(tmp_path):
     r = _run("network", "from-image", path, "--scale", 20, "-o", tmp_path / "n.json")
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1
     assert "no vessel pixels" in r.output or "flat grey" in r.output
+
+
+def test_a_missing_importer_library_is_one_line_naming_the_extra(monkeypatch, tmp_path):
+    """The importers' libraries are the optional extra swarmcli[import]: without one, the
+    command stops with one line that names it and the install command (exit 2)."""
+    import importlib.util
+
+    from typer.testing import CliRunner
+
+    from swarmcli.cli.app import app
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "skimage" else real(name, *a))
+    picture = tmp_path / "v.png"
+    picture.write_bytes(b"")
+    result = CliRunner().invoke(app, ["network", "from-image", str(picture), "--scale", "10",
+                                      "-o", str(tmp_path / "n.json")])
+    assert result.exit_code == 2
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1
+    assert "scikit-image" in lines[0] and "pip install 'swarmcli[import]'" in lines[0]

@@ -160,3 +160,16 @@ def test_no_free_end_on_the_border(tmp_path):
         _import(_save(tmp_path, mask))
     doc, _ = _import(_save(tmp_path, mask, "b.png"), outlets="all")
     assert math.dist(doc["nodes"]["in"], (1 - 0.25, 2)) <= 2 * PX
+
+
+def test_a_curved_vessel_of_one_width_gets_one_width_with_no_ledges(tmp_path):
+    """A vessel of one drawn width, curved (so it is split into several straight pieces) and
+    noisy, gets one width for all its pieces: a width step between pieces would be a ledge on
+    the wall that holds chains pressed against it."""
+    curve = arc((4, 0), 4, 180, 90, n=60)  # from (0, 0) up and round to (4, 4)
+    mask = paint((260, 420), [([(0, 0.0), *curve[1:], (8, 4)], 0.8)], S)
+    mask = np.roll(mask, -40, axis=0)  # the curve clear of the bottom edge: (0, 0.8) ...
+    doc, _ = _import(_save(tmp_path, mask, noise=25.0, seed=3))
+    widths = {v["width"] for v in doc["vessels"]}
+    assert len(doc["vessels"]) >= 4  # the curve is several pieces
+    assert len(widths) == 1 and abs(widths.pop() - 0.8) <= 0.08
