@@ -60,6 +60,12 @@ def _xy(p) -> str:
     return f"({p[0]:g}, {p[1]:g})"
 
 
+def _width(v: dict) -> str:
+    """A vessel's width, or both ends' (from-to) where it tapers."""
+    a, b = v["width_from_mm"], v["width_to_mm"]
+    return f"{a:.4g}" if a == b else f"{a:.4g}-{b:.4g}"
+
+
 def _show_lines(info: dict) -> list[str]:
     vessels = info["vessels"]
     lines = [f"network {info['network']} ({info['source']}): {len(info['nodes_mm'])} nodes, "
@@ -78,7 +84,7 @@ def _show_lines(info: dict) -> list[str]:
     lines.append(f"  {'#':>4}  {'from':<{width}}  {'to':<{width}}  {'length mm':>9}  "
                  f"{'width mm':>8}")
     lines += [f"  {v['index']:>4}  {v['from']:<{width}}  {v['to']:<{width}}  "
-              f"{v['length_mm']:9.4g}  {v['width_mm']:8.4g}" for v in vessels]
+              f"{v['length_mm']:9.4g}  {_width(v):>8}" for v in vessels]
     lines.append(f"inlet: {info['inlet']}")
     lines.append(f"outlets: {', '.join(info['outlets'])}")
     lines.append(f"goal: {info['goal']}")

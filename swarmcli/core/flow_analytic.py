@@ -38,6 +38,11 @@ MAX_ZONE_NODES = 400_000  # grid nodes the junction solve may take (memory, time
 def tree_vessels(raster: Raster, inlet_speed: float) -> list[dict]:
     """Every vessel oriented downstream, with its flux (m^2/s) and right-wall stream value."""
     net = raster.network
+    if net.tapers:
+        raise FlowFieldError(
+            f"the poiseuille flow model needs vessels of one width each, and network "
+            f"{net.name!r} has tapering ones; use --flow-model navier-stokes or stokes"
+        )
     adjacent: dict[str, list[tuple[str, float]]] = {n: [] for n in net.nodes}
     for a, b, w in net.vessels:
         adjacent[a].append((b, w))

@@ -1,7 +1,9 @@
 """Geometry of a vessel network: the region as convex pieces and a polygon, its end caps.
 
-Each vessel is a strip of its width around its centre-line segment, with flat ends. The region
-is the union of the strips, with mitred joins: where two vessels meet at an outer corner (more
+Each vessel is a strip of its width around its centre-line segment, with flat ends (a tapering
+vessel, with a width at each end, is a trapezoid: its sides run straight from one end's width to
+the other's, so that a chain of tapering vessels has walls without steps). The region is the
+union of the strips, with mitred joins: where two vessels meet at an outer corner (more
 than 180 degrees between them on that side) the gap is filled up to the mitre point, or
 bevelled where the mitre would reach beyond MITRE_LIMIT half-widths. All lengths in metres.
 """
@@ -42,19 +44,23 @@ def direction(p, q) -> np.ndarray:
     return d / np.hypot(*d)
 
 
-def convex_pieces(nodes: dict, vessels: tuple) -> np.ndarray:
-    """Convex pieces of the region (P, 4, 2), counter-clockwise: one rectangle per vessel
+def convex_pieces(nodes: dict, vessels: tuple,
+                  end_widths: tuple[tuple[float, float], ...] = ()) -> np.ndarray:
+    """Convex pieces of the region (P, 4, 2), counter-clockwise: one rectangle (a trapezoid
+    for a tapering vessel: ``end_widths``, its widths at its from and to nodes) per vessel
     (rows 0..V-1, in vessel order), then the mitre or bevel fills at outer corners."""
     quads = []
     incident: dict[str, list[tuple[float, np.ndarray, float, float]]] = {n: [] for n in nodes}
-    for a, b, w in vessels:
+    for k, (a, b, w) in enumerate(vessels):
+        w_a, w_b = end_widths[k] if end_widths else (w, w)
         pa, pb = np.asarray(nodes[a]), np.asarray(nodes[b])
         u = direction(pa, pb)
-        n = np.array([-u[1], u[0]]) * (w / 2)
-        quads.append([pa - n, pb - n, pb + n, pa + n])
+        normal = np.array([-u[1], u[0]])
+        na, nb = normal * (w_a / 2), normal * (w_b / 2)
+        quads.append([pa - na, pb - nb, pb + nb, pa + na])
         length = math.dist(pa, pb)
-        incident[a].append((math.atan2(u[1], u[0]), u, w / 2, length))
-        incident[b].append((math.atan2(-u[1], -u[0]), -u, w / 2, length))
+        incident[a].append((math.atan2(u[1], u[0]), u, w_a / 2, length))
+        incident[b].append((math.atan2(-u[1], -u[0]), -u, w_b / 2, length))
     for name, around in incident.items():
         if len(around) < 2:
             continue
@@ -107,9 +113,12 @@ def region_polygon(pieces: np.ndarray) -> Polygon:
     return region
 
 
-def end_cap(label: str, node: str, nodes: dict, vessels: tuple) -> Cap:
-    """The flat end of the one vessel that ends at node."""
-    a, b, w = next(v for v in vessels if node in v[:2])
+def end_cap(label: str, node: str, nodes: dict, vessels: tuple,
+            end_widths: tuple[tuple[float, float], ...] = ()) -> Cap:
+    """The flat end of the one vessel that ends at node (as wide as the vessel there)."""
+    k, (a, b, w) = next((k, v) for k, v in enumerate(vessels) if node in v[:2])
+    if end_widths:
+        w = end_widths[k][0] if node == a else end_widths[k][1]
     other = b if node == a else a
     u = direction(nodes[other], nodes[node])  # pointing out of the network
     n = np.array([-u[1], u[0]]) * (w / 2)

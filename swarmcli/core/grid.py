@@ -155,7 +155,7 @@ def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     from swarmcli.core import kernels_raster
 
     grid = grid_of(network, spacing)
-    half = max(w for _, _, w in network.vessels) / 2
+    half = network.max_width() / 2
     exts = [cap_extension(c, c.width / 2) for c in network.caps]
     x0, y0, h = grid.x0, grid.y0, grid.spacing
     pieces = network.pieces

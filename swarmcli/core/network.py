@@ -77,6 +77,9 @@ class Network:
     polygon: Polygon
     pieces: np.ndarray  # (P, 4, 2) convex quads, counter-clockwise (triangles repeat a vertex)
     caps: tuple[Cap, ...]  # caps[0] is the inlet, caps[1:] the outlets in order
+    # per vessel, its width (m) at its from and to nodes: they differ for a tapering vessel
+    # ("width_to"); vessels[i][2] is the narrower of the two
+    end_widths: tuple[tuple[float, float], ...] = ()
 
     @property
     def content_hash(self) -> str:
@@ -126,6 +129,19 @@ class Network:
 
     def min_width(self) -> float:
         return min(w for _, _, w in self.vessels)
+
+    def max_width(self) -> float:
+        """The widest any vessel is, at either end (m)."""
+        return max(max(ends) for ends in self.widths_at())
+
+    def widths_at(self) -> tuple[tuple[float, float], ...]:
+        """Per vessel, its widths (m) at its from and to nodes."""
+        return self.end_widths or tuple((w, w) for _, _, w in self.vessels)
+
+    @property
+    def tapers(self) -> bool:
+        """Some vessel's width changes along it."""
+        return any(a != b for a, b in self.widths_at())
 
 
 def load_network(spec: str | Path) -> Network:
@@ -213,6 +229,7 @@ class Draft:
     problems: list[str] = field(default_factory=list)
     nodes: dict[str, tuple[float, float]] = field(default_factory=dict)
     vessels: tuple[tuple[str, str, float], ...] = ()
+    end_widths: tuple[tuple[float, float], ...] = ()
     inlet: str | None = None
     outlets: tuple[str, ...] = ()
     polygon: Polygon | None = None
@@ -255,7 +272,8 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
         return draft
     nodes = draft.nodes = _nodes(doc["nodes"], problems)
     bad_nodes = set(doc["nodes"]) - set(nodes) if isinstance(doc["nodes"], dict) else set()
-    vessels = draft.vessels = _vessels(doc["vessels"], nodes, bad_nodes, problems)
+    vessels, end_widths = _vessels(doc["vessels"], nodes, bad_nodes, problems)
+    draft.vessels, draft.end_widths = vessels, end_widths
     if problems.found or "inlet" not in doc or "outlets" not in doc:
         return draft  # an incomplete graph: degrees, reach and region would mislead
     degree: dict[str, int] = {n: 0 for n in nodes}
@@ -286,13 +304,13 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         problems.add(f"'name' must be a string, found {name!r}")
-    pieces = convex_pieces(nodes, vessels)
+    pieces = convex_pieces(nodes, vessels, end_widths)
     polygon = draft.polygon = problems.attempt(region_polygon, pieces)
     if polygon is None:
         return draft
     ends_of = ((INLET_LABEL, inlet), *((o, o) for o in outlets)) if inlet is not None else \
         tuple((o, o) for o in outlets)
-    caps = tuple(end_cap(label, node, nodes, vessels) for label, node in ends_of)
+    caps = tuple(end_cap(label, node, nodes, vessels, end_widths) for label, node in ends_of)
     if problems.collect:
         _collect_cap_problems(caps, polygon, pieces, vessels, problems)
     else:
@@ -307,7 +325,7 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
         return draft
     assert inlet is not None and isinstance(goal, str) and isinstance(name, str)
     draft.network = Network(name, source, text, nodes, vessels, inlet, outlets, goal, regions,
-                            starts, polygon, pieces, caps)
+                            starts, polygon, pieces, caps, end_widths)
     return draft
 
 
@@ -370,22 +388,27 @@ def _nodes(raw: Any, problems: _Problems) -> dict[str, tuple[float, float]]:
 
 
 def _vessels(raw: Any, nodes: dict, bad_nodes: set, problems: _Problems
-             ) -> tuple[tuple[str, str, float], ...]:
+             ) -> tuple[tuple[tuple[str, str, float], ...], tuple[tuple[float, float], ...]]:
+    """The vessels (from, to, narrower width) and their widths at both ends (m)."""
     if not isinstance(raw, list) or not raw:
         problems.add("'vessels' must be a non-empty list")
-        return ()
+        return (), ()
     out: list[tuple[str, str, float]] = []
+    ends: list[tuple[float, float]] = []
     seen: set[frozenset] = set()
     for i, v in enumerate(raw):
         vessel = problems.attempt(_vessel, i, v, nodes, bad_nodes, seen)
         if vessel is not None:
-            out.append(vessel)
-    return tuple(out)
+            a, b, w_from, w_to = vessel
+            out.append((a, b, min(w_from, w_to)))
+            ends.append((w_from, w_to))
+    return tuple(out), tuple(ends)
 
 
 def _vessel(i: int, v: Any, nodes: dict, bad_nodes: set, seen: set
-            ) -> tuple[str, str, float] | None:
-    """Vessel i, checked; None for one that names a node already reported as bad."""
+            ) -> tuple[str, str, float, float] | None:
+    """Vessel i, checked: (from, to, width at from, width at to), m; None for one that names
+    a node already reported as bad."""
     if not isinstance(v, dict) or not {"from", "to", "width"} <= v.keys():
         raise NetworkError(f"vessel {i} must be an object with 'from', 'to' and 'width'")
     a, b = v["from"], v["to"]
@@ -395,12 +418,14 @@ def _vessel(i: int, v: Any, nodes: dict, bad_nodes: set, seen: set
         if not isinstance(end, str) or end not in nodes:
             raise NetworkError(f"vessel {i} names unknown node {end!r}")
     w = _number(v["width"], f"vessel {i} ({a}-{b}) width", *WIDTH_RANGE_MM)
+    w_to = w if "width_to" not in v else _number(v["width_to"], f"vessel {i} ({a}-{b}) width_to",
+                                                 *WIDTH_RANGE_MM)
     if math.dist(nodes[a], nodes[b]) <= 1e-9:
         raise NetworkError(f"vessel {i} ({a}-{b}) has zero length")
     if frozenset((a, b)) in seen:
         raise NetworkError(f"vessel {i} ({a}-{b}) is listed twice")
     seen.add(frozenset((a, b)))
-    return a, b, w * MM
+    return a, b, w * MM, w_to * MM
 
 
 def _end_node(name: Any, role: str, nodes: dict, degree: dict) -> str:

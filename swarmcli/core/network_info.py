@@ -80,10 +80,14 @@ def dead_ends(network: Network) -> list[str]:
     return [n for n in free_ends(network.nodes, network.vessels) if n not in ends]
 
 
-def _vessel_mm(i: int, vessel: tuple, nodes: dict) -> dict:
+def _vessel_mm(i: int, vessel: tuple, nodes: dict,
+               ends: tuple[float, float] | None = None) -> dict:
+    """A vessel in mm: ``width_mm`` is its narrowest, ``width_from_mm`` and ``width_to_mm``
+    its widths at its two nodes (equal unless it tapers)."""
     a, b, w = vessel
+    w_from, w_to = ends or (w, w)
     return {"index": i, "from": a, "to": b, "length_mm": math.dist(nodes[a], nodes[b]) / MM,
-            "width_mm": w / MM}
+            "width_mm": w / MM, "width_from_mm": w_from / MM, "width_to_mm": w_to / MM}
 
 
 def _region_mm(r: StartRegion) -> dict:
@@ -99,7 +103,8 @@ def summary(network: Network) -> dict:
     description = json.loads(network.text).get("description")
     used = {n for v in vessels for n in v[:2]}
     x0, y0, x1, y1 = network.polygon.bounds
-    rows = [_vessel_mm(i, v, nodes) for i, v in enumerate(vessels)]
+    ends = network.widths_at()
+    rows = [_vessel_mm(i, v, nodes, ends[i]) for i, v in enumerate(vessels)]
     return {
         "network": network.name,
         "source": network.source,
@@ -111,7 +116,7 @@ def summary(network: Network) -> dict:
         "goal": network.goal,
         "start_regions": {k: _region_mm(r) for k, r in network.regions.items()},
         "starts": {k: dict(mix) for k, mix in network.starts.items()},
-        "narrowest_vessel": _vessel_mm(narrow, vessels[narrow], nodes),
+        "narrowest_vessel": _vessel_mm(narrow, vessels[narrow], nodes, ends[narrow]),
         "vessels_as_narrow": sum(w == widths[narrow] for w in widths),
         "max_minor_step_mm": MAX_STEP_FRACTION * widths[narrow] / MM,
         "max_grid_spacing_um": widths[narrow] / MM / MIN_CELLS_ACROSS * 1e3,
@@ -139,12 +144,14 @@ def _components(used: set, vessels: tuple) -> int:
     return len({find(n) for n in used})
 
 
-def overlapping_vessels(nodes: dict, vessels: tuple) -> list[tuple[int, int]]:
+def overlapping_vessels(nodes: dict, vessels: tuple,
+                        end_widths: tuple[tuple[float, float], ...] = ()
+                        ) -> list[tuple[int, int]]:
     """Pairs of vessels (indices) whose strips intersect although they share no node and lie
     further apart along the network than their two widths: a short cut the file does not
     describe. Vessels near each other along the network (a finely digitised bend is a chain of
     short vessels that overlap) are not counted."""
-    rects = [Polygon(q) for q in convex_pieces(nodes, vessels)[:len(vessels)]]
+    rects = [Polygon(q) for q in convex_pieces(nodes, vessels, end_widths)[:len(vessels)]]
     tree = shapely.STRtree(rects)
     adjacent: dict[str, list[tuple[str, float]]] = {n: [] for n in nodes}
     for a, b, _ in vessels:
@@ -219,7 +226,7 @@ def geometry_problems(draft: Draft, spacing_m: float = DEFAULT_SPACING_M) -> lis
     """The rules ``check`` adds to the file's, on what ``validate_network`` built."""
     nodes, vessels, problems = draft.nodes, draft.vessels, []
     if vessels:
-        for i, j in overlapping_vessels(nodes, vessels):
+        for i, j in overlapping_vessels(nodes, vessels, draft.end_widths):
             (a, b, _), (c, d, _) = vessels[i], vessels[j]
             problems.append(f"vessels {i} ({a}-{b}) and {j} ({c}-{d}) overlap but share no "
                             "node: the region joins them where the file does not")

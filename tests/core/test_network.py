@@ -250,3 +250,68 @@ def test_network_text_is_kept_verbatim():
     doc = copy.deepcopy(json.loads(net.text))
     doc["description"] = "changed"
     assert parse_network(json.dumps(doc)).content_hash != net.content_hash
+
+
+def _tapering_chain(widths_mm, bend_deg=0.0):
+    """A chain of vessels along x (each 3 mm), vessel k tapering from widths_mm[k] to
+    widths_mm[k + 1]; the last ones bent up by bend_deg at each node."""
+    nodes, x, y, angle = {"n0": [0.0, 0.0]}, 0.0, 0.0, 0.0
+    vessels = []
+    for k in range(len(widths_mm) - 1):
+        x, y = x + 3 * math.cos(angle), y + 3 * math.sin(angle)
+        nodes[f"n{k + 1}"] = [x, y]
+        vessels.append({"from": f"n{k}", "to": f"n{k + 1}", "width": widths_mm[k],
+                        "width_to": widths_mm[k + 1]})
+        angle += math.radians(bend_deg)
+    return {"format": "swarm-network", "version": 1, "name": "taper", "nodes": nodes,
+            "vessels": vessels, "inlet": "n0", "outlets": [f"n{len(widths_mm) - 1}"]}
+
+
+def test_a_tapering_vessel_is_a_trapezoid_and_a_chain_of_them_has_no_steps():
+    """width_to (schemas/network-v1.md): a vessel as wide as `width` at its from node and
+    `width_to` at its to node is a trapezoid; a straight chain of tapering vessels whose widths
+    agree at their shared nodes is one trapezoid, without a ledge at any node."""
+    net = parse_network(json.dumps(_tapering_chain([1.0, 0.8, 0.6, 0.4])))
+    whole = shapely.Polygon([(0, -0.5e-3), (9e-3, -0.2e-3), (9e-3, 0.2e-3), (0, 0.5e-3)])
+    assert net.polygon.symmetric_difference(whole).area < 1e-15  # m^2: the same region
+    assert net.tapers and net.min_width() == pytest.approx(0.4e-3)
+    assert net.max_width() == pytest.approx(1.0e-3)
+    assert [c.width for c in net.caps] == pytest.approx([1.0e-3, 0.4e-3])  # inlet, outlet
+    assert [round(w * 1e3, 9) for _, _, w in net.vessels] == [0.8, 0.6, 0.4]  # the narrower
+    # a bent chain: no vertex of the outline lies off the two straight walls at a node
+    bent = parse_network(json.dumps(_tapering_chain([1.0, 0.9, 0.8, 0.7], bend_deg=10)))
+    assert bent.polygon.is_valid and len(bent.polygon.interiors) == 0
+
+
+def test_a_vessel_without_width_to_is_as_before():
+    doc = json.loads(load_network("y").text)
+    same = copy.deepcopy(doc)
+    for v in same["vessels"]:
+        v["width_to"] = v["width"]
+    a, b = load_network("y"), parse_network(json.dumps(same))
+    assert not a.tapers and not b.tapers
+    assert np.array_equal(a.pieces, b.pieces) and a.polygon.equals(b.polygon)
+    bad = copy.deepcopy(doc)
+    bad["vessels"][0]["width_to"] = -1
+    with pytest.raises(NetworkError, match="width_to"):
+        parse_network(json.dumps(bad))
+
+
+def test_poiseuille_refuses_a_tapering_network_and_a_trial_runs_on_it():
+    from swarmcli.core.engine import Simulation
+    from swarmcli.core.flow import analytic_flow
+    from swarmcli.core.grid import rasterise
+    from swarmcli.core.params import Params
+    from swarmcli.errors import FlowFieldError
+
+    net = parse_network(json.dumps(_tapering_chain([1.0, 0.8, 0.6], bend_deg=15)))
+    raster = rasterise(net)
+    with pytest.raises(FlowFieldError, match="one width each"):
+        analytic_flow(raster, "poiseuille", 0.005)
+    sim = Simulation(Params(particles=200, flow_m_per_s=0.005, duration_s=2.0), raster,
+                     analytic_flow(raster, "uniform", 0.005))
+    sim.run(lambda t: (0.0, 0.3))  # pressed on the wall as they go
+    out = sim.outcome()
+    assert out.outlets["n2"] + out.in_network == 200 and out.outlets["n2"] > 0
+    inside = sim.status == kernels.ACTIVE
+    assert raster.contains(sim.positions[inside]).all()
