@@ -19,6 +19,7 @@ import numpy as np
 from swarmcli.errors import NetworkError, ParameterError
 
 NDIGITS = 4  # mm: 0.1 um, far below any pixel or drawing tolerance
+SHORT_PIECE = 0.25  # widths: a shorter piece at a junction is merged into its neighbour
 
 
 @dataclass
@@ -165,6 +166,14 @@ def _pieces(path: Path, free: tuple[bool, bool], tolerance: float,
             del keep[1]
     if free[1]:
         while len(keep) > 2 and s[keep[-1]] - s[keep[-2]] < width(-2, -1):
+            del keep[-2]
+    # at a junction, a first piece much shorter than wide is where the centre line bends into
+    # the junction (a pixel or two off the legs' crossing): merged into the next piece
+    if not free[0]:
+        while len(keep) > 2 and s[keep[1]] - s[keep[0]] < SHORT_PIECE * width(0, 1):
+            del keep[1]
+    if not free[1]:
+        while len(keep) > 2 and s[keep[-1]] - s[keep[-2]] < SHORT_PIECE * width(-2, -1):
             del keep[-2]
     if path.a == path.b and len(keep) < 4:  # a ring through one node: keep it a ring
         keep = sorted({0, *(int(np.searchsorted(s, f * s[-1])) for f in (1 / 3, 2 / 3)),

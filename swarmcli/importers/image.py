@@ -4,9 +4,10 @@ The vessels are the bright pixels (or the dark ones) after a threshold (Otsu's b
 specks apart from the largest connected region and small holes in it are ignored. The
 skeleton gives the centre lines, twice the distance to the nearest background pixel along it
 the widths. Skeleton pixels with three or more neighbours are junctions (touching ones merged
-into one node); terminal branches shorter than ``min_branch`` (default 1.5 local widths) are
-spurs of the thinning and are pruned; free ends are extended along the vessel to its tip (the
-skeleton stops about half a width short of it). Pixel (row r, column c) has its centre at
+into one node), each moved to where its legs' straight centre lines cross (``_crossing``);
+terminal branches shorter than ``min_branch`` (default 1.5 local widths) are spurs of the
+thinning and are pruned; free ends are extended along the vessel to its tip (the skeleton
+stops about half a width short of it). Pixel (row r, column c) has its centre at
 x = (c + 0.5) s, y = (H - r - 0.5) s mm: the origin at the bottom-left corner, y up.
 """
 
@@ -20,6 +21,7 @@ import numpy as np
 from swarmcli.errors import ParameterError
 from swarmcli.importers.graph import CentreLines, Path
 
+STRAIGHT_PX = 1.0  # a leg's first piece is straight if within this of its fitted line
 NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -207,27 +209,38 @@ def _cut_tip(pixels: list, radius: np.ndarray) -> list:
 
 
 def _extend(pixels: list, mask: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """The end point of a free end moved along the vessel to its tip (float row, column)."""
+    """The end point of a free end moved along the vessel to its tip (float row, column).
+
+    The direction is the line fitted through the last stretch of the skeleton (about two
+    widths, not the last pixel's step), and the walk starts from the skeleton's end projected
+    onto it: a slanted skeleton's end pixel lies up to a pixel beside the centre line. The tip
+    is the last point of that line whose nearest pixel is a vessel pixel (to a twentieth of
+    a pixel): on average the vessel's edge, across the pixel grid, at any slant."""
     p = np.asarray(pixels, dtype=float)
     tip = p[-1]
-    back = p[0]
-    for q in p[::-1]:  # the direction over about one width, not the last pixel's step
-        back = q
-        if math.dist(q, tip) >= max(2.0, 4 * radius[tuple(pixels[-1])]):
-            break
-    d = tip - back
-    if np.hypot(*d) < 1e-9:
-        return tip
-    d /= np.hypot(*d)
+    reach = max(2.0, 4 * radius[tuple(pixels[-1])])
+    stretch = p[np.hypot(*(p - tip).T) <= reach]
+    if len(stretch) >= 3:
+        mid = stretch.mean(axis=0)
+        d = np.linalg.svd(stretch - mid, full_matrices=False)[2][0]
+        if (tip - stretch[0]) @ d < 0:
+            d = -d
+        tip = mid + ((tip - mid) @ d) * d
+    else:
+        d = tip - p[0]
+        if np.hypot(*d) < 1e-9:
+            return tip
+        d = d / np.hypot(*d)
     h, w = mask.shape
+    step = 0.05
     x = tip.copy()
-    while True:
-        y = x + 0.25 * d
+    for _ in range(int(4 * reach / step) + 100):
+        y = x + step * d
         r, c = int(round(y[0])), int(round(y[1]))
         if not (0 <= r < h and 0 <= c < w and mask[r, c]):
             break
         x = y
-    x = x + 0.5 * d
+    x = x + 0.5 * step * d
     return np.clip(x, -0.5, [h - 0.5, w - 0.5])
 
 
@@ -252,6 +265,81 @@ def _smooth(rc: np.ndarray, half: int = 2) -> np.ndarray:
     i = np.arange(n)
     k = np.minimum(np.minimum(i, n - 1 - i), half)
     return (c[i + k + 1] - c[i - k]) / (2 * k + 1)[:, None]
+
+
+def _radius(distance: np.ndarray, rc: np.ndarray) -> float:
+    """The distance to the nearest wall (px) at the pixel of a float (row, column)."""
+    h, w = distance.shape
+    r, c = (int(min(max(round(v), 0), m - 1)) for v, m in zip(rc, (h, w), strict=True))
+    return float(distance[r, c])
+
+
+def _straighten(rc: np.ndarray, end: int, d: np.ndarray, first: np.ndarray) -> None:
+    """Samples of a leg between its (moved) junction node ``rc[end]`` and the start ``first``
+    of its straight piece, where the skeleton bends towards where its branches met, moved
+    onto the straight line from the node along ``d`` (their widths are kept)."""
+    seq = rc if end == 0 else rc[::-1]  # a view: the leg from the node outwards
+    node = seq[0].copy()
+    stop = (first - node) @ d
+    t = (seq[1:] - node) @ d
+    bent = np.flatnonzero(np.cumsum(t >= stop) == 0)  # up to the first sample at ``first``
+    if len(bent):
+        along = np.maximum.accumulate(t[bent])
+        seq[1 + bent] = node + along[:, None] * d
+
+
+def _crossing(n: int, edges: list, tracks: list, node: np.ndarray, mask: np.ndarray,
+              distance: np.ndarray) -> tuple[np.ndarray, dict]:
+    """A junction where its vessels' centre lines cross, and for each leg (edge, end) its
+    direction away from it and where its straight piece starts (float row, column).
+
+    The skeleton's branches meet where the inscribed circle touches all the walls, which in a
+    narrow Y lies well downstream of the crossing of the drawn centre lines (0.4 mm for two
+    1 mm vessels at 60 degrees). Each leg's first straight piece (from one to three widths
+    from the skeleton's node, clear of the junction's bend and of a free end's tip) gives a
+    line, unless it strays more than STRAIGHT_PX from it (a leg that curves at once); the
+    node moves to the point nearest to those lines (least squares), if there are two or more
+    that are not parallel and that point lies inside the vessels, within two widths of the
+    skeleton's node. Otherwise the node stays, and no leg's direction is returned."""
+    legs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    lines = []
+    for e, (a, b, _) in enumerate(edges):
+        for i, m in ((0, a), (-1, b)):
+            if m != n:
+                continue
+            rc, wid = tracks[e]
+            seq = rc if i == 0 else rc[::-1]
+            w = float(np.median(wid))
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(seq, axis=0).T))])
+            pick = (s >= w) & (s <= 3 * w) & (s <= s[-1] - w)
+            if pick.sum() < 3:
+                continue
+            pts = seq[pick]
+            mid = pts.mean(axis=0)
+            d = np.linalg.svd(pts - mid, full_matrices=False)[2][0]
+            if (pts[-1] - pts[0]) @ d < 0:
+                d = -d
+            off = np.abs((pts - mid) @ np.array([-d[1], d[0]]))
+            if off.max() > STRAIGHT_PX:  # a leg that curves off at once gives no line
+                continue
+            legs[(e, i)] = (d, pts[0])
+            lines.append((mid, d, w))
+    if len(lines) < 2:
+        return node, {}
+    a_mat, rhs = np.zeros((2, 2)), np.zeros(2)
+    for mid, d, _ in lines:
+        q = np.eye(2) - np.outer(d, d)
+        a_mat += q
+        rhs += q @ mid
+    if np.linalg.cond(a_mat) > 1e6:  # the legs are parallel: no crossing to find
+        return node, {}
+    x = np.linalg.solve(a_mat, rhs)
+    h, w = mask.shape
+    r, c = int(round(x[0])), int(round(x[1]))
+    reach = 2 * max(width for _, _, width in lines)
+    if not (0 <= r < h and 0 <= c < w and mask[r, c]) or math.dist(x, node) > reach:
+        return node, {}
+    return x, legs
 
 
 def lines_from_mask(mask: np.ndarray, mm_per_px: float, min_branch_mm: float | None = None,
@@ -295,24 +383,37 @@ def lines_from_mask(mask: np.ndarray, mm_per_px: float, min_branch_mm: float | N
         return np.stack([origin_mm[0] + (rc[:, 1] + 0.5) * mm_per_px,
                          origin_mm[1] + (h - rc[:, 0] - 0.5) * mm_per_px], axis=1)
 
-    paths = []
+    tracks = []  # per edge: smoothed centre line (float row, column) and widths (px)
     for a, b, pixels in edges:
-        rc = np.asarray(pixels, dtype=float)
-        wid = width_px[tuple(np.asarray(pixels).T)].astype(float)
-        rc = _smooth(rc)
+        rc = _smooth(np.asarray(pixels, dtype=float))
+        rc[0], rc[-1] = centre[a], centre[b]
+        tracks.append((rc, width_px[tuple(np.asarray(pixels).T)].astype(float)))
+    ways: dict[int, dict] = {}  # node -> (edge, end) -> (direction, straight from)
+    for n in used:
+        if degree[n] > 2:
+            centre[n], ways[n] = _crossing(n, edges, tracks, centre[n], mask, distance)
+    paths = []
+    for e, (a, b, _) in enumerate(edges):
+        rc, wid = tracks[e]
+        rc = rc.copy()
         rc[0], rc[-1] = centre[a], centre[b]
         near = np.zeros(len(rc), dtype=bool)  # inside a junction's circle the skeleton bends:
+        rho = {}
         for n, i in ((a, 0), (b, -1)):  # its legs run straight from the node instead
             if degree[n] > 1:
-                near |= np.hypot(*(rc - rc[i]).T) < distance[tuple(pixels[i])]
+                rho[i] = _radius(distance, rc[i])
+                near |= np.hypot(*(rc - rc[i]).T) < rho[i]
+                way = ways.get(n, {}).get((e, i))
+                if way is not None:
+                    _straighten(rc, i, *way)
+                    near |= (rc - rc[i]) @ way[0] < rho[i]  # behind the node, seen along it
         near[[0, -1]] = False
         if len(rc) - near.sum() >= 2:
             rc, wid = rc[~near], wid[~near]
         arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rc, axis=0).T))])
         tip = 0.6 * float(np.median(wid))
-        radii = tuple(float(distance[tuple(pixels[i])]) if degree[n] > 1 else tip
-                      for n, i in ((a, 0), (b, -1)))
-        _clamp_ends(wid, arc, radii)  # type: ignore[arg-type]
+        radii = (rho.get(0, tip), rho.get(-1, tip))
+        _clamp_ends(wid, arc, radii)
         paths.append(Path(index[a], index[b], to_mm(rc), wid * mm_per_px))
     frame = (origin_mm[0], origin_mm[1], origin_mm[0] + w * mm_per_px,
              origin_mm[1] + h * mm_per_px)
