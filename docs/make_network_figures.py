@@ -46,8 +46,8 @@ def chip_picture(path: Path) -> None:
     curve = np.stack([8 + 6 * np.sin(phi), 12 - 6 * np.cos(phi)], axis=1)
     strokes = [
         ([(0, 6), (8, 6)], (1.0, 1.0)),  # the inlet vessel
-        (curve, (0.9, 0.9)),  # curving up to the top edge
-        ([(8, 6), (16, 2), (24, 2)], (0.9, 0.6)),  # narrowing, to the right edge
+        (curve, (1.0, 1.0)),  # curving up to the top edge
+        ([(8, 6), (16, 2), (24, 2)], (1.0, 0.6)),  # narrowing, to the right edge
         ([(16, 2), (16, 0)], (0.7, 0.7)),  # down to the bottom edge
         ([(12, 4), (12, 6.3)], (0.6, 0.6)),  # a dead end
     ]
@@ -67,10 +67,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         net, log = Path(tmp) / "chip.json", Path(tmp) / "chip.h5"
         swarm("network", "from-image", str(DOCS / "chip.jpg"), "--scale", f"{UM_PER_PX:g}",
-              "--dark", "-o", str(net), "--plot", str(DOCS / "chip-preview.png"), "--force")
+              "--dark", "--outlets", "14,12;24,2;16,0", "-o", str(net), "--plot",
+              str(DOCS / "chip-preview.png"), "--force")
         swarm("network", "show", str(net))
         swarm("steer", "--headless", "--network", str(net), "--input", "autopilot",
-              "--duration", "20", "--log", str(log))
+              "--duration", "40", "--log", str(log))
         swarm("report", str(log), "--kind", "density", "-o", str(DOCS / "chip-steer.png"))
 
 

@@ -25,6 +25,7 @@ MITRE_LIMIT = 4.0
 MAX_STEP_FRACTION = 0.25
 INLET_LABEL = "inlet"
 WEDGE_TIP_AREA = 2.0
+HOLE_AREA_M2 = 1e-18  # 1 um^2: holes in the region smaller than this are rounding, not walls
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,11 @@ def region_polygon(pieces: np.ndarray) -> Polygon:
         region = shapely.union_all(polys, grid_size=1e-12)
     if region.geom_type != "Polygon" or not region.is_valid:
         raise NetworkError("the vessels do not form one connected region")
+    if any(Polygon(r).area <= HOLE_AREA_M2 for r in region.interiors):
+        # the union of pieces that meet at a node can leave a hole of no area (1e-30 mm^2,
+        # rounding), which is no wall and on which the mesher fails: it is not kept
+        region = Polygon(region.exterior,
+                         [r for r in region.interiors if Polygon(r).area > HOLE_AREA_M2])
     return region
 
 

@@ -152,7 +152,8 @@ def _arc(xy: np.ndarray) -> np.ndarray:
 
 
 def _pieces(path: Path, free: tuple[bool, bool], tolerance: float,
-            width_tolerance: float) -> tuple[list[int], list[float]]:
+            width_tolerance: float) -> tuple[list[int], list[tuple[float, float]]]:
+    """The samples kept as nodes, and each piece's widths at its two ends (mm)."""
     keep = segment_path(path.xy, path.width, tolerance, width_tolerance)
     s = _arc(path.xy)
 
@@ -179,7 +180,24 @@ def _pieces(path: Path, free: tuple[bool, bool], tolerance: float,
         keep = sorted({0, *(int(np.searchsorted(s, f * s[-1])) for f in (1 / 3, 2 / 3)),
                        len(s) - 1})
     widths = [width(i, i + 1) for i in range(len(keep) - 1)]
-    return keep, _level(keep, widths, path.width, width_tolerance)
+    return keep, _tapered(_level(keep, widths, path.width, width_tolerance))
+
+
+def _vessel(u: str, v: str, ends: tuple[float, float]) -> dict:
+    """A vessel of the document: ``width`` at u, and ``width_to`` at v where it tapers."""
+    w_from, w_to = (round(max(w, 0.01), NDIGITS) for w in ends)
+    out = {"from": u, "to": v, "width": w_from}
+    if w_to != w_from:
+        out["width_to"] = w_to
+    return out
+
+
+def _tapered(widths: list[float]) -> list[tuple[float, float]]:
+    """Each piece's widths at its ends: the levelled width, and where it changes from one
+    piece to the next, the second piece tapers from the first one's width to its own
+    (schemas/network-v1.md ``width_to``), so that the wall has no step there."""
+    return [(widths[k - 1] if k and widths[k - 1] != w else w, w)
+            for k, w in enumerate(widths)]
 
 
 def _level(keep: list[int], widths: list[float], samples: np.ndarray,
@@ -266,7 +284,7 @@ def to_document(lines: CentreLines, *, name: str, description: str, inlet: str =
     names.update({k: f"j{i + 1}" for i, k in enumerate(junctions)})
     nodes = {names[i]: lines.nodes[i] for i in sorted(names, key=lambda i: names[i])
              if degree[i] > 0}
-    vessels: list[tuple[str, str, float]] = []
+    vessels: list[tuple[str, str, tuple[float, float]]] = []
     pairs: set[frozenset] = set()
     count = 0
     for path in lines.paths:
@@ -274,23 +292,22 @@ def to_document(lines: CentreLines, *, name: str, description: str, inlet: str =
                                width_tolerance)
         if len(keep) == 2 and frozenset((path.a, path.b)) in pairs:  # a second path, same ends
             keep = [0, len(path.xy) // 2, len(path.xy) - 1]
-            widths = [widths[0], widths[0]]
+            widths = [(widths[0][1], widths[0][1])] * 2
         chain = [names[path.a]]
         for k in keep[1:-1]:
             count += 1
             chain.append(f"n{count}")
             nodes[chain[-1]] = tuple(path.xy[k])
         chain.append(names[path.b])
-        for u, v, w in zip(chain[:-1], chain[1:], widths, strict=True):
-            vessels.append((u, v, w))
+        for u, v, ends in zip(chain[:-1], chain[1:], widths, strict=True):
+            vessels.append((u, v, ends))
         pairs.add(frozenset((path.a, path.b)))
     doc = {
         "format": "swarm-network", "version": 1, "name": name, "description": description,
         "units": "mm",
         "nodes": {k: [round(float(x), NDIGITS) + 0.0, round(float(y), NDIGITS) + 0.0]
                   for k, (x, y) in nodes.items()},
-        "vessels": [{"from": u, "to": v, "width": round(max(w, 0.01), NDIGITS)}
-                    for u, v, w in vessels],
+        "vessels": [_vessel(u, v, ends) for u, v, ends in vessels],
         "inlet": "in", "outlets": [names[k] for k in outs], "goal": names[outs[0]],
     }
     try:
@@ -298,7 +315,7 @@ def to_document(lines: CentreLines, *, name: str, description: str, inlet: str =
     except NetworkError as e:
         raise NetworkError(f"the imported network is not usable: {e}") from None
     parts = _components(len(lines.nodes), lines.paths)
-    widths_mm = [v["width"] for v in doc["vessels"]]
+    widths_mm = [w for v in doc["vessels"] for w in (v["width"], v.get("width_to", v["width"]))]
     summary = {
         "nodes": len(doc["nodes"]), "vessels": len(doc["vessels"]),
         "width_mm": [min(widths_mm), max(widths_mm)],

@@ -211,3 +211,19 @@ def test_a_curved_tapering_drawn_vessel_meshes(tmp_path):
     for name in ("tree5", "y", "straight"):  # nothing to merge: meshed as before
         ring = np.asarray(orient(load_network(name).polygon, 1.0).exterior.coords)[:-1]
         assert np.array_equal(fem._distinct_vertices(ring * 1e3), ring * 1e3)
+
+
+def test_a_hole_of_no_area_left_by_the_union_is_no_wall_and_the_network_meshes():
+    """An imported network (swarm network from-image of docs/chip.jpg) whose vessels meet so
+    that the union of their pieces left a hole of about 1e-30 mm^2 at a junction, on which
+    the mesher returned no triangles: such holes are rounding, not walls, and are dropped."""
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "data" / "networks" / "chip-imported.json"
+    net = load_network(str(path))
+    assert len(net.polygon.interiors) == 0
+    vertices, triangles = fem.mesh_network(net, 2e-4)
+    assert len(triangles) > 1000
+    area = 0.5 * np.abs(np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
+                                 vertices[triangles[:, 2]] - vertices[triangles[:, 0]])).sum()
+    assert area == pytest.approx(net.polygon.area * 1e6, rel=1e-9)  # mm^2: all of it meshed

@@ -51,8 +51,9 @@ def test_a_headless_trial_runs_on_the_imported_network(tmp_path, t_image):
     out = tmp_path / "t.json"
     assert _run("network", "from-image", t_image, "--dark", "--scale", 20, "-o", out
                 ).exit_code == 0
-    r = _run("steer", "--headless", "--network", out, "--flow-model", "poiseuille",
-             "--duration", 0.5, "--no-log")
+    # its narrowing branch tapers (width_to), which poiseuille refuses: a Stokes solve
+    r = _run("steer", "--headless", "--network", out, "--flow-model", "stokes",
+             "--mesh-size", 0.2, "--duration", 0.5, "--no-log")
     assert r.exit_code == 0, r.output
     assert "o1:" in r.output and "o2:" in r.output
 

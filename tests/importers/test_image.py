@@ -75,22 +75,27 @@ def test_dark_t_taper_curve_dead_end_speck(tmp_path):
     top = doc["outlets"][0]
     assert math.dist(nodes[top], (5, 6)) <= PX
     assert any("speck" in n for n in summary["notes"])
-    # the taper: several segments, narrowing towards the outlet, within 10% of the drawing
-    chain, widths, node = [top], [], top
+    # the taper: several segments, narrowing towards the outlet, within 10% of the drawing,
+    # each as wide at a node as the next one there (width_to: no step in the wall)
+    chain, ends, node = [top], [], top
     while True:
         v = next((v for v in doc["vessels"] if node in (v["from"], v["to"])
                   and ({v["from"], v["to"]} - {node}).pop() not in chain), None)
-        other = ({v["from"], v["to"]} - {node}).pop() if v else None
-        if v is None or other.startswith("j"):
-            widths.append(v["width"] if v else None)
+        if v is None:
             break
-        widths.append(v["width"])
+        other = ({v["from"], v["to"]} - {node}).pop()
+        w_from, w_to = v["width"], v.get("width_to", v["width"])
+        ends.append((w_from, w_to) if v["from"] == node else (w_to, w_from))  # outlet side 1st
+        if other.startswith("j"):
+            break
         chain.append(other)
         node = other
-    widths = [w for w in widths if w is not None]
-    assert len(widths) >= 3
-    assert widths == sorted(widths)
+    assert len(ends) >= 3
+    widths = [w for pair in ends for w in pair]
+    assert widths == sorted(widths)  # narrowing all the way to the outlet
+    assert all(a[1] == b[0] for a, b in zip(ends[:-1], ends[1:], strict=True))  # no step
     assert widths[0] < 0.5 < widths[-1]
+    assert any(a != b for a, b in ends)  # it tapers
     # the curved branch: its nodes lie on the arc, within a pixel and a half
     curve = [n for n in nodes if n.startswith("n") and nodes[n][0] > 5.3]
     assert len(curve) >= 4
