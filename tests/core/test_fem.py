@@ -224,6 +224,7 @@ def test_a_hole_of_no_area_left_by_the_union_is_no_wall_and_the_network_meshes()
     assert len(net.polygon.interiors) == 0
     vertices, triangles = fem.mesh_network(net, 2e-4)
     assert len(triangles) > 1000
-    area = 0.5 * np.abs(np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
-                                 vertices[triangles[:, 2]] - vertices[triangles[:, 0]])).sum()
+    e1 = vertices[triangles[:, 1]] - vertices[triangles[:, 0]]
+    e2 = vertices[triangles[:, 2]] - vertices[triangles[:, 0]]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
     assert area == pytest.approx(net.polygon.area * 1e6, rel=1e-9)  # mm^2: all of it meshed
