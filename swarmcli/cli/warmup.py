@@ -140,7 +140,8 @@ def _kernels(backend: str, required: bool) -> dict | None:
         _say(f"kernels ({backend}): skipped: {why}")
         return None
     _say(f"kernels ({backend}): compiling or loading every kernel...")
-    report = warm_kernels(backend, autopilot=True, sort=True)
+    # this process runs no trial: it fills numba's cache and need not load it afterwards
+    report = warm_kernels(backend, autopilot=True, sort=True, load=False)
     how = (f"compiled {report.compiled} kernels" if report.compiled else
            f"all {report.loaded} kernels were in the cache")
     where = " in two processes" if report.helper_process else ""

@@ -67,7 +67,7 @@ class CompileReport:
 
 
 def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
-                 sort: bool = True) -> CompileReport:
+                 sort: bool = True, load: bool = True) -> CompileReport:
     """Compile, or load from numba's cache, every kernel a trial of this backend runs.
 
     That is the raster and start-position kernels and the minor loop (kernels.advance, or on
@@ -77,6 +77,10 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     module's docstring). Safe to call from a background thread. The cuda kernel is compiled
     again in every process (numba's cache is not enabled for it: it was never tried on a GPU
     here); raises ParameterError where the backend cannot run (backend.check_backend).
+
+    ``load=False``: only fill numba's cache, for a process that runs no trial (``swarm
+    warmup``): when the helper process compiled its part, this process does not load it
+    afterwards (the last tiny trial, a load of a fifth of a second), since it would only drop it.
     """
     from swarmcli.core.backend import check_backend
 
@@ -85,16 +89,19 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     before = _cache_counts(backend)
     helper = _start_helper(autopilot, sort) if _helper_pays(backend, autopilot, sort) else None
     theirs: dict[str, int] | None = None
+    minor_loop = False
     if helper is not None:
         try:
             _minor_loop()
+            minor_loop = True
         except Exception:  # the whole tiny trial below compiles it (and says what is wrong)
             pass
         except BaseException:
             _stop(helper)
             raise
         theirs = _helper_result(helper, start + HELPER_TIMEOUT_S - time.perf_counter())
-    _tiny_trial(backend, autopilot, sort)
+    if load or theirs is None or not minor_loop:  # else both parts are compiled and cached
+        _tiny_trial(backend, autopilot, sort)
     after = _cache_counts(backend)
     hits = {k: h - before.get(k, (0, 0))[0] for k, (h, _) in after.items()}
     compiled = {k: m - before.get(k, (0, 0))[1] for k, (_, m) in after.items()}

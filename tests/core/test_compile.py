@@ -326,3 +326,19 @@ def test_a_new_worker_loads_the_kernels_only_from_a_warm_cache(tmp_path):
     warm = worker()
     assert warm["loaded"] is True
     assert [r["compiled"] for r in warm["warmed"]] == [0] and warm["warmed"][0]["loaded"] > 0
+
+
+def test_a_warm_up_that_only_fills_the_cache_leaves_nothing_to_compile(tmp_path):
+    """load=False (swarm warmup): with a helper process, the two parts are compiled and
+    cached and not loaded again here; a later process then compiles nothing at all."""
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1" or len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs compiled kernels and two CPUs (the helper process)")
+    env = _env(NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    code = ("import json, sys; from swarmcli.core.compile import warm_kernels; "
+            "r = warm_kernels(autopilot=True, sort=True, load=json.loads(sys.argv[1])); "
+            "print(json.dumps(r.to_dict()))")
+    first = _run(code, "false", env=env)
+    assert first["helper_process"] is True and first["compiled"] > 0 and first["loaded"] == 0
+    second = _run(code, "true", env=env)
+    assert second["compiled"] == 0 and second["loaded"] > 0
+    assert second["helper_process"] is False
