@@ -38,7 +38,6 @@ CONFIG_OPTION = typer.Option("--config", help="TOML file with swarm steer's keys
                              show_default=False)
 JSON_OPTION = typer.Option("--json", help="Print exactly one JSON object on stdout.")
 FORCE_OPTION = typer.Option("--force", help="Replace the output file if it exists.")
-PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 SUMMARY_KEYS = ("inlet_flux_m2_per_s", "outlet_flux_m2_per_s", "outlet_share_percent",
                 "max_speed_m_per_s", "reynolds")
 
@@ -236,9 +235,10 @@ def show(
 
     Of a field file (--flow-field) or of the solve the options describe (cached, or solved).
     """
-    if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
-        raise ParameterError(f"--plot {plot}: allowed: a file name ending in "
-                             f"{', '.join(PLOT_SUFFIXES)}")
+    if plot is not None:
+        from swarmcli.plots.validate import check_figure_path
+
+        check_figure_path(plot)
     settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
                          grid_spacing, flow_field, config)
     # a cached field needs no raster (nor numba) to be summed up; a plot draws on the raster

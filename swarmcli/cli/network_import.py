@@ -14,8 +14,6 @@ from swarmcli.cli.network import network_app
 from swarmcli.cli.options import reports_errors
 from swarmcli.errors import ParameterError
 
-PLOT_SUFFIXES = (".png", ".svg", ".pdf")
-
 Output = Annotated[Path, typer.Option("--output", "-o", help="the network file to write (JSON)",
                                       show_default=False)]
 Inlet = Annotated[str, typer.Option(
@@ -58,10 +56,9 @@ def _check_outputs(output: Path, plot: Path | None, force: bool, source: Path) -
         raise ParameterError(f"--output {output}: allowed: a file name ending in .json")
     check_new_output(output, "--output", kind="a network file", force=force)
     if plot is not None:
-        if plot.suffix.lower() not in PLOT_SUFFIXES:
-            raise ParameterError(f"--plot {plot}: allowed: a file name ending in "
-                                 f"{', '.join(PLOT_SUFFIXES)}")
-        check_new_output(plot, "--plot", kind="a picture file", force=force)
+        from swarmcli.plots.validate import check_figure_path
+
+        check_new_output(check_figure_path(plot), "--plot", kind="a picture file", force=force)
 
 
 def _finish(imported, output: Path, plot: Path | None, image=None, extent=None) -> None:
@@ -148,6 +145,21 @@ PixelUm = Annotated[float | None, typer.Option(
     show_default=False)]
 
 
+def _check_drawing(kind: str, drawing: Path, output: Path, plot: Path | None, force: bool,
+                   tolerance: float, pixel_um: float | None, width_tolerance: float, inlet: str,
+                   outlets: str) -> None:
+    """What from-svg and from-dxf check before reading the drawing: the importer's libraries,
+    the numbers, the ends asked for and the files."""
+    from swarmcli.importers import require
+
+    require(kind, f"swarm network from-{kind}")
+    _positive(tolerance, "--tolerance")
+    _positive(pixel_um, "--pixel-um")
+    _positive(width_tolerance, "--width-tolerance")
+    _check_ends(inlet, outlets)
+    _check_outputs(output, plot, force, drawing)
+
+
 def _from_drawing(kind: str, source: Path, lines, raster, output, plot, inlet, outlets,
                   name, tolerance, width_tolerance) -> None:
     from swarmcli.importers.graph import to_document
@@ -177,16 +189,11 @@ def from_svg(
     force: Force = False,
 ) -> None:
     """A network file from an SVG drawing: stroked centre lines, or filled channel outlines."""
-    from swarmcli.importers import require
-
-    require("svg", "swarm network from-svg")
+    _check_drawing("svg", drawing, output, plot, force, tolerance, pixel_um, width_tolerance,
+                   inlet, outlets)
     from swarmcli.importers.svg import lines_from_svg, unit_mm
 
-    _positive(tolerance, "--tolerance")
-    _positive(pixel_um, "--pixel-um")
     unit_mm(units, 1.0)
-    _check_ends(inlet, outlets)
-    _check_outputs(output, plot, force, drawing)
     lines, raster = lines_from_svg(drawing, tolerance, units, pixel_um)
     _from_drawing("svg", drawing, lines, raster, output, plot, inlet, outlets, name, tolerance,
                   width_tolerance)
@@ -218,18 +225,12 @@ def from_dxf(
     force: Force = False,
 ) -> None:
     """A network file from a DXF drawing: centre lines, or closed channel outlines and hatches."""
-    from swarmcli.importers import require
-
-    require("dxf", "swarm network from-dxf")
+    _check_drawing("dxf", drawing, output, plot, force, tolerance, pixel_um, width_tolerance,
+                   inlet, outlets)
     from swarmcli.importers.dxf import lines_from_dxf, unit_mm
 
-    _positive(tolerance, "--tolerance")
-    _positive(pixel_um, "--pixel-um")
     _positive(width, "--width")
-    _positive(width_tolerance, "--width-tolerance")
     unit_mm(units)
-    _check_ends(inlet, outlets)
-    _check_outputs(output, plot, force, drawing)
     lines, raster = lines_from_dxf(drawing, tolerance, units, width, layer, pixel_um)
     _from_drawing("dxf", drawing, lines, raster, output, plot, inlet, outlets, name, tolerance,
                   width_tolerance)

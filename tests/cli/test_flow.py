@@ -153,8 +153,8 @@ def inputs(tmp_path_factory):
      "--stride 3 applies to CSV tables"),
     (("flow", "export", "-o", "nodir/x.csv", "--network", "straight"), "folder nodir does not "
      "exist"),
-    (("flow", "show", "--network", "straight", "--plot", "x.txt"), "--plot x.txt: allowed: a "
-     "file name ending in .png, .svg, .pdf"),
+    (("flow", "show", "--network", "straight", "--plot", "x.txt"), "--plot x.txt: unknown "
+     "figure type '.txt'; allowed: .png, .svg, .pdf"),
     (("flow", "solve", "--network", "straight", "--mesh-size", "0"), "mesh-size = 0 mm is out "
      "of range"),
     (("flow", "solve", "--network", "straight", "--mesh-size", "50"), "mesh-size = 50 mm leaves "

@@ -100,3 +100,21 @@ def test_a_missing_importer_library_is_one_line_naming_the_extra(monkeypatch, tm
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1
     assert "scikit-image" in lines[0] and "pip install 'swarmcli[import]'" in lines[0]
+
+
+@pytest.mark.parametrize("command, drawing", [("from-svg", "y-inkscape.svg"),
+                                              ("from-dxf", "y-lines.dxf")])
+@pytest.mark.parametrize("args, message", [
+    (["--width-tolerance", "0"], "--width-tolerance 0; allowed: a number above 0"),
+    (["--tolerance", "-1"], "--tolerance -1; allowed: a number above 0"),
+    (["--plot", "p.jpg"], "unknown figure type '.jpg'; allowed: .png, .svg, .pdf"),
+])
+def test_drawing_bad_input_is_one_line_and_writes_nothing(tmp_path, command, drawing, args,
+                                                          message):
+    """from-svg and from-dxf check the same options the same way, before reading the file."""
+    width = ["--width", 0.8] if command == "from-dxf" else []  # its lines have none
+    r = _run("network", command, DATA / drawing, *width, "-o", tmp_path / "n.json", *args)
+    assert r.exit_code == 2
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], r.output
+    assert not (tmp_path / "n.json").exists()
