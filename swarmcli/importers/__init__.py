@@ -23,5 +23,6 @@ def require(importer: str, command: str) -> None:
     missing = [package for module, package in NEEDS[importer].items()
                if importlib.util.find_spec(module) is None]
     if missing:
-        raise ParameterError(f"{command} needs {', '.join(missing)}, which is not installed; "
+        which = "which is" if len(missing) == 1 else "which are"
+        raise ParameterError(f"{command} needs {', '.join(missing)}, {which} not installed; "
                              f"allowed: install the importers with {INSTALL_HINT}")
