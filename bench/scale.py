@@ -101,7 +101,7 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
         # The previous kernel takes no fast-path table and no parts (kernels_region.in_parts):
         # it runs over all the chains on numba's threads, called for part 0 alone.
         # A cpu swarm here is one trial: drift holds its one drift velocity.
-        pos, status, exit_time, drift, _per_trial, *rest, _free, part, _parts = args
+        pos, status, exit_time, drift, _per_trial, *rest, _free, _kicks, part, _parts = args
         if part == 0:
             reference_kernels.advance(pos, status, exit_time, float(drift[0, 0]),
                                       float(drift[0, 1]), *rest)

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 import typer
 
-from swarmcli.errors import EXIT_INTERRUPTED, SwarmError
+from swarmcli.errors import EXIT_INTERRUPTED, ParameterError, SwarmError
 
 STATE = {"debug": False}
 
@@ -136,6 +136,15 @@ ChainTable = Annotated[Path | None, typer.Option(
     "--chain-table", help="n against B: a CSV file of rows B_mT,n (linear between them, "
     "constant beyond) [default: --chain-length at every field]", rich_help_panel=PHYSICS,
     show_default=False, metavar="FILE.csv")]
+Brownian = Annotated[bool | None, typer.Option(
+    "--brownian/--no-brownian", help="Brownian motion of the chains at --temperature, from "
+    "the --mobility's drag (README, Physics options) [default: off]",
+    rich_help_panel=PHYSICS, show_default=False)]
+Temperature = Annotated[float | None, param_option("temperature", PHYSICS)]
+Pulse = Annotated[str | None, typer.Option(
+    "--pulse", help="pulsatile inflow FREQ_HZ:AMPLITUDE, e.g. 1.2:0.5: the inlet speed "
+    "v_f (1 + A sin 2 pi f t) [default: steady]", rich_help_panel=PHYSICS, show_default=False,
+    metavar="F:A")]
 Dt = Annotated[float | None, param_option("dt", PHYSICS)]
 MinorSteps = Annotated[int | None, param_option("minor-steps", PHYSICS)]
 GridSpacing = Annotated[float | None, param_option("grid-spacing", PHYSICS)]
@@ -152,7 +161,8 @@ PHYSICS_OPTIONS: dict[str, Any] = {
     "mobility": Mobility, "magnetization_law": MagnetizationLaw, "saturation": Saturation,
     "floor_friction": FloorFriction, "aggregate_diameter": AggregateDiameter,
     "aggregate_fraction": AggregateFraction, "field_angle": FieldAngle,
-    "chain_table": ChainTable}
+    "chain_table": ChainTable, "brownian": Brownian, "temperature": Temperature,
+    "pulse": Pulse}
 
 
 def with_physics_options(command):
@@ -184,7 +194,24 @@ def trial_options(values: dict[str, Any]) -> dict[str, Any]:
     for key in ("flow_field", "chain_table"):
         if out.get(key) is not None:
             out[key] = str(out[key])
+    if out.get("brownian") is not None:
+        out["brownian"] = "on" if out["brownian"] else "off"
+    pulse = out.pop("pulse", None)
+    if pulse is not None:
+        out["pulse_frequency"], out["pulse_amplitude"] = parse_pulse(pulse)
     return out
+
+
+def parse_pulse(text: str) -> tuple[float, float]:
+    """--pulse FREQ_HZ:AMPLITUDE as (f, A); ParameterError (one line) naming the value."""
+    parts = str(text).split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ParameterError(f"--pulse {text!r} is not FREQ_HZ:AMPLITUDE; allowed: two numbers "
+                             "such as 1.2:0.5 (0 < f <= 50 Hz, 0 <= A <= 1)") from None
 
 
 def warn(message: str) -> None:

@@ -269,6 +269,8 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         size = result.log_path.stat().st_size
         typer.echo(f"swarm: log written: {result.log_path} ({result.log_frames} frames, "
                    f"{size / 1e3:.0f} kB)", err=True)
+    from swarmcli.core.params import physics_changes
+
     outcome = result.outcome
     report = outcome.to_dict()
     report.update(
@@ -278,6 +280,7 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         flow_cached=result.flow_cached,
         field_mT=settings.params.to_user()["field"],
         gradient_limit_mT_per_m=settings.params.to_user()["gradient-limit"],
+        physics=physics_changes(settings.params),
         major_steps=result.major_steps,
         clipped_steps=result.clipped_steps,
         wall_s=result.wall_s,
@@ -305,6 +308,8 @@ def _summary(r: dict) -> str:
         f"seed {r['seed']}",
         f"input {r['input']}, flow {r['flow_m_per_s']:g} m/s ({r['flow_model']}), field "
         f"{r['field_mT']:g} mT, limit {r['gradient_limit_mT_per_m']:g} mT/m",
+        *(["physics: " + ", ".join(f"{k} {v}" for k, v in r["physics"].items())]
+          if r.get("physics") else []),
         f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({pace}x real time)",
         f"success: {r['success_percent']:.1f}% through {r['goal']}",
     ]

@@ -119,18 +119,36 @@ class DeviceSwarm:
         self.counts = counts  # host copy, refreshed by every advance
         self.version = 0  # major steps run: what the host copies below were taken at
         self._host: dict[str, tuple[int, np.ndarray]] = {}
+        self._flow: Any = None  # a flow set by set_flow, on the GPU (None: the tables')
 
+    def set_flow(self, velocity: np.ndarray) -> None:
+        from numba import cuda
+
+        v = np.ascontiguousarray(velocity, dtype=np.float64).reshape(-1)
+        if self._flow is None or self._flow.shape != v.shape:
+            self._flow = cuda.to_device(v)
+        else:
+            self._flow.copy_to_device(v)
+
+    def _arguments(self) -> tuple:
+        args = self.tables.arguments()
+        if self._flow is None:
+            return args
+        at = 5  # the grid's five scalars, then the flow (DeviceTables.arguments)
+        return (*args[:at], self._flow, *args[at + 1:])
     def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
-                friction: float) -> None:
+                friction: float, kicks: np.ndarray | None = None) -> None:
         from numba import cuda
 
         from swarmcli.core import kernels_cuda
+        from swarmcli.core.swarm import checked_kicks
 
         d = np.ascontiguousarray(np.asarray(drift, dtype=np.float64).reshape(self.trials, 2))
+        k = np.array(checked_kicks(kicks, n_steps, self.n))  # writable: to_device copies it
         kernels_cuda.launch_advance(
-            self.n, self._pos, self._status, self._exit_time, cuda.to_device(d), self.per_trial,
-            self._counts, float(t0), float(dt), int(n_steps), float(friction),
-            *self.tables.arguments())
+            self.n, self._pos, self._status, self._exit_time, cuda.to_device(d),
+            cuda.to_device(k), self.per_trial, self._counts, float(t0), float(dt),
+            int(n_steps), float(friction), *self._arguments())
         self.counts = self._counts.copy_to_host()
         self.version += 1
 

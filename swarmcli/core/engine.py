@@ -74,7 +74,7 @@ class Simulation:
         self.network = raster.network
         self.goal = self.network.check_goal(goal or self.network.goal)
         self.start = start
-        _check_step_length(params, flow, self.network)
+        _check_step_length(params, flow, self.network)  # at the pulse's peak speed too
         self._derived = params.derived
         if _swarm is None:
             chains = start_positions(params, raster, start, positions)
@@ -88,6 +88,16 @@ class Simulation:
         self._last_step = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
         self.clipped_steps = 0  # major steps whose commanded gradient exceeded the limit
         self._counts = self._swarm.counts[self._trial].copy()
+        self._pulse = Pulse.of(params, flow)
+        self._gradient = (0.0, 0.0)  # the last major step's gradient (T/m), after clipping
+
+    @property
+    def inlet_speed_m_per_s(self) -> float:
+        """The inlet's centre-line speed now (m/s): v_f, or v_f (1 + A sin 2 pi f t) with a
+        pulsatile inflow."""
+        if self._pulse is None:
+            return self.flow.inlet_speed_m_per_s
+        return self._pulse.speed_at(self.time_s)
 
     @classmethod
     def batch(cls, params: Params, raster: Raster, flow: FlowField, seeds: list[int],
@@ -119,8 +129,16 @@ class Simulation:
         for s, g in zip(sims, gradients, strict=True):
             if not s.finished:
                 drift[s._trial] = s._drift(g)
-        p = running[0].params
-        swarm.advance(drift, running[0].time_s, p.dt_s, p.minor_steps, p.friction)
+        first = running[0]
+        p = first.params
+        kicks = None
+        if p.brownian == "on":
+            kicks = np.zeros((p.minor_steps, swarm.trials * swarm.per_trial, 2))
+            for s in running:
+                n = swarm.per_trial
+                kicks[:, s._trial * n:(s._trial + 1) * n] = s._kicks()
+        first._set_flow()
+        swarm.advance(drift, first.time_s, p.dt_s, p.minor_steps, p.friction, kicks)
         for s in running:
             s._stepped()
 
@@ -135,8 +153,22 @@ class Simulation:
             raise ParameterError("a trial of a batch steps with Simulation.step_batch")
         p = self.params
         drift = np.array([self._drift(gradient_T_per_m)])
-        self._swarm.advance(drift, self.time_s, p.dt_s, p.minor_steps, p.friction)
+        kicks = self._kicks() if p.brownian == "on" else None
+        self._set_flow()
+        self._swarm.advance(drift, self.time_s, p.dt_s, p.minor_steps, p.friction, kicks)
         self._stepped()
+
+    def _kicks(self) -> np.ndarray:
+        """This major step's Brownian velocities of the trial's chains (brownian_kicks)."""
+        p = self.params
+        return brownian_kicks(self._derived, p.seed, self.major_steps, p.minor_steps,
+                              p.particles, p.dt_s, self._gradient)
+
+    def _set_flow(self) -> None:
+        """With a pulsatile inflow, the flow of the coming major step (Pulse.velocity)."""
+        if self._pulse is not None:
+            p = self.params
+            self._swarm.set_flow(self._pulse.velocity(self.time_s, p.major_period_s))
 
     def _drift(self, gradient_T_per_m: tuple[float, float]) -> tuple[float, float]:
         """The magnetic drift (m/s) under a gradient (T/m), clipped to the limit (counted)."""
@@ -148,6 +180,7 @@ class Simulation:
         if size > limit * (1 + 1e-12):
             gx, gy = gx * limit / size, gy * limit / size
             self.clipped_steps += 1
+        self._gradient = (gx, gy)
         return self._derived.drift(gx, gy)
 
     def _stepped(self) -> None:
@@ -214,6 +247,102 @@ class Simulation:
                        self.active, times)
 
 
+BROWNIAN_STREAM = 0x42726F776E  # the random stream of Brownian motion, apart from the start's
+
+
+def brownian_kicks(derived, seed: int, major_step: int, n_steps: int, n: int, dt: float,
+                   gradient: tuple[float, float]) -> np.ndarray:
+    """Random velocities (m/s, (n_steps, n, 2)) whose displacement over a minor step dt is the
+    Brownian one of a chain: Gaussian, of variance 2 D dt per axis (Euler-Maruyama), D the
+    Stokes-Einstein diffusivity k T / drag of the mobility model (params.DerivedQuantities).
+    A rod diffuses along its axis with D and across it with D_across; its axis is B's fixed
+    direction (--field-angle) or the gradient's, and without either (no gradient) it takes
+    the mean of the two in every direction.
+
+    Drawn from the trial's seed and the major step's number (a stream of its own, apart from
+    the start positions'), the same in every run, whatever the batch or the backend.
+    """
+    rng = np.random.default_rng([int(seed), BROWNIAN_STREAM, int(major_step)])
+    z = rng.standard_normal((n_steps, n, 2))
+    along = math.sqrt(2.0 * derived.diffusivity_m2_per_s / dt)
+    across = math.sqrt(2.0 * derived.diffusivity_across_m2_per_s / dt)
+    if along == across:
+        return z * along
+    axis = derived.axis
+    if axis is None:
+        gx, gy = gradient
+        size = math.hypot(gx, gy)
+        if size == 0.0:
+            return z * math.sqrt(0.5 * (along * along + across * across))
+        axis = (gx / size, gy / size)
+    tx, ty = axis
+    a = z[..., 0] * along
+    b = z[..., 1] * across
+    return np.stack([a * tx - b * ty, a * ty + b * tx], axis=-1)
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """A pulsatile inflow: the inlet speed v_f (1 + A sin 2 pi f t), t the trial's time.
+
+    The flow follows quasi-steadily. Over a major step [t, t + T] it is the steady field at
+    the step's mean inlet speed, v_f (1 + A (cos 2 pi f t - cos 2 pi f (t + T)) / (2 pi f T)),
+    so that a uniform flow moves a chain by the exact integral of the pulsed speed. A field
+    that is linear in the inlet speed (Stokes, the analytic ones, a field file) is scaled
+    to that speed; a Navier-Stokes field is interpolated, linearly in the speed, between
+    fields solved at v_f (1 - A), v_f and v_f (1 + A) (``FlowField.at_speeds``).
+    """
+
+    frequency_Hz: float
+    amplitude: float
+    base_m_per_s: float  # v_f
+    speeds: tuple[float, ...]  # m/s, ascending: the inlet speeds of `fields`
+    fields: tuple[np.ndarray, ...]  # (ny, nx, 2) m/s
+
+    @classmethod
+    def of(cls, params: Params, flow: FlowField) -> Pulse | None:
+        a, f = params.pulse_amplitude, params.pulse_frequency_Hz
+        if a == 0.0:
+            return None
+        v = flow.inlet_speed_m_per_s
+        if flow.model != "navier-stokes":  # linear in the inlet speed
+            return cls(f, a, v, (0.0, v), (np.zeros_like(flow.velocity), flow.velocity))
+        others = {round(s.inlet_speed_m_per_s, 12): s for s in flow.at_speeds}
+        pairs = [(v, flow.velocity)]
+        for speed in (v * (1.0 - a), v * (1.0 + a)):
+            if speed == 0.0:
+                pairs.append((0.0, np.zeros_like(flow.velocity)))
+            elif round(speed, 12) in others:
+                pairs.append((speed, others[round(speed, 12)].velocity))
+            else:
+                raise FlowFieldError(
+                    f"a pulsatile Navier-Stokes inflow needs the fields at {v * (1 - a):g} and "
+                    f"{v * (1 + a):g} m/s (setup.prepare_flow solves them); this field has none")
+        pairs.sort(key=lambda sv: sv[0])
+        return cls(f, a, v, tuple(s for s, _ in pairs), tuple(u for _, u in pairs))
+
+    def speed_at(self, t: float) -> float:
+        """The inlet speed at time t (m/s)."""
+        w = 2.0 * math.pi * self.frequency_Hz
+        return self.base_m_per_s * (1.0 + self.amplitude * math.sin(w * t))
+
+    def mean_speed(self, t: float, period: float) -> float:
+        """The mean inlet speed over [t, t + period] (m/s)."""
+        w = 2.0 * math.pi * self.frequency_Hz
+        swing = (math.cos(w * t) - math.cos(w * (t + period))) / (w * period)
+        return self.base_m_per_s * (1.0 + self.amplitude * swing)
+
+    def velocity(self, t: float, period: float) -> np.ndarray:
+        """The field of the major step [t, t + period] (see the class)."""
+        v = self.mean_speed(t, period)
+        speeds = self.speeds
+        j = 0
+        while j < len(speeds) - 2 and v > speeds[j + 1]:
+            j += 1
+        w = (v - speeds[j]) / (speeds[j + 1] - speeds[j])
+        return (1.0 - w) * self.fields[j] + w * self.fields[j + 1]
+
+
 def start_positions(params: Params, raster: Raster, start: str,
                     positions: np.ndarray | None = None) -> np.ndarray:
     """A trial's start positions (particles, 2), m: drawn from the start configuration with
@@ -233,7 +362,9 @@ def start_positions(params: Params, raster: Raster, start: str,
 def _check_step_length(params: Params, flow: FlowField, network: Network) -> None:
     """The longest minor step must stay short against the vessels and the walls between them."""
     drift = params.derived.drift_speed_m_per_s(params.gradient_limit_T_per_m)
-    step = (flow.max_speed_m_per_s + drift) * params.dt_s
+    fastest = max([flow.max_speed_m_per_s * (1.0 + params.pulse_amplitude),
+                   *(f.max_speed_m_per_s for f in flow.at_speeds)])
+    step = (fastest + drift) * params.dt_s
     allowed = MAX_STEP_FRACTION * network.min_width()
     if step > allowed:
         raise ParameterError(

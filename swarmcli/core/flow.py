@@ -58,6 +58,8 @@ class FlowField:
     model: str
     inlet_speed_m_per_s: float
     info: dict = field(default_factory=dict)
+    # the same flow solved at other inlet speeds (a pulsatile Navier-Stokes inflow: engine.Pulse)
+    at_speeds: tuple[FlowField, ...] = ()
 
     def __post_init__(self) -> None:
         v = self.velocity

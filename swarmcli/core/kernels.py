@@ -125,7 +125,7 @@ def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, f
 
 @njit(**KERNEL)
 def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction, grid, flow,
-            walls, region, caps, free, part, parts):
+            walls, region, caps, free, kicks, part, parts):
     """Advance every active particle of part ``part`` of ``parts`` by n_steps minor steps of
     dt, starting at time t0 (the parts together hold every particle once).
 
@@ -136,7 +136,9 @@ def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction,
     one). A particle moves with the interpolated flow plus that drift (quasi-static drag
     balance, design.md 3). A particle that crosses cap c gets status caps.status[c], its
     crossing point and time, and stops. grid, flow, walls, region, caps, free: the fields of
-    a tables.KernelTables.
+    a tables.KernelTables. kicks: (n_steps, N, 2) m/s, a random velocity added to particle
+    i's drift in step k (Brownian motion, engine.brownian_kicks), or of shape (0, 0, 2): none
+    (the drift alone, exactly as without the argument).
 
     A call advances CHUNK particles of one trial in lockstep, step by step: one particle's
     steps form a chain of dependent operations, and interleaving independent chains lets the
@@ -157,6 +159,7 @@ def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction,
     x_end = float(grid.nx - 1)
     y_end = float(grid.ny - 1)
     cells_x = np.uint64(grid.nx - 1)
+    noisy = kicks.shape[0] > 0
     trials = n // per_trial if per_trial > 0 else 0
     per_chunks = (per_trial + CHUNK - 1) // CHUNK  # chunks of one trial
     chunks = trials * per_chunks
@@ -180,10 +183,15 @@ def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction,
             for i in range(lo, hi):
                 if status[i] != ACTIVE:
                     continue
-                if fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x,
+                vx = vmx
+                vy = vmy
+                if noisy:
+                    vx += kicks[k, i, 0]
+                    vy += kicks[k, i, 1]
+                if fast_step(pos, i, vx, vy, dt, x0, y0, inv_h, x_end, y_end, cells_x,
                              fast_sq, flow, free):
                     continue
-                minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid,
+                minor_step(i, k, pos, status, exit_time, vx, vy, t0, dt, friction, grid,
                            flow, walls, region, caps)
 
 

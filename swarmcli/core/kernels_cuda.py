@@ -80,15 +80,16 @@ minor_step = DEVICE["minor_step"]
 
 
 @cuda.jit
-def advance(pos, status, exit_time, drift, per_trial, counts, t0, dt, n_steps, friction,
-            x0, y0, inv_h, nx, ny, flow,
+def advance(pos, status, exit_time, drift, kicks, per_trial, counts, t0, dt, n_steps,
+            friction, x0, y0, inv_h, nx, ny, flow,
             sdf, normal, cell_walls, wall_ptr, wall_ids, segments, seg_on_cap,
             cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces,
             cell_cap, cap_ends, cap_outward, cap_status):
     """Advance particle i (one thread each) by n_steps minor steps of dt from time t0.
 
     The particles of a batch of independent trials lie one trial after the other, per_trial
-    each: particle i belongs to trial i // per_trial and drifts at drift[trial] (m/s). The
+    each: particle i belongs to trial i // per_trial and drifts at drift[trial] (m/s), plus
+    kicks[k, i] in step k where kicks is not empty (kernels.advance). The
     arguments after ``flow`` are the fields of the tables' named tuples (backend.DeviceTables
     .arguments), spelt out and gathered into the named tuples again here, where that costs
     nothing: plain arrays and scalars are the kernel arguments that numba's GPU target and its
@@ -108,8 +109,14 @@ def advance(pos, status, exit_time, drift, per_trial, counts, t0, dt, n_steps, f
     walls = Walls(sdf, normal, cell_walls, wall_ptr, wall_ids, segments, seg_on_cap)
     region = Region(cell_kind, cell_line, lines, cell_corner, corner_ptr, corner_pieces, pieces)
     caps = Caps(cell_cap, cap_ends, cap_outward, cap_status)
+    noisy = kicks.shape[0] > 0
     for k in range(n_steps):
-        minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, flow, walls,
+        vx = vmx
+        vy = vmy
+        if noisy:
+            vx += kicks[k, i, 0]
+            vy += kicks[k, i, 1]
+        minor_step(i, k, pos, status, exit_time, vx, vy, t0, dt, friction, grid, flow, walls,
                    region, caps)
         if status[i] != ACTIVE:
             cuda.atomic.add(counts, (trial, ACTIVE), -1)

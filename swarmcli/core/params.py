@@ -94,6 +94,14 @@ SPECS: tuple[ParamSpec, ...] = (
               help="direction of B in the plane (the rod's axis) for --mobility rod"),
     ParamSpec("saturation", "saturation_A_m2_per_kg", "emu/g", 1.0, 0.0, 500.0, lo_open=True,
               help="saturation magnetization Ms of --magnetization-law (bulk magnetite: 92)"),
+    ParamSpec("temperature", "temperature_K", "K", 1.0, 0.0, 1000.0, lo_open=True,
+              help="temperature of the Brownian motion of --brownian (293.15 K: the water "
+                   "whose viscosity and density are the defaults)"),
+    ParamSpec("pulse-frequency", "pulse_frequency_Hz", "Hz", 1.0, 0.0, 50.0,
+              help="frequency f of a pulsatile inflow v_f (1 + A sin 2 pi f t) (1.2 Hz: a "
+                   "resting heart)"),
+    ParamSpec("pulse-amplitude", "pulse_amplitude", "", 1.0, 0.0, 1.0,
+              help="amplitude A of a pulsatile inflow v_f (1 + A sin 2 pi f t) (0: steady)"),
 )
 SPEC_BY_KEY = {s.key: s for s in SPECS}
 SPEC_BY_ATTR = {s.attr: s for s in SPECS}
@@ -101,14 +109,21 @@ DRAG_DIAMETERS = ("particle", "equivalent")
 # How a chain's magnetic force and drag are modelled (README, Physics options)
 MOBILITIES = ("paper", "paper-volume", "sphere", "rod", "aggregate")
 MAGNETIZATION_LAWS = ("eq5", "frohlich-kennelly", "langevin")
+SWITCHES = ("off", "on")
 # the parameters that are words: user key -> (Params attribute, allowed values)
 TEXT_PARAMS = {"drag-diameter": ("drag_diameter", DRAG_DIAMETERS),
                "mobility": ("mobility", MOBILITIES),
-               "magnetization-law": ("magnetization_law", MAGNETIZATION_LAWS)}
+               "magnetization-law": ("magnetization_law", MAGNETIZATION_LAWS),
+               "brownian": ("brownian", SWITCHES)}
 TEXT_ATTRS = tuple(attr for attr, _ in TEXT_PARAMS.values())
+# the physics options (README, Physics options), by user key
+PHYSICS_KEYS = ("mobility", "magnetization-law", "saturation", "floor-friction",
+                "aggregate-diameter", "aggregate-fraction", "field-angle", "chain-table",
+                "brownian", "temperature", "pulse-frequency", "pulse-amplitude")
 # parameters whose default is None (no value: see their help)
 OPTIONAL_ATTRS = ("magnetization_A_m2_per_kg", "field_angle_deg")
 GRAVITY_M_S2 = 9.80665
+BOLTZMANN_J_PER_K = 1.380649e-23  # exact (SI 2019)
 ANCHOR_FIELD_T = 3e-3  # Table 1's field, where the saturating laws meet eq. 5
 ROD_MIN_CHAIN = 10  # Broersma's long-rod drag needs ln(2 n) well above its end corrections
 
@@ -146,6 +161,10 @@ class Params:
     saturation_A_m2_per_kg: float = 92.0  # bulk magnetite (README, Physics options)
     # n against B: ((B mT, n), ...) ascending in B, linear between, constant beyond; () none
     chain_table: tuple[tuple[float, float], ...] = ()
+    brownian: str = "off"  # "on": Brownian motion at temperature_K (engine.brownian_kicks)
+    temperature_K: float = 293.15
+    pulse_frequency_Hz: float = 1.2  # inlet speed v_f (1 + A sin 2 pi f t) (engine.Pulse);
+    pulse_amplitude: float = 0.0  # A = 0: a steady inflow, the paper's
     derived: DerivedQuantities = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -172,6 +191,10 @@ class Params:
             raise ParameterError(f"drag-diameter = {self.drag_diameter!r} applies to --mobility "
                                  f"paper and paper-volume only, not {self.mobility!r}")
         object.__setattr__(self, "chain_table", check_chain_table(self.chain_table))
+        if self.pulse_amplitude > 0.0 and self.pulse_frequency_Hz == 0.0:
+            raise ParameterError(f"pulse-amplitude = {_clean(self.pulse_amplitude):g} with "
+                                 "pulse-frequency = 0 Hz; allowed: a frequency above 0 Hz with "
+                                 "an amplitude above 0 (--pulse FREQ_HZ:AMPLITUDE)")
         if self.mobility == "rod" and self.chain_length_at_field < ROD_MIN_CHAIN:
             raise ParameterError(f"chain-length = {self.chain_length_at_field:g} for --mobility "
                                  f"rod; allowed: at least {ROD_MIN_CHAIN} (a slender rod)")
@@ -228,6 +251,21 @@ class Params:
             out[key] = getattr(self, attr)
         out["chain-table"] = [list(row) for row in self.chain_table] or None
         return out
+
+
+def physics_changes(p: Params) -> dict[str, Any]:
+    """The physics options (PHYSICS_KEYS) of p that differ from the paper's model, in user
+    keys and units; the options that only matter with another (temperature without
+    brownian, a rod's field-angle, an aggregate's size) only with it."""
+    mine, paper = p.to_user(), Params().to_user()
+    out = {k: mine[k] for k in PHYSICS_KEYS
+           if mine[k] != paper[k] or (k == "pulse-frequency" and p.pulse_amplitude > 0)}
+    needs = {"temperature": p.brownian == "on", "field-angle": p.mobility == "rod",
+             "aggregate-diameter": p.mobility == "aggregate",
+             "aggregate-fraction": p.mobility == "aggregate",
+             "saturation": p.magnetization_law != "eq5",
+             "pulse-frequency": p.pulse_amplitude > 0}
+    return {k: v for k, v in out.items() if needs.get(k, True)}
 
 
 def to_si(user: float, factor: float) -> float:
@@ -292,6 +330,10 @@ class DerivedQuantities:
     drag_across_N_s_per_m: float = 0.0
     floor_force_N: float = 0.0  # floor friction x submerged weight: the force it takes to slide
     axis: tuple[float, float] | None = None  # a rod's axis when B has a fixed direction
+    # Brownian motion (--brownian; 0: off): Stokes-Einstein k T / drag, along and across a
+    # rod's axis (the same for the other models)
+    diffusivity_m2_per_s: float = 0.0
+    diffusivity_across_m2_per_s: float = 0.0
 
     @classmethod
     def of(cls, p: Params) -> DerivedQuantities:
@@ -312,8 +354,9 @@ class DerivedQuantities:
         if p.mobility == "rod" and p.field_angle_deg is not None:
             a = math.radians(p.field_angle_deg)
             axis = (math.cos(a), math.sin(a))
+        kt = BOLTZMANN_J_PER_K * p.temperature_K if p.brownian == "on" else 0.0
         return cls(d_eq, v_eq, m_m, gamma, f_per_g, f_per_g / gamma, volume, across,
-                   p.floor_friction * max(weight, 0.0), axis)
+                   p.floor_friction * max(weight, 0.0), axis, kt / gamma, kt / across)
 
     def drift_speed_m_per_s(self, gradient_T_per_m: float) -> float:
         """Magnetic drift speed in still fluid for a gradient magnitude (T/m); the largest

@@ -46,9 +46,16 @@ class Swarm(Protocol):
     counts: np.ndarray  # (trials, 1 + caps) int64: chains per status code, on the host
 
     def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
-                friction: float) -> None:
+                friction: float, kicks: np.ndarray | None = None) -> None:
         """One major step of every trial from time t0 (s): n_steps minor steps of dt (s),
-        trial t under the magnetic drift drift[t] (m/s, (trials, 2))."""
+        trial t under the magnetic drift drift[t] (m/s, (trials, 2)), chain i in step k also
+        under the random velocity kicks[k, i] (m/s, (n_steps, N, 2) in the chains' order;
+        None: none)."""
+        ...
+
+    def set_flow(self, velocity: np.ndarray) -> None:
+        """Step with this flow (m/s, the (ny, nx, 2) velocity of the swarm's grid) from now on
+        (a pulsatile inflow changes it every major step)."""
         ...
 
     def positions(self, trial: int) -> np.ndarray:
@@ -81,6 +88,20 @@ def split_trials(n: int, trials: int) -> int:
     if trials < 1 or n % trials:
         raise ParameterError(f"{n} particles do not split into {trials} equal trials")
     return n // trials
+
+
+NO_KICKS = readonly(np.zeros((0, 0, 2)))  # kernels.advance's "no random velocities"
+
+
+def checked_kicks(kicks: np.ndarray | None, n_steps: int, n: int) -> np.ndarray:
+    """Random velocities as the kernels take them: float64, C-contiguous, read-only,
+    (n_steps, n, 2); NO_KICKS for None."""
+    if kicks is None:
+        return NO_KICKS
+    k = np.ascontiguousarray(kicks, dtype=np.float64)
+    if k.shape != (n_steps, n, 2):
+        raise ParameterError(f"random velocities of shape {k.shape}; allowed: {(n_steps, n, 2)}")
+    return readonly(k)
 
 
 def one_signature(tables: KernelTables) -> KernelTables:
@@ -123,14 +144,17 @@ class HostSwarm:
         return slice(trial * self.per_trial, (trial + 1) * self.per_trial)
 
     def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
-                friction: float) -> None:
+                friction: float, kicks: np.ndarray | None = None) -> None:
         d = readonly(np.asarray(drift, dtype=np.float64).reshape(self.trials, 2))
         if self.per_trial >= SORT_MIN_PARTICLES and self.version % SORT_EVERY == 0:
             self.sort()
+        if kicks is not None and self._perm is not None:  # into the slots' order
+            kicks = np.asarray(kicks)[:, self._perm]
+        k = checked_kicks(kicks, n_steps, self.n)
         tb = self.tables
         args = (self._pos, self._status, self._exit_time, d, self.per_trial, float(t0),
                 float(dt), int(n_steps), float(friction), tb.grid, tb.flow, tb.walls,
-                tb.region, tb.caps, tb.free)
+                tb.region, tb.caps, tb.free, k)
         in_parts(kernels.advance, args, threads_for(self.n))
         codes = self.counts.shape[1]
         if self.trials == 1:
@@ -142,6 +166,13 @@ class HostSwarm:
                                          minlength=codes * self.trials).reshape(self.trials,
                                                                                 codes)
         self.version += 1
+
+    def set_flow(self, velocity: np.ndarray) -> None:
+        v = np.ascontiguousarray(velocity, dtype=np.float64).reshape(-1)
+        if v.shape != self.tables.flow.shape:
+            raise ParameterError(f"a flow of {v.size} values for a grid of "
+                                 f"{self.tables.flow.size}")
+        self.tables = self.tables._replace(flow=readonly(v))
 
     def sort(self) -> None:
         """Reorder each trial's slots by grid cell (exited chains last); _perm keeps track.

@@ -91,6 +91,10 @@ def frame_fields(position_dtype: str = "int16") -> tuple[FrameField, ...]:
 
 
 FRAME_NAMES = tuple(f.name for f in frame_fields())
+# Written only where the inlet speed changes in time (a pulsatile inflow, --pulse)
+INLET_SPEED = FrameField("inlet_speed", "float64", (), "m/s", math.nan,
+                         "inlet centre-line flow speed at the frame's time")
+OPTIONAL_FRAME_NAMES = (INLET_SPEED.name,)
 
 # Root attributes: name -> (python type, meaning). JSON-valued ones are strings.
 ROOT_ATTRS: dict[str, tuple[type, str]] = {

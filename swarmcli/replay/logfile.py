@@ -50,7 +50,7 @@ class SessionWriter:
                  compression: int = fmt.GZIP_LEVEL, clock: Callable[[], float] = time.monotonic,
                  fsync: bool = False, encoding: tuple[str, tuple[int, int]] | None = None,
                  attributes: dict[str, str] | None = None, background: bool | None = None,
-                 scale: Plan | None = None):
+                 scale: Plan | None = None, inlet_speed: bool = False):
         self.path = Path(path)
         self.particles = n = int(particles)
         self.meta = meta
@@ -66,6 +66,9 @@ class SessionWriter:
             self._fields = (*self._fields[:-1], *scale_fields(scale, codes, n),
                             self._fields[-1])
             self._counts = np.zeros(codes, dtype=np.int64)
+        self._inlet = inlet_speed  # frames also hold the inlet speed (fmt.INLET_SPEED)
+        if inlet_speed:
+            self._fields = (*self._fields[:-1], fmt.INLET_SPEED, self._fields[-1])
         extra = dict(attributes or {})
         unknown = set(extra) - set(fmt.OPTIONAL_ROOT_ATTRS)
         if unknown:
@@ -152,12 +155,14 @@ class SessionWriter:
 
     def frame(self, t_s: float, gradient_mT_per_m, positions_m: np.ndarray, status: np.ndarray,
               raw_input: RawInput | None = None, exit_time: np.ndarray | None = None,
-              wall_time_s: float | None = None, density: np.ndarray | None = None) -> None:
+              wall_time_s: float | None = None, density: np.ndarray | None = None,
+              inlet_speed_m_per_s: float | None = None) -> None:
         """Add one major-loop frame: the state at simulated time t_s (s), the gradient of the
         step that led to it; wall_time_s (s since the writer opened) is the writer's clock
         unless given (when copying a log). A subsampled log (``scale``) takes every chain's
         statuses and either every chain's positions, or (copying a log) the sample's with the
-        frame's density grid."""
+        frame's density grid. A writer made with ``inlet_speed`` also takes the inlet speed
+        at t_s (m/s; None: not known, NaN)."""
         self._check_open()
         t = float(t_s)
         positions_m, status = np.asarray(positions_m, dtype=np.float64), np.asarray(status)
@@ -188,6 +193,9 @@ class SessionWriter:
                 fmt.encode_positions(mine, self._offset, self._dtype, b["positions"][k])
                 b["status"][k] = status[sc.sample]
             b["trial"][k] = self._book.number
+            if self._inlet:
+                b["inlet_speed"][k] = (math.nan if inlet_speed_m_per_s is None
+                                       else float(inlet_speed_m_per_s))
             if raw_input is None:
                 b["device_position"][k], b["device_buttons"][k] = math.nan, 0
                 b["device_force"][k] = math.nan

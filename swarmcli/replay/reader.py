@@ -117,7 +117,8 @@ class LogReader:
         # Large swarms (scale.py): a sample's positions and statuses, counts, density
         self.sample = structure.sample_of(self.h5)
         self._names = fmt.FRAME_NAMES + tuple(
-            k for k in scale.NAMES if self.sample is not None and f"frames/{k}" in self.h5)
+            k for k in scale.NAMES if self.sample is not None and f"frames/{k}" in self.h5
+        ) + tuple(k for k in fmt.OPTIONAL_FRAME_NAMES if f"frames/{k}" in self.h5)
         self._ds = {k: self.h5[f"frames/{k}"] for k in self._names}
         self._ds.update({k: self.h5[k] for k in TABLES})
         self._rows: tuple[np.ndarray, np.ndarray] | None = None

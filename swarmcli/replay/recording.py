@@ -117,13 +117,14 @@ class LogRecording:
 
     def start_trial(self, number: int, sim: Any, t0_s: float, text: str) -> None:
         self.writer.begin_trial(number, t0_s, text)
-        self.writer.frame(t0_s + sim.time_s, (0.0, 0.0), sim.positions, sim.status)
+        self.writer.frame(t0_s + sim.time_s, (0.0, 0.0), sim.positions, sim.status,
+                          inlet_speed_m_per_s=sim.inlet_speed_m_per_s)
 
     def frame_of(self, sim: Any, t0_s: float, gradient_mT_per_m: tuple[float, float],
                  raw_input: RawInput | None = None) -> None:
         self.writer.frame(t0_s + sim.time_s, gradient_mT_per_m, sim.positions, sim.status,
                           exit_time=sim.exit_time + t0_s if t0_s else sim.exit_time,
-                          raw_input=raw_input)
+                          raw_input=raw_input, inlet_speed_m_per_s=sim.inlet_speed_m_per_s)
 
     def end_trial(self, t_s: float, reason: str) -> None:
         self.writer.end_trial(t_s, reason)

@@ -90,7 +90,8 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
         plan = scale.Plan(log.sample.astype(np.int32), log.grid, seed)
     with SessionWriter(tmp, log.meta(), log.particles, encoding=log.encoding,
                        chunk_frames=chunk, attributes=attrs, clock=lambda: wall[0],
-                       max_delay_s=math.inf, scale=plan) as w:
+                       max_delay_s=math.inf, scale=plan,
+                       inlet_speed=fmt.INLET_SPEED.name in log.frame_names) as w:
         first_frames = _copy_frames(log, w, src_exits, wall, report)
         incomplete = max(lengths.values()) - log.frames
         if incomplete:
@@ -109,6 +110,12 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
             report.dropped.append(f"{unmatched} exit rows without a matching status change")
         w.event(t_last, "recovered", "; ".join(report.dropped) or "nothing dropped")
         w.close("recovered", state="recovered")
+
+
+def _inlet(b: dict, k: int) -> float | None:
+    """Frame k's inlet speed (m/s), where the log has it."""
+    speeds = b.get(fmt.INLET_SPEED.name)
+    return None if speeds is None else float(speeds[k])
 
 
 def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: list,
@@ -169,9 +176,10 @@ def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: 
                 left = (status != fmt.ACTIVE) & (full[log.sample] == fmt.ACTIVE)
                 full[log.sample[left]] = status[left]  # exits lost from the table
                 w.frame(t, b["gradient"][k], xy, full, _raw(b, k), exit_time,
-                        density=b["density"][k])
+                        density=b["density"][k], inlet_speed_m_per_s=_inlet(b, k))
             else:
-                w.frame(t, b["gradient"][k], xy, status, _raw(b, k), exit_time)
+                w.frame(t, b["gradient"][k], xy, status, _raw(b, k), exit_time,
+                        inlet_speed_m_per_s=_inlet(b, k))
             t_prev = t
         if limit < 0:  # stopped at a trial that cannot follow
             break

@@ -16,6 +16,7 @@ import math
 import os
 import zipfile
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -243,6 +244,22 @@ def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
                 warn(f"the solved field is not cached: {e}")
     flow.info["cached"] = False
     return flow
+
+
+def with_pulse_fields(raster: Raster, flow: FlowField, spec: FlowSpec, params,
+                      use_cache: bool = True, progress: Callable[[str], None] | None = None,
+                      warn: Callable[[str], None] | None = None) -> FlowField:
+    """The flow with what a pulsatile inflow of params (pulse-amplitude A) needs besides it:
+    a Navier-Stokes field also solved at v_f (1 - A) and v_f (1 + A), from the cache or
+    solved (engine.Pulse interpolates between them); any other flow as it is (scaled)."""
+    a = params.pulse_amplitude
+    if a == 0.0 or flow.model != "navier-stokes":
+        return flow
+    v = flow.inlet_speed_m_per_s
+    others = [cached_flow(raster, replace(spec, inlet_speed_m_per_s=speed), use_cache,
+                          progress, warn) for speed in (v * (1.0 - a), v * (1.0 + a))
+              if speed > 0.0]
+    return replace(flow, at_speeds=tuple(others))
 
 
 def _nearest_cached(raster: Raster, spec: FlowSpec, count: int = 2) -> list[FlowField]:

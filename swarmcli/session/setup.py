@@ -56,9 +56,10 @@ def prepare_flow(settings: TrialSettings, use_cache: bool = True,
     params = settings.params
     raster = rasterise(network, params.grid_spacing_m)
     if path is None:
-        flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), use_cache, progress,
-                                     warn)
-        return raster, flow, params
+        spec = flowstore.spec_of(settings)
+        flow = flowstore.cached_flow(raster, spec, use_cache, progress, warn)
+        return raster, flowstore.with_pulse_fields(raster, flow, spec, params, use_cache,
+                                                   progress, warn), params
     for key in ("flow-model", "mesh-size", "fluid-density"):
         if key in settings.given:
             raise ParameterError(f"{key} and flow-field exclude each other: {key} is a setting "
@@ -96,4 +97,5 @@ def open_log(sim: Simulation, settings: TrialSettings, source: GradientSource, l
     n = sim.params.particles
     plan = scale.plan(n, meta.bounds_m, meta.seed, sample=log.sample, threshold=log.threshold,
                       full=log.full)
-    return SessionWriter(path, meta, n, scale=plan)
+    return SessionWriter(path, meta, n, scale=plan,
+                         inlet_speed=sim.params.pulse_amplitude > 0.0)

@@ -116,6 +116,14 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
             raise LogFileError(f"log {r.path} has no frames to verify")
         params, raster = _setup(r)
         flow, where = _flow(r, raster, params, flow_field, use_cache, progress, warn)
+        if params.pulse_amplitude > 0.0 and flow.model == "navier-stokes":
+            from swarmcli.core.flow import FlowSpec
+            from swarmcli.session import flowstore
+
+            spec = FlowSpec(flow.model, flow.inlet_speed_m_per_s, params.mesh_size_m,
+                            params.viscosity_Pa_s, params.fluid_density_kg_m3)
+            flow = flowstore.with_pulse_fields(raster, flow, spec, params, use_cache, progress,
+                                               warn)
         result = VerifyResult(r.path, where, str(r.attrs.get("software_version", "?")))
         seeds = _seeds(r, params.seed)
         dtype, offset = r.encoding

@@ -158,7 +158,7 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
                 net.start_plan(s.start)
             _checked(p, names)
     groups: dict[tuple, list[PlannedPoint]] = {}
-    for p in plan.points:
+    for p in [*plan.points, *pulse_companions(plan.points)]:
         groups.setdefault(flow_key(p.settings), []).append(p)
     solved = set()
     if backend is not None and backend.kind != "serial":
@@ -183,6 +183,23 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
                 if name not in outlets:
                     outlets.append(name)
     return outlets
+
+
+def pulse_companions(points: tuple[PlannedPoint, ...]) -> list[PlannedPoint]:
+    """The points' steady twins at the other inlet speeds their pulsatile Navier-Stokes
+    inflows need (v_f (1 - A) and v_f (1 + A): engine.Pulse), so that those fields are solved
+    with the sweep's others, in parallel, before any trial runs."""
+    out = []
+    for p in points:
+        s, a = p.settings, p.settings.params.pulse_amplitude
+        if a == 0.0 or s.flow_field is not None or s.flow_model != "navier-stokes":
+            continue
+        v = s.params.flow_m_per_s
+        for speed in (v * (1.0 - a), v * (1.0 + a)):
+            if speed > 0.0:
+                params = replace(s.params, flow_m_per_s=speed, pulse_amplitude=0.0)
+                out.append(replace(p, settings=replace(s, params=params)))
+    return out
 
 
 def solve_in_parallel(groups: list[list[PlannedPoint]], backend: Backend,

@@ -220,6 +220,9 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
     params = settings.params
     if settings.flow_field is not None:  # the field file's inlet speed, as prepare_flow does
         params = replace(params, flow_m_per_s=flow.inlet_speed_m_per_s)
+    else:  # not kept with the field: the fields of a pulse depend on its amplitude
+        flow = flowstore.with_pulse_fields(raster, flow, flowstore.spec_of(settings), params,
+                                           True, progress, warn)
     return raster, flow, params
 
 

@@ -125,7 +125,8 @@ class RecordingWriter:
     def end_trial(self, t_s, reason):
         self.calls.append(("end", t_s, reason))
 
-    def frame(self, t_s, gradient, positions, status, exit_time=None, raw_input=None):
+    def frame(self, t_s, gradient, positions, status, exit_time=None, raw_input=None,
+              inlet_speed_m_per_s=None):
         self.calls.append(("frame", t_s))
 
     def event(self, t_s, kind, text):

@@ -159,3 +159,18 @@ def test_physics_options_are_sweep_axes():
         grid.parse_vary("mobility=paper,cylinder")
     with pytest.raises(ParameterError, match="floor-friction = 11 is out of range"):
         grid.parse_vary("floor-friction=1,11")
+    assert grid.parse_vary("brownian=off,on").values == ("off", "on")
+    assert grid.parse_vary("pulse-amplitude=0:0.5:0.25").values == (0.0, 0.25, 0.5)
+    with pytest.raises(ParameterError, match="pulse-amplitude = 1.5 is out of range"):
+        grid.parse_vary("pulse-amplitude=0.5,1.5")
+
+
+def test_a_pulsed_navier_stokes_sweep_solves_its_speeds_before_the_trials():
+    """The fields at v_f (1 -+ A) of a pulsatile point are planned with the sweep's own."""
+    from swarmcli.sweep.plan import make_plan, pulse_companions
+
+    plan = make_plan({"network": "straight", "flow": 0.01}, vary=["pulse-amplitude=0,0.5"],
+                     trials=1, logs=False)
+    twins = pulse_companions(plan.points)
+    assert [t.settings.params.flow_m_per_s for t in twins] == [0.005, 0.015]
+    assert all(t.settings.params.pulse_amplitude == 0 for t in twins)

@@ -94,6 +94,7 @@ class _Sim:
         self.time_s = 0.0
         self.positions, self.status = np.zeros((2, 2)), np.zeros(2, np.int16)
         self.exit_time = np.full(2, np.nan)
+        self.inlet_speed_m_per_s = 0.005
 
 
 def _thinned_frames(steps: int) -> _Recorder:
