@@ -22,6 +22,7 @@ from swarmcli.cli.network import network_app
 from swarmcli.cli.options import STATE
 from swarmcli.cli.replay import replay
 from swarmcli.cli.report import report
+from swarmcli.cli.sensitivity import sensitivity
 from swarmcli.cli.steer import steer
 from swarmcli.cli.sweep import sweep
 from swarmcli.cli.validate import validate
@@ -60,6 +61,7 @@ app.command(rich_help_panel="Live")(steer)
 for _command in (info, check, recover, export):
     app.command(rich_help_panel="Analysis")(_command)
 app.command(rich_help_panel="Studies")(sweep)
+app.command(rich_help_panel="Studies")(sensitivity)
 app.command(rich_help_panel="Analysis")(replay)
 app.command(rich_help_panel="Analysis")(report)
 app.command(rich_help_panel="Analysis")(validate)

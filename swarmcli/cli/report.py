@@ -25,8 +25,9 @@ def report(
         "--out", "-o", help="the figure to write: .png, .svg or .pdf", show_default=False)],
     kind: Annotated[str | None, typer.Option(
         "--kind", help="success (against --x, one line per --group) | outlets | density | "
-        "input | time-to-goal | learning | overview [default: success for sweeps, overview "
-        "(density, outlets, input, time to goal) for logs]", rich_help_panel=FIGURE,
+        "input | time-to-goal | learning | overview | sensitivity (a tornado chart of swarm "
+        "sensitivity) [default: success for sweeps, overview (density, outlets, input, time "
+        "to goal) for logs]", rich_help_panel=FIGURE,
         show_default=False)] = None,
     x: Annotated[str | None, typer.Option(
         "--x", help="the parameter on the x axis (flow, gradient-limit, field, ...) "
@@ -53,7 +54,8 @@ def report(
 ) -> None:
     """Figures from sweeps and sessions: success against a parameter (the paper's Figs. 7
     and 8), outlet shares, trajectory density, input over time, time to goal, learning
-    curves; --table writes the numbers behind them."""
+    curves, the tornado chart of a sensitivity study; --table writes the numbers behind
+    them."""
     from swarmcli.plots.report import FORMATS
 
     suffix = out.suffix.lower()

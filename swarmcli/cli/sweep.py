@@ -173,16 +173,9 @@ def sweep(
             result = run_sweep(plan, folder, force=force, backend=backend,
                                tracker=tracker_for(plan), say=_say, progress=solve_progress(),
                                warn=warn)
-    except (KeyboardInterrupt, Terminated) as e:
-        name = "SIGINT" if isinstance(e, KeyboardInterrupt) else e.name
-        if (folder / "summary.csv").exists():
-            typer.echo(f"swarm: sweep stopped by {name}; the completed trials are kept in "
-                       f"{folder}; run the same command with --out {folder} to resume",
-                       err=True)
-        else:
-            typer.echo(f"swarm: sweep stopped by {name} before its first trial", err=True)
-        raise typer.Exit(EXIT_INTERRUPTED if isinstance(e, KeyboardInterrupt)
-                         else e.exit_code) from None
+    except BaseException as e:
+        interrupted(e, folder, "sweep", Terminated)
+        raise
     s = result.summary
     sim, wall = result.simulated_s, result.elapsed_s
     speed = (f", {sim:.0f} s simulated ({sim / wall:.0f}x real time)"
@@ -194,6 +187,21 @@ def sweep(
         typer.echo(json.dumps(s, allow_nan=False))
     else:
         typer.echo(table(s, [a.key for a in plan.axes]))
+
+
+def interrupted(e: BaseException, folder: Path, what: str, terminated: type) -> None:
+    """If e is Ctrl-C or a terminating signal (``terminated``): say what is kept and exit
+    with its code; any other exception is the caller's to raise."""
+    if not isinstance(e, KeyboardInterrupt | terminated):
+        return
+    name = "SIGINT" if isinstance(e, KeyboardInterrupt) else e.name  # type: ignore[attr-defined]
+    if (folder / "summary.csv").exists():
+        typer.echo(f"swarm: {what} stopped by {name}; the completed trials are kept in "
+                   f"{folder}; run the same command with --out {folder} to resume", err=True)
+    else:
+        typer.echo(f"swarm: {what} stopped by {name} before its first trial", err=True)
+    raise typer.Exit(EXIT_INTERRUPTED if isinstance(e, KeyboardInterrupt)
+                     else e.exit_code) from None  # type: ignore[attr-defined]
 
 
 def on_backend(plan, name: str, executor):

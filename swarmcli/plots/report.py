@@ -23,7 +23,9 @@ def draw(report):
     plt = pyplot()
     panels = report.panels
     if len(panels) == 1 and panels[0].kind == "input" and panels[0].data["stacked"]:
-        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, dpi=120)
+        rows = 4 if panels[0].data.get("pulsed") else 3
+        fig, axes = plt.subplots(rows, 1, figsize=(8, 7 + 2 * (rows - 3)), sharex=True,
+                                 dpi=120)
         _input_stacked(axes, panels[0])
         return fig
     if len(panels) == 1:
@@ -129,16 +131,64 @@ def _input(ax, panel) -> None:
 
 def _input_stacked(axes, panel) -> None:
     names = (("gx", "gx (mT/m)"), ("gy", "gy (mT/m)"), ("g", "|g| (mT/m)"))
-    for ax, (key, label) in zip(axes, names, strict=True):
+    for ax, (key, label) in zip(axes, names, strict=False):
         for k, t in enumerate(panel.data["traces"]):
             ax.plot(t["t"], t[key], color=f"C{k % 10}", linewidth=0.9, label=t["label"],
                     **STEPS)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    if len(axes) > len(names):  # a pulsatile inflow: the inlet speed at each frame's time
+        ax = axes[len(names)]
+        for k, t in enumerate(panel.data["traces"]):
+            if t["inlet"] is not None:
+                ax.plot(t["t"], t["inlet"] * 1e3, color=f"C{k % 10}", linewidth=0.9,
+                        label=t["label"], gid=f"inlet:{t['label']}")
+        ax.set_ylabel("inlet speed (mm/s)")
+        ax.grid(alpha=0.3)
     axes[0].set_title(panel.title, fontsize=10)
     axes[-1].set_xlabel(panel.x_label)
     if len(panel.data["traces"]) > 1:
         axes[0].legend(fontsize=8)
+
+
+def _sensitivity(ax, panel) -> None:
+    """A tornado chart: one row per assumption (largest change on top), one bar per value
+    from 0 to its change in success (with one site: +- its standard error over the paired
+    trials; with several: the range over the sites)."""
+    d = panel.data
+    order = d["order"]
+    height = 0.8
+    for row, name in enumerate(order):
+        values = d["bars"][name]
+        k = len(values)
+        for j, (value, (lo, hi)) in enumerate(values.items()):
+            y = len(order) - 1 - row + (j - (k - 1) / 2) * height / k
+            color = f"C{j % 10}"
+            if d["one_site"]:
+                se = d["se"].get((name, value))
+                ax.barh(y, hi, height=height / k * 0.9, color=color, alpha=0.8,
+                        xerr=None if se is None else se, capsize=2,
+                        gid=f"bar:{name}:{value}")
+            else:
+                ax.barh(y, hi - lo, left=lo, height=height / k * 0.9, color=color, alpha=0.8,
+                        gid=f"bar:{name}:{value}")
+            end = hi if abs(hi) >= abs(lo) else lo
+            se = d["se"].get((name, value)) if d["one_site"] else None
+            end += 0.0 if se is None else (se if end >= 0 else -se)  # past the error bar
+            ax.annotate(value, (end, y), xytext=(4 if end >= 0 else -4, 0),
+                        textcoords="offset points", va="center",
+                        ha="left" if end >= 0 else "right", fontsize=7)
+    ax.set_yticks(range(len(order)))
+    ax.set_yticklabels(list(reversed(order)), fontsize=8)
+    ax.axvline(0.0, color="black", linewidth=0.8)
+    span = max([abs(x) for n in order for lh in d["bars"][n].values() for x in lh] or [1.0])
+    ax.set_xlim(-1.25 * span - 1, 1.25 * span + 1)
+    base = d["baseline"]
+    if len(base) == 1 and base[0][1] is not None:
+        ax.text(0.01, 0.01, f"baseline {base[0][1]:.1f}%", transform=ax.transAxes,
+                fontsize=8, va="bottom")
+    _labels(ax, panel)
+    ax.grid(alpha=0.3, axis="x")
 
 
 def _time_to_goal(ax, panel) -> None:
@@ -175,4 +225,4 @@ def _learning(ax, panel) -> None:
 
 
 DRAW = {"success": _success, "outlets": _outlets, "density": _density, "input": _input,
-        "time-to-goal": _time_to_goal, "learning": _learning}
+        "time-to-goal": _time_to_goal, "learning": _learning, "sensitivity": _sensitivity}

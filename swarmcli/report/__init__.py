@@ -17,5 +17,9 @@ def make_report(paths: list[str | Path], kind: str | None = None, x: str | None 
     from swarmcli.report.panels import build, resolve_kind
 
     kind = resolve_kind(kind, input_kind(paths), by)
+    if kind == "sensitivity":
+        from swarmcli.report.panels import sensitivity
+
+        return sensitivity(paths)
     table = collect(paths, exit_times=kind == "time-to-goal")
     return build(table, kind, x=x, group=group, paper=paper)

@@ -21,8 +21,9 @@ from swarmcli.errors import ParameterError
 from swarmcli.report import stats
 from swarmcli.report.collect import LOG, SWEEP, TrialRow, TrialTable
 
-KINDS = ("success", "outlets", "density", "input", "time-to-goal", "learning", "overview")
-SWEEP_KINDS = ("success", "outlets", "density", "time-to-goal")
+KINDS = ("success", "outlets", "density", "input", "time-to-goal", "learning", "overview",
+         "sensitivity")
+SWEEP_KINDS = ("success", "outlets", "density", "time-to-goal", "sensitivity")
 PAPER_X = {"fig7": "flow", "fig8": "gradient-limit"}
 NAMES = {"flow": "inlet flow speed", "gradient-limit": "gradient limit",
          "field": "magnetic field B", "duration": "trial time limit", "particles": "chains"}
@@ -317,32 +318,94 @@ def density(table: TrialTable) -> Panel:
                   "logs": [str(p) for p in logs]})
 
 
+# -- sensitivity (swarm sensitivity) ----------------------------------------------------------
+
+def sensitivity(paths: list[str | Path]) -> Report:
+    """The tornado chart of a sensitivity study (its sensitivity.json): per assumption, the
+    change in success against the baseline of each of its values. With several sites, each
+    bar spans the changes over all of them (the table has every site's)."""
+    import json
+
+    from swarmcli.sweep.sensitivity import FILE, FORMAT
+
+    if len(paths) != 1:
+        raise ParameterError(f"--kind sensitivity draws one study; got {len(paths)} inputs; "
+                             "allowed: one folder of swarm sensitivity")
+    path = Path(paths[0]) / FILE
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise ParameterError(f"--kind sensitivity needs {path}, written by swarm sensitivity "
+                             "--out FOLDER; allowed: such a folder") from None
+    if doc.get("format") != FORMAT:
+        raise ParameterError(f"{path} is not a swarm sensitivity study")
+    rows: list[dict[str, Any]] = []
+    bars: dict[str, dict[str, list[float]]] = {}
+    what: dict[str, str] = {}
+    for site in doc["sites"]:
+        for a in site["assumptions"]:
+            what[a["name"]] = a["what"]
+            for v in a["variants"]:
+                c = v["change"]
+                rows.append({"site": site["site"], "assumption": a["name"], "value": v["value"],
+                             "baseline_percent": (site["baseline"] or {}).get("mean"),
+                             "success_percent": v["success"]["mean"],
+                             "change_points": c["mean"], "change_sd": c["sd"],
+                             "change_se": c["se"], "trials": c["n"]})
+                if c["mean"] is not None:
+                    bars.setdefault(a["name"], {}).setdefault(v["value"], []).append(c["mean"])
+    order = sorted(bars, key=lambda n: -max(abs(x) for vs in bars[n].values() for x in vs))
+    sites = [s["site"] for s in doc["sites"]]
+    one = len(sites) == 1
+    title = (f"which assumption matters: {sites[0]}" if one else
+             f"which assumption matters: {len(sites)} sites")
+    data = {"order": order, "bars": {n: {v: (min(xs), max(xs)) for v, xs in bars[n].items()}
+                                     for n in order},
+            "what": what, "one_site": one,
+            "baseline": [(s["site"], (s["baseline"] or {}).get("mean")) for s in doc["sites"]],
+            "se": {(r["assumption"], r["value"]): r["change_se"] for r in rows} if one else {}}
+    panel = Panel("sensitivity", title, "change in success against the baseline (points of %)",
+                  "", rows, data, {"controller": doc["controller"], "trials": doc["trials"]})
+    trials = sum(r["trials"] or 0 for r in rows) + sum((s["baseline"] or {}).get("n", 0)
+                                                       for s in doc["sites"])
+    return Report("sensitivity", [panel], trials, [str(paths[0])])
+
+
 # -- input over time ------------------------------------------------------------------------
 
 def inputs(table: TrialTable, stacked: bool) -> Panel:
-    """The commanded gradient (mT/m) of every frame of each session, on session time."""
+    """The commanded gradient (mT/m) of every frame of each session, on session time, and
+    the inlet speed (m/s) of sessions with a pulsatile inflow (their logs hold it)."""
+    from swarmcli.replay.format import INLET_SPEED
     from swarmcli.replay.reader import LogReader
 
     traces, rows = [], []
     for path in _logs(table, "input"):
         with LogReader(path) as r:
-            t, g, k = [], [], []
-            for _, b in r.blocks(names=("time", "gradient", "trial")):
-                t.append(b["time"])
-                g.append(b["gradient"])
-                k.append(b["trial"])
-            t = np.concatenate(t) if t else np.zeros(0)
-            g = np.concatenate(g).reshape(-1, 2) if g else np.zeros((0, 2))
-            k = np.concatenate(k) if k else np.zeros(0, dtype=int)
+            pulsed = INLET_SPEED.name in r.frame_names
+            names = ("time", "gradient", "trial", *((INLET_SPEED.name,) if pulsed else ()))
+            cols: dict[str, list] = {k: [] for k in names}
+            for _, b in r.blocks(names=names):
+                for key in names:
+                    cols[key].append(b[key])
+            t = np.concatenate(cols["time"]) if cols["time"] else np.zeros(0)
+            g = (np.concatenate(cols["gradient"]).reshape(-1, 2) if cols["gradient"]
+                 else np.zeros((0, 2)))
+            k = np.concatenate(cols["trial"]) if cols["trial"] else np.zeros(0, dtype=int)
+            v = (np.concatenate(cols[INLET_SPEED.name]) if pulsed and len(t) else None)
             who = str(r.attrs.get("participant", "")) or path.stem
             label = f"{who} {r.attrs.get('trial', '')}".strip()
         mag = np.hypot(g[:, 0], g[:, 1])
-        traces.append({"label": label, "t": t, "gx": g[:, 0], "gy": g[:, 1], "g": mag})
+        traces.append({"label": label, "t": t, "gx": g[:, 0], "gy": g[:, 1], "g": mag,
+                       "inlet": v})
         rows += [{"session": label, "time_s": float(t[i]), "trial": int(k[i]),
                   "gx_mT_per_m": float(g[i, 0]), "gy_mT_per_m": float(g[i, 1]),
-                  "magnitude_mT_per_m": float(mag[i])} for i in range(len(t))]
+                  "magnitude_mT_per_m": float(mag[i]),
+                  **({} if v is None else {"inlet_speed_m_per_s": float(v[i])})}
+                 for i in range(len(t))]
     return Panel("input", "input: commanded gradient", "session time (s)", "gradient (mT/m)",
-                 rows, {"traces": traces, "stacked": stacked})
+                 rows, {"traces": traces, "stacked": stacked,
+                        "pulsed": any(t["inlet"] is not None for t in traces)})
 
 
 # -- time to goal ---------------------------------------------------------------------------

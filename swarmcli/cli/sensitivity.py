@@ -1,0 +1,156 @@
+"""The ``swarm sensitivity`` command: which assumption of the model changes the success.
+
+Only typer is imported at the top; the sweep package is imported when the command runs.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from swarmcli.cli.options import (
+    Duration,
+    FlowModel,
+    Goal,
+    Network,
+    Particles,
+    reports_errors,
+    solve_progress,
+    trial_options,
+    warn,
+    with_physics_options,
+)
+from swarmcli.cli.sweep import RUN, interrupted
+
+STUDY = "Study"
+OUT = "Outputs"
+# trial_options reads these keys of the command's locals; the others are not options here
+NOT_HERE = ("flow", "field", "gradient_limit", "friction", "particle_diameter",
+            "particle_density", "chain_length", "viscosity", "fluid_density", "magnetization",
+            "drag_diameter", "dt", "minor_steps", "grid_spacing", "mesh_size", "flow_field",
+            "start")
+
+
+def _say(line: str) -> None:
+    typer.echo(f"sensitivity: {line}", err=True)
+
+
+@reports_errors
+@with_physics_options
+def sensitivity(
+    at: Annotated[list[str] | None, typer.Option(
+        "--at", help="an operating point: fig7 or fig8 (every point of the paper's study), or "
+        "KEY=VALUE,... (start=clump,flow=0.06); repeatable [default: fig7 and fig8]",
+        rich_help_panel=STUDY, show_default=False, metavar="SITE")] = None,
+    assumption: Annotated[list[str] | None, typer.Option(
+        "--assumption", help="the assumptions to change, one at a time (comma-separated, "
+        "repeatable): friction, floor-friction, mobility, dt, grid-spacing, mesh-size, "
+        "chain-length, magnetization-law, brownian, pulse [default: all]",
+        rich_help_panel=STUDY, show_default=False, metavar="NAMES")] = None,
+    morris: Annotated[int, typer.Option(
+        "--morris", min=0, help="also Morris screening (SALib) with this many trajectories "
+        "over friction, floor-friction, dt, chain-length, pulse-amplitude, brownian (0: none)",
+        rich_help_panel=STUDY)] = 0,
+    levels: Annotated[int, typer.Option(
+        "--levels", min=2, help="levels of the Morris grid (even)", rich_help_panel=STUDY)] = 4,
+    trials: Annotated[int | None, typer.Option(
+        "--trials", min=1, help="trials per point, the same seeds at every point of a site "
+        "[default: 10]", rich_help_panel=STUDY, show_default=False)] = None,
+    controller: Annotated[str | None, typer.Option(
+        "--controller", help="the autopilot that steers every trial [default: the best one]",
+        rich_help_panel=STUDY, show_default=False)] = None,
+    seed: Annotated[int | None, typer.Option(
+        "--seed", min=0, help="seed of the study [default: 0]", rich_help_panel=STUDY,
+        show_default=False)] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="output folder; a rerun into it resumes [default: "
+        "sensitivity/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Start over in an --out folder made with other settings.",
+        rich_help_panel=OUT)] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print sensitivity.json on stdout at the end.", rich_help_panel=OUT)
+    ] = False,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", min=1, help="worker processes (1: serially in this process) "
+        "[default: one per core]", rich_help_panel=RUN, show_default=False)] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="run on the Dask cluster at tcp://HOST:PORT (swarm[cluster])",
+        rich_help_panel=RUN, show_default=False)] = None,
+    dask: Annotated[str | None, typer.Option(
+        "--dask", help="local: start a local Dask cluster of --workers workers "
+        "(swarm[cluster])", rich_help_panel=RUN, show_default=False)] = None,
+    network: Network = None,
+    goal: Goal = None,
+    particles: Particles = None,
+    duration: Duration = None,
+    flow_model: FlowModel = None,
+    config: Annotated[Path | None, typer.Option(
+        "--config", help="TOML file with the keys of swarm steer's options: the baseline "
+        "(options win)", show_default=False)] = None,
+    physics: dict[str, Any] | None = None,  # with_physics_options
+) -> None:
+    """Change one assumption of the model at a time and see what it does to success.
+
+    At every site (operating point) the autopilot runs --trials trials of the baseline (the
+    paper's model, or the settings given) and of each assumption's documented variants
+    (README, Which assumption matters), all on the same seeds; sensitivity.json holds the
+    change in success per assumption against the baseline, and `swarm report --kind
+    sensitivity` draws it as a tornado chart. Runs as a sweep: workers, Dask, resume.
+    """
+    from swarmcli.signals import Terminated, terminate_on_signals
+    from swarmcli.sweep.executor import choose
+    from swarmcli.sweep.progress import tracker_for
+    from swarmcli.sweep.sensitivity import FILE, analyse, make_sensitivity_plan, table
+    from swarmcli.sweep.study import run_sweep
+
+    values = {**locals(), **dict.fromkeys(NOT_HERE)}
+    options = trial_options(values)
+    plan = make_sensitivity_plan(options, config, at=at, assumptions=assumption, morris=morris,
+                                 levels=levels, trials=trials, controller=controller, seed=seed)
+    backend = choose(workers, scheduler, dask)
+    folder = out if out is not None else _default_out()
+    sites = len({d["site"] for d in plan.design})
+    _say(f"{sites} site(s) x {len(plan.points) // sites} points x {plan.trials} trials = "
+         f"{plan.total_trials} trials of autopilot {plan.controller} into {folder}")
+    try:
+        with terminate_on_signals():
+            result = run_sweep(plan, folder, force=force, backend=backend,
+                               tracker=tracker_for(plan), say=_say, progress=solve_progress(),
+                               warn=warn)
+    except BaseException as e:
+        interrupted(e, folder, "sensitivity study", Terminated)
+        raise
+    rows = _rows(folder)
+    study = analyse(plan, rows)
+    path = Path(folder) / FILE
+    from swarmcli.fileio import write_atomic
+
+    write_atomic(path, json.dumps(study, indent=1, allow_nan=False) + "\n")
+    _say(f"{result.ran} trials run in {result.elapsed_s:.1f} s; the changes in {path}; "
+         f"draw them with: swarm report {folder} --kind sensitivity -o tornado.png")
+    if as_json:
+        typer.echo(json.dumps(study, allow_nan=False))
+    else:
+        typer.echo(table(study))
+
+
+def _rows(folder: Path) -> dict:
+    """The study's rows as the sweep wrote them (its manifest names the columns)."""
+    from swarmcli.sweep.outputs import MANIFEST, SweepDir
+
+    cols = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))["columns"]
+    return SweepDir(Path(folder), cols, {}).completed()
+
+
+def _default_out(now: dt.datetime | None = None) -> Path:
+    stamp = (now or dt.datetime.now()).strftime("%Y%m%d-%H%M%S")
+    base = path = Path("sensitivity") / stamp
+    k = 2
+    while path.exists():
+        path, k = Path(f"{base}-{k}"), k + 1
+    return path
