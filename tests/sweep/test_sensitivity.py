@@ -115,3 +115,19 @@ def test_default_sites_are_the_papers_points_and_bad_input_is_refused():
     r = CliRunner().invoke(app, ["sensitivity", "--morris", "3", "--levels", "3", "--at",
                                  "flow=0.01"])
     assert r.exit_code == 2 and "even number of levels" in r.output
+
+
+def test_a_study_on_a_dask_cluster_gives_the_serial_rows(tmp_path):
+    """The sweep machinery's Dask backend (a real LocalCluster) runs a study's design with the
+    same seeds and outcomes as one worker in this process."""
+    args = ["sensitivity", "--network", "straight", "--particles", "30", "--duration", "1.5",
+            "--at", "flow=0.01", "--assumption", "dt", "--trials", "2", "--flow-model",
+            "poiseuille", "--json"]
+    runs = {}
+    for name, how in (("serial", ["--workers", "1"]), ("dask", ["--dask", "local",
+                                                                 "--workers", "2"])):
+        r = CliRunner().invoke(app, [*args, *how, "--out", str(tmp_path / name)])
+        assert r.exit_code == 0, r.output
+        runs[name] = sorted((row["point"], row["trial"], row["seed"], row["success_percent"],
+                             row["outlet_out"]) for row in _rows(tmp_path / name))
+    assert runs["dask"] == runs["serial"] and len(runs["serial"]) == 3 * 2
