@@ -170,7 +170,7 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
             _checked(group[0], lambda s=s: prepared(s, None, warn))
         else:
             if say is not None:
-                source = s.flow_field or field_words(s)
+                source = s.flow_field or field_words(s, list(groups.values()))
                 say(f"flow field {k}/{len(groups)}: {source} in {s.network}")
             _checked(group[0], lambda s=s: prepared(s, progress, warn))
         for p in group:
@@ -185,16 +185,16 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
     return outlets
 
 
-def field_words(s: TrialSettings) -> str:
-    """A solved field in words: its model and speed, and its grid and mesh where they are not
-    the defaults (the fields of a study that varies them differ in nothing else)."""
-    from swarmcli.core.params import Params
+FIELD_SETTINGS = (("grid", "grid_spacing_m", 1e6, "um"), ("mesh", "mesh_size_m", 1e3, "mm"))
 
-    p, default = s.params, Params()
-    more = [f"{name} {getattr(p, attr) * scale:g} {unit}"
-            for name, attr, scale, unit in (("grid", "grid_spacing_m", 1e6, "um"),
-                                            ("mesh", "mesh_size_m", 1e3, "mm"))
-            if getattr(p, attr) != getattr(default, attr)]
+
+def field_words(s: TrialSettings, groups: list[list[PlannedPoint]]) -> str:
+    """A field of the groups in words: its model and speed, and its grid and mesh where the
+    groups' fields differ in them (a sensitivity study solves several at one speed)."""
+    p = s.params
+    varied = [(name, attr, scale, unit) for name, attr, scale, unit in FIELD_SETTINGS
+              if len({getattr(g[0].settings.params, attr) for g in groups}) > 1]
+    more = [f"{name} {getattr(p, attr) * scale:g} {unit}" for name, attr, scale, unit in varied]
     return f"{s.flow_model} at {p.flow_m_per_s:g} m/s" + (f" ({', '.join(more)})" if more
                                                           else "")
 
@@ -272,7 +272,7 @@ def solve_in_parallel(groups: list[list[PlannedPoint]], backend: Backend,
             verb = "solved" if record["solved"] else "found in the cache"
             also = [f"{k}/{len(groups)}" for k in wanted[number[job.index]][1:]]
             same = f" (and {', '.join(also)}, the same field)" if also else ""
-            say(f"flow field {job.index}/{len(groups)}{same}: {field_words(s)} in "
+            say(f"flow field {job.index}/{len(groups)}{same}: {field_words(s, groups)} in "
                 f"{s.network}: {verb} in "
                 f"{record['seconds']:.1f} s by worker process {record['pid']}{how}")
         done.update(wanted[number[job.index]])

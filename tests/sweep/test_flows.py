@@ -22,8 +22,8 @@ from tests.sweep.conftest import small_plan
 # Navier-Stokes in the y network on a coarse mesh: about a second a solve
 NS = dict(flow_model="navier-stokes", mesh_size=0.2)
 SOLVED = re.compile(r"flow field (\d+)/(\d+)(?: \(and (.+), the same field\))?: "
-                    r"navier-stokes at ([0-9.]+) m/s in \S+: solved in [0-9.]+ s by worker "
-                    r"process (\d+): \d+ Newton steps from (.+)$")
+                    r"navier-stokes at ([0-9.]+) m/s(?: \(mesh [0-9.]+ mm\))? in \S+: "
+                    r"solved in [0-9.]+ s by worker process (\d+): \d+ Newton steps from (.+)$")
 
 
 @pytest.fixture
