@@ -10,6 +10,7 @@ positions spread over the network).
 
     python bench/autopilot.py                          # every autopilot, 10 seeds
     python bench/autopilot.py --controllers expert --seeds 5 --points fig7
+    python bench/autopilot.py --controllers operator   # the simulated person (device/operator)
     python bench/autopilot.py --json
 """
 
@@ -30,6 +31,7 @@ from swarmcli.core.control import (
     make_controller,
 )
 from swarmcli.core.engine import Simulation
+from swarmcli.device.autopilot import parse_autopilot
 from swarmcli.report.paper import PAPER_POINTS
 from swarmcli.session.settings import resolve
 from swarmcli.session.setup import prepare_flow
@@ -50,7 +52,7 @@ def points(which: str) -> list[tuple]:
 def run_trial(controller, raster, flow, params, start: str) -> tuple[float, float, int]:
     """Success %, total seconds spent in command(), and the number of commands."""
     sim = Simulation(params, raster, flow, start=start)
-    controller.reset(raster, sim.goal, params.gradient_limit_T_per_m)
+    controller.reset(raster, sim.goal, params.gradient_limit_T_per_m, seed=params.seed)
     spent, calls = 0.0, 0
     clock = time.perf_counter
     while not sim.finished:
@@ -64,6 +66,13 @@ def run_trial(controller, raster, flow, params, start: str) -> tuple[float, floa
     return sim.outcome().success_percent, spent, calls
 
 
+def pilot(name: str):
+    """A controller by name, or the simulated operator (``operator[:KEY=VALUE,...]``)."""
+    if name.startswith("operator"):
+        return parse_autopilot(f"autopilot:{name}", 0.5).controller
+    return make_controller(name)
+
+
 def command_cost(name: str, raster, n: int, repeats: int = 50) -> float:
     """Mean seconds per command on n positions spread over the network."""
     rng = np.random.default_rng(1)
@@ -74,7 +83,7 @@ def command_cost(name: str, raster, n: int, repeats: int = 50) -> float:
         pts = np.concatenate([pts, cand[raster.contains(cand)]])
     pts = np.ascontiguousarray(pts[:n])
     status = np.zeros(n, dtype=np.int16)
-    c = make_controller(name)
+    c = pilot(name)
     c.reset(raster, raster.network.goal, 0.5)
     c.command(0.0, pts, status)  # warm-up (numba, caches)
     t0 = time.perf_counter()
@@ -103,7 +112,7 @@ def main() -> None:
             prepared[flow_m_s] = prepare_flow(settings)
         raster, flow, params = prepared[flow_m_s]
         for name in names:
-            controller = make_controller(name)
+            controller = pilot(name)
             if name == "expert" and args.tune:
                 controller = ExpertController(ExpertTuning(**_knobs(args.tune)))
             rates, spent, calls = [], 0.0, 0

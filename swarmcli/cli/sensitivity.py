@@ -61,7 +61,8 @@ def sensitivity(
         "--trials", min=1, help="trials per point, the same seeds at every point of a site "
         "[default: 10]", rich_help_panel=STUDY, show_default=False)] = None,
     controller: Annotated[str | None, typer.Option(
-        "--controller", help="the autopilot that steers every trial [default: the best one]",
+        "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
+        "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
         rich_help_panel=STUDY, show_default=False)] = None,
     seed: Annotated[int | None, typer.Option(
         "--seed", min=0, help="seed of the study [default: 0]", rich_help_panel=STUDY,

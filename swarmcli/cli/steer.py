@@ -76,7 +76,8 @@ def steer(
         "(default: live, in real time, in the terminal view).")] = False,
     input: Annotated[str | None, typer.Option(
         "--input", help="falcon | mock (a simulated Falcon) | keyboard | none | constant:GX,GY "
-        "(mT/m) | script:FILE (CSV t_s,gx_mT_per_m,gy_mT_per_m) | autopilot[:NAME] [default: a "
+        "(mT/m) | script:FILE (CSV t_s,gx_mT_per_m,gy_mT_per_m) | autopilot[:NAME] (none, greedy, "
+        "expert, operator[:KEY=VALUE,...]: a simulated person) [default: a "
         "Falcon if one is connected, else the keyboard on a terminal, else none]",
         show_default=False)] = None,
     trials: Annotated[int | None, typer.Option(

@@ -80,7 +80,8 @@ def sweep(
         "--trials", min=1, help="trials per grid point [default: the preset's, else 10]",
         rich_help_panel=GRID, show_default=False)] = None,
     controller: Annotated[str | None, typer.Option(
-        "--controller", help="the autopilot that steers every trial [default: the best one]",
+        "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
+        "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
         rich_help_panel=GRID, show_default=False)] = None,
     seed: Annotated[int | None, typer.Option(
         "--seed", min=0, help="seed of the sweep; trial i of a point gets a seed derived "

@@ -36,16 +36,22 @@ class Controller:
     name = "none"
     summary = "zero input: the swarm splits with the flow"
 
-    def reset(self, raster: Raster, goal: str, limit_T_per_m: float) -> None:
-        """Start a trial in ``raster.network`` toward ``goal`` with this gradient limit."""
+    def reset(self, raster: Raster, goal: str, limit_T_per_m: float, seed: int = 0) -> None:
+        """Start a trial in ``raster.network`` toward ``goal`` with this gradient limit; the
+        trial's seed is for controllers that draw random numbers (these do not)."""
         self.raster, self.goal, self.limit = raster, goal, float(limit_T_per_m)
 
-    def command(self, t_s: float, positions: np.ndarray, status: np.ndarray
-                ) -> tuple[float, float]:
+    def command(self, t_s: float, positions: np.ndarray, status: np.ndarray,
+                previous: tuple | None = None) -> tuple[float, float]:
         """The gradient (T/m) for the major step that starts at trial time ``t_s``.
 
         ``positions`` (N, 2) in m and ``status`` (N,) (0 = still in the network) of every
-        chain. Returns at most ``limit`` in magnitude.
+        chain. ``previous``: where these chains were dt seconds ago, (positions, dt), for a
+        caller that knows it otherwise than from the last command's positions (a simulated
+        person who sees no identities estimates it from the picture), and optionally the
+        gradient that acted meanwhile, (positions, dt, (gx, gy)) (a person's hand applies its
+        commands late); None: from the last command. Returns at most ``limit`` in
+        magnitude.
         """
         return (0.0, 0.0)
 
@@ -67,12 +73,12 @@ class GreedyController(Controller):
     name = "greedy"
     summary = "mean direction down the geodesic distance to the goal, at the limit"
 
-    def reset(self, raster: Raster, goal: str, limit_T_per_m: float) -> None:
+    def reset(self, raster: Raster, goal: str, limit_T_per_m: float, seed: int = 0) -> None:
         super().reset(raster, goal, limit_T_per_m)
         self.map = goal_map(raster, goal)
 
-    def command(self, t_s: float, positions: np.ndarray, status: np.ndarray
-                ) -> tuple[float, float]:
+    def command(self, t_s: float, positions: np.ndarray, status: np.ndarray,
+                previous: tuple | None = None) -> tuple[float, float]:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         sx, sy, _ = mean_direction(pos, status, self.raster.grid.scalars(), self.map.direction)
         return at_limit(sx, sy, self.limit)
@@ -137,7 +143,7 @@ class ExpertController(Controller):
     def __init__(self, tuning: ExpertTuning | None = None):
         self.tuning = tuning or ExpertTuning()
 
-    def reset(self, raster: Raster, goal: str, limit_T_per_m: float) -> None:
+    def reset(self, raster: Raster, goal: str, limit_T_per_m: float, seed: int = 0) -> None:
         super().reset(raster, goal, limit_T_per_m)
         t = self.tuning
         self.map = goal_map(raster, goal)
@@ -165,11 +171,16 @@ class ExpertController(Controller):
         self.weight, self.harm = np.zeros(k), np.zeros(k)
         self.samples = np.zeros(t.samples)
 
-    def command(self, t_s: float, positions: np.ndarray, status: np.ndarray
-                ) -> tuple[float, float]:
+    def command(self, t_s: float, positions: np.ndarray, status: np.ndarray,
+                previous: tuple | None = None) -> tuple[float, float]:
         pos = np.ascontiguousarray(positions, dtype=np.float64)
-        dt = t_s - self.prev_t if len(self.prev) == len(pos) else 0.0
-        prev = self.prev if dt > 0 else pos
+        if previous is None:
+            dt = t_s - self.prev_t if len(self.prev) == len(pos) else 0.0
+            prev = self.prev if dt > 0 else pos
+        else:
+            prev = np.ascontiguousarray(previous[0], dtype=np.float64)
+            dt = float(previous[1]) if len(prev) == len(pos) else 0.0
+            prev = prev if dt > 0 else pos
         if dt > 0 and t_s <= SPEED_WINDOW_S:
             moving = status == ACTIVE
             if moving.any():
@@ -178,8 +189,9 @@ class ExpertController(Controller):
         drift = self.mobility * self.limit
         recover = drift >= self.tuning.recover_ratio * self.speed
         knobs = self.knobs if recover else self.knobs_no_recover
+        applied = self.prev_g if previous is None or len(previous) < 3 else previous[2]
         on, sx, sy, m = expert_pass(pos, status, prev, dt, self.tables, knobs, drift,
-                                    self.prev_g, self.limit, self.weight, self.harm,
+                                    applied, self.limit, self.weight, self.harm,
                                     self.samples)
         if m >= 5:
             est = float(np.median(self.samples[:m]))

@@ -28,9 +28,18 @@ MAX_VALUES = 100_000  # on one axis
 MAX_TRIALS = 1_000_000  # in one sweep
 
 
+OPERATOR_PREFIX = "operator."  # --vary operator.KEY=...: the simulated operator's parameters
+
+
+def operator_axes() -> tuple[str, ...]:
+    from swarmcli.device.operator import OPERATOR_KEYS
+
+    return tuple(OPERATOR_PREFIX + k for k in OPERATOR_KEYS)
+
+
 def axis_names() -> tuple[str, ...]:
     """Every name a --vary spec may use."""
-    return tuple(sorted({*SPEC_BY_KEY, *TEXT_AXES} - set(FIXED_ONLY)))
+    return tuple(sorted({*SPEC_BY_KEY, *TEXT_AXES, *operator_axes()} - set(FIXED_ONLY)))
 
 
 def normalise(name: str) -> str:
@@ -91,6 +100,24 @@ def parse_vary(spec: str) -> Axis:
 
 
 def _range(key: str, raw: str, where: str) -> tuple[Any, ...]:
+    if key.startswith(OPERATOR_PREFIX) and key != OPERATOR_PREFIX + "base":
+        parts = raw.split(":")
+        if len(parts) != 3:
+            raise ParameterError(f"{where}: a range is lo:hi:step (three numbers), not "
+                                 f"{raw!r}")
+        try:
+            lo, hi, step = (float(x) for x in parts)
+        except ValueError:
+            raise ParameterError(f"{where}: {raw!r} is not three numbers lo:hi:step") from None
+        if not step > 0 or lo > hi:
+            raise ParameterError(f"{where}: allowed: lo:hi:step with lo <= hi and a step "
+                                 "above 0")
+        span = (hi - lo) / step
+        count = round(span) + 1 if abs(span - round(span)) < 1e-9 else math.floor(span) + 1
+        values = tuple(_clean(lo + i * step) for i in range(count))
+        for v in values:
+            _check_operator(key, v, where)
+        return values
     spec = SPEC_BY_KEY.get(key)
     if spec is None:
         raise ParameterError(f"{where}: {key} is a text setting; allowed: a list of values "
@@ -148,15 +175,34 @@ def _check(key: str, value: Any, where: str) -> None:
         raise ParameterError(f"{where}: {e}") from None
 
 
+def _check_operator(key: str, value: Any, where: str) -> Any:
+    from swarmcli.device.operator import operator_params
+
+    try:
+        operator_params({key.removeprefix(OPERATOR_PREFIX): value})
+    except ParameterError as e:
+        raise ParameterError(f"{where}: {e}") from None
+    return value
+
+
 def _value(key: str, text: str, where: str) -> Any:
     if key in SPEC_BY_KEY:
         return _number(key, text, where)
+    if key.startswith(OPERATOR_PREFIX):
+        if key == OPERATOR_PREFIX + "base":
+            return _check_operator(key, text, where)
+        try:
+            number = _clean(float(text))
+        except ValueError:
+            raise ParameterError(f"{where}: {text!r} is not a number") from None
+        return _check_operator(key, number, where)
     if key == "controller":
-        from swarmcli.core.control import controller_names
+        from swarmcli.device.autopilot import check_autopilot
 
-        if text not in controller_names():
-            raise ParameterError(f"{where}: autopilot {text!r} is unknown; allowed: "
-                                 f"{', '.join(controller_names())}")
+        try:
+            check_autopilot(text)
+        except ParameterError as e:
+            raise ParameterError(f"{where}: {e}") from None
     elif key in TEXT_PARAMS and text not in TEXT_PARAMS[key][1]:
         raise ParameterError(f"{where}: {key} {text!r} is not allowed; allowed: "
                              f"{', '.join(TEXT_PARAMS[key][1])}")

@@ -83,7 +83,8 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
               seed: int | None = None, logs: bool = True, log_every: int = 1,
               log_scale: tuple[int, int, bool] = LOG_SCALE) -> SweepPlan:
     """The plan of a sweep from the options of ``swarm sweep`` (None: not given)."""
-    from swarmcli.core.control import DEFAULT_AUTOPILOT, controller_names
+    from swarmcli.core.control import DEFAULT_AUTOPILOT
+    from swarmcli.device.autopilot import check_autopilot
 
     preset = grid.preset_of(presets)
     given = {k.replace("_", "-"): v for k, v in options.items() if v is not None}
@@ -99,9 +100,10 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
         seed = int(layered.get("seed", 0))
     layered.pop("seed", None)
     controller = controller or DEFAULT_AUTOPILOT
-    if controller not in controller_names():
-        raise ParameterError(f"--controller {controller!r} is unknown; allowed: "
-                             f"{', '.join(controller_names())}")
+    try:
+        check_autopilot(controller)
+    except ParameterError as e:
+        raise ParameterError(f"--controller {controller!r}: {e}") from None
     trials = trials or (preset.trials if preset else DEFAULT_TRIALS)
     if trials < 1:
         raise ParameterError(f"--trials {trials}; allowed: at least 1")
@@ -114,7 +116,7 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     planned = []
     for point in grid.points(axes, trials):
         values = point.values
-        ctrl = values.pop("controller", controller)
+        ctrl = with_operator(values.pop("controller", controller), values, point.label)
         opts = {**base, **values}
         try:
             settings = resolve({**opts, "input": f"autopilot:{ctrl}"})
@@ -129,6 +131,22 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     fixed = {k: v for k, v in resolved_user(base_settings).items() if k not in axis_keys}
     return SweepPlan(axes, preset.name if preset else None, trials, controller, int(seed),
                      tuple(planned), fixed, logs, log_every, tuple(log_scale))
+
+
+def with_operator(controller: str, values: dict[str, Any], label: str) -> str:
+    """The point's autopilot with its ``operator.KEY`` values (taken out of ``values``) as
+    the simulated operator's settings: ``operator:KEY=VALUE,...``."""
+    mine = {k.removeprefix(grid.OPERATOR_PREFIX): values.pop(k) for k in list(values)
+            if k.startswith(grid.OPERATOR_PREFIX)}
+    if not mine:
+        return controller
+    name, _, rest = controller.partition(":")
+    if name != "operator":
+        raise ParameterError(f"sweep point {label}: operator.* values are for --controller "
+                             f"operator, not {name!r}")
+    settings = dict(part.split("=", 1) for part in rest.split(",") if part)
+    settings.update({k: grid._text(v) for k, v in mine.items()})
+    return "operator:" + ",".join(f"{k}={v}" for k, v in settings.items())
 
 
 def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,

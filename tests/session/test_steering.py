@@ -175,3 +175,20 @@ def test_falcon_session_in_a_terminal_also_takes_key_commands(tmp_path):
         assert [t["trial"] for t in r.trials] == [1]
         assert r.trials[0]["stop_reason"] == "stopped: quit"
         assert np.isfinite(r.frame(r.frames - 1).device_position_m).all()
+
+
+def test_the_simulated_operator_steers_a_live_session(tmp_path):
+    """swarm steer --input autopilot:operator plays in the view, live, and its log holds the
+    person's commands (within the limit, not the expert's: late and trembling)."""
+    log = tmp_path / "operator.h5"
+    code, out = run_in_pty(["steer", "--input", "autopilot:operator", "--duration", "2",
+                            "--log", str(log)])
+    text = out.decode("utf-8", "replace")
+    assert code == 0, text[-2000:]
+    assert re.search("[\u2801-\u28ff]", text) and "trial 1: " in text
+    with LogReader(log) as r:
+        assert r.closed_cleanly and r.attrs["input_kind"] == "autopilot"
+        g = np.concatenate([b["gradient"] for _, b in r.blocks(names=("gradient",))])
+    size = np.hypot(g[:, 0], g[:, 1])
+    assert size.max() <= 500 * (1 + 1e-9) and size[1:].max() > 100
+    assert len(np.unique(np.round(g[1:], 6), axis=0)) > 10  # a hand, not a few fixed pushes
