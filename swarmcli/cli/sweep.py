@@ -83,6 +83,11 @@ def sweep(
         "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
         "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
         rich_help_panel=GRID, show_default=False)] = None,
+    participants: Annotated[int | None, typer.Option(
+        "--participants", min=1, help="a cohort of K simulated participants (--controller "
+        "operator), each with its own limits, doing --trials in order and learning over them; "
+        "logged with their labels for swarm report --by participant", rich_help_panel=GRID,
+        show_default=False)] = None,
     seed: Annotated[int | None, typer.Option(
         "--seed", min=0, help="seed of the sweep; trial i of a point gets a seed derived "
         "from it, the point and i (in summary.csv) [default: 0]", rich_help_panel=GRID,
@@ -162,7 +167,7 @@ def sweep(
     options = trial_options(locals())
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
                      controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
-                     log_scale=(log_sample, log_threshold, log_full))
+                     log_scale=(log_sample, log_threshold, log_full), participants=participants)
     backend = choose(workers, scheduler, dask)
     if backend_name != "cpu":
         plan, backend = on_backend(plan, backend_name, backend)

@@ -25,7 +25,8 @@ the limits of a person at the Falcon (README, Autopilots: the operator):
   route to the goal, each chain by the distance its estimated speed covers in
   ``anticipation`` x (reaction time + hand lag).
 - skill: the chosen direction gets a Gaussian error of SD ``direction_sd``, times
-  ``1 + learning exp(-(trial - 1) / learning_trials)`` over a participant's trials and
+  ``1 + learning exp(-(k - 1) / learning_trials)`` at a participant's k-th trial (k counts the
+  ``experience`` trials before the session's first) and
   ``1 + fatigue x minutes`` over a session.
 
 Every random draw comes from the trial's seed (``reset(..., seed=)``), so the same trial gives
@@ -72,6 +73,7 @@ class OperatorParams:
     #                           (fitted: 0, none)
     learning: float = 0.0  # extra direction error at a participant's first trial (x)
     learning_trials: float = 3.0  # ... fading over this many trials
+    experience: float = 0.0  # trials this participant did before this session's first
     fatigue: float = 0.0  # 1/min: direction error grows by this share per minute of session
     deflection: float = 1.0  # how far it pushes the grip for a full command (workspace share)
 
@@ -253,7 +255,8 @@ class OperatorController(Controller):
 
     def _skill(self, t_s: float) -> float:
         p = self.params
-        learning = 1.0 + p.learning * math.exp(-(self.trial - 1) / p.learning_trials)
+        done = p.experience + self.trial - 1  # the participant's trials before this one
+        learning = 1.0 + p.learning * math.exp(-done / p.learning_trials)
         fatigue = 1.0 + p.fatigue * (self.session_s + t_s) / 60.0
         return learning * fatigue
 
@@ -313,3 +316,24 @@ class OperatorController(Controller):
             return np.zeros(0, dtype=np.int64)
         iy, ix = self.map.nodes_of(points)
         return self.map.vessel[iy, ix].astype(np.int64)
+
+
+# A cohort of simulated participants (swarm sweep --participants K): each draws its own limits
+# around the fitted defaults, the spread between people (README, Autopilots: cohorts), and
+# learns over its trials.
+COHORT_LEARNING = 1.0  # a participant's first trial: twice the skilled direction error
+
+
+def participant_settings(seed: int, number: int) -> dict[str, str]:
+    """The operator settings of simulated participant ``number`` (1, 2, ...) of a cohort drawn
+    with ``seed``: reaction time normal (SD 0.02 s, at least 0.05 s), hand lag, tremor and
+    direction error log-normal (sigma 0.3, 0.4 and 0.3) around the defaults; learning
+    COHORT_LEARNING over learning_trials."""
+    d = OperatorParams()
+    rng = np.random.default_rng([int(seed), OPERATOR_STREAM, 0x434F48, int(number)])
+    values = {"reaction": max(0.05, d.reaction + 0.02 * rng.standard_normal()),
+              "hand-lag": d.hand_lag * math.exp(0.3 * rng.standard_normal()),
+              "tremor": d.tremor * math.exp(0.4 * rng.standard_normal()),
+              "direction-sd": d.direction_sd * math.exp(0.3 * rng.standard_normal()),
+              "learning": COHORT_LEARNING}
+    return {k: f"{v:.4g}" for k, v in values.items()}

@@ -65,7 +65,7 @@ class SweepPlan:
             numba_threads: int | None = None, batch: bool = True) -> PointJob:
         return PointJob(p.point.index, p.point.label, p.settings, p.controller, tuple(trials),
                         log_dir if self.logs else None, self.log_every, numba_threads,
-                        self.log_scale, batch)
+                        self.log_scale, batch, str(p.point.values.get(PARTICIPANT, "")))
 
 
 def resolved_user(settings: TrialSettings) -> dict[str, Any]:
@@ -81,14 +81,25 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
               vary: list[str] | None = None, presets: list[str] | None = None,
               trials: int | None = None, controller: str | None = None,
               seed: int | None = None, logs: bool = True, log_every: int = 1,
-              log_scale: tuple[int, int, bool] = LOG_SCALE) -> SweepPlan:
-    """The plan of a sweep from the options of ``swarm sweep`` (None: not given)."""
+              log_scale: tuple[int, int, bool] = LOG_SCALE,
+              participants: int | None = None) -> SweepPlan:
+    """The plan of a sweep from the options of ``swarm sweep`` (None: not given);
+    ``participants``: a cohort of that many simulated participants (--controller operator),
+    an axis of its own."""
     from swarmcli.core.control import DEFAULT_AUTOPILOT
-    from swarmcli.device.autopilot import check_autopilot
+    from swarmcli.device.autopilot import autopilot_names, check_autopilot
 
     preset = grid.preset_of(presets)
     given = {k.replace("_", "-"): v for k, v in options.items() if v is not None}
     axes = grid.axes_of(vary, preset, set(given))
+    if participants is not None:
+        if participants < 1:
+            raise ParameterError(f"--participants {participants}; allowed: at least 1")
+        if any(a.key == PARTICIPANT for a in axes):
+            raise ParameterError("--participants and --vary participant conflict; allowed: "
+                                 "one of them")
+        axes = (grid.Axis(PARTICIPANT, tuple(participant_label(j)
+                                            for j in range(1, participants + 1))), *axes)
     layered = dict(load_config(config)) if config is not None else {}
     if "input" in layered:
         kind, _, name = str(layered.pop("input")).partition(":")
@@ -100,6 +111,9 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
         seed = int(layered.get("seed", 0))
     layered.pop("seed", None)
     controller = controller or DEFAULT_AUTOPILOT
+    if controller.partition(":")[0] not in autopilot_names():
+        raise ParameterError(f"--controller {controller!r} is unknown; allowed: "
+                             f"{', '.join(autopilot_names())}")
     try:
         check_autopilot(controller)
     except ParameterError as e:
@@ -116,7 +130,11 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     planned = []
     for point in grid.points(axes, trials):
         values = point.values
-        ctrl = with_operator(values.pop("controller", controller), values, point.label)
+        ctrl = values.pop("controller", controller)
+        who = values.pop(PARTICIPANT, None)
+        if who is not None:
+            ctrl = with_participant(ctrl, who, int(seed), point.label)
+        ctrl = with_operator(ctrl, values, point.label)
         opts = {**base, **values}
         try:
             settings = resolve({**opts, "input": f"autopilot:{ctrl}"})
@@ -131,6 +149,27 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     fixed = {k: v for k, v in resolved_user(base_settings).items() if k not in axis_keys}
     return SweepPlan(axes, preset.name if preset else None, trials, controller, int(seed),
                      tuple(planned), fixed, logs, log_every, tuple(log_scale))
+
+
+PARTICIPANT = "participant"  # the axis of --participants: p01, p02, ...
+
+
+def participant_label(number: int) -> str:
+    return f"p{number:02d}"
+
+
+def with_participant(controller: str, who: str, seed: int, label: str) -> str:
+    """The operator of simulated participant ``who`` (``p07``) of the sweep's cohort: its own
+    drawn limits (device.operator.participant_settings), the point's settings over them."""
+    from swarmcli.device.operator import participant_settings
+
+    name, _, rest = controller.partition(":")
+    if name != "operator":
+        raise ParameterError(f"--participants draws simulated participants of --controller "
+                             f"operator, not {name!r}; allowed: --controller operator")
+    drawn = participant_settings(seed, int(who.lstrip("p")))
+    drawn.update(dict(part.split("=", 1) for part in rest.split(",") if part))
+    return "operator:" + ",".join(f"{k}={v}" for k, v in drawn.items())
 
 
 def with_operator(controller: str, values: dict[str, Any], label: str) -> str:

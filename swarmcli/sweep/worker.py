@@ -37,6 +37,15 @@ class PointJob:
     log_scale: tuple[int, int, bool] = (2000, 20000, False)  # large-swarm logs: sample,
     #                                              threshold, full (schemas/log-v1.md)
     batch: bool = True  # without logs, run the trials as one batch (run_batch); False: in turn
+    participant: str = ""  # a simulated participant of a cohort (--participants): its label
+
+
+def trial_controller(job: PointJob, trial: int) -> str:
+    """The job's autopilot for trial ``trial`` (0, 1, ...): a cohort's participant has done
+    that many trials before (its learning: the operator's ``experience``)."""
+    if not job.participant:
+        return job.controller
+    return f"{job.controller},experience={int(trial)}"
 
 
 def log_name(point: int, trial: int) -> str:
@@ -66,10 +75,11 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     from swarmcli.session.headless import trial_loop
 
     params = replace(params, seed=int(seed))
-    settings = replace(job.settings, params=params)
+    settings = replace(job.settings, params=params,
+                       input=f"autopilot:{trial_controller(job, trial)}")
     sim = Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
                      backend=settings.backend)
-    source = parse_input(f"autopilot:{job.controller}",
+    source = parse_input(f"autopilot:{trial_controller(job, trial)}",
                          limit_T_per_m=params.gradient_limit_T_per_m)
     t0 = time.perf_counter()
     log = ""
@@ -100,8 +110,8 @@ def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
     seeds = [int(seed) for _, seed in job.trials]
     sims = Simulation.batch(params, raster, flow, seeds, start=job.settings.start,
                             goal=job.settings.goal, backend=job.settings.backend)
-    sources = [parse_input(f"autopilot:{job.controller}",
-                           limit_T_per_m=params.gradient_limit_T_per_m) for _ in sims]
+    sources = [parse_input(f"autopilot:{trial_controller(job, trial)}",
+                           limit_T_per_m=params.gradient_limit_T_per_m) for trial, _ in job.trials]
     while not all(s.finished for s in sims):
         gradients = []
         for sim, source in zip(sims, sources, strict=True):
@@ -130,7 +140,8 @@ def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
         stale.unlink(missing_ok=True)
     sample, threshold, full = job.log_scale
     with atomic_path(folder / name, f"log {folder / name}", error=LogFileError) as tmp:
-        request = LogRequest(tmp, trial=f"point {job.point} trial {trial}",
+        request = LogRequest(tmp, participant=job.participant,
+                             trial=f"point {job.point} trial {trial}",
                              note=f"sweep point {job.point}: {job.label}"[:10_000],
                              sample=sample, threshold=threshold, full=full)
         with open_log(sim, settings, source, request, "sweep") as writer:

@@ -144,3 +144,52 @@ def test_a_sweep_varies_the_operator_and_a_live_session_plays_it(tmp_path):
                               "operator.reaction=0.1", "--no-logs", "--out",
                               str(tmp_path / "b")])
     assert bad.exit_code == 2 and "are for --controller operator" in bad.output
+
+
+def test_a_cohort_of_simulated_participants_learns_and_reports_by_participant(tmp_path):
+    """swarm sweep --participants K: K participants with their own drawn limits, each doing
+    --trials in order with its experience counted (learning), logged with their labels, so
+    that swarm report --by participant draws their learning curves."""
+    from swarmcli.device.operator import participant_settings
+
+    runner = CliRunner()
+    out = tmp_path / "cohort"
+    r = runner.invoke(app, ["sweep", "--controller", "operator", "--participants", "2",
+                            "--trials", "3", "--network", "straight", "--particles", "20",
+                            "--duration", "1", "--workers", "1", "--flow-model", "poiseuille",
+                            "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    points = json.loads(r.stdout.strip().splitlines()[-1])["points"]
+    assert [p["parameters"]["participant"] for p in points] == ["p01", "p02"]
+    assert participant_settings(0, 1) != participant_settings(0, 2)  # two people
+    assert participant_settings(0, 1) == participant_settings(0, 1)  # drawn from the seed
+    from swarmcli.replay.reader import LogReader
+
+    with LogReader(out / "logs" / "p0001-t002.h5") as log:
+        assert log.attrs["participant"] == "p02"
+        drawn = ",".join(f"{k}={v}" for k, v in participant_settings(0, 2).items())
+        assert log.attrs["input"] == f"autopilot:operator:{drawn},experience=2"
+    png = tmp_path / "learning.png"
+    drawn_report = runner.invoke(app, ["report", *map(str, sorted((out / "logs").glob("*.h5"))),
+                                       "--by", "participant", "-o", str(png), "--table",
+                                       "json"])
+    assert drawn_report.exit_code == 0, drawn_report.output
+    table = json.loads(png.with_suffix(".json").read_text())
+    curves = [row for row in table["panels"][0]["rows"] if row["participant"] != "(mean)"]
+    assert sorted((c["participant"], c["trial_number"]) for c in curves) == [
+        ("p01", 1), ("p01", 2), ("p01", 3), ("p02", 1), ("p02", 2), ("p02", 3)]
+    bad = runner.invoke(app, ["sweep", "--participants", "2", "--no-logs", "--out",
+                              str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "--controller operator" in bad.output
+
+
+def test_learning_shrinks_the_direction_error_over_a_participants_trials():
+    op = OperatorController(OperatorParams(learning=1.0, learning_trials=2.0, experience=0))
+    op.trial, op.session_s = 1, 0.0
+    first = op._skill(0.0)
+    op.params = OperatorParams(learning=1.0, learning_trials=2.0, experience=4)
+    later = op._skill(0.0)
+    assert first == pytest.approx(2.0) and later == pytest.approx(1 + np.exp(-2.0))
+    tired = OperatorController(OperatorParams(fatigue=0.1))
+    tired.trial, tired.session_s = 1, 120.0
+    assert tired._skill(60.0) == pytest.approx(1.3)  # 3 minutes at 10% per minute
