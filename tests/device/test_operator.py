@@ -193,3 +193,26 @@ def test_learning_shrinks_the_direction_error_over_a_participants_trials():
     tired = OperatorController(OperatorParams(fatigue=0.1))
     tired.trial, tired.session_s = 1, 120.0
     assert tired._skill(60.0) == pytest.approx(1.3)  # 3 minutes at 10% per minute
+
+
+def test_attention_sees_only_the_main_mass(rasters, flows):
+    """With attention, chains far from the densest cell are not in the picture: moving them
+    changes nothing it decides."""
+    raster, goal, frames = _recorded(rasters, flows, steps=10)
+    op = OperatorController(OperatorParams(attention=0.3))
+    op.reset(raster, goal, 0.5, seed=1)
+    t, pos, st = frames[-1]  # spread along the inlet vessel by the flow
+    cells, counts = op._picture(pos, st)
+    h = op.params.cell * 1e-3
+    main = cells[int(np.argmax(counts))]
+    assert np.all(np.hypot(*(cells - main).T) * h <= 0.3e-3 + 1e-12)
+    cell_of = np.floor(pos / h).astype(np.int64)
+    far = np.hypot(*(cell_of - main).T) * h > 0.8e-3
+    assert far.sum() > 10  # the swarm has spread beyond the attended mass
+    moved = pos.copy()
+    moved[far] += 0.3e-3  # elsewhere, still far from the main mass
+    again_cells, again_counts = op._picture(moved, st)
+    assert np.array_equal(again_cells, cells) and np.array_equal(again_counts, counts)
+    everything = OperatorController(OperatorParams())
+    everything.reset(raster, goal, 0.5, seed=1)
+    assert everything._picture(pos, st)[1].sum() == int((st == 0).sum()) > counts.sum()
