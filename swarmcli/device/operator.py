@@ -51,6 +51,9 @@ from swarmcli.errors import ParameterError
 
 OPERATOR_STREAM = 0x4F5045  # the operator's random stream, apart from the start's and Brownian's
 BASES = ("expert", "greedy")
+# Cells as one sortable key, x first (the cells' order): offset and span hold any network
+# of up to 100 m at 1 um cells
+CELL_OFFSET, CELL_SPAN = 1 << 27, 1 << 28
 
 
 @dataclass(frozen=True)
@@ -271,8 +274,9 @@ class OperatorController(Controller):
         on = np.asarray(positions, dtype=np.float64)[np.asarray(status) == ACTIVE]
         if len(on) == 0:
             return np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64)
-        idx = np.floor(on / h).astype(np.int64)
-        cells, counts = np.unique(idx, axis=0, return_counts=True)
+        idx = np.floor(on / h).astype(np.int64) + CELL_OFFSET  # >= 0 in any network
+        keys, counts = np.unique(idx[:, 0] * CELL_SPAN + idx[:, 1], return_counts=True)
+        cells = np.column_stack([keys // CELL_SPAN, keys % CELL_SPAN]) - CELL_OFFSET
         if p.attention > 0:
             main = cells[int(np.argmax(counts))]
             near = np.hypot(*(cells - main).T) * h <= p.attention * 1e-3
