@@ -71,6 +71,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None, help="write the result here")
     args = ap.parse_args()
 
+    from swarmcli.device.autopilot import operator_spec
     from swarmcli.report.paper import PAPER_POINTS
     from swarmcli.sweep.executor import choose
 
@@ -86,13 +87,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for combo in itertools.product(*grid.values()):
             settings = dict(zip(grid, combo, strict=True))
-            controller = "operator:" + ",".join(f"{k}={v:g}" for k, v in settings.items())
+            controller = operator_spec({k: f"{v:g}" for k, v in settings.items()})
             rows = run_points(fit_points, controller, args.fit_trials, 1, Path(tmp), backend)
             tried.append({"settings": settings, "score": score(rows), "rows": rows})
             print(f"  {controller}: score {tried[-1]['score']:.2f}  " + "  ".join(
                 f"{r['mean']:.1f}+-{(r['sd'] or 0):.1f}" for r in rows), flush=True)
         best = min(tried, key=lambda t: t["score"])
-        controller = "operator:" + ",".join(f"{k}={v:g}" for k, v in best["settings"].items())
+        controller = operator_spec({k: f"{v:g}" for k, v in best["settings"].items()})
         final = run_points(points, controller, args.trials, 2, Path(tmp), backend)
         expert = run_points(points, "expert", args.trials, 2, Path(tmp), backend)
     for r, e in zip(final, expert, strict=True):

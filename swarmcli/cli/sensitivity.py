@@ -5,7 +5,6 @@ Only typer is imported at the top; the sweep package is imported when the comman
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 from pathlib import Path
 from typing import Annotated, Any
@@ -24,10 +23,18 @@ from swarmcli.cli.options import (
     warn,
     with_physics_options,
 )
-from swarmcli.cli.sweep import RUN, interrupted
+from swarmcli.cli.sweep import (
+    OUT,
+    Controller,
+    Dask,
+    Force,
+    Scheduler,
+    Workers,
+    default_out,
+    interrupted,
+)
 
 STUDY = "Study"
-OUT = "Outputs"
 # trial_options reads these keys of the command's locals; the others are not options here
 NOT_HERE = ("flow", "field", "gradient_limit", "friction", "particle_diameter",
             "particle_density", "chain_length", "viscosity", "fluid_density", "magnetization",
@@ -60,31 +67,20 @@ def sensitivity(
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="trials per point, the same seeds at every point of a site "
         "[default: 10]", rich_help_panel=STUDY, show_default=False)] = None,
-    controller: Annotated[str | None, typer.Option(
-        "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
-        "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
-        rich_help_panel=STUDY, show_default=False)] = None,
+    controller: Controller = None,
     seed: Annotated[int | None, typer.Option(
         "--seed", min=0, help="seed of the study [default: 0]", rich_help_panel=STUDY,
         show_default=False)] = None,
     out: Annotated[Path | None, typer.Option(
         "--out", help="output folder; a rerun into it resumes [default: "
         "sensitivity/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
-    force: Annotated[bool, typer.Option(
-        "--force", help="Start over in an --out folder made with other settings.",
-        rich_help_panel=OUT)] = False,
+    force: Force = False,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print sensitivity.json on stdout at the end.", rich_help_panel=OUT)
     ] = False,
-    workers: Annotated[int | None, typer.Option(
-        "--workers", min=1, help="worker processes (1: serially in this process) "
-        "[default: one per core]", rich_help_panel=RUN, show_default=False)] = None,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help="run on the Dask cluster at tcp://HOST:PORT (swarm[cluster])",
-        rich_help_panel=RUN, show_default=False)] = None,
-    dask: Annotated[str | None, typer.Option(
-        "--dask", help="local: start a local Dask cluster of --workers workers "
-        "(swarm[cluster])", rich_help_panel=RUN, show_default=False)] = None,
+    workers: Workers = None,
+    scheduler: Scheduler = None,
+    dask: Dask = None,
     network: Network = None,
     goal: Goal = None,
     particles: Particles = None,
@@ -114,7 +110,7 @@ def sensitivity(
     plan = make_sensitivity_plan(options, config, at=at, assumptions=assumption, morris=morris,
                                  levels=levels, trials=trials, controller=controller, seed=seed)
     backend = choose(workers, scheduler, dask)
-    folder = out if out is not None else _default_out()
+    folder = out if out is not None else default_out(None, root="sensitivity")
     sites = len({d["site"] for d in plan.design})
     _say(f"{sites} site(s) x {len(plan.points) // sites} points x {plan.trials} trials = "
          f"{plan.total_trials} trials of autopilot {plan.controller} into {folder}")
@@ -126,8 +122,7 @@ def sensitivity(
     except BaseException as e:
         interrupted(e, folder, "sensitivity study", Terminated)
         raise
-    rows = _rows(folder)
-    study = analyse(plan, rows)
+    study = analyse(plan, result.rows)
     path = Path(folder) / FILE
     from swarmcli.fileio import write_atomic
 
@@ -138,20 +133,3 @@ def sensitivity(
         typer.echo(json.dumps(study, allow_nan=False))
     else:
         typer.echo(table(study))
-
-
-def _rows(folder: Path) -> dict:
-    """The study's rows as the sweep wrote them (its manifest names the columns)."""
-    from swarmcli.sweep.outputs import MANIFEST, SweepDir
-
-    cols = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))["columns"]
-    return SweepDir(Path(folder), cols, {}).completed()
-
-
-def _default_out(now: dt.datetime | None = None) -> Path:
-    stamp = (now or dt.datetime.now()).strftime("%Y%m%d-%H%M%S")
-    base = path = Path("sensitivity") / stamp
-    k = 2
-    while path.exists():
-        path, k = Path(f"{base}-{k}"), k + 1
-    return path

@@ -51,14 +51,34 @@ RUN = "Execution"
 OUT = "Outputs"
 
 
+# Options that swarm sweep and swarm sensitivity share (both run a plan with run_sweep)
+Force = Annotated[bool, typer.Option(
+    "--force", help="Start over in an --out folder made with other settings.",
+    rich_help_panel=OUT)]
+Workers = Annotated[int | None, typer.Option(
+    "--workers", min=1, help="worker processes (1: serially in this process) "
+    "[default: one per core]", rich_help_panel=RUN, show_default=False)]
+Scheduler = Annotated[str | None, typer.Option(
+    "--scheduler", help="run on the Dask cluster at tcp://HOST:PORT (swarm[cluster])",
+    rich_help_panel=RUN, show_default=False)]
+Dask = Annotated[str | None, typer.Option(
+    "--dask", help="local: start a local Dask cluster of --workers workers "
+    "(swarm[cluster])", rich_help_panel=RUN, show_default=False)]
+Controller = Annotated[str | None, typer.Option(
+    "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
+    "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
+    rich_help_panel=GRID, show_default=False)]
+
+
 def _say(line: str) -> None:
     typer.echo(f"sweep: {line}", err=True)
 
 
-def default_out(preset: str | None, now: dt.datetime | None = None) -> Path:
-    """``sweeps/<YYYYmmdd-HHMMSS>[-<preset>]``, with -2, -3 ... if that folder exists."""
+def default_out(preset: str | None, now: dt.datetime | None = None,
+                root: str = "sweeps") -> Path:
+    """``<root>/<YYYYmmdd-HHMMSS>[-<preset>]``, with -2, -3 ... if that folder exists."""
     stamp = (now or dt.datetime.now()).strftime("%Y%m%d-%H%M%S")
-    base = Path("sweeps") / (f"{stamp}-{preset}" if preset else stamp)
+    base = Path(root) / (f"{stamp}-{preset}" if preset else stamp)
     path, k = base, 2
     while path.exists():
         path, k = Path(f"{base}-{k}"), k + 1
@@ -79,10 +99,7 @@ def sweep(
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="trials per grid point [default: the preset's, else 10]",
         rich_help_panel=GRID, show_default=False)] = None,
-    controller: Annotated[str | None, typer.Option(
-        "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
-        "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
-        rich_help_panel=GRID, show_default=False)] = None,
+    controller: Controller = None,
     participants: Annotated[int | None, typer.Option(
         "--participants", min=1, help="a cohort of K simulated participants (--controller "
         "operator), each with its own limits, doing --trials in order and learning over them; "
@@ -104,21 +121,13 @@ def sweep(
     log_sample: Annotated[int, LOG_SAMPLE_OPTION] = 2000,
     log_threshold: Annotated[int, LOG_THRESHOLD_OPTION] = 20000,
     log_full: Annotated[bool, LOG_FULL_OPTION] = False,
-    force: Annotated[bool, typer.Option(
-        "--force", help="Start over in an --out folder made with other settings.",
-        rich_help_panel=OUT)] = False,
+    force: Force = False,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print summary.json on stdout at the end.", rich_help_panel=OUT)
     ] = False,
-    workers: Annotated[int | None, typer.Option(
-        "--workers", min=1, help="worker processes (1: serially in this process) "
-        "[default: one per core]", rich_help_panel=RUN, show_default=False)] = None,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help="run on the Dask cluster at tcp://HOST:PORT (swarm[cluster])",
-        rich_help_panel=RUN, show_default=False)] = None,
-    dask: Annotated[str | None, typer.Option(
-        "--dask", help="local: start a local Dask cluster of --workers workers "
-        "(swarm[cluster])", rich_help_panel=RUN, show_default=False)] = None,
+    workers: Workers = None,
+    scheduler: Scheduler = None,
+    dask: Dask = None,
     network: Network = None,
     goal: Goal = None,
     start: Start = None,

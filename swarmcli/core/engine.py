@@ -16,7 +16,7 @@ import numpy as np
 
 from swarmcli.core import kernels
 from swarmcli.core.backend import check_backend
-from swarmcli.core.flow import FlowField
+from swarmcli.core.flow import FlowField, pulse_speeds
 from swarmcli.core.geometry import MAX_STEP_FRACTION, thin_walls
 from swarmcli.core.grid import Raster
 from swarmcli.core.network import Network, StartRegion
@@ -288,15 +288,17 @@ class Pulse:
     The flow follows quasi-steadily. Over a major step [t, t + T] it is the steady field at
     the step's mean inlet speed, v_f (1 + A (cos 2 pi f t - cos 2 pi f (t + T)) / (2 pi f T)),
     so that a uniform flow moves a chain by the exact integral of the pulsed speed. A field
-    that is linear in the inlet speed (Stokes, the analytic ones, a field file) is scaled
-    to that speed; a Navier-Stokes field is interpolated, linearly in the speed, between
-    fields solved at v_f (1 - A), v_f and v_f (1 + A) (``FlowField.at_speeds``).
+    that is linear in the inlet speed (Stokes, the analytic ones) is scaled to that speed; a
+    Navier-Stokes field is interpolated, linearly in the speed, between fields solved at
+    v_f (1 - A), v_f and v_f (1 + A) (``FlowField.at_speeds``, which the trial's setup
+    attaches: session.flowstore.with_pulse_fields). A field without them (a field file) is
+    scaled.
     """
 
     frequency_Hz: float
     amplitude: float
     base_m_per_s: float  # v_f
-    speeds: tuple[float, ...]  # m/s, ascending: the inlet speeds of `fields`
+    speeds: tuple[float, ...]  # m/s, ascending: the inlet speeds of `fields`; (v_f,): linear
     fields: tuple[np.ndarray, ...]  # (ny, nx, 2) m/s
 
     @classmethod
@@ -305,19 +307,19 @@ class Pulse:
         if a == 0.0:
             return None
         v = flow.inlet_speed_m_per_s
-        if flow.model != "navier-stokes":  # linear in the inlet speed
-            return cls(f, a, v, (0.0, v), (np.zeros_like(flow.velocity), flow.velocity))
+        if not flow.at_speeds:  # scaled: exact for a field linear in the speed
+            return cls(f, a, v, (v,), (flow.velocity,))
         others = {round(s.inlet_speed_m_per_s, 12): s for s in flow.at_speeds}
         pairs = [(v, flow.velocity)]
-        for speed in (v * (1.0 - a), v * (1.0 + a)):
+        for speed in pulse_speeds(v, a):
             if speed == 0.0:
                 pairs.append((0.0, np.zeros_like(flow.velocity)))
             elif round(speed, 12) in others:
                 pairs.append((speed, others[round(speed, 12)].velocity))
             else:
-                raise FlowFieldError(
-                    f"a pulsatile Navier-Stokes inflow needs the fields at {v * (1 - a):g} and "
-                    f"{v * (1 + a):g} m/s (setup.prepare_flow solves them); this field has none")
+                lo, hi = pulse_speeds(v, a)
+                raise FlowFieldError(f"a pulsatile inflow of A = {a:g} needs the fields at "
+                                     f"{lo:g} and {hi:g} m/s; this field has others")
         pairs.sort(key=lambda sv: sv[0])
         return cls(f, a, v, tuple(s for s, _ in pairs), tuple(u for _, u in pairs))
 
@@ -336,6 +338,8 @@ class Pulse:
         """The field of the major step [t, t + period] (see the class)."""
         v = self.mean_speed(t, period)
         speeds = self.speeds
+        if len(speeds) == 1:
+            return self.fields[0] * (v / speeds[0])
         j = 0
         while j < len(speeds) - 2 and v > speeds[j + 1]:
             j += 1

@@ -78,6 +78,12 @@ class FlowField:
         return float(np.sqrt((self.velocity ** 2).sum(axis=-1)).max(initial=0.0))
 
 
+def pulse_speeds(inlet_m_per_s: float, amplitude: float) -> tuple[float, float]:
+    """The inlet speeds besides v_f at which a pulsatile Navier-Stokes inflow of amplitude A
+    needs the field (engine.Pulse interpolates between them): v_f (1 - A), v_f (1 + A)."""
+    return (inlet_m_per_s * (1.0 - amplitude), inlet_m_per_s * (1.0 + amplitude))
+
+
 @dataclass(frozen=True)
 class FlowSpec:
     """What defines a flow field: the key of the solve cache is made from it."""

@@ -100,6 +100,12 @@ def check_autopilot(spec: str) -> str:
     return spec
 
 
+def operator_spec(settings: dict[str, str]) -> str:
+    """The simulated operator with these settings, as a controller name
+    (``operator:KEY=VALUE,...``; ``split_operator`` reads it back)."""
+    return OPERATOR + ":" + ",".join(f"{k}={v}" for k, v in settings.items())
+
+
 def split_operator(text: str, spec: str) -> dict[str, str]:
     """``KEY=VALUE,KEY=VALUE`` as a dict (the operator's settings in an input spec)."""
     out: dict[str, str] = {}

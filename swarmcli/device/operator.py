@@ -37,7 +37,7 @@ grip's is between the major steps.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -95,9 +95,6 @@ class OperatorParams:
                                      "allowed: above 0")
         if self.deflection > 1.0:
             raise ParameterError(f"operator.deflection = {self.deflection!r}; allowed: 0 to 1")
-
-    def to_user(self) -> dict[str, Any]:
-        return {_key(k): v for k, v in asdict(self).items()}
 
 
 def _key(name: str) -> str:
@@ -174,15 +171,20 @@ class OperatorController(Controller):
         """The grip's deflection (u, v) (workspace half ranges, the unit disc at most) at trial
         time t_s, at or after the last command: lag, drift and tremor."""
         p = self.params
-        dt = max(0.0, t_s - self._t_last)
-        decay = math.exp(-dt / p.hand_lag) if p.hand_lag > 0 else 0.0
-        aim = np.asarray(self._aim)
-        lag = aim + (self._lag - aim) * decay
+        lag = self._lagged(max(0.0, t_s - self._t_last))
         a = p.tremor * 1e-3 / self.mapping.half_range_m
         w = 2.0 * math.pi * p.tremor_hz * t_s + self.phase
         tremor = a * np.array([math.cos(w), math.sin(w)])  # a circle: both axes at once
         u, v = lag + self._drift + tremor
         return (float(u), float(v))
+
+    def _lagged(self, dt: float) -> np.ndarray:
+        """The lagged hand's deflection dt after the last command (first order, toward the
+        aim)."""
+        lag = self.params.hand_lag
+        decay = math.exp(-dt / lag) if lag > 0 else 0.0
+        aim = np.asarray(self._aim)
+        return aim + (self._lag - aim) * decay
 
     def _move_hand(self, t_s: float) -> None:
         """Advance the hand's lag and drift to t_s."""
@@ -190,9 +192,7 @@ class OperatorController(Controller):
         dt = t_s - self._t_last
         if dt <= 0:
             return
-        decay = math.exp(-dt / p.hand_lag) if p.hand_lag > 0 else 0.0
-        aim = np.asarray(self._aim)
-        self._lag = aim + (self._lag - aim) * decay
+        self._lag = self._lagged(dt)
         sd = p.drift * 1e-3 / self.mapping.half_range_m
         keep = math.exp(-dt / p.drift_tau)
         self._drift = self._drift * keep + sd * math.sqrt(1.0 - keep * keep) * \

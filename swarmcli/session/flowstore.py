@@ -23,7 +23,14 @@ import numpy as np
 
 from swarmcli import __version__
 from swarmcli.core.fem import SOLVER_VERSION
-from swarmcli.core.flow import FEM_MODELS, FlowField, FlowSpec, build_flow, flux_summary
+from swarmcli.core.flow import (
+    FEM_MODELS,
+    FlowField,
+    FlowSpec,
+    build_flow,
+    flux_summary,
+    pulse_speeds,
+)
 from swarmcli.core.grid import Grid, Raster
 from swarmcli.core.network import Network, parse_network
 from swarmcli.errors import FlowFieldError
@@ -255,10 +262,9 @@ def with_pulse_fields(raster: Raster, flow: FlowField, spec: FlowSpec, params,
     a = params.pulse_amplitude
     if a == 0.0 or flow.model != "navier-stokes":
         return flow
-    v = flow.inlet_speed_m_per_s
     others = [cached_flow(raster, replace(spec, inlet_speed_m_per_s=speed), use_cache,
-                          progress, warn) for speed in (v * (1.0 - a), v * (1.0 + a))
-              if speed > 0.0]
+                          progress, warn)
+              for speed in pulse_speeds(flow.inlet_speed_m_per_s, a) if speed > 0.0]
     return replace(flow, at_speeds=tuple(others))
 
 

@@ -72,6 +72,9 @@ def prepare_flow(settings: TrialSettings, use_cache: bool = True,
             f"flow = {params.flow_m_per_s:g} m/s, but flow field {path} has an inlet speed of "
             f"{speed:.6g} m/s; allowed: within 1% of it (or leave out flow)"
         )
+    if warn and params.pulse_amplitude > 0 and flow.model == "navier-stokes":
+        warn(f"flow field {path} is a Navier-Stokes field at one speed: the pulse scales it "
+             "(without a field file, the fields at the pulse's speeds are solved)")
     solved_with = flow.info.get("viscosity_Pa_s")
     if warn and solved_with and abs(solved_with - params.viscosity_Pa_s) > 1e-12:
         warn(f"flow field {path} was solved with viscosity {solved_with:g} Pa*s; the drag "

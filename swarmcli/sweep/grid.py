@@ -100,32 +100,18 @@ def parse_vary(spec: str) -> Axis:
 
 
 def _range(key: str, raw: str, where: str) -> tuple[Any, ...]:
-    if key.startswith(OPERATOR_PREFIX) and key != OPERATOR_PREFIX + "base":
-        parts = raw.split(":")
-        if len(parts) != 3:
-            raise ParameterError(f"{where}: a range is lo:hi:step (three numbers), not "
-                                 f"{raw!r}")
-        try:
-            lo, hi, step = (float(x) for x in parts)
-        except ValueError:
-            raise ParameterError(f"{where}: {raw!r} is not three numbers lo:hi:step") from None
-        if not step > 0 or lo > hi:
-            raise ParameterError(f"{where}: allowed: lo:hi:step with lo <= hi and a step "
-                                 "above 0")
-        span = (hi - lo) / step
-        count = round(span) + 1 if abs(span - round(span)) < 1e-9 else math.floor(span) + 1
-        values = tuple(_clean(lo + i * step) for i in range(count))
-        for v in values:
-            _check_operator(key, v, where)
-        return values
+    operator = key.startswith(OPERATOR_PREFIX) and key != OPERATOR_PREFIX + "base"
     spec = SPEC_BY_KEY.get(key)
-    if spec is None:
+    if spec is None and not operator:
         raise ParameterError(f"{where}: {key} is a text setting; allowed: a list of values "
                              "a,b,c (ranges lo:hi:step are for numbers)")
     parts = raw.split(":")
     if len(parts) != 3:
         raise ParameterError(f"{where}: a range is lo:hi:step (three numbers), not {raw!r}")
-    lo, hi, step = (_number(key, p.strip(), where, check=False) for p in parts)
+    if operator:
+        lo, hi, step = (_operator_number(p.strip(), where) for p in parts)
+    else:
+        lo, hi, step = (_number(key, p.strip(), where, check=False) for p in parts)
     if step == 0:
         raise ParameterError(f"{where}: the step is 0; allowed: a step above 0")
     if step < 0:
@@ -138,12 +124,15 @@ def _range(key: str, raw: str, where: str) -> tuple[Any, ...]:
     count = round(span) + 1 if abs(span - round(span)) < 1e-9 else math.floor(span) + 1
     if count > MAX_VALUES:
         raise ParameterError(f"{where}: {count} values; allowed: at most {MAX_VALUES}")
-    if spec.integer:
+    if spec is not None and spec.integer:
         values = [int(lo) + i * int(step) for i in range(count)]
     else:
         values = [_clean(lo + i * step) for i in range(count)]
     for v in values:
-        _check(key, v, where)
+        if operator:
+            _check_operator(key, v, where)
+        else:
+            _check(key, v, where)
     return tuple(values)
 
 
@@ -175,6 +164,16 @@ def _check(key: str, value: Any, where: str) -> None:
         raise ParameterError(f"{where}: {e}") from None
 
 
+def _operator_number(text: str, where: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise ParameterError(f"{where}: {text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ParameterError(f"{where}: {text!r} is not finite")
+    return _clean(x)
+
+
 def _check_operator(key: str, value: Any, where: str) -> Any:
     from swarmcli.device.operator import operator_params
 
@@ -191,11 +190,7 @@ def _value(key: str, text: str, where: str) -> Any:
     if key.startswith(OPERATOR_PREFIX):
         if key == OPERATOR_PREFIX + "base":
             return _check_operator(key, text, where)
-        try:
-            number = _clean(float(text))
-        except ValueError:
-            raise ParameterError(f"{where}: {text!r} is not a number") from None
-        return _check_operator(key, number, where)
+        return _check_operator(key, _operator_number(text, where), where)
     if key == "controller":
         from swarmcli.device.autopilot import check_autopilot
 

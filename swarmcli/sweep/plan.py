@@ -16,6 +16,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from swarmcli.core.flow import pulse_speeds
+from swarmcli.device.autopilot import (
+    autopilot_names,
+    check_autopilot,
+    operator_spec,
+    split_operator,
+)
 from swarmcli.errors import ConfigError, ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings, load_config, resolve
 from swarmcli.sweep import grid
@@ -87,7 +94,6 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     ``participants``: a cohort of that many simulated participants (--controller operator),
     an axis of its own."""
     from swarmcli.core.control import DEFAULT_AUTOPILOT
-    from swarmcli.device.autopilot import autopilot_names, check_autopilot
 
     preset = grid.preset_of(presets)
     given = {k.replace("_", "-"): v for k, v in options.items() if v is not None}
@@ -168,8 +174,8 @@ def with_participant(controller: str, who: str, seed: int, label: str) -> str:
         raise ParameterError(f"--participants draws simulated participants of --controller "
                              f"operator, not {name!r}; allowed: --controller operator")
     drawn = participant_settings(seed, int(who.lstrip("p")))
-    drawn.update(dict(part.split("=", 1) for part in rest.split(",") if part))
-    return "operator:" + ",".join(f"{k}={v}" for k, v in drawn.items())
+    drawn.update(split_operator(rest, controller))
+    return operator_spec(drawn)
 
 
 def with_operator(controller: str, values: dict[str, Any], label: str) -> str:
@@ -183,9 +189,9 @@ def with_operator(controller: str, values: dict[str, Any], label: str) -> str:
     if name != "operator":
         raise ParameterError(f"sweep point {label}: operator.* values are for --controller "
                              f"operator, not {name!r}")
-    settings = dict(part.split("=", 1) for part in rest.split(",") if part)
+    settings = split_operator(rest, controller)
     settings.update({k: grid._text(v) for k, v in mine.items()})
-    return "operator:" + ",".join(f"{k}={v}" for k, v in settings.items())
+    return operator_spec(settings)
 
 
 def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
@@ -265,8 +271,7 @@ def pulse_companions(points: tuple[PlannedPoint, ...]) -> list[PlannedPoint]:
         s, a = p.settings, p.settings.params.pulse_amplitude
         if a == 0.0 or s.flow_field is not None or s.flow_model != "navier-stokes":
             continue
-        v = s.params.flow_m_per_s
-        for speed in (v * (1.0 - a), v * (1.0 + a)):
+        for speed in pulse_speeds(s.params.flow_m_per_s, a):
             if speed > 0.0:
                 params = replace(s.params, flow_m_per_s=speed, pulse_amplitude=0.0)
                 out.append(replace(p, settings=replace(s, params=params)))

@@ -30,6 +30,7 @@ class SweepResult:
     skipped: int  # trials found complete in the folder
     elapsed_s: float  # wall time of the trials of this call (flow solves not included)
     prepare_s: float  # flow fields (solve or cache) and the check of every point
+    rows: dict  # (point, trial) -> row: every trial the folder holds now, this call's too
 
 
 def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
@@ -123,7 +124,7 @@ def _run(plan: SweepPlan, out: str | Path, force: bool, backend: Backend, pool, 
                                "elapsed_s": elapsed, "prepare_s": prepare_s,
                                "backend": backend.describe()}
         folder.write_summary(summary)
-    return SweepResult(folder.root, summary, ran, simulated, skipped, elapsed, prepare_s)
+    return SweepResult(folder.root, summary, ran, simulated, skipped, elapsed, prepare_s, done)
 
 
 def _check_rows(plan: SweepPlan, done: dict, folder: SweepDir) -> None:

@@ -216,7 +216,8 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
     from swarmcli.session import flowstore
     from swarmcli.session.setup import prepare_flow
 
-    key = flow_key(settings)
+    # a pulse's fields (engine.Pulse) depend on its amplitude: kept with it
+    key = (*flow_key(settings), settings.params.pulse_amplitude)
     if key in _flows:
         _flows.move_to_end(key)
         raster, flow = _flows[key]
@@ -224,16 +225,16 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
         raster, flow, _ = prepare_flow(settings, True, progress, warn)
     else:
         raster = raster_of(settings)
-        flow = flowstore.cached_flow(raster, flowstore.spec_of(settings), True, progress, warn)
+        spec = flowstore.spec_of(settings)
+        flow = flowstore.with_pulse_fields(
+            raster, flowstore.cached_flow(raster, spec, True, progress, warn), spec,
+            settings.params, True, progress, warn)
     _flows[key] = (raster, flow)
     while len(_flows) > KEEP_FIELDS:
         _flows.popitem(last=False)
     params = settings.params
     if settings.flow_field is not None:  # the field file's inlet speed, as prepare_flow does
         params = replace(params, flow_m_per_s=flow.inlet_speed_m_per_s)
-    else:  # not kept with the field: the fields of a pulse depend on its amplitude
-        flow = flowstore.with_pulse_fields(raster, flow, flowstore.spec_of(settings), params,
-                                           True, progress, warn)
     return raster, flow, params
 
 

@@ -149,8 +149,10 @@ def test_navier_stokes_pulse_interpolates_between_its_solved_speeds(fems):
     w = (v - 0.005) / 0.0025
     expected = (1 - w) * base.velocity + w * hi.velocity
     assert np.allclose(pulse.velocity(t, 0.05), expected, rtol=0, atol=1e-15)
-    with pytest.raises(FlowFieldError, match="needs the fields"):
-        Pulse.of(p, replace(nav, at_speeds=()))
+    with pytest.raises(FlowFieldError, match="needs the fields at 0.00375 and 0.00625"):
+        Pulse.of(replace(p, pulse_amplitude=0.25), nav)  # fields of another amplitude
+    alone = Pulse.of(p, replace(nav, at_speeds=()))  # a field file: scaled
+    assert np.array_equal(alone.velocity(t, 0.05), base.velocity * (v / 0.005))
 
 
 def test_a_pulsed_brownian_session_is_logged_verified_recovered_and_drawn(tmp_path):
