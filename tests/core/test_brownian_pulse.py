@@ -193,3 +193,19 @@ def test_a_pulsed_brownian_session_is_logged_verified_recovered_and_drawn(tmp_pa
     png = tmp_path / "input.png"
     drawn = runner.invoke(app, ["report", str(log), "--kind", "input", "-o", str(png)])
     assert drawn.exit_code == 0 and png.stat().st_size > 0, drawn.output
+
+
+def test_a_navier_stokes_field_file_with_a_pulse_is_scaled_with_a_warning(tmp_path, fems):
+    from typer.testing import CliRunner
+
+    from swarmcli.cli.app import app
+    from swarmcli.core.network import load_network
+    from swarmcli.session.flowstore import save_field
+
+    flow = fems("straight", "navier-stokes", 0.005)
+    path = tmp_path / "ns.npz"
+    save_field(path, flow, load_network("straight"))
+    r = CliRunner().invoke(app, ["steer", "--headless", "--no-log", "--flow-field", str(path),
+                                 "--pulse", "1:0.5", "--particles", "20", "--duration", "1"])
+    assert r.exit_code == 0, r.output
+    assert "is a Navier-Stokes field at one speed: the pulse scales it" in r.stderr
