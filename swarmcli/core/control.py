@@ -190,7 +190,7 @@ class ExpertController(Controller):
         recover = drift >= self.tuning.recover_ratio * self.speed
         knobs = self.knobs if recover else self.knobs_no_recover
         applied = self.prev_g if previous is None or len(previous) < 3 else previous[2]
-        on, sx, sy, m = expert_pass(pos, status, prev, dt, self.tables, knobs, drift,
+        on, sx, sy, m, served = expert_pass(pos, status, prev, dt, self.tables, knobs, drift,
                                     applied, self.limit, self.weight, self.harm,
                                     self.samples)
         if m >= 5:
@@ -199,7 +199,7 @@ class ExpertController(Controller):
                 self.mobility = est if self.mobility == 0 else 0.7 * self.mobility + 0.3 * est
         self.prev = pos.copy()
         self.prev_t = t_s
-        if self.weight.any() or self.harm.any():
+        if served:
             # harm counts only against pushes off a safe chain's side
             score = self.cos @ self.weight + self.cos_against @ self.harm
             gx, gy = self.candidates[int(np.argmax(score))]
@@ -220,7 +220,9 @@ class ExpertController(Controller):
             return (0.0, 0.0)
         iy, ix = self.map.nodes_of(rest)
         d = self.map.distance[iy, ix]
-        mean_d = float(d[np.isfinite(d)].mean()) if np.isfinite(d).any() else math.inf
+        reached = d[np.isfinite(d)]
+        # d[...].mean() exactly (numpy's mean is this sum, divided), without its wrapper
+        mean_d = float(np.add.reduce(reached)) / len(reached) if len(reached) else math.inf
         if self.lost_since is None:
             self.lost_since, self.best_d = t_s, mean_d
         if mean_d < self.best_d - self.tuning.gain_m:

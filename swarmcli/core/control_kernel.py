@@ -75,7 +75,7 @@ def expert_knobs(knobs: ExpertKnobs) -> ExpertKnobs:
 def expert_pass(pos: np.ndarray, status: np.ndarray, prev: np.ndarray, dt: float,
                 tables: ExpertTables, knobs: ExpertKnobs, possible: float,
                 prev_g: tuple[float, float], limit: float, weight: np.ndarray,
-                harm: np.ndarray, samples: np.ndarray) -> tuple[int, float, float, int]:
+                harm: np.ndarray, samples: np.ndarray) -> tuple[int, float, float, int, bool]:
     """Sum the chains' urgency (weight) and fragility (harm) per vessel, in place.
 
     prev (N, 2): the positions at the last command, dt seconds ago (dt <= 0: none yet).
@@ -86,7 +86,8 @@ def expert_pass(pos: np.ndarray, status: np.ndarray, prev: np.ndarray, dt: float
     <= 0: not known yet); prev_g: the last command. samples receives estimates of the drift
     per gradient from chains in mid-vessel (every stride-th chain, stride = len(status) //
     len(samples) + 1). Returns (number of chains on the route, their summed descent direction
-    x, y, number of samples written).
+    x, y, number of samples written, whether any weight or harm is not zero: weight.any() or
+    harm.any(), which cost more than the pass itself at a few hundred chains).
     """
     return _expert_pass(readonly(pos), readonly(status), readonly(prev), float(dt), *tables,
                         knobs, float(possible), (float(prev_g[0]), float(prev_g[1])),
@@ -166,7 +167,12 @@ def _expert_pass(pos, status, prev, dt, grid, label, direction, role, start, dow
                 weight[k] += max(slack, slack_min) ** -power
         elif time_left < harm_time:
             harm[k] += harm_w * max(time_left, slack_min) ** -power
-    return on, sx, sy, m
+    served = False
+    for k in range(weight.shape[0]):
+        if weight[k] != 0.0 or harm[k] != 0.0:  # NaN too, as ndarray.any() counts it
+            served = True
+            break
+    return on, sx, sy, m, served
 
 
 def mean_direction(pos: np.ndarray, status: np.ndarray, grid: GridScalars,

@@ -44,8 +44,11 @@ class GoalMap:
         inv = 1.0 / g.spacing
         ix = np.rint((positions[:, 0] - g.x0) * inv).astype(np.intp)
         iy = np.rint((positions[:, 1] - g.y0) * inv).astype(np.intp)
-        np.clip(ix, 0, g.nx - 1, out=ix)
-        np.clip(iy, 0, g.ny - 1, out=iy)
+        # np.clip's result, by its two ufuncs: np.clip's Python wrapper cost more than the
+        # work at a few hundred chains (the expert calls this every command once only chains
+        # in wrong branches are left)
+        np.minimum(np.maximum(ix, 0, out=ix), g.nx - 1, out=ix)
+        np.minimum(np.maximum(iy, 0, out=iy), g.ny - 1, out=iy)
         return iy, ix
 
     def directions_at(self, positions: np.ndarray) -> np.ndarray:

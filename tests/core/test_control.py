@@ -166,6 +166,42 @@ def test_commands_are_deterministic():
         assert third == first
 
 
+def test_expert_pass_says_whether_any_vessel_is_served(monkeypatch):
+    """The pass's last value is weight.any() or harm.any() of what it summed, at every command
+    of a trial (the expert reads it instead of the two array reductions)."""
+    from swarmcli.core import control_kernel
+
+    flow = flow_of("tree5", "poiseuille", 0.02)
+    params = Params(flow_m_per_s=0.02, gradient_limit_T_per_m=0.6, particles=100, seed=3,
+                    duration_s=30.0)
+    seen = []
+    real = control_kernel.expert_pass
+
+    def checked(*args):
+        out = real(*args)
+        weight, harm = args[9], args[10]
+        seen.append(bool(weight.any() or harm.any()))
+        assert out[4] == seen[-1]
+        return out
+
+    monkeypatch.setattr("swarmcli.core.control.expert_pass", checked)
+    run(make_controller("expert"), "tree5", flow, params)
+    assert True in seen and False in seen  # both answers were given
+
+
+def test_nodes_of_clips_to_the_grid_as_np_clip():
+    m = goal_map(raster_of("tree5"), "o4")
+    g = m.raster.grid
+    rng = np.random.default_rng(0)
+    span = np.array([g.nx, g.ny]) * g.spacing
+    pts = np.array([g.x0, g.y0]) - 0.5 * span + 2 * span * rng.uniform(size=(2000, 2))
+    iy, ix = m.nodes_of(pts)
+    want_x = np.clip(np.rint((pts[:, 0] - g.x0) / g.spacing).astype(np.intp), 0, g.nx - 1)
+    want_y = np.clip(np.rint((pts[:, 1] - g.y0) / g.spacing).astype(np.intp), 0, g.ny - 1)
+    assert (ix == want_x).all() and (iy == want_y).all()
+    assert ix.min() == 0 and ix.max() == g.nx - 1  # points on both sides of the grid
+
+
 # -- trials -------------------------------------------------------------------------------
 
 
