@@ -10,6 +10,16 @@ raise nothing and use only scalar maths, named tuples and array indexing, which 
 ``advance``, whose loop over chunks of particles is a CPU idea, is written again here as a
 kernel with one thread per particle.
 
+The copies round every product on its own, as the CPU does: NVVM fuses a multiply and an add
+into one fused multiply-add (rounded once instead of twice) wherever it can, and numba gives
+no way to turn that off (its ``-fma`` option is not passed through), so that near a wall or a
+cap a chain's path, and then its status and outlet, could differ from the CPU's. Each copy is
+compiled from its function's source with every ``a * b`` written ``mul_rn(a, b)``: on the
+device a product of floats is libdevice's ``dmul_rn`` (PTX ``mul.rn.f64``, which is never
+fused), of integers the plain product; in the simulator, and for the reader, it is ``a * b``.
+The PTX of ``advance`` then has no ``fma.rn.f64`` (tests/core/test_kernels_cuda.py counts them
+where numba-cuda and NVVM are installed).
+
 Importing this module imports numba.cuda; ``backend`` imports it only when a trial asks for
 the cuda backend. With ``NUMBA_ENABLE_CUDASIM=1`` numba's CUDA simulator runs the same code
 in plain Python, without a GPU.
@@ -17,10 +27,13 @@ in plain Python, without a GPU.
 
 from __future__ import annotations
 
-import types
+import ast
+import inspect
+import textwrap
 from typing import Any
 
-from numba import cuda
+from numba import cuda, types
+from numba.core.extending import overload
 
 from swarmcli.core import kernels, kernels_region, kernels_walls
 from swarmcli.core.tables import Caps, GridScalars, Region, Walls
@@ -50,6 +63,58 @@ def _min2(a, b):
     return b if b < a else a
 
 
+def mul_rn(a, b):
+    """a * b, rounded once: on the device never fused with an add into an FMA (see the
+    module's docstring); a plain product in Python and in numba's simulator."""
+    return a * b
+
+
+@overload(mul_rn, target="cuda")
+def _mul_rn_device(a, b):
+    if isinstance(a, types.Integer) and isinstance(b, types.Integer):
+        return lambda a, b: a * b  # index arithmetic stays integer
+    from numba.cuda import libdevice
+
+    return lambda a, b: libdevice.dmul_rn(float(a), float(b))
+
+
+class _RoundEachProduct(ast.NodeTransformer):
+    """``a * b`` -> ``mul_rn(a, b)``, ``x *= b`` -> ``x = mul_rn(x, b)``."""
+
+    def visit_BinOp(self, node: ast.BinOp) -> ast.AST:
+        self.generic_visit(node)
+        if not isinstance(node.op, ast.Mult):
+            return node
+        return ast.copy_location(
+            ast.Call(ast.Name("mul_rn", ast.Load()), [node.left, node.right], []), node)
+
+    def visit_AugAssign(self, node: ast.AugAssign) -> ast.AST:
+        self.generic_visit(node)
+        if not isinstance(node.op, ast.Mult):
+            return node
+        load = ast.parse(ast.unparse(node.target), mode="eval").body
+        product = ast.Call(ast.Name("mul_rn", ast.Load()), [load, node.value], [])
+        return ast.copy_location(ast.Assign([node.target], product), node)
+
+
+def rounded_copy(f: Any, namespace: dict[str, Any]) -> Any:
+    """The Python function f compiled again from its source, with every product rounded on
+    its own (_RoundEachProduct), its decorators dropped and its globals ``namespace``; line
+    numbers as in f's file."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(f)))
+    ast.increment_lineno(tree, f.__code__.co_firstlineno - 1)
+    (definition,) = tree.body
+    if not isinstance(definition, ast.FunctionDef):
+        raise TypeError(f"{f.__qualname__} is not a plain function")
+    definition.decorator_list = []
+    tree = ast.fix_missing_locations(_RoundEachProduct().visit(tree))
+    scope: dict[str, Any] = {}
+    exec(compile(tree, f.__code__.co_filename, "exec"), namespace, scope)  # noqa: S102
+    clone = scope[f.__name__]
+    clone.__doc__ = f.__doc__
+    return clone
+
+
 def cpu_helpers() -> dict[str, Any]:
     """The CPU dispatchers of the shared helpers, by name."""
     return {name: getattr(module, name) for module, names in SHARED_HELPERS.items()
@@ -65,13 +130,10 @@ def _device_copies() -> dict[str, Any]:
     namespace: dict[str, Any] = {}
     for module in SHARED_HELPERS:  # math, np, the status and cell codes of each
         namespace.update(vars(module))
-    namespace.update(max=_max2, min=_min2)
+    namespace.update(max=_max2, min=_min2, mul_rn=mul_rn)
     for name, dispatcher in cpu_helpers().items():
-        f = dispatcher.py_func  # the source: CPU helpers have no Python entry point
-        clone = types.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__,
-                                   f.__closure__)
-        clone.__doc__ = f.__doc__
-        namespace[name] = cuda.jit(device=True)(clone)
+        # the source: CPU helpers have no Python entry point
+        namespace[name] = cuda.jit(device=True)(rounded_copy(dispatcher.py_func, namespace))
     return {name: namespace[name] for name in cpu_helpers()}
 
 

@@ -7,7 +7,9 @@ once, when it is first imported, and this test process has imported it for the C
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import subprocess
 import sys
 
@@ -119,7 +121,7 @@ def test_a_batch_of_trials_in_one_launch_gives_each_trial_its_own_outcome():
 
 
 _STRUCTURE = """
-import json
+import ast, inspect, json, textwrap
 from swarmcli.core import kernels, kernels_cuda, kernels_region, kernels_walls
 cpu = {name: getattr(m, name) for m in (kernels_region, kernels_walls, kernels)
        for name in dir(m) if name in kernels_cuda.DEVICE and hasattr(getattr(m, name), "py_func")}
@@ -127,15 +129,97 @@ bound = {}
 for name, dev in kernels_cuda.DEVICE.items():
     g = dev.fn.__globals__  # the simulator keeps the Python function as .fn
     bound[name] = all(g[other] is kernels_cuda.DEVICE[other] for other in kernels_cuda.DEVICE)
-    bound[name] = bound[name] and dev.fn.__code__ is cpu[name].py_func.__code__
+    code, source = dev.fn.__code__, cpu[name].py_func.__code__
+    # compiled again from the CPU function's own source, with each product rounded alone
+    lines, first = inspect.getsourcelines(cpu[name].py_func)  # from its decorator on
+    def_line = first + next(i for i, line in enumerate(lines) if line.lstrip().startswith("def "))
+    same = (code.co_filename, code.co_firstlineno) == (source.co_filename, def_line)
+    names = set(code.co_names) - {"mul_rn"} == set(source.co_names)
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cpu[name].py_func)))
+    multiplies = any(isinstance(n, (ast.BinOp, ast.AugAssign)) and isinstance(n.op, ast.Mult)
+                     for n in ast.walk(tree))
+    rounded = ("mul_rn" in code.co_names) == multiplies
+    bound[name] = bound[name] and same and names and rounded
 print(json.dumps(bound))
 """
 
 
 def test_device_functions_share_the_cpu_source_and_call_only_device_functions():
+    """Each device copy is compiled from its CPU function's source (same file and line, same
+    names, each product through mul_rn) and calls only device copies."""
     bound = _in_simulator(_STRUCTURE)
     assert set(bound) >= {"locate", "reflect", "round_corner", "bounce_exact", "minor_step"}
     assert all(bound.values())
+
+
+def _nvvm_here() -> None:
+    """Skip unless numba-cuda's NVVM can compile PTX here (swarmcli[gpu]; no GPU needed)."""
+    if os.environ.get("NUMBA_ENABLE_CUDASIM") == "1":
+        pytest.skip("the CUDA simulator compiles no PTX")
+    try:
+        from numba.cuda.cudadrv import nvvm
+
+        nvvm.NVVM()  # loads libNVVM
+        from numba.cuda import dispatcher
+
+        dispatcher.get_current_device  # noqa: B018  # numba-cuda's, patched below
+    except Exception as e:  # numba's own CUDA target without the CUDA toolkit, or none
+        pytest.skip(f"no NVVM here to compile PTX ({type(e).__name__}): pip install "
+                    "'swarmcli[gpu]'")
+
+
+def _fmas(ptx: str) -> int:
+    return len(re.findall(r"\bfma\.rn\.f64\b", ptx))
+
+
+def test_the_cuda_kernel_has_no_fused_multiply_add(monkeypatch):
+    """The PTX of kernels_cuda.advance, compiled for an H100 (sm_90) without a GPU: every
+    product of floats rounded on its own (mul.rn.f64), as the CPU kernel computes it, and no
+    fused multiply-add but those inside libdevice's hypot; the same helper compiled from its
+    plain source does fuse (NVVM's default), so the count is a real check. Runs where
+    numba-cuda and NVVM are installed."""
+    _nvvm_here()
+    import numba
+    from numba import cuda, types
+
+    from swarmcli.core import kernels_cuda, kernels_region
+    from swarmcli.core.tables import empty_tables
+
+    class Device:  # numba-cuda asks the current device for its compute capability
+        compute_capability = (9, 0)
+
+    from numba.cuda import dispatcher
+
+    monkeypatch.setattr(dispatcher, "get_current_device", Device)
+
+    def typed(a):
+        return numba.typeof(np.ascontiguousarray(a).copy() if isinstance(a, np.ndarray) else a)
+
+    t = empty_tables()
+    head = (np.zeros((4, 2)), np.zeros(4, np.int16), np.zeros(4), np.zeros((1, 2)),
+            np.zeros((0, 0, 2)), 4, np.zeros((1, 7), np.int64), 0.0, 0.002, 25, 0.3)
+    sig = types.void(*map(typed, (*head, *t.grid, t.flow, *t.walls, *t.region, *t.caps)))
+    ptx, _ = cuda.compile_ptx(kernels_cuda.advance.py_func, sig, cc=(9, 0))
+    assert len(re.findall(r"\bmul\.rn\.f64\b", ptx)) >= 50
+    # The only fused multiply-adds left are inside libdevice's hypot (the grid-normal fallback
+    # of bounce_exact, kernels_walls._grid_normal): as many as its copies hold, counted by the
+    # approximate reciprocal square root that only it uses.
+    hypot, _ = cuda.compile_ptx(lambda x, y: math.hypot(x, y), types.float64(types.float64,
+                                                                             types.float64),
+                                device=True, cc=(9, 0))
+
+    def rsqrts(text: str) -> int:
+        return len(re.findall(r"\brsqrt\.approx", text))
+
+    assert rsqrts(hypot) >= 1 and rsqrts(ptx) % rsqrts(hypot) == 0
+    assert _fmas(ptx) == _fmas(hypot) * (rsqrts(ptx) // rsqrts(hypot))
+    flow_sig = types.UniTuple(types.float64, 2)(types.float64[::1], types.uint64, types.uint64,
+                                                 types.float64, types.float64)
+    plain, _ = cuda.compile_ptx(kernels_region.flow_at.py_func, flow_sig, device=True,
+                                cc=(9, 0))
+    rounded, _ = cuda.compile_ptx(kernels_cuda.DEVICE["flow_at"].py_func, flow_sig,
+                                  device=True, cc=(9, 0))
+    assert _fmas(plain) >= 4 and _fmas(rounded) == 0
 
 
 def _swarm(args: list[str], env=None) -> subprocess.CompletedProcess:
