@@ -197,6 +197,15 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = Tr
             command = pilot.command(sim.time_s, sim.positions, sim.status)
             if minor_loop:
                 sim.major_step(command)
+        # the expert's pass for when only chains in wrong branches are left, which a tiny
+        # trial does not reach
+        from swarmcli.core.control_kernel import gather_at_nodes
+        from swarmcli.core.control_map import goal_map
+
+        gmap = goal_map(raster, sim.goal)
+        n = len(sim.status)
+        gather_at_nodes(sim.positions, sim.status, raster.grid.scalars(), gmap.direction,
+                        gmap.distance, np.empty((n, 2)), np.empty(n))
     if minor_loop:
         sim.major_step((params.gradient_limit_T_per_m, 0.0))
     if sort and backend == "cpu":

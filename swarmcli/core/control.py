@@ -23,6 +23,7 @@ from swarmcli.core.control_kernel import (
     expert_knobs,
     expert_pass,
     expert_tables,
+    gather_at_nodes,
     mean_direction,
 )
 from swarmcli.core.control_map import GoalMap, goal_map
@@ -170,6 +171,7 @@ class ExpertController(Controller):
         k = len(self.plan.role)
         self.weight, self.harm = np.zeros(k), np.zeros(k)
         self.samples = np.zeros(t.samples)
+        self._vectors, self._finite = np.empty((0, 2)), np.empty(0)  # for _at_nodes
 
     def command(self, t_s: float, positions: np.ndarray, status: np.ndarray,
                 previous: tuple | None = None) -> tuple[float, float]:
@@ -215,31 +217,37 @@ class ExpertController(Controller):
         """With only chains in wrong branches left: lead them back down the map (where the flow
         at the walls is weak, friction holds them and the push walks them back to the route)
         while that gains ground; once it has not for ``give_up_s``, push them off the walls."""
-        rest = pos[status == ACTIVE]
-        if len(rest) == 0:
+        n, m = self._at_nodes(pos, status, self.map.direction)
+        if n == 0:
             return (0.0, 0.0)
-        iy, ix = self.map.nodes_of(rest)
-        d = self.map.distance[iy, ix]
-        reached = d[np.isfinite(d)]
-        # d[...].mean() exactly (numpy's mean is this sum, divided), without its wrapper
-        mean_d = float(np.add.reduce(reached)) / len(reached) if len(reached) else math.inf
+        # the mean of the finite distances, exactly as ndarray.mean gives it (its sum, divided)
+        mean_d = float(np.add.reduce(self._finite[:m])) / m if m else math.inf
         if self.lost_since is None:
             self.lost_since, self.best_d = t_s, mean_d
         if mean_d < self.best_d - self.tuning.gain_m:
             self.lost_since, self.best_d = t_s, mean_d
         if t_s - self.lost_since > self.tuning.give_up_s or not math.isfinite(mean_d):
             return self._off_the_walls(pos, status)
-        gx, gy = self.map.direction[iy, ix].sum(axis=0)
+        gx, gy = self._vectors[:n].sum(axis=0)
         return (float(gx), float(gy))
 
     def _off_the_walls(self, pos: np.ndarray, status: np.ndarray) -> tuple[float, float]:
         """The mean wall normal (into the vessels) at the chains still in the network."""
-        rest = pos[status == ACTIVE]
-        if len(rest) == 0:
+        n, _ = self._at_nodes(pos, status, self.raster.normal)
+        if n == 0:
             return (0.0, 0.0)
-        iy, ix = self.map.nodes_of(rest)
-        gx, gy = self.raster.normal[iy, ix].mean(axis=0)
+        gx, gy = self._vectors[:n].mean(axis=0)
         return (float(gx), float(gy))
+
+    def _at_nodes(self, pos: np.ndarray, status: np.ndarray, vector: np.ndarray
+                  ) -> tuple[int, int]:
+        """vector at the active chains' nearest nodes into self._vectors[:n], their finite
+        distances to the goal into self._finite[:m] (control_kernel.gather_at_nodes: what
+        indexing by GoalMap.nodes_of gives, in one compiled pass); returns (n, m)."""
+        if len(self._finite) < len(pos):
+            self._vectors, self._finite = np.empty((len(pos), 2)), np.empty(len(pos))
+        return gather_at_nodes(pos, status, self.raster.grid.scalars(), vector,
+                               self.map.distance, self._vectors, self._finite)
 
 
 

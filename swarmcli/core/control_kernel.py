@@ -202,3 +202,42 @@ def _mean_direction(pos, status, grid, direction):
         sy += direction[iy, ix, 1]
         count += 1
     return sx, sy, count
+
+
+def gather_at_nodes(pos: np.ndarray, status: np.ndarray, grid: GridScalars,
+                    vector: np.ndarray, scalar: np.ndarray, vectors: np.ndarray,
+                    finite: np.ndarray) -> tuple[int, int]:
+    """For the active chains, in their order: vector[iy, ix] at each one's nearest grid node
+    into vectors[:n], and the finite values of scalar[iy, ix] into finite[:m]; returns (n, m).
+
+    The nodes are GoalMap.nodes_of's, computed the same way ((x - x0) times grid.inv_h, the
+    reciprocal of the spacing, rounded half to even, clipped to the grid), so that numpy's
+    reductions of ``vectors[:n]`` and ``finite[:m]`` give exactly what they give of the
+    fancy-indexed arrays (the expert's phase with only chains in wrong branches left, once a
+    command, where those numpy calls cost more than the work)."""
+    return _gather_at_nodes(readonly(pos), readonly(status), canonical_grid(grid),
+                            readonly(vector), readonly(scalar), vectors, finite)
+
+
+@njit(**KERNEL)
+def _gather_at_nodes(pos, status, grid, vector, scalar, vectors, finite):
+    x0 = grid.x0
+    inv = grid.inv_h
+    y0 = grid.y0
+    nx = grid.nx
+    ny = grid.ny
+    n = 0
+    m = 0
+    for i in range(pos.shape[0]):
+        if status[i] != ACTIVE:
+            continue
+        ix = min(max(int(np.rint((pos[i, 0] - x0) * inv)), 0), nx - 1)
+        iy = min(max(int(np.rint((pos[i, 1] - y0) * inv)), 0), ny - 1)
+        vectors[n, 0] = vector[iy, ix, 0]
+        vectors[n, 1] = vector[iy, ix, 1]
+        n += 1
+        d = scalar[iy, ix]
+        if math.isfinite(d):
+            finite[m] = d
+            m += 1
+    return n, m

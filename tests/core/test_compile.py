@@ -298,7 +298,8 @@ def test_the_report_is_plain_data():
 def test_every_kernel_and_helper_is_counted_and_cached():
     found = {d.py_func.__qualname__: d for d in kernel_dispatchers()}
     assert {"advance", "minor_step", "fast_step", "reflect", "_points_inside",
-            "_raster_inside", "sort_state", "unsort_state", "_expert_pass"} <= set(found)
+            "_raster_inside", "sort_state", "unsort_state", "_expert_pass",
+            "_gather_at_nodes"} <= set(found)
     assert all(d.stats.cache_path for d in found.values())  # cache=True: a cache folder
 
 
