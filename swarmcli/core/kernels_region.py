@@ -61,6 +61,12 @@ KERNEL: dict[str, Any] = {"cache": True, "nogil": True, "no_cfunc_wrapper": True
 HELPER: dict[str, Any] = {"cache": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True,
                           "_nrt": False}
 INLINE: dict[str, Any] = {**HELPER, "forceinline": True}
+# A helper called from one place only, on a path that few steps take (bounce_exact,
+# round_corner), is inlined by numba itself instead (ONCE: inline="always"): typed once, where
+# it is called, it needs no library of its own, which LLVM would optimise and compile to
+# machine code on its own and then again inside each caller (about 0.3 s of the minor loop's
+# compile; the minor loop's speed and results are the same).
+ONCE: dict[str, Any] = {**HELPER, "inline": "always"}
 
 
 # Below this many chains (or points) a kernel runs on one thread: the work is too small to

@@ -17,6 +17,7 @@ from numba import njit
 from swarmcli.core.kernels_region import (
     HELPER,
     INLINE,
+    ONCE,
     bilinear2,
     bilinear_vector,
     inside,
@@ -126,7 +127,7 @@ def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, 
     return px, py, -1, 0.0
 
 
-@njit(**HELPER)
+@njit(**ONCE)
 def round_corner(x, y, tx, ty, friction, grid, walls, region):
     """A slide along one wall that runs into the next one (an obtuse outer corner of the
     region): bounce the slide off that next wall, so the particle goes round the corner."""
@@ -200,7 +201,7 @@ def first_wall_crossed(x, y, dx, dy, grid, walls):
     return best
 
 
-@njit(**HELPER)
+@njit(**ONCE)
 def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
     """reflect() off the wall that the step crosses first, found exactly among the walls near
     the particle; near corners, near caps and for long steps. If no listed wall is crossed
