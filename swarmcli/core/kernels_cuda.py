@@ -30,6 +30,8 @@ from __future__ import annotations
 import ast
 import inspect
 import textwrap
+import types as pytypes
+import warnings
 from typing import Any
 
 from numba import cuda, types
@@ -100,8 +102,19 @@ class _RoundEachProduct(ast.NodeTransformer):
 def rounded_copy(f: Any, namespace: dict[str, Any]) -> Any:
     """The Python function f compiled again from its source, with every product rounded on
     its own (_RoundEachProduct), its decorators dropped and its globals ``namespace``; line
-    numbers as in f's file."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(f)))
+    numbers as in f's file. Without the source (an install of compiled files only) f's own
+    code with those globals, and a warning: NVVM may then fuse multiply-adds."""
+    try:
+        source = inspect.getsource(f)
+    except (OSError, TypeError):
+        warnings.warn(f"swarm: no Python source for {f.__qualname__}: its CUDA copy is "
+                      "compiled from its bytecode, and the GPU may fuse multiply-adds that "
+                      "the CPU rounds apart", RuntimeWarning, stacklevel=2)
+        clone = pytypes.FunctionType(f.__code__, namespace, f.__name__, f.__defaults__,
+                                   f.__closure__)
+        clone.__doc__ = f.__doc__
+        return clone
+    tree = ast.parse(textwrap.dedent(source))
     ast.increment_lineno(tree, f.__code__.co_firstlineno - 1)
     (definition,) = tree.body
     if not isinstance(definition, ast.FunctionDef):

@@ -278,3 +278,27 @@ def test_an_unknown_backend_is_refused(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, ["steer", "--headless", "--backend", "opencl", "--no-log"])
     assert result.exit_code == 2
     assert "opencl" in result.output
+
+
+def test_a_rounded_copy_computes_what_its_source_does_and_falls_back_without_source(
+        monkeypatch):
+    """rounded_copy in plain Python (mul_rn is a * b there): the same results as the CPU
+    helper's source; without a source (an install of compiled files only), the function's own
+    code, with a warning that the GPU may then fuse multiply-adds."""
+    from swarmcli.core import kernels_cuda, kernels_region
+
+    f = kernels_region.flow_at.py_func
+    namespace = {**vars(kernels_region), "mul_rn": kernels_cuda.mul_rn}
+    copy = kernels_cuda.rounded_copy(f, namespace)
+    flow = np.random.default_rng(1).uniform(-1, 1, 40)
+    args = (flow, np.uint64(2), np.uint64(20), 0.3, 0.7)
+    assert copy(*args) == f(*args) and copy.__code__ is not f.__code__
+    assert "mul_rn" in copy.__code__.co_names
+
+    def no_source(_):
+        raise OSError("could not get source code")
+
+    monkeypatch.setattr(kernels_cuda.inspect, "getsource", no_source)
+    with pytest.warns(RuntimeWarning, match="may fuse multiply-adds"):
+        plain = kernels_cuda.rounded_copy(f, namespace)
+    assert plain.__code__ is f.__code__ and plain(*args) == f(*args)
