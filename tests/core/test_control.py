@@ -202,6 +202,32 @@ def test_nodes_of_clips_to_the_grid_as_np_clip():
     assert ix.min() == 0 and ix.max() == g.nx - 1  # points on both sides of the grid
 
 
+def test_gather_at_nodes_gives_what_indexing_by_nodes_of_gives():
+    """The expert's one-pass gather against numpy's fancy indexing at GoalMap.nodes_of, on
+    chains inside, outside and off the grid, some of them no longer active; and the
+    reductions the expert takes of both are bit-identical."""
+    from swarmcli.core.control_kernel import gather_at_nodes
+
+    m = goal_map(raster_of("tree5"), "o4")
+    g = m.raster.grid
+    rng = np.random.default_rng(2)
+    span = np.array([g.nx, g.ny]) * g.spacing
+    pts = np.array([g.x0, g.y0]) - 0.2 * span + 1.4 * span * rng.uniform(size=(3000, 2))
+    status = np.where(rng.uniform(size=3000) < 0.3, 2, 0).astype(np.int16)
+    vectors, finite = np.empty((3000, 2)), np.empty(3000)
+    for field in (m.direction, m.raster.normal):
+        n, k = gather_at_nodes(pts, status, g.scalars(), field, m.distance, vectors, finite)
+        iy, ix = m.nodes_of(pts[status == 0])
+        d = m.distance[iy, ix]
+        want = d[np.isfinite(d)]
+        assert n == len(iy) and k == len(want) and 0 < k < n
+        assert np.array_equal(vectors[:n], field[iy, ix])
+        assert np.array_equal(finite[:k], want)
+        assert float(np.add.reduce(finite[:k])) / k == float(want.mean())
+        assert np.array_equal(vectors[:n].sum(axis=0), field[iy, ix].sum(axis=0))
+        assert np.array_equal(vectors[:n].mean(axis=0), field[iy, ix].mean(axis=0))
+
+
 # -- trials -------------------------------------------------------------------------------
 
 
