@@ -221,18 +221,13 @@ def gather_at_nodes(pos: np.ndarray, status: np.ndarray, grid: GridScalars,
 
 @njit(**KERNEL)
 def _gather_at_nodes(pos, status, grid, vector, scalar, vectors, finite):
-    x0 = grid.x0
-    inv = grid.inv_h
-    y0 = grid.y0
-    nx = grid.nx
-    ny = grid.ny
     n = 0
     m = 0
     for i in range(pos.shape[0]):
         if status[i] != ACTIVE:
             continue
-        ix = min(max(int(np.rint((pos[i, 0] - x0) * inv)), 0), nx - 1)
-        iy = min(max(int(np.rint((pos[i, 1] - y0) * inv)), 0), ny - 1)
+        ix = min(max(int(np.rint((pos[i, 0] - grid.x0) * grid.inv_h)), 0), grid.nx - 1)
+        iy = min(max(int(np.rint((pos[i, 1] - grid.y0) * grid.inv_h)), 0), grid.ny - 1)
         vectors[n, 0] = vector[iy, ix, 0]
         vectors[n, 1] = vector[iy, ix, 1]
         n += 1
