@@ -18,9 +18,7 @@ from swarmcli.cli.options import (
     Network,
     Particles,
     reports_errors,
-    solve_progress,
     trial_options,
-    warn,
     with_physics_options,
 )
 from swarmcli.cli.sweep import (
@@ -31,7 +29,7 @@ from swarmcli.cli.sweep import (
     Scheduler,
     Workers,
     default_out,
-    interrupted,
+    run_study,
 )
 
 STUDY = "Study"
@@ -99,11 +97,8 @@ def sensitivity(
     change in success per assumption against the baseline, and `swarm report --kind
     sensitivity` draws it as a tornado chart. Runs as a sweep: workers, Dask, resume.
     """
-    from swarmcli.signals import Terminated, terminate_on_signals
     from swarmcli.sweep.executor import choose
-    from swarmcli.sweep.progress import tracker_for
     from swarmcli.sweep.sensitivity import FILE, analyse, make_sensitivity_plan, table
-    from swarmcli.sweep.study import run_sweep
 
     values = {**locals(), **dict.fromkeys(NOT_HERE)}
     options = trial_options(values)
@@ -114,14 +109,7 @@ def sensitivity(
     sites = len({d["site"] for d in plan.design})
     _say(f"{sites} site(s) x {len(plan.points) // sites} points x {plan.trials} trials = "
          f"{plan.total_trials} trials of autopilot {plan.controller} into {folder}")
-    try:
-        with terminate_on_signals():
-            result = run_sweep(plan, folder, force=force, backend=backend,
-                               tracker=tracker_for(plan), say=_say, progress=solve_progress(),
-                               warn=warn)
-    except BaseException as e:
-        interrupted(e, folder, "sensitivity study", Terminated)
-        raise
+    result = run_study(plan, folder, force, backend, "sensitivity study", _say)
     study = analyse(plan, result.rows)
     path = Path(folder) / FILE
     from swarmcli.fileio import write_atomic

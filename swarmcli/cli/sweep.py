@@ -167,11 +167,8 @@ def sweep(
     with the same --out resumes an interrupted sweep. Flow fields are solved (or read from
     the cache) once, before the trials start.
     """
-    from swarmcli.signals import Terminated, terminate_on_signals
     from swarmcli.sweep.executor import choose
     from swarmcli.sweep.plan import make_plan
-    from swarmcli.sweep.progress import tracker_for
-    from swarmcli.sweep.study import run_sweep
 
     options = trial_options(locals())
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
@@ -183,14 +180,7 @@ def sweep(
     folder = out if out is not None else default_out(plan.preset)
     _say(f"{len(plan.points)} grid points x {plan.trials} trials = {plan.total_trials} trials "
          f"of autopilot {plan.controller} into {folder}")
-    try:
-        with terminate_on_signals():
-            result = run_sweep(plan, folder, force=force, backend=backend,
-                               tracker=tracker_for(plan), say=_say, progress=solve_progress(),
-                               warn=warn)
-    except BaseException as e:
-        interrupted(e, folder, "sweep", Terminated)
-        raise
+    result = run_study(plan, folder, force, backend, "sweep", _say)
     s = result.summary
     sim, wall = result.simulated_s, result.elapsed_s
     speed = (f", {sim:.0f} s simulated ({sim / wall:.0f}x real time)"
@@ -204,7 +194,25 @@ def sweep(
         typer.echo(table(s, [a.key for a in plan.axes]))
 
 
-def interrupted(e: BaseException, folder: Path, what: str, terminated: type) -> None:
+def run_study(plan, folder: Path, force: bool, backend, what: str, say):
+    """run_sweep of the plan into folder with the command line's progress and warnings;
+    Ctrl-C or a terminating signal says what is kept and exits with its code (``what``: the
+    study's name in that line)."""
+    from swarmcli.signals import Terminated, terminate_on_signals
+    from swarmcli.sweep.progress import tracker_for
+    from swarmcli.sweep.study import run_sweep
+
+    try:
+        with terminate_on_signals():
+            return run_sweep(plan, folder, force=force, backend=backend,
+                             tracker=tracker_for(plan), say=say, progress=solve_progress(),
+                             warn=warn)
+    except BaseException as e:
+        _interrupted(e, Path(folder), what, Terminated)
+        raise
+
+
+def _interrupted(e: BaseException, folder: Path, what: str, terminated: type) -> None:
     """If e is Ctrl-C or a terminating signal (``terminated``): say what is kept and exit
     with its code; any other exception is the caller's to raise."""
     if not isinstance(e, KeyboardInterrupt | terminated):

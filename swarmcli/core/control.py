@@ -246,10 +246,8 @@ class ExpertController(Controller):
         indexing by GoalMap.nodes_of gives, in one compiled pass); returns (n, m)."""
         if len(self._finite) < len(pos):
             self._vectors, self._finite = np.empty((len(pos), 2)), np.empty(len(pos))
-        return gather_at_nodes(pos, status, self.raster.grid.scalars(), vector,
-                               self.map.distance, self._vectors, self._finite)
-
-
+        return gather_at_nodes(pos, status, self.tables.grid, vector, self.map.distance,
+                               self._vectors, self._finite)
 
 
 @dataclass(frozen=True)

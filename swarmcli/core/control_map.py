@@ -45,8 +45,7 @@ class GoalMap:
         ix = np.rint((positions[:, 0] - g.x0) * inv).astype(np.intp)
         iy = np.rint((positions[:, 1] - g.y0) * inv).astype(np.intp)
         # np.clip's result, by its two ufuncs: np.clip's Python wrapper cost more than the
-        # work at a few hundred chains (the expert calls this every command once only chains
-        # in wrong branches are left)
+        # work at a few hundred chains (the simulated operator calls this several times a look)
         np.minimum(np.maximum(ix, 0, out=ix), g.nx - 1, out=ix)
         np.minimum(np.maximum(iy, 0, out=iy), g.ny - 1, out=iy)
         return iy, ix

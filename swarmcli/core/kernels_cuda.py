@@ -17,8 +17,10 @@ cap a chain's path, and then its status and outlet, could differ from the CPU's.
 compiled from its function's source with every ``a * b`` written ``mul_rn(a, b)``: on the
 device a product of floats is libdevice's ``dmul_rn`` (PTX ``mul.rn.f64``, which is never
 fused), of integers the plain product; in the simulator, and for the reader, it is ``a * b``.
-The PTX of ``advance`` then has no ``fma.rn.f64`` (tests/core/test_kernels_cuda.py counts them
-where numba-cuda and NVVM are installed).
+The PTX of ``advance`` then has no ``fma.rn.f64`` but the ones inside libdevice's own
+``hypot`` (which only the wall bounce's grid-normal fallback calls, and which may differ from
+the C library's in the last bit); tests/core/test_kernels_cuda.py counts them where NVVM is
+installed.
 
 Importing this module imports numba.cuda; ``backend`` imports it only when a trial asks for
 the cuda backend. With ``NUMBA_ENABLE_CUDASIM=1`` numba's CUDA simulator runs the same code
