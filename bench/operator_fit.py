@@ -42,7 +42,10 @@ def score(rows: list[dict]) -> float:
     return total
 
 
-def run_points(points, controller: str, trials: int, seed: int, folder: Path, backend) -> list:
+def run_points(points, controller: str, trials: int, seed: int, folder: Path, backend,
+               durations: bool = False) -> list:
+    """Each point's mean and SD of success over ``trials`` seeds (and with ``durations``, the
+    mean simulated seconds of a trial)."""
     from swarmcli.sweep.plan import make_plan
     from swarmcli.sweep.study import run_sweep
 
@@ -52,8 +55,10 @@ def run_points(points, controller: str, trials: int, seed: int, folder: Path, ba
                          trials=trials, controller=controller, seed=seed, logs=False)
         out = folder / f"{abs(hash((figure, start, flow, grad, controller, seed)))}"
         result = run_sweep(plan, out, backend=backend)
-        s = result.summary["points"][0]["success_percent"]
-        rows.append({"figure": figure, "start": start, "flow": flow, "gradient": grad,
+        summary = result.summary["points"][0]
+        s = summary["success_percent"]
+        extra = {"duration_mean_s": summary["simulated_s"] / summary["trials"]} if durations else {}
+        rows.append({**extra, "figure": figure, "start": start, "flow": flow, "gradient": grad,
                      "paper": paper.success_percent, "paper_sd": paper.sd_percent,
                      "mean": s["mean"], "sd": s["sd"],
                      "fit": (figure, start, flow, grad) in FIT})

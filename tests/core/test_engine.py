@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from swarmcli.core import kernels
 from swarmcli.core.engine import Simulation
+from swarmcli.core.flow import FlowField
 from swarmcli.core.params import Params
 from swarmcli.errors import NetworkError, ParameterError
 
@@ -233,3 +235,34 @@ def test_a_sorted_cpu_batch_keeps_each_chain_in_its_trial(rasters, flows):
         assert np.array_equal(b.positions, a.positions)
         assert np.array_equal(b.status, a.status) and b.active == a.active
         assert np.array_equal(b.exit_time, a.exit_time, equal_nan=True)
+
+
+def test_twice_the_flow_and_gradient_is_the_same_trial_twice_as_fast(rasters, flows):
+    """The scaling behind bench/operator_timescale.py (Fig. 8 at 1000 mT/m and 0.02 m/s is
+    Fig. 7 at 500 mT/m and 0.01 m/s played twice as fast): with every velocity doubled (the
+    flow field and the gradient) and the time step halved, every chain takes the same steps,
+    walls and friction included, bit for bit, and leaves at exactly half the time."""
+    raster, slow = rasters("tree5"), flows("tree5", "poiseuille", 0.01)
+    velocity = 2.0 * slow.velocity
+    velocity.setflags(write=False)
+    fast = FlowField(slow.grid, velocity, "poiseuille", 0.02)
+    p = Params(particles=300, seed=4, flow_m_per_s=0.01, gradient_limit_T_per_m=0.5,
+               duration_s=6.0)
+    q = replace(p, flow_m_per_s=0.02, gradient_limit_T_per_m=1.0, dt_s=p.dt_s / 2,
+                duration_s=3.0)
+    a, b = Simulation(p, raster, slow), Simulation(q, raster, fast)
+    k = 0
+    while not a.finished:
+        angle = 0.4 * k  # turning: chains pressed on walls and pulled off them again
+        g = (0.15 * math.cos(angle), 0.15 * math.sin(angle))
+        a.major_step(g)
+        b.major_step((2.0 * g[0], 2.0 * g[1]))
+        k += 1
+        assert np.array_equal(a.positions, b.positions)
+        assert np.array_equal(a.status, b.status)
+    assert b.finished and b.time_s == a.time_s / 2
+    assert np.array_equal(b.exit_time, a.exit_time / 2, equal_nan=True)
+    assert a.outcome().outlets == b.outcome().outlets
+    out = a.outcome().outlets
+    assert sum(out.values()) > 150 and sum(v > 0 for v in out.values()) >= 2  # a real trial
+    assert a.active > 0  # and some still in the vessels
