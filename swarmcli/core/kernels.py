@@ -151,6 +151,7 @@ def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction,
     so that the per-call cost is paid once per major step of the batch, not once per trial.
     """
     n = pos.shape[0]
+    xy = pos.reshape(2 * n)  # the same memory, flat: fast_step's loads need no row stride
     x0 = grid.x0
     y0 = grid.y0
     inv_h = grid.inv_h
@@ -188,7 +189,7 @@ def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction,
                 if noisy:
                     vx += kicks[k, i, 0]
                     vy += kicks[k, i, 1]
-                if fast_step(pos, i, vx, vy, dt, x0, y0, inv_h, x_end, y_end, cells_x,
+                if fast_step(xy, i + i, vx, vy, dt, x0, y0, inv_h, x_end, y_end, cells_x,
                              fast_sq, flow, free):
                     continue
                 minor_step(i, k, pos, status, exit_time, vx, vy, t0, dt, friction, grid,
@@ -210,28 +211,34 @@ def _coprime_stride(m):
 
 
 @njit(**INLINE)
-def fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq, flow, free):
-    """minor_step of particle i where no wall is near: move it and return True, or return
-    False (and move nothing) where minor_step must decide.
+def fast_step(xy, j, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq, flow, free):
+    """minor_step of the particle at xy[j], xy[j + 1] (the positions flattened, j = 2 i) where
+    no wall is near: move it and return True, or return False (and move nothing) where
+    minor_step must decide.
 
     free[c] (kernels_raster.free_cells) says that cell c and its eight neighbours are
     CELL_INSIDE cells, so that a step shorter than FAST_STEP cells from cell c ends in an
     inside cell, where minor_step accepts it without a test: the same arithmetic and the same
     result, without minor_step's end-cell lookups and branches.
     """
-    x = pos[i, 0]
-    y = pos[i, 1]
+    k = j + np.uint64(1)  # unsigned: no negative-index handling
+    x = xy[j]
+    y = xy[k]
     fx = (x - x0) * inv_h
     fy = (y - y0) * inv_h
     if not (fx >= 0.0 and fx < x_end and fy >= 0.0 and fy < y_end):
         return False
-    ix = np.uint64(fx)
-    iy = np.uint64(fy)
+    # fx, fy >= 0: the signed conversions give the same integers and fractions as unsigned
+    # ones, in one instruction each (x86 has no unsigned 64-bit conversion below AVX-512)
+    sx = np.int64(fx)
+    sy = np.int64(fy)
+    ix = np.uint64(sx)
+    iy = np.uint64(sy)
     c = iy * cells_x + ix
     if not free[c]:
         return False
-    tx = fx - ix
-    ty = fy - iy
+    tx = fx - np.float64(sx)
+    ty = fy - np.float64(sy)
     b0 = (c + iy) * np.uint64(2)  # node (iy, ix) of the flattened (ny, nx, 2) flow
     b1 = b0 + (cells_x + np.uint64(1)) * np.uint64(2)
     u, v = flow_at(flow, b0, b1, tx, ty)
@@ -239,6 +246,6 @@ def fast_step(pos, i, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_s
     dy = (v + vmy) * dt
     if not dx * dx + dy * dy <= fast_sq:
         return False
-    pos[i, 0] = x + dx
-    pos[i, 1] = y + dy
+    xy[j] = x + dx
+    xy[k] = y + dy
     return True
