@@ -3,16 +3,17 @@
 Runs the engine (``Simulation.major_step``) in tree5 with Poiseuille flow (0.005 m/s, Table 1)
 and walls, particles spread over the network, a 500 mT/m gradient turning 90 degrees per
 second, on every backend available here (cpu; cuda when numba finds a GPU). One major step is
-run first and not timed (compilation, upload); then ``--steps`` major steps of 25 minor steps
-are timed. The ratio column compares each run with the cpu run at the smallest N, measured in
-the same process. ``--baseline`` also runs, in the same process and on the same particles, the
-cpu kernel as it was before issue 9's optimisation (tests/core/reference_kernels.py, particles
-in their own order), as backend "cpu-before", and reports each cpu run's speed-up over it.
+run first and not timed (compilation, upload); then major steps of 25 minor steps are
+timed, at least 3 and at least 5e7 particle-steps (``--steps`` sets the number). The ratio
+column compares each run with the cpu run at the smallest N, measured in the same process.
+``--baseline`` also runs, in the same process and on the same particles, the cpu kernel as it
+was before issue 9's optimisation (tests/core/reference_kernels.py, particles in their own
+order), as backend "cpu-before", and reports each cpu run's speed-up over it.
 Issue 9's targets: cpu 2e8 particle-steps/s at 1e6 on the 2-core machine, cuda 5e9 at 1e7 on
 one H100 or H200.
 
     python bench/scale.py                       # N = 1e5, 1e6, 1e7 on each backend
-    python bench/scale.py --sizes 100000 --steps 4 --json
+    python bench/scale.py --sizes 100000 --steps 40 --json
     python bench/scale.py --sizes 1000000 --backends cpu --baseline
 """
 
@@ -34,6 +35,7 @@ from swarmcli.core.params import Params
 from swarmcli.errors import SwarmError
 
 SPEED = 0.005  # m/s, Table 1
+WORK = 5e7  # particle-steps timed per run at least (unless --steps)
 
 
 def spread(raster, n: int, seed: int = 0) -> np.ndarray:
@@ -117,7 +119,9 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="100000,1000000,10000000")
-    ap.add_argument("--steps", type=int, default=3, help="timed major steps per run")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="timed major steps per run (default: at least 3, and enough for 5e7 "
+                    "particle-steps: 20 at N = 1e5, so that a short run is not all noise)")
     ap.add_argument("--backends", default="cpu,cuda")
     ap.add_argument("--baseline", action="store_true",
                     help="also time the cpu kernel as it was before issue 9 (cpu-before)")
@@ -135,7 +139,8 @@ def main() -> None:
             rows.append({"backend": backend, "not_available": status.get(backend, "unknown")})
             continue
         for n in sizes:
-            rows.append(measure(backend, raster, flow, spread(raster, n), a.steps))
+            steps = a.steps or max(3, round(WORK / (n * Params().minor_steps)))
+            rows.append(measure(backend, raster, flow, spread(raster, n), steps))
     base = next((r for r in rows if r.get("backend") == "cpu" and "wall_s" in r), None)
     before = {r["particles"]: r for r in rows if r.get("backend") == "cpu-before"}
     for r in rows:
