@@ -221,9 +221,9 @@ def fast_step(xy, j, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq
     inside cell, where minor_step accepts it without a test: the same arithmetic and the same
     result, without minor_step's end-cell lookups and branches.
     """
-    k = j + np.uint64(1)  # unsigned: no negative-index handling
+    j1 = j + np.uint64(1)  # y's index, unsigned: no negative-index handling
     x = xy[j]
-    y = xy[k]
+    y = xy[j1]
     fx = (x - x0) * inv_h
     fy = (y - y0) * inv_h
     if not (fx >= 0.0 and fx < x_end and fy >= 0.0 and fy < y_end):
@@ -247,5 +247,5 @@ def fast_step(xy, j, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq
     if not dx * dx + dy * dy <= fast_sq:
         return False
     xy[j] = x + dx
-    xy[k] = y + dy
+    xy[j1] = y + dy
     return True
