@@ -42,10 +42,9 @@ def score(rows: list[dict]) -> float:
     return total
 
 
-def run_points(points, controller: str, trials: int, seed: int, folder: Path, backend,
-               durations: bool = False) -> list:
-    """Each point's mean and SD of success over ``trials`` seeds (and with ``durations``, the
-    mean simulated seconds of a trial)."""
+def run_points(points, controller: str, trials: int, seed: int, folder: Path, backend) -> list:
+    """Each point's mean and SD of success over ``trials`` seeds, and the mean simulated
+    seconds of a trial."""
     from swarmcli.sweep.plan import make_plan
     from swarmcli.sweep.study import run_sweep
 
@@ -57,10 +56,10 @@ def run_points(points, controller: str, trials: int, seed: int, folder: Path, ba
         result = run_sweep(plan, out, backend=backend)
         summary = result.summary["points"][0]
         s = summary["success_percent"]
-        extra = {"duration_mean_s": summary["simulated_s"] / summary["trials"]} if durations else {}
-        rows.append({**extra, "figure": figure, "start": start, "flow": flow, "gradient": grad,
+        rows.append({"figure": figure, "start": start, "flow": flow, "gradient": grad,
                      "paper": paper.success_percent, "paper_sd": paper.sd_percent,
                      "mean": s["mean"], "sd": s["sd"],
+                     "duration_mean_s": summary["simulated_s"] / summary["trials"],
                      "fit": (figure, start, flow, grad) in FIT})
     return rows
 

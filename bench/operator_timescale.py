@@ -73,7 +73,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for label, controller, point in runs:
             r = run_points({point: paper[point]}, controller, args.trials, args.seed,
-                           Path(tmp), backend, durations=True)[0]
+                           Path(tmp), backend)[0]
             rows.append({**r, "controller": label, "spec": controller})
             print(f"{label:32} {point[0]} {point[2]:5.3f} m/s {point[3]:5d} mT/m: "
                   f"{r['mean']:5.1f} (SD {r['sd'] or 0:4.1f}), trials of "

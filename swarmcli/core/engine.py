@@ -311,13 +311,13 @@ class Pulse:
             return cls(f, a, v, (v,), (flow.velocity,))
         others = {round(s.inlet_speed_m_per_s, 12): s for s in flow.at_speeds}
         pairs = [(v, flow.velocity)]
-        for speed in pulse_speeds(v, a):
+        lo, hi = pulse_speeds(v, a)
+        for speed in (lo, hi):
             if speed == 0.0:
                 pairs.append((0.0, np.zeros_like(flow.velocity)))
             elif round(speed, 12) in others:
                 pairs.append((speed, others[round(speed, 12)].velocity))
             else:
-                lo, hi = pulse_speeds(v, a)
                 raise FlowFieldError(f"a pulsatile inflow of A = {a:g} needs the fields at "
                                      f"{lo:g} and {hi:g} m/s; this field has others")
         pairs.sort(key=lambda sv: sv[0])
