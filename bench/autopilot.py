@@ -24,13 +24,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from swarmcli.core.control import (
+from swarmcli.core.control.autopilots import (
     ExpertController,
     ExpertTuning,
     controller_names,
     make_controller,
 )
-from swarmcli.core.engine import Simulation
+from swarmcli.core.engine.simulation import Simulation
 from swarmcli.device.autopilot import parse_autopilot
 from swarmcli.report.paper import PAPER_POINTS
 from swarmcli.session.settings import resolve

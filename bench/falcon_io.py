@@ -86,7 +86,7 @@ def period_stats(starts: list[float]) -> dict:
 def session(kind: str, seconds: float, particles: int, folder: Path) -> dict:
     from rich.console import Console
 
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
     from swarmcli.device.falcon.input import HapticSettings, MockFalconInput
     from swarmcli.device.scripted import ConstantInput
     from swarmcli.replay.logfile import SessionWriter

@@ -40,9 +40,9 @@ def main() -> None:
 
 def measure(args) -> None:
 
-    from swarmcli.core.flow import FlowSpec, analytic_flow
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
+    from swarmcli.core.flow.field import FlowSpec, analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.network.vessels import load_network
     from swarmcli.session import flowstore
 
     raster = rasterise(load_network("tree5"), 20e-6)

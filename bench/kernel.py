@@ -32,12 +32,12 @@ from matplotlib.path import Path
 from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import cKDTree
 
-from swarmcli.core import kernels
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow, sample_bilinear
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow, sample_bilinear
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.vessels import load_network
 
 FLOW = 0.005  # m/s: Table 1's default; --flow 0.02 for the paper's Figure 8 setting
 LIMIT = 0.5  # T/m

@@ -31,11 +31,11 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
 
-    from swarmcli.core.engine import Pulse
-    from swarmcli.core.flow import FlowSpec
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
-    from swarmcli.core.params import Params
+    from swarmcli.core.engine.simulation import Pulse
+    from swarmcli.core.flow.field import FlowSpec
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network.vessels import load_network
     from swarmcli.session import flowstore
 
     params = Params(flow_m_per_s=a.flow, pulse_frequency_Hz=1.0, pulse_amplitude=a.amplitude)

@@ -56,7 +56,7 @@ def sleep_baseline(count: int = 100) -> dict:
 def run(n: int, seconds: float, with_view: bool, folder: Path) -> dict:
     from rich.console import Console
 
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
     from swarmcli.replay.logfile import SessionWriter
     from swarmcli.replay.meta import from_simulation
     from swarmcli.session.realtime import LiveSession

@@ -33,11 +33,11 @@ import numba
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from scale import spread  # noqa: E402
 
-from swarmcli.core.engine import Simulation  # noqa: E402
-from swarmcli.core.flow import analytic_flow  # noqa: E402
-from swarmcli.core.grid import rasterise  # noqa: E402
-from swarmcli.core.network import load_network  # noqa: E402
-from swarmcli.core.params import Params  # noqa: E402
+from swarmcli.core.engine.simulation import Simulation  # noqa: E402
+from swarmcli.core.flow.field import analytic_flow  # noqa: E402
+from swarmcli.core.grid.raster import rasterise  # noqa: E402
+from swarmcli.core.model.params import Params  # noqa: E402
+from swarmcli.core.network.vessels import load_network  # noqa: E402
 
 SPEED = 0.005  # m/s, Table 1
 WORK = 5e7  # particle-steps timed per run

@@ -27,11 +27,11 @@ import time
 
 import numpy as np
 
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.vessels import load_network
 from swarmcli.errors import SwarmError
 
 SPEED = 0.005  # m/s, Table 1
@@ -54,7 +54,7 @@ def spread(raster, n: int, seed: int = 0) -> np.ndarray:
 
 def available_backends() -> dict[str, str]:
     """backend -> "" if it runs here, else why not."""
-    from swarmcli.core.backend import check_backend
+    from swarmcli.core.engine.backend import check_backend
 
     out = {"cpu": ""}
     try:
@@ -92,7 +92,7 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
     import sys
     from pathlib import Path
 
-    from swarmcli.core import swarm
+    from swarmcli.core.engine import swarm
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from tests.core import reference_kernels

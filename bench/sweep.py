@@ -69,7 +69,7 @@ def main() -> None:
 
 
 def run(folder: Path, args) -> dict:
-    from swarmcli.core.params import Params
+    from swarmcli.core.model.params import Params
     from swarmcli.sweep.executor import choose
     from swarmcli.sweep.plan import make_plan, prepare
     from swarmcli.sweep.study import run_sweep

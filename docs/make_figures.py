@@ -17,14 +17,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from swarmcli.cli.flow import flow_report  # noqa: E402
-from swarmcli.core import kernels  # noqa: E402
-from swarmcli.core.engine import Simulation  # noqa: E402
-from swarmcli.core.flow import FlowSpec  # noqa: E402
-from swarmcli.core.grid import rasterise  # noqa: E402
-from swarmcli.core.network import load_network  # noqa: E402
-from swarmcli.core.params import Params  # noqa: E402
+from swarmcli.core.engine.simulation import Simulation  # noqa: E402
+from swarmcli.core.flow.field import FlowSpec  # noqa: E402
+from swarmcli.core.grid.raster import rasterise  # noqa: E402
+from swarmcli.core.kernels import minor_loop as kernels  # noqa: E402
+from swarmcli.core.model.params import Params  # noqa: E402
+from swarmcli.core.network.vessels import load_network  # noqa: E402
 from swarmcli.device.inputs import Input  # noqa: E402
-from swarmcli.plots import plot_flow  # noqa: E402
+from swarmcli.plots.flow import plot_flow  # noqa: E402
 from swarmcli.session.flowstore import cached_flow  # noqa: E402
 from swarmcli.view.state import NoView  # noqa: E402
 

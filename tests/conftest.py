@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from swarmcli.core.flow import FlowSpec, analytic_flow, build_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
+from swarmcli.core.flow.field import FlowSpec, analytic_flow, build_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network
 
 DATA = Path(__file__).parent / "data"
 

@@ -79,7 +79,7 @@ def flow_report(raster, flow, viscosity_Pa_s: float = 1e-3,
     The Reynolds number is the solve's; for analytic and imported fields it is computed with
     the given fluid (the trial's --viscosity and --fluid-density).
     """
-    from swarmcli.core.flow import flux_summary
+    from swarmcli.core.flow.field import flux_summary
 
     return _report(raster.network, raster.grid, flow, flux_summary(flow, raster),
                    viscosity_Pa_s, density_kg_m3)
@@ -92,9 +92,9 @@ def cached_report(settings, progress) -> dict | None:
     apply (a field file, an analytic model) or the cache lacks the field, cannot read it or
     its info lacks the count (files of older versions): then the full path reports, warns or
     solves as before."""
-    from swarmcli.core.flow import flux_summary_of
-    from swarmcli.core.grid import grid_of
-    from swarmcli.core.network import load_network
+    from swarmcli.core.flow.field import flux_summary_of
+    from swarmcli.core.grid.raster import grid_of
+    from swarmcli.core.network.vessels import load_network
     from swarmcli.session import flowstore
 
     if settings.flow_field is not None:
@@ -116,7 +116,7 @@ def cached_report(settings, progress) -> dict | None:
 def _report(network, grid, flow, summary: dict, viscosity_Pa_s: float,
             density_kg_m3: float) -> dict:
     """The report of a field and its flux summary, on a network's grid."""
-    from swarmcli.core.fem import reynolds_number
+    from swarmcli.core.flow.fem import reynolds_number
 
     info = flow.info
     reynolds = info.get("reynolds")
@@ -248,7 +248,7 @@ def show(
         raster, field = _field(settings, True, as_json)
         report = _report_of(settings, raster, field)
         if plot is not None:
-            from swarmcli.plots import plot_flow
+            from swarmcli.plots.flow import plot_flow
 
             plot_flow(plot, field, raster, report)
             typer.echo(f"swarm: wrote {plot}", err=True)
@@ -289,8 +289,8 @@ def import_(
 ) -> None:
     """Resample a table of point velocities (COMSOL, ParaView, OpenFOAM, Fluent, CSV) onto the
     network's grid."""
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.network.vessels import load_network
     from swarmcli.session import flowstore
 
     plane_z = _plane_of(plane, plane_tolerance)

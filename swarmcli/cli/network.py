@@ -39,8 +39,8 @@ def show(
 ) -> None:
     """Nodes, vessels, inlet, outlets, goal, start regions, the narrowest vessel and the step
     and grid it allows, loops and dead ends."""
-    from swarmcli.core.network import load_network
-    from swarmcli.core.network_info import summary
+    from swarmcli.core.network.info import summary
+    from swarmcli.core.network.vessels import load_network
 
     if plot is not None:
         from swarmcli.plots.validate import check_figure_path
@@ -123,7 +123,7 @@ def check(
 ) -> None:
     """Validate a network file (schemas/network-v1.md and the geometry rules): every problem
     on its own line, exit 1 if there is any."""
-    from swarmcli.core.network_info import check_network, summary
+    from swarmcli.core.network.info import check_network, summary
 
     if grid_spacing is not None and not 0 < grid_spacing < math.inf:
         raise ParameterError(f"--grid-spacing {grid_spacing:g}: allowed: a spacing > 0 um")
@@ -151,7 +151,7 @@ def check(
 
 
 def _source(file: str) -> str:
-    from swarmcli.core.network import BUILTIN
+    from swarmcli.core.network.vessels import BUILTIN
 
     return f"builtin:{file}" if file in BUILTIN else file  # as load_network reads it
 
@@ -160,7 +160,7 @@ def _read(file: str) -> tuple[str | None, list[str]]:
     """The file's text, or the one problem that it cannot be read."""
     from importlib import resources
 
-    from swarmcli.core.network import BUILTIN
+    from swarmcli.core.network.vessels import BUILTIN
 
     if file in BUILTIN:
         return resources.files("swarmcli.networks").joinpath(f"{file}.json").read_text(), []

@@ -39,7 +39,7 @@ def reports_errors(command):
 
 
 def _default(key: str) -> str:
-    from swarmcli.core.params import SPEC_BY_KEY, Params
+    from swarmcli.core.model.params import SPEC_BY_KEY, Params
 
     spec = SPEC_BY_KEY[key]
     value = Params().to_user()[key]

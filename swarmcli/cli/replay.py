@@ -161,8 +161,8 @@ class ReplayScreen:
     """Turns a player state into the steer view's ViewState (network and route built once)."""
 
     def __init__(self, reader):
-        from swarmcli.core.network import parse_network
-        from swarmcli.core.route import route_to
+        from swarmcli.core.network.route import route_to
+        from swarmcli.core.network.vessels import parse_network
 
         self.reader = reader
         self.network = parse_network(str(reader.attrs["network"]),

@@ -63,7 +63,7 @@ def with_backend(settings, backend: str):
     """The settings with a backend, checked (cuda: a usable GPU) before anything is set up."""
     from dataclasses import replace
 
-    from swarmcli.core.backend import check_backend
+    from swarmcli.core.engine.backend import check_backend
 
     return replace(settings, backend=check_backend(backend))
 
@@ -270,7 +270,7 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         size = result.log_path.stat().st_size
         typer.echo(f"swarm: log written: {result.log_path} ({result.log_frames} frames, "
                    f"{size / 1e3:.0f} kB)", err=True)
-    from swarmcli.core.params import physics_changes
+    from swarmcli.core.model.params import physics_changes
 
     outcome = result.outcome
     report = outcome.to_dict()

@@ -232,7 +232,7 @@ def on_backend(plan, name: str, executor):
     one grid point's trials as one batch (one GPU: worker processes would only share it)."""
     from dataclasses import replace
 
-    from swarmcli.core.backend import check_backend
+    from swarmcli.core.engine.backend import check_backend
     from swarmcli.errors import ParameterError
     from swarmcli.sweep.executor import Backend
 

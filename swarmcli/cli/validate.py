@@ -82,7 +82,7 @@ def validate(
     the distance is set beside distance / drift speed. With --experiment, each measured
     point's deviation |sim - exp| / exp and the means per field, beside the paper's.
     """
-    from swarmcli.core.params import Params
+    from swarmcli.core.model.params import Params
     from swarmcli.errors import ParameterError
     from swarmcli.plots.validate import check_figure_path
     from swarmcli.report import fig6 as v

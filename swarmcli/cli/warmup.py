@@ -130,8 +130,8 @@ def _trials(options: dict, config: Path | None, preset, vary) -> list:
 def _kernels(backend: str, required: bool) -> dict | None:
     """Compile (or load) the kernels of one backend; None when cuda is not installed here and
     was not asked for by name."""
-    from swarmcli.core.backend import check_backend
     from swarmcli.core.compile import warm_kernels
+    from swarmcli.core.engine.backend import check_backend
     from swarmcli.errors import SwarmError
 
     try:

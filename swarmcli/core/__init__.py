@@ -1,6 +1,14 @@
-"""The model, the bottom layer: numpy, numba, scipy, shapely and FEM in SI units.
+"""The model, the bottom layer: numpy, numba, scipy, shapely and FEM in SI units, no I/O.
 
-Parameters, networks and their raster, flow fields (analytic, FEM, imported), the kernels of
-the minor loop, the engine that owns a trial's state and time, routes and autopilots. No
-terminal, log or device is touched here.
+Its rooms, each a layer that imports only the layers below it (import-linter checks it):
+
+    compile            warm-up of every kernel ahead of a trial (uses all below)
+    engine | control   one trial's state, time and outcomes | the autopilots that steer it
+    flow               flow fields on the grid: FEM, analytic, imported from CFD tables
+    grid               the simulation grid and a network rasterised onto it
+    network | kernels | model
+                       vessel networks and their geometry | the compiled minor loop and the
+                       tables it reads | the physical and numerical parameters
+
+No terminal, log, device or cluster library is imported here.
 """

@@ -7,8 +7,8 @@ it in milliseconds. ``warm_kernels`` makes those first calls on a tiny trial of 
 calls it in a background thread while it waits for the operator (the kernels release the
 GIL, numba compiles under its own lock, and no kernel uses numba's parallel threading layer,
 whose workqueue layer terminates the process when two threads launch parallel kernels at
-once: kernels_region.in_parts). The kernels are compiled for one signature whatever network,
-flow field or size a trial has (kernels_region.readonly), so that the tiny trial compiles
+once: kernels.region.in_parts). The kernels are compiled for one signature whatever network,
+flow field or size a trial has (kernels.region.readonly), so that the tiny trial compiles
 what every trial runs. The counts are numba's per process: kernels another thread compiles
 meanwhile count too.
 
@@ -71,7 +71,7 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     """Compile, or load from numba's cache, every kernel a trial of this backend runs.
 
     That is the raster and start-position kernels and the minor loop (kernels.advance, or on
-    cuda kernels_cuda.advance), plus, if ``autopilot``, the passes of every autopilot and, if
+    cuda kernels.cuda.advance), plus, if ``autopilot``, the passes of every autopilot and, if
     ``sort``, the kernels that keep large cpu swarms (swarm.SORT_MIN_PARTICLES chains and
     more) sorted by cell; on a cold cache with two CPUs, partly in a helper process (see the
     module's docstring). Safe to call from a background thread. The cuda kernel is compiled
@@ -82,7 +82,7 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     warmup``): when the helper process compiled its part, this process does not load it
     afterwards (the last tiny trial, a load of a fifth of a second), since it would only drop it.
     """
-    from swarmcli.core.backend import check_backend
+    from swarmcli.core.engine.backend import check_backend
 
     check_backend(backend)
     start = time.perf_counter()
@@ -114,9 +114,10 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
 
 
 def cache_dir() -> str:
-    """The folder in which numba keeps the cache files of the cpu kernels (one folder for all:
-    they share their sources' folder); "" when numba does not compile (NUMBA_DISABLE_JIT)."""
-    from swarmcli.core import kernels
+    """The folder in which numba keeps the cache files of the cpu minor loop (those of the other
+    kernels lie in the folder of their own sources' folder: numba keeps one per source folder,
+    under the same root); "" when numba does not compile (NUMBA_DISABLE_JIT)."""
+    from swarmcli.core.kernels import minor_loop as kernels
 
     stats = getattr(kernels.advance, "stats", None)
     return str(stats.cache_path) if stats is not None and stats.cache_path else ""
@@ -127,17 +128,15 @@ def kernel_dispatchers(backend: str = "cpu") -> list[Any]:
     cuda): what warm_kernels counts, and what a test compares before and after a step."""
     from numba.core.dispatcher import Dispatcher
 
-    from swarmcli.core import (
-        control_kernel,
-        kernels,
-        kernels_raster,
-        kernels_region,
-        kernels_walls,
-    )
+    from swarmcli.core.control import expert_pass as control_kernel
+    from swarmcli.core.kernels import minor_loop as kernels
+    from swarmcli.core.kernels import raster as kernels_raster
+    from swarmcli.core.kernels import region as kernels_region
+    from swarmcli.core.kernels import walls as kernels_walls
 
     modules: list[Any] = [kernels_region, kernels_walls, kernels, kernels_raster, control_kernel]
     if backend == "cuda":
-        from swarmcli.core import kernels_cuda
+        from swarmcli.core.kernels import cuda as kernels_cuda
 
         modules.append(kernels_cuda)
     found: dict[int, Any] = {}
@@ -165,9 +164,9 @@ def _minor_loop() -> None:
     one major step of a swarm of no chains on empty tables of the real tables' types
     (tables.empty_tables), as ``Simulation.major_step`` steps a swarm, so that no raster (and
     none of the raster kernels, which the helper process compiles meanwhile) comes first."""
-    from swarmcli.core.params import Params
-    from swarmcli.core.swarm import HostSwarm
-    from swarmcli.core.tables import empty_tables
+    from swarmcli.core.engine.swarm import HostSwarm
+    from swarmcli.core.kernels.tables import empty_tables
+    from swarmcli.core.model.params import Params
 
     params = Params()
     swarm = HostSwarm(empty_tables(), np.zeros((0, 2)))
@@ -178,18 +177,18 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = Tr
     """One major step of a few chains in ``straight`` (and what the options add): the same
     kernels and signatures as any trial of that backend. Without ``minor_loop``, no major step
     (the helper process): the autopilots command and the swarm is sorted, but nothing moves."""
-    from swarmcli.core.engine import Simulation
-    from swarmcli.core.flow import analytic_flow
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
-    from swarmcli.core.params import Params
+    from swarmcli.core.engine.simulation import Simulation
+    from swarmcli.core.flow.field import analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network.vessels import load_network
 
     params = Params(particles=16)
     raster = rasterise(load_network("straight"), params.grid_spacing_m)
     flow = analytic_flow(raster, "poiseuille", params.flow_m_per_s)
     sim = Simulation(params, raster, flow, backend=backend)
     if autopilot:
-        from swarmcli.core.control import controller_names, make_controller
+        from swarmcli.core.control.autopilots import controller_names, make_controller
 
         for name in controller_names():
             pilot = make_controller(name)
@@ -199,8 +198,8 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = Tr
                 sim.major_step(command)
         # the expert's pass for when only chains in wrong branches are left, which a tiny
         # trial does not reach
-        from swarmcli.core.control_kernel import gather_at_nodes
-        from swarmcli.core.control_map import goal_map
+        from swarmcli.core.control.expert_pass import gather_at_nodes
+        from swarmcli.core.control.maps import goal_map
 
         gmap = goal_map(raster, sim.goal)
         n = len(sim.status)
@@ -209,8 +208,7 @@ def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = Tr
     if minor_loop:
         sim.major_step((params.gradient_limit_T_per_m, 0.0))
     if sort and backend == "cpu":
-        from swarmcli.core.swarm import HostSwarm
-        from swarmcli.core.tables import kernel_tables
+        from swarmcli.core.engine.swarm import HostSwarm, kernel_tables
 
         host = HostSwarm(kernel_tables(raster, flow), np.array(sim.positions))
         host.sort()
@@ -237,7 +235,10 @@ def _helper_pays(backend: str, autopilot: bool, sort: bool) -> bool:
     try:
         from numba.core.dispatcher import Dispatcher
 
-        from swarmcli.core import control_kernel, kernels, kernels_raster, kernels_region
+        from swarmcli.core.control import expert_pass as control_kernel
+        from swarmcli.core.kernels import minor_loop as kernels
+        from swarmcli.core.kernels import raster as kernels_raster
+        from swarmcli.core.kernels import region as kernels_region
 
         # under NUMBA_DISABLE_JIT a kernel is its Python function: nothing to compile
         if not isinstance(kernels.advance, Dispatcher) or _cached(kernels.advance):
@@ -258,7 +259,7 @@ def kernels_look_cached() -> bool:
     try:
         from numba.core.dispatcher import Dispatcher
 
-        from swarmcli.core import kernels
+        from swarmcli.core.kernels import minor_loop as kernels
 
         return isinstance(kernels.advance, Dispatcher) and _cached(kernels.advance)
     except Exception:

@@ -6,7 +6,12 @@ the trial that is running; a new trial (a new Simulation) resets the controller.
 
 from __future__ import annotations
 
-from swarmcli.core.control import DEFAULT_AUTOPILOT, Controller, controller_names, make_controller
+from swarmcli.core.control.autopilots import (
+    DEFAULT_AUTOPILOT,
+    Controller,
+    controller_names,
+    make_controller,
+)
 from swarmcli.device.inputs import Input
 from swarmcli.errors import InputSpecError, ParameterError
 

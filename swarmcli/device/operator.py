@@ -42,10 +42,10 @@ from typing import Any
 
 import numpy as np
 
-from swarmcli.core.control import Controller, clip_to_limit, make_controller
-from swarmcli.core.control_map import goal_map
-from swarmcli.core.grid import Raster
-from swarmcli.core.kernels import ACTIVE
+from swarmcli.core.control.autopilots import Controller, clip_to_limit, make_controller
+from swarmcli.core.control.maps import goal_map
+from swarmcli.core.grid.raster import Raster
+from swarmcli.core.kernels.minor_loop import ACTIVE
 from swarmcli.device.falcon.grip import GripMapping
 from swarmcli.errors import ParameterError
 

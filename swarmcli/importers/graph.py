@@ -270,7 +270,7 @@ def to_document(lines: CentreLines, *, name: str, description: str, inlet: str =
                 outlets: str = "auto", tolerance: float = 0.01,
                 width_tolerance: float = 0.2) -> Imported:
     """The network document of ``lines`` (validated by ``parse_network``) and its summary."""
-    from swarmcli.core.network import parse_network
+    from swarmcli.core.network.vessels import parse_network
 
     lines = keep_largest(lines)
     if not lines.paths:

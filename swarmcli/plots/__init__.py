@@ -15,10 +15,3 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def plot_flow(*args, **kwargs):
-    """See ``swarmcli.plots.flow.plot_flow``."""
-    from swarmcli.plots.flow import plot_flow as plot
-
-    return plot(*args, **kwargs)

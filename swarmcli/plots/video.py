@@ -112,7 +112,7 @@ class _Renderer:
     def __init__(self, log, width: int):
         from matplotlib.patches import FancyArrowPatch
 
-        from swarmcli.core.network import parse_network
+        from swarmcli.core.network.vessels import parse_network
 
         self.plt = plt = pyplot()
         net = parse_network(log.attrs["network"], str(log.attrs.get("network_source", "")))

@@ -107,7 +107,7 @@ def from_simulation(sim, input_spec: str = "none", input_kind: str | None = None
                     participant: str = "", trial: str = "", note: str = "",
                     mode: str = "headless") -> SessionMeta:
     """The metadata of a session driven on ``sim`` (an ``engine.Simulation``)."""
-    from swarmcli.core.params import SPECS, TEXT_PARAMS
+    from swarmcli.core.model.params import SPECS, TEXT_PARAMS
 
     net = sim.network
     grid = sim.raster.grid

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import FlowField, analytic_flow
-from swarmcli.core.grid import Raster, rasterise
-from swarmcli.core.network import parse_network
-from swarmcli.core.params import SPEC_BY_KEY, Params, magnetization_eq5
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import FlowField, analytic_flow
+from swarmcli.core.grid.raster import Raster, rasterise
+from swarmcli.core.model.params import SPEC_BY_KEY, Params, magnetization_eq5
+from swarmcli.core.network.vessels import parse_network
 from swarmcli.errors import ParameterError
 from swarmcli.fileio import write_atomic
 

@@ -100,7 +100,7 @@ def build(table: TrialTable, kind: str, x: str | None = None, group: str | None 
 # -- parameters -----------------------------------------------------------------------------
 
 def axis_label(name: str) -> str:
-    from swarmcli.core.params import SPEC_BY_KEY
+    from swarmcli.core.model.params import SPEC_BY_KEY
 
     spec = SPEC_BY_KEY.get(name)
     unit = f" ({spec.unit})" if spec is not None and spec.unit else ""
@@ -263,7 +263,7 @@ def density(table: TrialTable) -> Panel:
     gives every chain through its stored density grid (its bins' centres, weighted)."""
     import shapely
 
-    from swarmcli.core.network import parse_network
+    from swarmcli.core.network.vessels import parse_network
     from swarmcli.replay import format as fmt_
     from swarmcli.replay.reader import LogReader
 

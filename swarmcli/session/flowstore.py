@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli import __version__
-from swarmcli.core.fem import SOLVER_VERSION
-from swarmcli.core.flow import (
+from swarmcli.core.flow.fem import SOLVER_VERSION
+from swarmcli.core.flow.field import (
     FEM_MODELS,
     FlowField,
     FlowSpec,
@@ -31,8 +31,8 @@ from swarmcli.core.flow import (
     flux_summary,
     pulse_speeds,
 )
-from swarmcli.core.grid import Grid, Raster
-from swarmcli.core.network import Network, parse_network
+from swarmcli.core.grid.raster import Grid, Raster
+from swarmcli.core.network.vessels import Network, parse_network
 from swarmcli.errors import FlowFieldError
 from swarmcli.fileio import atomic_path, temporaries, write_atomic
 
@@ -325,8 +325,8 @@ def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
                warn: Callable[[str], None] | None = None) -> FlowField:
     """Import a point table (any dialect of ``core.cfd_tables``) as a flow field on the raster's
     grid; ``solution``, ``plane`` and ``plane_tolerance`` as ``core.flow_import.parse_table``."""
-    from swarmcli.core.flow import imported_flow
-    from swarmcli.core.flow_import import parse_table
+    from swarmcli.core.flow.field import imported_flow
+    from swarmcli.core.flow.imported import parse_table
 
     path = Path(path)
     if path.is_dir():

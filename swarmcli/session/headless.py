@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarmcli.core.engine import Outcome, Simulation
+from swarmcli.core.engine.simulation import Outcome, Simulation
 from swarmcli.device.inputs import GradientSource, LiveInput
 from swarmcli.replay.recording import TrialLog, recording
 from swarmcli.session.settings import TrialSettings

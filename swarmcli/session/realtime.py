@@ -29,8 +29,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from swarmcli.core.engine import Outcome, Simulation
-from swarmcli.core.route import route_to
+from swarmcli.core.engine.simulation import Outcome, Simulation
+from swarmcli.core.network.route import route_to
 from swarmcli.device.inputs import LiveInput
 from swarmcli.errors import DeviceLostError
 from swarmcli.replay.recording import TrialLog, recording

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarmcli.core.params import SPEC_BY_KEY, TEXT_PARAMS, Params, check_chain_table
+from swarmcli.core.model.params import SPEC_BY_KEY, TEXT_PARAMS, Params, check_chain_table
 from swarmcli.errors import ConfigError, ParameterError
 
 TEXT_KEYS = ("network", "goal", "start", "input", "flow-model", "flow-field", "chain-table",

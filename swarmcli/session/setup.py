@@ -10,17 +10,17 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from swarmcli.core.flow import FlowField
-from swarmcli.core.grid import Raster, rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.flow.field import FlowField
+from swarmcli.core.grid.raster import Raster, rasterise
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.vessels import load_network
 from swarmcli.device.inputs import GradientSource
 from swarmcli.errors import ParameterError
 from swarmcli.replay.meta import LogRequest
 from swarmcli.session.settings import TrialSettings
 
 if TYPE_CHECKING:  # the engine (numba) loads when a trial is built, not for a flow look-up
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
 
 
 def build_simulation(settings: TrialSettings, use_cache: bool = True,
@@ -28,7 +28,7 @@ def build_simulation(settings: TrialSettings, use_cache: bool = True,
                      warn: Callable[[str], None] | None = None) -> Simulation:
     """Load the network, rasterise it, get the flow field and place the particles."""
     raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
 
     return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
                       backend=settings.backend)

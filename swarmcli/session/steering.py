@@ -55,7 +55,7 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
             say(f"swarm: {line}")
         writer = None
         if log is not None:
-            from swarmcli.core.engine import Simulation
+            from swarmcli.core.engine.simulation import Simulation
             from swarmcli.session.setup import open_log
 
             # a trial's Simulation describes the session (network, flow, parameters, start)

@@ -108,7 +108,7 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
                use_cache: bool = True, progress: Callable[[str], None] | None = None,
                warn: Callable[[str], None] | None = None) -> VerifyResult:
     """Re-run the session of the log at ``path`` and compare it frame by frame."""
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
     from swarmcli.replay.reader import LogReader
 
     with LogReader(path) as r:
@@ -117,7 +117,7 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
         params, raster = _setup(r)
         flow, where = _flow(r, raster, params, flow_field, use_cache, progress, warn)
         if params.pulse_amplitude > 0.0 and flow.model == "navier-stokes":
-            from swarmcli.core.flow import FlowSpec
+            from swarmcli.core.flow.field import FlowSpec
             from swarmcli.session import flowstore
 
             spec = FlowSpec(flow.model, flow.inlet_speed_m_per_s, params.mesh_size_m,
@@ -149,9 +149,9 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
 
 def _setup(r):
     """Parameters and raster of the logged session, with the network checked by its hash."""
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import parse_network
-    from swarmcli.core.params import Params
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network.vessels import parse_network
     from swarmcli.errors import SwarmError
 
     values = {k: v for k, v in r.parameters.items() if v is not None}
@@ -176,7 +176,7 @@ def _setup(r):
 def _flow(r, raster, params, flow_field, use_cache, progress, warn):
     """The flow field of the logged session and where it came from; refused (one line) when
     it cannot be reproduced."""
-    from swarmcli.core.flow import FEM_MODELS, FLOW_MODELS, FlowSpec
+    from swarmcli.core.flow.field import FEM_MODELS, FLOW_MODELS, FlowSpec
     from swarmcli.session import flowstore
 
     model = str(r.attrs.get("flow_model", ""))

@@ -27,7 +27,7 @@ COMPILE_LINE = "swarm: compiling the simulation kernels (first run only)..."
 def needs(settings: TrialSettings, guide: bool = False) -> dict[str, Any]:
     """What ``warm_kernels`` must compile for trials of these settings (``guide``: a Falcon's
     guide force, which runs the default autopilot)."""
-    from swarmcli.core.swarm import SORT_MIN_PARTICLES
+    from swarmcli.core.engine.swarm import SORT_MIN_PARTICLES
 
     autopilot = settings.input.startswith("autopilot") or guide
     return {"backend": settings.backend, "autopilot": autopilot,

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from swarmcli.core.params import SPEC_BY_KEY, TEXT_PARAMS, Params
+from swarmcli.core.model.params import SPEC_BY_KEY, TEXT_PARAMS, Params
 from swarmcli.errors import ParameterError
 
 TEXT_AXES = ("network", "goal", "start", "flow-model", *TEXT_PARAMS, "controller")
@@ -202,7 +202,7 @@ def _value(key: str, text: str, where: str) -> Any:
         raise ParameterError(f"{where}: {key} {text!r} is not allowed; allowed: "
                              f"{', '.join(TEXT_PARAMS[key][1])}")
     elif key == "flow-model":
-        from swarmcli.core.flow import FLOW_MODELS
+        from swarmcli.core.flow.field import FLOW_MODELS
 
         if text not in FLOW_MODELS:
             raise ParameterError(f"{where}: flow model {text!r} is not known; allowed: "

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from swarmcli.core.flow import pulse_speeds
+from swarmcli.core.flow.field import pulse_speeds
 from swarmcli.device.autopilot import (
     autopilot_names,
     check_autopilot,
@@ -93,7 +93,7 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     """The plan of a sweep from the options of ``swarm sweep`` (None: not given);
     ``participants``: a cohort of that many simulated participants (--controller operator),
     an axis of its own."""
-    from swarmcli.core.control import DEFAULT_AUTOPILOT
+    from swarmcli.core.control.autopilots import DEFAULT_AUTOPILOT
 
     preset = grid.preset_of(presets)
     given = {k.replace("_", "-"): v for k, v in options.items() if v is not None}
@@ -206,8 +206,8 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
     solved in parallel on its workers first (``solve_in_parallel``); else, and for the rest,
     one after another here (None: here, as one worker); ``pool``: the backend's open
     ``executor.local_pool``, if the caller holds one."""
-    from swarmcli.core.engine import Simulation
-    from swarmcli.core.network import load_network
+    from swarmcli.core.engine.simulation import Simulation
+    from swarmcli.core.network.vessels import load_network
 
     networks: dict[str, object] = {}
     for p in plan.points:  # goals and starts first: before any flow is solved
@@ -288,7 +288,7 @@ def solve_in_parallel(groups: list[list[PlannedPoint]], backend: Backend,
     fields: nothing is done here. Returns the numbers of the groups whose field is now in the
     cache (a remote cluster that does not share this machine's cache leaves them to solve
     here). Each field's line is said when it is done."""
-    from swarmcli.core.flow import FEM_MODELS
+    from swarmcli.core.flow.field import FEM_MODELS
     from swarmcli.session import flowstore
     from swarmcli.sweep.executor import solve_flows
 

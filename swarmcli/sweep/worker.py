@@ -70,7 +70,7 @@ def run_job(job: PointJob) -> list[dict]:
 def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dict:
     """One trial: its outcome as a row (point, trial, seed, goal, success_percent, outlets,
     inlet, in_network, duration_s, wall_s, log)."""
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
     from swarmcli.device.scripted import parse_input
     from swarmcli.session.headless import trial_loop
 
@@ -103,7 +103,7 @@ def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
     major step for all of them, each trial with its own autopilot, stepped as
     ``headless.trial_loop`` steps one; the same rows as ``run_trial`` gives one by one (the
     batch's wall time is shared out equally)."""
-    from swarmcli.core.engine import Simulation
+    from swarmcli.core.engine.simulation import Simulation
     from swarmcli.device.scripted import parse_input
 
     t0 = time.perf_counter()
@@ -199,8 +199,8 @@ def flow_key(settings: TrialSettings) -> tuple:
 
 def raster_of(settings: TrialSettings):
     """The raster of a trial's network and grid (not for a field file's own network), kept."""
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.network.vessels import load_network
 
     rkey = (settings.network, settings.params.grid_spacing_m)
     raster = _rasters.get(rkey)

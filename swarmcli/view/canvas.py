@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.core.network import Network
+from swarmcli.core.network.vessels import Network
 
 BRAILLE = 0x2800
 # Bit of the braille dot at (dot row 0..3, dot column 0..1) inside a cell (Unicode order).

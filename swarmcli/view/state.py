@@ -12,7 +12,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from swarmcli.core.network import Network
+from swarmcli.core.network.vessels import Network
 
 
 @dataclass(frozen=True)

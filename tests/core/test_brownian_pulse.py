@@ -9,9 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from swarmcli.core import swarm as swarm_module
-from swarmcli.core.engine import Pulse, Simulation, brownian_kicks
-from swarmcli.core.params import BOLTZMANN_J_PER_K, Params
+from swarmcli.core.engine import swarm as swarm_module
+from swarmcli.core.engine.simulation import Pulse, Simulation, brownian_kicks
+from swarmcli.core.model.params import BOLTZMANN_J_PER_K, Params
 from swarmcli.errors import FlowFieldError
 
 
@@ -199,7 +199,7 @@ def test_a_navier_stokes_field_file_with_a_pulse_is_scaled_with_a_warning(tmp_pa
     from typer.testing import CliRunner
 
     from swarmcli.cli.app import app
-    from swarmcli.core.network import load_network
+    from swarmcli.core.network.vessels import load_network
     from swarmcli.session.flowstore import save_field
 
     flow = fems("straight", "navier-stokes", 0.005)

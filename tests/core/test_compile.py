@@ -31,13 +31,13 @@ import json, os, sys, threading
 from dataclasses import replace
 import numpy as np
 from swarmcli.core.compile import kernel_dispatchers, warm_kernels
-from swarmcli.core.control import make_controller
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
-from swarmcli.core.swarm import SORT_MIN_PARTICLES
+from swarmcli.core.control.autopilots import make_controller
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network
+from swarmcli.core.model.params import Params
+from swarmcli.core.engine.swarm import SORT_MIN_PARTICLES
 
 options = json.loads(sys.argv[1])
 if options.pop("one_cpu", False):
@@ -135,11 +135,11 @@ def test_a_warm_up_compiles_once_then_loads_and_leaves_trials_nothing_to_compile
 _WARM_CUDA = """
 import json
 from swarmcli.core.compile import kernel_dispatchers, warm_kernels
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network
+from swarmcli.core.model.params import Params
 
 report = warm_kernels("cuda", autopilot=True, sort=False)
 def counts():
@@ -201,7 +201,7 @@ def test_a_read_only_install_caches_in_the_user_cache_folder(tmp_path):
             path.chmod(path.stat().st_mode | 0o200)
     assert Path(first["package"]).is_relative_to(site) and not first["package_writable"]
     assert Path(first["cache_dir"]).is_relative_to(user_cache / "numba")
-    assert any(Path(first["cache_dir"]).glob("kernels.advance-*.nbi"))
+    assert any(Path(first["cache_dir"]).glob("minor_loop.advance-*.nbi"))
     assert not list(site.rglob("*.nbi"))  # nothing written beside the sources
     assert first["compiled"] > 0 and first["loaded"] == 0
     # the helper process (sorting kernels) cached in the same user-wide folder: all loaded
@@ -257,12 +257,12 @@ def test_no_helper_where_it_cannot_help(monkeypatch):
 
 
 def test_the_minor_loop_alone_compiles_the_signature_a_trial_runs():
-    from swarmcli.core import kernels
-    from swarmcli.core.engine import Simulation
-    from swarmcli.core.flow import analytic_flow
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
-    from swarmcli.core.params import Params
+    from swarmcli.core.engine.simulation import Simulation
+    from swarmcli.core.flow.field import analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.kernels import minor_loop as kernels
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network.vessels import load_network
 
     compile_._minor_loop()  # raises where the engine's calls have drifted from it
     raster = rasterise(load_network("straight"))
@@ -277,11 +277,11 @@ def test_the_empty_tables_have_the_types_of_every_real_table_set(network):
     """The minor loop is compiled on tables.empty_tables before any raster exists: their
     numba types must be those of a real network's tables, or a trial would compile again."""
     numba = pytest.importorskip("numba")
-    from swarmcli.core.flow import analytic_flow
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.network import load_network
-    from swarmcli.core.swarm import one_signature
-    from swarmcli.core.tables import empty_tables, kernel_tables
+    from swarmcli.core.engine.swarm import kernel_tables, one_signature
+    from swarmcli.core.flow.field import analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.kernels.tables import empty_tables
+    from swarmcli.core.network.vessels import load_network
 
     raster = rasterise(load_network(network))
     real = one_signature(kernel_tables(raster, analytic_flow(raster, "poiseuille", 0.005)))

@@ -9,8 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarmcli.core import kernels
-from swarmcli.core.control import (
+from swarmcli.core.control.autopilots import (
     CONTROLLERS,
     DEFAULT_AUTOPILOT,
     Controller,
@@ -20,11 +19,12 @@ from swarmcli.core.control import (
     make_controller,
     route_plan,
 )
-from swarmcli.core.control_kernel import DECIDE, DONE, LOST
-from swarmcli.core.control_map import goal_map
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import cap_fluxes
-from swarmcli.core.params import Params
+from swarmcli.core.control.expert_pass import DECIDE, DONE, LOST
+from swarmcli.core.control.maps import goal_map
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import cap_fluxes
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
 from tests.conftest import fem_of, flow_of, raster_of
 
 
@@ -169,7 +169,7 @@ def test_commands_are_deterministic():
 def test_expert_pass_says_whether_any_vessel_is_served(monkeypatch):
     """The pass's last value is weight.any() or harm.any() of what it summed, at every command
     of a trial (the expert reads it instead of the two array reductions)."""
-    from swarmcli.core import control_kernel
+    from swarmcli.core.control import expert_pass as control_kernel
 
     flow = flow_of("tree5", "poiseuille", 0.02)
     params = Params(flow_m_per_s=0.02, gradient_limit_T_per_m=0.6, particles=100, seed=3,
@@ -184,7 +184,7 @@ def test_expert_pass_says_whether_any_vessel_is_served(monkeypatch):
         assert out[4] == seen[-1]
         return out
 
-    monkeypatch.setattr("swarmcli.core.control.expert_pass", checked)
+    monkeypatch.setattr("swarmcli.core.control.autopilots.expert_pass", checked)
     run(make_controller("expert"), "tree5", flow, params)
     assert True in seen and False in seen  # both answers were given
 
@@ -206,7 +206,7 @@ def test_gather_at_nodes_gives_what_indexing_by_nodes_of_gives():
     """The expert's one-pass gather against numpy's fancy indexing at GoalMap.nodes_of, on
     chains inside, outside and off the grid, some of them no longer active; and the
     reductions the expert takes of both are bit-identical."""
-    from swarmcli.core.control_kernel import gather_at_nodes
+    from swarmcli.core.control.expert_pass import gather_at_nodes
 
     m = goal_map(raster_of("tree5"), "o4")
     g = m.raster.grid

@@ -8,10 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from swarmcli.core import kernels
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import FlowField
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import FlowField
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
 from swarmcli.errors import NetworkError, ParameterError
 
 # design.md 3: drift speed (mm/s) for (B mT, gradient mT/m)
@@ -137,8 +137,8 @@ def test_small_swarms_step_in_one_part_on_the_calling_thread(rasters, flows):
     thread that steps the trial; from there on it is shared among numba's thread count."""
     import threading
 
-    from swarmcli.core import engine as engine_module
-    from swarmcli.core.kernels_region import PARALLEL_MIN_PARTICLES, threads_for
+    from swarmcli.core.engine import simulation as engine_module
+    from swarmcli.core.kernels.region import PARALLEL_MIN_PARTICLES, threads_for
 
     seen = []
     real = engine_module.kernels.advance
@@ -218,7 +218,7 @@ def test_a_sorted_cpu_batch_keeps_each_chain_in_its_trial(rasters, flows):
     slots: each still comes back in its own order, as it would alone."""
     from dataclasses import replace
 
-    from swarmcli.core.swarm import SORT_EVERY, SORT_MIN_PARTICLES
+    from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES
 
     raster, flow = rasters("y"), flows("y", "poiseuille", 0.01)
     params = Params(particles=SORT_MIN_PARTICLES, flow_m_per_s=0.01, friction=0.3)

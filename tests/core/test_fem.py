@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmcli.core import fem
-from swarmcli.core.flow import FlowSpec, build_flow, cap_fluxes
-from swarmcli.core.network import load_network
+from swarmcli.core.flow import fem
+from swarmcli.core.flow.field import FlowSpec, build_flow, cap_fluxes
+from swarmcli.core.network.vessels import load_network
 from swarmcli.errors import FlowFieldError, ParameterError
 
 MODELS = ("stokes", "navier-stokes")
@@ -72,7 +72,7 @@ def test_navier_stokes_at_low_speed_is_stokes_scaled(rasters, fems):
 def test_graded_mesh_puts_ten_elements_across_narrow_vessels(tmp_path):
     """A 0.3 mm vessel after a 1 mm one: no triangle larger than an equilateral one of edge
     0.03 mm in the narrow vessel, of 0.1 mm in the wide one."""
-    from swarmcli.core.network import parse_network
+    from swarmcli.core.network.vessels import parse_network
 
     text = ('{"format": "swarm-network", "version": 1, "nodes": {"in": [0, 0], "b": [5, 0], '
             '"out": [10, 0]}, "vessels": [{"from": "in", "to": "b", "width": 1}, {"from": "b", '
@@ -120,7 +120,7 @@ def test_continuation_gives_the_field_from_stokes_in_fewer_steps(rasters):
     memory, or its grid field as the cache holds it) or from the line through the solves at
     0.045 and 0.05 m/s, is the field solved from Stokes, to the solver's tolerance, in no more
     Newton steps and without the Stokes solve."""
-    from swarmcli.core import flow as flow_module
+    from swarmcli.core.flow import field as flow_module
 
     raster = rasters("tree5")
     spec = FlowSpec("navier-stokes", 0.055, 2e-4)
@@ -154,7 +154,7 @@ def test_continuation_gives_the_field_from_stokes_in_fewer_steps(rasters):
 
 
 def test_a_start_farther_than_stokes_or_of_another_mesh_is_not_used(rasters):
-    from swarmcli.core import flow as flow_module
+    from swarmcli.core.flow import field as flow_module
 
     raster = rasters("y")
     flow_module.forget_solutions()

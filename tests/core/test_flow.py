@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmcli.core import kernels
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import (
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import (
     FlowSpec,
     analytic_flow,
     flux_summary,
     flux_summary_of,
     sample_bilinear,
 )
-from swarmcli.core.grid import grid_of, rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.grid.raster import grid_of, rasterise
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.vessels import load_network
 from swarmcli.errors import FlowFieldError, ParameterError
 from tests.conftest import DATA
 
@@ -158,8 +158,8 @@ def test_a_field_cached_before_ramps_is_not_taken_for_one_with_them(monkeypatch)
     so its fields' key changes with them; networks of one width keep their keys."""
     import json
 
-    from swarmcli.core import geometry
-    from swarmcli.core.network import parse_network
+    from swarmcli.core.network import geometry
+    from swarmcli.core.network.vessels import parse_network
 
     step = json.dumps({"format": "swarm-network", "version": 1, "nodes": {
         "in": [0, 0], "j": [5, 0], "out": [10, 0]}, "vessels": [

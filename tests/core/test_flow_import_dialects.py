@@ -7,9 +7,9 @@ import importlib.util
 import numpy as np
 import pytest
 
-from swarmcli.core.cfd_field import same_solution
-from swarmcli.core.cfd_tables import read_text_table
-from swarmcli.core.flow_import import parse_table
+from swarmcli.core.flow.cfd_field import same_solution
+from swarmcli.core.flow.cfd_tables import read_text_table
+from swarmcli.core.flow.imported import parse_table
 from swarmcli.errors import FlowFieldError
 from tests.conftest import DATA
 

@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 import shapely
 
-from swarmcli.core import kernels, kernels_raster
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
-from swarmcli.core.swarm import SORT_EVERY, SORT_MIN_PARTICLES, HostSwarm
-from swarmcli.core.tables import kernel_tables
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES, HostSwarm, kernel_tables
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.kernels import raster as kernels_raster
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.vessels import load_network
 from tests.core import reference_kernels as reference
 
 POSITION_TOL_M = 1e-12

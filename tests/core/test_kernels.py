@@ -11,12 +11,12 @@ import sys
 import numpy as np
 import pytest
 
-from swarmcli.core import kernels
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.vessels import load_network
 from tests.conftest import DATA
 
 WALL = -0.5e-3  # the lower wall of `straight`
@@ -142,11 +142,11 @@ def test_no_step_cuts_through_the_tip_of_a_crotch(rasters, flows):
 _PURE = """
 import json, sys
 import numpy as np
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network
+from swarmcli.core.model.params import Params
 r = rasterise(load_network(sys.argv[1]), 50e-6)
 f = analytic_flow(r, "poiseuille", 0.03)
 rng = np.random.default_rng(0)

@@ -29,11 +29,11 @@ _COMPARE = """
 import json, sys
 import numpy as np
 import shapely
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network
+from swarmcli.core.model.params import Params
 network, n, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 r = rasterise(load_network(network), 50e-6)
 f = analytic_flow(r, "poiseuille", 0.01)
@@ -90,11 +90,11 @@ _BATCH = """
 import json
 from dataclasses import replace
 import numpy as np
-from swarmcli.core.engine import Simulation
-from swarmcli.core.flow import analytic_flow
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.flow.field import analytic_flow
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network
+from swarmcli.core.model.params import Params
 r = rasterise(load_network("y"), 50e-6)
 f = analytic_flow(r, "poiseuille", 0.02)
 p = Params(particles=16, flow_m_per_s=0.02, duration_s=1.5, friction=0.3, grid_spacing_m=50e-6)
@@ -122,7 +122,10 @@ def test_a_batch_of_trials_in_one_launch_gives_each_trial_its_own_outcome():
 
 _STRUCTURE = """
 import ast, inspect, json, textwrap
-from swarmcli.core import kernels, kernels_cuda, kernels_region, kernels_walls
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.kernels import cuda as kernels_cuda
+from swarmcli.core.kernels import region as kernels_region
+from swarmcli.core.kernels import walls as kernels_walls
 cpu = {name: getattr(m, name) for m in (kernels_region, kernels_walls, kernels)
        for name in dir(m) if name in kernels_cuda.DEVICE and hasattr(getattr(m, name), "py_func")}
 bound = {}
@@ -182,8 +185,9 @@ def test_the_cuda_kernel_has_no_fused_multiply_add(monkeypatch):
     import numba
     from numba import cuda, types
 
-    from swarmcli.core import kernels_cuda, kernels_region
-    from swarmcli.core.tables import empty_tables
+    from swarmcli.core.kernels import cuda as kernels_cuda
+    from swarmcli.core.kernels import region as kernels_region
+    from swarmcli.core.kernels.tables import empty_tables
 
     class Device:  # numba-cuda asks the current device for its compute capability
         compute_capability = (9, 0)
@@ -285,7 +289,8 @@ def test_a_rounded_copy_computes_what_its_source_does_and_falls_back_without_sou
     """rounded_copy in plain Python (mul_rn is a * b there): the same results as the CPU
     helper's source; without a source (an install of compiled files only), the function's own
     code, with a warning that the GPU may then fuse multiply-adds."""
-    from swarmcli.core import kernels_cuda, kernels_region
+    from swarmcli.core.kernels import cuda as kernels_cuda
+    from swarmcli.core.kernels import region as kernels_region
 
     f = kernels_region.flow_at.py_func
     namespace = {**vars(kernels_region), "mul_rn": kernels_cuda.mul_rn}

@@ -11,8 +11,8 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
-from swarmcli.core import kernels
-from swarmcli.core.network import load_network, parse_network
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.network.vessels import load_network, parse_network
 from swarmcli.errors import NetworkError
 
 TREE5_NODES = {
@@ -298,10 +298,10 @@ def test_a_vessel_without_width_to_is_as_before():
 
 
 def test_poiseuille_refuses_a_tapering_network_and_a_trial_runs_on_it():
-    from swarmcli.core.engine import Simulation
-    from swarmcli.core.flow import analytic_flow
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.params import Params
+    from swarmcli.core.engine.simulation import Simulation
+    from swarmcli.core.flow.field import analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.model.params import Params
     from swarmcli.errors import FlowFieldError
 
     net = parse_network(json.dumps(_tapering_chain([1.0, 0.8, 0.6], bend_deg=15)))
@@ -364,11 +364,11 @@ def test_vessels_of_one_width_get_no_ramp():
 def test_chains_pressed_on_the_wall_pass_a_width_step(monkeypatch):
     """Pushed up against the wall and along the vessel, chains slide over the ramp where the
     vessel narrows; with the ledge the ramp replaces (RAMP_MIN made huge), most are held."""
-    from swarmcli.core import geometry
-    from swarmcli.core.engine import Simulation
-    from swarmcli.core.flow import analytic_flow
-    from swarmcli.core.grid import rasterise
-    from swarmcli.core.params import Params
+    from swarmcli.core.engine.simulation import Simulation
+    from swarmcli.core.flow.field import analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network import geometry
 
     def outcome():
         raster = rasterise(parse_network(json.dumps(_width_step((1.0, 0.8)))))

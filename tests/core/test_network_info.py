@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from swarmcli.core.network import load_network, parse_network, validate_network
-from swarmcli.core.network_info import check_network, loops, overlapping_vessels, summary
+from swarmcli.core.network.info import check_network, loops, overlapping_vessels, summary
+from swarmcli.core.network.vessels import load_network, parse_network, validate_network
 from swarmcli.errors import NetworkError
 
 # A loop (a-b-d-c) and a dead end (x), 1 mm vessels; in mm.

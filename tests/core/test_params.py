@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from swarmcli.core.params import SPECS, Params, magnetization_eq5
+from swarmcli.core.model.params import SPECS, Params, magnetization_eq5
 from swarmcli.errors import ParameterError
 
 

@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.engine import Simulation
-from swarmcli.core.params import Params, initial_susceptibility
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.model.params import Params, initial_susceptibility
 from swarmcli.errors import ParameterError
 
 ETA, D, N, RHO, RHO_F = 1e-3, 75e-9, 12000, 4800.0, 998.0

@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString
 
-from swarmcli.core import kernels
-from swarmcli.core.engine import Simulation
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
 from swarmcli.errors import ParameterError
 from tests.conftest import DATA, flow_of, raster_of
 

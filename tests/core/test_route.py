@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmcli.core.network import load_network
-from swarmcli.core.route import route_to
+from swarmcli.core.network.route import route_to
+from swarmcli.core.network.vessels import load_network
 
 
 def test_tree5_route_to_o4_and_the_next_junction():

@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.engine import Simulation
-from swarmcli.core.params import Params
+from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.model.params import Params
 from swarmcli.device.autopilot import check_autopilot, parse_autopilot
 from swarmcli.device.operator import OperatorController, OperatorParams, operator_params
 from swarmcli.errors import InputSpecError, ParameterError

@@ -10,7 +10,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.network import load_network
+from swarmcli.core.network.vessels import load_network
 from tests.importers.drawing import arc, paint, to_image
 
 DATA = Path(__file__).parent.parent / "data" / "networks"

@@ -11,7 +11,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.network import load_network
+from swarmcli.core.network.vessels import load_network
 from swarmcli.importers.dxf import lines_from_dxf, read_dxf
 from swarmcli.importers.graph import to_document
 from tests.data.networks.make_dxf import T_OUTLINE, new_drawing, outline, y_lines

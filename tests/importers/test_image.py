@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from swarmcli.core.network import parse_network
+from swarmcli.core.network.vessels import parse_network
 from swarmcli.errors import ParameterError
 from swarmcli.importers.graph import to_document
 from swarmcli.importers.image import lines_from_image

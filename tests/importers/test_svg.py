@@ -9,7 +9,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.network import load_network
+from swarmcli.core.network.vessels import load_network
 from swarmcli.importers.graph import to_document
 from swarmcli.importers.svg import lines_from_svg
 

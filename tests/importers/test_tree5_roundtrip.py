@@ -25,7 +25,7 @@ from shapely.geometry import LineString, MultiLineString, Point
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.network import Network, load_network, parse_network
+from swarmcli.core.network.vessels import Network, load_network, parse_network
 
 PX_MM = 0.01  # 10 um per pixel
 CENTRE_PX = 1.5  # centre lines and nodes within 1.5 pixels
@@ -49,8 +49,8 @@ def tree5_shares(tree5) -> dict[str, float]:
 
 
 def _shares(net: Network) -> dict[str, float]:
-    from swarmcli.core.flow import FlowSpec, build_flow, flux_summary
-    from swarmcli.core.grid import rasterise
+    from swarmcli.core.flow.field import FlowSpec, build_flow, flux_summary
+    from swarmcli.core.grid.raster import rasterise
 
     raster = rasterise(net)
     flow = build_flow(raster, FlowSpec("navier-stokes", 0.005, mesh_size_m=MESH_M))

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from swarmcli.core.engine import Simulation
+from swarmcli.core.engine.simulation import Simulation
 from swarmcli.device.inputs import Input
 from swarmcli.replay.check import check_log
 from swarmcli.replay.export import export_log

@@ -12,7 +12,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.core.params import Params
+from swarmcli.core.model.params import Params
 from swarmcli.errors import ParameterError
 from swarmcli.report import fig6 as v
 from swarmcli.report.paper import FIG6_MEAN_DEVIATION_PERCENT

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
-from swarmcli.core.network import parse_network
+from swarmcli.core.network.vessels import parse_network
 from swarmcli.plots.report import draw
 from swarmcli.report import make_report
 from swarmcli.report.paper import paper_points

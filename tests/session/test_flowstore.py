@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from swarmcli.core import flow as flow_module
-from swarmcli.core.flow import FlowSpec
-from swarmcli.core.grid import rasterise
-from swarmcli.core.network import load_network, parse_network
+from swarmcli.core.flow import field as flow_module
+from swarmcli.core.flow.field import FlowSpec
+from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.network.vessels import load_network, parse_network
 from swarmcli.errors import FlowFieldError
 from swarmcli.session import flowstore
 from tests.conftest import DATA, raster_of
@@ -261,7 +261,7 @@ def test_cfd_exports_import_to_the_known_field(name, options, factor):
 
 def _table_points(name: str, options: dict) -> np.ndarray:
     """The points (m) a table holds inside the fluid (of its plane), from its own numbers."""
-    from swarmcli.core.flow_import import parse_table
+    from swarmcli.core.flow.imported import parse_table
 
     data = (CFD / name).read_bytes()
     text = data.decode("cp1252" if name == "comsol-transient.csv" else "utf-8-sig")
@@ -315,7 +315,7 @@ def test_a_solve_starts_from_the_nearest_cached_field_and_is_cached_as_the_plain
     cached field of the same network, grid and mesh at the nearest Reynolds number, when that
     is nearer than Stokes; the field is the plain solve's to the solver's tolerance, and the
     cache file is the one of its key."""
-    from swarmcli.core.flow import build_flow
+    from swarmcli.core.flow.field import build_flow
 
     raster = raster_of("y")
     for spec in (FlowSpec("navier-stokes", 0.02, 2e-4), FlowSpec("navier-stokes", 0.04, 2e-4),

@@ -123,7 +123,7 @@ def test_a_toy_input_runs_live_trials_and_its_raw_reading_is_logged(tmp_path):
     clock = ZeroClock()
     trials = toy.default_trials
     with toy:
-        from swarmcli.core.engine import Simulation
+        from swarmcli.core.engine.simulation import Simulation
 
         probe = Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
         request = LogRequest(tmp_path / "toy.h5")

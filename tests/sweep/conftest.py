@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from swarmcli.core.control import controller_names
+from swarmcli.core.control.autopilots import controller_names
 from swarmcli.sweep.plan import make_plan
 
 # an autopilot that steers (its state must not leak between trials); none if it is missing

@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from swarmcli.core import fem
+from swarmcli.core.flow import fem
 from swarmcli.errors import FlowFieldError
 from swarmcli.session import flowstore
 from swarmcli.sweep.executor import Backend

@@ -47,7 +47,7 @@ def test_a_jobs_trials_run_as_one_batch_with_the_rows_of_each_alone(monkeypatch)
     """Without logs a job's trials are one batch of swarms (one kernel call per major step
     for all of them), each stepped by its own autopilot: the rows are those of each trial
     run alone, as ``swarm steer --headless`` runs it."""
-    from swarmcli.core import swarm as swarm_module
+    from swarmcli.core.engine import swarm as swarm_module
     from swarmcli.sweep.worker import prepared, run_trial
 
     plan = small_plan(trials=3)

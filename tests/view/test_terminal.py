@@ -14,7 +14,7 @@ from rich.style import Style
 from rich.text import Text
 from shapely import contains_xy
 
-from swarmcli.core.network import load_network, parse_network
+from swarmcli.core.network.vessels import load_network, parse_network
 from swarmcli.view import canvas as cv
 from swarmcli.view.terminal import LiveView, ViewState, compose, render, status_line
 

@@ -14,13 +14,9 @@ from __future__ import annotations
 import hashlib
 import random
 from collections import deque
-from typing import TYPE_CHECKING
 
 from swarmcli.device.falcon import codec, kinematics
 from swarmcli.device.falcon.transport import baud_of_divisor
-
-if TYPE_CHECKING:
-    from swarmcli.device.falcon.fake_ftdi import _Handle
 
 HANDSHAKE_REQUEST = b"\nC\r"
 HANDSHAKE_REPLY = b"\nD,\r"
@@ -55,7 +51,9 @@ class FakeFalcon:
         # USB-level state
         self.unplugged = False
         self.kernel_driver = options.busy == "kernel"
-        self.claimed_by: _Handle | None = None
+        # the USB handle (fake_ftdi's) that claimed the interface; the device side never looks
+        # inside it, so it knows no backend type
+        self.claimed_by: object | None = None
         # FTDI state
         self.baud = 9600.0
         self.latency_ms = 16

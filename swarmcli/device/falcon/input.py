@@ -34,7 +34,7 @@ from swarmcli.device.inputs import Input, RawInput
 from swarmcli.errors import DeviceError
 
 if TYPE_CHECKING:
-    from swarmcli.core.control import Controller
+    from swarmcli.core.control.autopilots import Controller
     from swarmcli.device.falcon.driver import Falcon
 
 MOCK_HOMING_COMMANDS = 300  # commands with the homing bit before the fake reports homed
@@ -184,7 +184,7 @@ class FalconInput(Input):
         """Guide mode: pull toward the default autopilot's command for the running trial."""
         if self.settings.mode != "guide" or self.loop is None:
             return
-        from swarmcli.core.control import DEFAULT_AUTOPILOT, make_controller
+        from swarmcli.core.control.autopilots import DEFAULT_AUTOPILOT, make_controller
 
         if sim is not self._sim:
             self._controller = make_controller(DEFAULT_AUTOPILOT)

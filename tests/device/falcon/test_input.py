@@ -209,7 +209,7 @@ def sim(t: float, finished: bool = False):
 
 
 def test_guide_pulls_toward_the_autopilot_only_while_the_trial_advances(monkeypatch):
-    import swarmcli.core.control as control
+    import swarmcli.core.control.autopilots as control
 
     monkeypatch.setattr(control, "make_controller", lambda name: Upward())
     backend = fake.get_backend(firmware_running=True, homed=True)  # grip still at the centre

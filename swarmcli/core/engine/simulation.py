@@ -14,14 +14,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from swarmcli.core import kernels
-from swarmcli.core.backend import check_backend
-from swarmcli.core.flow import FlowField, pulse_speeds
-from swarmcli.core.geometry import MAX_STEP_FRACTION, thin_walls
-from swarmcli.core.grid import Raster
-from swarmcli.core.network import Network, StartRegion
-from swarmcli.core.params import Params
-from swarmcli.core.swarm import Swarm, make_swarm
+from swarmcli.core.engine.backend import check_backend, make_swarm
+from swarmcli.core.engine.swarm import Swarm
+from swarmcli.core.flow.field import FlowField, pulse_speeds
+from swarmcli.core.grid.raster import Raster
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.model.params import Params
+from swarmcli.core.network.geometry import MAX_STEP_FRACTION, thin_walls
+from swarmcli.core.network.vessels import Network, StartRegion
 from swarmcli.errors import FlowFieldError, ParameterError
 
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.core.grid import Raster
-from swarmcli.core.route import Route, route_to
+from swarmcli.core.grid.raster import Raster
+from swarmcli.core.network.route import Route, route_to
 
 # (di, dj) steps of the graph: 8 neighbours and 8 knight moves, half of each (undirected).
 _STEPS = ((0, 1), (1, 0), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))

@@ -17,9 +17,13 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from swarmcli.core.geometry import MAX_STEP_FRACTION, convex_pieces
-from swarmcli.core.grid import DEFAULT_SPACING_M, MIN_CELLS_ACROSS
-from swarmcli.core.network import MM, Draft, Network, StartRegion, validate_network
+from swarmcli.core.network.geometry import (
+    DEFAULT_SPACING_M,
+    MAX_STEP_FRACTION,
+    MIN_CELLS_ACROSS,
+    convex_pieces,
+)
+from swarmcli.core.network.vessels import MM, Draft, Network, StartRegion, validate_network
 
 # A start region with more than this share of its square outside the vessels is a problem
 # for ``check`` (``load_network`` refuses only one almost wholly outside).

@@ -1,9 +1,9 @@
 """Compiled kernels (numba) of trial setup: rasterising a network, the fast path's table, and
 the cell order in which the engine keeps its particles.
 
-Same conventions as ``kernels_region``: arrays, scalars and the named tuples of ``tables`` in,
+Same conventions as ``region``: arrays, scalars and the named tuples of ``tables`` in,
 results written in place, SI units. The setup kernels take their inputs through Python
-functions that pass them read-only (kernels_region.readonly): one compiled signature each.
+functions that pass them read-only (region.readonly): one compiled signature each.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels_region import (
+from swarmcli.core.kernels.region import (
     ACTIVE,
     CELL_INSIDE,
     HELPER,
@@ -198,7 +198,7 @@ def sort_state(pos, status, exit_time, perm, grid, count, pos_out, status_out, e
 @njit(**KERNEL)
 def unsort_state(pos, status, exit_time, perm, pos_out, status_out, exit_out, part, parts):
     """The state back in particle order: *_out[perm[s]] = state[s], for the slots s of part
-    ``part`` of ``parts`` (kernels_region.in_parts)."""
+    ``part`` of ``parts`` (region.in_parts)."""
     n = pos.shape[0]
     for s in range(part * n // parts, (part + 1) * n // parts):
         i = perm[s]

@@ -22,9 +22,10 @@ import numpy as np
 from swarmcli.errors import ParameterError
 
 if TYPE_CHECKING:
-    from swarmcli.core.flow import FlowField
-    from swarmcli.core.grid import Raster
-    from swarmcli.core.tables import KernelTables
+    from swarmcli.core.engine.swarm import Swarm
+    from swarmcli.core.flow.field import FlowField
+    from swarmcli.core.grid.raster import Raster
+    from swarmcli.core.kernels.tables import KernelTables
 
 BACKENDS = ("cpu", "cuda")
 INSTALL_HINT = "pip install 'swarmcli[gpu]'"
@@ -56,13 +57,25 @@ def require_cuda() -> None:
                              f"after {INSTALL_HINT}")
 
 
+def make_swarm(backend: str, raster: Raster, flow: FlowField, positions: np.ndarray,
+               trials: int = 1) -> Swarm:
+    """The swarm of a (checked) backend: ``trials`` trials starting at positions (N, 2), m,
+    one trial's chains after the other's (``swarm.HostSwarm`` on the cpu, ``DeviceSwarm``)."""
+    from swarmcli.core.engine.swarm import HostSwarm, kernel_tables
+
+    tables = kernel_tables(raster, flow)
+    if backend == "cuda":
+        return DeviceSwarm(device_tables(raster, flow, tables), positions, trials)
+    return HostSwarm(tables, positions, trials)
+
+
 class DeviceTables:
     """The kernel tables of a (raster, flow) pair on the GPU, uploaded once."""
 
     def __init__(self, tables: KernelTables):
         from numba import cuda
 
-        from swarmcli.core.tables import Caps, GridScalars, Region, Walls
+        from swarmcli.core.kernels.tables import Caps, GridScalars, Region, Walls
 
         def up(a: np.ndarray) -> Any:
             return cuda.to_device(np.ascontiguousarray(a))
@@ -76,7 +89,7 @@ class DeviceTables:
         self.n_codes = 1 + len(tables.caps.status)  # ACTIVE and one status per cap
 
     def arguments(self) -> tuple:
-        """The tables as kernels_cuda.advance takes them: every field, in order."""
+        """The tables as kernels.cuda.advance takes them: every field, in order."""
         return (*self.grid, self.flow, *self.walls, *self.region, *self.caps)
 
 
@@ -97,14 +110,14 @@ def device_tables(raster: Raster, flow: FlowField, tables: KernelTables) -> Devi
 
 
 class DeviceSwarm:
-    """A swarm on the GPU, stepped by kernels_cuda.advance, all trials in one launch; the
+    """A swarm on the GPU, stepped by kernels.cuda.advance, all trials in one launch; the
     host keeps the per-trial counts and copies of the rest taken on demand."""
 
     def __init__(self, tables: DeviceTables, positions: np.ndarray, trials: int = 1):
         from numba import cuda
 
-        from swarmcli.core.kernels_region import ACTIVE
-        from swarmcli.core.swarm import split_trials
+        from swarmcli.core.engine.swarm import split_trials
+        from swarmcli.core.kernels.region import ACTIVE
 
         n = len(positions)
         self.tables, self.trials, self.n = tables, trials, n
@@ -140,8 +153,8 @@ class DeviceSwarm:
                 friction: float, kicks: np.ndarray | None = None) -> None:
         from numba import cuda
 
-        from swarmcli.core import kernels_cuda
-        from swarmcli.core.swarm import checked_kicks
+        from swarmcli.core.engine.swarm import checked_kicks
+        from swarmcli.core.kernels import cuda as kernels_cuda
 
         d = np.ascontiguousarray(np.asarray(drift, dtype=np.float64).reshape(self.trials, 2))
         k = np.array(checked_kicks(kicks, n_steps, self.n))  # writable: to_device copies it

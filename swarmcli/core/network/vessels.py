@@ -21,7 +21,7 @@ import numpy as np
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
-from swarmcli.core.geometry import (
+from swarmcli.core.network.geometry import (
     INLET_LABEL,
     Cap,
     cap_extension,

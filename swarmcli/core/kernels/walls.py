@@ -3,7 +3,7 @@
 For a step that would leave the vessel: the wall it crosses, the bounce off it with Coulomb
 friction, sliding round corners, and the cap it leaves through.
 
-Same conventions as ``kernels_region``; the tables are the named tuples of ``tables``
+Same conventions as ``region``; the tables are the named tuples of ``tables``
 (grid: GridScalars, walls: Walls, region: Region, caps: Caps).
 """
 
@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels_region import (
+from swarmcli.core.kernels.region import (
     HELPER,
     INLINE,
     ONCE,

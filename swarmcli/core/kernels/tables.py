@@ -5,20 +5,17 @@ a plain struct, at no cost over a tuple, and the kernels read its fields by name
 says which table it reads, and a table added to a tuple cannot shift the others.
 
 Shapes refer to a grid of nx by ny nodes, with (ny - 1) by (nx - 1) cells; SI units.
+
+This module is the kernels' side of the seam and imports nothing but numpy: a raster fills
+the grid, wall, region and cap tables (``grid.raster.Raster``), a flow field the velocity, and
+the engine bundles them (``engine.swarm.kernel_tables``).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
-
-from swarmcli.core import kernels_raster
-from swarmcli.core.kernels_region import INLET
-
-if TYPE_CHECKING:
-    from swarmcli.core.flow import FlowField
-    from swarmcli.core.grid import Raster
 
 
 class GridScalars(NamedTuple):
@@ -33,7 +30,7 @@ class GridScalars(NamedTuple):
 
 class Walls(NamedTuple):
     """The vessel walls: distance and normal at every node, nearby boundary segments per cell
-    (see kernels_walls.first_wall_crossed)."""
+    (see kernels.walls.first_wall_crossed)."""
 
     sdf: np.ndarray  # (ny, nx) float64, m: signed distance to the nearest wall, > 0 inside
     normal: np.ndarray  # (ny, nx, 2) float64: unit wall normal, pointing into the vessel
@@ -46,7 +43,7 @@ class Walls(NamedTuple):
 
 class Region(NamedTuple):
     """The vessel region cell by cell, for the exact point-in-region test
-    (see kernels_region.inside_cell)."""
+    (see kernels.region.inside_cell)."""
 
     cell_kind: np.ndarray  # (ny-1, nx-1) int8: CELL_INSIDE, CELL_CORNER, CELL_OUTSIDE, CELL_WALL
     cell_line: np.ndarray  # ((ny-1) (nx-1),) int32, flattened: row of `lines`, else -1
@@ -79,29 +76,14 @@ class KernelTables(NamedTuple):
     walls: Walls
     region: Region
     caps: Caps
-    free: np.ndarray  # ((ny-1) (nx-1),) int8: 1 where kernels.fast_step may move a chain
-
-
-def caps_of(raster: Raster) -> Caps:
-    """The caps of a raster's network, with the status code of each."""
-    ends, outward = raster.network.cap_arrays()
-    status = np.arange(INLET, INLET + len(ends), dtype=np.int16)
-    return Caps(raster.cell_cap, ends, outward, status)
-
-
-def kernel_tables(raster: Raster, flow: FlowField) -> KernelTables:
-    """The minor loop's tables of (raster, flow); the fast path's table is built once per
-    raster and kept (a sweep's trials share it)."""
-    velocity = flow.velocity.reshape(-1)  # C-contiguous: a view
-    return KernelTables(raster.grid.scalars(), velocity, raster.walls, raster.region,
-                        caps_of(raster), _free_cells(raster))
+    free: np.ndarray  # ((ny-1) (nx-1),) int8: 1 where minor_loop.fast_step may move a chain
 
 
 def empty_tables() -> KernelTables:
     """Tables of no grid at all (every array empty, of the dtype and rank documented above):
-    what kernels.advance can be compiled for, over no chains, before any raster exists
+    what kernels.minor_loop.advance can be compiled for, over no chains, before any raster exists
     (compile.warm_kernels). The types are those of every real table set (a test checks it
-    against kernel_tables of a raster)."""
+    against engine.swarm.kernel_tables of a raster)."""
 
     def a(dtype, *shape: int) -> np.ndarray:
         return np.zeros(shape or (0,), dtype=dtype)
@@ -112,17 +94,3 @@ def empty_tables() -> KernelTables:
         Walls(a(f8, 0, 0), a(f8, 0, 0, 2), a(i4, 0, 0), a(i4), a(i4), a(f8, 0, 2, 2), a(i1)),
         Region(a(i1, 0, 0), a(i4), a(f8, 0, 3), a(i4, 0, 0), a(i4), a(i4), a(f8, 0, 4, 2)),
         Caps(a(i2, 0, 0), a(f8, 0, 2, 2), a(f8, 0, 2), a(i2)), a(i1))
-
-
-_free: dict[int, tuple[Raster, np.ndarray]] = {}
-KEEP_TABLES = 2  # rasters whose fast-path table is kept
-
-
-def _free_cells(raster: Raster) -> np.ndarray:
-    hit = _free.get(id(raster))
-    if hit is None:
-        while len(_free) >= KEEP_TABLES:
-            _free.pop(next(iter(_free)))
-        # the raster stays alive with its table, so that its id is not reused
-        hit = _free[id(raster)] = (raster, kernels_raster.free_cells(raster.cell_kind))
-    return hit[1]

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 if TYPE_CHECKING:
-    from swarmcli.core.tables import Caps, GridScalars, Region, Walls
+    from swarmcli.core.kernels.tables import Caps, GridScalars, Region, Walls
 
     TableT = TypeVar("TableT", Walls, Region, Caps)
 
@@ -50,7 +50,7 @@ CAP_SEVERAL = -2  # cell_cap: more than one cap strip near this cell
 # links in the whole compiled library of each callee, and every helper's wrappers were
 # compiled again in each of its callers: half of what was left). So a helper cannot be
 # called from Python (it would crash the interpreter): call its ``.py_func`` there, as the
-# tests and kernels_cuda do. Helpers skip numba's reference counting (_nrt=False: they
+# tests and kernels.cuda do. Helpers skip numba's reference counting (_nrt=False: they
 # allocate nothing), which put atomic increments and decrements of every table array they
 # read into the minor loop. The helpers on the minor step's paths are inlined by LLVM
 # (INLINE: forceinline): numba's own inlining (inline="always") typed every inlined copy

@@ -1,8 +1,8 @@
 """The particle state of a batch of trials: what the engine needs of it, and the cpu one.
 
 ``Swarm`` is what the engine calls, on either backend; ``HostSwarm`` keeps the state in numpy
-arrays (``backend.DeviceSwarm`` keeps it on a GPU), and ``make_swarm`` is the one place that
-picks between them.
+arrays (``backend.DeviceSwarm`` keeps it on a GPU), and ``backend.make_swarm`` is the one
+place that picks between them (this module knows no GPU).
 
 A swarm holds positions, statuses and exit times of ``trials`` independent trials of
 ``per_trial`` chains each, of one network and flow field, one trial after the other; a major
@@ -16,20 +16,21 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from swarmcli.core import kernels, kernels_raster
-from swarmcli.core.kernels_region import (
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.kernels import raster as kernels_raster
+from swarmcli.core.kernels.region import (
     canonical_grid,
     in_parts,
     readonly,
     readonly_table,
     threads_for,
 )
-from swarmcli.core.tables import KernelTables, kernel_tables
+from swarmcli.core.kernels.tables import KernelTables
 from swarmcli.errors import ParameterError
 
 if TYPE_CHECKING:
-    from swarmcli.core.flow import FlowField
-    from swarmcli.core.grid import Raster
+    from swarmcli.core.flow.field import FlowField
+    from swarmcli.core.grid.raster import Raster
 
 # From this many chains a trial on, its state is kept sorted by grid cell, re-sorted every
 # SORT_EVERY major steps (chains move a few cells per major step; neighbours in memory then
@@ -71,16 +72,12 @@ class Swarm(Protocol):
         ...
 
 
-def make_swarm(backend: str, raster: Raster, flow: FlowField, positions: np.ndarray,
-               trials: int = 1) -> Swarm:
-    """The swarm of a (checked) backend: ``trials`` trials starting at positions (N, 2), m,
-    one trial's chains after the other's."""
-    tables = kernel_tables(raster, flow)
-    if backend == "cuda":
-        from swarmcli.core.backend import DeviceSwarm, device_tables
-
-        return DeviceSwarm(device_tables(raster, flow, tables), positions, trials)
-    return HostSwarm(tables, positions, trials)
+def kernel_tables(raster: Raster, flow: FlowField) -> KernelTables:
+    """The minor loop's tables of (raster, flow): the raster's grid, walls, region, caps and
+    fast-path cells (built once per raster), and the flow's node velocities."""
+    velocity = flow.velocity.reshape(-1)  # C-contiguous: a view
+    return KernelTables(raster.grid.scalars(), velocity, raster.walls, raster.region,
+                        raster.caps, raster.free_cells)
 
 
 def split_trials(n: int, trials: int) -> int:
@@ -116,7 +113,7 @@ def one_signature(tables: KernelTables) -> KernelTables:
 
 class HostSwarm:
     """A swarm in numpy arrays, stepped by kernels.advance, one call per major step for every
-    trial of the batch (shared among threads from kernels_region.PARALLEL_MIN_PARTICLES chains
+    trial of the batch (shared among threads from kernels.region.PARALLEL_MIN_PARTICLES chains
     on).
 
     The arrays are in the kernel's order: slot s holds chain _perm[s] (None: chain s). Large

@@ -19,15 +19,15 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarmcli.core.cfd_field import (
+from swarmcli.core.flow.cfd_field import (
     coordinate_columns,
     inside_fluid,
     plane_rows,
     refuse_line,
     velocity_columns,
 )
-from swarmcli.core.cfd_tables import Table, read_text_table
-from swarmcli.core.grid import Raster
+from swarmcli.core.flow.cfd_tables import Table, read_text_table
+from swarmcli.core.grid.raster import Raster
 from swarmcli.errors import FlowFieldError
 
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}

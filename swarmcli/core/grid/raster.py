@@ -14,21 +14,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 
-from swarmcli.core.geometry import MAX_STEP_FRACTION, cap_extension
-from swarmcli.core.network import Network
+from swarmcli.core.network.geometry import (
+    DEFAULT_SPACING_M,
+    MAX_STEP_FRACTION,
+    MIN_CELLS_ACROSS,
+    cap_extension,
+)
+from swarmcli.core.network.vessels import Network
 from swarmcli.errors import ParameterError
 
 if TYPE_CHECKING:
-    from swarmcli.core.tables import GridScalars, Region, Walls
+    from swarmcli.core.kernels.tables import Caps, GridScalars, Region, Walls
 
-DEFAULT_SPACING_M = 20e-6
 PAD_CELLS = 3
-MIN_CELLS_ACROSS = 5  # the narrowest vessel spans at least this many cells
 BYTES_PER_NODE = 250  # raster, flow field and the temporaries of building them (measured)
 MAX_RASTER_BYTES = 4 * 2**30
 
@@ -66,7 +70,7 @@ class Grid:
 
     def scalars(self) -> GridScalars:
         """The grid as the kernels take it: (x0, y0, 1/spacing, nx, ny)."""
-        from swarmcli.core.tables import GridScalars
+        from swarmcli.core.kernels.tables import GridScalars
 
         return GridScalars(self.x0, self.y0, 1.0 / self.spacing, self.nx, self.ny)
 
@@ -100,7 +104,7 @@ class Raster:
     @property
     def walls(self) -> Walls:
         """The wall tables as the kernels take them."""
-        from swarmcli.core.tables import Walls
+        from swarmcli.core.kernels.tables import Walls
 
         return Walls(self.sdf, self.normal, self.cell_walls, self.wall_ptr, self.wall_ids,
                      self.segments, self.seg_on_cap)
@@ -108,14 +112,33 @@ class Raster:
     @property
     def region(self) -> Region:
         """The region tables as the kernels take them."""
-        from swarmcli.core.tables import Region
+        from swarmcli.core.kernels.tables import Region
 
         return Region(self.cell_kind, self.cell_line.reshape(-1), self.lines, self.cell_corner,
                       self.corner_ptr, self.corner_pieces, self.network.pieces)
 
+    @property
+    def caps(self) -> Caps:
+        """The end caps as the kernels take them, with the status code of a chain that left
+        through each (cap 0, the inlet: kernels.region.INLET; outlet k: INLET + k)."""
+        from swarmcli.core.kernels.region import INLET
+        from swarmcli.core.kernels.tables import Caps
+
+        ends, outward = self.network.cap_arrays()
+        status = np.arange(INLET, INLET + len(ends), dtype=np.int16)
+        return Caps(self.cell_cap, ends, outward, status)
+
+    @cached_property
+    def free_cells(self) -> np.ndarray:
+        """((ny-1) (nx-1),) int8: 1 where kernels.minor_loop.fast_step may move a chain; built
+        on first use and kept with the raster (a sweep's trials share it)."""
+        from swarmcli.core.kernels import raster as kernels_raster
+
+        return kernels_raster.free_cells(self.cell_kind)
+
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Exact test of (K, 2) points against the closed vessel region."""
-        from swarmcli.core.kernels_region import points_inside
+        from swarmcli.core.kernels.region import points_inside
 
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
         out = np.zeros(len(pts), dtype=np.bool_)
@@ -152,7 +175,7 @@ def grid_of(network: Network, spacing: float = DEFAULT_SPACING_M) -> Grid:
 
 def rasterise(network: Network, spacing: float = DEFAULT_SPACING_M) -> Raster:
     """Rasterise a network onto a grid of the given spacing (m): ``grid_of`` the network."""
-    from swarmcli.core import kernels_raster
+    from swarmcli.core.kernels import raster as kernels_raster
 
     grid = grid_of(network, spacing)
     half = network.max_width() / 2
@@ -239,7 +262,7 @@ def _classify_cells(sdf: np.ndarray, segs: np.ndarray, grid: Grid, cell_cap: np.
     Cells near a cap's outside strip stay corner cells, so that the kernel's wall path never
     needs to look for caps.
     """
-    from swarmcli.core.kernels_region import (
+    from swarmcli.core.kernels.region import (
         CAP_NONE,
         CELL_CORNER,
         CELL_INSIDE,
@@ -289,7 +312,7 @@ def _csr(cells: np.ndarray, members: np.ndarray, count: int) -> tuple[np.ndarray
 
 def _corner_pieces(kind: np.ndarray, pieces: np.ndarray, grid: Grid):
     """Index the corner cells and list for each the convex pieces whose bounding box meets it."""
-    from swarmcli.core.kernels_region import CELL_CORNER
+    from swarmcli.core.kernels.region import CELL_CORNER
 
     is_corner = kind == CELL_CORNER
     m_count = int(is_corner.sum())
@@ -345,7 +368,7 @@ def on_caps(segs: np.ndarray, caps) -> np.ndarray:
 
 def _cap_cells(exts: list, grid: Grid) -> np.ndarray:
     """Per cell: the one cap whose outside strip may meet it, CAP_NONE, or CAP_SEVERAL."""
-    from swarmcli.core.kernels_region import CAP_NONE, CAP_SEVERAL
+    from swarmcli.core.kernels.region import CAP_NONE, CAP_SEVERAL
 
     radius = grid.spacing / math.sqrt(2) * (1 + 1e-6)
     cell_cap = np.full((grid.ny - 1, grid.nx - 1), CAP_NONE, dtype=np.int16)

@@ -7,7 +7,7 @@ exactly (P2) at the grid nodes; a Navier-Stokes solve starts from the nearest so
 at hand (``build_flow``: continuation), which gives the same field to the solver's tolerance.
 Analytic fields: ``zero``, ``uniform`` (one speed along the inlet vessel everywhere inside) and
 ``poiseuille`` (each vessel carries the parabolic profile of a straight channel, joined at
-junctions by a stream function; see ``flow_analytic``).
+junctions by a stream function; see ``analytic``).
 
 The kernels that sample a solution onto the grid (numba) and the analytic fields (scipy) load
 when a field is built: reading a cached field and summing its fluxes needs neither.
@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarmcli.core.fem import (
+from swarmcli.core.flow.fem import (
     DEFAULT_MESH_SIZE_M,
     LENGTH_SCALE_M,
     SOLVER_VERSION,
@@ -36,11 +36,11 @@ from swarmcli.core.fem import (
     reynolds_number,
     solve_flow,
 )
-from swarmcli.core.grid import Grid, Raster
+from swarmcli.core.grid.raster import Grid, Raster
 from swarmcli.errors import FlowFieldError
 
 if TYPE_CHECKING:
-    from swarmcli.core.network import Network
+    from swarmcli.core.network.vessels import Network
 
 FEM_MODELS = ("navier-stokes", "stokes")
 ANALYTIC_MODELS = ("poiseuille", "uniform", "zero")
@@ -147,7 +147,7 @@ def build_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None,
 def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None, *,
              nearby: Sequence[FlowField] = (), continuation: bool = True) -> FlowField:
     """Solve the flow with finite elements and sample it at the nodes inside the vessels."""
-    from swarmcli.core import kernels_raster
+    from swarmcli.core.kernels import raster as kernels_raster
 
     grid, network = raster.grid, raster.network
     say = progress or (lambda _: None)
@@ -261,7 +261,7 @@ def _sampler(flow: FlowField):
 def imported_flow(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str,
                   info: dict | None = None) -> FlowField:
     """A field from point velocities (m, m/s; see ``flow_import``) on the raster's grid."""
-    from swarmcli.core.flow_import import resample
+    from swarmcli.core.flow.imported import resample
 
     velocity, extra = resample(raster, xy, uv, source)
     extend_through_caps(velocity, raster)
@@ -332,7 +332,7 @@ def analytic_flow(raster: Raster, model: str, inlet_speed_m_per_s: float) -> Flo
         cap = net.caps[0]  # the inlet: its outward normal points upstream
         velocity[raster.inside] = -inlet_speed_m_per_s * np.asarray(cap.outward)
     elif model == "poiseuille":
-        from swarmcli.core.flow_analytic import poiseuille_velocity
+        from swarmcli.core.flow.analytic import poiseuille_velocity
 
         velocity = poiseuille_velocity(raster, inlet_speed_m_per_s)
     extend_through_caps(velocity, raster)

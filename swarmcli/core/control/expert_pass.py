@@ -19,10 +19,10 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels_region import ACTIVE, KERNEL, canonical_grid, readonly
+from swarmcli.core.kernels.region import ACTIVE, KERNEL, canonical_grid, readonly
 
 if TYPE_CHECKING:
-    from swarmcli.core.tables import GridScalars
+    from swarmcli.core.kernels.tables import GridScalars
 
 DECIDE, DONE, LOST = 0, 1, 2  # roles of a vessel in the expert's plan
 

@@ -25,6 +25,10 @@ from swarmcli.errors import NetworkError
 MITRE_LIMIT = 4.0
 # The longest minor step the engine allows, as a fraction of the narrowest vessel's width.
 MAX_STEP_FRACTION = 0.25
+# The resolution a network asks of the simulation grid (grid.raster checks it, network.info
+# reports it): the default node spacing (m), and the fewest cells across the narrowest vessel.
+DEFAULT_SPACING_M = 20e-6
+MIN_CELLS_ACROSS = 5
 INLET_LABEL = "inlet"
 WEDGE_TIP_AREA = 2.0
 HOLE_AREA_M2 = 1e-18  # 1 um^2: holes in the region smaller than this are rounding, not walls

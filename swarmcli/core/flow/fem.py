@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.core.network import Network
+from swarmcli.core.network.vessels import Network
 from swarmcli.errors import FlowFieldError, ParameterError
 
 SOLVER_VERSION = "fem-1"  # change whenever a change of this module changes solutions

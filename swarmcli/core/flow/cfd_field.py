@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 
-from swarmcli.core.cfd_tables import Table
+from swarmcli.core.flow.cfd_tables import Table
 from swarmcli.errors import FlowFieldError
 
 # Shares of the table's extent in x and y (the larger): z spread below FLAT_SHARE is one plane;

@@ -39,8 +39,10 @@ from typing import Any
 from numba import cuda, types
 from numba.core.extending import overload
 
-from swarmcli.core import kernels, kernels_region, kernels_walls
-from swarmcli.core.tables import Caps, GridScalars, Region, Walls
+from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.kernels import region as kernels_region
+from swarmcli.core.kernels import walls as kernels_walls
+from swarmcli.core.kernels.tables import Caps, GridScalars, Region, Walls
 
 ACTIVE = kernels.ACTIVE
 THREADS_PER_BLOCK = 128

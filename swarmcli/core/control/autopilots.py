@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.core.control_kernel import (
+from swarmcli.core.control.expert_pass import (
     DECIDE,
     DONE,
     LOST,
@@ -26,9 +26,9 @@ from swarmcli.core.control_kernel import (
     gather_at_nodes,
     mean_direction,
 )
-from swarmcli.core.control_map import GoalMap, goal_map
-from swarmcli.core.grid import Raster
-from swarmcli.core.kernels import ACTIVE
+from swarmcli.core.control.maps import GoalMap, goal_map
+from swarmcli.core.grid.raster import Raster
+from swarmcli.core.kernels.region import ACTIVE
 
 
 class Controller:
@@ -242,7 +242,7 @@ class ExpertController(Controller):
     def _at_nodes(self, pos: np.ndarray, status: np.ndarray, vector: np.ndarray
                   ) -> tuple[int, int]:
         """vector at the active chains' nearest nodes into self._vectors[:n], their finite
-        distances to the goal into self._finite[:m] (control_kernel.gather_at_nodes: what
+        distances to the goal into self._finite[:m] (expert_pass.gather_at_nodes: what
         indexing by GoalMap.nodes_of gives, in one compiled pass); returns (n, m)."""
         if len(self._finite) < len(pos):
             self._vectors, self._finite = np.empty((len(pos), 2)), np.empty(len(pos))

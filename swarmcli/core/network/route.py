@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcli.core.network import Network
+from swarmcli.core.network.vessels import Network
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,9 @@
 
 ``advance`` moves every active chain through n_steps minor steps of the flow plus the
 magnetic drift; ``minor_step`` is one step of one chain with wall handling and exits
-(``kernels_walls``), ``fast_step`` the same step where no wall is near. The lookups and the
-status and cell codes are in ``kernels_region`` (re-exported here, where callers look for
-them); the tables are the named tuples of ``tables``. Same conventions as ``kernels_region``.
+(``walls``), ``fast_step`` the same step where no wall is near. The lookups and the
+status and cell codes are in ``region`` (re-exported here, where callers look for
+them); the tables are the named tuples of ``tables``. Same conventions as ``region``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels_region import (
+from swarmcli.core.kernels.region import (
     ACTIVE,
     CAP_NONE,
     CELL_CORNER,
@@ -27,7 +27,7 @@ from swarmcli.core.kernels_region import (
     inside_cell,
     locate,
 )
-from swarmcli.core.kernels_walls import bounce_exact, crossed_cap, first_wall_crossed, reflect
+from swarmcli.core.kernels.walls import bounce_exact, crossed_cap, first_wall_crossed, reflect
 
 __all__ = ["ACTIVE", "BLOCK", "CAP_NONE", "CELL_CORNER", "CELL_INSIDE",
            "CELL_OUTSIDE", "CELL_WALL", "CHUNK", "FAST_STEP", "FIRST_OUTLET", "INLET", "advance",
@@ -145,7 +145,7 @@ def advance(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction,
     CPU overlap them. Particles do not interact, so the order changes nothing in the
     results; the engine keeps large trials sorted by grid cell, so that neighbours in memory
     read the same table rows. Most steps take fast_step; the others take minor_step, with the
-    same results. The parts run at once on several threads (kernels_region.in_parts): numba's
+    same results. The parts run at once on several threads (region.in_parts): numba's
     parallel=True compiled the whole minor step into four more libraries (its gufunc and
     wrappers), most of the compile time of this kernel. A batch of small trials is one call,
     so that the per-call cost is paid once per major step of the batch, not once per trial.
@@ -216,7 +216,7 @@ def fast_step(xy, j, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq
     no wall is near: move it and return True, or return False (and move nothing) where
     minor_step must decide.
 
-    free[c] (kernels_raster.free_cells) says that cell c and its eight neighbours are
+    free[c] (raster.free_cells) says that cell c and its eight neighbours are
     CELL_INSIDE cells, so that a step shorter than FAST_STEP cells from cell c ends in an
     inside cell, where minor_step accepts it without a test: the same arithmetic and the same
     result, without minor_step's end-cell lookups and branches.

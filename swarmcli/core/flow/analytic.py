@@ -28,7 +28,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.linalg import spsolve
 
-from swarmcli.core.grid import Raster
+from swarmcli.core.grid.raster import Raster
 from swarmcli.errors import FlowFieldError
 
 ZONE = 1.5  # junction zones reach this many (widest incident) widths from the junction node
