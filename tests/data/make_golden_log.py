@@ -6,7 +6,9 @@ The straight network, 16 chains from the clump (1.1-1.9 mm from the inlet), no f
 device input, labels and a marker event, in two trials: trial 1, 1000 mT/m towards the inlet
 until every chain has left through it (21 frames, 0-1 s; at 1.822 mm/s); trial 2, the same
 start and gradient again, stopped by the operator after 0.75 s (16 frames, 1.05-1.80 s), when
-the chains that started nearest the inlet have left (so they leave in both trials). Written
+the chains that started nearest the inlet have left (so they leave in both trials). Each
+trial-start event names its seed, as the live loop's do: ``swarm replay --verify`` re-runs a
+trial without one with seed + trial - 1, which is not trial 2's (the same start again). Written
 with a fixed creation time and wall clock, so that the content does not depend on when it ran.
 Rerun it only when the format changes (and for a new version, to add its golden file): the
 committed file is what readers are tested against.
@@ -26,10 +28,11 @@ from swarmcli.session.setup import build_simulation
 
 OUT = Path(__file__).with_name("golden-v1.h5")
 TRIAL_2_STEPS = 15  # the operator stops trial 2 after 0.75 s
+SEED = 5  # both trials: the same start
 
 
 def main(out: Path = OUT) -> None:
-    settings = resolve({"network": "straight", "particles": 16, "flow": 0.0, "seed": 5,
+    settings = resolve({"network": "straight", "particles": 16, "flow": 0.0, "seed": SEED,
                         "flow-model": "poiseuille", "gradient-limit": 1000, "duration": 1.0,
                         "input": "constant:-1000,0"})
     sim = build_simulation(settings)
@@ -43,7 +46,7 @@ def main(out: Path = OUT) -> None:
             if number == 2:
                 sim = build_simulation(settings)  # a new trial: the same start again
             t0 = w.next_trial_start_s
-            w.begin_trial(number, t0, "16 particles, input constant:-1000,0")
+            w.begin_trial(number, t0, f"16 particles, seed {SEED}, input constant:-1000,0")
             w.frame(t0, (0.0, 0.0), sim.positions, sim.status)
             while not sim.finished and not (number == 2 and sim.major_steps == TRIAL_2_STEPS):
                 sim.major_step((-1.0, 0.0))
