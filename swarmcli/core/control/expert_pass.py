@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from swarmcli.core.kernels.region import ACTIVE, KERNEL, canonical_grid, readonly
+from swarmcli.core.kernels.stamp import tie_caches
 
 if TYPE_CHECKING:
     from swarmcli.core.kernels.tables import GridScalars
@@ -236,3 +237,6 @@ def _gather_at_nodes(pos, status, grid, vector, scalar, vectors, finite):
             finite[m] = d
             m += 1
     return n, m
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded

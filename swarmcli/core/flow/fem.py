@@ -11,8 +11,9 @@ guess: Newton converges to the same discrete solution (its last update below NEW
 fewer steps and without the Stokes solve, and falls back to the plain path should it fail.
 
 The problem is solved without dimensions: lengths in mm, velocities in units of the inlet
-speed, so Re = rho * U * (1 mm) / mu. The result is a ``FemSolution``, which evaluates the
-velocity anywhere on the mesh (``sample``) and integrates the flux through every end cap.
+speed, so Re = rho * U * (1 mm) / mu (``reynolds_number`` with L = LENGTH_SCALE_M). The result
+is a ``FemSolution``, which evaluates the velocity anywhere on the mesh (``sample``) and
+integrates the flux through every end cap.
 """
 
 from __future__ import annotations
@@ -244,8 +245,9 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
     progress("meshing")
     pts, tris = mesh_network(network, mesh_size_m)
     mesh = MeshTri(pts.T.copy(), tris.T.copy())
-    re_mm = density_kg_m3 * inlet_speed_m_per_s * LENGTH_SCALE_M / viscosity_Pa_s
-    reynolds = reynolds_number(network, inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3)
+    re_mm = reynolds_number(inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3, LENGTH_SCALE_M)
+    reynolds = reynolds_number(inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3,
+                               inlet_width_m(network))
     digest = hashlib.sha256(pts.tobytes() + tris.astype(np.int64).tobytes()).hexdigest()[:32]
     progress(f"meshed: {mesh.t.shape[1]:,} triangles, {mesh.p.shape[1]:,} vertices")
 
@@ -360,10 +362,22 @@ def _mul(A, x):
     return np.einsum("ij...,j...->i...", A, x)
 
 
-def reynolds_number(network: Network, inlet_speed_m_per_s: float, viscosity_Pa_s: float,
-                    density_kg_m3: float) -> float:
-    """rho * v_f * w / mu, with the inlet's centre-line speed and width."""
-    return density_kg_m3 * inlet_speed_m_per_s * network.caps[0].width / viscosity_Pa_s
+def reynolds_number(inlet_speed_m_per_s: float, viscosity_Pa_s: float, density_kg_m3: float,
+                    length_m: float) -> float:
+    """The Reynolds number Re = rho v L / mu: the one definition every part of swarm uses.
+
+    rho: the fluid's density (kg/m^3, --fluid-density); v: the inlet's centre-line speed (m/s,
+    --flow, the peak of the parabolic inlet profile); mu: the fluid's dynamic viscosity (Pa*s,
+    --viscosity); L: the length scale (m). The Reynolds number a field reports (``swarm flow
+    show``, a solve's info) takes L = the inlet vessel's width (``inlet_width_m``); the problem
+    the solver solves without dimensions takes L = LENGTH_SCALE_M (1 mm, its mesh unit).
+    """
+    return density_kg_m3 * inlet_speed_m_per_s * length_m / viscosity_Pa_s
+
+
+def inlet_width_m(network: Network) -> float:
+    """The length scale of a network's reported Reynolds number: its inlet's width (m)."""
+    return network.caps[0].width
 
 
 def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress, reached=0.0):

@@ -33,6 +33,7 @@ from swarmcli.core.flow.fem import (
     FemSolution,
     Guess,
     Progress,
+    inlet_width_m,
     reynolds_number,
     solve_flow,
 )
@@ -180,8 +181,8 @@ def fem_flow(raster: Raster, spec: FlowSpec, progress: Progress | None = None, *
     velocity.setflags(write=False)
     flow = FlowField(grid, velocity, spec.model, float(spec.inlet_speed_m_per_s), info)
     info.update(flux_summary(flow, raster),
-                reynolds=reynolds_number(network, spec.inlet_speed_m_per_s,
-                                         spec.viscosity_Pa_s, spec.density_kg_m3),
+                reynolds=reynolds_number(spec.inlet_speed_m_per_s, spec.viscosity_Pa_s,
+                                         spec.density_kg_m3, inlet_width_m(network)),
                 solve_s=time.perf_counter() - t0)
     return flow
 
@@ -198,7 +199,7 @@ def _mesh_key(raster: Raster, spec: FlowSpec) -> tuple:
 
 def _re_mm(speed: float, viscosity: float, density: float) -> float:
     """The Reynolds number of the problem without dimensions (fem: lengths in mm)."""
-    return density * speed * LENGTH_SCALE_M / viscosity
+    return reynolds_number(speed, viscosity, density, LENGTH_SCALE_M)
 
 
 def _remember(raster: Raster, spec: FlowSpec, sol: FemSolution) -> None:

@@ -22,6 +22,9 @@ The PTX of ``advance`` then has no ``fma.rn.f64`` but the ones inside libdevice'
 the C library's in the last bit); tests/core/test_kernels_cuda.py counts them where NVVM is
 installed.
 
+``advance`` is kept in numba's on-disk cache, as the CPU kernels are (``cache=True``; numba
+keys it by signature and compute capability), tied to every kernel source (``stamp``).
+
 Importing this module imports numba.cuda; ``backend`` imports it only when a trial asks for
 the cuda backend. With ``NUMBA_ENABLE_CUDASIM=1`` numba's CUDA simulator runs the same code
 in plain Python, without a GPU.
@@ -42,6 +45,7 @@ from numba.core.extending import overload
 from swarmcli.core.kernels import minor_loop as kernels
 from swarmcli.core.kernels import region as kernels_region
 from swarmcli.core.kernels import walls as kernels_walls
+from swarmcli.core.kernels.stamp import tie_caches
 from swarmcli.core.kernels.tables import Caps, GridScalars, Region, Walls
 
 ACTIVE = kernels.ACTIVE
@@ -158,7 +162,7 @@ DEVICE = _device_copies()
 minor_step = DEVICE["minor_step"]
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def advance(pos, status, exit_time, drift, kicks, per_trial, counts, t0, dt, n_steps,
             friction, x0, y0, inv_h, nx, ny, flow,
             sdf, normal, cell_walls, wall_ptr, wall_ids, segments, seg_on_cap,
@@ -209,3 +213,8 @@ def launch_advance(n: int, *args: Any) -> None:
         return
     blocks = (n + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK
     advance[blocks, THREADS_PER_BLOCK](*args)
+
+
+# The kernel is kept in numba's on-disk cache like the CPU ones (compiled once per machine and
+# GPU model); it is compiled from the helpers' sources, so its cache is tied to them all.
+tie_caches(globals(), __name__)

@@ -27,6 +27,7 @@ from swarmcli.core.kernels.region import (
     inside_cell,
     locate,
 )
+from swarmcli.core.kernels.stamp import tie_caches
 from swarmcli.core.kernels.walls import bounce_exact, crossed_cap, first_wall_crossed, reflect
 
 __all__ = ["ACTIVE", "BLOCK", "CAP_NONE", "CELL_CORNER", "CELL_INSIDE",
@@ -249,3 +250,6 @@ def fast_step(xy, j, vmx, vmy, dt, x0, y0, inv_h, x_end, y_end, cells_x, fast_sq
     xy[j] = x + dx
     xy[j1] = y + dy
     return True
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded

@@ -23,6 +23,7 @@ from swarmcli.core.kernels.region import (
     locate,
     readonly,
 )
+from swarmcli.core.kernels.stamp import tie_caches
 
 
 @njit(**HELPER)
@@ -225,3 +226,6 @@ def _sort_key(pos, status, i, grid, cells):
         return cells
     ix, iy, _, _ = locate(pos[i, 0], pos[i, 1], grid.x0, grid.y0, grid.inv_h, grid.nx, grid.ny)
     return cells if ix < 0 else iy * (grid.nx - 1) + ix
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded

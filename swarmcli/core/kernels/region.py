@@ -27,6 +27,8 @@ import numba
 import numpy as np
 from numba import njit
 
+from swarmcli.core.kernels.stamp import tie_caches
+
 if TYPE_CHECKING:
     from swarmcli.core.kernels.tables import Caps, GridScalars, Region, Walls
 
@@ -249,3 +251,6 @@ def _points_inside(points, out, grid, region, part, parts):
     n = points.shape[0]
     for i in range(part * n // parts, (part + 1) * n // parts):
         out[i] = inside(points[i, 0], points[i, 1], grid, region)
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded

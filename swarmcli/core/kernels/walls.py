@@ -23,6 +23,7 @@ from swarmcli.core.kernels.region import (
     inside,
     locate,
 )
+from swarmcli.core.kernels.stamp import tie_caches
 
 
 @njit(**INLINE)
@@ -217,3 +218,6 @@ def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
     ix, iy, tx, ty = locate(x, y, grid.x0, grid.y0, grid.inv_h, grid.nx, grid.ny)
     z0 = bilinear2(walls.sdf, ix, iy, tx, ty) if ix >= 0 else 0.0
     return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps, walls)
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded
