@@ -36,7 +36,7 @@ def tie_caches(namespace: dict[str, Any], module: str) -> int:
     are left as they are."""
     tied = 0
     for value in namespace.values():
-        cache_file = getattr(getattr(value, "_cache", None), "_cache_file", None)
+        cache_file: Any = getattr(getattr(value, "_cache", None), "_cache_file", None)
         own = getattr(cache_file, "_source_stamp", None)
         if getattr(getattr(value, "py_func", None), "__module__", None) != module or own is None:
             continue
