@@ -229,8 +229,8 @@ class HapticLoop:
             # the first one, from the solver's seeds
             guess = None if math.isnan(self._position[0]) else self._position
             try:
-                p = kinematics.forward(reply.encoders, guess=guess)
-                position, ok = (float(p[0]), float(p[1]), float(p[2])), True
+                position = kinematics.forward_xyz(reply.encoders, guess=guess)
+                ok = True
             except kinematics.KinematicsError:
                 pass  # encoders no pose produces: zero force until a reply that one does
         self._encoders, self._fk_ok = reply.encoders, ok

@@ -352,7 +352,8 @@ def _seeds_near(t0: float, t1: float, t2: float, n: int) -> list[tuple[float, fl
     return [cast("tuple[float, float, float]", tuple(pos[i].tolist())) for i in near]
 
 
-def _search(t0: float, t1: float, t2: float, starts) -> tuple[np.ndarray | None, float]:
+def _search(t0: float, t1: float, t2: float,
+            starts) -> tuple[tuple[float, float, float] | None, float]:
     """The pose with angles t from the first start that gives it; else None and the smallest
     angle error of the closure's solutions that are not it (rad; infinite if none): a
     solution with the elbow of an arm flipped, a little past the edge of the reach."""
@@ -363,7 +364,7 @@ def _search(t0: float, t1: float, t2: float, starts) -> tuple[np.ndarray | None,
         if ok:
             err = _error(t0, t1, t2, x, y, z)
             if err < _MATCH_RAD:
-                return np.array((x, y, z)), err
+                return (x, y, z), err
             nearest = min(nearest, err)
     return None, nearest
 
@@ -374,6 +375,12 @@ def forward(encoders, guess=None) -> np.ndarray:
     From ``guess`` (the last good position: the common case), then from the seeds nearest to
     the encoders; at the edge of the reach, a pose within half a count (module docstring).
     """
+    return np.array(forward_xyz(encoders, guess))
+
+
+def forward_xyz(encoders, guess=None) -> tuple[float, float, float]:
+    """``forward`` as plain floats (x, y, z) in m: the haptic loop's call every packet, where
+    a converging guess touches no numpy (only the seed search does, when the guess fails)."""
     t0, t1, t2 = _targets(encoders)
     if max(abs(t0), abs(t1), abs(t2)) >= math.pi:  # theta1 = 2 atan(.) lies in (-pi, pi)
         raise KinematicsError(f"encoders {tuple(encoders)} give arm angles beyond +-180 deg: "
@@ -418,7 +425,10 @@ def motor_commands(p, force_N, gain: float = 10000.0, limit: int = MOTOR_LIMIT,
     """Motor commands that render the Cartesian force ``force_N`` (N) with the grip at p (m).
 
     tau = J^T F (N m at the arms), command = -gain * tau, scaled uniformly (direction kept) so
-    that no command exceeds ``limit``, then truncated towards zero like libnifalcon.
+    that no command exceeds ``limit`` (the largest one is then +-limit), then truncated towards
+    zero like libnifalcon. The haptic loop calls this every millisecond, so it works in floats:
+    J^T F = M^-T F with M = dtheta/dp, solved by Cramer's rule (``_motor_commands_matrix``, the
+    numpy matrix version, is its reference in the tests: the same integers).
     ``lnf=True`` replaces J^T F by what libnifalcon's ``getForces`` computes: tau = S F, S the
     symmetric matrix of the lower triangle of its Jacobian (with its sin(theta2)^2 z column).
     These are libnifalcon's (wrong) motor vectors, a median 14 deg away from J^T F (random force
@@ -428,21 +438,55 @@ def motor_commands(p, force_N, gain: float = 10000.0, limit: int = MOTOR_LIMIT,
     and within ``limit``: beyond it libnifalcon scales only above 30 N m and sends the rest
     unclamped, where this scales uniformly as above.
     """
-    f = np.asarray(force_N, dtype=float).reshape(-1)
-    if f.shape != (3,) or not np.all(np.isfinite(f)):
-        raise KinematicsError(f"a force is 3 finite numbers in newtons, got {force_N!r}")
+    f = _as_force(force_N)
     if not (math.isfinite(gain) and limit >= 0):
         raise KinematicsError(f"gain {gain!r} and limit {limit!r} must be finite and >= 0")
+    if lnf:
+        return _motor_commands_matrix(p, f, gain, limit, lnf=True)
+    x, y, z = _as_point(p)
+    arms = _state(x, y, z)
+    if arms is None:
+        raise _out_of_reach(x, y, z)
+    m = _m_rows(arms)
+    tau = None if m is None else _solve3(m[0::3] + m[1::3] + m[2::3], *f)  # M^T tau = F
+    if tau is None:
+        raise KinematicsError(f"position {(x, y, z)} m is singular")
+    return _counts((-gain * tau[0], -gain * tau[1], -gain * tau[2]), limit, f, (x, y, z))
+
+
+def _motor_commands_matrix(p, f: tuple[float, float, float], gain: float, limit: int,
+                           lnf: bool) -> tuple[int, int, int]:
+    """``motor_commands`` through the Jacobian as a numpy matrix: libnifalcon's vectors with
+    ``lnf=True``; with False, the reference that the float version is checked against."""
     j = jacobian(p, lnf=lnf)
     if lnf:  # J.setTranspose(J.getData()) on column-major storage: the lower triangle mirrored
-        j = np.tril(j) + np.tril(j, -1).T
-        tau = j @ f
+        tau = (np.tril(j) + np.tril(j, -1).T) @ np.array(f)
     else:
-        tau = j.T @ f
-    cmd = -gain * tau
-    peak = float(np.max(np.abs(cmd)))
+        tau = j.T @ np.array(f)
+    c0, c1, c2 = (-gain * tau).tolist()
+    return _counts((c0, c1, c2), limit, f, _as_point(p))
+
+
+def _as_force(force_N) -> tuple[float, float, float]:
+    try:
+        fx, fy, fz = (float(v) for v in force_N)
+    except (TypeError, ValueError):
+        fx = fy = fz = math.nan
+    if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
+        raise KinematicsError(f"a force is 3 finite numbers in newtons, got {force_N!r}")
+    return fx, fy, fz
+
+
+def _counts(cmd: tuple[float, float, float], limit: int, f, p) -> tuple[int, int, int]:
+    """Commands scaled uniformly to within +-limit, truncated towards zero."""
+    peak = max(abs(cmd[0]), abs(cmd[1]), abs(cmd[2]))
     if not math.isfinite(peak):
-        raise KinematicsError(f"force {tuple(f)} N at {_as_point(p)} m is not renderable")
+        raise KinematicsError(f"force {f} N at {p} m is not renderable")
     if peak > limit:
-        cmd = cmd * (limit / peak)
-    return cast("tuple[int, int, int]", tuple(max(-limit, min(limit, int(c))) for c in cmd))
+        # The largest is the limit itself: c * (limit / peak) can round it to just below, and
+        # truncation would then send limit - 1 or not, by the last bit of the Jacobian.
+        scale = limit / peak
+        cmd = cast("tuple[float, float, float]", tuple(
+            math.copysign(limit, c) if abs(c) == peak else c * scale for c in cmd))
+    c0, c1, c2 = (max(-limit, min(limit, int(c))) for c in cmd)
+    return c0, c1, c2

@@ -181,13 +181,13 @@ NO_POSE = (3000, -3000, 3000)  # arm angles within +-180 deg that no pose produc
 
 def test_the_loop_recovers_on_the_next_packet_after_a_failure(monkeypatch):
     guesses = []
-    forward = kinematics.forward
+    forward = kinematics.forward_xyz
 
     def spy(encoders, guess=None):
         guesses.append((tuple(encoders), guess))
         return forward(encoders, guess=guess)
 
-    monkeypatch.setattr(kinematics, "forward", spy)
+    monkeypatch.setattr(kinematics, "forward_xyz", spy)
     near_corner = encoders_of((-0.042, -0.048, 0.087))
     clock = Clock()
     falcon = ScriptedFalcon(clock, encoders=lambda n: near_corner if n < 10 else (
