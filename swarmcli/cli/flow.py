@@ -116,13 +116,13 @@ def cached_report(settings, progress) -> dict | None:
 def _report(network, grid, flow, summary: dict, viscosity_Pa_s: float,
             density_kg_m3: float) -> dict:
     """The report of a field and its flux summary, on a network's grid."""
-    from swarmcli.core.flow.fem import reynolds_number
+    from swarmcli.core.flow.fem import inlet_width_m, reynolds_number
 
     info = flow.info
     reynolds = info.get("reynolds")
-    if reynolds is None:
-        reynolds = reynolds_number(network, flow.inlet_speed_m_per_s, viscosity_Pa_s,
-                                   density_kg_m3)
+    if reynolds is None:  # analytic and imported fields: the FEM solve's definition
+        reynolds = reynolds_number(flow.inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3,
+                                   inlet_width_m(network))
     report = {
         "network": network.name, "model": flow.model,
         "inlet_speed_m_per_s": flow.inlet_speed_m_per_s, **summary, "reynolds": reynolds,
