@@ -71,8 +71,8 @@ def main() -> None:
 def run(folder: Path, args) -> dict:
     from swarmcli.core.model.params import Params
     from swarmcli.sweep.executor import choose
-    from swarmcli.sweep.plan import make_plan, prepare
-    from swarmcli.sweep.study import run_sweep
+    from swarmcli.sweep.plan import make_plan
+    from swarmcli.sweep.study import prepare, run_sweep
 
     backend = choose(args.workers)
     plans = {name: make_plan({}, presets=[name], trials=args.trials,

@@ -1,29 +1,30 @@
 """Where a sweep's jobs run: in this process, in a local process pool, or on a Dask cluster.
 
-This is the only module that imports dask. Jobs are ``worker.PointJob``s (the trials of one grid
-point); every backend runs the same function on them, so the same seeds give the same rows
-serially, in parallel and on a cluster. Before them, ``solve_flows`` solves the flow fields a
-sweep lacks (``worker.FlowJob``s) on the same kind of workers, each into the shared cache. A
-pool's processes start by spawning (no fork of a parent that holds threads) and ignore SIGINT,
-so Ctrl-C reaches only the parent, which stops them; numba gets cores / processes threads in
-each. A sweep opens one pool for all its work (``local_pool``) before it prepares anything, so
-that the workers start (import, and load the kernels where numba's cache holds them) while
-the parent reads or solves the flow fields, and the flow solves and the trials share them.
+This is the only module that imports dask, and it knows no kind of job: ``run_tasks`` runs any
+picklable function over any picklable jobs on a backend, handing each result to a callback in
+the parent as soon as it is done. A sweep (``study``) runs its flow solves
+(``worker.solve_flow_job``) and then its trials (``worker.run_job``) through it, so that what
+runs serially, in processes and on Dask is one code path for both, and the same seeds give the
+same rows on every backend. A pool's processes start by spawning (no fork of a parent that
+holds threads) and ignore SIGINT, so Ctrl-C reaches only the parent, which stops them; numba
+gets cores / processes threads in each (``Threaded``). A sweep opens one pool for all its work
+(``local_pool``) before it prepares anything, so that the workers start (import, and load the
+kernels where numba's cache holds them) while the parent reads or solves the flow fields, and
+the flow solves and the trials share them.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, replace
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
 
 from swarmcli.errors import ParameterError, SwarmError
-from swarmcli.sweep.worker import FlowJob, PointJob, run_job, solve_flow_job
 
-OnRows = Callable[[list[dict]], None]
-OnSolved = Callable[[FlowJob, dict], None]
+J = TypeVar("J")  # a job
+R = TypeVar("R")  # its result
 CONNECT_TIMEOUT_S = 10  # to reach a Dask scheduler
 
 
@@ -78,7 +79,7 @@ def choose(workers: int | None = None, scheduler: str | None = None,
 @contextlib.contextmanager
 def local_pool(backend: Backend) -> Iterator[Any]:
     """The process pool of a ``processes`` backend (None for the others), started now and
-    shared by run_jobs and solve_flows within the block: its workers start meanwhile (each
+    shared by every ``run_tasks`` within the block: its workers start meanwhile (each
     imports the engine and, where numba's cache holds them, loads the kernels: _start_worker).
     Closed when the block ends; stopped at once if it raises (Ctrl-C)."""
     if backend.kind != "processes":
@@ -106,41 +107,67 @@ def _start_worker() -> None:
     load_cached_kernels()
 
 
-def run_jobs(jobs: list[PointJob], backend: Backend, on_rows: OnRows,
-             pool: Any = None) -> None:
-    """Run every job; ``on_rows`` gets each job's rows in the parent as soon as it is done
-    (trial by trial in this process). An exception in ``on_rows`` (Ctrl-C, a stop) ends the
-    run: the jobs still running are stopped and their rows are not delivered. ``pool``: a
-    ``local_pool`` to run them on (processes backend), else one is opened for them."""
+def run_tasks(jobs: Sequence[J], fn: Callable[[J], R], backend: Backend,
+              on_result: Callable[[R], None], pool: Any = None) -> None:
+    """Run ``fn`` over every job on the backend; ``on_result`` gets each result in the parent
+    as soon as it is done (serially: in the jobs' order; else in the order they finish).
+    ``fn`` and the jobs must pickle (a module-level function and dataclasses).
+
+    An exception in ``fn`` or ``on_result`` (Ctrl-C, a stop, a failed job) ends the run and
+    is raised: the jobs not started are not run, a pool opened here is terminated (one passed
+    in is the caller's to stop: ``local_pool`` does when its block raises), Dask futures are
+    cancelled, and no later result is delivered. Where: serially in this process; on
+    ``pool`` (an open ``local_pool``) or else a pool of min(workers, jobs) processes opened
+    here; or on Dask workers (a LocalCluster as large, or the running cluster at the
+    scheduler). The jobs go out in their order, so put first those to start first. Local
+    workers get cores / min(workers, jobs) numba threads each."""
     if not jobs:
         return
     if backend.kind == "serial":
         for job in jobs:
-            if job.settings.backend == "cuda" and job.log_dir is None:
-                on_rows(run_job(job))  # the point's trials as one batch on the GPU
-                continue
-            for trial in job.trials:  # one trial at a time: each row is kept as it finishes
-                on_rows(run_job(replace(job, trials=(trial,))))
-    elif backend.kind == "processes":
-        _pool(jobs, min(backend.workers, len(jobs)), on_rows, pool)
-    else:
-        _dask(jobs, backend, on_rows)
+            on_result(fn(job))
+        return
+    n = min(backend.workers, len(jobs)) if backend.workers else len(jobs)
+    if backend.kind == "processes" or backend.scheduler == "local":
+        fn = Threaded(fn, max(1, cores() // n))
+    with contextlib.ExitStack() as stack:
+        if backend.kind == "processes":
+            if pool is None:
+                pool = stack.enter_context(local_pool(Backend("processes", n)))
+            for result in pool.imap_unordered(fn, jobs):
+                on_result(result)
+            return
+        client = _client(stack, backend, n)
+        from dask.distributed import as_completed
+
+        futures = client.map(fn, list(jobs), pure=False)
+        try:
+            for future in as_completed(futures):
+                on_result(future.result())
+        except BaseException:
+            client.cancel(futures)
+            raise
+
+
+@dataclass(frozen=True)
+class Threaded(Generic[J, R]):
+    """``fn`` with numba's threads set first (in the worker, before the job): the cores
+    shared out between the processes of one machine. Picklable where ``fn`` is."""
+
+    fn: Callable[[J], R]
+    threads: int
+
+    def __call__(self, job: J) -> R:
+        import numba
+
+        numba.set_num_threads(max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS)))
+        return self.fn(job)
 
 
 def _ignore_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _pool(jobs: list[PointJob], workers: int, on_rows: OnRows, pool: Any = None) -> None:
-    threads = max(1, cores() // workers)
-    jobs = [replace(j, numba_threads=threads) for j in jobs]
-    with contextlib.ExitStack() as stack:
-        if pool is None:
-            pool = stack.enter_context(local_pool(Backend("processes", workers)))
-        for rows in pool.imap_unordered(run_job, jobs):
-            on_rows(rows)
 
 
 def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
@@ -164,63 +191,3 @@ def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
         raise SwarmError(f"--scheduler {backend.scheduler}: cannot connect "
                          f"({str(e).splitlines()[0] if str(e) else type(e).__name__})"
                          ) from None
-
-
-def _dask(jobs: list[PointJob], backend: Backend, on_rows: OnRows) -> None:
-    with contextlib.ExitStack() as stack:
-        client = _client(stack, backend, backend.workers)
-        if backend.scheduler == "local":
-            threads = max(1, cores() // backend.workers)
-            jobs = [replace(j, numba_threads=threads) for j in jobs]
-        from dask.distributed import as_completed
-
-        futures = client.map(run_job, jobs, pure=False)
-        try:
-            for future in as_completed(futures):
-                on_rows(future.result())
-        except BaseException:
-            client.cancel(futures)
-            raise
-
-
-def solve_flows(jobs: list[FlowJob], backend: Backend, on_solved: OnSolved,
-                pool: Any = None) -> None:
-    """Solve the jobs' flow fields in parallel, each into the shared solve cache, on the
-    backend's kind of workers: a local pool of min(workers, jobs) processes, or Dask workers
-    (a LocalCluster as large, or the running cluster); serially here for the serial backend.
-    ``on_solved(job, record)`` gets each job's record (``worker.solve_flow_job``) in the parent
-    as soon as it is done. A job's error, or one in ``on_solved``, stops the others and is
-    raised. The jobs go out in their order, so put first those to start first."""
-    if not jobs:
-        return
-    if backend.kind == "serial":
-        for job in jobs:
-            on_solved(job, solve_flow_job(job))
-        return
-    n = min(backend.workers, len(jobs)) if backend.workers else len(jobs)
-    if backend.kind == "processes" or backend.scheduler == "local":
-        jobs = [replace(j, numba_threads=max(1, cores() // n)) for j in jobs]
-    by_index = {j.index: j for j in jobs}
-    if backend.kind == "processes":
-        with contextlib.ExitStack() as stack:
-            if pool is None:
-                pool = stack.enter_context(local_pool(Backend("processes", n)))
-            for record in pool.imap_unordered(solve_flow_job, jobs):
-                on_solved(by_index[record["index"]], record)
-        return
-    with contextlib.ExitStack() as stack:
-        client = _client(stack, backend, n)
-        from dask.distributed import as_completed
-
-        futures = client.map(solve_flow_job, jobs, pure=False)
-        try:
-            for future in as_completed(futures):
-                record = future.result()
-                on_solved(by_index[record["index"]], record)
-        except BaseException:
-            client.cancel(futures)
-            raise
-
-
-def count(jobs: Iterable[PointJob]) -> int:
-    return sum(len(j.trials) for j in jobs)

@@ -1,22 +1,19 @@
-"""A sweep's plan: the trial settings of every grid point, checked and with its flow fields
-solved before any trial runs.
+"""What a sweep runs: the trial settings of every grid point, resolved and checked, and the
+trial jobs (``worker.PointJob``) of its points.
 
 Settings are layered as in ``swarm steer``, with a preset below the config file: defaults <
-preset < config file < options < the point's values. Every point is resolved and built once
-in the parent (network, goal, start, step length), so a bad point fails before the sweep
-starts, and every flow field the sweep needs is solved into the cache, so workers only read it.
-The fields not in the cache yet are solved in parallel on the sweep's workers (processes or
-Dask workers), one solve per cache key, each starting from the nearest solved speed.
+preset < config file < options < the point's values. Every point is resolved once in the
+parent, so a bad value fails before the sweep starts. The plan runs nothing and knows no
+backend: ``flows`` says which flow fields it needs, ``study`` runs them and its trials, in
+that order, through ``executor``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarmcli.core.flow.field import pulse_speeds
 from swarmcli.device.autopilot import (
     autopilot_names,
     check_autopilot,
@@ -26,8 +23,7 @@ from swarmcli.device.autopilot import (
 from swarmcli.errors import ConfigError, ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings, load_config, resolve
 from swarmcli.sweep import grid
-from swarmcli.sweep.executor import Backend
-from swarmcli.sweep.worker import FlowJob, PointJob, flow_key, prepared, raster_of
+from swarmcli.sweep.worker import PointJob
 
 DEFAULT_TRIALS = 10
 LOG_SCALE = (2000, 20000, False)  # large-swarm logs: sample, threshold, full (as steer)
@@ -69,10 +65,12 @@ class SweepPlan:
         return [(i, grid.trial_seed(self.seed, p.point.values, i)) for i in range(self.trials)]
 
     def job(self, p: PlannedPoint, trials, log_dir: str | None,
-            numba_threads: int | None = None, batch: bool = True) -> PointJob:
+            batch: bool = True) -> PointJob:
+        """The job of ``trials`` ((index, seed) pairs) of point ``p``, logging into
+        ``log_dir`` if the plan keeps logs."""
         return PointJob(p.point.index, p.point.label, p.settings, p.controller, tuple(trials),
-                        log_dir if self.logs else None, self.log_every, numba_threads,
-                        self.log_scale, batch, str(p.point.values.get(PARTICIPANT, "")))
+                        log_dir if self.logs else None, self.log_every, self.log_scale,
+                        batch, str(p.point.values.get(PARTICIPANT, "")))
 
 
 def resolved_user(settings: TrialSettings) -> dict[str, Any]:
@@ -192,192 +190,3 @@ def with_operator(controller: str, values: dict[str, Any], label: str) -> str:
     settings = split_operator(rest, controller)
     settings.update({k: grid._text(v) for k, v in mine.items()})
     return operator_spec(settings)
-
-
-def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
-            progress: Callable[[str], None] | None = None,
-            warn: Callable[[str], None] | None = None,
-            backend: Backend | None = None, pool: Any = None) -> list[str]:
-    """Solve (or find in the cache) every flow field of the plan, then build every point's
-    trial once to check its network, goal, start and step length. Returns the outlets of the
-    sweep's networks, in order.
-
-    With a ``backend`` of several workers, the fields not in the cache (two at least) are
-    solved in parallel on its workers first (``solve_in_parallel``); else, and for the rest,
-    one after another here (None: here, as one worker); ``pool``: the backend's open
-    ``executor.local_pool``, if the caller holds one."""
-    from swarmcli.core.engine.simulation import Simulation
-    from swarmcli.core.network.vessels import load_network
-
-    networks: dict[str, object] = {}
-    for p in plan.points:  # goals and starts first: before any flow is solved
-        s = p.settings
-        if s.flow_field is None or "network" in s.given:
-            def names(s=s):
-                if s.network not in networks:
-                    networks[s.network] = load_network(s.network)
-                net = networks[s.network]
-                net.check_goal(net.goal if s.goal is None else s.goal)
-                net.start_plan(s.start)
-            _checked(p, names)
-    groups: dict[tuple, list[PlannedPoint]] = {}
-    for p in [*plan.points, *pulse_companions(plan.points)]:
-        groups.setdefault(flow_key(p.settings), []).append(p)
-    solved = set()
-    if backend is not None and backend.kind != "serial":
-        solved = solve_in_parallel(list(groups.values()), backend, say, warn, pool)
-    outlets: list[str] = []
-    for k, group in enumerate(groups.values(), 1):
-        s = group[0].settings
-        if k in solved:  # said when it was solved; read from the cache, quietly
-            _checked(group[0], lambda s=s: prepared(s, None, warn))
-        else:
-            if say is not None:
-                source = s.flow_field or field_words(s, list(groups.values()))
-                say(f"flow field {k}/{len(groups)}: {source} in {s.network}")
-            _checked(group[0], lambda s=s: prepared(s, progress, warn))
-        for p in group:
-            def check(p=p):
-                raster, flow, params = prepared(p.settings)
-                Simulation(replace(params, particles=min(params.particles, 64)), raster, flow,
-                           start=p.settings.start, goal=p.settings.goal)
-                return raster.network.outlets
-            for name in _checked(p, check):
-                if name not in outlets:
-                    outlets.append(name)
-    return outlets
-
-
-FIELD_SETTINGS = (("grid", "grid_spacing_m", 1e6, "um"), ("mesh", "mesh_size_m", 1e3, "mm"))
-
-
-def field_words(s: TrialSettings, groups: list[list[PlannedPoint]]) -> str:
-    """A field of the groups in words: its model and speed, and its grid and mesh where the
-    groups' fields differ in them (a sensitivity study solves several at one speed)."""
-    p = s.params
-    varied = [(name, attr, scale, unit) for name, attr, scale, unit in FIELD_SETTINGS
-              if len({getattr(g[0].settings.params, attr) for g in groups}) > 1]
-    more = [f"{name} {getattr(p, attr) * scale:g} {unit}" for name, attr, scale, unit in varied]
-    return f"{s.flow_model} at {p.flow_m_per_s:g} m/s" + (f" ({', '.join(more)})" if more
-                                                          else "")
-
-
-def pulse_companions(points: tuple[PlannedPoint, ...]) -> list[PlannedPoint]:
-    """The points' steady twins at the other inlet speeds their pulsatile Navier-Stokes
-    inflows need (v_f (1 - A) and v_f (1 + A): engine.Pulse), so that those fields are solved
-    with the sweep's others, in parallel, before any trial runs."""
-    out = []
-    for p in points:
-        s, a = p.settings, p.settings.params.pulse_amplitude
-        if a == 0.0 or s.flow_field is not None or s.flow_model != "navier-stokes":
-            continue
-        for speed in pulse_speeds(s.params.flow_m_per_s, a):
-            if speed > 0.0:
-                params = replace(s.params, flow_m_per_s=speed, pulse_amplitude=0.0)
-                out.append(replace(p, settings=replace(s, params=params)))
-    return out
-
-
-def solve_in_parallel(groups: list[list[PlannedPoint]], backend: Backend,
-                      say: Callable[[str], None] | None = None,
-                      warn: Callable[[str], None] | None = None,
-                      pool: Any = None) -> set[int]:
-    """Solve the finite element fields of the groups (points that share a flow field, numbered
-    from 1) that are not in the cache, on the backend's workers, each into the cache; one
-    solve per cache key (``FlowSpec.key``), however many groups need it. Fewer than two such
-    fields: nothing is done here. Returns the numbers of the groups whose field is now in the
-    cache (a remote cluster that does not share this machine's cache leaves them to solve
-    here). Each field's line is said when it is done."""
-    from swarmcli.core.flow.field import FEM_MODELS
-    from swarmcli.session import flowstore
-    from swarmcli.sweep.executor import solve_flows
-
-    wanted: dict[str, list[int]] = {}  # cache key -> groups
-    first: dict[str, tuple[PlannedPoint, float]] = {}  # cache key -> a point, its Re (1 mm)
-    for k, group in enumerate(groups, 1):
-        p = group[0]
-        s = p.settings
-        if s.flow_field is not None or s.flow_model not in FEM_MODELS:
-            continue
-        spec = flowstore.spec_of(s)
-        raster = _checked(p, lambda s=s: raster_of(s))
-        key = spec.key(raster)
-        if key not in wanted and flowstore.cache_path(raster, spec).is_file():
-            continue
-        wanted.setdefault(key, []).append(k)
-        if key not in first:
-            re = spec.density_kg_m3 * spec.inlet_speed_m_per_s / spec.viscosity_Pa_s
-            first[key] = (p, re)
-    if len(wanted) < 2:
-        return set()
-    keys = _continuation_order(first, backend.workers or len(first))
-    jobs = [FlowJob(wanted[key][0], first[key][0].settings) for key in keys]
-    number = {job.index: key for job, key in zip(jobs, keys, strict=True)}
-    if say is not None:
-        say(f"flow fields: {len(jobs)} of {len(groups)} not in the cache; solving them in "
-            f"parallel on {backend.describe()}")
-    done: set[int] = set()
-
-    def on_solved(job: FlowJob, record: dict) -> None:
-        if record.get("error") is not None:  # as the serial path says it: with the point
-            e = record["error"]
-            label = groups[job.index - 1][0].point.label
-            raise type(e)(f"sweep point {label}: {e}") from None
-        for text in record["warnings"]:
-            if warn is not None:
-                warn(text)
-        if say is not None:
-            s = job.settings
-            how = (f": {record['newton_steps']} Newton steps from "
-                   f"{_start_words(record['newton_start'])}"
-                   if record.get("newton_steps") is not None else "")
-            verb = "solved" if record["solved"] else "found in the cache"
-            also = [f"{k}/{len(groups)}" for k in wanted[number[job.index]][1:]]
-            same = f" (and {', '.join(also)}, the same field)" if also else ""
-            say(f"flow field {job.index}/{len(groups)}{same}: {field_words(s, groups)} in "
-                f"{s.network}: {verb} in "
-                f"{record['seconds']:.1f} s by worker process {record['pid']}{how}")
-        done.update(wanted[number[job.index]])
-
-    solve_flows(jobs, backend, on_solved, pool)
-    shared = set()
-    for k in done:
-        s = groups[k - 1][0].settings
-        if flowstore.cache_path(raster_of(s), flowstore.spec_of(s)).is_file():
-            shared.add(k)
-    if say is not None and len(shared) < len(done):
-        say(f"flow fields: {len(done) - len(shared)} solved by the workers are not in this "
-            f"machine's cache ({flowstore.cache_dir()}); solving them here")
-    return shared
-
-
-def _start_words(start: str | None) -> str:
-    return "Stokes" if start in (None, "stokes") else f"the field at {start}"
-
-
-def _continuation_order(first: dict[str, tuple[PlannedPoint, float]], workers: int) -> list[str]:
-    """The order to hand out the solves so that each can start from a solved neighbour: per
-    network and mesh, the speeds in order, cut into one run per worker, taken in turns (the
-    workers start at the head of each run and go on along it)."""
-    by_mesh: dict[tuple, list[str]] = {}
-    for key, (p, _) in first.items():
-        s = p.settings
-        by_mesh.setdefault((s.network, s.params.grid_spacing_m, s.params.mesh_size_m),
-                           []).append(key)
-    runs: list[list[str]] = []
-    for keys in by_mesh.values():
-        keys.sort(key=lambda key: first[key][1])
-        n = max(1, min(workers, len(keys)))
-        size = -(-len(keys) // n)
-        runs += [keys[i:i + size] for i in range(0, len(keys), size)]
-    order = []
-    for i in range(max(len(r) for r in runs)):
-        order += [r[i] for r in runs if i < len(r)]
-    return order
-
-
-def _checked(p: PlannedPoint, work):
-    try:
-        return work()
-    except SwarmError as e:
-        raise type(e)(f"sweep point {p.point.label}: {e}") from None

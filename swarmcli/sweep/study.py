@@ -1,4 +1,12 @@
-"""Run a sweep plan into its folder: prepare the flows, skip what is done, run the rest, sum up.
+"""Run a sweep plan into its folder, in one direction: plan, flows, trials, summary.
+
+The order, each step handing its result to the next and none calling back into an earlier
+one: ``executor.local_pool`` opens the sweep's workers (they start meanwhile); ``plan`` says
+what to run (the caller made it: ``plan.make_plan``); ``flows`` says which flow fields are
+missing, ``executor.run_tasks`` solves them on the workers (``worker.solve_flow_job``) and
+``flows.check_points`` reads every field and checks every point; the folder says which trials
+are done; ``executor.run_tasks`` runs the rest (``worker.run_job``), each row appended as it
+comes; the summary is written last, also when the run is interrupted.
 
 The terminal is the caller's: it passes ``say`` (status lines), ``progress`` (flow-solve lines)
 and ``tracker`` (start(total, done, done_keys), advance(row), close()), all optional.
@@ -14,9 +22,11 @@ from pathlib import Path
 
 from swarmcli.errors import ParameterError
 from swarmcli.session.warm import KernelWarmup, announce
-from swarmcli.sweep.executor import Backend, choose, local_pool, run_jobs
+from swarmcli.sweep import executor, flows
+from swarmcli.sweep.executor import Backend, choose, local_pool
 from swarmcli.sweep.outputs import SweepDir, columns, summarize
-from swarmcli.sweep.plan import SweepPlan, prepare
+from swarmcli.sweep.plan import PlannedPoint, SweepPlan
+from swarmcli.sweep.worker import run_job, solve_flow_job
 
 JOBS_PER_WORKER = 8
 
@@ -50,46 +60,77 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
     """
     backend = backend or choose()
     t0 = time.perf_counter()
-    SweepDir.same(out, plan.settings(), force=force)  # refuse another sweep's folder early
+    settings = plan.settings()
+    SweepDir.same(out, settings, force=force)  # refuse another sweep's folder early
     # one pool for the flow solves and the trials, its workers starting while we prepare
     with local_pool(backend if plan.points else Backend("serial", 1)) as pool:
-        return _run(plan, out, force, backend, pool, tracker, say, progress, warn,
+        return _run(plan, settings, out, force, backend, pool, tracker, say, progress, warn,
                     max_trials, batch, t0)
 
 
-def _run(plan: SweepPlan, out: str | Path, force: bool, backend: Backend, pool, tracker,
-         say, progress, warn, max_trials: int | None, batch: bool, t0: float) -> SweepResult:
+def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
+            progress: Callable[[str], None] | None = None,
+            warn: Callable[[str], None] | None = None,
+            backend: Backend | None = None, pool=None) -> list[str]:
+    """Solve (or find in the cache) every flow field of the plan, then build every point's
+    trial once to check its network, goal, start and step length. Returns the outlets of the
+    sweep's networks, in order.
+
+    With a ``backend`` of several workers, the fields not in the cache (two at least) are
+    solved in parallel on its workers first, each into the cache; else, and for the rest,
+    one after another here (None: here, as one worker); ``pool``: the backend's open
+    ``executor.local_pool``, if the caller holds one."""
+    flows.check_names(plan)  # goals and starts first: before any flow is solved
+    groups = flows.field_groups(plan)
+    solved: set[int] = set()
+    if backend is not None and backend.kind != "serial":
+        solves = flows.missing(groups, backend.workers, say, warn)
+        if len(solves.jobs) >= 2:  # one field alone is solved here, with its progress lines
+            if say is not None:
+                say(f"flow fields: {len(solves.jobs)} of {len(groups)} not in the cache; "
+                    f"solving them in parallel on {backend.describe()}")
+            executor.run_tasks(solves.jobs, solve_flow_job, backend, solves, pool)
+            solved = solves.in_cache()
+            if say is not None and len(solved) < len(solves.done):
+                from swarmcli.session.flowstore import cache_dir
+
+                say(f"flow fields: {len(solves.done) - len(solved)} solved by the workers are "
+                    f"not in this machine's cache ({cache_dir()}); solving them here")
+    return flows.check_points(groups, solved, say, progress, warn)
+
+
+def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend: Backend,
+         pool, tracker, say, progress, warn, max_trials: int | None, batch: bool,
+         t0: float) -> SweepResult:
     # the kernels compile here, once, while the flow fields are prepared; the workers load them
     kernels = KernelWarmup([p.settings for p in plan.points]) if plan.points else None
     outlets = prepare(plan, say, progress, warn, backend=backend, pool=pool)
     if kernels is not None:
         announce(kernels, None if say is None else
                  (lambda text: say(text.rstrip("\n").removeprefix("swarm: "))))
-    folder = SweepDir.open(out, plan.settings(), columns([a.key for a in plan.axes], outlets),
+    folder = SweepDir.open(out, settings, columns([a.key for a in plan.axes], outlets),
                            {p.point.index: p.point.values for p in plan.points}, force,
                            plan.logs)
+    seeds = {p.point.index: plan.seeds(p) for p in plan.points}
     done = folder.completed()
-    _check_rows(plan, done, folder)
+    _check_rows(seeds, done, folder)
     prepare_s = time.perf_counter() - t0
     skipped = len(done)
     todo, budget = [], max_trials
     for p in plan.points:
-        left = [(i, s) for i, s in plan.seeds(p) if (p.point.index, i) not in done]
+        left = [(i, s) for i, s in seeds[p.point.index] if (p.point.index, i) not in done]
         if budget is not None:
             left, budget = left[:budget], budget - len(left[:budget])
         if left:
             todo.append((p, left))
-    # Jobs of whole points, or smaller ones when there are few trials per local worker (about
-    # 8 jobs per worker or more), so that rows come back steadily and Ctrl-C loses little. On
-    # a cluster of unknown size, whole points: each worker prepares a point's flow once. On
-    # the GPU, whole points too: a point's trials run as one batch.
-    size = plan.trials
-    if backend.workers and not any(p.settings.backend == "cuda" for p in plan.points):
-        size = max(1, math.ceil(sum(len(t) for _, t in todo)
-                                / (JOBS_PER_WORKER * backend.workers)))
+    share = max(1, math.ceil(sum(len(t) for _, t in todo)
+                             / (JOBS_PER_WORKER * max(1, backend.workers))))
     log_dir = str(folder.log_dir.resolve()) if plan.logs else None
-    jobs = [plan.job(p, left[k:k + size], log_dir, batch=batch)
-            for p, left in todo for k in range(0, len(left), size)]
+    jobs = []
+    for p, left in todo:
+        size = _job_size(plan, p, backend, share)
+        jobs += [plan.job(p, left[k:k + size], log_dir, batch=batch)
+                 for k in range(0, len(left), size)]
     if tracker is not None:
         tracker.start(plan.total_trials, skipped, list(done))
     ran, simulated = 0, 0.0
@@ -111,7 +152,7 @@ def _run(plan: SweepPlan, out: str | Path, force: bool, backend: Backend, pool, 
             say(f"running {left} of {plan.total_trials} trials on {backend.describe()}"
                 + (f" ({skipped} done already)" if skipped else ""))
         if jobs:
-            run_jobs(jobs, backend, on_rows, pool)
+            executor.run_tasks(jobs, run_job, backend, on_rows, pool)
         elif pool is not None:
             pool.terminate()  # nothing left to run: the workers need not finish starting
     finally:
@@ -127,11 +168,27 @@ def _run(plan: SweepPlan, out: str | Path, force: bool, backend: Backend, pool, 
     return SweepResult(folder.root, summary, ran, simulated, skipped, elapsed, prepare_s, done)
 
 
-def _check_rows(plan: SweepPlan, done: dict, folder: SweepDir) -> None:
+def _job_size(plan: SweepPlan, p: PlannedPoint, backend: Backend, share: int) -> int:
+    """The trials of point ``p`` per job. On the GPU without logs, the whole point: its trials
+    run as one batch. Serially, one trial: each row is kept as it finishes. On a cluster of
+    unknown size (or the GPU with logs), the whole point: each worker prepares a point's flow
+    once. Else ``share``, for about JOBS_PER_WORKER jobs per local worker or more, so that rows
+    come back steadily and Ctrl-C loses little."""
+    cuda = p.settings.backend == "cuda"
+    if cuda and not plan.logs:
+        return plan.trials
+    if backend.kind == "serial":
+        return 1
+    if cuda or not backend.workers:
+        return plan.trials
+    return share
+
+
+def _check_rows(seeds: dict[int, list[tuple[int, int]]], done: dict, folder: SweepDir) -> None:
     """Rows on disk must be trials of this plan, with this plan's seeds."""
-    seeds = {(p.point.index, i): s for p in plan.points for i, s in plan.seeds(p)}
+    seed_of = {(point, i): s for point, pairs in seeds.items() for i, s in pairs}
     for key, row in done.items():
-        if seeds.get(key) != row["seed"]:
+        if seed_of.get(key) != row["seed"]:
             raise ParameterError(f"{folder.csv_path}: the row of point {key[0]} trial "
                                  f"{key[1]} (seed {row['seed']}) is not a trial of this sweep; "
                                  "allowed: rows this sweep wrote (or --force to start over)")

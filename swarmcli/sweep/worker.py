@@ -1,11 +1,14 @@
-"""One sweep job in a worker: the trials of one grid point, each run headless by an autopilot.
+"""How one sweep job runs in a worker: a grid point's trials (``run_job``) or one flow solve
+into the shared cache (``solve_flow_job``), each run headless by an autopilot.
 
-Pure and picklable: a ``PointJob`` goes to a process or a Dask worker, a list of row dicts
-comes back; nothing here touches the terminal. Each trial is built exactly as
-``swarm steer --headless --input autopilot:NAME --seed SEED`` builds it (the same raster,
-flow field, parameters and trial loop), so any row can be re-run alone and gives the same
-outcome. A worker keeps the rasters and flow fields it has loaded, so the trials of a point,
-and the points that share a network and a flow, prepare them once.
+Pure and picklable: a ``PointJob`` or ``FlowJob`` goes to whichever process ``executor``
+chooses (this one, a pool process or a Dask worker) and a plain result comes back (row dicts,
+a solve's record); nothing here touches the terminal, knows the backend or imports the rest
+of the sweep. Each trial is built exactly as ``swarm steer --headless --input autopilot:NAME
+--seed SEED`` builds it (the same raster, flow field, parameters and trial loop), so any row
+can be re-run alone and gives the same outcome. A worker keeps the rasters and flow fields it
+has loaded, so the trials of a point, and the points that share a network and a flow, prepare
+them once.
 """
 
 from __future__ import annotations
@@ -33,7 +36,6 @@ class PointJob:
     trials: tuple[tuple[int, int], ...]
     log_dir: str | None = None  # None: no logs
     log_every: int = 1
-    numba_threads: int | None = None  # set in the worker before the first trial
     log_scale: tuple[int, int, bool] = (2000, 20000, False)  # large-swarm logs: sample,
     #                                              threshold, full (schemas/log-v1.md)
     batch: bool = True  # without logs, run the trials as one batch (run_batch); False: in turn
@@ -54,10 +56,6 @@ def log_name(point: int, trial: int) -> str:
 
 def run_job(job: PointJob) -> list[dict]:
     """Run the job's trials in order; one row per trial (see ``run_trial``)."""
-    if job.numba_threads:
-        import numba
-
-        numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
     raster, flow, params = prepared(job.settings)
     from swarmcli.session.warm import warm_once
 
@@ -245,7 +243,6 @@ class FlowJob:
 
     index: int  # the field's number in the sweep's list of flow fields (1, 2, ...)
     settings: TrialSettings
-    numba_threads: int | None = None
 
 
 def solve_flow_job(job: FlowJob) -> dict:
@@ -259,10 +256,6 @@ def solve_flow_job(job: FlowJob) -> dict:
     from swarmcli.errors import SwarmError
     from swarmcli.session import flowstore
 
-    if job.numba_threads:
-        import numba
-
-        numba.set_num_threads(max(1, min(job.numba_threads, numba.config.NUMBA_NUM_THREADS)))
     t0 = time.perf_counter()
     warnings: list[str] = []
     record: dict = {"index": job.index, "pid": os.getpid(), "warnings": warnings, "error": None}

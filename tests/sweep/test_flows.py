@@ -13,10 +13,10 @@ import pytest
 from swarmcli.core.flow import fem
 from swarmcli.errors import FlowFieldError
 from swarmcli.session import flowstore
+from swarmcli.sweep import executor, flows
 from swarmcli.sweep.executor import Backend
-from swarmcli.sweep.plan import _continuation_order, prepare, solve_in_parallel
-from swarmcli.sweep.study import run_sweep
-from swarmcli.sweep.worker import raster_of
+from swarmcli.sweep.study import prepare, run_sweep
+from swarmcli.sweep.worker import raster_of, solve_flow_job
 from tests.sweep.conftest import small_plan
 
 # Navier-Stokes in the y network on a coarse mesh: about a second a solve
@@ -123,11 +123,13 @@ def test_one_worker_or_one_missing_field_solves_here_as_before(cache):
 def test_a_failed_solve_names_its_point(cache, monkeypatch):
     monkeypatch.setattr(fem, "NEWTON_MAX_STEPS", 1)
     plan = _plan(flows=("0.03", "0.06"))
-    groups = [[p for p in plan.points if p.settings.params.flow_m_per_s == v]
-              for v in (0.03, 0.06)]
+    solves = flows.missing(flows.field_groups(plan))
+    assert [job.index for job in solves.jobs] == [1, 2]  # one field per speed
     with pytest.raises(FlowFieldError, match=r"^sweep point flow=0.03 gradient-limit=200: the "
                        r"Navier-Stokes solve did not converge"):
-        solve_in_parallel(groups, Backend("serial", 1))  # in this process: the patch holds
+        # the record's error, raised by the callback with its point; serially, in this
+        # process: the patch holds
+        executor.run_tasks(solves.jobs, solve_flow_job, Backend("serial", 1), solves)
 
 
 def test_the_solves_go_out_as_runs_of_neighbouring_speeds():
@@ -135,30 +137,38 @@ def test_the_solves_go_out_as_runs_of_neighbouring_speeds():
     plan = _plan(flows=[f"{0.002 * k:g}" for k in (3, 1, 7, 2, 5, 4, 6)])
     first = {f"key{k}": (plan.points[2 * i], float(k))
              for i, k in enumerate((3, 1, 7, 2, 5, 4, 6))}
-    assert _continuation_order(first, 2) == [f"key{k}" for k in (1, 5, 2, 6, 3, 7, 4)]
-    assert _continuation_order(first, 1) == [f"key{k}" for k in range(1, 8)]
-    assert _continuation_order(first, 9) == [f"key{k}" for k in range(1, 8)]
+    assert flows.continuation_order(first, 2) == [f"key{k}" for k in (1, 5, 2, 6, 3, 7, 4)]
+    assert flows.continuation_order(first, 1) == [f"key{k}" for k in range(1, 8)]
+    assert flows.continuation_order(first, 9) == [f"key{k}" for k in range(1, 8)]
 
 
 def test_a_cold_sweep_solves_and_runs_on_one_pool_of_workers(tmp_path, cache, monkeypatch):
     """One pool for the whole sweep (executor.local_pool), opened before the flows are
-    prepared: the same worker processes solve the missing fields and then run the trials."""
-    from swarmcli.sweep import executor, study
+    prepared: the same worker processes solve the missing fields and then run the trials,
+    both through the one loop (executor.run_tasks), in that order."""
+    from swarmcli.sweep import study
 
-    opened = []
-    real = executor.local_pool
+    opened, ran = [], []
+    real_pool, real_run = executor.local_pool, executor.run_tasks
 
     def counted(backend):
         opened.append(backend.kind)
-        return real(backend)
+        return real_pool(backend)
 
-    monkeypatch.setattr(executor, "local_pool", counted)  # what run_jobs/solve_flows would open
+    def run_tasks(jobs, fn, backend, on_result, pool=None):
+        ran.append((fn.__name__, len(jobs), pool is not None))
+        return real_run(jobs, fn, backend, on_result, pool)
+
+    monkeypatch.setattr(executor, "local_pool", counted)  # what run_tasks would open
     monkeypatch.setattr(study, "local_pool", counted)
+    monkeypatch.setattr(executor, "run_tasks", run_tasks)
     lines: list[str] = []
     result = run_sweep(_plan(flows=("0.004", "0.008")), tmp_path / "out",
                        backend=Backend("processes", 2), say=lines.append)
     assert opened == ["processes"]  # once, by the sweep: neither the solves nor the trials
     #                                 opened a pool of their own
+    # the two fields, then the 8 trials (as 8 jobs: about 8 per worker), on the sweep's pool
+    assert ran == [("solve_flow_job", 2, True), ("run_job", 8, True)]
     assert result.ran == 8
     solvers = {int(m[5]) for m in map(SOLVED.match, lines) if m}
     # solved in the pool's workers, not here; by one worker or both (a worker still starting

@@ -167,7 +167,8 @@ def test_physics_options_are_sweep_axes():
 
 def test_a_pulsed_navier_stokes_sweep_solves_its_speeds_before_the_trials():
     """The fields at v_f (1 -+ A) of a pulsatile point are planned with the sweep's own."""
-    from swarmcli.sweep.plan import make_plan, pulse_companions
+    from swarmcli.sweep.flows import pulse_companions
+    from swarmcli.sweep.plan import make_plan
 
     plan = make_plan({"network": "straight", "flow": 0.01}, vary=["pulse-amplitude=0,0.5"],
                      trials=1, logs=False)

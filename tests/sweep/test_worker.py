@@ -9,7 +9,7 @@ import numpy as np
 
 from swarmcli.fileio import temporary_path
 from swarmcli.replay.info import describe
-from swarmcli.sweep.plan import prepare
+from swarmcli.sweep.study import prepare
 from swarmcli.sweep.worker import Thinned, log_name, run_job
 from tests.sweep.conftest import small_plan
 

@@ -1,0 +1,220 @@
+"""A sweep's flow fields: which it needs, which are missing, and the check of every point.
+
+Part of the plan (what to run), computed once per sweep and handed on: ``field_groups`` groups
+the points that share a field (their pulse companions too); ``missing`` turns the finite
+element fields of those groups that are not in the cache into ``worker.FlowJob``s, one per
+cache key, in the order that lets each solve start from a solved neighbour; a ``Solves``
+takes each job's record (the executor's callback) and says it; ``check_points`` then reads
+every field (solving here those still missing) and builds every point's trial once, so a bad
+network, goal, start or step length fails before any trial runs. Nothing here runs a job on
+a worker: ``study`` hands the FlowJobs to ``executor.run_tasks``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+from swarmcli.core.flow.field import pulse_speeds
+from swarmcli.errors import SwarmError
+from swarmcli.session.settings import TrialSettings
+from swarmcli.sweep.plan import PlannedPoint, SweepPlan
+from swarmcli.sweep.worker import FlowJob, flow_key, prepared, raster_of
+
+Say = Callable[[str], None]
+Group = list[PlannedPoint]  # points that share one flow field; groups are numbered from 1
+
+
+def check_names(plan: SweepPlan) -> None:
+    """Every point's network loads and names its goal and start (before any flow is solved)."""
+    from swarmcli.core.network.vessels import load_network
+
+    networks: dict[str, object] = {}
+    for p in plan.points:
+        s = p.settings
+        if s.flow_field is None or "network" in s.given:
+            def names(s=s):
+                if s.network not in networks:
+                    networks[s.network] = load_network(s.network)
+                net = networks[s.network]
+                net.check_goal(net.goal if s.goal is None else s.goal)
+                net.start_plan(s.start)
+            _checked(p, names)
+
+
+def field_groups(plan: SweepPlan) -> list[Group]:
+    """The plan's points (and their pulse companions) grouped by the flow field they need."""
+    groups: dict[tuple, Group] = {}
+    for p in [*plan.points, *pulse_companions(plan.points)]:
+        groups.setdefault(flow_key(p.settings), []).append(p)
+    return list(groups.values())
+
+
+def pulse_companions(points: tuple[PlannedPoint, ...]) -> list[PlannedPoint]:
+    """The points' steady twins at the other inlet speeds their pulsatile Navier-Stokes
+    inflows need (v_f (1 - A) and v_f (1 + A): engine.Pulse), so that those fields are solved
+    with the sweep's others, in parallel, before any trial runs."""
+    out = []
+    for p in points:
+        s, a = p.settings, p.settings.params.pulse_amplitude
+        if a == 0.0 or s.flow_field is not None or s.flow_model != "navier-stokes":
+            continue
+        for speed in pulse_speeds(s.params.flow_m_per_s, a):
+            if speed > 0.0:
+                params = replace(s.params, flow_m_per_s=speed, pulse_amplitude=0.0)
+                out.append(replace(p, settings=replace(s, params=params)))
+    return out
+
+
+@dataclass
+class Solves:
+    """The missing finite element fields of the groups as FlowJobs (``jobs``: one per cache
+    key, each numbered by the first group that needs it; ``serves``: job number -> every group
+    it serves), and what their records have told: called with each record (``worker.
+    solve_flow_job``), it says the field's line and raises a failed solve's error with its
+    point; ``done``: the groups solved so far."""
+
+    groups: list[Group]
+    jobs: list[FlowJob]
+    serves: dict[int, list[int]]
+    say: Say | None = None
+    warn: Say | None = None
+    done: set[int] = field(default_factory=set)
+
+    def __call__(self, record: dict) -> None:
+        k = record["index"]
+        if record.get("error") is not None:  # as the serial path says it: with the point
+            e = record["error"]
+            raise type(e)(f"sweep point {self.groups[k - 1][0].point.label}: {e}") from None
+        for text in record["warnings"]:
+            if self.warn is not None:
+                self.warn(text)
+        if self.say is not None:
+            s, n = self.groups[k - 1][0].settings, len(self.groups)
+            how = (f": {record['newton_steps']} Newton steps from "
+                   f"{_start_words(record['newton_start'])}"
+                   if record.get("newton_steps") is not None else "")
+            verb = "solved" if record["solved"] else "found in the cache"
+            also = [f"{j}/{n}" for j in self.serves[k][1:]]
+            same = f" (and {', '.join(also)}, the same field)" if also else ""
+            self.say(f"flow field {k}/{n}{same}: {field_words(s, self.groups)} in "
+                     f"{s.network}: {verb} in "
+                     f"{record['seconds']:.1f} s by worker process {record['pid']}{how}")
+        self.done.update(self.serves[k])
+
+    def in_cache(self) -> set[int]:
+        """The groups done whose field this machine's cache holds now (a remote cluster that
+        does not share the cache leaves the others to solve here)."""
+        from swarmcli.session import flowstore
+
+        out = set()
+        for k in self.done:
+            s = self.groups[k - 1][0].settings
+            if flowstore.cache_path(raster_of(s), flowstore.spec_of(s)).is_file():
+                out.add(k)
+        return out
+
+
+def missing(groups: list[Group], workers: int | None = None, say: Say | None = None,
+            warn: Say | None = None) -> Solves:
+    """The finite element fields of the groups not in the cache, one job per cache key
+    (``FlowSpec.key``) however many groups need it, in ``continuation_order`` for ``workers``
+    (None: as many as fields); ``say`` and ``warn`` get the lines of their records."""
+    from swarmcli.core.flow.field import FEM_MODELS
+    from swarmcli.session import flowstore
+
+    wanted: dict[str, list[int]] = {}  # cache key -> groups
+    first: dict[str, tuple[PlannedPoint, float]] = {}  # cache key -> a point, its Re (1 mm)
+    for k, group in enumerate(groups, 1):
+        p = group[0]
+        s = p.settings
+        if s.flow_field is not None or s.flow_model not in FEM_MODELS:
+            continue
+        spec = flowstore.spec_of(s)
+        raster = _checked(p, lambda s=s: raster_of(s))
+        key = spec.key(raster)
+        if key not in wanted and flowstore.cache_path(raster, spec).is_file():
+            continue
+        wanted.setdefault(key, []).append(k)
+        if key not in first:
+            re = spec.density_kg_m3 * spec.inlet_speed_m_per_s / spec.viscosity_Pa_s
+            first[key] = (p, re)
+    keys = continuation_order(first, workers or len(first)) if first else []
+    jobs = [FlowJob(wanted[key][0], first[key][0].settings) for key in keys]
+    return Solves(groups, jobs, {wanted[key][0]: wanted[key] for key in keys}, say, warn)
+
+
+def check_points(groups: list[Group], solved: set[int], say: Say | None = None,
+                 progress: Say | None = None, warn: Say | None = None) -> list[str]:
+    """Read every group's field (``solved``: the groups whose field was just solved into the
+    cache, read quietly; the others are said, and solved here if missing, one after another,
+    with ``progress``), then build every point's trial once. Returns the outlets of the
+    sweep's networks, in order."""
+    from swarmcli.core.engine.simulation import Simulation
+
+    outlets: list[str] = []
+    for k, group in enumerate(groups, 1):
+        s = group[0].settings
+        if k in solved:  # said when it was solved; read from the cache, quietly
+            _checked(group[0], lambda s=s: prepared(s, None, warn))
+        else:
+            if say is not None:
+                source = s.flow_field or field_words(s, groups)
+                say(f"flow field {k}/{len(groups)}: {source} in {s.network}")
+            _checked(group[0], lambda s=s: prepared(s, progress, warn))
+        for p in group:
+            def check(p=p):
+                raster, flow, params = prepared(p.settings)
+                Simulation(replace(params, particles=min(params.particles, 64)), raster, flow,
+                           start=p.settings.start, goal=p.settings.goal)
+                return raster.network.outlets
+            for name in _checked(p, check):
+                if name not in outlets:
+                    outlets.append(name)
+    return outlets
+
+
+FIELD_SETTINGS = (("grid", "grid_spacing_m", 1e6, "um"), ("mesh", "mesh_size_m", 1e3, "mm"))
+
+
+def field_words(s: TrialSettings, groups: list[Group]) -> str:
+    """A field of the groups in words: its model and speed, and its grid and mesh where the
+    groups' fields differ in them (a sensitivity study solves several at one speed)."""
+    p = s.params
+    varied = [(name, attr, scale, unit) for name, attr, scale, unit in FIELD_SETTINGS
+              if len({getattr(g[0].settings.params, attr) for g in groups}) > 1]
+    more = [f"{name} {getattr(p, attr) * scale:g} {unit}" for name, attr, scale, unit in varied]
+    return f"{s.flow_model} at {p.flow_m_per_s:g} m/s" + (f" ({', '.join(more)})" if more
+                                                          else "")
+
+
+def _start_words(start: str | None) -> str:
+    return "Stokes" if start in (None, "stokes") else f"the field at {start}"
+
+
+def continuation_order(first: dict[str, tuple[PlannedPoint, float]], workers: int) -> list[str]:
+    """The order to hand out the solves so that each can start from a solved neighbour: per
+    network and mesh, the speeds in order, cut into one run per worker, taken in turns (the
+    workers start at the head of each run and go on along it)."""
+    by_mesh: dict[tuple, list[str]] = {}
+    for key, (p, _) in first.items():
+        s = p.settings
+        by_mesh.setdefault((s.network, s.params.grid_spacing_m, s.params.mesh_size_m),
+                           []).append(key)
+    runs: list[list[str]] = []
+    for keys in by_mesh.values():
+        keys.sort(key=lambda key: first[key][1])
+        n = max(1, min(workers, len(keys)))
+        size = -(-len(keys) // n)
+        runs += [keys[i:i + size] for i in range(0, len(keys), size)]
+    order = []
+    for i in range(max(len(r) for r in runs)):
+        order += [r[i] for r in runs if i < len(r)]
+    return order
+
+
+def _checked(p: PlannedPoint, work):
+    try:
+        return work()
+    except SwarmError as e:
+        raise type(e)(f"sweep point {p.point.label}: {e}") from None
