@@ -143,20 +143,24 @@ def read_field(path: str | Path) -> dict:
     return doc
 
 
-def field_network(path: str | Path) -> Network:
-    """The network a field file was made for (from the copy of its file it holds)."""
-    doc = read_field(path)
+def field_network(path: str | Path, doc: dict | None = None) -> Network:
+    """The network a field file was made for (from the copy of its file it holds); ``doc``:
+    the file as ``read_field`` gave it, if it has been read already."""
+    doc = read_field(path) if doc is None else doc
     return parse_network(str(doc["network_text"]), source=f"{path} (network)")
 
 
-def load_field(path: str | Path, raster: Raster) -> FlowField:
-    """A field file as the flow field of a raster; it must be for the same network and grid."""
-    return load_field_of(path, raster.network, raster.grid)
+def load_field(path: str | Path, raster: Raster, doc: dict | None = None) -> FlowField:
+    """A field file as the flow field of a raster; it must be for the same network and grid.
+    ``doc``: the file as ``read_field`` gave it, if it has been read already (a trial reads
+    its field file once: ``setup.prepare_flow``)."""
+    return load_field_of(path, raster.network, raster.grid, doc)
 
 
-def load_field_of(path: str | Path, network: Network, grid: Grid) -> FlowField:
+def load_field_of(path: str | Path, network: Network, grid: Grid,
+                  doc: dict | None = None) -> FlowField:
     """``load_field`` for a network and its grid (``core.grid.grid_of``), without a raster."""
-    doc = read_field(path)
+    doc = read_field(path) if doc is None else doc
     if str(doc["network_sha256"]) != network.content_hash:
         raise FlowFieldError(
             f"flow field {path} was made for network {str(doc['network_name'])!r} (another "

@@ -46,8 +46,10 @@ def prepare_flow(settings: TrialSettings, use_cache: bool = True,
     from swarmcli.session import flowstore
 
     path = settings.flow_field
+    doc = None  # the field file, read once (it may be large): for its network and its field
     if path is not None and "network" not in settings.given:
-        network = flowstore.field_network(path)
+        doc = flowstore.read_field(path)
+        network = flowstore.field_network(path, doc)
     else:
         network = load_network(settings.network)
     if check_start:  # an unknown goal or start fails before the raster is built
@@ -64,7 +66,7 @@ def prepare_flow(settings: TrialSettings, use_cache: bool = True,
         if key in settings.given:
             raise ParameterError(f"{key} and flow-field exclude each other: {key} is a setting "
                                  "of the flow solve, and the field file is the flow")
-    flow = flowstore.load_field(path, raster)
+    flow = flowstore.load_field(path, raster, doc)
     speed = flow.inlet_speed_m_per_s
     # an imported table's inlet speed is its interpolated centre line: within 1%
     if "flow" in settings.given and abs(params.flow_m_per_s - speed) > 1e-9 + 0.01 * speed:
