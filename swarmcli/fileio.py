@@ -4,7 +4,9 @@ Every writer goes through ``atomic_path``. Its temporary is hidden, in the targe
 the rename never crosses file systems), carries the process id (so two processes writing the
 same target never share one) and keeps the target's suffix (ffmpeg picks its muxer by it):
 ``.{stem}.{pid}.tmp{suffix}``, e.g. ``.p0001-t00.4321.tmp.h5``. ``temporaries`` finds those a
-killed process left behind. ``check_new_output`` is the one "may this be written?" check.
+killed process left behind. ``check_new_output`` is the one "may this be written?" check;
+``is_hdf5`` the one "is this an HDF5 file (a session log?)" test, for outputs that must never
+replace one and inputs that must be one.
 """
 
 from __future__ import annotations
@@ -18,6 +20,9 @@ from pathlib import Path
 from swarmcli.errors import ParameterError, SwarmError
 
 TEMPORARY_MARK = ".tmp"
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+# The HDF5 spec puts the superblock at 0 or, after a user block, at 512, 1024, 2048, ...
+USER_BLOCK_MIN = 512
 
 
 def temporary_path(path: Path, pid: int | None = None) -> Path:
@@ -31,6 +36,25 @@ def temporaries(folder: Path, names: str = "*") -> list[Path]:
     left by any process; a process killed before its rename leaves one."""
     pattern = Path(names)
     return sorted(folder.glob(f".{pattern.stem}.[0-9]*{TEMPORARY_MARK}{pattern.suffix}"))
+
+
+def is_hdf5(path: str | Path) -> bool:
+    """Whether ``path`` is a file with the HDF5 signature where a superblock may start: at
+    byte 0, or after a user block (h5py's ``userblock_size``) at 512 * 2**k. False for a
+    folder, a missing or unreadable file, or anything else that is not a plain file."""
+    if not os.path.isfile(path):  # opening a FIFO would wait for a writer
+        return False
+    try:
+        with open(path, "rb") as fh:
+            size, offset = os.fstat(fh.fileno()).st_size, 0
+            while offset + len(HDF5_SIGNATURE) <= size:
+                fh.seek(offset)
+                if fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
+                    return True
+                offset = USER_BLOCK_MIN if offset == 0 else offset * 2
+    except OSError:  # a folder (IsADirectoryError), gone, or not ours to read
+        return False
+    return False
 
 
 def _remove(path: Path) -> None:

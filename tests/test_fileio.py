@@ -10,8 +10,10 @@ import pytest
 
 from swarmcli.errors import LogFileError, ParameterError
 from swarmcli.fileio import (
+    HDF5_SIGNATURE,
     atomic_path,
     check_new_output,
+    is_hdf5,
     temporaries,
     temporary_path,
     write_atomic,
@@ -168,3 +170,34 @@ def test_a_file_in_a_missing_folder_or_under_a_file_is_refused(tmp_path, monkeyp
         check_new_output(Path("afile") / "x.h5", action="create log", error=LogFileError)
     assert str(e.value) == (f"cannot create log {Path('afile', 'x.h5')}: folder afile is not a "
                             "folder")
+
+
+# -- is_hdf5 ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("userblock", [0, 512, 1024, 4096])
+def test_is_hdf5_finds_the_signature_at_0_or_after_a_user_block(tmp_path, userblock):
+    h5py = pytest.importorskip("h5py")
+    path = tmp_path / "f.dat"
+    with h5py.File(path, "w", userblock_size=userblock) as f:
+        f["x"] = [1, 2, 3]
+    if userblock:  # a user block holds what its owner puts there, never the signature
+        with open(path, "r+b") as fh:
+            fh.write(b"#!/bin/sh\n" + b"\0" * 100)
+    assert is_hdf5(path) and is_hdf5(str(path))
+    assert (path.read_bytes()[:8] == HDF5_SIGNATURE) == (userblock == 0)
+
+
+def test_is_hdf5_is_false_for_everything_else(tmp_path):
+    misplaced = tmp_path / "misplaced"  # the signature, but where no superblock may start
+    misplaced.write_bytes(b"\0" * 100 + HDF5_SIGNATURE + b"\0" * 1000)
+    short = tmp_path / "short"
+    short.write_bytes(HDF5_SIGNATURE[:7])
+    text = tmp_path / "t.h5"
+    text.write_text("not a log\n")
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)  # opened, it would wait for a writer forever
+    for path in (misplaced, short, text, tmp_path, tmp_path / "missing.h5", fifo):
+        assert not is_hdf5(path), path
+    at_1024 = tmp_path / "at1024"
+    at_1024.write_bytes(b"\0" * 1024 + HDF5_SIGNATURE)
+    assert is_hdf5(at_1024)

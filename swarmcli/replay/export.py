@@ -6,7 +6,7 @@ exits.csv, events.csv and meta.json (root attributes, their JSON texts decoded, 
 NPZ (``numpy.load``, no pickles) holds the same as arrays. Both are written block by block, so
 a large log needs little memory, into a temporary file or folder next to the output that is
 renamed at the end (removed if the export fails). An export never writes over its input, nor
-over any HDF5 file, ``force`` or not.
+over any HDF5 file (one with a user block too: ``fileio.is_hdf5``), ``force`` or not.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import LogFileError
-from swarmcli.fileio import atomic_path, check_new_output
+from swarmcli.fileio import atomic_path, check_new_output, is_hdf5
 from swarmcli.replay import format as fmt
 from swarmcli.replay.reader import LogReader
 
@@ -31,7 +31,6 @@ POSITION_COLUMNS = "frame,time_s,particle,x_mm,y_mm,status,trial"
 INPUT_COLUMNS = ("frame,time_s,wall_time_s,gx_mT_per_m,gy_mT_per_m,device_x_m,device_y_m,"
                  "device_z_m,buttons,force_x_N,force_y_N,force_z_N,trial")
 JSON_ATTRIBUTES = ("parameters", "parameter_units", "flow_info")  # decoded in the metadata
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def default_output(log_path: Path, kind: str) -> Path:
@@ -62,7 +61,7 @@ def _check_output(source: Path, out: Path, kind: str, force: bool) -> None:
                            "input: choose another output")
     taken = [out / n for n in CSV_FILES] if kind == "csv" and out.is_dir() else [out]
     for p in taken:
-        if p.is_file() and _is_hdf5(p):
+        if is_hdf5(p):
             raise LogFileError(f"{p} is an HDF5 file (a session log?); an export never "
                                "replaces one, --force or not: choose another output")
     if kind == "csv" and out.exists() and not out.is_dir():
@@ -71,21 +70,6 @@ def _check_output(source: Path, out: Path, kind: str, force: bool) -> None:
         check_new_output(p, "output" if p == out else "",
                          kind="an npz file" if kind == "npz" else "a file", force=force,
                          error=LogFileError)
-
-
-def _is_hdf5(path: Path) -> bool:
-    """Whether a file holds the HDF5 signature where a superblock may start (0, 512, 1024 ...)."""
-    try:
-        with open(path, "rb") as fh:
-            size, offset = os.fstat(fh.fileno()).st_size, 0
-            while offset + len(HDF5_SIGNATURE) <= size:
-                fh.seek(offset)
-                if fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
-                    return True
-                offset = 512 if offset == 0 else offset * 2
-    except OSError:
-        return False
-    return False
 
 
 def _meta(log: LogReader) -> dict:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from swarmcli.errors import LogFileError, ParameterError
+from swarmcli.fileio import is_hdf5
 from swarmcli.sweep import outputs
 
 SWEEP, LOG = "sweep", "log"
@@ -138,9 +139,7 @@ def _kind(path: Path) -> str:
                              "sweep folder (swarm sweep --out) or a session log (.h5)")
     if not path.exists():
         raise ParameterError(f"{path} does not exist; allowed: a sweep folder or a session log")
-    with path.open("rb") as f:
-        magic = f.read(8)
-    if magic != b"\x89HDF\r\n\x1a\n":
+    if not is_hdf5(path):
         raise ParameterError(f"{path} is neither a sweep folder nor a session log (not "
                              "HDF5); allowed: a folder made by swarm sweep, or a .h5 log")
     return LOG

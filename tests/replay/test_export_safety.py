@@ -61,6 +61,29 @@ def test_export_never_replaces_an_hdf5_file_even_with_force(log, written, tmp_pa
     assert np.load(plain)["time_s"].size > 0
 
 
+@pytest.mark.parametrize("userblock", [512, 4096])
+@pytest.mark.parametrize("kind", ["npz", "csv"])
+def test_export_never_replaces_an_hdf5_file_with_a_user_block(log, tmp_path, kind, userblock):
+    """The superblock after a user block (h5py's userblock_size): byte 0 is not the signature,
+    the file is HDF5 all the same; as the npz, or as one of the files of a CSV folder."""
+    target = tmp_path / "out.npz" if kind == "npz" else tmp_path / "out" / "inputs.csv"
+    target.parent.mkdir(exist_ok=True)
+    with h5py.File(target, "w", userblock_size=userblock) as f:
+        f["x"] = np.arange(4)
+    with open(target, "r+b") as fh:
+        fh.write(b"a user block\n")
+    before = _digest(target)
+    out = target if kind == "npz" else target.parent
+    result = invoke("export", log, "--format", kind, "-o", out, "--force")
+    assert result.exit_code == 2
+    assert one_line(result) == (f"swarm: error: {target} is an HDF5 file (a session log?); an "
+                                "export never replaces one, --force or not: choose another "
+                                "output")
+    assert _digest(target) == before
+    assert sorted(p.name for p in tmp_path.rglob("*")) == sorted(
+        ["real.h5", target.name, *(["out"] if kind == "csv" else [])])
+
+
 @pytest.mark.parametrize("kind", ["npz", "csv"])
 def test_export_into_a_missing_folder_is_one_line(log, tmp_path, monkeypatch, kind):
     monkeypatch.chdir(tmp_path)
