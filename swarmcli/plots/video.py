@@ -2,11 +2,12 @@
 
 Each frame shows the vessel outline, the particles still in the network, the goal outlet (in
 green), the input gradient as a magenta arrow from the swarm's centre (length in proportion to
-the gradient limit) and the time. MP4 is written by piping raw RGB frames to ffmpeg (found with
-``shutil.which``); GIF through pillow (no ffmpeg needed; pillow keeps the frames in memory, so a
-GIF is limited to ``MAX_GIF_FRAMES``). Output goes to a temporary file next to the target that
-is renamed at the end (removed if writing fails); a video never replaces its log nor any HDF5
-file.
+the gradient limit) and the time. MP4 is written by piping raw RGB frames to ffmpeg: the one on
+PATH, else the binary the imageio-ffmpeg wheel ships (``pip install 'swarmcli[video]'``); GIF
+through pillow (no ffmpeg needed; pillow keeps the frames in memory, so a GIF is limited to
+``MAX_GIF_FRAMES``). Output goes to a temporary file next to the target that is renamed at the
+end (removed if writing fails, so an old file there stays as it was); a video never replaces
+its log nor any HDF5 file (``fileio.is_hdf5``: one with a user block too), ``force`` or not.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import LogFileError, ParameterError, SwarmError
-from swarmcli.fileio import atomic_path, check_new_output
+from swarmcli.fileio import atomic_path, check_new_output, is_hdf5
 from swarmcli.plots import pyplot
 
 FORMATS = (".mp4", ".gif")
@@ -31,7 +32,6 @@ MAX_DRAWN = 20_000  # particles drawn per frame (the first ones by index)
 ARROW_MM = 3.0  # arrow length at the gradient limit
 WIDTH_RANGE = (160, 3840)
 FPS_RANGE = (0.0, 60.0)
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,7 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
     from swarmcli.replay.reader import LogReader
 
     out = Path(out)
+    _refuse_hdf5(Path(log_path), out)  # before anything else: whatever its name or the options
     kind = out.suffix.lower()
     if kind not in FORMATS:
         raise ParameterError(f"--video {out}: unknown video type {out.suffix or '(none)'!r}; "
@@ -61,12 +62,14 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
     if not WIDTH_RANGE[0] <= width <= WIDTH_RANGE[1]:
         raise ParameterError(f"--width {width}; allowed: {WIDTH_RANGE[0]} to {WIDTH_RANGE[1]} "
                              "pixels")
-    ffmpeg = shutil.which("ffmpeg") if kind == ".mp4" else None
+    ffmpeg = find_ffmpeg() if kind == ".mp4" else None
     if kind == ".mp4" and ffmpeg is None:
-        raise ParameterError(f"--video {out}: writing MP4 needs ffmpeg, which is not on PATH; "
-                             f"install ffmpeg or write a GIF (--video {out.with_suffix('.gif')})")
+        raise ParameterError(f"--video {out}: writing MP4 needs ffmpeg, found neither on PATH "
+                             "nor from imageio-ffmpeg; pip install 'swarmcli[video]' or put "
+                             f"ffmpeg on PATH, or write a GIF (--video {out.with_suffix('.gif')})")
     with LogReader(log_path) as log:
-        _check_output(log.path, out, force)
+        _refuse_hdf5(log.path, out)
+        check_new_output(out, "--video", kind="a video file", force=force, error=LogFileError)
         picked = range(0, log.frames, every)
         if not picked:
             raise LogFileError(f"log {log.path} has no frames to draw")
@@ -88,22 +91,31 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
                        "ffmpeg" if ffmpeg is not None else "pillow")
 
 
-def _check_output(source: Path, out: Path, force: bool) -> None:
-    if out.exists() and os.path.samefile(out, source):
+def find_ffmpeg() -> str | None:
+    """ffmpeg on PATH, else the binary of the imageio-ffmpeg wheel (imported only here: the
+    extra is optional), else None."""
+    found = shutil.which("ffmpeg")
+    if found is not None:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return str(imageio_ffmpeg.get_ffmpeg_exe())
+    except (RuntimeError, OSError):  # the wheel without a binary for this platform
+        return None
+
+
+def _refuse_hdf5(source: Path, out: Path) -> None:
+    """Refuse the log itself and any HDF5 file as the video (checked again once the log is
+    open, where ``source`` is the path the reader resolved)."""
+    if out.exists() and source.exists() and os.path.samefile(out, source):
         raise LogFileError(f"{out} is the log being exported; a video never writes over its "
                            "input: choose another file")
-    if out.is_file() and _is_hdf5(out):
+    if is_hdf5(out):
         raise LogFileError(f"{out} is an HDF5 file (a session log?); a video never replaces "
                            "one, --force or not: choose another file")
-    check_new_output(out, "--video", kind="a video file", force=force, error=LogFileError)
-
-
-def _is_hdf5(path: Path) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE
-    except OSError:
-        return False
 
 
 class _Renderer:
@@ -221,10 +233,12 @@ def _write_ffmpeg(ffmpeg: str, out: Path, frames: Iterator[np.ndarray], size: tu
             with open(err_path, "w+b") as err:
                 proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                         stderr=err)
+                stdin = proc.stdin
+                assert stdin is not None  # stdin=PIPE
                 try:
                     for f in frames:
-                        proc.stdin.write(f.tobytes())
-                    proc.stdin.close()
+                        stdin.write(f.tobytes())
+                    stdin.close()
                 except BrokenPipeError:
                     pass
                 except BaseException:

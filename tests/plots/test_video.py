@@ -1,38 +1,21 @@
-"""swarm export LOG --video: GIF through pillow, MP4 through ffmpeg (a stand-in here), and the
-refusals (no ffmpeg, existing output, the log itself)."""
+"""swarm export LOG --video: GIF through pillow, MP4 through a stand-in ffmpeg on PATH (the
+real binary: test_video_mp4.py), and the refusals (existing output, bad options, HDF5 files)."""
 
 from __future__ import annotations
 
 import os
 import shutil
 import stat
-import subprocess
-import sys
 
+import h5py
 import numpy as np
 import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.replay.reader import LogReader
 
 runner = CliRunner()
-
-
-@pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    """A 1 s session of 50 chains steered up and right, recorded by the real command."""
-    folder = tmp_path_factory.mktemp("video")
-    log = folder / "session.h5"
-    subprocess.run([sys.executable, "-m", "swarmcli", "steer", "--headless", "--log", str(log),
-                    "--flow-model", "poiseuille", "--particles", "50", "--duration", "1",
-                    "--input", "constant:300,100"], check=True, capture_output=True,
-                   timeout=300)
-    with LogReader(log) as reader:
-        frames = reader.frames
-    assert frames == 21  # the start frame and 20 major steps of 50 ms
-    return log, frames
 
 
 def colour_share(rgb: np.ndarray, r: tuple, g: tuple, b: tuple) -> float:
@@ -64,17 +47,6 @@ def test_gif_has_one_frame_per_kept_log_frame(session, tmp_path, every):
     assert colour_share(last, (0, 100), (110, 190), (0, 100)) > 0
     assert colour_share(last, (0, 80), (90, 160), (160, 230)) > 0
     assert not list(tmp_path.glob(".*"))
-
-
-def test_mp4_without_ffmpeg_is_refused_with_a_hint(session, tmp_path, monkeypatch):
-    log, _ = session
-    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)
-    out = tmp_path / "s.mp4"
-    result = runner.invoke(app, ["export", str(log), "--video", str(out)])
-    assert result.exit_code == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "needs ffmpeg" in lines[0] and "s.gif" in lines[0]
-    assert not out.exists()
 
 
 def test_mp4_frames_are_piped_to_ffmpeg(session, tmp_path, monkeypatch):
@@ -136,3 +108,46 @@ def test_refusals(session, tmp_path):
     result = runner.invoke(app, ["export", str(log), "--video", str(hdf5), "--force"])
     assert result.exit_code == 2 and "HDF5 file" in result.stderr
     assert taken.read_bytes() == b"x"
+
+
+def _hdf5_with_user_block(path, userblock: int):
+    """A real HDF5 file; with ``userblock`` bytes before its superblock (h5py's
+    userblock_size), the first of them ours, as a user block is meant for."""
+    with h5py.File(path, "w", userblock_size=userblock) as f:
+        f["x"] = np.arange(5)
+    if userblock:
+        with open(path, "r+b") as fh:
+            fh.write(b"not HDF5 at byte 0\n")
+    return path
+
+
+@pytest.mark.parametrize("name", ["old.mp4", "old.gif", "other.h5"])
+@pytest.mark.parametrize("userblock", [0, 512, 2048])
+def test_a_video_never_replaces_an_hdf5_file_even_with_a_user_block(session, tmp_path, name,
+                                                                    userblock):
+    log, _ = session
+    target = _hdf5_with_user_block(tmp_path / name, userblock)
+    assert (target.read_bytes()[:4] == b"\x89HDF") == (userblock == 0)
+    before = target.read_bytes()
+    result = runner.invoke(app, ["export", str(log), "--video", str(target), "--force"])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"{target} is an HDF5 file" in lines[0], result.stderr
+    assert "never replaces one, --force or not" in lines[0]
+    assert target.read_bytes() == before
+    with h5py.File(target, "r") as f:  # still the file it was
+        assert f["x"][()].tolist() == [0, 1, 2, 3, 4]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+def test_a_video_never_writes_over_its_log(session, tmp_path):
+    log, _ = session
+    before = log.read_bytes()
+    link = tmp_path / "link.mp4"
+    link.symlink_to(log)
+    for target in (log, link):
+        result = runner.invoke(app, ["export", str(log), "--video", str(target), "--force"])
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and "is the log being exported" in lines[0], result.stderr
+    assert log.read_bytes() == before
