@@ -77,7 +77,8 @@ def run_headless(settings: TrialSettings, source: LiveInput,
 
             session = LiveSession(settings, source, raster=sim.raster, flow=sim.flow,
                                   params=sim.params, trials=1, interactive=False,
-                                  writer=writer, clock=clock, sleep=sleep, step_hook=on_step)
+                                  writer=writer, clock=clock, sleep=sleep, step_hook=on_step,
+                                  first=sim)
             overruns = session.run().stats.overruns
             sim = session.sim
         else:

@@ -80,6 +80,14 @@ class SessionResult:
     quit: bool = False
 
 
+def trial_simulation(settings: TrialSettings, raster, flow, params,
+                     trial: int = 1) -> Simulation:
+    """The simulation of a session's trial (1, 2, ...): new start positions from seed +
+    trial - 1 on the session's raster and flow field."""
+    return Simulation(replace(params, seed=params.seed + trial - 1), raster, flow,
+                      start=settings.start, goal=settings.goal, backend=settings.backend)
+
+
 class LiveSession:
     """One operator session in real time (see the module docstring)."""
 
@@ -88,10 +96,12 @@ class LiveSession:
                  view: View | None = None, clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep,
                  step_hook: Callable[[Simulation], None] | None = None,
-                 kernels: KernelWarmup | None = None):
+                 kernels: KernelWarmup | None = None, first: Simulation | None = None):
         """``writer``: an open ``logfile.SessionWriter`` (None: not logged); ``interactive``
         overrides the input's own (trials wait for the operator's start); ``kernels``: their
-        compile, still running in the background (None: ready)."""
+        compile, still running in the background (None: ready); ``first``: trial 1's
+        simulation, built already (``trial_simulation``: the log was described from it), which the
+        session then runs rather than building it again."""
         self.settings, self.source = settings, source
         self.raster, self.flow, self.params = raster, flow, params
         self.trials_planned = trials
@@ -113,14 +123,18 @@ class LiveSession:
         self._grid = None  # the density grid of a large swarm's view, made once
         self.kernels = kernels
         self._start_pending = False  # asked to start while the kernels compile
+        self._first = first
 
     # -- trials -----------------------------------------------------------------------------
 
     def _new_trial(self) -> None:
         self.trial += 1
-        params = replace(self.params, seed=self.params.seed + self.trial - 1)
-        self.sim = Simulation(params, self.raster, self.flow, start=self.settings.start,
-                              goal=self.settings.goal, backend=self.settings.backend)
+        if self.trial == 1 and self._first is not None:
+            self.sim, self._first = self._first, None
+        else:
+            self.sim = trial_simulation(self.settings, self.raster, self.flow, self.params,
+                                        self.trial)
+        params = self.sim.params
         if self.trial > 1:
             self.session_time += self.params.major_period_s
         self._trial_t0 = self.session_time

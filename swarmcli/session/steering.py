@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 
 from swarmcli.device.chooser import choose_input, make_input
-from swarmcli.session.realtime import LiveSession, SessionResult
+from swarmcli.session.realtime import LiveSession, SessionResult, trial_simulation
 from swarmcli.session.settings import TrialSettings
 from swarmcli.session.warm import KernelWarmup
 
@@ -53,19 +53,19 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
         line = source.describe()
         if line:
             say(f"swarm: {line}")
-        writer = None
+        writer = first = None
         if log is not None:
-            from swarmcli.core.engine.simulation import Simulation
             from swarmcli.session.setup import open_log
 
-            # a trial's Simulation describes the session (network, flow, parameters, start)
-            probe = Simulation(params, raster, flow, start=settings.start, goal=settings.goal)
-            writer = stack.enter_context(open_log(probe, settings, source, log, "live"))
+            # trial 1's Simulation describes the session (network, flow, parameters, start);
+            # the session then runs it: its start positions and tables are built once
+            first = trial_simulation(settings, raster, flow, params)
+            writer = stack.enter_context(open_log(first, settings, source, log, "live"))
             say(f"swarm: logging to {writer.path}")
         view = stack.enter_context(LiveView(console))
         session = LiveSession(settings, source, raster=raster, flow=flow, params=params,
                               trials=trials, writer=writer, view=view,
-                              clock=clock, sleep=sleep, kernels=kernels)
+                              clock=clock, sleep=sleep, kernels=kernels, first=first)
         result = session.run()
     return result
 
