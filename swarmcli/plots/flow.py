@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import FlowFieldError
-from swarmcli.plots import pyplot
+from swarmcli.plots import pyplot, save_figure
 
 
 def plot_flow(path: str | Path, flow, raster, report: dict) -> None:
@@ -45,9 +45,4 @@ def plot_flow(path: str | Path, flow, raster, report: dict) -> None:
     ax.set_title(f"{net.name}: {flow.model}, inlet {flow.inlet_speed_m_per_s:g} m/s, "
                  f"Re = {report['reynolds']:.3g}", fontsize=10)
     fig.colorbar(image, ax=ax, label="speed (mm/s)", shrink=0.8)
-    try:
-        fig.savefig(path, bbox_inches="tight")
-    except OSError as e:
-        raise FlowFieldError(f"cannot write {path}: {e.strerror or e}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, error=FlowFieldError, bbox_inches="tight")

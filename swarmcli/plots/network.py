@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.fileio import atomic_path
-from swarmcli.plots import pyplot
+from swarmcli.plots import pyplot, save_figure
 
 GOAL_COLOUR = "tab:green"
 INLET_COLOUR = "tab:blue"
@@ -67,8 +66,4 @@ def plot_network(path: str | Path, network, info: dict) -> None:
     ax.set_title(f"{network.name}: {len(network.vessels)} vessels, {len(network.outlets)} "
                  f"outlets, goal {network.goal}; narrowest {n['width_mm']:g} mm, "
                  f"{info['loop_count']} loops, {len(info['dead_ends'])} dead ends", fontsize=9)
-    try:  # an OSError becomes one ParameterError line naming --plot
-        with atomic_path(path, f"--plot {path}") as tmp:
-            fig.savefig(tmp, format=path.suffix.lstrip(".").lower(), bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, f"--plot {path}", bbox_inches="tight")

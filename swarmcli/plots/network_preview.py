@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.plots import pyplot
+from swarmcli.plots import pyplot, save_figure
 
 
 def plot_network_preview(path: str | Path, document: dict, image: np.ndarray | None = None,
@@ -15,7 +15,7 @@ def plot_network_preview(path: str | Path, document: dict, image: np.ndarray | N
     """Write ``path`` (png, svg or pdf): ``image`` (grey or a vessel mask, row 0 at the top)
     spread over ``extent_mm`` (xmin, xmax, ymin, ymax), every vessel of the network document as
     a centre line whose thickness follows its width, the nodes as dots, the inlet and outlets
-    labelled (the goal in green)."""
+    labelled (the goal in green); written whole or not at all."""
     plt = pyplot()
     nodes = {k: np.asarray(v, dtype=float) for k, v in document["nodes"].items()}
     xy = np.array(list(nodes.values()))
@@ -50,7 +50,4 @@ def plot_network_preview(path: str | Path, document: dict, image: np.ndarray | N
     ax.set_ylabel("y (mm)")
     ax.set_title(title or document.get("name", ""), fontsize=9)
     fig.tight_layout()
-    try:
-        fig.savefig(path)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, f"preview {path}")

@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.errors import ParameterError
-from swarmcli.plots import pyplot
+from swarmcli.plots import pyplot, save_figure
 
 FORMATS = (".png", ".svg", ".pdf")
 # a frame's gradient was commanded for the major step that ended at its time
@@ -40,13 +39,8 @@ def draw(report):
 
 
 def save(fig, path: str | Path) -> None:
-    plt = pyplot()
-    try:
-        fig.savefig(path, bbox_inches="tight")
-    except OSError as e:
-        raise ParameterError(f"cannot write {path}: {e.strerror or e}") from None
-    finally:
-        plt.close(fig)
+    """Write the figure whole or not at all (never half a file, nor a changed old one)."""
+    save_figure(fig, path, bbox_inches="tight")
 
 
 def _labels(ax, panel) -> None:

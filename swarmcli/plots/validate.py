@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 from swarmcli.errors import ParameterError
-from swarmcli.plots import pyplot
+from swarmcli.plots import pyplot, save_figure
 
 FORMATS = (".png", ".svg", ".pdf")
 
@@ -54,9 +54,4 @@ def plot_validation(path: str | Path, points, distance_mm: float = 1.0, title: s
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title or f"time to travel {distance_mm:g} mm in free space", fontsize=10)
-    try:
-        fig.savefig(path, bbox_inches="tight")
-    except OSError as e:
-        raise ParameterError(f"--plot {path}: cannot be written ({e.strerror or e})") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, f"--plot {path}", bbox_inches="tight")
