@@ -1,16 +1,27 @@
-"""Backends: the same rows serially, in a process pool and on a real Dask LocalCluster."""
+"""Backends: the same rows serially, in a process pool and on a real Dask LocalCluster,
+through one loop (executor.run_tasks) for flow solves and trials alike."""
 
 from __future__ import annotations
 
+import ast
 import csv
+import os
 import sys
+from importlib import resources
 
+import numpy as np
 import pytest
 
 from swarmcli.errors import ParameterError, SwarmError
+from swarmcli.sweep import executor, flows
 from swarmcli.sweep.executor import Backend, choose, cores
 from swarmcli.sweep.study import run_sweep
+from swarmcli.sweep.worker import FlowJob, run_job, solve_flow_job
+from tests.sweep import jobs as test_jobs
 from tests.sweep.conftest import small_plan
+
+BACKENDS = [Backend("serial", 1), Backend("processes", 2), Backend("dask", 2, "local")]
+IDS = ["serial", "processes", "dask"]
 
 
 def _deterministic(summary: dict) -> dict:
@@ -71,3 +82,109 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, monkeypatch):
     with pytest.raises(SwarmError, match="--scheduler tcp://127.0.0.1:9: cannot connect"):
         run_sweep(small_plan(logs=False, trials=1), tmp_path / "s",
                   backend=choose(scheduler="tcp://127.0.0.1:9"))
+
+
+def test_the_one_loop_gives_the_same_flows_and_rows_on_every_backend(tmp_path, monkeypatch):
+    """Flow jobs and trial jobs through executor.run_tasks alone: each backend solves the
+    fields into an empty cache of its own, then runs the trials on them."""
+    plan = small_plan(vary=("flow=0.004,0.008",), trials=2, logs=False,
+                      options={"flow_model": "stokes", "mesh_size": 0.2})
+    flow_jobs = [FlowJob(k, g[0].settings) for k, g in enumerate(flows.field_groups(plan), 1)]
+    trial_jobs = [plan.job(p, plan.seeds(p), None) for p in plan.points]
+    got = {}
+    for name, backend in zip(IDS, BACKENDS, strict=True):
+        cache = tmp_path / name
+        monkeypatch.setenv("SWARM_CACHE_DIR", str(cache))  # the workers, started later, too
+        records: list[dict] = []
+        rows: list[dict] = []
+        executor.run_tasks(flow_jobs, solve_flow_job, backend, records.append)
+        executor.run_tasks(trial_jobs, run_job, backend, rows.extend)
+        pids = {r["pid"] for r in records}
+        assert (pids == {os.getpid()}) == (name == "serial"), name  # where they ran
+        records = sorted(({k: r[k] for k in ("index", "key", "solved", "error", "warnings")}
+                          for r in records), key=lambda r: r["index"])
+        assert [(r["index"], r["solved"], r["error"]) for r in records] == [
+            (1, True, None), (2, True, None)], name
+        fields = {}
+        for path in sorted((cache / "flow").glob("*.npz")):
+            with np.load(path) as npz:
+                fields[path.name] = {k: npz[k] for k in npz.files  # not its date
+                                     if npz[k].dtype.kind in "biuf"}
+        assert len(fields) == 2, name
+        rows = sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in rows),
+                      key=lambda r: (r["point"], r["trial"]))
+        got[name] = records, fields, rows
+    serial_records, serial_fields, serial_rows = got["serial"]
+    assert len({r["seed"] for r in serial_rows}) == 4  # four trials, four seeds
+    assert all(any(a.size > 1 and np.abs(a).max() > 0 for a in arrays.values())
+               for arrays in serial_fields.values())  # solved fields, not empty files
+    for name in IDS[1:]:
+        records, fields, rows = got[name]
+        assert records == serial_records, name
+        assert fields.keys() == serial_fields.keys(), name
+        for file, arrays in fields.items():
+            for k, a in arrays.items():
+                assert np.array_equal(a, serial_fields[file][k]), (name, file, k)
+        assert rows == serial_rows, name
+
+
+@pytest.mark.parametrize("backend", BACKENDS, ids=IDS)
+def test_an_exception_in_the_callback_stops_the_other_jobs(tmp_path, backend):
+    """Ctrl-C in the callback (as the progress tracker would raise it) ends the run: no
+    later result, and the jobs not yet done are not run to the end."""
+    jobs = [(str(tmp_path / f"done-{k}"), 0.3) for k in range(12)]
+    seen: list[str] = []
+
+    def on_result(path: str) -> None:
+        seen.append(path)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        executor.run_tasks(jobs, test_jobs.marked, backend, on_result)
+    assert len(seen) == 1
+    finished = list(tmp_path.glob("done-*"))
+    if backend.kind == "serial":
+        assert [str(p) for p in finished] == seen == [jobs[0][0]]  # in order, the first only
+    else:  # a pool closed normally, or Dask futures left alone, would finish all twelve
+        assert 1 <= len(finished) < len(jobs)
+
+
+@pytest.mark.parametrize("backend", BACKENDS[1:], ids=IDS[1:])
+def test_local_workers_get_their_share_of_the_cores_as_numba_threads(backend):
+    import numba
+
+    got: list[int] = []
+    executor.run_tasks([0, 1], test_jobs.numba_threads, backend, got.append)
+    assert got == [min(max(1, cores() // 2), numba.config.NUMBA_NUM_THREADS)] * 2
+
+
+def _sweep_imports(module: str) -> set[str]:
+    """The sweep modules that swarmcli.sweep.MODULE imports, at the top or inside a function."""
+    tree = ast.parse(resources.files("swarmcli.sweep").joinpath(f"{module}.py").read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module == "swarmcli.sweep":
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                "swarmcli.sweep."):
+            out.add(node.module.removeprefix("swarmcli.sweep."))
+        elif isinstance(node, ast.Import):
+            out |= {a.name.removeprefix("swarmcli.sweep.") for a in node.names
+                    if a.name.startswith("swarmcli.sweep.")}
+    return out
+
+
+def test_the_sweep_runs_one_way_through_one_loop():
+    """plan (what to run) and flows (which fields) know no executor; the worker (how one job
+    runs) and the executor (where jobs run) know no other part of the sweep; the study
+    drives them. Jobs go to a pool or a cluster in one function only: run_tasks."""
+    assert _sweep_imports("executor") == set()
+    assert _sweep_imports("worker") == set()
+    assert _sweep_imports("plan") <= {"grid", "worker"}
+    assert _sweep_imports("flows") <= {"plan", "worker"}
+    assert {"executor", "flows", "plan", "worker"} <= _sweep_imports("study")
+    tree = ast.parse(resources.files("swarmcli.sweep").joinpath("executor.py").read_text())
+    senders = {f.name for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)
+               for node in ast.walk(f) if isinstance(node, ast.Attribute)
+               and node.attr in ("imap_unordered", "map", "submit", "apply_async")}
+    assert senders == {"run_tasks"}
