@@ -63,9 +63,12 @@ class deferred:  # noqa: N801 - used like a function: ``with deferred():``
                 raise _exception(pending)
 
 
+# Windows has no SIGHUP: there the default is SIGINT and SIGTERM.
+_SIGNUMS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
 @contextlib.contextmanager
-def terminate_on_signals(
-        signums=(signal.SIGINT, signal.SIGTERM, signal.SIGHUP)) -> Iterator[None]:
+def terminate_on_signals(signums=_SIGNUMS) -> Iterator[None]:
     """Raise KeyboardInterrupt (SIGINT) or Terminated on the first of these signals.
 
     Later signals are ignored while the first one unwinds (closing the log); SIGKILL still

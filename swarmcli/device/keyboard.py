@@ -1,4 +1,4 @@
-"""Keyboard input for live steering: arrow keys or WASD steer, read in cbreak mode next to the view.
+"""Keyboard input for live steering: arrow keys or WASD steer, read next to the view.
 
 Keys: arrows and w/a/s/d steer (up = +y, right = +x), + (or =) and - (or _) change the magnitude
 by ``step_fraction`` of the limit (clamped to [0, limit]), space starts and stops a trial, r resets
@@ -19,33 +19,29 @@ its size; nothing held gives (0, 0). Most terminals auto-repeat only the key pre
 diagonal lasts as long as both keys keep being pressed or repeated (tapping one while holding the
 other works).
 
-The terminal is put in cbreak mode once (no echo, no line buffering, ISIG kept, so Ctrl-C still
-raises KeyboardInterrupt) and restored with TCSANOW, so type-ahead is never discarded (readchar
-switches with TCSAFLUSH on every read and loses keys). A daemon thread selects on the descriptor
+A POSIX terminal is put in cbreak mode once (no echo, no line buffering, ISIG kept, so Ctrl-C
+still raises KeyboardInterrupt) and restored with TCSANOW, so type-ahead is never discarded
+(readchar switches with TCSAFLUSH on every read and loses keys); a Windows console is read through
+msvcrt, its arrows turned into the same bytes (``key_source``). A daemon thread waits for keys
 with a short timeout, reads what is there and feeds it to an incremental decoder; the live loop
 calls ``poll`` once per major step. Tests call ``feed`` and ``poll`` directly with their own clock.
-POSIX terminals only; elsewhere entering the input raises DeviceError.
+Without a terminal (or a console) entering the input raises DeviceError.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import select
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
+from collections.abc import Callable
+from contextlib import ExitStack
 
 from swarmcli.device.inputs import Input
-from swarmcli.device.scripted import HEADLESS_KINDS
+from swarmcli.device.key_source import KeySource, cbreak, key_source, unavailable
 from swarmcli.errors import DeviceError, ParameterError
 
-try:  # POSIX only; the error is raised when the keyboard is used, not on import
-    import termios
-except ImportError:  # pragma: no cover - non-POSIX systems
-    termios = None  # type: ignore[assignment]
+__all__ = ["KEYS_HELP", "KeyDecoder", "KeyboardInput", "cbreak"]  # cbreak: replay_keys, tests
 
 ESC = 0x1B
 DIRECTIONS = {"up": (0.0, 1.0), "down": (0.0, -1.0), "left": (-1.0, 0.0), "right": (1.0, 0.0)}
@@ -59,7 +55,7 @@ _PLAIN = {
 }
 _ARROWS = {ord("A"): "up", ord("B"): "down", ord("C"): "right", ord("D"): "left"}
 _MAX_SEQUENCE = 32  # longer "escape sequences" are garbage; drop them rather than wait forever
-_READ_TIMEOUT_S = 0.05  # the reader thread's select timeout: how fast it notices a stop
+_READ_TIMEOUT_S = 0.05  # the reader thread's wait for keys: how fast it notices a stop
 KEYS_HELP = "arrows/WASD steer  +/- size  space start/stop  r new trial  p pause  m mark  q quit"
 
 
@@ -133,43 +129,6 @@ def _escape(buf: bytearray, i: int) -> tuple[int, str | None]:
     if intro == ESC:  # ESC ESC: the first one is a lone ESC; the second starts again
         return 1, None
     return 2, None  # Alt+key or another two-byte sequence
-
-
-def _unavailable(reason: str) -> DeviceError:
-    return DeviceError(f"keyboard input {reason}; allowed instead: --input {HEADLESS_KINDS}")
-
-
-@contextmanager
-def cbreak(fd: int) -> Iterator[None]:
-    """Put the terminal on fd in cbreak mode; restore its saved attributes afterwards, always.
-
-    No echo, no line buffering (VMIN = 1, VTIME = 0), signals kept. Entering and restoring use
-    TCSANOW: keys typed ahead stay readable, and a stopped output (Ctrl-S) cannot block the exit.
-    """
-    if termios is None:
-        raise _unavailable("is unavailable on this system (it needs a POSIX terminal)")
-    try:
-        is_tty = os.isatty(fd)
-    except (OSError, ValueError, TypeError):
-        is_tty = False
-    if not is_tty:
-        raise _unavailable(f"needs a terminal (descriptor {fd} is not one)")
-    try:
-        saved = termios.tcgetattr(fd)
-        mode = termios.tcgetattr(fd)
-        mode[3] &= ~(termios.ECHO | termios.ICANON)
-        mode[6][termios.VMIN] = 1
-        mode[6][termios.VTIME] = 0
-        termios.tcsetattr(fd, termios.TCSANOW, mode)
-    except termios.error as e:
-        raise _unavailable(f"cannot set up the terminal ({e})") from None
-    try:
-        yield
-    finally:
-        try:
-            termios.tcsetattr(fd, termios.TCSANOW, saved)
-        except (termios.error, OSError):
-            pass  # the terminal is gone: nothing left to restore, and the first error matters
 
 
 class _Key:
@@ -302,12 +261,12 @@ class KeyboardInput(Input):
             try:
                 fd = sys.stdin.fileno()
             except (AttributeError, OSError, ValueError):
-                raise _unavailable("needs a terminal (standard input is not one)") from None
+                raise unavailable("needs a terminal (standard input is not one)") from None
         with ExitStack() as stack:
-            stack.enter_context(cbreak(fd))
+            source = stack.enter_context(key_source(fd))
             self._stop.clear()
             self._thread = threading.Thread(
-                target=self._read_loop, args=(fd,), name="swarm-keyboard", daemon=True
+                target=self._read_loop, args=(source,), name="swarm-keyboard", daemon=True
             )
             self._thread.start()
             stack.callback(self._stop_thread)
@@ -325,20 +284,16 @@ class KeyboardInput(Input):
             self._thread.join(timeout=1.0)
             self._thread = None
 
-    def _read_loop(self, fd: int) -> None:
+    def _read_loop(self, source: KeySource) -> None:
         try:
             while not self._stop.is_set():
-                ready, _, _ = select.select([fd], [], [], _READ_TIMEOUT_S)
-                if not ready:
+                if not source.wait(_READ_TIMEOUT_S):
                     with self._lock:  # no more bytes came: a pending ESC was a lone ESC
                         if self._decoder.pending:
                             self._decoder.flush()
                     continue
-                try:
-                    data = os.read(fd, 1024)
-                except OSError:
-                    data = b""  # EIO: the terminal hung up
-                if not data:  # the terminal is gone: end the session so its log is kept
+                data = source.read()
+                if data is None:  # the terminal is gone: end the session so its log is kept
                     with self._lock:
                         self._commands.append("quit")
                     return

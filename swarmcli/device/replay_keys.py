@@ -8,12 +8,11 @@ decoder.
 
 from __future__ import annotations
 
-import os
-import select
 import time
 from contextlib import ExitStack
 
-from swarmcli.device.keyboard import KeyDecoder, cbreak
+from swarmcli.device.key_source import KeySource, key_source
+from swarmcli.device.keyboard import KeyDecoder
 
 KEYS_HELP = ("space pause  . step  ←/→ 1 s  +/- speed  [/] event  r restart  q quit")
 _NAMES = {"toggle": "pause", "pause": "pause", "more": "faster", "up": "faster",
@@ -45,18 +44,19 @@ class ReplayKeys:
 
 
 class TerminalKeys:
-    """Keys from a terminal in cbreak mode; ``wait`` is the player's sleep (it returns early
-    when a key comes) and ``poll`` its key input. A context manager."""
+    """Keys from a terminal in cbreak mode (or a Windows console); ``wait`` is the player's
+    sleep (it returns early when a key comes) and ``poll`` its key input. A context manager."""
 
     def __init__(self, fd: int):
         self.fd = fd
         self.keys = ReplayKeys()
         self._stack: ExitStack | None = None
+        self._source: KeySource | None = None
         self._closed = False
 
     def __enter__(self) -> TerminalKeys:
         with ExitStack() as stack:
-            stack.enter_context(cbreak(self.fd))
+            self._source = stack.enter_context(key_source(self.fd))
             self._stack = stack.pop_all()
         return self
 
@@ -66,21 +66,18 @@ class TerminalKeys:
             stack.close()
 
     def wait(self, timeout_s: float) -> None:
-        if not self._closed:
-            select.select([self.fd], [], [], max(timeout_s, 0.0))
+        if not self._closed and self._source is not None:
+            self._source.wait(max(timeout_s, 0.0))
         else:
             time.sleep(max(timeout_s, 0.0))
 
     def poll(self) -> list[str]:
-        if self._closed:
+        if self._closed or self._source is None:
             return ["quit"]
         out: list[str] = []
-        while select.select([self.fd], [], [], 0)[0]:
-            try:
-                data = os.read(self.fd, 1024)
-            except OSError:
-                data = b""
-            if not data:  # the terminal is gone
+        while self._source.wait(0.0):
+            data = self._source.read()
+            if data is None:  # the terminal is gone
                 self._closed = True
                 return [*out, "quit"]
             out += self.keys.feed(data)
