@@ -40,6 +40,7 @@ from swarmcli.device.falcon.grip import (
     guide_force,
     spring_force,
 )
+from swarmcli.device.falcon.motors import motor_commands
 from swarmcli.errors import DeviceError, ParameterError, SwarmError
 
 MODES = ("spring", "guide", "off")
@@ -260,7 +261,7 @@ class HapticLoop:
                                  self.mapping.half_range_m)
         force = clamp_force(force, self.max_force_N)
         try:
-            motors = kinematics.motor_commands(p, force)
+            motors = motor_commands(p, force)
         except kinematics.KinematicsError:
             return None
         return force, tuple(int(m) for m in motors)

@@ -1,4 +1,4 @@
-"""Kinematics of the Novint Falcon (a delta arm): inverse, forward, Jacobian, force -> motors.
+"""Kinematics of the Novint Falcon (a delta arm): inverse, forward, Jacobian.
 
 The model is the one libnifalcon uses (after R.E. Stamper's thesis), restated from the fact sheet
 (`falcon-protocol.md` section 6). Frame: metres, x right, y up, z towards the user; arm 1 on top,
@@ -7,10 +7,7 @@ encoder count is N = (theta1 [deg] - 35) / 0.0364347 after homing.
 
 Jacobian: libnifalcon's z column uses sin(theta2)^2 where the derivative of its own inverse
 kinematics gives sin(theta2) * sin(theta3); swarm uses the corrected term, and its motor commands
-are the correct tau = J^T F. ``lnf=True`` gives libnifalcon's own (wrong) force vectors instead:
-its z column, and the matrix its ``getForces`` really applies (it transposes J in place on
-column-major storage, so the upper triangle is overwritten before it is read and the matrix used
-is the symmetric one built from J's lower triangle).
+(``motors.py``) are the correct tau = J^T F. ``lnf=True`` gives libnifalcon's z column instead.
 
 Forward kinematics (``forward``): with the three theta1 known, each arm's knee is fixed and the
 grip lies on a torus around it. These closure equations (the inverse kinematics restated) are
@@ -37,8 +34,6 @@ import math
 from typing import cast
 
 import numpy as np
-
-from swarmcli.device.falcon.codec import MOTOR_LIMIT
 
 WORKSPACE_CENTRE_M = (0.0, 0.0, 0.125)
 WORKSPACE_HALF_M = 0.05
@@ -418,75 +413,3 @@ def forward_xyz(encoders, guess=None) -> tuple[float, float, float]:
 _HALF_COUNT_CUBE = tuple(sorted(((s0, s1, s2) for s0 in (-1, 0, 1) for s1 in (-1, 0, 1)
                                  for s2 in (-1, 0, 1) if (s0, s1, s2) != (0, 0, 0)),
                                 key=lambda s: -(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])))
-
-
-def motor_commands(p, force_N, gain: float = 10000.0, limit: int = MOTOR_LIMIT,
-                   lnf: bool = False) -> tuple[int, int, int]:
-    """Motor commands that render the Cartesian force ``force_N`` (N) with the grip at p (m).
-
-    tau = J^T F (N m at the arms), command = -gain * tau, scaled uniformly (direction kept) so
-    that no command exceeds ``limit`` (the largest one is then +-limit), then truncated towards
-    zero like libnifalcon. The haptic loop calls this every millisecond, so it works in floats:
-    J^T F = M^-T F with M = dtheta/dp, solved by Cramer's rule (``_motor_commands_matrix``, the
-    numpy matrix version, is its reference in the tests: the same integers).
-    ``lnf=True`` replaces J^T F by what libnifalcon's ``getForces`` computes: tau = S F, S the
-    symmetric matrix of the lower triangle of its Jacobian (with its sin(theta2)^2 z column).
-    These are libnifalcon's (wrong) motor vectors, a median 14 deg away from J^T F (random force
-    directions over the reachable +-5 cm workspace): a reference for comparisons, never a force
-    to render. They are libnifalcon's integers but where a command lies within about 1e-9 of an
-    integer (it codes pi as 3.14159265 and inverts J its own way, which moves the last bits),
-    and within ``limit``: beyond it libnifalcon scales only above 30 N m and sends the rest
-    unclamped, where this scales uniformly as above.
-    """
-    f = _as_force(force_N)
-    if not (math.isfinite(gain) and limit >= 0):
-        raise KinematicsError(f"gain {gain!r} and limit {limit!r} must be finite and >= 0")
-    if lnf:
-        return _motor_commands_matrix(p, f, gain, limit, lnf=True)
-    x, y, z = _as_point(p)
-    arms = _state(x, y, z)
-    if arms is None:
-        raise _out_of_reach(x, y, z)
-    m = _m_rows(arms)
-    tau = None if m is None else _solve3(m[0::3] + m[1::3] + m[2::3], *f)  # M^T tau = F
-    if tau is None:
-        raise KinematicsError(f"position {(x, y, z)} m is singular")
-    return _counts((-gain * tau[0], -gain * tau[1], -gain * tau[2]), limit, f, (x, y, z))
-
-
-def _motor_commands_matrix(p, f: tuple[float, float, float], gain: float, limit: int,
-                           lnf: bool) -> tuple[int, int, int]:
-    """``motor_commands`` through the Jacobian as a numpy matrix: libnifalcon's vectors with
-    ``lnf=True``; with False, the reference that the float version is checked against."""
-    j = jacobian(p, lnf=lnf)
-    if lnf:  # J.setTranspose(J.getData()) on column-major storage: the lower triangle mirrored
-        tau = (np.tril(j) + np.tril(j, -1).T) @ np.array(f)
-    else:
-        tau = j.T @ np.array(f)
-    c0, c1, c2 = (-gain * tau).tolist()
-    return _counts((c0, c1, c2), limit, f, _as_point(p))
-
-
-def _as_force(force_N) -> tuple[float, float, float]:
-    try:
-        fx, fy, fz = (float(v) for v in force_N)
-    except (TypeError, ValueError):
-        fx = fy = fz = math.nan
-    if not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
-        raise KinematicsError(f"a force is 3 finite numbers in newtons, got {force_N!r}")
-    return fx, fy, fz
-
-
-def _counts(cmd: tuple[float, float, float], limit: int, f, p) -> tuple[int, int, int]:
-    """Commands scaled uniformly to within +-limit, truncated towards zero."""
-    peak = max(abs(cmd[0]), abs(cmd[1]), abs(cmd[2]))
-    if not math.isfinite(peak):
-        raise KinematicsError(f"force {f} N at {p} m is not renderable")
-    if peak > limit:
-        # The largest is the limit itself: c * (limit / peak) can round it to just below, and
-        # truncation would then send limit - 1 or not, by the last bit of the Jacobian.
-        scale = limit / peak
-        cmd = cast("tuple[float, float, float]", tuple(
-            math.copysign(limit, c) if abs(c) == peak else c * scale for c in cmd))
-    c0, c1, c2 = (max(-limit, min(limit, int(c))) for c in cmd)
-    return c0, c1, c2

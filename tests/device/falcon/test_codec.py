@@ -20,6 +20,7 @@ from swarmcli.device.falcon.codec import (
     encode_command,
     encode_reply,
 )
+from swarmcli.device.falcon.motors import motor_commands
 
 GOLDEN_COMMAND = b"<EGAAMJPPAAAADA>"
 GOLDEN_REPLY = b"<MPNPMPNPMPNP\xb5A>"
@@ -160,7 +161,7 @@ forces = st.tuples(*[st.floats(-1e6, 1e6, allow_nan=False)] * 3)
 @given(inside, forces, st.floats(1.0, 1e6))
 def test_no_encoded_command_exceeds_the_limit_for_any_force(p, f, gain):
     try:
-        motors = kinematics.motor_commands(p, f, gain=gain)
+        motors = motor_commands(p, f, gain=gain)
     except kinematics.KinematicsError:
         return  # outside the reach or singular: the haptic loop sends zero force then
     assert max(abs(m) for m in motors) <= MOTOR_LIMIT

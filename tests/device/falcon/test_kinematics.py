@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarmcli.device.falcon import kinematics as k
+from swarmcli.device.falcon import motors
 from swarmcli.device.falcon.codec import MOTOR_LIMIT
 
 
@@ -56,7 +57,7 @@ def test_angles_of_inverts_the_encoder_formula():
     ((0, 0, 1), False, (-241, -241, -241)),
 ])
 def test_force_to_motor_vectors(force, lnf, expected):
-    assert k.motor_commands((0.0, 0.0, 0.11), force, lnf=lnf) == expected
+    assert motors.motor_commands((0.0, 0.0, 0.11), force, lnf=lnf) == expected
 
 
 @pytest.mark.parametrize("p", [(0.02, -0.01, 0.13), (-0.03, 0.025, 0.09), (0.035, 0.03, 0.16)])
@@ -65,7 +66,7 @@ def test_libnifalcon_vectors_use_the_lower_triangle_mirrored(p):
     # what J.setTranspose(J.getData()) leaves: element (r, c) = J[max(r, c), min(r, c)]
     s = np.array([[j[max(r, c), min(r, c)] for c in range(3)] for r in range(3)])
     for f in np.eye(3) * 0.05:
-        assert k.motor_commands(p, f, lnf=True) == tuple(int(v) for v in -10000.0 * (s @ f))
+        assert motors.motor_commands(p, f, lnf=True) == tuple(int(v) for v in -10000.0 * (s @ f))
     # ... which is not J^T F: the force libnifalcon renders points elsewhere
     f = np.array([0.0, 0.1, 0.0])
     lnf, right = -10000.0 * (s @ f), -10000.0 * (j.T @ f)
@@ -272,7 +273,7 @@ def test_forward_gives_the_same_pose_from_any_guess(p, offset):
 @given(inside, st.tuples(*[st.floats(-50, 50)] * 3))
 def test_motor_commands_scale_uniformly_to_the_limit(p, f):
     full = -10000.0 * (k.jacobian(p).T @ np.asarray(f))
-    got = np.array(k.motor_commands(p, f))
+    got = np.array(motors.motor_commands(p, f))
     assert np.max(np.abs(got)) <= MOTOR_LIMIT
     peak = np.max(np.abs(full))
     if peak > MOTOR_LIMIT:
@@ -284,4 +285,4 @@ def test_motor_commands_scale_uniformly_to_the_limit(p, f):
 
 def test_motor_commands_refuse_non_finite_forces():
     with pytest.raises(k.KinematicsError):
-        k.motor_commands((0, 0, 0.11), (float("inf"), 0, 0))
+        motors.motor_commands((0, 0, 0.11), (float("inf"), 0, 0))

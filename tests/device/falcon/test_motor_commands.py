@@ -8,7 +8,7 @@ import random
 
 import pytest
 
-from swarmcli.device.falcon import codec, driver, grip, haptics, kinematics
+from swarmcli.device.falcon import codec, driver, grip, haptics, kinematics, motors
 from swarmcli.device.falcon.codec import MOTOR_LIMIT, Reply
 from swarmcli.device.falcon.grip import GripMapping
 from swarmcli.device.falcon.haptics import HapticLoop
@@ -18,7 +18,7 @@ CX, CY, CZ = WORKSPACE_CENTRE_M
 
 
 def reference(p, f, gain=10000.0, limit=MOTOR_LIMIT):
-    return kinematics._motor_commands_matrix(p, kinematics._as_force(f), gain, limit, lnf=False)
+    return motors._motor_commands_matrix(p, motors._as_force(f), gain, limit, lnf=False)
 
 
 def reachable_sample(n: int, seed: int) -> list[tuple[float, float, float]]:
@@ -39,7 +39,7 @@ def test_float_commands_are_the_matrix_commands_over_the_workspace():
     for p in reachable_sample(20000, seed=4):
         size = rng.choice((0.0, 0.01, 0.3, 1.0, 3.0, 9.0, 50.0))  # N; 0 is zero force
         f = tuple(size * rng.uniform(-1.0, 1.0) for _ in range(3))
-        got = kinematics.motor_commands(p, f)
+        got = motors.motor_commands(p, f)
         assert got == reference(p, f), (p, f)
         assert all(type(c) is int for c in got)
         peak = max(abs(c) for c in got)
@@ -54,7 +54,7 @@ def test_at_the_clamp_the_largest_command_is_the_limit(limit):
     # c * (limit / peak) rounds just below the limit for some c; truncated, that was limit - 1
     for p in reachable_sample(2000, seed=limit):
         f = (300.0, -200.0, 100.0)
-        got = kinematics.motor_commands(p, f, limit=limit)
+        got = motors.motor_commands(p, f, limit=limit)
         assert max(abs(c) for c in got) == limit
         assert got == reference(p, f, limit=limit)
 
@@ -62,18 +62,18 @@ def test_at_the_clamp_the_largest_command_is_the_limit(limit):
 def test_gain_and_limit_reach_both_versions_alike():
     p, f = (0.01, -0.02, 0.13), (1.0, -2.0, 0.5)
     for gain, limit in ((1.0, MOTOR_LIMIT), (10000.0, 0), (-5000.0, 2000), (1e6, 100)):
-        assert kinematics.motor_commands(p, f, gain, limit) == reference(p, f, gain, limit)
+        assert motors.motor_commands(p, f, gain, limit) == reference(p, f, gain, limit)
 
 
 @pytest.mark.parametrize("bad", [(1.0, 2.0), "abc", None, (1.0, math.nan, 0.0)])
 def test_a_bad_force_is_refused_in_one_line(bad):
     with pytest.raises(kinematics.KinematicsError, match=r"^a force is 3 finite numbers"):
-        kinematics.motor_commands((0.0, 0.0, 0.11), bad)
+        motors.motor_commands((0.0, 0.0, 0.11), bad)
 
 
 def test_out_of_reach_is_refused_like_the_jacobian():
     with pytest.raises(kinematics.KinematicsError, match="outside the Falcon's reach"):
-        kinematics.motor_commands((0.0, 0.0, 0.4), (1.0, 0.0, 0.0))
+        motors.motor_commands((0.0, 0.0, 0.4), (1.0, 0.0, 0.0))
 
 
 def test_forward_xyz_is_forward_as_floats():
@@ -85,7 +85,7 @@ def test_forward_xyz_is_forward_as_floats():
 
 
 class NoNumpy:
-    """Stands in for numpy in kinematics: any use fails the test."""
+    """Stands in for numpy in kinematics and motors: any use fails the test."""
 
     def __getattr__(self, name: str):
         raise AssertionError(f"numpy used on the per-packet path: np.{name}")
@@ -126,6 +126,7 @@ def test_the_haptic_loop_calls_no_numpy_per_packet(monkeypatch, mode):
     loop.heartbeat()
     loop.step()  # the first pose comes from the seed table (numpy is allowed there)
     monkeypatch.setattr(kinematics, "np", NoNumpy())
+    monkeypatch.setattr(motors, "np", NoNumpy())
     for _ in range(299):
         loop.heartbeat()
         assert loop.step()
