@@ -6,7 +6,9 @@ live view at "waiting" and count as the first trial's wall time. So every sessio
 them first: ``KernelWarmup`` runs ``core.compile.warm_kernels`` in a background thread as
 soon as a session opens (the live loop shows it and starts the trial the moment it is done;
 a headless trial and a sweep start it before they prepare the flow field), and ``announce``
-waits for it, saying so on stderr when it is a compile rather than a cache load.
+waits for it, saying so on stderr whenever the run waited for a compile rather than a cache
+load: also when the compile ended before ``announce`` was asked, while the setup was still
+running (numba compiles under one lock per process, so the setup's own kernels waited for it).
 """
 
 from __future__ import annotations
@@ -73,15 +75,32 @@ def load_cached_kernels() -> bool:
     return True
 
 
+def cache_looks_cold() -> bool:
+    """Whether numba would compile the kernels now rather than load them (its cache lacks the
+    minor loop, ``core.compile.kernels_look_cached``); False where numba compiles nothing
+    (NUMBA_DISABLE_JIT)."""
+    from numba.core import config
+
+    if config.DISABLE_JIT:
+        return False
+    from swarmcli.core.compile import kernels_look_cached
+
+    return not kernels_look_cached()
+
+
 class KernelWarmup:
     """``warm_kernels`` in a daemon thread, started on creation; ask ``done`` and ``wait``."""
 
     def __init__(self, settings: TrialSettings | list[TrialSettings], *, guide: bool = False,
                  warm: Callable[..., Any] = _warm_kernels,
-                 clock: Callable[[], float] = time.monotonic):
-        """``settings``: of the trials to come (several: what any of them needs)."""
+                 clock: Callable[[], float] = time.monotonic,
+                 cold: Callable[[], bool] = cache_looks_cold):
+        """``settings``: of the trials to come (several: what any of them needs); ``cold``:
+        asked first in the thread, whether the kernels are to be compiled (``cold``)."""
         self._clock = clock
         self._warm = warm
+        self._cold = cold
+        self.cold = False  # the cache lacked the kernels when the warm-up started
         every = [needs(s, guide) for s in (settings if isinstance(settings, list) else
                                             [settings])]
         self._options = {"backend": every[0]["backend"],
@@ -97,6 +116,7 @@ class KernelWarmup:
 
     def _run(self) -> None:
         try:
+            self.cold = self._cold()
             self.report = self._warm(**self._options)
         except BaseException as e:  # re-raised in the thread that waits
             self._error = e
@@ -129,18 +149,24 @@ class KernelWarmup:
 
 def announce(job: KernelWarmup, write: Callable[[str], None] | None = None, *,
              terminal: bool = False) -> Any:
-    """Wait for a warm-up, telling the operator when it compiles. ``write`` gets the text (the
-    caller's stderr). On a terminal the line starts once the warm-up outlasts a cache load and
-    ends with the time it took; elsewhere the whole line is written at the end, and only if
-    kernels were compiled. Returns the ``CompileReport``."""
+    """Wait for a warm-up, telling the operator, in one line, whenever the run waited for a
+    compile: kernels were compiled in this process while the run was set up, or the cache
+    lacked them when it started (``job.cold``), however early the warm-up ended. ``write``
+    gets the text (the caller's stderr). On a terminal a warm-up still running once a cache
+    load would be over starts the line at once, and it ends with the time taken; otherwise
+    the whole line is written at the end. Returns the ``CompileReport``."""
     report = job.wait(max(0.0, COMPILING_AFTER_S - job.elapsed_s))
-    if report is not None:  # a cache load, or nothing to do
+    started = False  # the line's start is written already
+    if report is None:
+        if write is not None and terminal:
+            write(COMPILE_LINE)
+            started = True
+        report = job.wait()
+    if write is None:
         return report
-    if write is not None and terminal:
-        write(COMPILE_LINE)
-    report = job.wait()
-    if write is not None and (terminal or report.compiled):
-        took = (f" {job.elapsed_s:.1f} s\n" if report.compiled else
+    compiled = report.compiled > 0 or job.cold
+    if started or compiled:
+        took = (f" {job.elapsed_s:.1f} s\n" if compiled else
                 f" none needed, loaded from the cache in {job.elapsed_s:.1f} s\n")
-        write(took if terminal else COMPILE_LINE + took)
+        write(took if started else COMPILE_LINE + took)
     return report

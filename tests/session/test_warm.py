@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -29,8 +33,8 @@ def _slow(seconds: float, compiled: int):
     return warm_kernels
 
 
-def _job(seconds: float, compiled: int) -> warm.KernelWarmup:
-    return warm.KernelWarmup(resolve({}), warm=_slow(seconds, compiled))
+def _job(seconds: float, compiled: int, cold: bool = False) -> warm.KernelWarmup:
+    return warm.KernelWarmup(resolve({}), warm=_slow(seconds, compiled), cold=lambda: cold)
 
 
 def test_what_a_trial_needs_compiled():
@@ -65,6 +69,17 @@ def test_elsewhere_the_line_comes_whole_and_only_for_a_compile():
     warm.announce(_job(1.2, 0), out.append)  # a slow cache load
     warm.announce(_job(0.0, 0), out.append)
     assert out == []
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_a_compile_over_before_it_is_waited_for_is_still_one_line(terminal):
+    """A setup that outlasted the compile (numba's one lock: its own kernels waited for it)."""
+    for job in (_job(0.0, 5), _job(0.0, 0, cold=True)):  # cold: compiled before it counted
+        job.wait(5.0)
+        out: list[str] = []
+        warm.announce(job, out.append, terminal=terminal)
+        assert len(out) == 1 and out[0].startswith(warm.COMPILE_LINE), out
+        assert out[0].endswith(" s\n") and "none needed" not in out[0]
 
 
 def test_a_cache_load_says_nothing_even_on_a_terminal():
@@ -197,3 +212,27 @@ def test_the_background_compile_runs_beside_the_caller():
     assert not job.done() and job.wait(0.05) is None
     release.set()
     assert job.wait(5.0).compiled == 1 and job.done()
+
+
+def _steer(env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "swarmcli", "steer", "--headless", "--duration",
+                           "0.5", "--no-log", "--json"], env=env, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_a_first_run_says_it_compiled_and_a_warm_one_does_not(tmp_path):
+    """A fresh numba cache in a new process, stderr a pipe: the compile line, whether or not
+    the setup (a Navier-Stokes solve, on a cold flow cache too) outlasted the compile; then
+    with both caches warm, no such line."""
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        pytest.skip("numba compiles nothing")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}
+    env.update(NUMBA_CACHE_DIR=str(tmp_path / "numba"), SWARM_CACHE_DIR=str(tmp_path / "swarm"))
+    cold, hot = _steer(env), _steer(env)
+    assert cold.returncode == 0 and hot.returncode == 0, cold.stderr + hot.stderr
+    first, second = json.loads(cold.stdout), json.loads(hot.stdout)
+    assert first["kernels_compiled"] > 0 and second["kernels_compiled"] == 0
+    lines = [line for line in cold.stderr.splitlines() if warm.COMPILE_LINE in line]
+    assert len(lines) == 1 and lines[0].startswith(warm.COMPILE_LINE), cold.stderr
+    assert warm.COMPILE_LINE not in hot.stderr
+    assert "compiling" not in hot.stderr
