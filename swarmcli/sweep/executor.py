@@ -160,7 +160,8 @@ class Threaded(Generic[J, R]):
     def __call__(self, job: J) -> R:
         import numba
 
-        numba.set_num_threads(max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS)))
+        most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+        numba.set_num_threads(max(1, min(self.threads, most)))
         return self.fn(job)
 
 

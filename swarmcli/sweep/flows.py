@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from swarmcli.core.flow.field import pulse_speeds
 from swarmcli.errors import SwarmError
@@ -29,7 +30,7 @@ def check_names(plan: SweepPlan) -> None:
     """Every point's network loads and names its goal and start (before any flow is solved)."""
     from swarmcli.core.network.vessels import load_network
 
-    networks: dict[str, object] = {}
+    networks: dict[str, Any] = {}
     for p in plan.points:
         s = p.settings
         if s.flow_field is None or "network" in s.given:

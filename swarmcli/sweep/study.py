@@ -148,8 +148,8 @@ def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend:
     t1 = time.perf_counter()
     try:
         if say is not None and jobs:
-            left = sum(len(j.trials) for j in jobs)
-            say(f"running {left} of {plan.total_trials} trials on {backend.describe()}"
+            to_run = sum(len(j.trials) for j in jobs)
+            say(f"running {to_run} of {plan.total_trials} trials on {backend.describe()}"
                 + (f" ({skipped} done already)" if skipped else ""))
         if jobs:
             executor.run_tasks(jobs, run_job, backend, on_rows, pool)
