@@ -87,8 +87,9 @@ def check_log_scale(sample: int, threshold: int) -> None:
         raise ParameterError(f"--log-threshold {threshold}; allowed: a number of chains >= 0")
 
 
-# The trial options of swarm steer, shared by every command that runs trials (steer, sweep):
-# one definition each; ``trial_options`` collects their values for ``settings.resolve``.
+# The trial options of swarm steer, shared by every command that runs trials (steer, sweep,
+# warmup, sensitivity): one definition each, added to a command by with_trial_options;
+# ``trial_options`` collects their values for ``settings.resolve``.
 Network = Annotated[str | None, typer.Option(
     "--network", help="tree5, straight, y or a network file (JSON) [default: tree5]",
     rich_help_panel=TRIAL, show_default=False)]
@@ -150,10 +151,22 @@ MinorSteps = Annotated[int | None, param_option("minor-steps", PHYSICS)]
 GridSpacing = Annotated[float | None, param_option("grid-spacing", PHYSICS)]
 MeshSize = Annotated[float | None, param_option("mesh-size", PHYSICS)]
 FlowFieldPath = Annotated[Path | None, FLOW_FIELD_OPTION]
-TRIAL_KEYS = ("network", "goal", "start", "particles", "flow", "field", "gradient_limit",
-              "duration", "friction", "flow_model", "particle_diameter", "particle_density",
-              "chain_length", "viscosity", "fluid_density", "magnetization", "drag_diameter",
-              "dt", "minor_steps", "grid_spacing", "mesh_size", "flow_field")
+# the commands that run trials declare these two themselves (they read them by name)
+Config = Annotated[Path | None, typer.Option(
+    "--config", help="TOML file with the keys of swarm steer's options (options win)",
+    show_default=False)]
+Backend = Annotated[str, typer.Option(
+    "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU; pip install "
+    "'swarmcli[gpu]')", rich_help_panel=PHYSICS)]
+
+TRIAL_OPTIONS: dict[str, Any] = {
+    "network": Network, "goal": Goal, "start": Start, "particles": Particles, "flow": Flow,
+    "field": Field, "gradient_limit": GradientLimit, "duration": Duration,
+    "friction": Friction, "flow_model": FlowModel, "particle_diameter": ParticleDiameter,
+    "particle_density": ParticleDensity, "chain_length": ChainLength, "viscosity": Viscosity,
+    "fluid_density": FluidDensity, "magnetization": Magnetization,
+    "drag_diameter": DragDiameter, "dt": Dt, "minor_steps": MinorSteps,
+    "grid_spacing": GridSpacing, "mesh_size": MeshSize, "flow_field": FlowFieldPath}
 
 
 # The physics options (README, Physics options): added to a command by with_physics_options.
@@ -165,31 +178,48 @@ PHYSICS_OPTIONS: dict[str, Any] = {
     "pulse": Pulse}
 
 
-def with_physics_options(command):
-    """The command with the physics options (PHYSICS_OPTIONS) among its parameters; it gets
-    their values as its keyword ``physics`` (name -> value, None: not given), which
-    ``trial_options`` takes from its ``locals()``."""
+def _with_options(command, options: dict[str, Any], keyword: str):
+    """The command with ``options`` (name -> Annotated type; default None) among its
+    parameters, where its parameter ``keyword`` stands (so in --help's order); it gets their
+    values as that keyword (name -> value, None: not given)."""
     own = inspect.signature(command, eval_str=True)
-    added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None,
-                               annotation=annotation)
-             for name, annotation in PHYSICS_OPTIONS.items()]
+    params = list(own.parameters.values())
+    at = [p.name for p in params].index(keyword)
+    added = [inspect.Parameter(name, params[at].kind, default=None, annotation=annotation)
+             for name, annotation in options.items()]
+    params[at:at + 1] = added
 
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
-        physics = {name: kwargs.pop(name, None) for name in PHYSICS_OPTIONS}
-        return command(*args, physics=physics, **kwargs)
+        values = {name: kwargs.pop(name, None) for name in options}
+        return command(*args, **{keyword: values}, **kwargs)
 
-    wrapper.__signature__ = own.replace(  # type: ignore[attr-defined]
-        parameters=[*(p for p in own.parameters.values() if p.name != "physics"), *added])
-    wrapper.__annotations__ = {**{p.name: p.annotation for p in own.parameters.values()
-                                  if p.name != "physics"}, **PHYSICS_OPTIONS}
+    wrapper.__signature__ = own.replace(parameters=params)  # type: ignore[attr-defined]
+    wrapper.__annotations__ = {p.name: p.annotation for p in params}
     return wrapper
 
 
+def with_physics_options(command):
+    """The command with the physics options (PHYSICS_OPTIONS) in the place of its parameter
+    ``physics``, which gets their values (name -> value, None: not given) for
+    ``trial_options`` to take from its ``locals()``."""
+    return _with_options(command, PHYSICS_OPTIONS, "physics")
+
+
+def with_trial_options(*names: str):
+    """A decorator: the command with the trial options (TRIAL_OPTIONS; only ``names`` where
+    given) in the place of its parameter ``trial_values``, which gets their values (name ->
+    value, None: not given) for ``trial_options`` to take from its ``locals()``."""
+    chosen = {name: TRIAL_OPTIONS[name] for name in names or TRIAL_OPTIONS}
+    return lambda command: _with_options(command, chosen, "trial_values")
+
+
 def trial_options(values: dict[str, Any]) -> dict[str, Any]:
-    """The trial options among a command's arguments (``locals()``, with its ``physics``),
-    as ``resolve`` takes them (None: not given)."""
-    out = {k: values[k] for k in TRIAL_KEYS}
+    """The trial options among a command's arguments (``locals()``, with its
+    ``trial_values`` and ``physics``), as ``resolve`` takes them (None: not given; a trial
+    option the command lacks is not given)."""
+    out: dict[str, Any] = dict.fromkeys(TRIAL_OPTIONS)
+    out.update(values.get("trial_values") or {})
     out.update(values.get("physics") or {})
     for key in ("flow_field", "chain_table"):
         if out.get(key) is not None:

@@ -12,14 +12,11 @@ from typing import Annotated, Any
 import typer
 
 from swarmcli.cli.options import (
-    Duration,
-    FlowModel,
-    Goal,
-    Network,
-    Particles,
+    Config,
     reports_errors,
     trial_options,
     with_physics_options,
+    with_trial_options,
 )
 from swarmcli.cli.sweep import (
     OUT,
@@ -33,11 +30,6 @@ from swarmcli.cli.sweep import (
 )
 
 STUDY = "Study"
-# trial_options reads these keys of the command's locals; the others are not options here
-NOT_HERE = ("flow", "field", "gradient_limit", "friction", "particle_diameter",
-            "particle_density", "chain_length", "viscosity", "fluid_density", "magnetization",
-            "drag_diameter", "dt", "minor_steps", "grid_spacing", "mesh_size", "flow_field",
-            "start")
 
 
 def _say(line: str) -> None:
@@ -46,6 +38,8 @@ def _say(line: str) -> None:
 
 @reports_errors
 @with_physics_options
+# the operating points (--at) set the flow, start and the rest; these trial options stay
+@with_trial_options("network", "goal", "particles", "duration", "flow_model")
 def sensitivity(
     at: Annotated[list[str] | None, typer.Option(
         "--at", help="an operating point: fig7 or fig8 (every point of the paper's study), or "
@@ -79,14 +73,8 @@ def sensitivity(
     workers: Workers = None,
     scheduler: Scheduler = None,
     dask: Dask = None,
-    network: Network = None,
-    goal: Goal = None,
-    particles: Particles = None,
-    duration: Duration = None,
-    flow_model: FlowModel = None,
-    config: Annotated[Path | None, typer.Option(
-        "--config", help="TOML file with the keys of swarm steer's options: the baseline "
-        "(options win)", show_default=False)] = None,
+    trial_values: dict[str, Any] | None = None,  # with_trial_options
+    config: Config = None,
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """Change one assumption of the model at a time and see what it does to success.
@@ -100,8 +88,7 @@ def sensitivity(
     from swarmcli.sweep.executor import choose
     from swarmcli.sweep.sensitivity import FILE, analyse, make_sensitivity_plan, table
 
-    values = {**locals(), **dict.fromkeys(NOT_HERE)}
-    options = trial_options(values)
+    options = trial_options(locals())
     plan = make_sensitivity_plan(options, config, at=at, assumptions=assumption, morris=morris,
                                  levels=levels, trials=trials, controller=controller, seed=seed)
     backend = choose(workers, scheduler, dask)

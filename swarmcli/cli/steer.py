@@ -19,29 +19,8 @@ from swarmcli.cli.options import (
     LOG_SAMPLE_OPTION,
     LOG_THRESHOLD_OPTION,
     NO_CACHE_OPTION,
-    PHYSICS,
-    ChainLength,
-    DragDiameter,
-    Dt,
-    Duration,
-    Field,
-    Flow,
-    FlowFieldPath,
-    FlowModel,
-    FluidDensity,
-    Friction,
-    Goal,
-    GradientLimit,
-    GridSpacing,
-    Magnetization,
-    MeshSize,
-    MinorSteps,
-    Network,
-    ParticleDensity,
-    ParticleDiameter,
-    Particles,
-    Start,
-    Viscosity,
+    Backend,
+    Config,
     check_log_scale,
     param_option,
     reports_errors,
@@ -49,14 +28,12 @@ from swarmcli.cli.options import (
     trial_options,
     warn,
     with_physics_options,
+    with_trial_options,
 )
 from swarmcli.errors import ParameterError
 
 LOG = "Session log"
 FALCON = "Falcon"
-BACKEND_OPTION = typer.Option(
-    "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU; pip install "
-    "'swarmcli[gpu]')", rich_help_panel=PHYSICS)
 
 
 def with_backend(settings, backend: str):
@@ -70,6 +47,7 @@ def with_backend(settings, backend: str):
 
 @reports_errors
 @with_physics_options
+@with_trial_options()
 def steer(
     headless: Annotated[bool, typer.Option(
         "--headless", help="Run one trial as fast as the machine allows, without the view "
@@ -83,33 +61,10 @@ def steer(
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
         "keyboard until q, with a Falcon until Ctrl-C]", show_default=False)] = None,
-    network: Network = None,
-    goal: Goal = None,
-    start: Start = None,
-    particles: Particles = None,
     seed: Annotated[int | None, param_option("seed")] = None,
-    flow: Flow = None,
-    field: Field = None,
-    gradient_limit: GradientLimit = None,
-    duration: Duration = None,
-    friction: Friction = None,
-    flow_model: FlowModel = None,
-    particle_diameter: ParticleDiameter = None,
-    particle_density: ParticleDensity = None,
-    chain_length: ChainLength = None,
-    viscosity: Viscosity = None,
-    fluid_density: FluidDensity = None,
-    magnetization: Magnetization = None,
-    drag_diameter: DragDiameter = None,
-    dt: Dt = None,
-    minor_steps: MinorSteps = None,
-    grid_spacing: GridSpacing = None,
-    mesh_size: MeshSize = None,
-    flow_field: FlowFieldPath = None,
+    trial_values: dict[str, Any] | None = None,  # with_trial_options
     no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
-    config: Annotated[Path | None, typer.Option(
-        "--config", help="TOML file with the same keys as these options (options win)",
-        show_default=False)] = None,
+    config: Config = None,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print exactly one JSON object with the outcome on stdout.")] = False,
     log: Annotated[Path | None, typer.Option(
@@ -146,7 +101,7 @@ def steer(
     falcon: Annotated[str | None, typer.Option(
         "--falcon", help="which Falcon: INDEX (0, 1, ...) or SERIAL [default: the first]",
         rich_help_panel=FALCON, show_default=False)] = None,
-    backend: Annotated[str, BACKEND_OPTION] = "cpu",
+    backend: Backend = "cpu",
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """Steer the swarm through a network: live in the terminal view, or headless.

@@ -16,33 +16,14 @@ from swarmcli.cli.options import (
     LOG_FULL_OPTION,
     LOG_SAMPLE_OPTION,
     LOG_THRESHOLD_OPTION,
-    ChainLength,
-    DragDiameter,
-    Dt,
-    Duration,
-    Field,
-    Flow,
-    FlowFieldPath,
-    FlowModel,
-    FluidDensity,
-    Friction,
-    Goal,
-    GradientLimit,
-    GridSpacing,
-    Magnetization,
-    MeshSize,
-    MinorSteps,
-    Network,
-    ParticleDensity,
-    ParticleDiameter,
-    Particles,
-    Start,
-    Viscosity,
+    Backend,
+    Config,
     reports_errors,
     solve_progress,
     trial_options,
     warn,
     with_physics_options,
+    with_trial_options,
 )
 from swarmcli.errors import EXIT_INTERRUPTED
 
@@ -87,6 +68,7 @@ def default_out(preset: str | None, now: dt.datetime | None = None,
 
 @reports_errors
 @with_physics_options
+@with_trial_options()
 def sweep(
     vary: Annotated[list[str] | None, typer.Option(
         "--vary", help="NAME=a,b,c or NAME=lo:hi:step (inclusive), repeatable; NAME is a "
@@ -128,35 +110,9 @@ def sweep(
     workers: Workers = None,
     scheduler: Scheduler = None,
     dask: Dask = None,
-    network: Network = None,
-    goal: Goal = None,
-    start: Start = None,
-    particles: Particles = None,
-    flow: Flow = None,
-    field: Field = None,
-    gradient_limit: GradientLimit = None,
-    duration: Duration = None,
-    friction: Friction = None,
-    flow_model: FlowModel = None,
-    particle_diameter: ParticleDiameter = None,
-    particle_density: ParticleDensity = None,
-    chain_length: ChainLength = None,
-    viscosity: Viscosity = None,
-    fluid_density: FluidDensity = None,
-    magnetization: Magnetization = None,
-    drag_diameter: DragDiameter = None,
-    dt: Dt = None,
-    minor_steps: MinorSteps = None,
-    grid_spacing: GridSpacing = None,
-    mesh_size: MeshSize = None,
-    flow_field: FlowFieldPath = None,
-    config: Annotated[Path | None, typer.Option(
-        "--config", help="TOML file with the keys of swarm steer's options (options win)",
-        show_default=False)] = None,
-    backend_name: Annotated[str, typer.Option(
-        "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU, pip install "
-        "'swarmcli[gpu]'; the trials of a grid point run as one batch, in this process)",
-        rich_help_panel=RUN)] = "cpu",
+    trial_values: dict[str, Any] | None = None,  # with_trial_options
+    config: Config = None,
+    backend: Backend = "cpu",
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """Run a grid of headless trials with an autopilot: the paper's Figs. 7 and 8 or any study.
@@ -165,7 +121,8 @@ def sweep(
     trial's row goes to summary.csv as it finishes, its session log to logs/, and
     summary.json holds the mean and SD of success per point. A rerun of the same command
     with the same --out resumes an interrupted sweep. Flow fields are solved (or read from
-    the cache) once, before the trials start.
+    the cache) once, before the trials start. With --backend cuda the trials of a grid point
+    run as one batch, in this process.
     """
     from swarmcli.sweep.executor import choose
     from swarmcli.sweep.plan import make_plan
@@ -174,13 +131,13 @@ def sweep(
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
                      controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
                      log_scale=(log_sample, log_threshold, log_full), participants=participants)
-    backend = choose(workers, scheduler, dask)
-    if backend_name != "cpu":
-        plan, backend = on_backend(plan, backend_name, backend)
+    executor = choose(workers, scheduler, dask)
+    if backend != "cpu":
+        plan, executor = on_backend(plan, backend, executor)
     folder = out if out is not None else default_out(plan.preset)
     _say(f"{len(plan.points)} grid points x {plan.trials} trials = {plan.total_trials} trials "
          f"of autopilot {plan.controller} into {folder}")
-    result = run_study(plan, folder, force, backend, "sweep", _say)
+    result = run_study(plan, folder, force, executor, "sweep", _say)
     s = result.summary
     sim, wall = result.simulated_s, result.elapsed_s
     speed = (f", {sim:.0f} s simulated ({sim / wall:.0f}x real time)"

@@ -17,33 +17,13 @@ from typing import Annotated, Any
 import typer
 
 from swarmcli.cli.options import (
-    ChainLength,
-    DragDiameter,
-    Dt,
-    Duration,
-    Field,
-    Flow,
-    FlowFieldPath,
-    FlowModel,
-    FluidDensity,
-    Friction,
-    Goal,
-    GradientLimit,
-    GridSpacing,
-    Magnetization,
-    MeshSize,
-    MinorSteps,
-    Network,
-    ParticleDensity,
-    ParticleDiameter,
-    Particles,
-    Start,
-    Viscosity,
+    Config,
     reports_errors,
     solve_progress,
     trial_options,
     warn,
     with_physics_options,
+    with_trial_options,
 )
 
 BACKENDS = ("installed", "cpu", "cuda")
@@ -55,6 +35,7 @@ def _say(line: str) -> None:
 
 @reports_errors
 @with_physics_options
+@with_trial_options()
 def warmup(
     preset: Annotated[list[str] | None, typer.Option(
         "--preset", help="fig7 | fig8: the flow fields of a swarm sweep preset",
@@ -65,31 +46,8 @@ def warmup(
     backend: Annotated[str, typer.Option(
         "--backend", help="installed (cpu, and cuda where a GPU and numba-cuda are there) | "
         "cpu | cuda")] = "installed",
-    network: Network = None,
-    goal: Goal = None,
-    start: Start = None,
-    particles: Particles = None,
-    flow: Flow = None,
-    field: Field = None,
-    gradient_limit: GradientLimit = None,
-    duration: Duration = None,
-    friction: Friction = None,
-    flow_model: FlowModel = None,
-    particle_diameter: ParticleDiameter = None,
-    particle_density: ParticleDensity = None,
-    chain_length: ChainLength = None,
-    viscosity: Viscosity = None,
-    fluid_density: FluidDensity = None,
-    magnetization: Magnetization = None,
-    drag_diameter: DragDiameter = None,
-    dt: Dt = None,
-    minor_steps: MinorSteps = None,
-    grid_spacing: GridSpacing = None,
-    mesh_size: MeshSize = None,
-    flow_field: FlowFieldPath = None,
-    config: Annotated[Path | None, typer.Option(
-        "--config", help="TOML file with the keys of swarm steer's options (options win)",
-        show_default=False)] = None,
+    trial_values: dict[str, Any] | None = None,  # with_trial_options
+    config: Config = None,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print one JSON object with what was done.")] = False,
     physics: dict[str, Any] | None = None,  # with_physics_options
