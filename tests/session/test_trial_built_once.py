@@ -19,20 +19,10 @@ from swarmcli.session.realtime import LiveSession
 from swarmcli.session.settings import resolve
 from swarmcli.session.setup import open_log, prepare_flow
 from swarmcli.session.steering import run_live
+from tests.session.test_realtime import FakeClock
 
 OPTIONS = {"network": "y", "particles": 30, "duration": 0.4, "seed": 5,
            "flow-model": "poiseuille", "flow": 0.001, "input": "constant:300,-80"}
-
-
-class FakeClock:
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
-
-    def sleep(self, dt):
-        self.t += max(dt, 0.0)
 
 
 @pytest.fixture
