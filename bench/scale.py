@@ -7,7 +7,7 @@ run first and not timed (compilation, upload); then major steps of 25 minor step
 timed, at least 3 and at least 5e7 particle-steps (``--steps`` sets the number). The ratio
 column compares each run with the cpu run at the smallest N, measured in the same process.
 ``--baseline`` also runs, in the same process and on the same particles, the cpu kernel as it
-was before issue 9's optimisation (tests/core/reference_kernels.py, particles in their own
+was before issue 9's optimisation (tests/core/kernels/reference_kernels.py, particles in their own
 order), as backend "cpu-before", and reports each cpu run's speed-up over it.
 Issue 9's targets: cpu 2e8 particle-steps/s at 1e6 on the 2-core machine, cuda 5e9 at 1e7 on
 one H100 or H200.
@@ -95,7 +95,7 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
     from swarmcli.core.engine import swarm
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from tests.core import reference_kernels
+    from tests.core.kernels import reference_kernels
 
     real, sort_min = swarm.kernels.advance, swarm.SORT_MIN_PARTICLES
 

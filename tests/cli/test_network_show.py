@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from tests.core.test_network_info import BROKEN, LOOPED
+from tests.core.network.test_network_info import BROKEN, LOOPED
 
 runner = CliRunner()
 

@@ -19,7 +19,7 @@ device a product of floats is libdevice's ``dmul_rn`` (PTX ``mul.rn.f64``, which
 fused), of integers the plain product; in the simulator, and for the reader, it is ``a * b``.
 The PTX of ``advance`` then has no ``fma.rn.f64`` but the ones inside libdevice's own
 ``hypot`` (which only the wall bounce's grid-normal fallback calls, and which may differ from
-the C library's in the last bit); tests/core/test_kernels_cuda.py counts them where NVVM is
+the C library's in the last bit); tests/core/kernels/test_kernels_cuda.py counts them where NVVM is
 installed.
 
 ``advance`` is kept in numba's on-disk cache, as the CPU kernels are (``cache=True``; numba

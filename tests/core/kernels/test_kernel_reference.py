@@ -23,7 +23,7 @@ from swarmcli.core.kernels import minor_loop as kernels
 from swarmcli.core.kernels import raster as kernels_raster
 from swarmcli.core.model.params import Params
 from swarmcli.core.network.vessels import load_network
-from tests.core import reference_kernels as reference
+from tests.core.kernels import reference_kernels as reference
 
 POSITION_TOL_M = 1e-12
 TIME_TOL_S = 1e-12

@@ -223,7 +223,7 @@ def test_a_hole_of_no_area_left_by_the_union_is_no_wall_and_the_network_meshes()
     the mesher returned no triangles: such holes are rounding, not walls, and are dropped."""
     from pathlib import Path
 
-    path = Path(__file__).parents[1] / "data" / "networks" / "chip-imported.json"
+    path = Path(__file__).parents[2] / "data" / "networks" / "chip-imported.json"
     net = load_network(str(path))
     assert len(net.polygon.interiors) == 0
     vertices, triangles = fem.mesh_network(net, 2e-4)

@@ -113,7 +113,7 @@ print(json.dumps({"hits": sum(stats.cache_hits.values()),
 
 
 def test_the_cuda_kernel_is_kept_in_the_disk_cache(tmp_path):
-    from tests.core.test_kernels_cuda import _nvvm_here
+    from tests.core.kernels.test_kernels_cuda import _nvvm_here
 
     _nvvm_here()
     site = _copy_of_the_package(tmp_path)
