@@ -171,6 +171,7 @@ def test_bad_network_files_through_the_cli(tmp_path, name):
     assert len(lines) == 1 and expected in lines[0] and str(path) in lines[0]
 
 
+@pytest.mark.slow
 def test_a_wall_thinner_than_a_step_is_refused(tmp_path):
     """Two vessels 30 um apart, joined by one 0.3 mm wide: a step of 50 um (dt 3 ms, 15.7 mm/s
     in the narrow vessel) could jump the wall between them; at dt 2 ms and a third of the flow

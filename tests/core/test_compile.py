@@ -22,6 +22,8 @@ import swarmcli
 from swarmcli.core import compile as compile_
 from swarmcli.core.compile import CompileReport, kernel_dispatchers
 
+pytestmark = pytest.mark.slow  # each test compiles the kernels in subprocesses
+
 # A warm-up in a background thread beside a trial's setup; after it, trials of every kind (an
 # autopilot, a sorted swarm, a writable flow field, start positions given read-only, points
 # in Fortran order) must compile and load nothing more, and no kernel holds a second signature.

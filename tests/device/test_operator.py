@@ -97,6 +97,7 @@ def test_the_tremor_peaks_at_its_frequency(rasters, flows):
     assert np.max(np.abs(u - u.mean())) == pytest.approx(amplitude, rel=0.01)
 
 
+@pytest.mark.slow
 def test_its_success_lies_between_no_input_and_the_expert_at_0_06():
     runner = CliRunner()
 

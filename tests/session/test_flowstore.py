@@ -106,6 +106,7 @@ def test_field_file_round_trip_and_bad_files(tmp_path, fems):
         flowstore.load_field(tmp_path / "missing.npz", raster)
 
 
+@pytest.mark.slow
 def test_exported_table_reimports_to_the_same_field(tmp_path, fems):
     """Every inside node exported: the import reproduces the field at every node; every 4th
     node in x and y (about 7000 points, like the paper's table): within interpolation error."""

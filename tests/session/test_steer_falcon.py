@@ -56,6 +56,7 @@ def device_columns(r: LogReader):
             np.array([f.gradient_mT_per_m for f in frames]))
 
 
+@pytest.mark.slow
 def test_mock_session_records_the_grip(tmp_path):
     log = tmp_path / "mock.h5"
     proc = run(["--input", "mock", "--duration", "3", "--log", str(log)], tmp_path)

@@ -220,6 +220,7 @@ def _steer(env: dict) -> subprocess.CompletedProcess:
                           text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_a_first_run_says_it_compiled_and_a_warm_one_does_not(tmp_path):
     """A fresh numba cache in a new process, stderr a pipe: the compile line, whether or not
     the setup (a Navier-Stokes solve, on a cold flow cache too) outlasted the compile; then

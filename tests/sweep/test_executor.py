@@ -37,6 +37,7 @@ def _rows(folder) -> list[dict]:
     return sorted(rows, key=lambda r: (int(r["point"]), int(r["trial"])))
 
 
+@pytest.mark.slow
 def test_serial_two_processes_and_dask_give_the_same_results(tmp_path):
     plan = small_plan(logs=False)
     results = {}
@@ -84,6 +85,7 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, monkeypatch):
                   backend=choose(scheduler="tcp://127.0.0.1:9"))
 
 
+@pytest.mark.slow
 def test_the_one_loop_gives_the_same_flows_and_rows_on_every_backend(tmp_path, monkeypatch):
     """Flow jobs and trial jobs through executor.run_tasks alone: each backend solves the
     fields into an empty cache of its own, then runs the trials on them."""

@@ -47,6 +47,7 @@ def _rows(folder) -> list[dict]:
 
 @pytest.mark.parametrize("backend", [Backend("processes", 2), Backend("dask", 2, "local")],
                          ids=["processes", "dask"])
+@pytest.mark.slow
 def test_uncached_flows_are_solved_in_parallel_by_two_workers(tmp_path, cache, backend):
     plan = _plan()
     lines: list[str] = []

@@ -62,6 +62,7 @@ class _StopAfter:
 
 @pytest.mark.parametrize("backend", [SERIAL, Backend("processes", 2)],
                          ids=["serial", "processes"])
+@pytest.mark.slow
 def test_an_interrupt_keeps_the_completed_rows_and_a_rerun_runs_the_others(tmp_path, backend):
     plan = small_plan()
     out = tmp_path / "s"

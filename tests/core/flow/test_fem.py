@@ -55,6 +55,7 @@ def test_symmetric_y_splits_evenly(fems, model):
         assert share == pytest.approx(50.0, abs=0.5)
 
 
+@pytest.mark.slow
 def test_navier_stokes_at_low_speed_is_stokes_scaled(rasters, fems):
     """At Re 0.01 the convective term is negligible: the field equals the Stokes field times
     the speed ratio within 0.5%; at Re 60 it is not (inertia moves flux between outlets)."""
@@ -115,6 +116,7 @@ def _agree(a, b) -> tuple[float, float]:
 CONTINUED_TOL = 1e-9
 
 
+@pytest.mark.slow
 def test_continuation_gives_the_field_from_stokes_in_fewer_steps(rasters):
     """tree5 (0.2 mm mesh) at 0.055 m/s, started from the solve at 0.05 m/s (its dofs kept in
     memory, or its grid field as the cache holds it) or from the line through the solves at

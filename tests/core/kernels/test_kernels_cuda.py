@@ -233,6 +233,7 @@ def _swarm(args: list[str], env=None) -> subprocess.CompletedProcess:
     return run
 
 
+@pytest.mark.slow
 def test_steer_headless_on_cuda_gives_the_cpu_outcome(tmp_path):
     args = ["steer", "--headless", "--json", "--no-log", "--input", "autopilot", "--network",
             "y", "--particles", "16", "--flow", "0.02", "--duration", "1.5", "--seed", "7"]
@@ -250,6 +251,7 @@ def _rows(folder) -> list[list[str]]:
     return [[line.split(",")[i] for i in keep] for line in lines]
 
 
+@pytest.mark.slow
 def test_sweep_on_cuda_batches_each_point_and_gives_the_cpu_rows(tmp_path):
     args = ["sweep", "--vary", "flow=0.005,0.02", "--trials", "3", "--particles", "16",
             "--duration", "1.5", "--network", "y", "--no-logs", "--json"]
