@@ -13,16 +13,22 @@ exit, with its own numba cache (``NUMBA_CACHE_DIR``) and flow cache (``SWARM_CAC
   takes minutes).
 
 Targets on the 2-core machine (issue 15): compile at most 5 s (goal 2 s), cold study at most
-60 s, warm study at most 25 s. The load average is printed before and after.
+60 s, warm study at most 25 s; issue 28: the cold study at most 60 s "even with another job
+running". ``--busy N`` is that other job, made the same every time: N processes that spin on a
+core each (at normal priority) from before the first run to after the last. The load average
+is printed before and after.
 
     python bench/first_run.py
     python bench/first_run.py --no-study --json
+    python bench/first_run.py --busy 1
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import multiprocessing as mp
 import os
 import shutil
 import subprocess
@@ -70,13 +76,34 @@ def study(env: dict, cwd: Path, run: str) -> float:
     return round(total, 1)
 
 
+def _spin() -> None:
+    while True:
+        pass
+
+
+@contextlib.contextmanager
+def busy(n: int):
+    """n processes spinning on a core each while the block runs: another job on the machine."""
+    spinners = [mp.get_context("spawn").Process(target=_spin, daemon=True) for _ in range(n)]
+    for p in spinners:
+        p.start()
+    try:
+        yield
+    finally:
+        for p in spinners:
+            p.terminate()
+            p.join()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-study", action="store_true", help="leave out the paper's study")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--busy", type=int, default=0, metavar="N",
+                    help="N processes spinning on a core each throughout (another job)")
     args = ap.parse_args()
-    report: dict = {"load_before": os.getloadavg()}
-    with tempfile.TemporaryDirectory() as tmp:
+    report: dict = {"load_before": os.getloadavg(), "busy_processes": args.busy}
+    with tempfile.TemporaryDirectory() as tmp, busy(args.busy):
         root = Path(tmp)
         env = fresh_env(root, "trial")
         report["cold_trial"] = trial(env, root)
@@ -99,7 +126,7 @@ def main() -> None:
         print(json.dumps(report))
         return
     print(f"load average before {report['load_before'][0]:.2f}, after "
-          f"{report['load_after'][0]:.2f}")
+          f"{report['load_after'][0]:.2f}; {args.busy} other processes spinning throughout")
     for name in ("cold_trial", "warm_trial"):
         r = report[name]
         print(f"{name:>10}: {r['process_s']:6.2f} s from start to exit (kernels "
