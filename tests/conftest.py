@@ -33,8 +33,15 @@ def flow_of(name: str, model: str, speed: float):
 
 @pytest.fixture(scope="session", autouse=True)
 def flow_cache(tmp_path_factory):
-    """Solved flow fields go to one cache folder per test session, not the user's."""
-    folder = tmp_path_factory.mktemp("flow-cache")
+    """Solved flow fields go to one cache folder per test run, not the user's: shared by the
+    run's xdist workers (each would otherwise solve the same fields again; the cache writes
+    each field whole or not at all, so a worker reads a field another has solved, or solves
+    it too). Tests of the cache itself use folders of their own."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        folder = tmp_path_factory.getbasetemp().parent / "flow-cache"  # the run's, not gw0's
+        folder.mkdir(exist_ok=True)
+    else:
+        folder = tmp_path_factory.mktemp("flow-cache")
     old = os.environ.get("SWARM_CACHE_DIR")
     os.environ["SWARM_CACHE_DIR"] = str(folder)
     yield folder
@@ -57,3 +64,11 @@ def flows():
 @pytest.fixture(scope="session")
 def fems():
     return fem_of
+
+
+def pytest_collection_modifyitems(config, items):
+    """Modules holding slow tests first, each module kept whole (its fixtures set up once):
+    under xdist's work stealing the long tests start at once and the run ends on short ones,
+    so both cores finish together. The same order in every worker (xdist checks it)."""
+    slow_modules = {item.module.__name__ for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.module.__name__ not in slow_modules)
