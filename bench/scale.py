@@ -95,6 +95,9 @@ def _before(raster, flow, positions: np.ndarray, steps: int) -> dict:
     from swarmcli.core.engine import swarm
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import os
+
+    os.environ["SWARM_REFERENCE_AS_BEFORE"] = "1"  # compiled as it was then (numba's inlining)
     from tests.core.kernels import reference_kernels
 
     real, sort_min = swarm.kernels.advance, swarm.SORT_MIN_PARTICLES

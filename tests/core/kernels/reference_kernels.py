@@ -15,6 +15,7 @@ the exact test against the region's convex pieces decides.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit, prange
@@ -33,10 +34,18 @@ CAP_SEVERAL = -2  # cell_cap: more than one cap strip near this cell
 
 CHUNK = 16  # particles advanced in lockstep by one thread (independent chains overlap in the CPU)
 
-_opts = dict(cache=True, nogil=True)
+# How the helpers are inlined. The tests need only this kernel's arithmetic, which LLVM's
+# inlining (forceinline) leaves as numba's own (inline="always") computes it, and compiles in
+# under half the time (tests/core/kernels/test_kernel_reference.py on a cold cache: 19 s
+# against 47 s). bench/scale.py times the kernel as it was compiled before issue 9:
+# SWARM_REFERENCE_AS_BEFORE=1, set before this module is imported, compiles it that way, and
+# then not into numba's cache (whose index does not tell the two apart).
+AS_BEFORE = os.environ.get("SWARM_REFERENCE_AS_BEFORE") == "1"
+_inline = dict(inline="always") if AS_BEFORE else dict(forceinline=True)
+_opts = dict(cache=not AS_BEFORE, nogil=True)
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def locate(px, py, x0, y0, inv_h, nx, ny):
     """Cell (ix, iy) holding a point and the fractions (tx, ty) within it; ix = -1 off the grid."""
     fx = (px - x0) * inv_h
@@ -48,7 +57,7 @@ def locate(px, py, x0, y0, inv_h, nx, ny):
     return ix, iy, fx - ix, fy - iy
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def bilinear(a, ix, iy, tx, ty, c):
     """Bilinear interpolation of component c of a (ny, nx, k) node array inside cell (ix, iy)."""
     lo = a[iy, ix, c] * (1.0 - tx) + a[iy, ix + 1, c] * tx
@@ -56,7 +65,7 @@ def bilinear(a, ix, iy, tx, ty, c):
     return lo * (1.0 - ty) + hi * ty
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def bilinear2(a, ix, iy, tx, ty):
     """Bilinear interpolation of a (ny, nx) node array inside cell (ix, iy)."""
     lo = a[iy, ix] * (1.0 - tx) + a[iy, ix + 1] * tx
@@ -64,7 +73,7 @@ def bilinear2(a, ix, iy, tx, ty):
     return lo * (1.0 - ty) + hi * ty
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def in_convex(pieces, p, px, py):
     """Whether a point lies in the closed convex quad pieces[p] (counter-clockwise)."""
     for e in range(4):
@@ -77,7 +86,7 @@ def in_convex(pieces, p, px, py):
     return True
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def inside_cell(px, py, ix, iy, region):
     """Exact test of a point known to lie in cell (ix, iy): is it in the closed region?
 
@@ -100,7 +109,7 @@ def inside_cell(px, py, ix, iy, region):
     return False
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def inside(px, py, grid, region):
     """Exact test: is the point in the closed vessel region? grid = (x0, y0, 1/h, nx, ny)."""
     ix, iy, _, _ = locate(px, py, grid[0], grid[1], grid[2], grid[3], grid[4])
@@ -109,7 +118,7 @@ def inside(px, py, grid, region):
     return inside_cell(px, py, ix, iy, region)
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
     """The cap among first..last that the step (x, y) -> (qx, qy) crosses, and where (0..1)."""
     for c in range(first, last + 1):
@@ -130,7 +139,7 @@ def crossed_cap(x, y, qx, qy, first, last, cap_ends, cap_out):
     return -1, 0.0
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def slide(dx, dy, dn, nxv, nyv, friction):
     """The tangential part of a step (dx, dy) whose normal part dn < 0 a wall blocks, less
     Coulomb friction: friction * |dn| comes off it, never reversing it."""
@@ -144,7 +153,7 @@ def slide(dx, dy, dn, nxv, nyv, friction):
     return tx, ty
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def segment_normal(segs, s, x, y):
     """Inward unit normal of boundary segment s (the vessel lies on its left) and the distance
     of (x, y) from its line."""
@@ -158,7 +167,7 @@ def segment_normal(segs, s, x, y):
     return nxv, nyv, (x - ax) * nxv + (y - ay) * nyv
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def reflect(x, y, dx, dy, nxv, nyv, z0, friction, local_sq, grid, region, caps, walls):
     """Where a particle at (x, y), z0 from a wall of inward unit normal n, ends when its step
     (dx, dy) would take it through that wall: (px, py, c, f).
@@ -300,7 +309,7 @@ def bounce_exact(x, y, dx, dy, friction, grid, walls, region, caps):
     return reflect(x, y, dx, dy, nxv, nyv, z0, friction, -1.0, grid, region, caps, walls)
 
 
-@njit(inline="always", **_opts)
+@njit(**_inline, **_opts)
 def minor_step(i, k, pos, status, exit_time, vmx, vmy, t0, dt, friction, grid, flow, walls,
                region, caps):
     """One minor step of particle i (step k of the call)."""
