@@ -182,9 +182,12 @@ def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
         raise ParameterError("--dask and --scheduler need dask.distributed, which is not "
                          "installed; install it with: pip install 'swarmcli[cluster]'") from None
     if backend.scheduler == "local":
+        # no dashboard; the scheduler's own HTTP routes (health, metrics) still listen, on a
+        # free port rather than 8787, where a user's dashboard or a second sweep may already be
         cluster = stack.enter_context(LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True,
-            dashboard_address=None, silence_logs=logging.ERROR))
+            dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
+            silence_logs=logging.ERROR))
         return stack.enter_context(Client(cluster))
     try:
         return stack.enter_context(Client(backend.scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"))

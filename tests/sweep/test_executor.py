@@ -190,3 +190,24 @@ def test_the_sweep_runs_one_way_through_one_loop():
                for node in ast.walk(f) if isinstance(node, ast.Attribute)
                and node.attr in ("imap_unordered", "map", "submit", "apply_async")}
     assert senders == {"run_tasks"}
+
+
+def test_a_local_dask_cluster_leaves_port_8787_alone():
+    """With 8787 taken (a user's dashboard, another sweep's cluster), a sweep's LocalCluster
+    starts on a free port without a warning: it has no dashboard to offer there."""
+    import socket
+    import warnings
+
+    with socket.socket() as taken:
+        try:
+            taken.bind(("", 8787))
+        except OSError:
+            pytest.skip("port 8787 is in use here already")
+        taken.listen()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            got: list[int] = []
+            executor.run_tasks([1], test_jobs.numba_threads, Backend("dask", 1, "local"),
+                               got.append)
+    assert len(got) == 1 and got[0] >= 1  # the job ran on the cluster
+    assert not [w for w in caught if "already in use" in str(w.message)]
