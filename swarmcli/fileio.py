@@ -128,6 +128,14 @@ def check_new_output(path: Path, name: str = "", *, kind: str = "a file", exampl
     """
     path = Path(path)
     label = f"{name} {path}" if name else str(path)
+    try:
+        _check_new_output(path, label, kind, example, force, hint, action, error)
+    except OSError as e:  # a name too long, a loop of symlinks, a folder not ours to look in
+        raise error(f"cannot {action} {path}: {e.strerror or e}") from None
+
+
+def _check_new_output(path: Path, label: str, kind: str, example: str, force: bool | None,
+                      hint: str, action: str, error: type[SwarmError]) -> None:
     if path.is_dir():
         eg = f", e.g. {path / example}" if example else ""
         raise error(f"{label} is a folder, not {kind}; give a file name{eg}")

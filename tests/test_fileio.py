@@ -201,3 +201,12 @@ def test_is_hdf5_is_false_for_everything_else(tmp_path):
     at_1024 = tmp_path / "at1024"
     at_1024.write_bytes(b"\0" * 1024 + HDF5_SIGNATURE)
     assert is_hdf5(at_1024)
+
+
+def test_a_name_the_system_refuses_is_one_line(tmp_path):
+    """A name longer than the filesystem allows (ENAMETOOLONG on every stat) is refused with
+    the system's reason, not an OSError."""
+    for target in (tmp_path / ("a" * 300 + ".h5"), tmp_path / ("a" * 300) / "x.h5"):
+        with pytest.raises(LogFileError) as e:
+            check_new_output(target, action="create log", error=LogFileError)
+        assert str(e.value) == f"cannot create log {target}: File name too long"

@@ -110,7 +110,9 @@ def find_ffmpeg() -> str | None:
 def _refuse_hdf5(source: Path, out: Path) -> None:
     """Refuse the log itself and any HDF5 file as the video (checked again once the log is
     open, where ``source`` is the path the reader resolved)."""
-    if out.exists() and source.exists() and os.path.samefile(out, source):
+    # os.path's exists: False, not an error, for a name the system refuses (too long, ...);
+    # check_new_output says what is wrong with such a name
+    if os.path.exists(out) and os.path.exists(source) and os.path.samefile(out, source):
         raise LogFileError(f"{out} is the log being exported; a video never writes over its "
                            "input: choose another file")
     if is_hdf5(out):

@@ -99,11 +99,15 @@ class SweepDir:
         """Whether ``root`` is new or holds this sweep (``cols``: None, not known yet); a
         folder of another sweep is refused unless ``force`` (then False: start it over)."""
         root = Path(root)
-        if root.exists() and not root.is_dir():
-            raise ParameterError(f"--out {root} is a file; allowed: a folder (new or a sweep's)")
         manifest = root / MANIFEST
-        if not (manifest.exists() or (root / CSV_NAME).exists()):
-            return True
+        try:
+            if root.exists() and not root.is_dir():
+                raise ParameterError(f"--out {root} is a file; allowed: a folder (new or a "
+                                     "sweep's)")
+            if not (manifest.exists() or (root / CSV_NAME).exists()):
+                return True
+        except OSError as e:  # a name too long, a loop of symlinks, a folder not ours
+            raise ParameterError(f"cannot use --out {root}: {e.strerror or e}") from None
         settings = _json_copy(settings)
         old = _read_manifest(manifest) if manifest.exists() else {}
         if old.get("settings") == settings and cols in (None, old.get("columns")):

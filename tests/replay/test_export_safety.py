@@ -158,3 +158,12 @@ def test_exported_metadata_reads_in_one_level_and_npz_has_event_wall_times(log, 
                        atol=1e-6)
     assert os.listdir(tmp_path / "csv") and not any(
         p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("kind", ["mp4", "gif"])
+def test_a_video_name_too_long_is_one_line(log, tmp_path, kind):
+    target = tmp_path / ("v" * 300 + f".{kind}")
+    result = invoke("export", log, "--video", target)
+    assert result.exit_code == 2
+    assert one_line(result) == f"swarm: error: cannot write {target}: File name too long"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["real.h5"]

@@ -125,6 +125,15 @@ def test_a_folder_of_other_settings_is_refused_unless_forced(tmp_path):
     assert len(_csv(out / "summary.csv")) == 8
 
 
+def test_an_out_folder_name_too_long_is_one_line(tmp_path):
+    out = tmp_path / ("s" * 300)
+    result = sweep(*GRID, "--out", str(out), "--no-logs")
+    assert result.exit_code == 2
+    errors = [line for line in result.stderr.splitlines() if "error" in line]
+    assert errors == [f"swarm: error: cannot use --out {out}: File name too long"]
+    assert "Traceback" not in result.output and list(tmp_path.iterdir()) == []
+
+
 def test_the_default_folder_is_under_sweeps(tmp_path):
     result = sweep("--trials", "1", "--workers", "1", "--no-logs")
     assert result.exit_code == 0, result.output
