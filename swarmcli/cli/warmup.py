@@ -59,6 +59,7 @@ def warmup(
     if backend not in BACKENDS:
         raise ParameterError(f"--backend {backend!r}; allowed: {' | '.join(BACKENDS)}")
     settings_list = _trials(trial_options(locals()), config, preset, vary)
+    _check_networks(settings_list)
     kernels = []
     for name in ("cpu", "cuda") if backend == "installed" else (backend,):
         report = _kernels(name, required=backend != "installed")
@@ -83,6 +84,16 @@ def _trials(options: dict, config: Path | None, preset, vary) -> list:
     for p in plan.points:
         seen.setdefault(flow_key(p.settings), p.settings)
     return list(seen.values())
+
+
+def _check_networks(settings_list: list) -> None:
+    """Load each network the flow fields need: a wrong --network (no such file, a broken one)
+    is refused before the kernels compile for seconds, not after. (A --flow-field file names
+    its own network, read with the field.)"""
+    from swarmcli.core.network.vessels import load_network
+
+    for name in sorted({s.network for s in settings_list if not s.flow_field}):
+        load_network(name)
 
 
 def _kernels(backend: str, required: bool) -> dict | None:

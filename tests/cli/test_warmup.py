@@ -58,6 +58,22 @@ def test_bad_backends_are_refused_in_one_line():
     assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1  # no GPU here
 
 
+def test_a_wrong_network_is_refused_before_the_kernels_compile(tmp_path, monkeypatch):
+    import swarmcli.cli.warmup as warmup_module
+
+    def no_compile(*_args, **_kw):
+        raise AssertionError("the kernels were compiled before the network was checked")
+
+    monkeypatch.setattr(warmup_module, "_kernels", no_compile)
+    (tmp_path / "broken.json").write_text("{")
+    for network, said in [(str(tmp_path / "none.json"), "is neither a shipped network"),
+                          (str(tmp_path / "broken.json"), "not valid JSON")]:
+        r = runner.invoke(app, ["warmup", "--backend", "cpu", "--network", network])
+        assert r.exit_code == 2, r.output
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("swarm: error: ") and said in lines[0]
+
+
 def test_a_headless_trial_reports_its_compile_apart_from_its_wall_time():
     r = runner.invoke(app, ["steer", "--headless", "--json", "--no-log", "--network", "straight",
                             "--flow-model", "zero", "--duration", "0.2", "--particles", "10"])
