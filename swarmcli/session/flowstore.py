@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli import __version__
-from swarmcli.core.flow.fem import LENGTH_SCALE_M, SOLVER_VERSION, reynolds_number
+from swarmcli.core.flow.fem import SOLVER_VERSION, solver_reynolds_number
 from swarmcli.core.flow.field import (
     FEM_MODELS,
     FlowField,
@@ -280,8 +280,8 @@ def _nearest_cached(raster: Raster, spec: FlowSpec, count: int = 2) -> list[Flow
     folder = _flow_cache()
     if not folder.is_dir():
         return []
-    target = reynolds_number(spec.inlet_speed_m_per_s, spec.viscosity_Pa_s,
-                             spec.density_kg_m3, LENGTH_SCALE_M)
+    target = solver_reynolds_number(spec.inlet_speed_m_per_s, spec.viscosity_Pa_s,
+                                    spec.density_kg_m3)
     g, h = raster.grid, raster.network.content_hash
     near: list[tuple[float, Path]] = []
     for path in folder.glob("[!.]*.npz"):
@@ -295,8 +295,8 @@ def _nearest_cached(raster: Raster, spec: FlowSpec, count: int = 2) -> list[Flow
             if (info.get("solver") != SOLVER_VERSION
                     or not math.isclose(info["mesh_size_m"], spec.mesh_size_m, rel_tol=1e-9)):
                 continue
-            re = reynolds_number(speed, float(info["viscosity_Pa_s"]),
-                                 float(info["density_kg_m3"]), LENGTH_SCALE_M)
+            re = solver_reynolds_number(speed, float(info["viscosity_Pa_s"]),
+                                        float(info["density_kg_m3"]))
         except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
             continue
         if re > 0 and abs(re - target) < target:

@@ -121,6 +121,7 @@ def missing(groups: list[Group], workers: int | None = None, say: Say | None = N
     """The finite element fields of the groups not in the cache, one job per cache key
     (``FlowSpec.key``) however many groups need it, in ``continuation_order`` for ``workers``
     (None: as many as fields); ``say`` and ``warn`` get the lines of their records."""
+    from swarmcli.core.flow.fem import solver_reynolds_number
     from swarmcli.core.flow.field import FEM_MODELS
     from swarmcli.session import flowstore
 
@@ -138,8 +139,8 @@ def missing(groups: list[Group], workers: int | None = None, say: Say | None = N
             continue
         wanted.setdefault(key, []).append(k)
         if key not in first:
-            re = spec.density_kg_m3 * spec.inlet_speed_m_per_s / spec.viscosity_Pa_s
-            first[key] = (p, re)
+            first[key] = (p, solver_reynolds_number(spec.inlet_speed_m_per_s,
+                                                    spec.viscosity_Pa_s, spec.density_kg_m3))
     keys = continuation_order(first, workers or len(first)) if first else []
     jobs = [FlowJob(wanted[key][0], first[key][0].settings) for key in keys]
     return Solves(groups, jobs, {wanted[key][0]: wanted[key] for key in keys}, say, warn)

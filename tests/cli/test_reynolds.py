@@ -50,3 +50,14 @@ def test_flow_show_of_an_analytic_field_reports_the_fem_solves_re(tmp_path):
     assert fem["model"] == "stokes" and analytic["model"] == "poiseuille"
     assert fem["reynolds"] == pytest.approx(31.5, rel=1e-12)
     assert analytic["reynolds"] == fem["reynolds"]
+
+
+def test_the_solvers_re_is_the_same_definition_with_one_millimetre():
+    """Continuation (the solve, the cache's nearest field, a sweep's order of solves) measures
+    distances in the Re of the problem without dimensions: rho v (1 mm) / mu, by hand."""
+    from swarmcli.core.flow.fem import solver_reynolds_number
+
+    assert LENGTH_SCALE_M == 1e-3
+    assert solver_reynolds_number(0.02, 1e-3, 998.0) == pytest.approx(998.0 * 0.02 * 1e-3 / 1e-3)
+    assert solver_reynolds_number(0.02, 1e-3, 998.0) == reynolds_number(0.02, 1e-3, 998.0,
+                                                                        LENGTH_SCALE_M)

@@ -375,6 +375,13 @@ def reynolds_number(inlet_speed_m_per_s: float, viscosity_Pa_s: float, density_k
     return density_kg_m3 * inlet_speed_m_per_s * length_m / viscosity_Pa_s
 
 
+def solver_reynolds_number(inlet_speed_m_per_s: float, viscosity_Pa_s: float,
+                           density_kg_m3: float) -> float:
+    """The Reynolds number of the problem the solver solves without dimensions (L =
+    LENGTH_SCALE_M, 1 mm): what continuation measures the distance between solutions by."""
+    return reynolds_number(inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3, LENGTH_SCALE_M)
+
+
 def inlet_width_m(network: Network) -> float:
     """The length scale of a network's reported Reynolds number: its inlet's width (m)."""
     return network.caps[0].width

@@ -28,7 +28,6 @@ import numpy as np
 
 from swarmcli.core.flow.fem import (
     DEFAULT_MESH_SIZE_M,
-    LENGTH_SCALE_M,
     SOLVER_VERSION,
     FemSolution,
     Guess,
@@ -36,6 +35,7 @@ from swarmcli.core.flow.fem import (
     inlet_width_m,
     reynolds_number,
     solve_flow,
+    solver_reynolds_number,
 )
 from swarmcli.core.grid.raster import Grid, Raster
 from swarmcli.errors import FlowFieldError
@@ -197,11 +197,6 @@ def _mesh_key(raster: Raster, spec: FlowSpec) -> tuple:
     return raster.network.content_hash, float(f"{spec.mesh_size_m:.12g}")
 
 
-def _re_mm(speed: float, viscosity: float, density: float) -> float:
-    """The Reynolds number of the problem without dimensions (fem: lengths in mm)."""
-    return reynolds_number(speed, viscosity, density, LENGTH_SCALE_M)
-
-
 def _remember(raster: Raster, spec: FlowSpec, sol: FemSolution) -> None:
     if sol.dofs is None:
         return
@@ -226,7 +221,8 @@ def _guess(raster: Raster, spec: FlowSpec, nearby: Sequence[FlowField]) -> Guess
     """Where to start: the nearest solution, if it is nearer than Stokes (Re 0), one this
     process solved on the same mesh (exact dofs) or a ``nearby`` field (sampled); with the
     next nearest as ``previous`` when the two are close enough for a secant (SECANT_SPAN)."""
-    target = _re_mm(spec.inlet_speed_m_per_s, spec.viscosity_Pa_s, spec.density_kg_m3)
+    target = solver_reynolds_number(spec.inlet_speed_m_per_s, spec.viscosity_Pa_s,
+                                    spec.density_kg_m3)
     found: list[tuple[float, int, Guess]] = []
     for re, speed, dofs, digest in _solutions.get(_mesh_key(raster, spec), []):
         found.append((abs(re - target), 0, Guess(f"{speed:g} m/s (in memory)", re, dofs=dofs,
@@ -237,8 +233,8 @@ def _guess(raster: Raster, spec: FlowSpec, nearby: Sequence[FlowField]) -> Guess
                 and i.get("solver") == SOLVER_VERSION and other.inlet_speed_m_per_s > 0
                 and float(f"{i.get('mesh_size_m', -1):.12g}") == _mesh_key(raster, spec)[1])
         if same:
-            re = _re_mm(other.inlet_speed_m_per_s, float(i["viscosity_Pa_s"]),
-                        float(i["density_kg_m3"]))
+            re = solver_reynolds_number(other.inlet_speed_m_per_s, float(i["viscosity_Pa_s"]),
+                                        float(i["density_kg_m3"]))
             found.append((abs(re - target), 1, Guess(
                 f"{other.inlet_speed_m_per_s:g} m/s (from the cache)", re,
                 velocity=_sampler(other))))
