@@ -25,7 +25,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from swarmcli.device.inputs import LiveInput
 from swarmcli.errors import DeviceLostError
 from swarmcli.replay.recording import TrialLog, recording
 from swarmcli.session.settings import TrialSettings
+from swarmcli.session.setup import trial_simulation
 from swarmcli.session.warm import COMPILING_AFTER_S, KernelWarmup
 from swarmcli.view.state import NoView, View, ViewState
 
@@ -78,14 +79,6 @@ class SessionResult:
     stats: LoopStats
     log_path: object = None
     quit: bool = False
-
-
-def trial_simulation(settings: TrialSettings, raster, flow, params,
-                     trial: int = 1) -> Simulation:
-    """The simulation of a session's trial (1, 2, ...): new start positions from seed +
-    trial - 1 on the session's raster and flow field."""
-    return Simulation(replace(params, seed=params.seed + trial - 1), raster, flow,
-                      start=settings.start, goal=settings.goal, backend=settings.backend)
 
 
 class LiveSession:

@@ -28,10 +28,17 @@ def build_simulation(settings: TrialSettings, use_cache: bool = True,
                      warn: Callable[[str], None] | None = None) -> Simulation:
     """Load the network, rasterise it, get the flow field and place the particles."""
     raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
+    return trial_simulation(settings, raster, flow, params)
+
+
+def trial_simulation(settings: TrialSettings, raster: Raster, flow: FlowField, params: Params,
+                     trial: int = 1) -> Simulation:
+    """The simulation of a session's trial (1, 2, ...): new start positions from seed +
+    trial - 1 on the session's raster and flow field."""
     from swarmcli.core.engine.simulation import Simulation
 
-    return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
-                      backend=settings.backend)
+    return Simulation(replace(params, seed=params.seed + trial - 1), raster, flow,
+                      start=settings.start, goal=settings.goal, backend=settings.backend)
 
 
 def prepare_flow(settings: TrialSettings, use_cache: bool = True,

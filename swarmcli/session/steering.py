@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 
 from swarmcli.device.chooser import choose_input, make_input
-from swarmcli.session.realtime import LiveSession, SessionResult, trial_simulation
+from swarmcli.session.realtime import LiveSession, SessionResult
 from swarmcli.session.settings import TrialSettings
 from swarmcli.session.warm import KernelWarmup
 
@@ -55,7 +55,7 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
             say(f"swarm: {line}")
         writer = first = None
         if log is not None:
-            from swarmcli.session.setup import open_log
+            from swarmcli.session.setup import open_log, trial_simulation
 
             # trial 1's Simulation describes the session (network, flow, parameters, start);
             # the session then runs it: its start positions and tables are built once
