@@ -57,6 +57,20 @@ def is_hdf5(path: str | Path) -> bool:
     return False
 
 
+def refuse_log_as_output(source: Path, out: Path, what: str, instead: str, *,
+                         error: type[SwarmError] = ParameterError) -> None:
+    """Refuse, in one line, an output that is the log being read (``source``) or any HDF5
+    file (a session log, with a user block or not), --force or not. ``what`` says who writes
+    ("an export"), ``instead`` what to do ("choose another output"). A name the system refuses
+    (too long, ...) passes here: check_new_output says what is wrong with it."""
+    if os.path.exists(out) and os.path.exists(source) and os.path.samefile(out, source):
+        raise error(f"{out} is the log being exported; {what} never writes over its input: "
+                    f"{instead}")
+    if is_hdf5(out):
+        raise error(f"{out} is an HDF5 file (a session log?); {what} never replaces one, "
+                    f"--force or not: {instead}")
+
+
 def _remove(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path)

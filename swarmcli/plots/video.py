@@ -13,7 +13,6 @@ its log nor any HDF5 file (``fileio.is_hdf5``: one with a user block too), ``for
 from __future__ import annotations
 
 import math
-import os
 import shutil
 import subprocess
 from collections.abc import Callable, Iterator
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import LogFileError, ParameterError, SwarmError
-from swarmcli.fileio import atomic_path, check_new_output, is_hdf5
+from swarmcli.fileio import atomic_path, check_new_output, refuse_log_as_output
 from swarmcli.plots import pyplot
 
 FORMATS = (".mp4", ".gif")
@@ -50,7 +49,9 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
     from swarmcli.replay.reader import LogReader
 
     out = Path(out)
-    _refuse_hdf5(Path(log_path), out)  # before anything else: whatever its name or the options
+    # before anything else: whatever its name or the options
+    refuse_log_as_output(Path(log_path), out, "a video", "choose another file",
+                         error=LogFileError)
     kind = out.suffix.lower()
     if kind not in FORMATS:
         raise ParameterError(f"--video {out}: unknown video type {out.suffix or '(none)'!r}; "
@@ -68,7 +69,6 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
                              "nor from imageio-ffmpeg; pip install 'swarmcli[video]' or put "
                              f"ffmpeg on PATH, or write a GIF (--video {out.with_suffix('.gif')})")
     with LogReader(log_path) as log:
-        _refuse_hdf5(log.path, out)
         check_new_output(out, "--video", kind="a video file", force=force, error=LogFileError)
         picked = range(0, log.frames, every)
         if not picked:
@@ -105,19 +105,6 @@ def find_ffmpeg() -> str | None:
         return str(imageio_ffmpeg.get_ffmpeg_exe())
     except (RuntimeError, OSError):  # the wheel without a binary for this platform
         return None
-
-
-def _refuse_hdf5(source: Path, out: Path) -> None:
-    """Refuse the log itself and any HDF5 file as the video (checked again once the log is
-    open, where ``source`` is the path the reader resolved)."""
-    # os.path's exists: False, not an error, for a name the system refuses (too long, ...);
-    # check_new_output says what is wrong with such a name
-    if os.path.exists(out) and os.path.exists(source) and os.path.samefile(out, source):
-        raise LogFileError(f"{out} is the log being exported; a video never writes over its "
-                           "input: choose another file")
-    if is_hdf5(out):
-        raise LogFileError(f"{out} is an HDF5 file (a session log?); a video never replaces "
-                           "one, --force or not: choose another file")
 
 
 class _Renderer:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import LogFileError
-from swarmcli.fileio import atomic_path, check_new_output, is_hdf5
+from swarmcli.fileio import atomic_path, check_new_output, refuse_log_as_output
 from swarmcli.replay import format as fmt
 from swarmcli.replay.reader import LogReader
 
@@ -56,15 +56,11 @@ def export_log(path: str | Path, kind: str, output: str | Path | None = None, *,
 
 def _check_output(source: Path, out: Path, kind: str, force: bool) -> None:
     """Refuse an output that is the input, an HDF5 file, in a missing folder, or taken."""
-    if out.exists() and os.path.samefile(out, source):
-        raise LogFileError(f"{out} is the log being exported; an export never writes over its "
-                           "input: choose another output")
-    taken = [out / n for n in CSV_FILES] if kind == "csv" and out.is_dir() else [out]
-    for p in taken:
-        if is_hdf5(p):
-            raise LogFileError(f"{p} is an HDF5 file (a session log?); an export never "
-                               "replaces one, --force or not: choose another output")
-    if kind == "csv" and out.exists() and not out.is_dir():
+    taken = [out / n for n in CSV_FILES] if kind == "csv" and os.path.isdir(out) else [out]
+    for p in dict.fromkeys([out, *taken]):  # into a folder: each file it would replace too
+        refuse_log_as_output(source, p, "an export", "choose another output",
+                             error=LogFileError)
+    if kind == "csv" and os.path.exists(out) and not os.path.isdir(out):
         raise LogFileError(f"{out} is a file; CSV export writes a folder")
     for p in taken:  # into an existing folder (--force): each of the files it would replace
         check_new_output(p, "output" if p == out else "",

@@ -167,3 +167,12 @@ def test_a_video_name_too_long_is_one_line(log, tmp_path, kind):
     assert result.exit_code == 2
     assert one_line(result) == f"swarm: error: cannot write {target}: File name too long"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["real.h5"]
+
+
+@pytest.mark.parametrize("kind", ["npz", "csv"])
+def test_an_export_name_too_long_is_one_line(log, tmp_path, kind):
+    target = tmp_path / ("x" * 300 + (".npz" if kind == "npz" else ""))
+    result = invoke("export", log, "--format", kind, "-o", target)
+    assert result.exit_code == 2
+    assert one_line(result).endswith(": File name too long")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["real.h5"]
