@@ -63,7 +63,7 @@ def _check_outputs(output: Path, plot: Path | None, force: bool, source: Path) -
 
 def _finish(imported, output: Path, plot: Path | None, image=None, extent=None) -> None:
     """Print what was found, write the network file (whole or not at all) and the preview."""
-    from swarmcli.fileio import atomic_path, write_atomic
+    from swarmcli.fileio import write_atomic
     from swarmcli.importers.graph import summary_lines
 
     for line in summary_lines(imported.summary):
@@ -75,8 +75,8 @@ def _finish(imported, output: Path, plot: Path | None, image=None, extent=None) 
     if plot is not None:
         from swarmcli.plots.network_preview import plot_network_preview
 
-        with atomic_path(plot, f"preview {plot}") as tmp:
-            plot_network_preview(tmp, doc, image, extent, title=doc["description"])
+        # written whole or not at all by the plot itself (plots.save_figure)
+        plot_network_preview(plot, doc, image, extent, title=doc["description"])
         typer.echo(f"wrote {plot}")
 
 

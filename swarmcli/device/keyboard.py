@@ -38,10 +38,10 @@ from collections.abc import Callable
 from contextlib import ExitStack
 
 from swarmcli.device.inputs import Input
-from swarmcli.device.key_source import KeySource, cbreak, key_source, unavailable
+from swarmcli.device.key_source import KeySource, key_source, unavailable
 from swarmcli.errors import DeviceError, ParameterError
 
-__all__ = ["KEYS_HELP", "KeyDecoder", "KeyboardInput", "cbreak"]  # cbreak: replay_keys, tests
+__all__ = ["KEYS_HELP", "KeyDecoder", "KeyboardInput"]
 
 ESC = 0x1B
 DIRECTIONS = {"up": (0.0, 1.0), "down": (0.0, -1.0), "left": (-1.0, 0.0), "right": (1.0, 0.0)}

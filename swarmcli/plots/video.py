@@ -220,8 +220,13 @@ def _write_ffmpeg(ffmpeg: str, out: Path, frames: Iterator[np.ndarray], size: tu
         err_path = tmp.with_suffix(".log")
         try:
             with open(err_path, "w+b") as err:
-                proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                        stderr=err)
+                try:
+                    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE,
+                                            stdout=subprocess.DEVNULL, stderr=err)
+                except OSError as e:  # the binary, not the video file, is what failed
+                    raise SwarmError(f"ffmpeg ({ffmpeg}) cannot be run: {e.strerror or e}; "
+                                     "install ffmpeg on PATH or pip install "
+                                     "'swarmcli[video]'") from None
                 stdin = proc.stdin
                 assert stdin is not None  # stdin=PIPE
                 try:

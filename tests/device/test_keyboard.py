@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from swarmcli.device.keyboard import KeyboardInput, KeyDecoder, cbreak
+from swarmcli.device.key_source import cbreak
+from swarmcli.device.keyboard import KeyboardInput, KeyDecoder
 from swarmcli.errors import DeviceError, ParameterError
 
 REPO = Path(__file__).resolve().parents[2]

@@ -167,3 +167,21 @@ def test_gif_failing_midway_leaves_the_old_file_and_no_temporary(session, tmp_pa
     monkeypatch.setattr(Image.Image, "save", save)
     assert out.read_bytes() == b"the old animation"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.gif"]
+
+
+def test_an_ffmpeg_that_cannot_run_is_named_not_the_video(session, tmp_path, monkeypatch):
+    """An ffmpeg found on PATH that the system cannot execute (here: not a program at all):
+    one line naming that binary, and no file or temporary left."""
+    log, _ = session
+    bad = tmp_path / "bin" / "ffmpeg"
+    bad.parent.mkdir()
+    bad.write_bytes(b"\x00\x01 not a program")
+    bad.chmod(0o755)
+    monkeypatch.setenv("PATH", str(bad.parent))
+    out = tmp_path / "s.mp4"
+    result = runner.invoke(app, ["export", str(log), "--video", str(out)])
+    assert result.exit_code == 1, result.output  # the machine's fault, not the input's
+    assert "Traceback" not in result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"swarm: error: ffmpeg ({bad}) cannot be run")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bin"]

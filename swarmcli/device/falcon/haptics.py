@@ -264,7 +264,7 @@ class HapticLoop:
             motors = motor_commands(p, force)
         except kinematics.KinematicsError:
             return None
-        return force, tuple(int(m) for m in motors)
+        return force, motors  # ints already (motors.motor_commands)
 
     def _state(self) -> GripState:
         times = self._times
