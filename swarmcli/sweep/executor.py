@@ -7,10 +7,12 @@ the parent as soon as it is done. A sweep (``study``) runs its flow solves
 runs serially, in processes and on Dask is one code path for both, and the same seeds give the
 same rows on every backend. A pool's processes start by spawning (no fork of a parent that
 holds threads) and ignore SIGINT, so Ctrl-C reaches only the parent, which stops them; numba
-gets cores / processes threads in each (``Threaded``). A sweep opens one pool for all its work
-(``local_pool``) before it prepares anything, so that the workers start (import, and load the
-kernels where numba's cache holds them) while the parent reads or solves the flow fields, and
-the flow solves and the trials share them.
+gets cores / processes threads in each (``Threaded``). On the processes backend a sweep opens
+one pool for all its work (``local_pool``) before it prepares anything, so that the workers
+start (import, and load the kernels where numba's cache holds them) while the parent reads or
+solves the flow fields, and the flow solves and the trials share them. A local Dask cluster is
+started by each ``run_tasks`` call instead (one for the solves, one for the trials), with
+min(workers, jobs) workers.
 """
 
 from __future__ import annotations

@@ -66,7 +66,8 @@ def test_a_shared_option_has_one_help_text_and_default(options):
 
 
 def test_the_trial_options_reach_the_settings_in_every_command(tmp_path, monkeypatch):
-    """A value given to a shared trial option arrives in settings.resolve alike."""
+    """A value given to a shared trial option arrives where the command resolves its trials:
+    settings.resolve for steer and warmup, a point's resolve for sweep and sensitivity."""
     from typer.testing import CliRunner
 
     from swarmcli.session import settings as settings_module
@@ -77,14 +78,27 @@ def test_the_trial_options_reach_the_settings_in_every_command(tmp_path, monkeyp
         seen.append(dict(values))
         raise SystemExit(0)  # stop before anything runs
 
+    from swarmcli.sweep import plan, sensitivity
+
     monkeypatch.setattr(settings_module, "resolve", recorded)
+    monkeypatch.setattr(plan, "resolve", recorded)  # sweep and sensitivity resolve their points
+    monkeypatch.setattr(sensitivity, "resolve", recorded)
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()
-    for command in ("steer", "warmup"):
-        runner.invoke(app, [command, "--network", "y", "--particles", "7", "--flow-model",
-                            "zero", *(["--headless"] if command == "steer" else [])])
-    assert len(seen) == 2
-    for values in seen:
+    extra = {"steer": ["--headless"], "warmup": [], "sweep": ["--out", "s"],
+             "sensitivity": ["--out", "t"]}
+    for command, more in extra.items():
+        given = ["--network", "y", "--particles", "7", "--flow-model", "zero"]
+        if command == "sensitivity":  # its trial options are network, particles, ...
+            given = [g for g in given if g not in ("--flow-model", "zero")]
+        result = runner.invoke(app, [command, *given, *more])
+        assert result.exit_code == 0, (command, result.output)
+    assert len(seen) == 4
+    steer, warmup, sweep, study = seen
+    for values in (steer, warmup):
         assert (values["network"], values["particles"], values["flow_model"]) == ("y", 7,
                                                                                   "zero")
         assert values["goal"] is None and values["friction"] is None
+    # a sweep's point: the options given, by their config-file names
+    assert (sweep["network"], sweep["particles"], sweep["flow-model"]) == ("y", 7, "zero")
+    assert (study["network"], study["particles"]) == ("y", 7)
