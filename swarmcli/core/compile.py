@@ -114,9 +114,9 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
 
 
 def cache_dir() -> str:
-    """The folder in which numba keeps the cache files of the cpu minor loop (those of the other
-    kernels lie in the folder of their own sources' folder: numba keeps one per source folder,
-    under the same root); "" when numba does not compile (NUMBA_DISABLE_JIT)."""
+    """The folder in which numba keeps the cache files of the cpu minor loop; "" when numba
+    does not compile (NUMBA_DISABLE_JIT). numba keeps one folder per source folder, so the
+    autopilots' pass (core/control) is cached beside it, under the same root."""
     from swarmcli.core.kernels import minor_loop as kernels
 
     stats = getattr(kernels.advance, "stats", None)
