@@ -71,7 +71,8 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
 def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
             progress: Callable[[str], None] | None = None,
             warn: Callable[[str], None] | None = None,
-            backend: Backend | None = None, pool=None) -> list[str]:
+            backend: Backend | None = None, pool=None,
+            planned: Callable[[], None] | None = None) -> list[str]:
     """Solve (or find in the cache) every flow field of the plan, then build every point's
     trial once to check its network, goal, start and step length. Returns the outlets of the
     sweep's networks, in order.
@@ -79,32 +80,46 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
     With a ``backend`` of several workers, the fields not in the cache (two at least) are
     solved in parallel on its workers first, each into the cache; else, and for the rest,
     one after another here (None: here, as one worker); ``pool``: the backend's open
-    ``executor.local_pool``, if the caller holds one."""
+    ``executor.local_pool``, if the caller holds one; ``planned``: called once the fields to
+    solve are known (their networks rasterised), before any is solved."""
     flows.check_names(plan)  # goals and starts first: before any flow is solved
     groups = flows.field_groups(plan)
     solved: set[int] = set()
+    solves = None
     if backend is not None and backend.kind != "serial":
         solves = flows.missing(groups, backend.workers, say, warn)
-        if len(solves.jobs) >= 2:  # one field alone is solved here, with its progress lines
-            if say is not None:
-                say(f"flow fields: {len(solves.jobs)} of {len(groups)} not in the cache; "
-                    f"solving them in parallel on {backend.describe()}")
-            executor.run_tasks(solves.jobs, solve_flow_job, backend, solves, pool)
-            solved = solves.in_cache()
-            if say is not None and len(solved) < len(solves.done):
-                from swarmcli.session.flowstore import cache_dir
+    if planned is not None:
+        planned()
+    # one field alone is solved here, with its progress lines
+    if backend is not None and solves is not None and len(solves.jobs) >= 2:
+        if say is not None:
+            say(f"flow fields: {len(solves.jobs)} of {len(groups)} not in the cache; "
+                f"solving them in parallel on {backend.describe()}")
+        executor.run_tasks(solves.jobs, solve_flow_job, backend, solves, pool)
+        solved = solves.in_cache()
+        if say is not None and len(solved) < len(solves.done):
+            from swarmcli.session.flowstore import cache_dir
 
-                say(f"flow fields: {len(solves.done) - len(solved)} solved by the workers are "
-                    f"not in this machine's cache ({cache_dir()}); solving them here")
+            say(f"flow fields: {len(solves.done) - len(solved)} solved by the workers are "
+                f"not in this machine's cache ({cache_dir()}); solving them here")
     return flows.check_points(groups, solved, say, progress, warn)
 
 
 def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend: Backend,
          pool, tracker, say, progress, warn, max_trials: int | None, batch: bool,
          t0: float) -> SweepResult:
-    # the kernels compile here, once, while the flow fields are prepared; the workers load them
-    kernels = KernelWarmup([p.settings for p in plan.points]) if plan.points else None
-    outlets = prepare(plan, say, progress, warn, backend=backend, pool=pool)
+    # the kernels compile here, once, while the flow fields are solved; the workers load them.
+    # They start once the networks are rasterised: the raster's own numba kernel would wait
+    # behind their compile (numba compiles under one lock), and with it every flow solve.
+    started: list[KernelWarmup] = []
+
+    def start_kernels() -> None:
+        if plan.points:
+            started.append(KernelWarmup([p.settings for p in plan.points]))
+
+    outlets = prepare(plan, say, progress, warn, backend=backend, pool=pool,
+                      planned=start_kernels)
+    kernels = started[0] if started else None
     if kernels is not None:
         announce(kernels, None if say is None else
                  (lambda text: say(text.rstrip("\n").removeprefix("swarm: "))))

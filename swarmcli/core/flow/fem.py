@@ -7,8 +7,9 @@ do-nothing condition (traction-free in the gradient form: zero pressure and no n
 gradient) at every outlet. Navier-Stokes is solved by Newton's method from the Stokes solution,
 with continuation in the Reynolds number when a full Newton step does not converge; or, given a
 ``Guess`` (the solution at a nearby Reynolds number, or the line through two of them), from that
-guess: Newton converges to the same discrete solution (its last update below NEWTON_TOL), in
-fewer steps and without the Stokes solve, and falls back to the plain path should it fail.
+guess: Newton converges to the same discrete solution (to NEWTON_TOL), in fewer steps and
+without the Stokes solve, and falls back to the plain path should it fail. Each Newton run
+factorises one Jacobian and solves its later steps by GMRES preconditioned with it (``_Linear``).
 
 The problem is solved without dimensions: lengths in mm, velocities in units of the inlet
 speed, so Re = rho * U * (1 mm) / mu (``reynolds_number`` with L = LENGTH_SCALE_M). The result
@@ -28,11 +29,16 @@ import numpy as np
 from swarmcli.core.network.vessels import Network
 from swarmcli.errors import FlowFieldError, ParameterError
 
-SOLVER_VERSION = "fem-1"  # change whenever a change of this module changes solutions
+SOLVER_VERSION = "fem-2"  # change whenever a change of this module changes solutions
 LENGTH_SCALE_M = 1e-3  # the mesh is in mm
 MAX_TRIANGLES = 2_000_000
-NEWTON_TOL = 1e-10  # relative size of the last Newton update
+# Newton stops when its update is below NEWTON_TOL of the solution, or when the quadratic
+# convergence it shows (update r_k after r_{k-1}: the next is about r_k^3 / r_{k-1}^2) puts the
+# next update below NEWTON_TOL / 10: either way the solution is the discrete one to ~1e-12
+NEWTON_TOL = 1e-10
 NEWTON_MAX_STEPS = 12
+LINEAR_TOL = 1e-10  # relative residual a Newton step's GMRES solve aims at (accepted: 100x)
+GMRES_RESTART = 40  # GMRES iterations before a Newton step's system is factorised afresh
 # P2 with 10 elements across a 1 mm vessel (mesh size 0.1 mm): the outlet shares of tree5 are
 # within 0.005 percentage points of those on a mesh twice as fine (bench/flow.py)
 DEFAULT_MESH_SIZE_M = 1e-4
@@ -233,7 +239,6 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
         Functional,
         MeshTri,
         condense,
-        solve,
     )
     from skfem.helpers import dot
     from skfem.models.general import divergence
@@ -291,7 +296,8 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
             progress("Newton did not converge from that solution: solving from Stokes")
     if x is None:
         progress("solving Stokes")
-        x = solve(*condense(stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed))
+        A, b, x, inner = condense(stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed)
+        x[inner] = factorise(A.tocsc()).solve(b)
         if newton:
             x, more = _newton(x, stokes, basis_u, n_u, fixed, re_mm, reynolds, progress)
             steps += more
@@ -387,6 +393,56 @@ def inlet_width_m(network: Network) -> float:
     return network.caps[0].width
 
 
+class _Linear:
+    """The linear solves of one Newton run (jac dx = rhs, dx = 0 on ``fixed``): the first is
+    an LU factorisation (SuperLU, ``factorise``); the later ones are GMRES preconditioned
+    with that LU, whose Jacobian differs from theirs only through the velocity the
+    convection is linearised at, so about ten iterations reach
+    ``LINEAR_TOL``. Where they do not (residual above 100x that), the system is factorised
+    afresh and its LU kept. An inexact step only slows Newton: the solution it converges to
+    is the one the residual defines."""
+
+    def __init__(self, fixed: np.ndarray) -> None:
+        self.fixed = fixed
+        self.lu = None
+
+    def solve(self, jac, rhs: np.ndarray) -> np.ndarray:
+        from scipy.sparse.linalg import LinearOperator, gmres
+        from skfem import condense
+
+        A, b, dx, inner = condense(jac, rhs, x=np.zeros_like(rhs), D=self.fixed)
+        A = A.tocsc()
+        y = None
+        if self.lu is not None:
+            lu = self.lu
+            M = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
+            y, _ = gmres(A, b, x0=lu.solve(b), M=M, rtol=LINEAR_TOL, atol=0.0,
+                            restart=GMRES_RESTART, maxiter=1)
+            off = float(np.linalg.norm(A @ y - b)) / max(float(np.linalg.norm(b)), 1e-300)
+            if not off <= 100 * LINEAR_TOL:  # NaN too: factorised afresh
+                y = None
+        if y is None:
+            try:
+                self.lu = factorise(A)
+            except FlowFieldError:  # a Jacobian at NaN: this Newton run has failed
+                return np.full_like(rhs, np.nan)
+            y = self.lu.solve(b)
+        dx[inner] = y
+        return dx
+
+
+def factorise(A):
+    """SuperLU of a condensed Taylor-Hood system, in its default column ordering (COLAMD; the
+    minimum-degree ordering of A + A^T fills less on the Stokes system but took a minute on
+    some Jacobians)."""
+    from scipy.sparse.linalg import splu
+
+    try:
+        return splu(A)
+    except RuntimeError as e:  # "Factor is exactly singular"
+        raise FlowFieldError(f"the finite element system cannot be solved: {e}") from None
+
+
 def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress, reached=0.0):
     """Newton's method for the steady Navier-Stokes equations from x: the Stokes solution, or
     the solution at the Reynolds number ``reached`` (None: a guess that solves none exactly).
@@ -396,37 +452,34 @@ def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress, rea
     ``reached``; from a guess that solves none, the failure is raised at once).
     """
     from scipy.sparse import bmat
-    from skfem import BilinearForm, condense, solve
+    from skfem import BilinearForm
     from skfem.helpers import dot, grad
 
     @BilinearForm
-    def advect(du, v, w):  # (w . grad) du . v
-        return dot(_mul(grad(du), w["w"]), v)
-
-    @BilinearForm
-    def stretch(du, v, w):  # (du . grad) w . v
-        return dot(_mul(w["w"].grad, du), v)
+    def linearised(du, v, w):  # (w . grad) du . v + (du . grad) w . v
+        return dot(_mul(grad(du), w["w"]) + _mul(w["w"].grad, du), v)
 
     a_uu, a_up, a_pu = stokes[:n_u, :n_u], stokes[:n_u, n_u:], stokes[n_u:, :n_u]
 
+    linear = _Linear(fixed)
+
     def newton_at(x, re):
-        x = x.copy()
+        x, last = x.copy(), math.inf
         for k in range(1, NEWTON_MAX_STEPS + 1):
-            w = basis_u.interpolate(x[:n_u])
-            conv = advect.assemble(basis_u, w=w)
-            res = stokes @ x
-            res[:n_u] += re * (conv @ x[:n_u])
-            jac = bmat([[a_uu + re * (conv + stretch.assemble(basis_u, w=w)), a_up],
-                        [a_pu, None]], "csr")
-            dx = solve(*condense(jac, -res, x=np.zeros_like(x), D=fixed))
+            conv = linearised.assemble(basis_u, w=basis_u.interpolate(x[:n_u]))
+            res = stokes @ x  # + Re (u . grad) u, which is half the linearised form at u = w
+            res[:n_u] += 0.5 * re * (conv @ x[:n_u])
+            jac = bmat([[a_uu + re * conv, a_up], [a_pu, None]], "csr")
+            dx = linear.solve(jac, -res)
             x += dx
             rel = float(np.linalg.norm(dx[:n_u])) / max(float(np.linalg.norm(x[:n_u])), 1e-300)
             progress(f"Newton step {k} at Re = {re / reynolds * reported_re:.3g}: relative "
                      f"update {rel:.1e}")
             if not math.isfinite(rel) or rel > 1e3:
                 return None, k
-            if rel < NEWTON_TOL:
+            if rel < NEWTON_TOL or (rel < last < 1e-2 and rel ** 3 / last ** 2 < NEWTON_TOL / 10):
                 return x, k
+            last = rel
         return None, NEWTON_MAX_STEPS
 
     steps, target = 0, reynolds
