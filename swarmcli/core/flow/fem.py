@@ -38,7 +38,10 @@ MAX_TRIANGLES = 2_000_000
 NEWTON_TOL = 1e-10
 NEWTON_MAX_STEPS = 12
 LINEAR_TOL = 1e-10  # relative residual a Newton step's GMRES solve aims at (accepted: 100x)
-GMRES_RESTART = 40  # GMRES iterations before a Newton step's system is factorised afresh
+GMRES_RESTART = 30  # GMRES iterations before a Newton step's system is factorised afresh
+# a Newton step after an update larger than this (of the solution) factorises its Jacobian:
+# the velocity it is linearised at has moved too far for the last LU to precondition it
+REFACTOR_AFTER = 1e-2
 # P2 with 10 elements across a 1 mm vessel (mesh size 0.1 mm): the outlet shares of tree5 are
 # within 0.005 percentage points of those on a mesh twice as fine (bench/flow.py)
 DEFAULT_MESH_SIZE_M = 1e-4
@@ -394,11 +397,11 @@ def inlet_width_m(network: Network) -> float:
 
 
 class _Linear:
-    """The linear solves of one Newton run (jac dx = rhs, dx = 0 on ``fixed``): the first is
-    an LU factorisation (SuperLU, ``factorise``); the later ones are GMRES preconditioned
-    with that LU, whose Jacobian differs from theirs only through the velocity the
-    convection is linearised at, so about ten iterations reach
-    ``LINEAR_TOL``. Where they do not (residual above 100x that), the system is factorised
+    """The linear solves of one Newton run (jac dx = rhs, dx = 0 on ``fixed``): the first,
+    and any after an update above REFACTOR_AFTER, is an LU factorisation (SuperLU,
+    ``factorise``); the others are GMRES preconditioned with the last LU, whose Jacobian
+    differs from theirs only through the velocity the convection is linearised at, so about
+    ten iterations reach ``LINEAR_TOL``. Where they do not (residual above 100x that), the system is factorised
     afresh and its LU kept. An inexact step only slows Newton: the solution it converges to
     is the one the residual defines."""
 
@@ -406,14 +409,15 @@ class _Linear:
         self.fixed = fixed
         self.lu = None
 
-    def solve(self, jac, rhs: np.ndarray) -> np.ndarray:
+    def solve(self, jac, rhs: np.ndarray, fresh: bool = False) -> np.ndarray:
+        """dx; ``fresh``: factorise this Jacobian rather than precondition with the last."""
         from scipy.sparse.linalg import LinearOperator, gmres
         from skfem import condense
 
         A, b, dx, inner = condense(jac, rhs, x=np.zeros_like(rhs), D=self.fixed)
         A = A.tocsc()
         y = None
-        if self.lu is not None:
+        if self.lu is not None and not fresh:
             lu = self.lu
             M = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
             y, _ = gmres(A, b, x0=lu.solve(b), M=M, rtol=LINEAR_TOL, atol=0.0,
@@ -470,7 +474,7 @@ def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress, rea
             res = stokes @ x  # + Re (u . grad) u, which is half the linearised form at u = w
             res[:n_u] += 0.5 * re * (conv @ x[:n_u])
             jac = bmat([[a_uu + re * conv, a_up], [a_pu, None]], "csr")
-            dx = linear.solve(jac, -res)
+            dx = linear.solve(jac, -res, fresh=last > REFACTOR_AFTER)
             x += dx
             rel = float(np.linalg.norm(dx[:n_u])) / max(float(np.linalg.norm(x[:n_u])), 1e-300)
             progress(f"Newton step {k} at Re = {re / reynolds * reported_re:.3g}: relative "
