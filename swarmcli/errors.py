@@ -100,3 +100,67 @@ class UsbBackendError(SwarmError):
     """``SWARM_USB_BACKEND`` does not name an importable callable that returns a backend."""
 
     exit_code = EXIT_BAD_INPUT
+
+
+class TrackError(SwarmError):
+    """A video, its frames or a tracking option cannot be used (``swarm track``)."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class DiskFullError(SwarmError):
+    """A file could not be written for want of room: its disk or the user's quota is full
+    (ENOSPC, EDQUOT), or the process's file-size limit (``ulimit -f``, EFBIG) was reached.
+    A runtime failure (exit 1); what was written before it is kept."""
+
+    exit_code = EXIT_FAILURE
+    ERRNO_NAMES = ("ENOSPC", "EDQUOT", "EFBIG")
+
+    @classmethod
+    def matches(cls, error: BaseException | None) -> bool:
+        """Whether ``error`` is an OSError of a full disk, a quota or a file-size limit."""
+        import errno
+
+        return (isinstance(error, OSError) and error.errno is not None
+                and errno.errorcode.get(error.errno) in cls.ERRNO_NAMES)
+
+    @staticmethod
+    def room(path: object) -> str:
+        """How much room ``path``'s folder has, e.g. '0 B free on its disk; the file-size
+        limit (ulimit -f) is 153.6 kB', as far as the system says."""
+        import os
+        import shutil
+
+        folder = os.path.dirname(os.path.abspath(os.fspath(path)))  # type: ignore[call-overload]
+        parts = []
+        try:
+            parts.append(f"{_bytes(shutil.disk_usage(folder).free)} free on its disk")
+        except OSError:
+            pass
+        try:
+            import resource
+
+            soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+            if soft != resource.RLIM_INFINITY:
+                parts.append(f"the file-size limit (ulimit -f) is {_bytes(soft)}")
+        except (ImportError, AttributeError, OSError, ValueError):  # not on POSIX
+            pass
+        return "; ".join(parts) or "the free space is not known"
+
+    @classmethod
+    def of(cls, what: str, path: object, error: OSError, then: str = "") -> DiskFullError:
+        """'cannot write WHAT PATH: REASON (ROOM); THEN' for an OSError of ``matches``."""
+        reason = error.strerror or str(error)
+        tail = f"; {then}" if then else ""
+        return cls(f"cannot write {what} {path}: {reason} ({cls.room(path)}){tail}")
+
+
+def _bytes(n: float) -> str:
+    """A size in bytes for people: 0 B, 512 B, 153.6 kB, 12.3 GB (powers of 1000)."""
+    if n < 1000:
+        return f"{n:.0f} B"
+    for unit in ("kB", "MB", "GB"):
+        n /= 1000
+        if n < 1000:
+            return f"{n:.1f} {unit}"
+    return f"{n / 1000:.1f} TB"

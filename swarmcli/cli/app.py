@@ -25,6 +25,7 @@ from swarmcli.cli.report import report
 from swarmcli.cli.sensitivity import sensitivity
 from swarmcli.cli.steer import steer
 from swarmcli.cli.sweep import sweep
+from swarmcli.cli.track import track
 from swarmcli.cli.validate import validate
 from swarmcli.cli.warmup import warmup
 from swarmcli.errors import EXIT_BAD_INPUT
@@ -65,6 +66,7 @@ app.command(rich_help_panel="Studies")(sensitivity)
 app.command(rich_help_panel="Analysis")(replay)
 app.command(rich_help_panel="Analysis")(report)
 app.command(rich_help_panel="Analysis")(validate)
+app.command(rich_help_panel="Experiments")(track)
 app.command(rich_help_panel="Studies")(warmup)
 app.add_typer(device_app, rich_help_panel="Device")
 

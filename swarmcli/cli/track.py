@@ -1,0 +1,144 @@
+"""``swarm track``: a lab's video of the real swarm into an experiment log."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import reports_errors
+from swarmcli.errors import TrackError
+
+IMAGE = "Image"
+SCALE = "Scale and time"
+
+
+def _roi(text: str | None) -> tuple[int, int, int, int] | None:
+    if text is None:
+        return None
+    try:
+        x0, y0, x1, y1 = (int(v) for v in text.split(","))
+    except ValueError:
+        raise TrackError(f"--roi {text!r}; allowed: x0,y0,x1,y1 in whole pixels (top-left "
+                         "corner, then bottom-right, excluded)") from None
+    return x0, y0, x1, y1
+
+
+def _start(text: str | None) -> float | str | None:
+    if text is None or text == "auto":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        raise TrackError(f"--start {text!r}; allowed: seconds >= 0, or auto") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise TrackError(f"--start {text!r}; allowed: seconds >= 0, or auto")
+    return v
+
+
+@reports_errors
+def track(
+    video: Annotated[Path, typer.Argument(
+        help="a video (MP4/H.264, AVI, MOV, ...), a folder of PNG/TIFF frames or a "
+        "multi-page TIFF", show_default=False)],
+    output: Annotated[Path, typer.Option(
+        "-o", "--output", help="the experiment log to write (HDF5, schemas/log-v2.md)",
+        show_default=False)],
+    background: Annotated[str, typer.Option(
+        help="median (of frames spread over the video) | first | an image file",
+        rich_help_panel=IMAGE)] = "median",
+    flat_field: Annotated[bool, typer.Option(
+        "--flat-field", help="divide the contrast by the background (uneven light)",
+        rich_help_panel=IMAGE)] = False,
+    roi: Annotated[str | None, typer.Option(
+        help="region of interest x0,y0,x1,y1 in pixels (from the top-left)",
+        rich_help_panel=IMAGE, show_default=False)] = None,
+    mask: Annotated[str | None, typer.Option(
+        help="an image of the frame's size: white is the region tracked",
+        rich_help_panel=IMAGE, show_default=False)] = None,
+    threshold: Annotated[float | None, typer.Option(
+        help="contrast threshold in grey levels of 255 [default: Otsu's, per frame]",
+        rich_help_panel=IMAGE, show_default=False)] = None,
+    dark: Annotated[bool, typer.Option(
+        "--dark/--bright", help="particles darker (default) or brighter than the background",
+        rich_help_panel=IMAGE)] = True,
+    min_area: Annotated[int, typer.Option(
+        help="blobs smaller than this many pixels are specks, removed",
+        rich_help_panel=IMAGE)] = 4,
+    save_masks: Annotated[bool, typer.Option(
+        "--save-masks", help="keep each frame's binary mask in the log (compressed)",
+        rich_help_panel=IMAGE)] = False,
+    mm_per_px: Annotated[float | None, typer.Option(
+        help="the scale: mm per pixel", rich_help_panel=SCALE, show_default=False)] = None,
+    scale_bar: Annotated[str | None, typer.Option(
+        help="the scale from two pixels a known distance apart: X0,Y0,X1,Y1:MM",
+        rich_help_panel=SCALE, show_default=False)] = None,
+    register: Annotated[str | None, typer.Option(
+        help="image-to-network points COL,ROW:X,Y;... (3+: affine, 4+: homography)",
+        rich_help_panel=SCALE, show_default=False)] = None,
+    register_model: Annotated[str | None, typer.Option(
+        help="affine | homography [default: homography from 4 points]",
+        rich_help_panel=SCALE, show_default=False)] = None,
+    fps: Annotated[float | None, typer.Option(
+        help="frames per second [default: the container's]", rich_help_panel=SCALE,
+        show_default=False)] = None,
+    start: Annotated[str | None, typer.Option(
+        help="seconds, or auto: where the swarm begins to move [default: the first frame "
+        "with particles]", rich_help_panel=SCALE, show_default=False)] = None,
+    end: Annotated[float | None, typer.Option(
+        help="seconds [default: the last frame with particles]", rich_help_panel=SCALE,
+        show_default=False)] = None,
+    plot: Annotated[Path | None, typer.Option(
+        help="a preview PNG: first and last frame, the threshold, the track",
+        show_default=False)] = None,
+    force: Annotated[bool, typer.Option("--force", help="replace existing outputs")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Track the swarm in a video: per frame its centre of mass, area, spread and blobs, into
+    an experiment log; print the distance, time per mm and a line fit's speed."""
+    from swarmcli.experiment.run import track_video
+    from swarmcli.experiment.track import TrackOptions
+    from swarmcli.fileio import check_new_output
+
+    check_new_output(output, "--output", kind="an experiment log", example="exp.h5",
+                     force=force, error=TrackError)
+    if plot is not None:
+        check_new_output(plot, "--plot", kind="a PNG", example="track.png", force=force,
+                         error=TrackError)
+    for out, name in ((output, "--output"), (plot, "--plot")):
+        if out is not None and video.exists() and out.exists() and out.samefile(video):
+            raise TrackError(f"{name} {out} is the video itself; allowed: a new file")
+    options = TrackOptions(background=background, flat_field=flat_field, roi=_roi(roi),
+                           mask=mask, threshold=threshold, dark=dark, min_area_px=min_area,
+                           save_masks=save_masks, start_s=_start(start), end_s=end)
+    progress = None
+    if sys.stderr.isatty():
+        def progress(k: int, total: int | None) -> None:
+            if k % 25 == 0:
+                of = f" of about {total}" if total else ""
+                sys.stderr.write(f"\rswarm track: frame {k}{of}")
+                sys.stderr.flush()
+    _, info = track_video(video, output, options, mm_per_px=mm_per_px, scale_bar=scale_bar,
+                          register=register, register_model=register_model, fps=fps,
+                          plot=plot, progress=progress)
+    if progress is not None:
+        sys.stderr.write("\n")
+    if as_json:
+        typer.echo(json.dumps(info, allow_nan=False))
+        return
+    tpm, fit = info["time_per_mm_s"], info["fit_time_per_mm_s"]
+    typer.echo(f"{info['video']}: {info['frames']} frames at {info['fps']:g} fps, particles "
+               f"in {info['detected_frames']}; from {info['start_s']:.2f} s to "
+               f"{info['end_s']:.2f} s")
+    typer.echo(f"  centre of mass moved {info['distance_mm']:.3f} mm in "
+               f"{info['duration_s']:.2f} s: "
+               + (f"{tpm:.3f} s per mm" if tpm else "no motion"))
+    if fit:
+        typer.echo(f"  line fit: {info['fit_speed_mm_s']:.4f} mm/s (SE "
+                   f"{info['fit_speed_se_mm_s']:.2g}, r^2 {info['fit_r2']:.4f}), "
+                   f"{fit:.3f} s per mm")
+    typer.echo(f"  log: {output}" + (f"; preview: {plot}" if plot else ""))

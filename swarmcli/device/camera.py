@@ -1,0 +1,239 @@
+"""Frames in: a lab camera's recording as greyscale frames, whatever form it was saved in.
+
+``open_frames(path)`` reads a video file (MP4/H.264, AVI, MOV, MKV: decoded by ffmpeg, the one
+on PATH or the imageio-ffmpeg wheel's, straight to 8-bit grey so that no RGB frame is ever
+made), a folder of PNG or TIFF frames (in the natural order of their names: frame2 before
+frame10), or a multi-page TIFF (tifffile). Every source gives ``Frames``: the frame size, the
+frame rate (the container's, or ``fps`` where the caller overrides a wrong one; a folder or a
+TIFF has none of its own, so there ``fps`` is required), the number of frames where it is
+known before decoding, and an iterator of float32 arrays (rows top to bottom, as the camera
+wrote them; values 0-1 for 8-bit frames, 0-1 of the dtype's range for 16-bit ones).
+
+A video is decoded once per pass; ``Frames.frames(every=k)`` decodes every k-th frame only
+where the caller needs a sample (the median background). Errors are ``TrackError``: one line
+naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmcli.errors import TrackError
+
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".avi", ".mkv", ".webm", ".mpg", ".mpeg", ".wmv")
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
+MAX_FPS = 100_000.0
+
+
+@dataclass
+class Frames:
+    """A recording's frames and what is known of them before they are decoded."""
+
+    path: Path
+    kind: str  # "video", "folder", "tiff"
+    width: int
+    height: int
+    fps: float
+    count: int | None  # frames, where known before decoding (a folder, a TIFF; not a video)
+    codec: str = ""
+    files: tuple[Path, ...] = ()  # a folder's frames, in order
+    duration_s: float | None = None  # the container's, where it says
+
+    @property
+    def estimated_count(self) -> int | None:
+        """The number of frames, or the container's duration times the frame rate."""
+        if self.count is not None:
+            return self.count
+        return None if not self.duration_s else int(round(self.duration_s * self.fps))
+
+    def frames(self, every: int = 1) -> Iterator[np.ndarray]:
+        """The frames in order (every ``every``-th one), float32, rows top to bottom."""
+        if self.kind == "video":
+            yield from _video_frames(self.path, self.width, self.height, every)
+        elif self.kind == "folder":
+            for f in self.files[::every]:
+                yield _grey(_read_image(f), f, (self.height, self.width))
+        else:
+            import tifffile
+
+            with tifffile.TiffFile(self.path) as tif:
+                for page in tif.pages[::every]:
+                    yield _grey(page.asarray(), self.path, (self.height, self.width))
+
+
+def open_frames(path: str | Path, fps: float | None = None) -> Frames:
+    """The frames of a video file, a folder of images or a multi-page TIFF (see the module)."""
+    path = Path(path)
+    if fps is not None and not (0.0 < fps <= MAX_FPS):
+        raise TrackError(f"--fps {fps:g}; allowed: a frame rate above 0 and at most "
+                         f"{MAX_FPS:g} frames per second")
+    if path.is_dir():
+        return _folder(path, fps)
+    if not path.exists():
+        raise TrackError(f"{path}: no such video file or folder of frames")
+    if not path.is_file():
+        raise TrackError(f"{path}: not a regular file (a video, a TIFF or a folder of frames)")
+    suffix = path.suffix.lower()
+    if suffix in (".tif", ".tiff"):
+        return _tiff(path, fps)
+    if suffix in IMAGE_SUFFIXES:
+        raise TrackError(f"{path}: a single image; allowed: a video, a multi-page TIFF or a "
+                         "folder of frames")
+    return _video(path, fps)
+
+
+def _natural_key(p: Path) -> list:
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
+
+
+def _folder(path: Path, fps: float | None) -> Frames:
+    files = sorted((f for f in path.iterdir()
+                    if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()), key=_natural_key)
+    if not files:
+        raise TrackError(f"{path}: a folder without PNG or TIFF frames")
+    if fps is None:
+        raise TrackError(f"{path}: a folder of frames has no frame rate; give --fps")
+    first = _grey(_read_image(files[0]), files[0], None)
+    return Frames(path, "folder", first.shape[1], first.shape[0], fps, len(files),
+                  files=tuple(files))
+
+
+def _tiff(path: Path, fps: float | None) -> Frames:
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            pages = len(tif.pages)
+            if pages == 0:
+                raise TrackError(f"{path}: a TIFF without frames")
+            first = _grey(tif.pages[0].asarray(), path, None)
+    except TrackError:
+        raise
+    except Exception as e:  # tifffile's errors for a damaged or foreign file
+        raise TrackError(f"{path}: not a readable TIFF ({e})") from None
+    if fps is None:
+        raise TrackError(f"{path}: a TIFF stack has no frame rate; give --fps")
+    return Frames(path, "tiff", first.shape[1], first.shape[0], fps, pages)
+
+
+def find_ffmpeg() -> str | None:
+    """ffmpeg on PATH, else the binary of the imageio-ffmpeg wheel (imported only here: the
+    extra is optional), else None."""
+    import shutil
+
+    found = shutil.which("ffmpeg")
+    if found is not None:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return str(imageio_ffmpeg.get_ffmpeg_exe())
+    except (RuntimeError, OSError):  # the wheel without a binary for this platform
+        return None
+
+
+def _ffmpeg() -> str:
+    exe = find_ffmpeg()
+    if exe is None:
+        raise TrackError("reading a video needs ffmpeg: install it, or pip install "
+                         "'swarmcli[video]' (the imageio-ffmpeg wheel ships one)")
+    return exe
+
+
+_STREAM = re.compile(r"Stream #\S+.*?Video: (\w+).*?, (\d{2,6})x(\d{2,6})")
+_FPS = re.compile(r"([\d.]+) (?:fps|tbr)")
+_DURATION = re.compile(r"Duration: (\d+):(\d\d):(\d\d(?:\.\d+)?)")
+
+
+def _video(path: Path, fps: float | None) -> Frames:
+    """Probe a video with ffmpeg: its codec, size and frame rate (``ffmpeg -i`` prints them)."""
+    exe = _ffmpeg()
+    try:
+        probe = subprocess.run([exe, "-hide_banner", "-i", str(path)], capture_output=True,
+                               text=True, errors="replace", timeout=60)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise TrackError(f"cannot run {exe} to read {path}: {e}") from None
+    found = _STREAM.search(probe.stderr)
+    if found is None:
+        raise TrackError(f"{path}: not a video ffmpeg can read (no video stream)")
+    codec, width, height = found.group(1), int(found.group(2)), int(found.group(3))
+    if fps is None:
+        line = probe.stderr[found.start():].splitlines()[0]
+        rate = _FPS.search(line)
+        fps = float(rate.group(1)) if rate else 0.0
+        if not 0.0 < fps <= MAX_FPS:
+            raise TrackError(f"{path}: its frame rate is not recorded; give --fps")
+    dur = _DURATION.search(probe.stderr)
+    duration = (int(dur.group(1)) * 3600 + int(dur.group(2)) * 60 + float(dur.group(3))
+                if dur else None)
+    return Frames(path, "video", width, height, fps, None, codec=codec, duration_s=duration)
+
+
+def _video_frames(path: Path, width: int, height: int, every: int) -> Iterator[np.ndarray]:
+    exe = _ffmpeg()
+    vf = [] if every == 1 else ["-vf", f"select=not(mod(n\\,{every}))",
+                                "-fps_mode", "passthrough"]
+    cmd = [exe, "-hide_banner", "-loglevel", "error", "-i", str(path), *vf,
+           "-f", "rawvideo", "-pix_fmt", "gray", "-"]
+    size = width * height
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        while True:
+            buf = proc.stdout.read(size)
+            if len(buf) < size:
+                break
+            yield np.frombuffer(buf, np.uint8).reshape(height, width).astype(np.float32) / 255
+    finally:
+        proc.stdout.close() if proc.stdout else None
+        proc.kill()
+        err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+        proc.wait()
+        if proc.stderr:
+            proc.stderr.close()
+    if proc.returncode not in (0, -9) and err.strip():
+        raise TrackError(f"{path}: ffmpeg could not decode it: {err.strip().splitlines()[-1]}")
+
+
+def _read_image(path: Path) -> np.ndarray:
+    if path.suffix.lower() in (".tif", ".tiff"):
+        import tifffile
+
+        try:
+            return tifffile.imread(path)
+        except Exception as e:
+            raise TrackError(f"{path}: not a readable TIFF ({e})") from None
+    import imageio.v3 as iio
+
+    try:
+        return np.asarray(iio.imread(path))
+    except Exception as e:  # imageio's errors for a damaged or foreign file
+        raise TrackError(f"{path}: not a readable image ({e})") from None
+
+
+def _grey(image: np.ndarray, path: Path, shape: tuple[int, int] | None) -> np.ndarray:
+    """A frame as float32 grey 0-1 (RGB(A) averaged; integer types scaled by their range)."""
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[-1] in (3, 4):
+        a = a[..., :3]
+        scale = float(np.iinfo(a.dtype).max) if a.dtype.kind in "ui" else 1.0
+        a = a.astype(np.float32).mean(axis=-1) / scale
+    elif a.ndim == 2:
+        scale = float(np.iinfo(a.dtype).max) if a.dtype.kind in "ui" else 1.0
+        a = a.astype(np.float32) / scale
+    else:
+        raise TrackError(f"{path}: a frame of shape {a.shape}; allowed: a grey or RGB image")
+    if shape is not None and a.shape != shape:
+        raise TrackError(f"{path}: a frame of {a.shape[1]}x{a.shape[0]} pixels among frames of "
+                         f"{shape[1]}x{shape[0]}")
+    if not np.isfinite(a).all():
+        raise TrackError(f"{path}: a frame with NaN or infinite pixels")
+    return a

@@ -1,0 +1,408 @@
+"""Tracking a filmed swarm: each frame's particles found, weighed and measured.
+
+The pipeline, per frame, is the paper's (binarise, then centres of mass) made robust to what a
+lab camera sees:
+
+1. **Contrast.** The frame's grey level against a background image: the median of frames
+   spread over the video (``median``, the default: particles that move vanish from it, a
+   fixed speck of dust stays in it and so drops out), the first frame (``first``), or an image
+   file. Dark particles (the default) weigh by darkness, background minus frame; bright ones
+   by frame minus background; negative values are clipped, so bright gaps between particles
+   do not pull the centre. ``flat_field`` divides the contrast by the background (uneven
+   illumination). The frame's own offset (a lamp that slowly brightens) is removed as the
+   median contrast over the region.
+2. **Noise and threshold.** The contrast's noise is its standard deviation over the region,
+   clipped at three deviations (so that the particles do not count). The threshold is Otsu's on the
+   contrast histogram (scikit-image) or ``threshold`` (grey levels of 255). A frame whose
+   threshold is below ``NOISE_SIGMAS`` noise deviations has no particles in it: a threshold
+   that does not separate them from the background by several deviations detects nothing.
+3. **Particles.** Pixels above the threshold, inside the region of interest (``roi`` or a
+   ``mask`` image), in connected blobs (8-connectivity, scipy.ndimage) of at least
+   ``min_area`` pixels: the others are specks.
+4. **Measures.** With each kept pixel weighted by its contrast: the centre of mass, the
+   covariance (the spread ellipse's axes as standard deviations, and its orientation), the
+   area of the kept pixels and the number of blobs. Positions go to mm through a
+   ``PixelScale`` (experiment.scale), y up.
+
+``track`` runs it over a ``device.camera.Frames`` and returns a ``Track``; ``summary`` gives
+the paper's measure (centre of mass of the start and end frames: distance, time per mm) and a
+robust one (a least-squares line of the distance from the start centroid against time).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from swarmcli.device.camera import Frames
+from swarmcli.errors import TrackError
+from swarmcli.experiment.scale import PixelScale
+
+NOISE_SIGMAS = 4.0  # a threshold below this many noise deviations detects nothing
+MAX_BACKGROUND_FRAMES = 41  # frames the median background is taken over, at most
+BACKGROUND_BYTES = 256 << 20  # ... and at most this much memory for them
+WHOLE_FRAME_SHARE = 0.3  # a threshold that keeps more of the region than this is refused
+STILL_FRAMES = 5  # --start auto: the first frames, taken as still, give the centroid's noise
+MOVED_SIGMAS = 6.0  # ... moved: this many deviations (and at least 0.5 px) from where it was
+MOVED_FRAMES = 3  # ... for this many frames in a row
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """Every option that changes a track (kept in the experiment log)."""
+
+    background: str = "median"  # median | first | an image file
+    flat_field: bool = False
+    roi: tuple[int, int, int, int] | None = None  # x0, y0, x1, y1 in pixels, x1/y1 excluded
+    mask: str | None = None
+    threshold: float | None = None  # grey levels (of 255); None: Otsu
+    dark: bool = True
+    min_area_px: int = 4
+    save_masks: bool = False
+    start_s: float | str | None = None  # seconds, "auto", or None (the first frame)
+    end_s: float | None = None
+
+    def describe(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+@dataclass
+class Track:
+    """Per-frame measures of a tracked video (arrays of one row per frame)."""
+
+    frames: Frames
+    options: TrackOptions
+    scale: PixelScale
+    time_s: np.ndarray
+    centroid_mm: np.ndarray  # (n, 2); NaN where nothing was detected
+    centroid_px: np.ndarray  # (n, 2) continuous image coordinates (col, row)
+    area_mm2: np.ndarray
+    spread_mm: np.ndarray  # (n, 2): major and minor axis, standard deviations
+    orientation_deg: np.ndarray  # the major axis from +x, counterclockwise (y up)
+    blobs: np.ndarray
+    threshold: np.ndarray  # contrast units (0-1 of the grey range)
+    noise: np.ndarray
+    detected: np.ndarray
+    first_frame: int  # the video frame of row 0
+    start_frame: int  # the row where the motion begins (the measure's start)
+    end_frame: int  # the row of the measure's end
+    masks: np.ndarray | None = None  # (n, h, w) uint8 of the region, when saved
+    region: tuple[int, int, int, int] = (0, 0, 0, 0)  # x0, y0, x1, y1 of the masks
+    background: np.ndarray | None = None
+    first_image: np.ndarray | None = None
+    last_image: np.ndarray | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def _region(frames: Frames, roi: tuple[int, int, int, int] | None) -> tuple[int, int, int, int]:
+    if roi is None:
+        return 0, 0, frames.width, frames.height
+    x0, y0, x1, y1 = roi
+    if not (0 <= x0 < x1 <= frames.width and 0 <= y0 < y1 <= frames.height):
+        raise TrackError(f"--roi {x0},{y0},{x1},{y1}; allowed: 0 <= x0 < x1 <= {frames.width} "
+                         f"and 0 <= y0 < y1 <= {frames.height} (pixels of the frame)")
+    return x0, y0, x1, y1
+
+
+def _image(path: str, frames: Frames, what: str) -> np.ndarray:
+    from swarmcli.device.camera import _grey, _read_image
+
+    p = Path(path)
+    if not p.is_file():
+        raise TrackError(f"{what} {path}: no such image file")
+    a = _grey(_read_image(p), p, None)
+    if a.shape != (frames.height, frames.width):
+        raise TrackError(f"{what} {path}: {a.shape[1]}x{a.shape[0]} pixels; allowed: the "
+                         f"video's {frames.width}x{frames.height}")
+    return a
+
+
+def background_of(frames: Frames, how: str, dark: bool = True) -> np.ndarray:
+    """The background image (float32 0-1): median of frames spread over the video (taken
+    again without the particles each sample shows), the first frame, or an image file."""
+    from scipy import ndimage
+
+    if how == "first":
+        for f in frames.frames():
+            return f
+        raise TrackError(f"{frames.path}: no frames")
+    if how != "median":
+        return _image(how, frames, "--background")
+    per = 4 * frames.width * frames.height
+    n = max(3, min(MAX_BACKGROUND_FRAMES, BACKGROUND_BYTES // max(per, 1)))
+    total = frames.count if frames.count is not None else frames.estimated_count
+    every = max(1, math.ceil((total or n) / n))  # spread over the whole video
+    from itertools import islice
+
+    taken = list(islice(frames.frames(every), n))
+    if not taken:
+        raise TrackError(f"{frames.path}: no frames")
+    sample = np.stack(taken)
+    first = np.median(sample, axis=0).astype(np.float32)
+    if len(sample) < 3:
+        return first
+    # a second pass without the particles: a swarm that rests for a while would otherwise
+    # darken the median where it rested, and pull the centroid back from where it went
+    for k, f in enumerate(sample):
+        c = (first - f) if dark else (f - first)
+        c = c - np.median(c[::3, ::3])
+        t = _otsu(c)
+        if t >= NOISE_SIGMAS * max(_noise(c[::3, ::3]), 0.5 / 255):
+            hidden = ndimage.binary_dilation(c > t, iterations=3)
+            sample[k][hidden] = np.nan
+    second = np.nanmedian(sample, axis=0)
+    return np.where(np.isfinite(second), second, first).astype(np.float32)
+
+
+def _noise(values: np.ndarray) -> float:
+    """The standard deviation of the background's contrast: clipped at 3 deviations twice, so
+    that particles do not count (the median absolute deviation would step with the 8-bit
+    grey levels)."""
+    v = values.ravel()
+    sd = float(v.std())
+    for _ in range(3):
+        kept = v[np.abs(v) < 3 * sd]
+        if kept.size < 16:
+            break
+        sd = float(kept.std())
+    return sd
+
+
+def _otsu(values: np.ndarray) -> float:
+    from skimage.filters import threshold_otsu
+
+    hist, edges = np.histogram(values, bins=256)
+    centres = (edges[:-1] + edges[1:]) / 2
+    return float(threshold_otsu(hist=(hist, centres)))
+
+
+def track(frames: Frames, scale: PixelScale, options: TrackOptions,
+          progress: Callable[[int], None] | None = None) -> Track:
+    """Track every frame of ``frames`` between the options' start and end (see the module)."""
+    from scipy import ndimage
+
+    try:
+        import skimage  # noqa: F401  (Otsu's threshold)
+    except ImportError:
+        raise TrackError("swarm track needs scikit-image: pip install 'swarmcli[track]'"
+                         ) from None
+    o = options
+    if o.threshold is not None and not (0.0 < o.threshold < 255.0):
+        raise TrackError(f"--threshold {o.threshold:g}; allowed: grey levels above 0 and "
+                         "below 255")
+    if o.min_area_px < 1:
+        raise TrackError(f"--min-area {o.min_area_px}; allowed: a number of pixels >= 1")
+    numeric_start = o.start_s if isinstance(o.start_s, (int, float)) else None
+    for name, v in (("--start", numeric_start), ("--end", o.end_s)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise TrackError(f"{name} {v:g}; allowed: seconds >= 0")
+    if numeric_start is not None and o.end_s is not None and numeric_start >= o.end_s:
+        raise TrackError(f"--start {numeric_start:g} s is not before --end {o.end_s:g} s")
+    x0, y0, x1, y1 = _region(frames, o.roi)
+    inside = None
+    if o.mask is not None:
+        inside = _image(o.mask, frames, "--mask")[y0:y1, x0:x1] > 0.5
+        if not inside.any():
+            raise TrackError(f"--mask {o.mask}: no pixel inside (white marks the region)")
+    bg = background_of(frames, o.background, o.dark)[y0:y1, x0:x1]
+    flat = np.maximum(bg, 1.0 / 255) if o.flat_field else None
+    sign = 1.0 if o.dark else -1.0
+    h, w = y1 - y0, x1 - x0
+    cols = np.arange(w, dtype=np.float64) + 0.5 + x0
+    rows = np.arange(h, dtype=np.float64) + 0.5 + y0
+    sub = (slice(None, None, 3), slice(None, None, 3))  # the noise estimate's pixels
+    region_px = int(inside.sum()) if inside is not None else h * w
+    first = int(round(numeric_start * frames.fps)) if numeric_start is not None else 0
+    last = int(math.floor(o.end_s * frames.fps)) if o.end_s is not None else None
+    structure = np.ones((3, 3), bool)
+    out: dict[str, list] = {k: [] for k in ("t", "c", "a", "s", "o", "b", "th", "n", "d")}
+    masks: list[np.ndarray] = []
+    first_image = last_image = None
+    whole = 0
+    for k, frame in enumerate(frames.frames()):
+        if k < first:
+            continue
+        if last is not None and k > last:
+            break
+        f = frame[y0:y1, x0:x1]
+        if first_image is None:
+            first_image = frame
+        last_image = frame
+        c = sign * (bg - f)
+        if flat is not None:
+            c /= flat
+        probe = c[sub] if inside is None else c[inside]
+        level = float(np.median(probe))
+        c -= level
+        probe = probe - level
+        noise = _noise(probe)
+        t = o.threshold / 255.0 if o.threshold is not None else _otsu(
+            c if inside is None else c[inside])
+        keep = c > t
+        if inside is not None:
+            keep &= inside
+        # Otsu's threshold detects only what stands out of the noise; a given one is the
+        # user's call (and refused below when it keeps most of the region)
+        detected = t > 0 and (o.threshold is not None
+                              or t >= NOISE_SIGMAS * max(noise, 0.5 / 255))
+        n_blobs = 0
+        if detected and keep.any():
+            labels, n = ndimage.label(keep, structure)
+            sizes = np.bincount(labels.ravel())
+            big = sizes >= o.min_area_px
+            big[0] = False
+            n_blobs = int(big.sum())
+            keep = big[labels]
+        share = keep.sum() / region_px
+        if detected and share > WHOLE_FRAME_SHARE:
+            whole += 1
+        wts = np.where(keep, np.maximum(c, 0.0), 0.0) if n_blobs else None
+        total = float(wts.sum()) if wts is not None else 0.0
+        out["t"].append(k / frames.fps)
+        out["th"].append(t)
+        out["n"].append(noise)
+        if not detected or n_blobs == 0 or total <= 0:
+            out["d"].append(False)
+            for key, v in (("c", (math.nan, math.nan)), ("a", 0.0), ("s", (math.nan, math.nan)),
+                           ("o", math.nan), ("b", 0)):
+                out[key].append(v)
+        else:
+            col_w, row_w = wts.sum(axis=0), wts.sum(axis=1)
+            cx, cy = float(col_w @ cols) / total, float(row_w @ rows) / total
+            dx, dy = cols - cx, rows - cy
+            cxx = float(col_w @ dx ** 2) / total
+            cyy = float(row_w @ dy ** 2) / total
+            cxy = float(dy @ (wts @ dx)) / total
+            out["d"].append(True)
+            out["c"].append((cx, cy))
+            out["a"].append(float(keep.sum()))
+            out["s"].append((cxx, cyy, cxy))
+            out["o"].append(0.0)
+            out["b"].append(n_blobs)
+        if o.save_masks:
+            masks.append(keep.astype(np.uint8))
+        if progress is not None:
+            progress(k)
+    n = len(out["t"])
+    if n == 0:
+        raise TrackError(f"{frames.path}: no frames" + (" between --start and --end"
+                                                        if first or last is not None else ""))
+    detected_arr = np.array(out["d"], bool)
+    if not detected_arr.any():
+        raise TrackError(f"{frames.path}: no particles found in any of its {n} frames (no "
+                         f"threshold stands {NOISE_SIGMAS:g} noise deviations above the "
+                         "background; try --bright, --threshold or --roi)")
+    if whole > detected_arr.sum() / 2:
+        raise TrackError(f"{frames.path}: the threshold selects most of the frame (over "
+                         f"{WHOLE_FRAME_SHARE:.0%} of the region in {whole} of {n} frames); "
+                         "allowed: a threshold that leaves the background out (check "
+                         "--dark/--bright, --threshold, --background)")
+    px = np.array(out["c"], float)
+    xmm, ymm = scale.to_mm(px[:, 0], px[:, 1])
+    centroid = np.column_stack([xmm, ymm])
+    spread = np.full((n, 2), math.nan)
+    orient = np.full(n, math.nan)
+    area = np.zeros(n)
+    for i in np.flatnonzero(detected_arr):
+        jac = _jacobian(scale, px[i, 0], px[i, 1])
+        cxx, cyy, cxy = out["s"][i]
+        cov = jac @ np.array([[cxx, cxy], [cxy, cyy]]) @ jac.T
+        vals, vecs = np.linalg.eigh(cov)
+        spread[i] = np.sqrt(np.maximum(vals[::-1], 0.0))
+        major = vecs[:, 1]
+        angle = math.degrees(math.atan2(major[1], major[0]))
+        orient[i] = (angle + 90.0) % 180.0 - 90.0
+        area[i] = out["a"][i] * scale.area_mm2(px[i, 0], px[i, 1])
+    time_s = np.array(out["t"])
+    start = auto_start(time_s, centroid, detected_arr, scale.mm_per_px) \
+        if o.start_s == "auto" else int(np.flatnonzero(detected_arr)[0])
+    end = int(np.flatnonzero(detected_arr)[-1])
+    if end <= start:
+        raise TrackError(f"{frames.path}: the swarm is seen in too few frames after the start "
+                         f"({start / frames.fps + first / frames.fps:.2f} s) to measure a "
+                         "motion")
+    return Track(frames, o, scale, time_s, centroid, px, area, spread, orient,
+                 np.array(out["b"], np.int32), np.array(out["th"]), np.array(out["n"]),
+                 detected_arr, first, start, end,
+                 np.stack(masks) if masks else None, (x0, y0, x1, y1),
+                 bg, first_image, last_image)
+
+
+def _jacobian(scale: PixelScale, col: float, row: float) -> np.ndarray:
+    """d(x, y)/d(col, row) of the pixel-to-mm map at a point (2x2)."""
+    e = 0.5
+    xs, ys = scale.to_mm(np.array([col - e, col + e, col, col]),
+                         np.array([row, row, row - e, row + e]))
+    return np.array([[xs[1] - xs[0], xs[3] - xs[2]], [ys[1] - ys[0], ys[3] - ys[2]]]) / (2 * e)
+
+
+def auto_start(time_s: np.ndarray, centroid: np.ndarray, detected: np.ndarray,
+               mm_per_px: float) -> int:
+    """The row where the swarm begins to move: the first frames (``STILL_FRAMES``) give where
+    it rests and its centroid's noise; the motion is seen once the centroid stays
+    ``MOVED_SIGMAS`` deviations away for ``MOVED_FRAMES`` frames; its start is where the line
+    through the next frames' distances meets the resting noise."""
+    rows = np.flatnonzero(detected)
+    if len(rows) < STILL_FRAMES + MOVED_FRAMES:
+        raise TrackError(f"--start auto needs the swarm at rest in its first {STILL_FRAMES} "
+                         f"frames and then moving; it is seen in {len(rows)} frames")
+    still = rows[:STILL_FRAMES]
+    rest = np.median(centroid[still], axis=0)
+    d = np.hypot(*(centroid - rest).T)
+    noise = float(np.std(d[still])) if len(still) > 1 else 0.0
+    limit = max(MOVED_SIGMAS * noise, 0.5 * mm_per_px)
+    run = 0
+    for k in rows[STILL_FRAMES:]:
+        run = run + 1 if d[k] > limit else 0
+        if run == MOVED_FRAMES:
+            seen = k - MOVED_FRAMES + 1
+            after = [r for r in rows if seen <= r < seen + 2 * MOVED_FRAMES + 2]
+            if len(after) >= 2:
+                slope, icpt = np.polyfit(time_s[after], d[after], 1)
+                if slope > 0:
+                    t0 = (float(np.mean(d[still])) - icpt) / slope
+                    k0 = int(round(float(np.interp(t0, time_s, np.arange(len(time_s))))))
+                    return int(min(max(k0, still[-1]), seen))
+            return int(seen - 1)
+    raise TrackError("--start auto: the swarm never moves beyond its resting noise "
+                     f"({limit:.3g} mm); give --start in seconds")
+
+
+def summary(tr: Track) -> dict:
+    """The paper's measure between the start and end rows and the line fit (module text)."""
+    s, e = tr.start_frame, tr.end_frame
+    fps = tr.frames.fps
+    c0, c1 = tr.centroid_mm[s], tr.centroid_mm[e]
+    distance = float(np.hypot(*(c1 - c0)))
+    duration = float(tr.time_s[e] - tr.time_s[s])
+    use = np.flatnonzero(tr.detected[s:e + 1]) + s
+    t = tr.time_s[use]
+    d = np.hypot(*(tr.centroid_mm[use] - c0).T)
+    fit: dict = {"fit_speed_mm_s": None, "fit_time_per_mm_s": None, "fit_r2": None,
+                 "fit_speed_se_mm_s": None}
+    if len(use) >= 3 and np.ptp(t) > 0:
+        A = np.column_stack([t - t.mean(), np.ones_like(t)])
+        (slope, icpt), *_ = np.linalg.lstsq(A, d, rcond=None)
+        resid = d - A @ np.array([slope, icpt])
+        ss_tot = float(np.sum((d - d.mean()) ** 2))
+        r2 = 1.0 - float(np.sum(resid ** 2)) / ss_tot if ss_tot > 0 else 0.0
+        se = math.sqrt(float(np.sum(resid ** 2)) / (len(t) - 2) / float(np.sum((t - t.mean())
+                                                                          ** 2)))
+        fit = {"fit_speed_mm_s": float(slope),
+               "fit_time_per_mm_s": float(1.0 / slope) if slope > 0 else None,
+               "fit_r2": r2, "fit_speed_se_mm_s": se}
+    return {
+        "video": tr.frames.path.name, "frames": int(len(tr.time_s)), "fps": fps,
+        "first_frame": tr.first_frame,
+        "detected_frames": int(tr.detected.sum()),
+        "start_s": float(tr.time_s[s]), "end_s": float(tr.time_s[e]),
+        "start_xy_mm": [float(v) for v in c0], "end_xy_mm": [float(v) for v in c1],
+        "distance_mm": distance, "duration_s": duration,
+        "speed_mm_s": distance / duration if duration > 0 else None,
+        "time_per_mm_s": duration / distance if distance > 0 else None,
+        **fit,
+    }

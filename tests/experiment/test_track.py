@@ -1,0 +1,174 @@
+"""swarm track on videos the tests render: H.264 MP4, PNG frames, a TIFF stack; the scale and
+registration; bad input as one line with exit 2 and nothing written."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from swarmcli.cli.app import main
+from swarmcli.device.camera import find_ffmpeg, open_frames
+from swarmcli.errors import TrackError
+from swarmcli.experiment import scale as scales
+from swarmcli.experiment.track import TrackOptions, summary, track
+from tests.experiment.render import Scene, render, write_mp4, write_pngs
+
+MM_PER_PX = 0.01
+pytestmark = pytest.mark.skipif(find_ffmpeg() is None, reason="no ffmpeg (the video extra)")
+
+
+@pytest.fixture(scope="module")
+def filmed(tmp_path_factory):
+    """A rendered trial as H.264 MP4 and as PNG frames, with its truth."""
+    scene = Scene()
+    frames, truth = render(scene)
+    folder = tmp_path_factory.mktemp("filmed")
+    return {"scene": scene, "frames": frames, "truth": truth,
+            "mp4": write_mp4(frames, scene.fps, folder / "trial.mp4"),
+            "png": write_pngs(frames, folder / "frames")}
+
+
+def _truth_time_per_mm(scene: Scene) -> float:
+    return 1.0 / (scene.speed_px * MM_PER_PX * scene.fps)
+
+
+def _truth_mm(scene: Scene, truth_px: np.ndarray) -> np.ndarray:
+    return np.column_stack([truth_px[:, 0] * MM_PER_PX,
+                            (scene.height - truth_px[:, 1]) * MM_PER_PX])
+
+
+@pytest.mark.parametrize("form", ["mp4", "png"])
+def test_the_tracked_time_per_mm_centroid_and_start_match_the_rendered_truth(filmed, form):
+    scene = filmed["scene"]
+    frames = open_frames(filmed[form], fps=None if form == "mp4" else scene.fps)
+    assert (frames.width, frames.height, frames.fps) == (scene.width, scene.height, scene.fps)
+    tr = track(frames, scales.plain(MM_PER_PX, frames.height), TrackOptions(start_s="auto"))
+    assert len(tr.time_s) == scene.frames and tr.detected.all()
+    err = np.hypot(*(tr.centroid_mm - _truth_mm(scene, filmed["truth"])).T)
+    assert err.max() < 0.05, err.max()  # mm
+    assert abs(tr.start_frame - scene.still) <= 2
+    s = summary(tr)
+    truth = _truth_time_per_mm(scene)
+    assert abs(s["time_per_mm_s"] - truth) / truth < 0.03, s
+    assert abs(s["fit_time_per_mm_s"] - truth) / truth < 0.03, s
+    assert s["fit_r2"] > 0.99
+    # the cloud spreads as it moves: the spread's major axis grows
+    assert tr.spread_mm[-1, 0] > tr.spread_mm[scene.still, 0] * 1.2
+
+
+def test_a_tiff_stack_tracks_as_the_frames_do(filmed, tmp_path):
+    import tifffile
+
+    scene = filmed["scene"]
+    path = tmp_path / "stack.tif"
+    tifffile.imwrite(path, filmed["frames"])
+    frames = open_frames(path, fps=scene.fps)
+    assert frames.count == 60
+    tr = track(frames, scales.plain(MM_PER_PX, frames.height), TrackOptions())
+    err = np.hypot(*(tr.centroid_mm - _truth_mm(scene, filmed["truth"])).T)
+    assert err.max() < 0.05
+
+
+def test_the_command_writes_an_experiment_log_and_a_preview(filmed, tmp_path, capsys):
+    from swarmcli.replay.experiment import read_experiment
+
+    out, png = tmp_path / "exp.h5", tmp_path / "prev.png"
+    with pytest.raises(SystemExit) as done:
+        main(["track", str(filmed["mp4"]), "-o", str(out), "--mm-per-px", str(MM_PER_PX),
+              "--start", "auto", "--plot", str(png), "--save-masks", "--json"])
+    assert done.value.code == 0
+    info = json.loads(capsys.readouterr().out)
+    exp = read_experiment(out, masks=True)
+    assert exp.attrs["kind"] == "experiment" and exp.attrs["format_version"] == 2
+    assert exp.attrs["video_name"] == "trial.mp4" and exp.attrs["video_frames"] == 60
+    assert len(exp.attrs["video_sha256"]) == 64
+    assert exp.attrs["tracking"]["start_s"] == "auto"
+    assert exp.attrs["scale"] == {"kind": "scale", "mm_per_px": MM_PER_PX}
+    assert exp.summary == info
+    assert exp.frames["centroid"].shape == (60, 2) and exp.frames["masks"].shape == (60, 240, 320)
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a session reader of version 1 refuses it by its version, naming both
+    with pytest.raises(SystemExit) as done:
+        main(["info", str(out)])
+    assert done.value.code == 2
+    assert "format version 2" in capsys.readouterr().err
+
+
+def test_a_registration_maps_pixels_to_the_network():
+    # an affine map: 0.02 mm per pixel, rotated 90 degrees, offset (5, 7) mm
+    def net(c, r):
+        return 5 + 0.02 * r, 7 + 0.02 * c
+
+    pts = [(10, 20), (300, 40), (150, 200)]
+    text = ";".join(f"{c},{r}:{net(c + 0.5, r + 0.5)[0]},{net(c + 0.5, r + 0.5)[1]}"
+                    for c, r in pts)
+    affine = scales.register(text, 240)
+    assert affine.kind == "affine" and affine.residual_mm < 1e-9
+    x, y = affine.to_mm(np.array([77.0]), np.array([33.0]))
+    assert np.allclose([x[0], y[0]], net(77.0, 33.0))
+    assert affine.area_mm2(50, 50) == pytest.approx(0.02 ** 2)
+    four = text + f";200,100:{net(200.5, 100.5)[0]},{net(200.5, 100.5)[1]}"
+    assert scales.register(four, 240).kind == "homography"
+    with pytest.raises(TrackError, match="on one line"):
+        scales.register("0,0:0,0;10,10:1,1;20,20:2,2", 240)
+    bar = scales.scale_bar("100,50,600,50:5", 240)
+    assert bar.mm_per_px == pytest.approx(0.01)
+
+
+def _run(args, capsys):
+    with pytest.raises(SystemExit) as done:
+        main(args)
+    err = capsys.readouterr().err
+    return done.value.code, err
+
+
+def _bad(capsys, tmp_path, args, match):
+    out = tmp_path / "bad.h5"
+    code, err = _run(["track", *args, "-o", str(out)], capsys)
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("swarm: error:") and match in lines[0], err
+    assert "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.glob("*.tmp*"))
+
+
+def test_bad_input_is_one_line_exit_2_and_nothing_written(filmed, tmp_path, capsys):
+    mp4 = str(filmed["mp4"])
+    text = tmp_path / "notes.mp4"
+    text.write_text("not a video\n")
+    _bad(capsys, tmp_path, [str(text), "--mm-per-px", "0.01"], "not a video")
+    audio = tmp_path / "audio.mp4"
+    subprocess.run([find_ffmpeg(), "-hide_banner", "-loglevel", "error", "-f", "lavfi", "-i",
+                    "anullsrc=r=8000:cl=mono", "-t", "0.2", str(audio)], check=True)
+    _bad(capsys, tmp_path, [str(audio), "--mm-per-px", "0.01"], "no video stream")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    _bad(capsys, tmp_path, [str(empty), "--fps", "30", "--mm-per-px", "0.01"],
+         "without PNG or TIFF frames")
+    blank = np.full((20, 120, 160), 128, np.uint8) + np.random.default_rng(1).integers(
+        0, 3, (20, 120, 160), dtype=np.uint8)
+    blank_mp4 = write_mp4(blank, 30.0, tmp_path / "blank.mp4")
+    _bad(capsys, tmp_path, [str(blank_mp4), "--mm-per-px", "0.01"], "no particles found")
+    _bad(capsys, tmp_path, [mp4, "--mm-per-px", "0.01", "--threshold", "0.5"],
+         "selects most of the frame")
+    _bad(capsys, tmp_path, [mp4, "--mm-per-px", "0"], "--mm-per-px 0")
+    _bad(capsys, tmp_path, [mp4, "--register", "0,0:0,0;10,10:1,1;20,20:2,2"], "on one line")
+    _bad(capsys, tmp_path, [mp4, "--mm-per-px", "0.01", "--start", "2", "--end", "1"],
+         "is not before --end")
+    _bad(capsys, tmp_path, [mp4], "no scale")
+    _bad(capsys, tmp_path, [mp4, "--mm-per-px", "0.01", "--roi", "0,0,9999,10"], "--roi")
+
+
+def test_an_existing_output_or_the_video_itself_is_refused(filmed, tmp_path, capsys):
+    taken = tmp_path / "taken.h5"
+    taken.write_bytes(b"keep me")
+    code, err = _run(["track", str(filmed["mp4"]), "-o", str(taken), "--mm-per-px", "0.01"],
+                     capsys)
+    assert code == 2 and "--force" in err and taken.read_bytes() == b"keep me"
+    before = filmed["mp4"].read_bytes()
+    code, err = _run(["track", str(filmed["mp4"]), "-o", str(filmed["mp4"]), "--force",
+                      "--mm-per-px", "0.01"], capsys)
+    assert code == 2 and "the video itself" in err and filmed["mp4"].read_bytes() == before
