@@ -6,10 +6,14 @@ splitting it would spread h5py over several modules. The writer creates every da
 switches the file to SWMR mode, so that a reader can follow a live session and a writer that
 dies leaves a file that opens. Frames are buffered and written in chunk-aligned blocks (gzip and
 shuffle), at most ``max_delay_s`` of wall time apart, so a crash loses at most that much.
+Before each write the writer checks that the disk and the file-size limit leave room for it
+(``_Room``); where they do not, or a write fails for want of room anyway, the log stops at its
+last flush, which ``swarm recover`` copies, and the session with a ``DiskFullError``.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -22,7 +26,7 @@ import h5py
 import numpy as np
 
 from swarmcli.device.inputs import RawInput
-from swarmcli.errors import LogFileError
+from swarmcli.errors import DiskFullError, LogFileError
 from swarmcli.replay import format as fmt
 from swarmcli.replay import trials
 from swarmcli.replay.chunks import ChunkCompressor
@@ -73,15 +77,24 @@ class SessionWriter:
         unknown = set(extra) - set(fmt.OPTIONAL_ROOT_ATTRS)
         if unknown:
             raise ValueError(f"attributes {sorted(unknown)} are not in the log format")
+        self._failed: DiskFullError | None = None  # the log stopped here: no room
         self._f = _create(self.path)
         try:
+            self._room = _Room(self.path, self._f.id.get_vfd_handle())
+            self._room.check()
             self._layout(meta, n, compression)
             self._f.attrs.update(extra)
             self._f.swmr_mode = True
-        except BaseException:
+        except BaseException as e:
+            if DiskFullError.matches(e) or _errno(e) is not None:
+                _abandon(self._f)
             self._f.close()
             self.path.unlink(missing_ok=True)
+            if isinstance(e, OSError | RuntimeError) and DiskFullError.matches(_os_error(e)):
+                raise DiskFullError.of("log", self.path, _os_error(e),
+                                       "nothing was recorded") from None
             raise
+        self._frame_bytes = sum(b[0].nbytes for b in self._buf.values())
         self._t0 = clock()
         self._exits = trials.ExitTable(n)
         self._book = trials.TrialBook(meta.major_period_s)
@@ -304,14 +317,15 @@ class SessionWriter:
         n0, n1, future = self._job
         encoded = future.result()
         try:
+            self._room.check(exact=sum(len(d) for chunks in encoded.values() for _, d in chunks))
             for fld in self._fields:  # time last: it marks a frame
                 ds = self._ds[fld.name]
                 if ds.shape[0] < n1:
                     ds.resize(n1, axis=0)
                 for offset, data in encoded[fld.name]:
                     ds.id.write_direct_chunk((n0 + offset[0], *offset[1:]), data)
-        except OSError as e:
-            raise LogFileError(f"cannot write log {self.path}: {_reason(e)}") from e
+        except (OSError, RuntimeError) as e:
+            raise self._write_error(e) from None
         self._write(n1, 0)
         self._job = None
 
@@ -329,6 +343,7 @@ class SessionWriter:
             n0, e0, x0 = self._done
             e1, x1 = len(self._events), self._exits.count
             try:
+                self._room.check(k * self._frame_bytes)
                 if k:
                     for fld in self._fields:  # time last: it marks a frame
                         _put(self._ds[fld.name], n1 - k, self._buf[fld.name][:k])
@@ -340,31 +355,61 @@ class SessionWriter:
                 self._f.flush()
                 if self._fsync:
                     os.fsync(self._f.id.get_vfd_handle())
-            except OSError as e:
-                raise LogFileError(f"cannot write log {self.path}: {_reason(e)}") from e
+            except (OSError, RuntimeError) as e:
+                raise self._write_error(e) from None
             self._done = (n1, e1, x1)
+
+    def _write_error(self, e: BaseException) -> LogFileError | DiskFullError:
+        """The error of a failed write; a full disk (or file-size limit) stops the log for
+        good: its file stays as the last flush left it."""
+        if self._failed is not None:
+            return self._failed
+        failure = _os_error(e)
+        if not DiskFullError.matches(failure):
+            return LogFileError(f"cannot write log {self.path}: {_reason(e)}")
+        _abandon(self._f)  # HDF5 cannot write its close either: it goes nowhere
+        frames = self._done[0]
+        self._failed = DiskFullError.of(
+            "log", self.path, failure,
+            f"the session stopped; the {frames} frame{'' if frames == 1 else 's'} written "
+            f"before are kept: swarm recover {self.path} -o COPY.h5 makes a closed copy "
+            "of them")
+        return self._failed
 
     def close(self, reason: str = "finished", state: str = "closed") -> None:
         """Record why the session ended, write the summary, mark the file closed."""
         if self.closed:
+            return
+        if self._failed is not None:  # no room: the file stays as its last flush left it
+            self._release()
             return
         with deferred():
             try:
                 t_end = self._agg["t"][1] if self._total else 0.0
                 self.event(t_end, "close", reason)
                 self.flush()
+                self._room.check()
                 data = json.dumps(self.summary(), allow_nan=False).encode()
                 self._ds["summary"].resize((len(data),))
                 self._ds["summary"][:] = np.frombuffer(data, dtype=np.uint8)
                 self._ds["state"][()] = np.bytes_(state)
                 self._f.flush()
-            except OSError as e:
+            except (OSError, RuntimeError) as e:
+                if self._failed is not None or DiskFullError.matches(e):
+                    raise self._write_error(e) from None
                 raise LogFileError(f"cannot close log {self.path}: {_reason(e)}") from e
             finally:
-                self.closed = True
-                self._f.close()
-                if self._compressor is not None:
-                    self._compressor.shutdown()
+                self._release()
+
+    def _release(self) -> None:
+        """Close the file (after a failure HDF5's last writes go nowhere: ``_abandon``), stop
+        the compressor."""
+        self.closed = True
+        try:
+            self._f.close()
+        finally:
+            if self._compressor is not None:
+                self._compressor.shutdown()
 
     def summary(self) -> dict:
         """The summary of what has been accepted so far (schemas/log-v1.md, Summary)."""
@@ -399,6 +444,8 @@ class SessionWriter:
         return self._exits.count
 
     def _check_open(self) -> None:
+        if self._failed is not None:
+            raise self._failed
         if self.closed:
             raise ValueError(f"log {self.path} is closed")
 
@@ -425,7 +472,95 @@ def _create(path: Path):
     try:
         return h5py.File(path, "w-", libver="latest")
     except OSError as e:
+        if DiskFullError.matches(_os_error(e)):
+            path.unlink(missing_ok=True)
+            raise DiskFullError.of("log", path, _os_error(e), "nothing was recorded") from None
         raise LogFileError(f"cannot create log {path}: {_reason(e)}") from e
+
+
+ROOM_BYTES = 64 << 10  # free bytes a write needs at least, besides its frames (metadata)
+
+
+class _Room:
+    """Whether the disk and the file-size limit leave room for the next write of a log.
+
+    HDF5 leaves a file that opens only at the end of a flush: a write that fails half way (a
+    full disk, ENOSPC; a file-size limit, EFBIG) leaves a file whose end its own header says
+    is missing. So before each write the writer asks for the room it may need: ROOM_BYTES (or
+    twice the most the file grew between two checks, or a quarter of the frames' bytes
+    uncompressed, if more) and the bytes of chunks compressed already; ``check`` raises the
+    OSError the write would have met, and the file stays as the last flush left it.
+    """
+
+    def __init__(self, path: Path, fd: int):
+        self.path, self.fd = path, fd
+        self.folder = path.parent
+        self._size = os.fstat(fd).st_size
+        self._grew = 0
+
+    def check(self, data_bytes: int = 0, exact: int = 0) -> None:
+        import shutil
+
+        size = os.fstat(self.fd).st_size
+        self._grew, self._size = max(self._grew, size - self._size), size
+        need = max(ROOM_BYTES, 2 * self._grew, int(data_bytes) // 4) + int(exact)
+        if shutil.disk_usage(self.folder).free < need:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path))
+        limit = _file_size_limit()
+        if limit is not None and size + need > limit:
+            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG), str(self.path))
+
+
+def _file_size_limit() -> int | None:
+    """The soft RLIMIT_FSIZE in bytes (None: none, or not POSIX)."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, AttributeError, OSError, ValueError):
+        return None
+    return None if soft == resource.RLIM_INFINITY else int(soft)
+
+
+def _errno(e: BaseException) -> int | None:
+    """The errno of an OSError, or the one HDF5 names in its message ('errno = 28')."""
+    if isinstance(e, OSError) and e.errno is not None:
+        return e.errno
+    m = re.search(r"errno = (\d+)", str(e))
+    return int(m[1]) if m else None
+
+
+def _os_error(e: BaseException) -> OSError:
+    """``e`` as an OSError with its errno (h5py raises RuntimeError for a failed flush)."""
+    if isinstance(e, OSError) and e.errno is not None:
+        return e
+    code = _errno(e)
+    return OSError(code, os.strerror(code)) if code is not None else OSError(str(e))
+
+
+def _abandon(f) -> None:
+    """Send whatever HDF5 still reads and writes of this file (its close) to a copy in memory:
+    after a write failed for want of room, HDF5's close would fail too and leave the library
+    to crash the process at exit; the file on disk stays as the last flush left it."""
+    try:
+        fd = f.id.get_vfd_handle()
+        copy = os.memfd_create("swarm-log") if hasattr(os, "memfd_create") else None
+    except (OSError, RuntimeError, ValueError):
+        return
+    if copy is None:  # not Linux: HDF5's close may fail and is reported as it is
+        return
+    try:
+        size, at = os.fstat(fd).st_size, 0
+        while at < size:
+            block = os.pread(fd, min(1 << 24, size - at), at)
+            if not block:
+                break
+            at += os.pwrite(copy, block, at)
+        os.dup2(copy, fd)
+    except OSError:
+        pass
+    finally:
+        os.close(copy)
 
 
 def _put(ds, start: int, rows: np.ndarray) -> None:
