@@ -179,9 +179,12 @@ def region_polygon(pieces: np.ndarray) -> Polygon:
 
 
 def end_cap(label: str, node: str, nodes: dict, vessels: tuple,
-            end_widths: tuple[tuple[float, float], ...] = ()) -> Cap:
-    """The flat end of the one vessel that ends at node (as wide as the vessel there)."""
-    k, (a, b, w) = next((k, v) for k, v in enumerate(vessels) if node in v[:2])
+            end_widths: tuple[tuple[float, float], ...] = (), vessel: int | None = None) -> Cap:
+    """The flat end of the one vessel that ends at node (as wide as the vessel there).
+    ``vessel``: that vessel's index where the caller knows it (``end_caps``), else found."""
+    if vessel is None:
+        vessel = next(k for k, v in enumerate(vessels) if node in v[:2])
+    k, (a, b, w) = vessel, vessels[vessel]
     if end_widths:
         w = end_widths[k][0] if node == a else end_widths[k][1]
     other = b if node == a else a
@@ -191,43 +194,100 @@ def end_cap(label: str, node: str, nodes: dict, vessels: tuple,
     return Cap(label, node, tuple(p - n), tuple(p + n), tuple(u), w)
 
 
+def end_caps(ends: tuple[tuple[str, str], ...], nodes: dict, vessels: tuple,
+             end_widths: tuple[tuple[float, float], ...] = ()) -> tuple[Cap, ...]:
+    """``end_cap`` of each (label, node), each node's first vessel looked up once."""
+    first: dict[str, int] = {}
+    for k, (a, b, _) in enumerate(vessels):
+        first.setdefault(a, k)
+        first.setdefault(b, k)
+    return tuple(end_cap(label, node, nodes, vessels, end_widths, first[node])
+                 for label, node in ends)
+
+
 def cap_extension(cap: Cap, depth: float) -> Polygon:
     """The strip beyond a cap, ``depth`` deep: where a particle that crosses the cap lands."""
     a, b, u = np.asarray(cap.a), np.asarray(cap.b), np.asarray(cap.outward)
     return Polygon([a, b, b + depth * u, a + depth * u])
 
 
+CAP_TOLERANCE = 1e-9  # m: a cap within this of the wall lies on it; caps this close touch
+
+
+class CapChecks:
+    """The checks of end caps against the region, each looking only at the region's parts
+    near the cap (spatial indices of the boundary's segments and of the pieces), so that a
+    network of many caps is checked in near-linear time. Each check gives what the whole
+    region gives: a cap's segment is on the wall where the boundary within tolerance covers
+    it; the strip beyond a cap meets the region where it meets one of the pieces, whose union
+    is the region."""
+
+    def __init__(self, caps: tuple[Cap, ...], polygon: Polygon, pieces: np.ndarray,
+                 vessels: tuple):
+        self.caps, self.vessels = caps, vessels
+        self.label_of = {c.node: c.label for c in caps}
+        rings = (polygon.exterior, *polygon.interiors)
+        coords = [np.asarray(r.coords) for r in rings]
+        self.edges = shapely.linestrings(np.concatenate(
+            [np.stack([c[:-1], c[1:]], axis=1) for c in coords]))
+        self.edge_tree = shapely.STRtree(self.edges)
+        self.pieces = shapely.polygons(np.asarray(pieces))
+        self.piece_tree = shapely.STRtree(self.pieces)
+        self.rect_tree = shapely.STRtree(self.pieces[:len(vessels)])
+        self.extensions = [cap_extension(c, c.width / 2) for c in caps]
+
+    def problem(self, k: int) -> str | None:
+        """What is wrong with cap k on its own (None: it is sound)."""
+        cap, tol = self.caps[k], CAP_TOLERANCE
+        seg = LineString([cap.a, cap.b])
+        near = self.edges[np.sort(self.edge_tree.query(seg, predicate="dwithin",
+                                                       distance=2 * tol))]
+        uncovered = (seg.difference(shapely.multilinestrings(near).buffer(tol)).length
+                     if len(near) else seg.length)
+        if uncovered > tol:
+            for i in np.sort(self.rect_tree.query(seg)):
+                a, b, _ = self.vessels[i]
+                if cap.node not in (a, b) and seg.intersection(self.pieces[i]).length > tol:
+                    others = [self.label_of[e] for e in (a, b) if e in self.label_of]
+                    merge = f"; it merges {cap.label!r} with {others[0]!r}" if others else ""
+                    return (f"end cap of {cap.label!r} is not on the wall: vessel {a}-{b} "
+                            f"overlaps it{merge}")
+            return f"end cap of {cap.label!r} is not on the vessel wall"
+        ext = self.extensions[k]
+        beyond = translate(ext, *(np.asarray(cap.outward) * 10 * tol))
+        touching = self.pieces[np.sort(self.piece_tree.query(beyond))]
+        if len(touching) and \
+                beyond.intersection(shapely.union_all(touching)).area > 1e-9 * ext.area:
+            return (f"end cap of {cap.label!r} is blocked: another vessel lies within half a "
+                    "width beyond it")
+        return None
+
+    def merging(self, among: list[int]) -> list[tuple[int, int]]:
+        """The pairs (i, j), i < j, of the caps ``among`` whose strips beyond them touch, in
+        order."""
+        tol = CAP_TOLERANCE
+        exts = [self.extensions[k] for k in among]
+        left, right = shapely.STRtree(exts).query(exts, predicate="dwithin", distance=2 * tol)
+        pairs = sorted((among[i], among[j]) for i, j in zip(left, right, strict=True) if i < j)
+        return [(i, j) for i, j in pairs
+                if self.extensions[i].distance(self.extensions[j]) <= tol]
+
+    def merge_message(self, i: int, j: int) -> str:
+        return (f"{self.caps[i].label!r} and {self.caps[j].label!r} merge: their end caps "
+                "touch or overlap")
+
+
 def check_caps(caps: tuple[Cap, ...], polygon: Polygon, pieces: np.ndarray,
                vessels: tuple) -> None:
-    """Every cap lies on the wall, nothing lies just beyond it, and no two caps touch."""
-    boundary = polygon.boundary
-    tol = 1e-9
-    label_of = {c.node: c.label for c in caps}
-    for cap in caps:
-        seg = LineString([cap.a, cap.b])
-        if seg.difference(boundary.buffer(tol)).length > tol:
-            for (a, b, _), rect in zip(vessels, pieces, strict=False):
-                if cap.node not in (a, b) and seg.intersection(Polygon(rect)).length > tol:
-                    others = [label_of[e] for e in (a, b) if e in label_of]
-                    merge = f"; it merges {cap.label!r} with {others[0]!r}" if others else ""
-                    raise NetworkError(
-                        f"end cap of {cap.label!r} is not on the wall: vessel {a}-{b} "
-                        f"overlaps it{merge}"
-                    )
-            raise NetworkError(f"end cap of {cap.label!r} is not on the vessel wall")
-        ext = cap_extension(cap, cap.width / 2)
-        beyond = translate(ext, *(np.asarray(cap.outward) * 10 * tol))
-        if beyond.intersection(polygon).area > 1e-9 * ext.area:
-            raise NetworkError(
-                f"end cap of {cap.label!r} is blocked: another vessel lies within half a width "
-                "beyond it"
-            )
-    for i, ci in enumerate(caps):
-        for cj in caps[i + 1:]:
-            if cap_extension(ci, ci.width / 2).distance(cap_extension(cj, cj.width / 2)) <= tol:
-                raise NetworkError(
-                    f"{ci.label!r} and {cj.label!r} merge: their end caps touch or overlap"
-                )
+    """Every cap lies on the wall, nothing lies just beyond it, and no two caps touch: the
+    first problem (caps in order, then pairs) as a NetworkError."""
+    checks = CapChecks(caps, polygon, pieces, vessels)
+    for k in range(len(caps)):
+        if (message := checks.problem(k)) is not None:
+            raise NetworkError(message)
+    pairs = checks.merging(list(range(len(caps))))
+    if pairs:
+        raise NetworkError(checks.merge_message(*pairs[0]))
 
 
 def thin_walls(polygon: Polygon, thickness: float) -> list[tuple[float, float]]:

@@ -24,10 +24,10 @@ from shapely.geometry.polygon import orient
 from swarmcli.core.network.geometry import (
     INLET_LABEL,
     Cap,
-    cap_extension,
+    CapChecks,
     check_caps,
     direction,
-    end_cap,
+    end_caps,
     region_pieces,
     region_polygon,
 )
@@ -312,7 +312,7 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
         return draft
     ends_of = ((INLET_LABEL, inlet), *((o, o) for o in outlets)) if inlet is not None else \
         tuple((o, o) for o in outlets)
-    caps = tuple(end_cap(label, node, nodes, vessels, end_widths) for label, node in ends_of)
+    caps = end_caps(ends_of, nodes, vessels, end_widths)
     if problems.collect:
         _collect_cap_problems(caps, polygon, pieces, vessels, problems)
     else:
@@ -333,31 +333,18 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
 
 def _collect_cap_problems(caps: tuple[Cap, ...], polygon: Polygon, pieces: np.ndarray,
                           vessels: tuple, problems: _Problems) -> None:
-    """``check_caps``, keeping every problem: the caps one after another (each checked among
-    all of them, so that a message names the cap it merges with), then the pairs of sound caps.
-    A cap found bad moves to the end of the order; when the check stops at one of those
-    again, every other cap is sound."""
-    bad: list[Cap] = []
-    while True:
-        try:
-            check_caps((*(c for c in caps if c not in bad), *bad), polygon, pieces, vessels)
-            return  # caps and pairs are all sound
-        except NetworkError as e:
-            message = str(e)
-        culprit = next((c for c in caps if c not in bad
-                        and message.startswith(f"end cap of {c.label!r} ")), None)
-        if culprit is None:
-            break
-        problems.add(message)
-        bad.append(culprit)
-    sound = [c for c in caps if c not in bad]
-    reach = [cap_extension(c, c.width / 2).bounds for c in sound]
-    for i, ci in enumerate(sound):
-        for j in range(i + 1, len(sound)):
-            (ax0, ay0, ax1, ay1), (bx0, by0, bx1, by1) = reach[i], reach[j]
-            if ax0 > bx1 + 1e-9 or bx0 > ax1 + 1e-9 or ay0 > by1 + 1e-9 or by0 > ay1 + 1e-9:
-                continue  # their boxes are apart: the pair cannot touch
-            problems.attempt(check_caps, (ci, sound[j]), polygon, pieces, vessels)
+    """``check_caps``, keeping every problem: each cap's own, in order (each message names
+    the cap it merges with among all of them), then each pair of sound caps that touch."""
+    checks = CapChecks(caps, polygon, pieces, vessels)
+    sound = []
+    for k in range(len(caps)):
+        message = checks.problem(k)
+        if message is None:
+            sound.append(k)
+        else:
+            problems.add(message)
+    for i, j in checks.merging(sound):
+        problems.add(checks.merge_message(i, j))
 
 
 def _number(value: Any, what: str, lo: float, hi: float) -> float:
