@@ -51,4 +51,4 @@ def track_preview(tr, info: dict, out: Path) -> Path:
     ax.legend(fontsize=8)
     fig.suptitle(f"{info['video']}: {info['frames']} frames at {info['fps']:g} fps")
     fig.tight_layout()
-    return save_figure(fig, out)
+    return save_figure(fig, out, dpi=90)

@@ -95,3 +95,11 @@ def write_pngs(frames: np.ndarray, folder: Path) -> Path:
     for k, f in enumerate(frames):
         iio.imwrite(folder / f"frame{k}.png", f)
     return folder
+
+
+if __name__ == "__main__":  # python -m tests.experiment.render demo.mp4: the README's video
+    import sys
+
+    scene = Scene()
+    frames, _ = render(scene)
+    print(write_mp4(frames, scene.fps, Path(sys.argv[1] if len(sys.argv) > 1 else "demo.mp4")))
