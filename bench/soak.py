@@ -135,6 +135,16 @@ def memory_growth(rows: list[dict], warmup_windows: int = 1) -> float:
     return after[-1] / after[0] - 1.0
 
 
+def rss_slope_mb_per_min(rss_t: np.ndarray, rss_bytes: np.ndarray, after_s: float) -> float:
+    """Least-squares slope of the RSS samples from ``after_s`` on, MB per minute (NaN with
+    fewer than three)."""
+    rss_t, rss_bytes = np.asarray(rss_t, dtype=float), np.asarray(rss_bytes, dtype=float)
+    keep = rss_t >= after_s
+    if np.count_nonzero(keep) < 3:
+        return math.nan
+    return float(np.polyfit(rss_t[keep] / 60, rss_bytes[keep] / 2**20, 1)[0])
+
+
 def jitter_drift_ms(period_t: np.ndarray, periods: np.ndarray, start_s: float, end_s: float,
                     nominal_s: float = PERIOD_S) -> tuple[float, float]:
     """(p99 jitter of the first third of [start, end], of the last third), ms."""
@@ -340,7 +350,9 @@ def analyse(log: Path, asked_s: float, rss_t: np.ndarray, rss: np.ndarray, *,
             "span_s": round(last - first, 3), "overruns": int(len(data["overruns"])),
             "rss_at_logging_mb": float(looping[0] / 2**20) if len(looping) else None,
             "rss_peak_mb": float(rss.max() / 2**20) if len(rss) else None,
-            "memory_growth": growth, "jitter_p99_first_third_ms": drift[0],
+            "memory_growth": growth,
+            "rss_slope_mb_per_min": rss_slope_mb_per_min(rss_t, rss, width),
+            "jitter_p99_first_third_ms": drift[0],
             "jitter_p99_last_third_ms": drift[1],
             "jitter_p99_ms": p99(np.abs(periods - PERIOD_S) * 1e3),
             "verdicts": {k: {"pass": ok, "line": line} for k, (ok, line) in checks.items()}}
@@ -376,7 +388,8 @@ def print_report(rep: dict) -> None:
         return
     print(f"{rep['frames']} frames, {rep['trials']} trials, {rep['overruns']} overruns, log "
           f"{rep['log_state']}; RSS when logging began "
-          f"{_fmt(rep['rss_at_logging_mb'], '.1f')} MB, peak {_fmt(rep['rss_peak_mb'], '.1f')} MB")
+          f"{_fmt(rep['rss_at_logging_mb'], '.1f')} MB, peak {_fmt(rep['rss_peak_mb'], '.1f')} MB, "
+          f"after warm-up {_fmt(rep['rss_slope_mb_per_min'], '+.3f')} MB a minute")
     print(f"{'window (s)':>14} {'periods':>8} {'mean ms':>8} {'p99 jit':>8} {'max jit':>8} "
           f"{'overrun':>8} {'RSS MB':>8}")
     for w in rep["windows"]:

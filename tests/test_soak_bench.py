@@ -121,6 +121,11 @@ def test_windows_memory_growth_and_the_verdicts():
     assert grown == pytest.approx(np.median(growing[rss_t >= 120])
                                   / np.median(growing[(rss_t >= 60) & (rss_t < 120)]) - 1)
 
+    # 0.3 MB a second after warm-up (2^20 bytes a MB), flat before
+    assert soak.rss_slope_mb_per_min(rss_t, flat, 60.0) == pytest.approx(0.0, abs=1e-9)
+    ramp = np.where(rss_t < 60, 100e6, 300e6 + 0.3 * 2**20 * rss_t)
+    assert soak.rss_slope_mb_per_min(rss_t, ramp, 60.0) == pytest.approx(18.0)
+
     drift = soak.jitter_drift_ms(t, periods, 0.0, float(t[-1]))
     worse = periods.copy()
     worse[t > 2 * t[-1] / 3] += 0.004  # 4 ms late in the last third
