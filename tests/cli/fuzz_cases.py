@@ -44,8 +44,10 @@ class Case:
     @property
     def label(self) -> str:
         shown = [a if len(a) <= 40 else f"{a[:20]}...({len(a)} chars)" for a in self.argv]
-        text = "swarm " + " ".join(repr(a) if (not a or " " in a or ";" in a) else a
-                                  for a in shown)
+        plain = [a.isascii() and a.isprintable() and a and " " not in a and ";" not in a
+                 for a in shown]
+        text = "swarm " + " ".join(a if ok else ascii(a)
+                                  for a, ok in zip(shown, plain, strict=True))
         return f"{text}  [{self.note}]" if self.note else text
 
 
