@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import os
 import sys
 import time
 from pathlib import Path
@@ -25,6 +26,7 @@ def reports_errors(command):
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         try:
+            check_text(command, kwargs)
             return command(*args, **kwargs)
         except SwarmError as e:
             if STATE["debug"]:
@@ -36,6 +38,43 @@ def reports_errors(command):
             raise typer.Exit(EXIT_INTERRUPTED) from None
 
     return wrapper
+
+
+def _has_surrogates(text: str) -> bool:
+    """Holds a lone surrogate: bytes that are not UTF-8, as Python decodes an argument."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
+def _option_name(command, name: str) -> str:
+    """How the command line spells the parameter ``name`` of ``command`` (--participant)."""
+    try:
+        param = inspect.signature(command, eval_str=True).parameters[name]
+    except (KeyError, NameError, TypeError, ValueError):
+        return "--" + name.replace("_", "-")
+    for info in getattr(param.annotation, "__metadata__", ()):
+        decls = [d for d in getattr(info, "param_decls", None) or () if d.startswith("--")]
+        if decls:
+            return decls[0].split("/")[0]
+        if isinstance(info, typer.models.ArgumentInfo):
+            return info.metavar or name.upper()
+    return "--" + name.replace("_", "-")
+
+
+def check_text(command, values: dict[str, Any]) -> None:
+    """Every text argument (str, or a list of them) is UTF-8: one that holds bytes that are
+    not (a lone surrogate, e.g. from $'\\xff') is refused here, naming its option, before
+    it reaches a log (HDF5 stores UTF-8) or a message. Paths (pathlib) may hold any bytes."""
+    for name, value in values.items():
+        texts = value if isinstance(value, list | tuple) else (value,)
+        bad = next((t for t in texts if isinstance(t, str) and _has_surrogates(t)), None)
+        if bad is not None:
+            shown = os.fsencode(bad) if len(bad) <= 60 else os.fsencode(bad[:60]) + b"..."
+            raise ParameterError(f"{_option_name(command, name)} {shown!r} is not UTF-8 text; "
+                                 "allowed: text in UTF-8 (letters, digits, any Unicode)")
 
 
 def _default(key: str) -> str:

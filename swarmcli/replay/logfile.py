@@ -585,6 +585,9 @@ def open_file(path: str | Path):
     """
     p = Path(path)
     try:
+        if os.path.exists(p) and not (os.path.isfile(p) or os.path.isdir(p)):
+            raise LogFileError(f"log {p} is not a regular file (a FIFO, socket or device); "
+                               "allowed: a session log file (.h5)")  # opening a FIFO blocks
         with open(p, "rb") as raw:
             empty = raw.read(1) == b""
     except FileNotFoundError:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -153,10 +154,18 @@ def load_network(spec: str | Path) -> Network:
         text = resources.files("swarmcli.networks").joinpath(f"{spec_str}.json").read_text()
         return parse_network(text, source=f"builtin:{spec_str}")
     path = Path(spec_str)
-    if not path.is_file():
+    try:  # is_file() raises for a name too long (ENAMETOOLONG), and a FIFO must not be opened
+        regular = stat.S_ISREG(path.stat().st_mode)
+    except (OSError, ValueError) as e:  # ValueError: a NUL byte in the name
+        regular, why = False, getattr(e, "strerror", None) or "no such file"
+    else:
+        why = "not a regular file"
+    if not regular:
+        shown = spec_str if len(spec_str) <= 80 else \
+            f"{spec_str[:60]}... ({len(spec_str)} characters)"
         raise NetworkError(
-            f"network {spec_str!r} is neither a shipped network ({', '.join(BUILTIN)}) "
-            "nor an existing file"
+            f"network {shown!r} is neither a shipped network ({', '.join(BUILTIN)}) "
+            f"nor an existing file ({why})"
         )
     try:
         text = path.read_text(encoding="utf-8-sig")
