@@ -21,20 +21,54 @@ import numpy as np
 from swarmcli.errors import ParameterError
 from swarmcli.importers.graph import CentreLines, Path
 
+MAX_PIXELS = 40_000_000  # a picture (or a drawing's raster) of at most this many pixels
 STRAIGHT_PX = 1.0  # a leg's first piece is straight if within this of its fitted line
 NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
+def _too_large(path: str | FilePath, h: int, w: int) -> ParameterError:
+    return ParameterError(f"image {path}: {w} x {h} pixels; allowed: at most {MAX_PIXELS:,} "
+                          "pixels (a smaller or scaled-down picture)")
+
+
+def _check_size(path: str | FilePath) -> None:
+    """Refuse a picture of more than MAX_PIXELS from its header, before it is decoded (a
+    decompression bomb: a small file of a huge picture). Pillow reads the header only; one
+    it cannot open is left to the reader."""
+    from PIL import Image
+
+    limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # we check the size here
+    try:
+        with Image.open(str(path)) as picture:
+            w, h = picture.size
+    except Exception:  # noqa: BLE001 - not a picture Pillow knows: imread says why
+        return
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
+    if w * h > MAX_PIXELS:
+        raise _too_large(path, h, w)
+
+
 def read_gray(path: str | FilePath) -> tuple[np.ndarray, float]:
-    """The picture as grey levels (float) and its full-scale value (255 for 8-bit, 1 for float)."""
+    """The picture as grey levels (float) and its full-scale value (255 for 8-bit, 1 for float).
+
+    Refused with one line: more than MAX_PIXELS pixels, or a pixel that is NaN or infinite."""
+    from PIL import Image
     from skimage import io
 
+    _check_size(path)
     try:
         image = io.imread(str(path))
-    except (OSError, ValueError, SyntaxError) as e:
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:
         raise ParameterError(f"image {path}: cannot be read as a picture ({e})") from None
+    if image.size > MAX_PIXELS * (1 if image.ndim < 3 else image.shape[-1]):
+        raise _too_large(path, *image.shape[:2])
     full = float(np.iinfo(image.dtype).max) if image.dtype.kind in "ui" else 1.0
     image = image.astype(np.float64)
+    bad = int(np.count_nonzero(~np.isfinite(image)))
+    if bad:
+        raise ParameterError(f"image {path}: {bad} of its {image.size} values are NaN or "
+                             "infinite; allowed: a picture of finite grey levels")
     if image.ndim == 3:
         if image.shape[2] == 4:  # transparent pixels count as black
             image = image[..., :3] * (image[..., 3:] / full)
@@ -460,6 +494,23 @@ def lines_from_mask(mask: np.ndarray, mm_per_px: float, min_branch_mm: float | N
                        border_mm=2.0 * mm_per_px)
 
 
+def _check_scale(shape: tuple[int, ...], mm_per_px: float, what: str, value: float) -> None:
+    """The picture's larger side, at this scale, as long as a network may be: from the
+    narrowest vessel a network may have to its largest extent (schemas/network-v1.md). A scale
+    beyond that made the import run for ever (1e-300) or overflow (1e308)."""
+    from swarmcli.core.network.vessels import MAX_COORD_MM, WIDTH_RANGE_MM
+
+    side = max(shape[:2])
+    lo, hi = WIDTH_RANGE_MM[0], MAX_COORD_MM
+    if not lo <= side * mm_per_px <= hi:
+        unit = "um per pixel" if what == "--scale" else "mm"
+        per = 1000.0 if what == "--scale" else float(shape[1])  # mm per pixel -> the value
+        raise ParameterError(
+            f"{what} {value:g} makes the picture's {side} pixels {side * mm_per_px:g} mm; "
+            f"allowed: {lo / side * per:.3g} to {hi / side * per:.3g} {unit} (the picture "
+            f"{lo:g} to {hi:g} mm across)")
+
+
 def lines_from_image(path: str | FilePath, *, scale_um: float | None, width_mm: float | None,
                      threshold: float | None = None, dark: bool = False,
                      min_branch_mm: float | None = None
@@ -473,6 +524,8 @@ def lines_from_image(path: str | FilePath, *, scale_um: float | None, width_mm: 
             raise ParameterError(f"{what} {value:g}; allowed: a number above 0")
     image, full = read_gray(path)
     mm_per_px = scale_um / 1000 if scale_um is not None else width_mm / image.shape[1]
+    _check_scale(image.shape, mm_per_px, "--scale" if scale_um is not None else "--width-mm",
+                 scale_um if scale_um is not None else width_mm)
     mask, _ = vessel_mask(image, full, threshold, dark)
     mask, notes = clean_mask(mask)
     lines = lines_from_mask(mask, mm_per_px, min_branch_mm)

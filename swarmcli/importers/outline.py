@@ -8,9 +8,8 @@ import numpy as np
 
 from swarmcli.errors import ParameterError
 from swarmcli.importers.graph import CentreLines
+from swarmcli.importers.image import MAX_PIXELS
 from swarmcli.importers.vector import lines_from_polylines
-
-MAX_PIXELS = 40_000_000
 
 
 def rasterise(outlines: list[np.ndarray], pixel_mm: float

@@ -74,6 +74,12 @@ def read_svg(path: str | FilePath, tolerance_mm: float = 0.05, units: str | None
     except Exception as e:  # svgelements raises ParseError, ValueError, ...: all unreadable
         raise ParameterError(f"SVG file {path}: cannot be read ({type(e).__name__}: "
                              f"{str(e)[:80]})") from None
+    if not isinstance(svg, se.SVG):  # XML whose root is not <svg>: an HTML page, say
+        values = getattr(svg, "values", None)
+        tag = values.get("tag") if isinstance(values, dict) else None
+        root = f"<{str(tag)[:40]}>" if tag else "not <svg>"
+        raise ParameterError(f"SVG file {path}: its root element is {root}; allowed: an SVG "
+                             "drawing (an <svg> root element)")
     mm = unit_mm(units, 25.4 / 96)
     height = float(svg.height or 0) * mm
     width = float(svg.width or 0) * mm
