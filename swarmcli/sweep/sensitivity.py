@@ -172,10 +172,12 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
     variants: list[tuple[str, str, dict[str, Any]]] = [(BASELINE, "as given", {})]
     variants += [(a.name, label, extra) for a in chosen for label, extra in a.variants]
     problem = None
+    sites = sites_of(at)
     if morris:
         if morris < 2 or levels < 2 or levels % 2:
             raise ParameterError(f"--morris {morris} --levels {levels}; allowed: at least 2 "
                                  "trajectories and an even number of levels >= 2")
+        _check_morris_size(morris, len(sites), len(variants), base.trials)
         morris_sample = _salib("sample")
 
         problem = {"num_vars": len(MORRIS_FACTORS), "names": [f for f, _, _ in MORRIS_FACTORS],
@@ -185,7 +187,7 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
                    "samples": [[float(v) for v in row] for row in x]}
         variants += [(MORRIS, str(j), morris_settings(list(row))) for j, row in enumerate(x)]
     planned, design = [], []
-    for site in sites_of(at):
+    for site in sites:
         for name, label, extra in variants:
             opts = {**common, **site.settings, **extra}
             where = f"site {site.label}, {name} {label}"
@@ -206,6 +208,21 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
     kept = {f.name: getattr(base, f.name) for f in fields(SweepPlan)}
     kept.update(axes=axes, points=tuple(planned), preset=None)
     return SensitivityPlan(**kept, design=tuple(design), morris=problem)
+
+
+def _check_morris_size(morris: int, sites: int, variants: int, trials: int) -> None:
+    """Refuse, before SALib draws a single sample, a Morris design whose study would exceed
+    grid.MAX_TRIALS: each trajectory is one point per factor and one more, at every site
+    (--morris 100000000 drew samples and resolved points for ever, silently)."""
+    per_site = variants + morris * (len(MORRIS_FACTORS) + 1)
+    total = sites * per_site * trials
+    if total > grid.MAX_TRIALS:
+        most = (grid.MAX_TRIALS // (sites * trials) - variants) // (len(MORRIS_FACTORS) + 1)
+        raise ParameterError(
+            f"--morris {morris}: {morris} trajectories x {len(MORRIS_FACTORS) + 1} points at "
+            f"{sites} site(s) x {trials} trials = {total:,} trials; allowed: at most "
+            f"{grid.MAX_TRIALS:,} trials (here --morris {max(most, 0)} or fewer, or fewer "
+            "--at sites or --trials)")
 
 
 def analyse(plan: SensitivityPlan, rows: dict[tuple[int, int], dict]) -> dict:
