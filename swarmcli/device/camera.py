@@ -6,8 +6,9 @@ made), a folder of PNG or TIFF frames (in the natural order of their names: fram
 frame10), or a multi-page TIFF (tifffile). Every source gives ``Frames``: the frame size, the
 frame rate (the container's, or ``fps`` where the caller overrides a wrong one; a folder or a
 TIFF has none of its own, so there ``fps`` is required), the number of frames where it is
-known before decoding, and an iterator of float32 arrays (rows top to bottom, as the camera
-wrote them; values 0-1 for 8-bit frames, 0-1 of the dtype's range for 16-bit ones).
+known before decoding, and an iterator of frames in grey levels of 255 (rows top to bottom,
+as the camera wrote them): uint8 arrays as decoded for 8-bit sources (no copy, no
+conversion), float32 for others (a 16-bit frame scaled by 255 / 65535, RGB averaged).
 
 A video is decoded once per pass; ``Frames.frames(every=k)`` decodes every k-th frame only
 where the caller needs a sample (the median background). Errors are ``TrackError``: one line
@@ -53,7 +54,7 @@ class Frames:
         return None if not self.duration_s else int(round(self.duration_s * self.fps))
 
     def frames(self, every: int = 1) -> Iterator[np.ndarray]:
-        """The frames in order (every ``every``-th one), float32, rows top to bottom."""
+        """The frames in order (every ``every``-th one), grey levels of 255, rows top down."""
         if self.kind == "video":
             yield from _video_frames(self.path, self.width, self.height, every)
         elif self.kind == "folder":
@@ -191,7 +192,7 @@ def _video_frames(path: Path, width: int, height: int, every: int) -> Iterator[n
             buf = proc.stdout.read(size)
             if len(buf) < size:
                 break
-            yield np.frombuffer(buf, np.uint8).reshape(height, width).astype(np.float32) / 255
+            yield np.frombuffer(buf, np.uint8).reshape(height, width)
     finally:
         proc.stdout.close() if proc.stdout else None
         proc.kill()
@@ -220,20 +221,23 @@ def _read_image(path: Path) -> np.ndarray:
 
 
 def _grey(image: np.ndarray, path: Path, shape: tuple[int, int] | None) -> np.ndarray:
-    """A frame as float32 grey 0-1 (RGB(A) averaged; integer types scaled by their range)."""
+    """A frame in grey levels of 255: uint8 as it is; RGB(A) averaged; other integer types
+    scaled by 255 over their range; floats taken as 0-1."""
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[-1] in (3, 4):
-        a = a[..., :3]
-        scale = float(np.iinfo(a.dtype).max) if a.dtype.kind in "ui" else 1.0
-        a = a.astype(np.float32).mean(axis=-1) / scale
+        a = a[..., :3].astype(np.float32).mean(axis=-1) * np.float32(_to_255(image.dtype))
     elif a.ndim == 2:
-        scale = float(np.iinfo(a.dtype).max) if a.dtype.kind in "ui" else 1.0
-        a = a.astype(np.float32) / scale
+        if a.dtype != np.uint8:
+            a = a.astype(np.float32) * np.float32(_to_255(a.dtype))
     else:
         raise TrackError(f"{path}: a frame of shape {a.shape}; allowed: a grey or RGB image")
     if shape is not None and a.shape != shape:
         raise TrackError(f"{path}: a frame of {a.shape[1]}x{a.shape[0]} pixels among frames of "
                          f"{shape[1]}x{shape[0]}")
-    if not np.isfinite(a).all():
+    if a.dtype != np.uint8 and not np.isfinite(a).all():
         raise TrackError(f"{path}: a frame with NaN or infinite pixels")
     return a
+
+
+def _to_255(dtype: np.dtype) -> float:
+    return 255.0 / float(np.iinfo(dtype).max) if np.dtype(dtype).kind in "ui" else 255.0

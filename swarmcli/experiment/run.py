@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from swarmcli.device.camera import open_frames
 from swarmcli.experiment import scale as scales
 from swarmcli.experiment.track import Track, TrackOptions, summary, track
@@ -40,7 +42,9 @@ def track_video(video: str | Path, out: Path, options: TrackOptions, *,
               "area": tr.area_mm2, "spread": tr.spread_mm, "orientation": tr.orientation_deg,
               "blobs": tr.blobs, "detected": tr.detected, "threshold": tr.threshold,
               "noise": tr.noise}
-    images = {"background": tr.background, "first": tr.first_image, "last": tr.last_image}
+    images = {name: None if a is None else np.asarray(a, np.float32) / 255  # grey 0-1
+              for name, a in (("background", tr.background), ("first", tr.first_image),
+                              ("last", tr.last_image))}
     write_experiment(out, arrays, attrs, images, tr.masks, tr.region)
     if plot is not None:
         from swarmcli.plots.track import track_preview

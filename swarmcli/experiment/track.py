@@ -43,8 +43,10 @@ from swarmcli.errors import TrackError
 from swarmcli.experiment.scale import PixelScale
 
 NOISE_SIGMAS = 4.0  # a threshold below this many noise deviations detects nothing
+MIN_NOISE = 0.5  # grey levels: the noise assumed at least (an 8-bit frame's rounding)
+Q, QSHIFT = 4, 2  # the contrast is worked in int16 steps of 1/Q grey level (Q = 2**QSHIFT)
 MAX_BACKGROUND_FRAMES = 41  # frames the median background is taken over, at most
-BACKGROUND_BYTES = 256 << 20  # ... and at most this much memory for them
+BACKGROUND_BYTES = 128 << 20  # ... and at most this many pixels' bytes for them
 WHOLE_FRAME_SHARE = 0.3  # a threshold that keeps more of the region than this is refused
 STILL_FRAMES = 5  # --start auto: the first frames, taken as still, give the centroid's noise
 MOVED_SIGMAS = 6.0  # ... moved: this many deviations (and at least 0.5 px) from where it was
@@ -92,7 +94,7 @@ class Track:
     end_frame: int  # the row of the measure's end
     masks: np.ndarray | None = None  # (n, h, w) uint8 of the region, when saved
     region: tuple[int, int, int, int] = (0, 0, 0, 0)  # x0, y0, x1, y1 of the masks
-    background: np.ndarray | None = None
+    background: np.ndarray | None = None  # grey levels of 255, of the region
     first_image: np.ndarray | None = None
     last_image: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
@@ -122,46 +124,60 @@ def _image(path: str, frames: Frames, what: str) -> np.ndarray:
 
 
 def background_of(frames: Frames, how: str, dark: bool = True) -> np.ndarray:
-    """The background image (float32 0-1): median of frames spread over the video (taken
-    again without the particles each sample shows), the first frame, or an image file."""
+    """The background image (float32, grey levels of 255): the median of frames spread over
+    the video, taken again without the particles each sample shows; the first frame; or an
+    image file."""
+    from itertools import islice
+
     from scipy import ndimage
 
     if how == "first":
         for f in frames.frames():
-            return f
+            return np.asarray(f, np.float32)
         raise TrackError(f"{frames.path}: no frames")
     if how != "median":
-        return _image(how, frames, "--background")
-    per = 4 * frames.width * frames.height
+        return np.asarray(_image(how, frames, "--background"), np.float32)
+    per = frames.width * frames.height
     n = max(3, min(MAX_BACKGROUND_FRAMES, BACKGROUND_BYTES // max(per, 1)))
     total = frames.count if frames.count is not None else frames.estimated_count
     every = max(1, math.ceil((total or n) / n))  # spread over the whole video
-    from itertools import islice
-
     taken = list(islice(frames.frames(every), n))
     if not taken:
         raise TrackError(f"{frames.path}: no frames")
-    sample = np.stack(taken)
+    sample = np.stack(taken)  # (n, h, w), uint8 for 8-bit video
     first = np.median(sample, axis=0).astype(np.float32)
     if len(sample) < 3:
         return first
     # a second pass without the particles: a swarm that rests for a while would otherwise
     # darken the median where it rested, and pull the centroid back from where it went
+    hidden = np.zeros(sample.shape, bool)
     for k, f in enumerate(sample):
         c = (first - f) if dark else (f - first)
-        c = c - np.median(c[::3, ::3])
+        c -= np.median(c[::3, ::3])
         t = _otsu(c)
-        if t >= NOISE_SIGMAS * max(_noise(c[::3, ::3]), 0.5 / 255):
-            hidden = ndimage.binary_dilation(c > t, iterations=3)
-            sample[k][hidden] = np.nan
-    second = np.nanmedian(sample, axis=0)
-    return np.where(np.isfinite(second), second, first).astype(np.float32)
+        if t >= NOISE_SIGMAS * max(_noise(c[::3, ::3]), MIN_NOISE):
+            hidden[k] = ndimage.binary_dilation(c > t, iterations=3)
+    touched = np.flatnonzero(hidden.any(axis=0))
+    if touched.size == 0:
+        return first
+    # the median of each touched pixel over the samples that do not hide it
+    values = sample.reshape(len(sample), -1)[:, touched].astype(np.float32).T  # (m, n)
+    values[hidden.reshape(len(sample), -1)[:, touched].T] = np.inf
+    values.sort(axis=1)
+    valid = np.isfinite(values).sum(axis=1)
+    lo, hi = np.maximum(valid - 1, 0) // 2, np.maximum(valid, 1) // 2
+    med = 0.5 * (np.take_along_axis(values, lo[:, None], 1)[:, 0]
+                 + np.take_along_axis(values, np.minimum(hi, valid - 1).clip(0)[:, None], 1)
+                 [:, 0])
+    out = first.ravel().copy()
+    out[touched] = np.where(valid > 0, med, out[touched])
+    return out.reshape(first.shape)
 
 
 def _noise(values: np.ndarray) -> float:
-    """The standard deviation of the background's contrast: clipped at 3 deviations twice, so
-    that particles do not count (the median absolute deviation would step with the 8-bit
-    grey levels)."""
+    """The standard deviation of the background's contrast: clipped at 3 deviations, three
+    times, so that particles do not count (the median absolute deviation would step with
+    the 8-bit grey levels)."""
     v = values.ravel()
     sd = float(v.std())
     for _ in range(3):
@@ -172,11 +188,21 @@ def _noise(values: np.ndarray) -> float:
     return sd
 
 
-def _otsu(values: np.ndarray) -> float:
+def _otsu(c: np.ndarray, q: int = 2) -> float:
+    """Otsu's threshold of the contrast (grey levels), on its histogram in steps of 1/q grey
+    level (a median background is whole or half levels; scikit-image's threshold_otsu)."""
+    return _otsu_q(np.rint(c * q).astype(np.int16), q)
+
+
+def _otsu_q(cq: np.ndarray, q: int) -> float:
+    """Otsu's threshold, in grey levels, of a contrast in integer steps of 1/q grey level."""
     from skimage.filters import threshold_otsu
 
-    hist, edges = np.histogram(values, bins=256)
-    centres = (edges[:-1] + edges[1:]) / 2
+    lo = int(cq.min())
+    hist = np.bincount((cq - np.int16(lo)).view(np.uint16).ravel())
+    if np.count_nonzero(hist) < 2:
+        return math.inf  # one value: nothing to separate
+    centres = (np.arange(len(hist)) + lo) / q
     return float(threshold_otsu(hist=(hist, centres)))
 
 
@@ -205,83 +231,96 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
     x0, y0, x1, y1 = _region(frames, o.roi)
     inside = None
     if o.mask is not None:
-        inside = _image(o.mask, frames, "--mask")[y0:y1, x0:x1] > 0.5
+        inside = _image(o.mask, frames, "--mask")[y0:y1, x0:x1] > 127.5
         if not inside.any():
             raise TrackError(f"--mask {o.mask}: no pixel inside (white marks the region)")
-    bg = background_of(frames, o.background, o.dark)[y0:y1, x0:x1]
-    flat = np.maximum(bg, 1.0 / 255) if o.flat_field else None
-    sign = 1.0 if o.dark else -1.0
+    bg = np.ascontiguousarray(background_of(frames, o.background, o.dark)[y0:y1, x0:x1])
+    bgq = np.rint(bg * Q).astype(np.int16)  # the contrast is worked in steps of 1/Q level
+    flat = (255.0 / np.maximum(bg, 1.0)).astype(np.float32) if o.flat_field else None
     h, w = y1 - y0, x1 - x0
-    cols = np.arange(w, dtype=np.float64) + 0.5 + x0
-    rows = np.arange(h, dtype=np.float64) + 0.5 + y0
-    sub = (slice(None, None, 3), slice(None, None, 3))  # the noise estimate's pixels
     region_px = int(inside.sum()) if inside is not None else h * w
     first = int(round(numeric_start * frames.fps)) if numeric_start is not None else 0
     last = int(math.floor(o.end_s * frames.fps)) if o.end_s is not None else None
     structure = np.ones((3, 3), bool)
-    out: dict[str, list] = {k: [] for k in ("t", "c", "a", "s", "o", "b", "th", "n", "d")}
+    out: dict[str, list] = {k: [] for k in ("t", "c", "a", "s", "b", "th", "n", "d")}
     masks: list[np.ndarray] = []
     first_image = last_image = None
     whole = 0
+    c = np.empty((h, w), np.int16)  # the contrast, in steps of 1/Q grey level
+    fq = np.empty((h, w), np.int16)
     for k, frame in enumerate(frames.frames()):
         if k < first:
             continue
         if last is not None and k > last:
             break
-        f = frame[y0:y1, x0:x1]
         if first_image is None:
             first_image = frame
         last_image = frame
-        c = sign * (bg - f)
+        f = frame[y0:y1, x0:x1]
+        if f.dtype == np.uint8:
+            np.left_shift(f, QSHIFT, out=fq, dtype=np.int16, casting="unsafe")
+        else:
+            np.rint(f * Q, out=fq, casting="unsafe")
+        if o.dark:
+            np.subtract(bgq, fq, out=c)
+        else:
+            np.subtract(fq, bgq, out=c)
         if flat is not None:
-            c /= flat
-        probe = c[sub] if inside is None else c[inside]
-        level = float(np.median(probe))
-        c -= level
-        probe = probe - level
-        noise = _noise(probe)
-        t = o.threshold / 255.0 if o.threshold is not None else _otsu(
-            c if inside is None else c[inside])
-        keep = c > t
+            np.rint(np.clip(c * flat, -32767, 32767), out=c, casting="unsafe")
+        probe = (c[::4, ::4] if inside is None else c[inside]).ravel()
+        level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
+        c -= np.int16(level)
+        noise = _noise(probe.astype(np.float32) - level) / Q
+        t = o.threshold if o.threshold is not None else _otsu_q(
+            c if inside is None else c[inside], Q)
+        tq = min(math.floor(t * Q), 32767) if math.isfinite(t) else 32767
+        keep = c > tq
         if inside is not None:
             keep &= inside
         # Otsu's threshold detects only what stands out of the noise; a given one is the
         # user's call (and refused below when it keeps most of the region)
-        detected = t > 0 and (o.threshold is not None
-                              or t >= NOISE_SIGMAS * max(noise, 0.5 / 255))
+        detected = 0 < t < math.inf and (o.threshold is not None
+                                         or t >= NOISE_SIGMAS * max(noise, MIN_NOISE))
+        idx = np.flatnonzero(keep) if detected else np.zeros(0, np.intp)
         n_blobs = 0
-        if detected and keep.any():
-            labels, n = ndimage.label(keep, structure)
-            sizes = np.bincount(labels.ravel())
+        if idx.size:
+            # label within the box of the kept pixels only (the swarm is a small part)
+            r, q = np.divmod(idx, w)
+            r0, r1, q0, q1 = int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1
+            labels, _ = ndimage.label(keep[r0:r1, q0:q1], structure)
+            lab = labels[r - r0, q - q0]
+            sizes = np.bincount(lab)
             big = sizes >= o.min_area_px
             big[0] = False
             n_blobs = int(big.sum())
-            keep = big[labels]
-        share = keep.sum() / region_px
-        if detected and share > WHOLE_FRAME_SHARE:
+            sel = big[lab]
+            idx, r, q = idx[sel], r[sel], q[sel]
+            if o.save_masks:
+                keep[:] = False
+                keep.ravel()[idx] = True
+        elif o.save_masks:
+            keep[:] = False
+        if detected and idx.size / region_px > WHOLE_FRAME_SHARE:
             whole += 1
-        wts = np.where(keep, np.maximum(c, 0.0), 0.0) if n_blobs else None
-        total = float(wts.sum()) if wts is not None else 0.0
         out["t"].append(k / frames.fps)
-        out["th"].append(t)
-        out["n"].append(noise)
-        if not detected or n_blobs == 0 or total <= 0:
+        out["th"].append(t / 255.0 if math.isfinite(t) else math.nan)
+        out["n"].append(noise / 255.0)
+        wts = c.ravel()[idx] / float(Q) if n_blobs else None
+        total = float(wts.sum()) if wts is not None else 0.0
+        if wts is None or total <= 0:
             out["d"].append(False)
-            for key, v in (("c", (math.nan, math.nan)), ("a", 0.0), ("s", (math.nan, math.nan)),
-                           ("o", math.nan), ("b", 0)):
+            for key, v in (("c", (math.nan, math.nan)), ("a", 0.0), ("s", (math.nan,) * 3),
+                           ("b", 0)):
                 out[key].append(v)
         else:
-            col_w, row_w = wts.sum(axis=0), wts.sum(axis=1)
-            cx, cy = float(col_w @ cols) / total, float(row_w @ rows) / total
-            dx, dy = cols - cx, rows - cy
-            cxx = float(col_w @ dx ** 2) / total
-            cyy = float(row_w @ dy ** 2) / total
-            cxy = float(dy @ (wts @ dx)) / total
+            xs, ys = q + (0.5 + x0), r + (0.5 + y0)
+            cx, cy = float(wts @ xs) / total, float(wts @ ys) / total
+            dx, dy = xs - cx, ys - cy
             out["d"].append(True)
             out["c"].append((cx, cy))
-            out["a"].append(float(keep.sum()))
-            out["s"].append((cxx, cyy, cxy))
-            out["o"].append(0.0)
+            out["a"].append(float(idx.size))
+            out["s"].append((float(wts @ (dx * dx)) / total, float(wts @ (dy * dy)) / total,
+                             float(wts @ (dx * dy)) / total))
             out["b"].append(n_blobs)
         if o.save_masks:
             masks.append(keep.astype(np.uint8))

@@ -22,11 +22,13 @@ def track_preview(tr, info: dict, out: Path) -> Path:
     x0, y0, x1, y1 = tr.region
     for ax, image, row, title in ((axes[0], tr.first_image, 0, "first frame"),
                                   (axes[1], tr.last_image, len(tr.time_s) - 1, "last frame")):
-        ax.imshow(image, cmap="gray", vmin=0, vmax=1)
-        bg = tr.background
-        c = (bg - image[y0:y1, x0:x1]) if tr.options.dark else (image[y0:y1, x0:x1] - bg)
+        ax.imshow(image, cmap="gray", vmin=0, vmax=255)
+        bg = tr.background  # grey levels, like the frames
+        f = np.asarray(image[y0:y1, x0:x1], np.float32)
+        c = (bg - f) if tr.options.dark else (f - bg)
         c = c - np.median(c)
-        ax.contour(np.arange(x0, x1), np.arange(y0, y1), c > tr.threshold[row], levels=[0.5],
+        ax.contour(np.arange(x0, x1), np.arange(y0, y1), c > tr.threshold[row] * 255,
+                   levels=[0.5],
                    colors="tab:orange", linewidths=0.8)
         if tr.detected[row]:
             cx, cy = tr.centroid_px[row]
