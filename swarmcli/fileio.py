@@ -4,7 +4,8 @@ Every writer goes through ``atomic_path``. Its temporary is hidden, in the targe
 the rename never crosses file systems), carries the process id (so two processes writing the
 same target never share one) and keeps the target's suffix (ffmpeg picks its muxer by it):
 ``.{stem}.{pid}.tmp{suffix}``, e.g. ``.p0001-t00.4321.tmp.h5``. ``temporaries`` finds those a
-killed process left behind. ``check_new_output`` is the one "may this be written?" check;
+killed process left behind. ``check_new_output`` is the one "may this be written?" check,
+``refuse_input_as_output`` the one "is this output one of the inputs?" check (``same_file``);
 ``is_hdf5`` the one "is this an HDF5 file (a session log?)" test, for outputs that must never
 replace one and inputs that must be one.
 """
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -57,15 +58,54 @@ def is_hdf5(path: str | Path) -> bool:
     return False
 
 
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` name one file: by ``os.path.samefile`` where both exist (so
+    ``./a.png`` and ``a.png``, a symlink and its target, two hard links are one), else by
+    their resolved paths (two outputs not written yet). False for a name the system refuses
+    (too long, ...): check_new_output says what is wrong with it."""
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+        return os.path.realpath(a) == os.path.realpath(b)
+    except (OSError, ValueError):
+        return False
+
+
+def refuse_input_as_output(out: Path, inputs: Iterable[str | Path | None], name: str = "",
+                           *, owned: Iterable[str | Path] = (),
+                           error: type[SwarmError] = ParameterError) -> None:
+    """Refuse, in one line and --force or not, an output that is one of the command's inputs
+    (``same_file``; an input that does not exist is none), or one of the files ``owned`` by
+    an input, there or not yet (a sweep folder's summary.csv). ``name``: the output's option
+    ("--plot"), said before the path."""
+    label = f"{name} {out}" if name else f"output {out}"
+    for source in inputs:
+        if source is not None and os.path.exists(source) and same_file(out, source):
+            shown = "" if os.fspath(source) == os.fspath(out) else f" ({source})"
+            raise error(f"{label} is an input of this command{shown}; an output never "
+                        "replaces an input, --force or not: choose another file")
+    for source in owned:
+        if same_file(out, source):
+            raise error(f"{label} is {source}, a file of this command's input; an output "
+                        "never replaces one, --force or not: choose another file")
+
+
 def refuse_log_as_output(source: Path, out: Path, what: str, instead: str, *,
                          error: type[SwarmError] = ParameterError) -> None:
     """Refuse, in one line, an output that is the log being read (``source``) or any HDF5
     file (a session log, with a user block or not), --force or not. ``what`` says who writes
     ("an export"), ``instead`` what to do ("choose another output"). A name the system refuses
     (too long, ...) passes here: check_new_output says what is wrong with it."""
-    if os.path.exists(out) and os.path.exists(source) and os.path.samefile(out, source):
+    if os.path.exists(source) and os.path.exists(out) and same_file(out, source):
         raise error(f"{out} is the log being exported; {what} never writes over its input: "
                     f"{instead}")
+    refuse_hdf5_as_output(out, what, instead, error=error)
+
+
+def refuse_hdf5_as_output(out: Path, what: str, instead: str, *,
+                          error: type[SwarmError] = ParameterError) -> None:
+    """Refuse, in one line and --force or not, an output that is an HDF5 file (a session
+    log, with a user block or not); ``what`` and ``instead`` as for refuse_log_as_output."""
     if is_hdf5(out):
         raise error(f"{out} is an HDF5 file (a session log?); {what} never replaces one, "
                     f"--force or not: {instead}")

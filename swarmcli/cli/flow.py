@@ -22,7 +22,7 @@ from swarmcli.cli.options import (
     warn,
 )
 from swarmcli.errors import ParameterError
-from swarmcli.fileio import check_new_output
+from swarmcli.fileio import check_new_output, refuse_input_as_output
 
 flow_app = typer.Typer(
     name="flow",
@@ -57,10 +57,7 @@ def _check_output(path: Path, suffix: str, force: bool, *inputs: Path | str | No
     whose suffix says another format."""
     if path.suffix.lower() != suffix:
         raise ParameterError(f"output {path}: allowed: a file name ending in {suffix}")
-    for source in inputs:
-        if source is not None and path.is_file() and Path(source).exists() and \
-                path.samefile(source):
-            raise ParameterError(f"output {path} is the input file; allowed: another file")
+    refuse_input_as_output(path, inputs)
     check_new_output(path, "output", kind=f"a {suffix} file", force=force)
 
 
@@ -230,15 +227,17 @@ def show(
         "(.png, .svg or .pdf)",
         show_default=False)] = None,
     as_json: Annotated[bool, JSON_OPTION] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace the --plot file if it exists.")
+                     ] = False,
 ) -> None:
     """Fluxes through the inlet and each outlet, shares, maximum speed and Reynolds number.
 
     Of a field file (--flow-field) or of the solve the options describe (cached, or solved).
     """
     if plot is not None:
-        from swarmcli.plots.validate import check_figure_path
+        from swarmcli.plots.validate import check_figure_output
 
-        check_figure_path(plot)
+        check_figure_output(plot, force, (flow_field, config, network))
     settings = _settings(network, flow, flow_model, mesh_size, viscosity, fluid_density,
                          grid_spacing, flow_field, config)
     # a cached field needs no raster (nor numba) to be summed up; a plot draws on the raster

@@ -36,6 +36,8 @@ def show(
         "--plot", help="draw the outline with its labels to this file (.png, .svg or .pdf)",
         show_default=False)] = None,
     as_json: Annotated[bool, JSON_OPTION] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace the --plot file if it exists.")
+                     ] = False,
 ) -> None:
     """Nodes, vessels, inlet, outlets, goal, start regions, the narrowest vessel and the step
     and grid it allows, loops and dead ends."""
@@ -43,9 +45,9 @@ def show(
     from swarmcli.core.network.vessels import load_network
 
     if plot is not None:
-        from swarmcli.plots.validate import check_figure_path
+        from swarmcli.plots.validate import check_figure_output
 
-        check_figure_path(plot)
+        check_figure_output(plot, force, (net,))
     network = load_network(net)
     info = summary(network)
     if plot is not None:

@@ -48,17 +48,20 @@ def _check_ends(inlet: str, outlets: str) -> None:
 
 
 def _check_outputs(output: Path, plot: Path | None, force: bool, source: Path) -> None:
-    from swarmcli.fileio import check_new_output
+    """The input is a file; neither output is it (--force or not), nor an existing file
+    unless --force."""
+    from swarmcli.fileio import check_new_output, refuse_input_as_output
 
     if not source.is_file():
         raise ParameterError(f"input {source} does not exist or is not a file")
+    refuse_input_as_output(output, (source,), "--output")
     if output.suffix.lower() != ".json":
         raise ParameterError(f"--output {output}: allowed: a file name ending in .json")
     check_new_output(output, "--output", kind="a network file", force=force)
     if plot is not None:
-        from swarmcli.plots.validate import check_figure_path
+        from swarmcli.plots.validate import check_figure_output
 
-        check_new_output(check_figure_path(plot), "--plot", kind="a picture file", force=force)
+        check_figure_output(plot, force, (source,))
 
 
 def _finish(imported, output: Path, plot: Path | None, image=None, extent=None) -> None:

@@ -51,6 +51,8 @@ def report(
     table_out: Annotated[Path | None, typer.Option(
         "--table-out", help="where --table goes [default: the figure's path with .csv or "
         ".json]", show_default=False)] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace the figure and the table if they exist.")] = False,
 ) -> None:
     """Figures from sweeps and sessions: success against a parameter (the paper's Figs. 7
     and 8), outlet shares, trajectory density, input over time, time to goal, learning
@@ -66,19 +68,38 @@ def report(
         table = table_out.suffix.lower().lstrip(".")
     if table is not None and table not in ("csv", "json"):
         raise ParameterError(f"--table {table!r} is not known; allowed: csv, json")
-    if table_out is not None and table_out.resolve() == out.resolve():
-        raise ParameterError(f"--table-out {table_out} is the figure itself; allowed: "
+    from swarmcli.fileio import same_file
+    from swarmcli.report.tables import table_path, write_table
+
+    where = None if table is None else table_path(out, table, table_out)
+    if where is not None and same_file(where, out):
+        raise ParameterError(f"--table-out {where} is the figure itself; allowed: "
                              "another path")
+    _check_output(out, "--out", force, paths)
+    if where is not None:
+        _check_output(where, "--table-out", force, paths)
 
     from swarmcli.plots.report import draw, save
     from swarmcli.report import make_report
-    from swarmcli.report.tables import table_path, write_table
 
     result = make_report(list(paths), kind=kind, x=x, group=group, by=by, paper=paper)
     save(draw(result), out)
     what = ", ".join(p.kind for p in result.panels)
     typer.echo(f"report: {result.kind} ({what}) of {result.trials} trials from "
                f"{len(result.sources)} input(s) -> {out}")
-    if table is not None:
-        where = write_table(result, table_path(out, table, table_out), table)
+    if where is not None:
+        assert table is not None
+        write_table(result, where, table)
         typer.echo(f"report: numbers -> {where}")
+
+
+def _check_output(path: Path, option: str, force: bool, inputs: list[Path]) -> None:
+    """Neither an input nor a file of an input sweep folder, nor any HDF5 file (--force or
+    not), nor an existing file without --force."""
+    from swarmcli.fileio import check_new_output, refuse_hdf5_as_output, refuse_input_as_output
+    from swarmcli.report.collect import sweep_files
+
+    refuse_input_as_output(path, inputs, option, owned=sweep_files(inputs))
+    refuse_hdf5_as_output(path, "a report", "choose another file")
+    check_new_output(path, option, kind="a figure file" if option == "--out" else "a table file",
+                     force=force)

@@ -73,6 +73,9 @@ def validate(
     dt: Annotated[float | None, param_option("dt", PHYSICS)] = None,
     minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
     grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace the --table and --plot files if they exist.",
+        rich_help_panel=OUT)] = False,
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """The paper's Figure 6 check: time to travel 1 mm in free space, engine and formula.
@@ -84,7 +87,7 @@ def validate(
     """
     from swarmcli.core.model.params import Params
     from swarmcli.errors import ParameterError
-    from swarmcli.plots.validate import check_figure_path
+    from swarmcli.plots.validate import check_figure_output
     from swarmcli.report import fig6 as v
     from swarmcli.session.settings import params_part
 
@@ -107,14 +110,22 @@ def validate(
     if fit is not None and fit not in v.FIT_KEYS:
         raise ParameterError(f"--fit {fit!r} is not a parameter that can be fitted; allowed: "
                              f"{', '.join(v.FIT_KEYS)}")
+    if len(bs) * len(gs) > v.MAX_POINTS:
+        raise ParameterError(f"--fields {fields!r} and --gradients {gradients!r} give "
+                             f"{len(bs) * len(gs):,} points; allowed: at most "
+                             f"{v.MAX_POINTS:,} (each is an engine run)")
+    inputs = (experiment, (physics or {}).get("chain_table"))
     if table is not None:
+        from swarmcli.fileio import check_new_output, refuse_hdf5_as_output, refuse_input_as_output
+
+        refuse_input_as_output(table, inputs, "--table")
         if table.suffix.lower() != ".csv":
             raise ParameterError(f"--table {table}: the table is written as CSV; give a "
                                  "file name ending in .csv")
-        if not table.parent.is_dir():
-            raise ParameterError(f"--table {table}: folder {table.parent} does not exist")
+        refuse_hdf5_as_output(table, "a table", "choose another file")
+        check_new_output(table, "--table", kind="a CSV file", force=force)
     if plot is not None:
-        check_figure_path(plot)
+        check_figure_output(plot, force, inputs)
     measured = v.read_experiment(experiment) if experiment is not None else []
     extra = [(m.field_mT, m.gradient_mT_per_m) for m in measured]
     space = v.free_space(base.grid_spacing_m)

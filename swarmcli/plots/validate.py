@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 
 from swarmcli.errors import ParameterError
@@ -19,6 +20,19 @@ def check_figure_path(path: str | Path, option: str = "--plot") -> Path:
                              f"allowed: {', '.join(FORMATS)}")
     if not path.parent.is_dir():
         raise ParameterError(f"{option} {path}: folder {path.parent} does not exist")
+    return path
+
+
+def check_figure_output(path: str | Path, force: bool, inputs: Iterable[str | Path | None] = (),
+                        option: str = "--plot") -> Path:
+    """A figure path that may be written: ``check_figure_path``, not one of the command's
+    ``inputs`` nor an HDF5 file (--force or not), and not an existing file unless ``force``."""
+    from swarmcli.fileio import check_new_output, refuse_hdf5_as_output, refuse_input_as_output
+
+    path = check_figure_path(path, option)
+    refuse_input_as_output(path, inputs, option)
+    refuse_hdf5_as_output(path, "a figure", "choose another file")
+    check_new_output(path, option, kind="a picture file", force=force)
     return path
 
 

@@ -14,7 +14,6 @@ The copy's state is 'recovered'; the report says what was dropped and what was r
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import numpy as np
 
 from swarmcli.device.inputs import RawInput
 from swarmcli.errors import LogFileError
-from swarmcli.fileio import atomic_path, check_new_output
+from swarmcli.fileio import atomic_path, check_new_output, same_file
 from swarmcli.replay import format as fmt
 from swarmcli.replay import scale, trials
 from swarmcli.replay.logfile import SessionWriter
@@ -62,7 +61,7 @@ class RecoverReport:
 
 def recover_log(source: str | Path, output: str | Path) -> RecoverReport:
     src, out = Path(source), Path(output)
-    if out.exists() and src.exists() and os.path.samefile(src, out):
+    if out.exists() and src.exists() and same_file(src, out):
         raise LogFileError(f"recover never writes in place: {out} is the input; choose a new "
                            "file")
     check_new_output(out, "output", kind="a log file", hint="recover never writes in place: "

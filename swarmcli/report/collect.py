@@ -131,6 +131,23 @@ def input_kind(paths: list[str | Path]) -> str:
     return found.pop()
 
 
+def sweep_files(paths: list[str | Path]) -> list[Path]:
+    """The files the sweep folders among ``paths`` hold or will hold (schemas/sweep-v1.md:
+    manifest, summary.csv, summary.json, sensitivity.json, the trials' logs), there or not:
+    no output of a report may be one of them."""
+    from swarmcli.sweep.sensitivity import FILE
+
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += [p / name for name in (outputs.MANIFEST, outputs.CSV_NAME,
+                                          outputs.JSON_NAME, FILE)]
+            logs = p / outputs.LOG_DIR
+            if logs.is_dir():
+                out += sorted(q for q in logs.iterdir() if q.is_file())
+    return out
+
+
 def _kind(path: Path) -> str:
     if path.is_dir():
         if (path / outputs.MANIFEST).is_file():

@@ -403,23 +403,41 @@ def write_table(path: str | Path, points: list[TravelTime], fitted: list[TravelT
     write_atomic(path, buf.getvalue(), f"--table {path}")
 
 
+# The most values one --fields or --gradients range gives, and the most points (fields times
+# gradients) one run simulates: each point is an engine run of up to --duration seconds.
+MAX_VALUES = 1000
+MAX_POINTS = 10_000
+
+
 def parse_values(text: str, what: str, lo: float, hi: float) -> tuple[float, ...]:
-    """'2,3' or 'lo:hi:step' (inclusive) into numbers within (lo, hi]."""
+    """'2,3' or 'lo:hi:step' (inclusive) into numbers within (lo, hi]; a range gives at most
+    MAX_VALUES (a finer one is refused before it is built)."""
+    def refuse(shown: str) -> ParameterError:
+        return ParameterError(f"--{what} {text!r} gives {shown}; allowed: values > {lo:g} and "
+                              f"<= {hi:g}")
+
     try:
         if ":" in text:
             a, b, step = (float(x) for x in text.split(":"))
             if not step > 0 or b < a:
                 raise ValueError
-            n = int(math.floor((b - a) / step + 1e-9)) + 1
-            values = tuple(float(f"{a + i * step:.12g}") for i in range(n))
         else:
             values = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise ParameterError(f"--{what} {text!r} is not a list a,b,c nor a range lo:hi:step "
                              "with step > 0") from None
+    if ":" in text:
+        bad = [v for v in (a, b) if not (math.isfinite(v) and lo < v <= hi)]
+        if bad:
+            raise refuse(f"{bad[0]:g}")
+        count = (b - a) / step + 1
+        if count > MAX_VALUES:
+            shown = f"{count:,.0f}" if count < 1e15 else f"{count:.3g}"
+            raise ParameterError(f"--{what} {text!r} gives {shown} values; allowed: at "
+                                 f"most {MAX_VALUES:,} in a range (a coarser step)")
+        n = int(math.floor((b - a) / step + 1e-9)) + 1
+        values = tuple(float(f"{a + i * step:.12g}") for i in range(n))
     bad = [v for v in values if not (math.isfinite(v) and lo < v <= hi)]
     if not values or bad:
-        shown = f"{bad[0]:g}" if bad else "nothing"
-        raise ParameterError(f"--{what} {text!r} gives {shown}; allowed: values > {lo:g} and "
-                             f"<= {hi:g}")
+        raise refuse(f"{bad[0]:g}" if bad else "nothing")
     return tuple(sorted(set(values)))

@@ -140,7 +140,7 @@ def inputs(tmp_path_factory):
      "binary.csv is a binary file"),
     (("flow", "import", "adir", "-o", "x.npz", "--network", "straight"), "adir is a folder"),
     (("flow", "import", "table.npz", "-o", "table.npz", "--network", "straight"),
-     "output table.npz is the input file"),
+     "output table.npz is an input of this command"),
     (("flow", "import", "good.csv", "-o", "f.npz", "--network", "straight"),
      "output f.npz exists already; use --force to replace it"),
     (("flow", "import", "good.csv", "-o", "good.csv"), "output good.csv: allowed: a file name "

@@ -72,7 +72,7 @@ def test_table_csv_goes_where_asked_and_matches_json(real_sweep, tmp_path):
     assert report(real_sweep, "--out", out, "--table", "json").exit_code == 0
     where = tmp_path / "elsewhere" / "numbers.csv"
     where.parent.mkdir()
-    result = report(real_sweep, "--out", out, "--table-out", where)
+    result = report(real_sweep, "--out", out, "--table-out", where, "--force")  # a new figure
     assert result.exit_code == 0, result.output
     assert f"numbers -> {where}" in result.stdout and not (tmp_path / "o.csv").exists()
     with where.open(newline="") as f:
