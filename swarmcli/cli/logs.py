@@ -19,9 +19,16 @@ def info(
     log: Annotated[Path, LOG_ARG],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """What a session log holds: duration, frames, network, parameters, outcome, clean close."""
+    """What a session log holds: duration, frames, network, parameters, outcome, clean close
+    (of an experiment log: the video, the tracking and the motion)."""
+    from swarmcli.replay import experiment
     from swarmcli.replay.info import describe, json_safe, text
 
+    if experiment.is_experiment(log):
+        d = experiment.describe(log)
+        typer.echo(json.dumps(json_safe(d), allow_nan=False) if as_json
+                   else experiment.text(d))
+        return
     d = describe(log)
     typer.echo(json.dumps(json_safe(d), allow_nan=False) if as_json else text(d))
 

@@ -97,10 +97,21 @@ class Experiment:
         return self.attrs.get("summary", {})
 
 
-def is_experiment(path: Path) -> bool:
-    """Whether an HDF5 file is an experiment log (format swarm-log, kind experiment)."""
+def is_experiment(path: str | Path) -> bool:
+    """Whether ``path`` is an experiment log (a regular HDF5 file of format swarm-log and
+    kind experiment); never opens anything else (a FIFO would block)."""
+    import os
+    import stat
+
     import h5py
 
+    from swarmcli.fileio import is_hdf5
+
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode) or not is_hdf5(path):
+            return False
+    except OSError:
+        return False
     try:
         with h5py.File(path, "r") as f:
             return f.attrs.get("kind") == KIND and f.attrs.get("format") == FORMAT_NAME
@@ -140,3 +151,85 @@ def read_experiment(path: str | Path, masks: bool = False) -> Experiment:
         if masks and "masks" in f:
             frames["masks"] = np.asarray(f["masks"])
         return Experiment(path, attrs, frames, images, "masks" in f)
+
+
+def describe(path: str | Path) -> dict:
+    """What ``swarm info --json`` prints for an experiment log."""
+    import os
+
+    exp = read_experiment(path)
+    a, fr = exp.attrs, exp.frames
+    t = fr["time"]
+    return {
+        "path": str(path), "format": a["format"], "format_version": a["format_version"],
+        "kind": a["kind"], "state": a["state"], "created": a.get("created"),
+        "swarm_version": a.get("swarm_version"), "file_bytes": os.path.getsize(path),
+        "video": {k[6:]: a[k] for k in sorted(a) if k.startswith("video_")},
+        "frames": int(len(t)), "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
+        "detected_frames": int(np.count_nonzero(fr["detected"])),
+        "masks": exp.has_masks, "tracking": a.get("tracking"), "scale": a.get("scale"),
+        "summary": exp.summary,
+    }
+
+
+def text(d: dict) -> str:
+    """``swarm info`` of an experiment log, for people."""
+    s, v = d["summary"], d["video"]
+    lines = [
+        f"{d['path']}: {d['format']} v{d['format_version']}, experiment, "
+        f"{d['file_bytes'] / 1e3:.0f} kB, written by swarm {d['swarm_version']} "
+        f"({d['created']})",
+        f"  video: {v.get('name')} ({v.get('kind')}{', ' + v['codec'] if v.get('codec') else ''}"
+        f"), {v.get('width')}x{v.get('height')} px at {v.get('fps'):g} fps, sha256 "
+        f"{str(v.get('sha256'))[:16]}...",
+        f"  frames: {d['frames']} over {d['duration_s']:.2f} s, particles in "
+        f"{d['detected_frames']}" + ("; masks kept" if d["masks"] else ""),
+        f"  scale: {json.dumps(d['scale'])}",
+        f"  tracking: {json.dumps(d['tracking'])}",
+    ]
+    if s:
+        tpm = s.get("time_per_mm_s")
+        lines.append(f"  motion: {s['distance_mm']:.3f} mm from {s['start_s']:.2f} s to "
+                     f"{s['end_s']:.2f} s: " + (f"{tpm:.3f} s per mm" if tpm else "none")
+                     + (f"; line fit {s['fit_time_per_mm_s']:.3f} s per mm (r^2 "
+                        f"{s['fit_r2']:.4f})" if s.get("fit_time_per_mm_s") else ""))
+    return "\n".join(lines)
+
+
+CSV_NAME = "frames.csv"
+COLUMNS = ("time_s", "centroid_x_mm", "centroid_y_mm", "area_mm2", "spread_major_mm",
+           "spread_minor_mm", "orientation_deg", "blobs", "detected", "centroid_col_px",
+           "centroid_row_px", "threshold", "noise")
+
+
+def _columns(fr: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return dict(zip(COLUMNS, (
+        fr["time"], fr["centroid"][:, 0], fr["centroid"][:, 1], fr["area"], fr["spread"][:, 0],
+        fr["spread"][:, 1], fr["orientation"], fr["blobs"], fr["detected"],
+        fr["centroid_px"][:, 0], fr["centroid_px"][:, 1], fr["threshold"], fr["noise"]),
+        strict=True))
+
+
+def export_experiment(path: str | Path, kind: str, out: Path, every: int = 1
+                      ) -> list[str]:
+    """Write an experiment log's frames as ``out``/frames.csv and meta.json (csv) or one npz
+    archive (arrays by column name, ``meta`` a JSON text); the caller checked ``out``."""
+    from swarmcli.fileio import atomic_path, write_atomic
+
+    exp = read_experiment(path)
+    cols = {k: v[::every] for k, v in _columns(exp.frames).items()}
+    meta = json.dumps({"attributes": exp.attrs, "summary": exp.summary}, indent=1,
+                      allow_nan=False, default=str)
+    if kind == "npz":
+        with atomic_path(out, error=TrackError) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **cols, meta=np.array(meta))
+        return [out.name]
+    out.mkdir(exist_ok=True)
+    rows = [",".join(COLUMNS)]
+    for i in range(len(cols["time_s"])):
+        rows.append(",".join("" if v.dtype.kind == "f" and not np.isfinite(v[i])
+                             else (f"{v[i]:.9g}" if v.dtype.kind == "f" else str(int(v[i])))
+                             for v in cols.values()))
+    write_atomic(out / CSV_NAME, "\n".join(rows) + "\n", error=TrackError)
+    write_atomic(out / "meta.json", meta + "\n", error=TrackError)
+    return [CSV_NAME, "meta.json"]

@@ -45,6 +45,12 @@ def export_log(path: str | Path, kind: str, output: str | Path | None = None, *,
         raise LogFileError(f"export format {kind!r} is not known; allowed: {', '.join(FORMATS)}")
     if every < 1:
         raise LogFileError(f"--every {every} is not allowed; allowed: 1 or more")
+    from swarmcli.replay import experiment
+
+    if experiment.is_experiment(path):  # a tracked video: its frames table
+        out = Path(output) if output is not None else default_output(Path(path), kind)
+        _check_output(Path(path), out, kind, force, (experiment.CSV_NAME, "meta.json"))
+        return out, experiment.export_experiment(path, kind, out, every)
     with LogReader(path) as log:
         out = Path(output) if output is not None else default_output(log.path, kind)
         _check_output(log.path, out, kind, force)
@@ -54,9 +60,10 @@ def export_log(path: str | Path, kind: str, output: str | Path | None = None, *,
         return out, _npz(log, out, every, *tables)
 
 
-def _check_output(source: Path, out: Path, kind: str, force: bool) -> None:
+def _check_output(source: Path, out: Path, kind: str, force: bool,
+                  files: tuple[str, ...] = CSV_FILES) -> None:
     """Refuse an output that is the input, an HDF5 file, in a missing folder, or taken."""
-    taken = [out / n for n in CSV_FILES] if kind == "csv" and os.path.isdir(out) else [out]
+    taken = [out / n for n in files] if kind == "csv" and os.path.isdir(out) else [out]
     for p in dict.fromkeys([out, *taken]):  # into a folder: each file it would replace too
         refuse_log_as_output(source, p, "an export", "choose another output",
                              error=LogFileError)
