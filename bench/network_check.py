@@ -4,7 +4,8 @@ A comb of N outlets (``comb``): a trunk along x from the inlet, one side branch 
 node, up and down in turn, each ending in an outlet, and the trunk's far end an outlet too.
 For each size the network file is written to a temporary folder and checked as the command
 checks it (``check_network`` and ``summary``), in this process; the time of each size is
-reported with its ratio to the smallest size's. A near-linear check gives a ratio near the
+reported (wall clock, and the process's CPU time, which other jobs on the machine disturb less)
+with the CPU time's ratio to the smallest size's. A near-linear check gives a ratio near the
 ratio of the sizes (16 for 4000 against 250 outlets); a quadratic one gives its square (256).
 
     python bench/network_check.py                       # 250, 1000, 4000 outlets
@@ -46,15 +47,15 @@ def comb(outlets: int, pitch_mm: float = 0.5, branch_mm: float = 1.0,
 
 def time_check(outlets: int) -> dict:
     text = comb(outlets)
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     result = check_network(text, f"comb{outlets}.json")
     t1 = time.perf_counter()
     if result.problems or result.network is None:
         raise SystemExit(f"comb{outlets}: {result.problems}")
     summary(result.network)
-    t2 = time.perf_counter()
+    c2, t2 = time.process_time(), time.perf_counter()
     return {"outlets": outlets, "vessels": 2 * outlets - 1, "check_s": t1 - t0,
-            "summary_s": t2 - t1, "total_s": t2 - t0}
+            "summary_s": t2 - t1, "total_s": t2 - t0, "cpu_s": c2 - c0}
 
 
 def main() -> None:
@@ -73,17 +74,18 @@ def main() -> None:
         return
     sizes = [int(s) for s in args.sizes.split(",")]
     rows = [time_check(n) for n in sizes]
-    base = rows[0]["total_s"]
+    base = rows[0]["cpu_s"]
     for r in rows:
-        r["ratio"] = r["total_s"] / base
+        r["ratio"] = r["cpu_s"] / base
     if args.json:
         print(json.dumps({"rows": rows}))
         return
     print(f"{'outlets':>8} {'vessels':>8} {'check s':>9} {'summary s':>10} {'total s':>9} "
-          f"{'ratio':>7} {'size ratio':>10}")
+          f"{'CPU s':>7} {'ratio':>7} {'size ratio':>10}")
     for r in rows:
         print(f"{r['outlets']:>8} {r['vessels']:>8} {r['check_s']:>9.3f} {r['summary_s']:>10.3f} "
-              f"{r['total_s']:>9.3f} {r['ratio']:>7.2f} {r['outlets'] / sizes[0]:>10.2f}")
+              f"{r['total_s']:>9.3f} {r['cpu_s']:>7.3f} {r['ratio']:>7.2f} "
+              f"{r['outlets'] / sizes[0]:>10.2f}")
 
 
 if __name__ == "__main__":
