@@ -124,7 +124,7 @@ def sweep(
     the cache) once, before the trials start. With --backend cuda the trials of a grid point
     run as one batch, in this process.
     """
-    from swarmcli.sweep.executor import choose
+    from swarmcli.sweep.executor import choose, reach
     from swarmcli.sweep.plan import make_plan
 
     options = trial_options(locals())
@@ -132,6 +132,7 @@ def sweep(
                      controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
                      log_scale=(log_sample, log_threshold, log_full), participants=participants)
     executor = choose(workers, scheduler, dask)
+    reach(executor)  # a --scheduler where none listens: one line, before any other
     if backend != "cpu":
         plan, executor = on_backend(plan, backend, executor)
     folder = out if out is not None else default_out(plan.preset)

@@ -78,6 +78,51 @@ def choose(workers: int | None = None, scheduler: str | None = None,
     return Backend("serial", 1) if n == 1 else Backend("processes", n)
 
 
+def capped(backend: Backend, jobs: int) -> Backend:
+    """The backend with no more local worker processes than ``jobs`` (one or none: serially,
+    in this process); Dask backends as they are (``run_tasks`` caps a local cluster)."""
+    if backend.kind != "processes" or backend.workers <= jobs:
+        return backend
+    return Backend("processes", jobs) if jobs > 1 else Backend("serial", 1)
+
+
+REACH_TIMEOUT_S = 3.0  # to open a TCP connection to a Dask scheduler before the sweep starts
+_reached: set[str] = set()  # schedulers found there by this process
+
+
+def reach(backend: Backend, timeout_s: float | None = None) -> None:
+    """Refuse (ParameterError, exit 2) a --scheduler address where nothing listens: one TCP
+    connection, at most ``timeout_s`` (REACH_TIMEOUT_S), opened and closed at once, so that a
+    wrong address is one line before anything is prepared. Addresses of other protocols than
+    tcp:// and tls:// are left to Dask; one reached once is not tried again."""
+    address = backend.scheduler
+    if backend.kind != "dask" or address in (None, "local") or address in _reached:
+        return
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    if parts.scheme not in ("tcp", "tls"):
+        return
+    allowed = "allowed: the address of a running Dask scheduler (tcp://HOST:PORT), or --dask local"
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as e:
+        raise ParameterError(f"--scheduler {address}: {e}; {allowed}") from None
+    if not host or port is None:
+        raise ParameterError(f"--scheduler {address}: no host and port; {allowed}")
+    wait = REACH_TIMEOUT_S if timeout_s is None else timeout_s
+    try:
+        socket.create_connection((host, port), timeout=wait).close()
+    except TimeoutError:
+        raise ParameterError(f"--scheduler {address}: cannot connect (no answer in "
+                             f"{wait:g} s); {allowed}") from None
+    except OSError as e:
+        raise ParameterError(f"--scheduler {address}: cannot connect ({e.strerror or e}); "
+                             f"{allowed}") from None
+    _reached.add(address)
+
+
 @contextlib.contextmanager
 def local_pool(backend: Backend) -> Iterator[Any]:
     """The process pool of a ``processes`` backend (None for the others), started now and

@@ -4,7 +4,9 @@
 same settings resumes it (the trials that have a row in summary.csv are skipped), other
 settings are refused unless ``force``, which starts the folder over. Rows are appended one
 line per write as each trial finishes, so an interrupted or crashed sweep keeps every row it
-completed; a torn last line (a crash in mid-write) is dropped on resume.
+completed; a torn last line (a crash in mid-write) is dropped on resume. A write that finds
+no room (a full disk, a quota, a file-size limit) is a ``DiskFullError``: an append that fails
+leaves summary.csv as it was (never half a row), and the sweep can resume once there is room.
 """
 
 from __future__ import annotations
@@ -20,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from swarmcli import __version__
-from swarmcli.errors import ParameterError
-from swarmcli.fileio import temporaries, write_atomic
+from swarmcli.errors import DiskFullError, ParameterError
+from swarmcli.fileio import atomic_path, temporaries
 
 FORMAT, VERSION = "swarm-sweep", 1
 MANIFEST, CSV_NAME, JSON_NAME, LOG_DIR = "sweep.json", "summary.csv", "summary.json", "logs"
@@ -87,10 +89,11 @@ class SweepDir:
         if not manifest.exists():
             doc = {"format": FORMAT, "version": VERSION, "software_version": __version__,
                    "settings": _json_copy(settings), "columns": cols}
-            write_atomic(manifest, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            _write_whole(manifest, json.dumps(doc, indent=1, allow_nan=False) + "\n",
+                         "the manifest")
         out = cls(root, cols, values)
         if not out.csv_path.exists():
-            write_atomic(out.csv_path, _line(cols))
+            _write_whole(out.csv_path, _line(cols), "summary")
         return out
 
     @staticmethod
@@ -165,22 +168,66 @@ class SweepDir:
         return row
 
     def append(self, row: dict) -> None:
-        """Add one trial's row: one line in one write, so it is whole or absent."""
+        """Add one trial's row, whole or not at all: a write that fails (or is cut short by a
+        full disk or a file-size limit) is undone, the file cut back to its old size, and the
+        failure raised (``DiskFullError`` for want of room)."""
         values = self._values[row["point"]]
         d = {**{k: v for k, v in row.items() if k != "outlets"}, **values}
         for name, count in row["outlets"].items():
             d[f"outlet_{name}"] = count
         fields = [_cell(d.get(c, "")) for c in self.columns]
-        fd = os.open(self.csv_path, os.O_WRONLY | os.O_APPEND)
+        data = memoryview(_line(fields).encode("utf-8"))
         try:
-            os.write(fd, _line(fields).encode("utf-8"))
+            fd = os.open(self.csv_path, os.O_WRONLY | os.O_APPEND)
+        except OSError as e:
+            raise _write_error("summary", self.csv_path, e) from None
+        try:
+            size = os.fstat(fd).st_size
+            try:
+                while data:  # a full disk or a file-size limit may write part of it
+                    data = data[os.write(fd, data):]
+            except OSError as e:
+                os.ftruncate(fd, size)  # as it was: never half a row
+                raise _write_error("summary", self.csv_path, e) from None
         finally:
             os.close(fd)
 
     def write_summary(self, summary: dict) -> Path:
         path = self.root / JSON_NAME
-        write_atomic(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
+        _write_whole(path, json.dumps(summary, indent=1, allow_nan=False) + "\n", "summary")
         return path
+
+    def drop_summary(self) -> None:
+        """Remove summary.json (one that could not be brought up to date: summary.csv is the
+        record, and the next run writes summary.json again)."""
+        (self.root / JSON_NAME).unlink(missing_ok=True)
+
+
+def _write_error(what: str, path: Path, e: OSError) -> Exception:
+    """A DiskFullError for want of room, else the one line of any other failed write."""
+    if DiskFullError.matches(e):
+        return DiskFullError.of(what, path, e)
+    return ParameterError(f"cannot write {what} {path}: {e.strerror or e}")
+
+
+def _write_whole(path: Path, text: str, what: str) -> None:
+    """Write ``text`` to ``path`` whole (a temporary renamed), or leave it as it was."""
+    with atomic_path(path, f"{what} {path}") as tmp:
+        try:
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+        except OSError as e:
+            raise _write_error(what, path, e) from None
+
+
+def rows_on_disk(root: str | Path) -> int:
+    """How many whole rows the summary.csv in ``root`` holds (0: none, or unreadable): an
+    estimate of the trials done, before the folder is opened and its rows checked."""
+    try:
+        with open(Path(root) / CSV_NAME, "rb") as f:
+            return max(0, sum(1 for line in f if line.endswith(b"\n")) - 1)
+    except OSError:
+        return 0
 
 
 def _cell(value: Any) -> str:

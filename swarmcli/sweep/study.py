@@ -20,11 +20,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarmcli.errors import ParameterError
+from swarmcli.errors import DiskFullError, ParameterError, SwarmError
+from swarmcli.fileio import temporaries
 from swarmcli.session.warm import KernelWarmup, announce
 from swarmcli.sweep import executor, flows
 from swarmcli.sweep.executor import Backend, choose, local_pool
-from swarmcli.sweep.outputs import SweepDir, columns, summarize
+from swarmcli.sweep.outputs import LOG_DIR, SweepDir, columns, rows_on_disk, summarize
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
 from swarmcli.sweep.worker import run_job, solve_flow_job
 
@@ -56,16 +57,29 @@ def run_sweep(plan: SweepPlan, out: str | Path, *, force: bool = False,
 
     Each row is appended to summary.csv as its trial finishes; summary.json is written at
     the end, also when the run is interrupted (then ``complete`` is false) and the exception
-    is re-raised.
+    is re-raised. A full disk or file-size limit (a log, a row, a summary) is a
+    ``DiskFullError`` saying what is kept; the logs begun are removed. A local pool has no more
+    workers than trials to run (``executor.capped``), and a scheduler is tried first
+    (``executor.reach``).
     """
-    backend = backend or choose()
     t0 = time.perf_counter()
     settings = plan.settings()
-    SweepDir.same(out, settings, force=force)  # refuse another sweep's folder early
+    same = SweepDir.same(out, settings, force=force)  # refuse another sweep's folder early
+    left = plan.total_trials - (rows_on_disk(out) if same else 0)
+    backend = executor.capped(backend or choose(),
+                              left if max_trials is None else min(left, max_trials))
+    executor.reach(backend)  # a scheduler that is not there: before anything is prepared
     # one pool for the flow solves and the trials, its workers starting while we prepare
-    with local_pool(backend if plan.points else Backend("serial", 1)) as pool:
-        return _run(plan, settings, out, force, backend, pool, tracker, say, progress, warn,
-                    max_trials, batch, t0)
+    try:
+        with local_pool(backend if plan.points else Backend("serial", 1)) as pool:
+            return _run(plan, settings, out, force, backend, pool, tracker, say, progress,
+                        warn, max_trials, batch, t0)
+    except DiskFullError:
+        # the workers are stopped: the logs they had begun go, to give the room back
+        if backend.kind != "dask" and plan.logs:
+            for tmp in temporaries(Path(out) / LOG_DIR, "p*-t*.h5"):
+                tmp.unlink(missing_ok=True)
+        raise
 
 
 def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
@@ -123,9 +137,12 @@ def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend:
     if kernels is not None:
         announce(kernels, None if say is None else
                  (lambda text: say(text.rstrip("\n").removeprefix("swarm: "))))
-    folder = SweepDir.open(out, settings, columns([a.key for a in plan.axes], outlets),
-                           {p.point.index: p.point.values for p in plan.points}, force,
-                           plan.logs)
+    try:
+        folder = SweepDir.open(out, settings, columns([a.key for a in plan.axes], outlets),
+                               {p.point.index: p.point.values for p in plan.points}, force,
+                               plan.logs)
+    except DiskFullError as e:
+        raise DiskFullError(f"{e}; no trial was run") from None
     seeds = {p.point.index: plan.seeds(p) for p in plan.points}
     done = folder.completed()
     _check_rows(seeds, done, folder)
@@ -161,6 +178,31 @@ def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend:
                 tracker.advance(row)
 
     t1 = time.perf_counter()
+
+    def finish(failed: bool) -> dict:
+        """summary.json for the rows on disk; after a failure, one that cannot be written is
+        removed (summary.csv is the record) and the first error is the one raised."""
+        elapsed = time.perf_counter() - t1
+        if tracker is not None:
+            tracker.close()
+        summary = summarize(plan, done)
+        summary["last_run"] = {"trials_run": ran, "trials_skipped": skipped,
+                               "simulated_s": simulated,
+                               "elapsed_s": elapsed, "prepare_s": prepare_s,
+                               "backend": backend.describe()}
+        if not failed:
+            try:
+                folder.write_summary(summary)
+            except DiskFullError as e:  # the old one, if any, is not this folder's state
+                folder.drop_summary()
+                raise DiskFullError(f"{e}; {_kept(plan, done, folder, 'write it')}") from None
+            return summary
+        try:
+            folder.write_summary(summary)
+        except (SwarmError, OSError):
+            folder.drop_summary()
+        return summary
+
     try:
         if say is not None and jobs:
             to_run = sum(len(j.trials) for j in jobs)
@@ -170,17 +212,21 @@ def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend:
             executor.run_tasks(jobs, run_job, backend, on_rows, pool)
         elif pool is not None:
             pool.terminate()  # nothing left to run: the workers need not finish starting
-    finally:
-        elapsed = time.perf_counter() - t1
-        if tracker is not None:
-            tracker.close()
-        summary = summarize(plan, done)
-        summary["last_run"] = {"trials_run": ran, "trials_skipped": skipped,
-                               "simulated_s": simulated,
-                               "elapsed_s": elapsed, "prepare_s": prepare_s,
-                               "backend": backend.describe()}
-        folder.write_summary(summary)
+    except BaseException as e:
+        finish(failed=True)
+        if isinstance(e, DiskFullError):  # a trial's log or a row found no room
+            raise DiskFullError(f"{e}; the sweep stopped: "
+                                f"{_kept(plan, done, folder, 'resume')}") from None
+        raise
+    summary = finish(failed=False)
+    elapsed = summary["last_run"]["elapsed_s"]
     return SweepResult(folder.root, summary, ran, simulated, skipped, elapsed, prepare_s, done)
+
+
+def _kept(plan: SweepPlan, done: dict, folder: SweepDir, then: str) -> str:
+    """What a sweep stopped for want of room keeps, and how to go on."""
+    return (f"{len(done)} of {plan.total_trials} trials are done and kept in "
+            f"{folder.csv_path}; free some room and run the same command again to {then}")
 
 
 def _job_size(plan: SweepPlan, p: PlannedPoint, backend: Backend, share: int) -> int:

@@ -126,7 +126,7 @@ def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
 
 def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
     """Run the trial into its log; the log gets its final name only once it is closed."""
-    from swarmcli.errors import LogFileError
+    from swarmcli.errors import DiskFullError, LogFileError
     from swarmcli.fileio import atomic_path, temporaries
     from swarmcli.replay.meta import LogRequest
     from swarmcli.session.headless import trial_loop
@@ -137,15 +137,32 @@ def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
     for stale in temporaries(folder, name):  # left by a killed run: this trial runs again
         stale.unlink(missing_ok=True)
     sample, threshold, full = job.log_scale
-    with atomic_path(folder / name, f"log {folder / name}", error=LogFileError) as tmp:
-        request = LogRequest(tmp, participant=job.participant,
-                             trial=f"point {job.point} trial {trial}",
-                             note=f"sweep point {job.point}: {job.label}"[:10_000],
-                             sample=sample, threshold=threshold, full=full)
-        with open_log(sim, settings, source, request, "sweep") as writer:
-            trial_loop(sim, source, Thinned(writer, job.log_every))
-        # the writer is closed here: only a closed log is renamed to its final name
+    try:
+        with atomic_path(folder / name, f"log {folder / name}", error=LogFileError) as tmp:
+            request = LogRequest(tmp, participant=job.participant,
+                                 trial=f"point {job.point} trial {trial}",
+                                 note=f"sweep point {job.point}: {job.label}"[:10_000],
+                                 sample=sample, threshold=threshold, full=full)
+            with open_log(sim, settings, source, request, "sweep") as writer:
+                trial_loop(sim, source, Thinned(writer, job.log_every))
+            # the writer is closed here: only a closed log is renamed to its final name
+    except DiskFullError as e:  # the unfinished log is removed: this trial runs again
+        raise DiskFullError(f"{_without_frames(str(e))}; trial {trial} of point {job.point} "
+                            "is not kept (it runs again on resume)") from None
     return f"{folder.name}/{name}"
+
+
+# what a session log's DiskFullError says of its frames (replay.logfile): not so in a sweep,
+# where the log of a trial that did not finish is removed
+_LOG_TAILS = ("; the session stopped", "; nothing was recorded")
+
+
+def _without_frames(message: str) -> str:
+    """A log's DiskFullError line without what it says of the log's frames ('cannot write
+    log PATH: REASON (ROOM)')."""
+    for tail in _LOG_TAILS:
+        message = message.split(tail, 1)[0]
+    return message
 
 
 class Thinned(LogRecording):

@@ -111,6 +111,30 @@ def test_bad_grids_get_one_line_and_exit_2(tmp_path, args, words):
     assert not (tmp_path / "s" / "summary.csv").exists()
 
 
+def test_a_scheduler_that_is_not_there_is_one_line_before_any_other(tmp_path):
+    """Nothing listens on port 1: refused at once, before the plan's line or any progress."""
+    out = tmp_path / "s"
+    t0 = time.monotonic()
+    result = sweep(*GRID, "--scheduler", "tcp://127.0.0.1:1", "--out", str(out))
+    took = time.monotonic() - t0
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("swarm: error: --scheduler tcp://127.0.0.1:1: cannot connect ")
+    assert "allowed: the address of a running Dask scheduler" in lines[0]
+    assert result.stdout == "" and took < 5 and not out.exists()
+
+
+def test_one_trial_with_six_workers_starts_no_pool(tmp_path):
+    """--workers caps at the trials to run (executor.capped): one runs in this process."""
+    out = tmp_path / "s"
+    result = sweep("--trials", "1", "--workers", "6", "--no-logs", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert "running 1 of 1 trials on 1 worker (in this process)" in result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["last_run"]["backend"] == "1 worker (in this process)"
+
+
 def test_a_folder_of_other_settings_is_refused_unless_forced(tmp_path):
     out = tmp_path / "s"
     assert sweep(*GRID, "--out", str(out), "--no-logs").exit_code == 0

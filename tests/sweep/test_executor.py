@@ -80,9 +80,57 @@ def test_without_dask_the_message_says_what_to_install(tmp_path, monkeypatch):
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setattr("swarmcli.sweep.executor.CONNECT_TIMEOUT_S", 1)
-    with pytest.raises(SwarmError, match="--scheduler tcp://127.0.0.1:9: cannot connect"):
+    with pytest.raises(ParameterError, match="--scheduler tcp://127.0.0.1:9: cannot connect"):
         run_sweep(small_plan(logs=False, trials=1), tmp_path / "s",
                   backend=choose(scheduler="tcp://127.0.0.1:9"))
+    assert not (tmp_path / "s").exists()  # refused before the folder or a flow field
+
+
+@pytest.mark.parametrize("address, words", [
+    ("tcp://127.0.0.1:1", "cannot connect ("),
+    ("tcp://127.0.0.1", "no host and port"),
+    ("tcp://127.0.0.1:99999", "Port out of range"),
+])
+def test_reach_refuses_a_scheduler_address_where_none_listens(address, words):
+    with pytest.raises(ParameterError, match=r"allowed: the address of a running") as e:
+        executor.reach(choose(scheduler=address), timeout_s=1)
+    assert str(e.value).startswith(f"--scheduler {address}: ") and words in str(e.value)
+
+
+def test_reach_lets_a_listening_scheduler_port_through():
+    import socket
+
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        port = server.getsockname()[1]
+        executor.reach(choose(scheduler=f"tcp://127.0.0.1:{port}"), timeout_s=1)
+    executor.reach(choose(dask="local", workers=2))  # nothing to reach: no error
+
+
+def test_capped_gives_no_more_local_workers_than_jobs():
+    assert executor.capped(Backend("processes", 6), 1) == Backend("serial", 1)
+    assert executor.capped(Backend("processes", 6), 0) == Backend("serial", 1)
+    assert executor.capped(Backend("processes", 6), 4) == Backend("processes", 4)
+    assert executor.capped(Backend("processes", 2), 9) == Backend("processes", 2)
+    dask = Backend("dask", 6, "local")
+    assert executor.capped(dask, 1) == dask
+
+
+def test_a_resumed_sweep_opens_a_pool_only_as_large_as_the_trials_left(tmp_path, monkeypatch):
+    from swarmcli.sweep import study
+
+    opened = []
+
+    def spy(backend):
+        opened.append(backend)
+        return executor.local_pool(backend)
+
+    monkeypatch.setattr(study, "local_pool", spy)
+    plan = small_plan(vary=("flow=0.004,0.008",), trials=2, logs=False)
+    out = tmp_path / "s"
+    run_sweep(plan, out, backend=Backend("serial", 1), max_trials=3)
+    run_sweep(plan, out, backend=Backend("processes", 6))  # one trial left
+    assert opened[-1] == Backend("serial", 1)
+    assert len((out / "summary.csv").read_text().splitlines()) == 1 + 4
 
 
 @pytest.mark.slow
