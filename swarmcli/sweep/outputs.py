@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmcli import __version__
-from swarmcli.errors import DiskFullError, ParameterError
+from swarmcli.errors import DiskFullError, ParameterError, SwarmError
 from swarmcli.fileio import atomic_path, temporaries
 
 FORMAT, VERSION = "swarm-sweep", 1
@@ -180,7 +180,7 @@ class SweepDir:
         try:
             fd = os.open(self.csv_path, os.O_WRONLY | os.O_APPEND)
         except OSError as e:
-            raise _write_error("summary", self.csv_path, e) from None
+            raise _write_error("summary", self.csv_path, e, SwarmError) from None
         try:
             size = os.fstat(fd).st_size
             try:
@@ -188,7 +188,7 @@ class SweepDir:
                     data = data[os.write(fd, data):]
             except OSError as e:
                 os.ftruncate(fd, size)  # as it was: never half a row
-                raise _write_error("summary", self.csv_path, e) from None
+                raise _write_error("summary", self.csv_path, e, SwarmError) from None
         finally:
             os.close(fd)
 
@@ -203,11 +203,12 @@ class SweepDir:
         (self.root / JSON_NAME).unlink(missing_ok=True)
 
 
-def _write_error(what: str, path: Path, e: OSError) -> Exception:
-    """A DiskFullError for want of room, else the one line of any other failed write."""
+def _write_error(what: str, path: Path, e: OSError,
+                 other: type[SwarmError] = ParameterError) -> SwarmError:
+    """A DiskFullError for want of room, else ``other`` with one line of the failed write."""
     if DiskFullError.matches(e):
         return DiskFullError.of(what, path, e)
-    return ParameterError(f"cannot write {what} {path}: {e.strerror or e}")
+    return other(f"cannot write {what} {path}: {e.strerror or e}")
 
 
 def _write_whole(path: Path, text: str, what: str) -> None:
