@@ -16,7 +16,7 @@ from swarmcli.core.engine.simulation import Outcome, Simulation
 from swarmcli.device.inputs import GradientSource, LiveInput
 from swarmcli.replay.recording import TrialLog, recording
 from swarmcli.session.settings import TrialSettings
-from swarmcli.session.setup import build_simulation, open_log
+from swarmcli.session.setup import build_simulation, check_trial, open_log
 from swarmcli.session.warm import KernelWarmup, announce
 
 
@@ -56,12 +56,15 @@ def run_headless(settings: TrialSettings, source: LiveInput,
     up). ``log`` (a ``replay.meta.LogRequest``) records the session to an HDF5 log, closed
     cleanly also when the trial is interrupted; ``on_log_open(path)`` is called once it is
     created. ``flow_options`` go to ``build_simulation`` (use_cache, progress, warn). The
-    kernels compile while the flow field is prepared; ``write`` (stderr) hears of a compile
+    kernels compile while the flow field is prepared, once the inputs that are quick to check
+    (network, field file, goal, start, grid: ``setup.check_trial``) have passed, so that a bad
+    one is refused before any compile starts; ``write`` (stderr) hears of a compile
     (``warm.announce``), and neither it nor the setup counts in ``wall_s``.
     """
     t0 = clock()
+    checked = check_trial(settings)
     kernels = KernelWarmup(settings)
-    sim = build_simulation(settings, **flow_options)
+    sim = build_simulation(settings, checked=checked, **flow_options)
     t_setup = clock() - t0
     compiled = announce(kernels, write, terminal=terminal)
     t1 = clock()

@@ -7,13 +7,13 @@ a trial is set up the same way whichever command runs it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from swarmcli.core.flow.field import FlowField
-from swarmcli.core.grid.raster import Raster, rasterise
+from swarmcli.core.grid.raster import Raster, grid_of, rasterise
 from swarmcli.core.model.params import Params
-from swarmcli.core.network.vessels import load_network
+from swarmcli.core.network.vessels import Network, load_network
 from swarmcli.device.inputs import GradientSource
 from swarmcli.errors import ParameterError
 from swarmcli.replay.meta import LogRequest
@@ -23,11 +23,41 @@ if TYPE_CHECKING:  # the engine (numba) loads when a trial is built, not for a f
     from swarmcli.core.engine.simulation import Simulation
 
 
+@dataclass(frozen=True)
+class CheckedTrial:
+    """A trial's network, and its field file as read (``doc``; None without one), checked."""
+
+    network: Network
+    doc: dict | None = None
+
+
+def check_trial(settings: TrialSettings) -> CheckedTrial:
+    """The trial's inputs that take a fraction of a second to check, checked before anything
+    slow starts (the kernels' compile, a flow solve): the network or the field file and the
+    network it holds, the goal, the start and the grid (a network too narrow for the grid
+    spacing). ``prepare_flow(checked=...)`` goes on from it without reading anything again."""
+    from swarmcli.session import flowstore
+
+    doc = None  # the field file, read once (it may be large): for its network and its field
+    if settings.flow_field is not None and "network" not in settings.given:
+        doc = flowstore.read_field(settings.flow_field)
+        network = flowstore.field_network(settings.flow_field, doc)
+    else:
+        network = load_network(settings.network)
+    network.check_goal(network.goal if settings.goal is None else settings.goal)
+    network.start_plan(settings.start)
+    grid_of(network, settings.params.grid_spacing_m)
+    return CheckedTrial(network, doc)
+
+
 def build_simulation(settings: TrialSettings, use_cache: bool = True,
                      progress: Callable[[str], None] | None = None,
-                     warn: Callable[[str], None] | None = None) -> Simulation:
-    """Load the network, rasterise it, get the flow field and place the particles."""
-    raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
+                     warn: Callable[[str], None] | None = None, *,
+                     checked: CheckedTrial | None = None) -> Simulation:
+    """Load the network, rasterise it, get the flow field and place the particles
+    (``checked``: what ``check_trial`` loaded already)."""
+    raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True,
+                                        checked=checked)
     return trial_simulation(settings, raster, flow, params)
 
 
@@ -44,24 +74,26 @@ def trial_simulation(settings: TrialSettings, raster: Raster, flow: FlowField, p
 def prepare_flow(settings: TrialSettings, use_cache: bool = True,
                  progress: Callable[[str], None] | None = None,
                  warn: Callable[[str], None] | None = None,
-                 check_start: bool = False) -> tuple[Raster, FlowField, Params]:
+                 check_start: bool = False, checked: CheckedTrial | None = None,
+                 ) -> tuple[Raster, FlowField, Params]:
     """The raster and flow field of a trial, and its parameters with the field's inlet speed.
 
     The flow field is a field file (``settings.flow_field``; its own network unless one is
     given), a cached solve or a fresh one (``use_cache=False``: neither read nor kept).
+    ``checked``: the network and field file ``check_trial`` loaded and checked already.
     """
     from swarmcli.session import flowstore
 
     path = settings.flow_field
-    doc = None  # the field file, read once (it may be large): for its network and its field
-    if path is not None and "network" not in settings.given:
-        doc = flowstore.read_field(path)
-        network = flowstore.field_network(path, doc)
-    else:
-        network = load_network(settings.network)
-    if check_start:  # an unknown goal or start fails before the raster is built
-        network.check_goal(network.goal if settings.goal is None else settings.goal)
-        network.start_plan(settings.start)
+    if checked is None:
+        if check_start:  # an unknown goal, start or grid fails before the raster is built
+            checked = check_trial(settings)
+        elif path is not None and "network" not in settings.given:
+            doc = flowstore.read_field(path)
+            checked = CheckedTrial(flowstore.field_network(path, doc), doc)
+        else:
+            checked = CheckedTrial(load_network(settings.network))
+    network, doc = checked.network, checked.doc
     params = settings.params
     raster = rasterise(network, params.grid_spacing_m)
     if path is None:

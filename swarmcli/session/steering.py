@@ -30,7 +30,7 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
     ``HapticSettings`` (force model, limit, firmware, which device)."""
     from dataclasses import replace
 
-    from swarmcli.session.setup import prepare_flow
+    from swarmcli.session.setup import check_trial, prepare_flow
     from swarmcli.signals import terminate_on_signals
     from swarmcli.view.terminal import LiveView
 
@@ -40,6 +40,7 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
     spec, why = choose_input(given, stdin_is_terminal, find_falcons)
     settings = replace(settings, input=spec)
     guide = spec in ("falcon", "mock") and haptics is not None and haptics.mode == "guide"
+    checked = check_trial(settings)  # a bad network, goal, start or grid: before the compile
     kernels = KernelWarmup(settings, guide=guide)  # compiles while the rest is set up
     source = make_input(spec, settings.params.gradient_limit_T_per_m, haptics,
                         keys_on_terminal=stdin_is_terminal)
@@ -47,7 +48,7 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
         trials = source.default_trials
     say(f"swarm: input {spec} ({why})")
     source.preflight(find_falcons)  # a Falcon that is not there fails before the flow field
-    raster, flow, params = prepare_flow(settings, use_cache, progress, warn, check_start=True)
+    raster, flow, params = prepare_flow(settings, use_cache, progress, warn, checked=checked)
     with terminate_on_signals(), contextlib.ExitStack() as stack:
         stack.enter_context(source)  # a device that cannot be opened leaves no log
         line = source.describe()
