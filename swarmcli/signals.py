@@ -6,14 +6,33 @@ unclosed. ``terminate_on_signals()`` installs handlers that raise ``Terminated``
 restores the previous handlers when it ends (SIGINT included, so that it can be deferred).
 ``deferred()`` marks a section (a log write) that a signal must not cut in two: the signal's
 exception is raised when the section ends.
+
+A signal that comes while the main thread is inside numba or llvmlite (a kernel compiled or
+loaded from the cache, a finaliser of theirs that the garbage collector runs) raises nothing
+there: an exception raised inside their ctypes callbacks and finalisers is swallowed ("Exception
+ignored", and the session went on as if no signal had come) or leaves numba's compiler half way
+(a RuntimeError and exit 1). The handler delivers the signal again a moment later
+(RETRY_S), and raises it once the main thread is out of their code. A main thread still inside
+them after UNSAFE_WAIT_S (waiting seconds for a compile in another thread) is ended at once
+with the signal's line and exit code (``exit_now``): what the main thread compiles is a
+trial's setup, before the log and the devices are opened, and a log already open stays
+recoverable (``swarm recover``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Iterator
+from typing import NoReturn
+
+RETRY_S = 0.02  # a signal put off out of numba's code is delivered again after this long
+UNSAFE_WAIT_S = 0.5  # and the process is ended at once when it is still there after this long
+_UNSAFE_PACKAGES = ("numba", "llvmlite")
 
 _state = {"depth": 0, "pending": None}
 
@@ -28,7 +47,7 @@ class Terminated(BaseException):  # noqa: N818 - like KeyboardInterrupt, not an 
 
     @property
     def exit_code(self) -> int:
-        return 128 + self.signum
+        return exit_code_of(self.signum)
 
 
 def reason_of(exc: BaseException | None) -> str:
@@ -44,6 +63,55 @@ def reason_of(exc: BaseException | None) -> str:
 
 def _exception(signum: int) -> BaseException:
     return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+
+
+def exit_code_of(signum: int) -> int:
+    """The exit code of a session a signal ended: 130 (SIGINT), 143 (SIGTERM), 129 (SIGHUP)."""
+    return 128 + signum
+
+
+def exit_now(code: int, line: str | None = None) -> NoReturn:
+    """End the process with ``code`` at once, without the interpreter's finalisation (unsafe
+    while a thread compiles kernels: ``session.warm``): ``line`` written to stderr, the kernel
+    compile's helper process killed, stdout and stderr flushed, then ``os._exit``."""
+    if line is not None:
+        with contextlib.suppress(BaseException):
+            sys.stderr.write(line + "\n")
+    compile_module = sys.modules.get("swarmcli.core.compile")  # loaded: a compile may run
+    if compile_module is not None:
+        with contextlib.suppress(BaseException):
+            compile_module.stop_helpers()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(BaseException):  # closed, a pipe nobody reads, a 2nd signal
+            if stream is not None:
+                stream.flush()
+    os._exit(code)
+
+
+def _unsafe_folders() -> tuple[str, ...]:
+    folders = []
+    for name in _UNSAFE_PACKAGES:
+        module = sys.modules.get(name)
+        file = getattr(module, "__file__", None)
+        if file:
+            folders.append(os.path.dirname(file) + os.sep)
+    return tuple(folders)
+
+
+def in_unsafe_code(frame) -> bool:
+    """Whether this frame, or one that called it, runs numba's or llvmlite's Python code."""
+    folders = _unsafe_folders()
+    while folders and frame is not None:
+        if frame.f_code.co_filename.startswith(folders):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _line_of(signum: int) -> str:
+    if signum == signal.SIGINT:
+        return "swarm: interrupted"
+    return f"swarm: terminated by {signal.Signals(signum).name}"
 
 
 class deferred:  # noqa: N801 - used like a function: ``with deferred():``
@@ -79,13 +147,29 @@ def terminate_on_signals(signums=_SIGNUMS) -> Iterator[None]:
         yield
         return
     fired: list[int] = []
+    # a signal put off out of numba's code (see the module's docstring): since when, whether
+    # its delivery again is due, and the timer that delivers it
+    put_off: dict = {"since": None, "retry": False, "timer": None}
 
-    def handler(signum, _frame):
-        if fired:
+    def handler(signum, frame):
+        if fired and not put_off["retry"]:
             return
-        fired.append(signum)
+        if not fired:
+            fired.append(signum)
+        signum = fired[0]
+        put_off["retry"] = False
         if _state["depth"]:
             _state["pending"] = signum
+            return
+        if in_unsafe_code(frame):
+            now = time.monotonic()
+            since = put_off["since"] = put_off["since"] or now
+            if now - since >= UNSAFE_WAIT_S:
+                exit_now(exit_code_of(signum), _line_of(signum))
+            put_off["retry"] = True
+            retry = put_off["timer"] = threading.Timer(RETRY_S, os.kill, (os.getpid(), signum))
+            retry.daemon = True
+            retry.start()
             return
         raise _exception(signum)
 
@@ -95,6 +179,8 @@ def terminate_on_signals(signums=_SIGNUMS) -> Iterator[None]:
     try:
         yield
     finally:
+        if put_off["timer"] is not None:
+            put_off["timer"].cancel()
         for s, h in previous.items():
             signal.signal(s, h)
         _state["pending"] = None

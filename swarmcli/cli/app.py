@@ -72,25 +72,59 @@ app.add_typer(device_app, rich_help_panel="Device")
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point: like ``app()``, but usage errors take one line, not a panel."""
+    """Console entry point: like ``app()``, but usage errors take one line, not a panel, and
+    the process ends cleanly on every way out (``_exit``)."""
+    _exit(_run(argv))
+
+
+def _run(argv: list[str] | None) -> int:
+    """The command's exit code: 2 for a usage error, 130 for Ctrl-C and 128 + the signal for
+    SIGTERM and SIGHUP wherever they come, 1 for an error that is no SwarmError (its
+    traceback printed, as Python would)."""
     from typer.exceptions import TyperException
+
+    from swarmcli.errors import EXIT_FAILURE, EXIT_INTERRUPTED
+    from swarmcli.signals import Terminated
 
     args = list(sys.argv[1:] if argv is None else argv)
     try:
         code = app(args=args, prog_name="swarm", standalone_mode=False)
     except TyperException as e:  # click's usage errors: bad option, bad value, no command
         if type(e).__name__ == "NoArgsIsHelpError":  # the help has been printed already
-            sys.exit(0)
+            return 0
         message = e.format_message()
         value = _value_of(args, getattr(getattr(e, "param", None), "opts", ()))
         if value is not None and repr(value) not in message:
             message = f"{message} (got {value!r})"
         typer.echo(f"swarm: error: {message}", err=True)
-        sys.exit(getattr(e, "exit_code", EXIT_BAD_INPUT))
+        return getattr(e, "exit_code", EXIT_BAD_INPUT)
     except typer.Abort:
         typer.echo("swarm: aborted", err=True)
-        sys.exit(1)
-    sys.exit(code if isinstance(code, int) else 0)
+        return EXIT_FAILURE
+    except SystemExit as e:
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_FAILURE)
+    except KeyboardInterrupt:  # outside a command's own handling (reports_errors)
+        typer.echo("swarm: interrupted", err=True)
+        return EXIT_INTERRUPTED
+    except Terminated as e:
+        typer.echo(f"swarm: terminated by {e.name}", err=True)
+        return e.exit_code
+    except Exception:  # a bug: its traceback, then exit 1, as Python would
+        import traceback
+
+        traceback.print_exc()
+        return EXIT_FAILURE
+    return code if isinstance(code, int) else 0
+
+
+def _exit(code: int) -> None:
+    """End the process with ``code``: at once (``warm.exit_now``) while a kernel warm-up is
+    still running, since the interpreter's finalisation under a compile crashes it (see
+    ``session.warm``); else as usual."""
+    warm = sys.modules.get("swarmcli.session.warm")  # not imported: no warm-up was started
+    if warm is not None and warm.warming():
+        warm.exit_now(code)
+    sys.exit(code)
 
 
 def _value_of(args: list[str], opts) -> str | None:

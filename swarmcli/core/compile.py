@@ -280,18 +280,32 @@ def _cached(dispatcher: Any) -> bool:
     return bool(dispatcher.signatures) or bool(dispatcher._cache._cache_file._load_index())
 
 
+_helpers: set[subprocess.Popen] = set()  # the helper processes started and not yet waited for
+
+
 def _start_helper(autopilot: bool, sort: bool) -> subprocess.Popen | None:
     """The helper process, started (None if it cannot be)."""
     if not sys.executable:
         return None
     options = json.dumps({"autopilot": autopilot, "sort": sort})
     try:
-        return subprocess.Popen([sys.executable, "-P", "-c", _HELPER_CODE,
-                                 json.dumps(sys.path), options],
-                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.DEVNULL, text=True)
+        helper = subprocess.Popen([sys.executable, "-P", "-c", _HELPER_CODE,
+                                   json.dumps(sys.path), options],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.DEVNULL, text=True)
     except OSError:
         return None
+    _helpers.add(helper)
+    return helper
+
+
+def stop_helpers() -> None:
+    """Kill the helper processes still compiling (the process ends before its warm-up does:
+    ``session.warm.exit_now``), so that none outlives it. Safe from another thread than the
+    warm-up's; waits for nothing."""
+    for helper in list(_helpers):
+        with contextlib.suppress(OSError):
+            helper.kill()
 
 
 def _helper_result(helper: subprocess.Popen, timeout_s: float) -> dict[str, int] | None:
@@ -305,6 +319,8 @@ def _helper_result(helper: subprocess.Popen, timeout_s: float) -> dict[str, int]
     except BaseException:
         _stop(helper)
         raise
+    finally:
+        _helpers.discard(helper)
     if helper.returncode != 0:
         return None
     try:
@@ -319,6 +335,7 @@ def _helper_result(helper: subprocess.Popen, timeout_s: float) -> dict[str, int]
 def _stop(helper: subprocess.Popen) -> None:
     helper.kill()
     helper.communicate()
+    _helpers.discard(helper)
 
 
 def _helper_main(options: str) -> None:

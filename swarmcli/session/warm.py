@@ -9,6 +9,23 @@ a headless trial and a sweep start it before they prepare the flow field), and `
 waits for it, saying so on stderr whenever the run waited for a compile rather than a cache
 load: also when the compile ended before ``announce`` was asked, while the setup was still
 running (numba compiles under one lock per process, so the setup's own kernels waited for it).
+
+A process never finalises under a warm-up that is still running. A compile cannot be stopped
+from outside its thread, and a daemon thread inside numba and LLVM while the interpreter
+finalises (its atexit handlers, LLVM's static destructors) crashed the process after its last
+line had been printed: SIGSEGV or SIGABRT ("corrupted double-linked list") in a few runs in a
+hundred of a bad input, Ctrl-C or SIGTERM during the compile or the cache load. Joining it
+instead would hold a one-line error for the seconds a compile takes. So the entry point
+(``cli.app.main``) ends the process with ``exit_now`` whenever ``warming()``: by then every
+``finally`` and ``with`` block of the command has run (the log is closed, the terminal and the
+Falcon are given back, the force is zero) and the error line has been printed; ``exit_now``
+kills the compile's helper process, flushes stdout and stderr and calls ``os._exit`` with the
+command's exit code, skipping only the interpreter's finalisation. Where no warm-up runs (it
+ended, or none was started) the process exits as usual. The cheap checks of a trial's inputs
+(``setup.check_trial``) come before a warm-up starts, so that a bad network, goal, start, field
+file or grid starts none. A signal that comes while the main thread itself is inside numba
+(the setup's own kernels, waiting for the warm-up's compile) is put off until it is out, or
+ends the process at once (``swarmcli.signals``).
 """
 
 from __future__ import annotations
@@ -16,7 +33,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 from swarmcli.session.settings import TrialSettings
 
@@ -88,8 +105,27 @@ def cache_looks_cold() -> bool:
     return not kernels_look_cached()
 
 
+_running: set[KernelWarmup] = set()  # warm-ups whose thread has not finished
+
+
+def warming() -> bool:
+    """Whether a warm-up of this process is still running (its thread inside numba)."""
+    return any(job._thread.is_alive() for job in list(_running))
+
+
+def exit_now(code: int) -> NoReturn:
+    """End the process with ``code`` at once, without the interpreter's finalisation, which is
+    unsafe under a running compile (see the module's docstring): the compile's helper process
+    killed, stdout and stderr flushed, then ``os._exit`` (``signals.exit_now``). For the entry
+    point, once the command has unwound; nothing of the command's is left to run."""
+    from swarmcli.signals import exit_now as end
+
+    end(code)
+
+
 class KernelWarmup:
-    """``warm_kernels`` in a daemon thread, started on creation; ask ``done`` and ``wait``."""
+    """``warm_kernels`` in a daemon thread, started on creation; ask ``done`` and ``wait``
+    (``warming()``: whether any is still running)."""
 
     def __init__(self, settings: TrialSettings | list[TrialSettings], *, guide: bool = False,
                  warm: Callable[..., Any] = _warm_kernels,
@@ -112,6 +148,7 @@ class KernelWarmup:
         self._error: BaseException | None = None
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, name="swarm-compile", daemon=True)
+        _running.add(self)
         self._thread.start()
 
     def _run(self) -> None:
@@ -122,6 +159,7 @@ class KernelWarmup:
             self._error = e
         finally:
             self.finished_s = self._clock()
+            _running.discard(self)
             self._done.set()
 
     def done(self) -> bool:
