@@ -145,12 +145,21 @@ def steer(
 
 def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None) -> None:
     from swarmcli.session.steering import run_live, summary_lines
-    from swarmcli.signals import Terminated
+    from swarmcli.signals import Terminated, terminate_on_signals
 
+    if settings.input == "keyboard" and "input" in settings.given and not sys.stdin.isatty():
+        # refused before anything starts (the kernels' compile, the flow field): exit 2
+        from swarmcli.device.key_source import unavailable
+
+        raise unavailable("needs a terminal (standard input is not one)")
     try:
-        result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
-                          progress=solve_progress(), warn=warn,
-                          say=lambda line: typer.echo(line, err=True), haptics=device)
+        # SIGTERM and SIGHUP end the session's setup (the compile, a flow solve) as they end
+        # its trials: by Terminated and the exit code 128 + the signal, not by the default
+        # action that kills the process (run_live's own handlers take over for the trials)
+        with terminate_on_signals():
+            result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
+                              progress=solve_progress(), warn=warn,
+                              say=lambda line: typer.echo(line, err=True), haptics=device)
     except Terminated as e:  # the view, the keyboard and the log are closed already
         typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
         raise typer.Exit(e.exit_code) from None

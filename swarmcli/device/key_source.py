@@ -20,7 +20,7 @@ from types import ModuleType
 from typing import Protocol
 
 from swarmcli.device.scripted import HEADLESS_KINDS
-from swarmcli.errors import DeviceError
+from swarmcli.errors import EXIT_BAD_INPUT, DeviceError
 
 try:  # POSIX only; the error is raised when a terminal is used, not on import
     import termios
@@ -33,8 +33,16 @@ _CONSOLE_ARROWS = {"H": b"\x1b[A", "P": b"\x1b[B", "M": b"\x1b[C", "K": b"\x1b[D
 _CONSOLE_POLL_S = 0.01  # msvcrt cannot block with a timeout: kbhit is polled this often
 
 
+class KeyboardUnavailableError(DeviceError):
+    """The keyboard cannot be an input here (no terminal, no console): the choice of input is
+    at fault, so it is bad input (exit 2), not a device that failed (exit 3)."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
 def unavailable(reason: str) -> DeviceError:
-    return DeviceError(f"keyboard input {reason}; allowed instead: --input {HEADLESS_KINDS}")
+    return KeyboardUnavailableError(f"keyboard input {reason}; allowed instead: --input "
+                                    f"{HEADLESS_KINDS}")
 
 
 class KeySource(Protocol):
