@@ -59,13 +59,13 @@ def warmup(
     if backend not in BACKENDS:
         raise ParameterError(f"--backend {backend!r}; allowed: {' | '.join(BACKENDS)}")
     settings_list = _trials(trial_options(locals()), config, preset, vary)
-    _check_networks(settings_list)
+    checked = _check_trials(settings_list)
     kernels = []
     for name in ("cpu", "cuda") if backend == "installed" else (backend,):
         report = _kernels(name, required=backend != "installed")
         if report is not None:
             kernels.append(report)
-    flows = _flows(settings_list)
+    flows = _flows(settings_list, checked)
     if as_json:
         typer.echo(json.dumps({"kernels": kernels, "flows": flows}, allow_nan=False))
 
@@ -86,14 +86,23 @@ def _trials(options: dict, config: Path | None, preset, vary) -> list:
     return list(seen.values())
 
 
-def _check_networks(settings_list: list) -> None:
-    """Load each network the flow fields need: a wrong --network (no such file, a broken one)
-    is refused before the kernels compile for seconds, not after. (A --flow-field file names
-    its own network, read with the field.)"""
-    from swarmcli.core.network.vessels import load_network
+def _check_trials(settings_list: list) -> list:
+    """Load and check what each flow field needs (``setup.check_trial``: its network, or its
+    field file and the network in it, the goal, the start, the grid), before the kernels
+    compile for seconds: a wrong --network or --flow-field is one line at once, with nothing
+    loaded or said before it. Each network is loaded once."""
+    from swarmcli.session.setup import check_trial
 
-    for name in sorted({s.network for s in settings_list if not s.flow_field}):
-        load_network(name)
+    def key(s) -> tuple:  # what check_trial reads and checks
+        own = s.flow_field is not None and "network" not in s.given  # the file's network
+        return (s.flow_field, None if own else s.network, s.goal, s.start,
+                s.params.grid_spacing_m)
+
+    done: dict[tuple, object] = {}
+    for s in settings_list:
+        if key(s) not in done:
+            done[key(s)] = check_trial(s)
+    return [done[key(s)] for s in settings_list]
 
 
 def _kernels(backend: str, required: bool) -> dict | None:
@@ -122,15 +131,16 @@ def _kernels(backend: str, required: bool) -> dict | None:
     return report.to_dict()
 
 
-def _flows(settings_list: list) -> list[dict]:
-    """Solve (or find in the cache) each trial's flow field, one line each."""
+def _flows(settings_list: list, checked: list) -> list[dict]:
+    """Solve (or find in the cache) each trial's flow field, one line each (``checked``: what
+    ``_check_trials`` loaded for each)."""
     from swarmcli.session.setup import prepare_flow
 
     done = []
-    for k, s in enumerate(settings_list, 1):
+    for k, (s, c) in enumerate(zip(settings_list, checked, strict=True), 1):
         what = s.flow_field or f"{s.flow_model} at {s.params.flow_m_per_s:g} m/s"
         t0 = time.perf_counter()
-        _raster, flow, _params = prepare_flow(s, True, solve_progress(), warn)
+        _raster, flow, _params = prepare_flow(s, True, solve_progress(), warn, checked=c)
         seconds = time.perf_counter() - t0
         cached = bool(flow.info.get("cached")) or s.flow_field is not None
         how = "in the cache" if cached else "solved and cached"

@@ -74,6 +74,26 @@ def test_a_wrong_network_is_refused_before_the_kernels_compile(tmp_path, monkeyp
         assert len(lines) == 1 and lines[0].startswith("swarm: error: ") and said in lines[0]
 
 
+def test_a_bad_flow_field_or_network_is_refused_before_the_kernels_compile(tmp_path,
+                                                                          monkeypatch):
+    import swarmcli.cli.warmup as warmup_module
+
+    def no_compile(*_args, **_kw):
+        raise AssertionError("the kernels were compiled before the flow field was checked")
+
+    monkeypatch.setattr(warmup_module, "_kernels", no_compile)
+    (tmp_path / "bad.npz").write_text("not a field")
+    cases = [(["--flow-field", str(tmp_path / "bad.npz")], "not a swarm flow-field file"),
+             (["--flow-field", str(tmp_path / "none.npz")], "does not exist"),
+             (["--network", "nosuch"], "nosuch")]
+    for args, said in cases:
+        r = runner.invoke(app, ["warmup", "--backend", "cpu", *args])
+        assert r.exit_code == 2, r.output
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("swarm: error: ") and said in lines[0], (
+            r.stderr)
+
+
 def test_a_headless_trial_reports_its_compile_apart_from_its_wall_time():
     r = runner.invoke(app, ["steer", "--headless", "--json", "--no-log", "--network", "straight",
                             "--flow-model", "zero", "--duration", "0.2", "--particles", "10"])
