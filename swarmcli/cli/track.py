@@ -43,11 +43,11 @@ def _start(text: str | None) -> float | str | None:
 @reports_errors
 def track(
     video: Annotated[Path, typer.Argument(
-        help="a video (MP4/H.264, AVI, MOV, ...), a folder of PNG/TIFF frames or a "
-        "multi-page TIFF", show_default=False)],
+        help="a video (MP4/H.264, AVI, MOV, ...), a folder of PNG/TIFF frames, a "
+        "multi-page TIFF, or a CSV table of videos (a batch)", show_default=False)],
     output: Annotated[Path, typer.Option(
-        "-o", "--output", help="the experiment log to write (HDF5, schemas/log-v2.md)",
-        show_default=False)],
+        "-o", "--output", help="the experiment log to write (HDF5, schemas/log-v2.md); for "
+        "a table: the folder of logs and tracks.csv", show_default=False)],
     background: Annotated[str, typer.Option(
         help="median (of frames spread over the video) | first | an image file",
         rich_help_panel=IMAGE)] = "median",
@@ -96,6 +96,9 @@ def track(
         help="a preview PNG: first and last frame, the threshold, the track",
         show_default=False)] = None,
     force: Annotated[bool, typer.Option("--force", help="replace existing outputs")] = False,
+    workers: Annotated[int | None, typer.Option(
+        help="a table's videos tracked in parallel [default: the cores]",
+        show_default=False)] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Track the swarm in a video: per frame its centre of mass, area, spread and blobs, into
@@ -104,6 +107,17 @@ def track(
     from swarmcli.experiment.track import TrackOptions
     from swarmcli.fileio import check_new_output
 
+    options = TrackOptions(background=background, flat_field=flat_field, roi=_roi(roi),
+                           mask=mask, threshold=threshold, dark=dark, min_area_px=min_area,
+                           save_masks=save_masks, start_s=_start(start), end_s=end)
+    if video.suffix.lower() == ".csv":
+        _batch(video, output, options, force, workers, plot,
+               {"mm_per_px": mm_per_px, "scale_bar": scale_bar, "register": register,
+                "register_model": register_model, "fps": fps})
+        return
+    if workers is not None:
+        raise TrackError("--workers is for a table of videos; one video is tracked in one "
+                         "process")
     check_new_output(output, "--output", kind="an experiment log", example="exp.h5",
                      force=force, error=TrackError)
     if plot is not None:
@@ -112,9 +126,6 @@ def track(
     for out, name in ((output, "--output"), (plot, "--plot")):
         if out is not None and video.exists() and out.exists() and out.samefile(video):
             raise TrackError(f"{name} {out} is the video itself; allowed: a new file")
-    options = TrackOptions(background=background, flat_field=flat_field, roi=_roi(roi),
-                           mask=mask, threshold=threshold, dark=dark, min_area_px=min_area,
-                           save_masks=save_masks, start_s=_start(start), end_s=end)
     progress = None
     if sys.stderr.isatty():
         def progress(k: int, total: int | None) -> None:
@@ -142,3 +153,23 @@ def track(
                    f"{info['fit_speed_se_mm_s']:.2g}, r^2 {info['fit_r2']:.4f}), "
                    f"{fit:.3f} s per mm")
     typer.echo(f"  log: {output}" + (f"; preview: {plot}" if plot else ""))
+
+
+def _batch(table: Path, folder: Path, options, force: bool, workers: int | None,
+           plot: Path | None, scale: dict) -> None:
+    """``swarm track TABLE.csv -o DIR``: every video of the table (experiment.batch)."""
+    from swarmcli.errors import EXIT_FAILURE
+    from swarmcli.experiment.batch import track_table
+
+    if plot is not None:
+        raise TrackError("--plot is for one video; a table's videos are drawn by swarm "
+                         "validate --experiments")
+    if workers is not None and workers < 1:
+        raise TrackError(f"--workers {workers}; allowed: 1 or more")
+    out, rows = track_table(table, folder, options, scale, workers=workers, force=force,
+                            said=lambda line: typer.echo(f"swarm {line}", err=True))
+    failed = [r for r in rows if r["error"]]
+    typer.echo(f"{len(rows) - len(failed)} of {len(rows)} videos tracked into {folder}; "
+               f"table: {out}")
+    if failed:
+        raise typer.Exit(EXIT_FAILURE)

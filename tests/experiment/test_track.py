@@ -185,3 +185,40 @@ def test_an_existing_output_or_the_video_itself_is_refused(filmed, tmp_path, cap
     code, err = _run(["track", str(filmed["mp4"]), "-o", str(filmed["mp4"]), "--force",
                       "--mm-per-px", "0.01"], capsys)
     assert code == 2 and "the video itself" in err and filmed["mp4"].read_bytes() == before
+
+
+def test_a_table_of_videos_becomes_one_tidy_table(tmp_path, capsys):
+    """Three rendered tests at three speeds, one with its own scale, and a missing video: the
+    three tracked in parallel into tracks.csv with their labels, the missing one an error
+    row, exit 1."""
+    import csv
+
+    speeds = {"a.mp4": 2.0, "b.mp4": 3.0, "c.mp4": 4.0}
+    for name, speed in speeds.items():
+        scene = Scene(frames=50, still=5, speed_px=speed, particles=150, seed=int(speed))
+        write_mp4(render(scene)[0], scene.fps, tmp_path / name)
+    (tmp_path / "tests.csv").write_text(
+        "video,field_mT,gradient_mT_per_m,operator,mm_per_px\n"
+        "a.mp4,3,200,ann,\nb.mp4,3,400,ann,\nc.mp4,3,800,bob,0.02\nmissing.mp4,3,100,bob,\n")
+    out = tmp_path / "tracked"
+    code, err = _run(["track", str(tmp_path / "tests.csv"), "-o", str(out), "--mm-per-px",
+                      "0.01", "--start", "auto", "--workers", "2"], capsys)
+    assert code == 1, err
+    assert err.count("swarm track: ") == 4 and "missing.mp4" in err
+    rows = list(csv.DictReader((out / "tracks.csv").open()))
+    assert [r["video"] for r in rows] == ["a.mp4", "b.mp4", "c.mp4", "missing.mp4"]
+    assert [r["operator"] for r in rows] == ["ann", "ann", "bob", "bob"]
+    for r in rows[:3]:
+        scale = 0.02 if r["video"] == "c.mp4" else 0.01
+        truth = 1.0 / (speeds[r["video"]] * scale * 30.0)
+        assert abs(float(r["time_per_mm_s"]) - truth) / truth < 0.03, r
+        assert (out / r["log"]).is_file() and r["error"] == ""
+    assert rows[3]["error"] and rows[3]["time_per_mm_s"] == "" and rows[3]["log"] == ""
+    fig6 = list(csv.DictReader((out / "fig6.csv").open()))
+    assert [(r["gradient_mT_per_m"], r["n"]) for r in fig6] == [("200", "1"), ("400", "1"),
+                                                                ("800", "1")]
+    assert float(fig6[1]["seconds"]) == pytest.approx(float(rows[1]["time_per_mm_s"]))
+    # the second command of the two: Figure 6 of these tests beside the simulation
+    code, err = _run(["validate", "--experiment", str(out / "fig6.csv"), "--fields", "3",
+                      "--gradients", "200,400,800"], capsys)
+    assert code == 0, err
