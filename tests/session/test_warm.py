@@ -237,3 +237,36 @@ def test_a_first_run_says_it_compiled_and_a_warm_one_does_not(tmp_path):
     assert len(lines) == 1 and lines[0].startswith(warm.COMPILE_LINE), cold.stderr
     assert warm.COMPILE_LINE not in hot.stderr
     assert "compiling" not in hot.stderr
+
+
+def test_warming_says_whether_a_warm_up_still_runs():
+    release = threading.Event()
+
+    def warm_kernels(**options):
+        release.wait(10.0)
+        return Report(0)
+
+    job = warm.KernelWarmup(resolve({}), warm=warm_kernels, cold=lambda: False)
+    assert warm.warming()  # the entry point must then not let the interpreter finalise
+    release.set()
+    job.wait(10.0)
+    job._thread.join(10.0)
+    assert not warm.warming()
+
+
+def test_a_process_ended_during_a_warm_up_exits_with_its_code_at_once(tmp_path):
+    # the warm-up would run for a minute; the entry point's exit ends the process at once,
+    # with the command's code and its last line flushed
+    code = ("import sys, time\n"
+            "from swarmcli.session import warm\n"
+            "from swarmcli.session.settings import resolve\n"
+            "from swarmcli.cli.app import _exit\n"
+            "warm.KernelWarmup(resolve({}), warm=lambda **o: time.sleep(60), "
+            "cold=lambda: False)\n"
+            "sys.stderr.write('swarm: error: the line\\n')\n"
+            "_exit(2)\n")
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and done.stderr == "swarm: error: the line\n"
+    assert time.monotonic() - t0 < 30
