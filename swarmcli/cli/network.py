@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 import json
-import math
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -26,6 +26,8 @@ network_app = typer.Typer(
 NET_ARGUMENT = typer.Argument(help="tree5, straight, y or a network file (JSON)",
                               show_default=False)
 JSON_OPTION = typer.Option("--json", help="Print exactly one JSON object on stdout.")
+# check --grid-spacing: up to 10 mm (a trial allows at most 100 um; a check may ask more)
+MAX_CHECK_SPACING_UM = 10_000.0
 
 
 @network_app.command()
@@ -127,8 +129,9 @@ def check(
     on its own line, exit 1 if there is any."""
     from swarmcli.core.network.info import check_network, summary
 
-    if grid_spacing is not None and not 0 < grid_spacing < math.inf:
-        raise ParameterError(f"--grid-spacing {grid_spacing:g}: allowed: a spacing > 0 um")
+    if grid_spacing is not None and not 0 < grid_spacing <= MAX_CHECK_SPACING_UM:
+        raise ParameterError(f"--grid-spacing {grid_spacing:g}: allowed: a spacing > 0 and <= "
+                             f"{MAX_CHECK_SPACING_UM:g} um")
     spacing_m = (grid_spacing if grid_spacing is not None else 20.0) * 1e-6
     text, problems = _read(file)
     network = None
@@ -167,6 +170,8 @@ def _read(file: str) -> tuple[str | None, list[str]]:
     if file in BUILTIN:
         return resources.files("swarmcli.networks").joinpath(f"{file}.json").read_text(), []
     try:
+        if os.path.exists(file) and not os.path.isfile(file):  # a FIFO would wait for a writer
+            return None, ["is not a regular file (a folder, a FIFO, a device?)"]
         return Path(file).read_text(encoding="utf-8-sig"), []
     except FileNotFoundError:
         return None, ["no such file"]

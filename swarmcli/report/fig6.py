@@ -16,6 +16,7 @@ import csv
 import io
 import json
 import math
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -180,6 +181,9 @@ def simulate(base: Params, fields_mT, gradients_mT_per_m, space=None,
 def read_experiment(path: str | Path) -> list[Measured]:
     """Read an experiment CSV; any problem raises ParameterError naming file, line, problem."""
     path = Path(path)
+    if os.path.exists(path) and not os.path.isfile(path):  # a FIFO would wait for ever
+        raise ParameterError(f"experiment file {path} is not a regular file; allowed: a CSV "
+                             "file")
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -422,7 +426,7 @@ def parse_values(text: str, what: str, lo: float, hi: float) -> tuple[float, ...
             if not step > 0 or b < a:
                 raise ValueError
         else:
-            values = tuple(float(x) for x in text.split(",") if x.strip())
+            values = tuple(float(x) for x in text.split(","))  # an empty item is refused
     except ValueError:
         raise ParameterError(f"--{what} {text!r} is not a list a,b,c nor a range lo:hi:step "
                              "with step > 0") from None

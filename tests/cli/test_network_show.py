@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 from typer.testing import CliRunner
@@ -134,8 +137,20 @@ def test_check_grid_spacing(tmp_path):
     result = invoke("check", path, "--grid-spacing", "250")
     assert result.exit_code == 1
     assert result.stdout.count("narrower than the grid allows") == 7
-    bad = invoke("check", path, "--grid-spacing", "0")
-    assert bad.exit_code == 2 and len(bad.stderr.strip().splitlines()) == 1
+    for value in ("0", "1e308", "inf", "nan"):
+        bad = invoke("check", path, "--grid-spacing", value)
+        assert bad.exit_code == 2 and len(bad.stderr.strip().splitlines()) == 1, value
+        assert "--grid-spacing " in bad.stderr and "<= 10000 um" in bad.stderr
+
+
+def test_check_of_a_fifo_is_one_problem_not_a_hang(tmp_path):
+    """In a real process with a time limit: reading a FIFO waited for a writer for ever."""
+    fifo = tmp_path / "net.json"
+    os.mkfifo(fifo)
+    done = subprocess.run([sys.executable, "-m", "swarmcli", "network", "check", str(fifo)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1, (done.stdout, done.stderr)
+    assert f"{fifo}: is not a regular file" in done.stdout
 
 
 def test_check_missing_keys(tmp_path):

@@ -6,6 +6,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import subprocess
+import sys
 
 import pytest
 from PIL import Image
@@ -206,6 +209,8 @@ def test_comments_blank_lines_bom_and_nan_are_accepted(tmp_path):
     (["--fields", "0,3"], "--fields '0,3' gives 0"),
     (["--gradients", "100:50:10"], "--gradients '100:50:10' is not a list"),
     (["--gradients", "500,1500"], "gives 1500; allowed: values > 0 and <= 1000"),
+    (["--fields", "1,,2"], "--fields '1,,2' is not a list a,b,c"),
+    (["--fields", "2,3,"], "--fields '2,3,' is not a list a,b,c"),
     (["--plot", "fig.jpg"], "unknown figure type '.jpg'"),
     (["--table", "t.txt"], "ending in .csv"),
     (["--distance", "5"], "--distance 5 mm; allowed"),
@@ -233,3 +238,14 @@ def test_parse_values():
     assert v.parse_values("100:1000:100", "g", 0, 1000) == tuple(range(100, 1001, 100))
     assert v.parse_values("3, 2,3", "f", 0, 100) == (2.0, 3.0)
     assert v.parse_values("0.1:0.3:0.1", "f", 0, 100) == (0.1, 0.2, 0.3)
+
+
+def test_experiment_fifo_is_one_line_not_a_hang(tmp_path):
+    """In a real process with a time limit: reading a FIFO waited for a writer for ever."""
+    fifo = tmp_path / "exp.csv"
+    os.mkfifo(fifo)
+    done = subprocess.run([sys.executable, "-m", "swarmcli", "validate", "--experiment",
+                           str(fifo)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"experiment file {fifo} is not a regular file" in lines[0]
