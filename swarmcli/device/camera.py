@@ -17,8 +17,10 @@ naming the file and what is wrong.
 
 from __future__ import annotations
 
+import queue
 import re
 import subprocess
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +32,7 @@ from swarmcli.errors import TrackError
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".avi", ".mkv", ".webm", ".mpg", ".mpeg", ".wmv")
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
 MAX_FPS = 100_000.0
+READ_AHEAD = 8  # decoded frames a video's reader thread keeps ready
 
 
 @dataclass
@@ -186,16 +189,38 @@ def _video_frames(path: Path, width: int, height: int, every: int) -> Iterator[n
            "-f", "rawvideo", "-pix_fmt", "gray", "-"]
     size = width * height
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # a thread reads ahead, so that ffmpeg decodes the next frames while this one is measured
+    # (with the pipe's 64 kB alone, ffmpeg would wait for every read)
+    ahead: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
+
+    def pump() -> None:
+        try:
+            assert proc.stdout is not None
+            while True:
+                buf = proc.stdout.read(size)
+                if len(buf) < size:
+                    break
+                ahead.put(buf)
+        except (OSError, ValueError):  # the pipe closed under it: the reader stopped
+            pass
+        finally:
+            ahead.put(None)
+
+    reader = threading.Thread(target=pump, name="swarm-frames", daemon=True)
+    reader.start()
     try:
-        assert proc.stdout is not None
-        while True:
-            buf = proc.stdout.read(size)
-            if len(buf) < size:
-                break
+        while (buf := ahead.get()) is not None:
             yield np.frombuffer(buf, np.uint8).reshape(height, width)
     finally:
-        proc.stdout.close() if proc.stdout else None
         proc.kill()
+        while reader.is_alive():  # let it put its end (the queue may be full)
+            try:
+                ahead.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        reader.join()
+        if proc.stdout:
+            proc.stdout.close()
         err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
         proc.wait()
         if proc.stderr:
