@@ -202,3 +202,22 @@ def _check_new_output(path: Path, label: str, kind: str, example: str, force: bo
     if not folder.is_dir():
         why = "is not a folder" if folder.exists() else "does not exist"
         raise error(f"cannot {action} {path}: folder {folder} {why}")
+
+
+def refuse_special_file(path: str | Path, name: str = "", *, allowed: str = "a file",
+                        error: type[SwarmError] = ParameterError) -> None:
+    """Refuse, in one line and before anything opens it, an input that exists and is neither
+    a regular file nor a folder: a FIFO (opening one to read waits for a writer, for ever), a
+    socket or a device. ``name``: the option ("--config"), said before the path; ``allowed``:
+    what the input should be. A missing file, a folder or a name the system refuses pass here:
+    the opener says what is wrong with them."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        label = f"{name} {path}" if name else str(path)
+        raise error(f"{label} is not a regular file (a FIFO, socket or device); "
+                    f"allowed: {allowed}")

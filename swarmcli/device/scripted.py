@@ -14,10 +14,15 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from swarmcli.core.model.params import MAX_GRADIENT_T_PER_M
 from swarmcli.device.inputs import Input
 from swarmcli.errors import InputSpecError
 
 MT = 1e-3  # mT/m -> T/m
+# a commanded gradient beyond the largest gradient-limit any trial may have is nonsense, not
+# something to clip (1e308 mT/m); a script's times end within the longest trial (a day)
+MAX_INPUT_MT_PER_M = MAX_GRADIENT_T_PER_M / MT
+MAX_SCRIPT_S = 86_400.0
 SCRIPT_HEADER = ("t_s", "gx_mT_per_m", "gy_mT_per_m")
 HEADLESS_KINDS = "none, constant:GX,GY (mT/m), script:FILE, autopilot[:NAME]"
 
@@ -93,6 +98,10 @@ def parse_input(spec: str, allowed: str = HEADLESS_KINDS, limit_T_per_m: float =
             ) from None
         if not (math.isfinite(gx) and math.isfinite(gy)):
             raise InputSpecError(f"--input {spec!r}: the gradient must be finite")
+        if max(abs(gx), abs(gy)) > MAX_INPUT_MT_PER_M:
+            raise InputSpecError(f"--input {spec!r}: a gradient component of up to "
+                                 f"{MAX_INPUT_MT_PER_M:g} mT/m is allowed (the largest "
+                                 "gradient-limit)")
         return ConstantInput(gx * MT, gy * MT)
     if kind == "script" and arg:
         return load_script(arg)
@@ -101,7 +110,11 @@ def parse_input(spec: str, allowed: str = HEADLESS_KINDS, limit_T_per_m: float =
 
 def load_script(path_str: str) -> ScriptInput:
     """Read and check a gradient script; any bad row is reported with its line number."""
+    from swarmcli.fileio import refuse_special_file
+
     path = Path(path_str)
+    refuse_special_file(path, "script", allowed="a gradient script (CSV t_s,gx,gy)",
+                        error=InputSpecError)  # a FIFO would block the read
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
@@ -132,6 +145,11 @@ def load_script(path_str: str) -> ScriptInput:
             ) from None
         if not all(math.isfinite(v) for v in (t, gx, gy)):
             raise InputSpecError(f"script {path_str} line {line_no}: values must be finite")
+        if max(abs(gx), abs(gy)) > MAX_INPUT_MT_PER_M or t > MAX_SCRIPT_S:
+            raise InputSpecError(
+                f"script {path_str} line {line_no}: t_s = {t:g}, gx = {gx:g}, gy = {gy:g}; "
+                f"allowed: t_s up to {MAX_SCRIPT_S:g} s and a gradient component of up to "
+                f"{MAX_INPUT_MT_PER_M:g} mT/m (the largest gradient-limit)")
         if t < 0 or (times and t <= times[-1]):
             raise InputSpecError(
                 f"script {path_str} line {line_no}: t_s = {t:g}; allowed: >= 0 and greater "

@@ -49,6 +49,10 @@ class Row:
 
 def read_table(path: Path) -> list[Row]:
     """The rows of a batch table, each checked (one line naming the row and the column)."""
+    from swarmcli.fileio import refuse_special_file
+
+    refuse_special_file(path, "the batch table", allowed="a CSV table of videos",
+                        error=TrackError)  # a FIFO would block the read
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:

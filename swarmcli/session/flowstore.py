@@ -34,7 +34,7 @@ from swarmcli.core.flow.field import (
 from swarmcli.core.grid.raster import Grid, Raster
 from swarmcli.core.network.vessels import Network, parse_network
 from swarmcli.errors import FlowFieldError
-from swarmcli.fileio import atomic_path, temporaries, write_atomic
+from swarmcli.fileio import atomic_path, refuse_special_file, temporaries, write_atomic
 
 FORMAT = "swarm-flow-field"
 VERSION = 1
@@ -337,6 +337,8 @@ def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
     path = Path(path)
     if path.is_dir():
         raise FlowFieldError(f"table {path} is a folder, not a table")
+    refuse_special_file(path, "table", allowed="a CSV point table",
+                        error=FlowFieldError)  # a FIFO would block the read
     try:
         data = path.read_bytes()
     except FileNotFoundError:

@@ -13,6 +13,7 @@ from typing import Any
 
 from swarmcli.core.model.params import SPEC_BY_KEY, TEXT_PARAMS, Params, check_chain_table
 from swarmcli.errors import ConfigError, ParameterError
+from swarmcli.fileio import refuse_special_file
 
 TEXT_KEYS = ("network", "goal", "start", "input", "flow-model", "flow-field", "chain-table",
              *TEXT_PARAMS)
@@ -42,6 +43,8 @@ def known_keys() -> tuple[str, ...]:
 def load_config(path: str | Path) -> dict[str, Any]:
     """Read a config file into {key: value}; unknown keys and wrong types are errors."""
     p = Path(path)
+    refuse_special_file(p, "config file", allowed="a TOML config file",
+                        error=ConfigError)  # a FIFO would block the read
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -84,6 +87,7 @@ def params_part(values: dict[str, Any]) -> dict[str, Any]:
 def read_chain_table(path: str | Path) -> list[tuple[float, float]]:
     """A chain table file: CSV rows ``B_mT,n`` (a header line and # comments allowed)."""
     p = Path(path)
+    refuse_special_file(p, "--chain-table", allowed="a CSV file of B_mT,n rows")
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:

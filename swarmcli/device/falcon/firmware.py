@@ -134,9 +134,18 @@ def validate_image(data: bytes, source: str = "<bytes>") -> FirmwareImage:
 
 def load_image(path) -> FirmwareImage:
     """Read and validate the image at ``path``; FirmwareError that says what to do otherwise."""
+    from swarmcli.fileio import refuse_special_file
+
     p = Path(path).expanduser()
-    if not p.exists():
+    try:
+        exists = p.exists()  # raises for a name too long (ENAMETOOLONG)
+    except OSError as e:
+        raise FirmwareError(f"firmware file {p}: {e.strerror or e}; allowed: a firmware "
+                            "image (.bin) that exists") from None
+    if not exists:
         raise FirmwareError(f"firmware file {p} not found; {where_to_get()}")
+    refuse_special_file(p, "firmware file", allowed="a firmware image (.bin)",
+                        error=FirmwareError)  # a FIFO would block the read
     if p.is_dir():
         raise FirmwareError(f"firmware path {p} is a folder; give the .bin file in it "
                             "(nvent_firmware.bin)")
