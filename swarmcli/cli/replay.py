@@ -83,13 +83,14 @@ def replay(
         from swarmcli.view.terminal import console as make_console
 
         console = make_console()
+        if reader.frames and start_at is not None and start_at > reader.times[-1] and not follow:
+            raise ParameterError(f"--start-at {start_at:g} s is after the log's last frame "
+                                 f"({reader.times[-1]:g} s); allowed: 0 to "
+                                 f"{reader.times[-1]:g} s")
         if not console.is_terminal:
             typer.echo(json.dumps(plain_json(reader, start_at, until), allow_nan=False)
                        if as_json else plain_text(reader, start_at, until))
             return
-        if reader.frames and start_at is not None and start_at > reader.times[-1] and not follow:
-            raise ParameterError(f"--start-at {start_at:g} s is after the log's last frame "
-                                 f"({reader.times[-1]:g} s)")
         result = play(reader, console, speed=speed, start_at=start_at, until=until, loop=loop,
                       start_paused=start_paused, follow=follow)
     typer.echo(f"swarm: replay of {log} {'quit' if result.quit else 'ended'} at frame "
@@ -97,8 +98,11 @@ def replay(
 
 
 def _check_options(speed: float, start_at: float | None, until: float | None) -> None:
-    if not (math.isfinite(speed) and speed > 0):
-        raise ParameterError(f"--speed {speed:g}; allowed: a number > 0 (1 = real time)")
+    from swarmcli.replay.player import SPEED_MAX, SPEED_MIN
+
+    if not (math.isfinite(speed) and SPEED_MIN <= speed <= SPEED_MAX):
+        raise ParameterError(f"--speed {speed:g}; allowed: a number > 0, from {SPEED_MIN:g} "
+                             f"to {SPEED_MAX:g} (x real time; 1 = real time)")
     for name, v in (("--start-at", start_at), ("--until", until)):
         if v is not None and not (math.isfinite(v) and v >= 0):
             raise ParameterError(f"{name} {v:g}; allowed: a session time >= 0 s")

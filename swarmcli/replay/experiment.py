@@ -115,7 +115,7 @@ def is_experiment(path: str | Path) -> bool:
     try:
         with h5py.File(path, "r") as f:
             return f.attrs.get("kind") == KIND and f.attrs.get("format") == FORMAT_NAME
-    except OSError:
+    except (OSError, KeyError, RuntimeError, ValueError):  # a corrupt root: LogReader says so
         return False
 
 

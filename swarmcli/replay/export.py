@@ -69,6 +69,9 @@ def _check_output(source: Path, out: Path, kind: str, force: bool,
                              error=LogFileError)
     if kind == "csv" and os.path.exists(out) and not os.path.isdir(out):
         raise LogFileError(f"{out} is a file; CSV export writes a folder")
+    if kind == "csv" and os.path.isdir(out) and not force:  # others' files live there
+        raise LogFileError(f"output {out} is an existing folder; use --force to write the "
+                           "export's files into it, or choose a new folder")
     for p in taken:  # into an existing folder (--force): each of the files it would replace
         check_new_output(p, "output" if p == out else "",
                          kind="an npz file" if kind == "npz" else "a file", force=force,

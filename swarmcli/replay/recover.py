@@ -61,7 +61,12 @@ class RecoverReport:
 
 def recover_log(source: str | Path, output: str | Path) -> RecoverReport:
     src, out = Path(source), Path(output)
-    if out.exists() and src.exists() and same_file(src, out):
+    try:
+        both = out.exists() and src.exists()
+    except OSError as e:  # a name too long (ENAMETOOLONG), a loop of symlinks
+        raise LogFileError(f"cannot write output {out}: {e.strerror or e}; allowed: a new "
+                           "file name the file system accepts") from None
+    if both and same_file(src, out):
         raise LogFileError(f"recover never writes in place: {out} is the input; choose a new "
                            "file")
     check_new_output(out, "output", kind="a log file", hint="recover never writes in place: "

@@ -186,11 +186,17 @@ def plain(value):
     return value
 
 
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
 def json_object(text):
-    """The JSON value of a text, or None if it is not JSON."""
+    """The JSON value of a text, or None if it is not JSON: not JSON at all, nested too
+    deeply for the parser (a RecursionError), or holding NaN or Infinity, which JSON (RFC 8259,
+    as schemas/log-v1.md asks) does not have and swarm never writes."""
     try:
-        return json.loads(text) if isinstance(text, str) else None
-    except ValueError:
+        return json.loads(text, parse_constant=_no_constant) if isinstance(text, str) else None
+    except (ValueError, RecursionError):
         return None
 
 
