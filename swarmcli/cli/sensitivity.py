@@ -25,9 +25,11 @@ from swarmcli.cli.sweep import (
     Force,
     Scheduler,
     Workers,
+    check_study,
     default_out,
     run_study,
 )
+from swarmcli.errors import ParameterError
 
 STUDY = "Study"
 
@@ -54,8 +56,9 @@ def sensitivity(
         "--morris", min=0, help="also Morris screening (SALib) with this many trajectories "
         "over friction, floor-friction, dt, chain-length, pulse-amplitude, brownian (0: none)",
         rich_help_panel=STUDY)] = 0,
-    levels: Annotated[int, typer.Option(
-        "--levels", min=2, help="levels of the Morris grid (even)", rich_help_panel=STUDY)] = 4,
+    levels: Annotated[int | None, typer.Option(
+        "--levels", min=2, help="levels of the Morris grid (even; with --morris) "
+        "[default: 4]", rich_help_panel=STUDY, show_default=False)] = None,
     trials: Annotated[int | None, typer.Option(
         "--trials", min=1, help="trials per point, the same seeds at every point of a site "
         "[default: 10]", rich_help_panel=STUDY, show_default=False)] = None,
@@ -63,7 +66,7 @@ def sensitivity(
     seed: Annotated[int | None, typer.Option(
         "--seed", min=0, help="seed of the study [default: 0]", rich_help_panel=STUDY,
         show_default=False)] = None,
-    out: Annotated[Path | None, typer.Option(
+    out: Annotated[str | None, typer.Option(  # str: Path("") would be "."
         "--out", help="output folder; a rerun into it resumes [default: "
         "sensitivity/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
     force: Force = False,
@@ -88,11 +91,16 @@ def sensitivity(
     from swarmcli.sweep.executor import choose
     from swarmcli.sweep.sensitivity import FILE, analyse, make_sensitivity_plan, table
 
+    if levels is not None and not morris:
+        raise ParameterError(f"--levels {levels} sets the Morris grid; allowed: with --morris "
+                             "N (2 or more trajectories), or leave --levels out")
     options = trial_options(locals())
     plan = make_sensitivity_plan(options, config, at=at, assumptions=assumption, morris=morris,
-                                 levels=levels, trials=trials, controller=controller, seed=seed)
+                                 levels=4 if levels is None else levels, trials=trials,
+                                 controller=controller, seed=seed)
     backend = choose(workers, scheduler, dask)
-    folder = out if out is not None else default_out(None, root="sensitivity")
+    folder = Path(out) if out else default_out(None, root="sensitivity")
+    check_study(plan, folder if out != "" else out, force)
     sites = len({d["site"] for d in plan.design})
     _say(f"{sites} site(s) x {len(plan.points) // sites} points x {plan.trials} trials = "
          f"{plan.total_trials} trials of autopilot {plan.controller} into {folder}")

@@ -91,7 +91,7 @@ def sweep(
         "--seed", min=0, help="seed of the sweep; trial i of a point gets a seed derived "
         "from it, the point and i (in summary.csv) [default: 0]", rich_help_panel=GRID,
         show_default=False)] = None,
-    out: Annotated[Path | None, typer.Option(
+    out: Annotated[str | None, typer.Option(  # str: Path("") would be "."
         "--out", help="output folder; a rerun into it resumes [default: "
         "sweeps/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
     log_every: Annotated[int, typer.Option(
@@ -135,7 +135,8 @@ def sweep(
     reach(executor)  # a --scheduler where none listens: one line, before any other
     if backend != "cpu":
         plan, executor = on_backend(plan, backend, executor)
-    folder = out if out is not None else default_out(plan.preset)
+    folder = Path(out) if out else default_out(plan.preset)
+    check_study(plan, folder if out != "" else out, force)
     _say(f"{len(plan.points)} grid points x {plan.trials} trials = {plan.total_trials} trials "
          f"of autopilot {plan.controller} into {folder}")
     result = run_study(plan, folder, force, executor, "sweep", _say)
@@ -150,6 +151,21 @@ def sweep(
         typer.echo(json.dumps(s, allow_nan=False))
     else:
         typer.echo(table(s, [a.key for a in plan.axes]))
+
+
+def check_study(plan, folder: Path | str, force: bool) -> None:
+    """Refuse bad input before the study's first line: an --out that is empty, a file or
+    another study's folder, and a point whose network, goal, start, flow model or flow-field
+    file is wrong (a bad input is one line, nothing before it)."""
+    from swarmcli.errors import ParameterError
+    from swarmcli.sweep.flows import check_names
+    from swarmcli.sweep.outputs import SweepDir
+
+    if not str(folder).strip():  # --out '' (Path would make it ".")
+        raise ParameterError(f"--out {str(folder)!r} is empty; allowed: a folder (new or a "
+                             "study's)")
+    SweepDir.same(folder, plan.settings(), force=force)
+    check_names(plan)
 
 
 def run_study(plan, folder: Path, force: bool, backend, what: str, say):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from swarmcli.core.flow.field import pulse_speeds
-from swarmcli.errors import SwarmError
+from swarmcli.errors import ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
 from swarmcli.sweep.worker import FlowJob, flow_key, prepared, raster_of
@@ -27,12 +27,21 @@ Group = list[PlannedPoint]  # points that share one flow field; groups are numbe
 
 
 def check_names(plan: SweepPlan) -> None:
-    """Every point's network loads and names its goal and start (before any flow is solved)."""
+    """Every point's network loads and names its goal and start, its flow model is known and
+    its flow-field file is one (before any flow is solved, and before a line is said)."""
+    from swarmcli.core.flow.field import FLOW_MODELS
     from swarmcli.core.network.vessels import load_network
+    from swarmcli.session.flowstore import field_network, read_field
 
     networks: dict[str, Any] = {}
+    fields: set[str] = set()
     for p in plan.points:
         s = p.settings
+        if s.flow_field is not None and s.flow_field not in fields:
+            _checked(p, lambda s=s: field_network(s.flow_field, read_field(s.flow_field)))
+            fields.add(s.flow_field)
+        elif s.flow_field is None and s.flow_model not in FLOW_MODELS:
+            _checked(p, lambda s=s: _unknown_model(s.flow_model, FLOW_MODELS))
         if s.flow_field is None or "network" in s.given:
             def names(s=s):
                 if s.network not in networks:
@@ -41,6 +50,10 @@ def check_names(plan: SweepPlan) -> None:
                 net.check_goal(net.goal if s.goal is None else s.goal)
                 net.start_plan(s.start)
             _checked(p, names)
+
+
+def _unknown_model(model: str, known: tuple[str, ...]) -> None:
+    raise ParameterError(f"flow model {model!r} is not known; allowed: {', '.join(known)}")
 
 
 def field_groups(plan: SweepPlan) -> list[Group]:

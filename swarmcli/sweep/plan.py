@@ -114,6 +114,9 @@ def make_plan(options: dict[str, Any], config: str | Path | None = None, *,
     if seed is None:
         seed = int(layered.get("seed", 0))
     layered.pop("seed", None)
+    if controller is not None and not controller.strip():  # --controller '': not the default
+        raise ParameterError(f"--controller {controller!r} is empty; allowed: "
+                             f"{', '.join(autopilot_names())}")
     controller = controller or DEFAULT_AUTOPILOT
     if controller.partition(":")[0] not in autopilot_names():
         raise ParameterError(f"--controller {controller!r} is unknown; allowed: "
