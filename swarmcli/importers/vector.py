@@ -47,6 +47,24 @@ def _split_at_joins(polylines: list[tuple[np.ndarray, float]], snap: float
     return out
 
 
+def _check_bounds(polylines: list[tuple[np.ndarray, float]]) -> None:
+    """Refuse, before any arithmetic on them, coordinates and widths a network cannot hold
+    (schemas/network-v1.md: within +-10000 mm, widths 0.01 to 1000 mm): 1e308 mm overflowed."""
+    from swarmcli.core.network.vessels import MAX_COORD_MM, WIDTH_RANGE_MM
+
+    for xy, width in polylines:
+        if not (np.isfinite(xy).all() and np.abs(xy).max() <= MAX_COORD_MM):
+            far = float(np.abs(np.where(np.isfinite(xy), xy, np.inf)).max())
+            where = f"{far:g} mm from its origin" if math.isfinite(far) else \
+                "beyond any finite coordinate"
+            raise ParameterError(f"the drawing reaches {where}; allowed: coordinates within "
+                                 f"+-{MAX_COORD_MM:g} mm (check --units)")
+        if not (math.isfinite(width) and WIDTH_RANGE_MM[0] <= width <= WIDTH_RANGE_MM[1]):
+            raise ParameterError(f"a centre line {width:g} mm wide; allowed: widths of "
+                                 f"{WIDTH_RANGE_MM[0]:g} to {WIDTH_RANGE_MM[1]:g} mm (check "
+                                 "--width and --units)")
+
+
 def lines_from_polylines(polylines: list[tuple[np.ndarray, float]],
                          frame: tuple[float, float, float, float], snap: float | None = None,
                          notes: list[str] | None = None) -> CentreLines:
@@ -55,6 +73,7 @@ def lines_from_polylines(polylines: list[tuple[np.ndarray, float]],
                  if len(xy) >= 2 and w > 0]
     if not polylines:
         raise ParameterError("the drawing holds no stroked centre line with a width")
+    _check_bounds(polylines)
     if snap is None:
         snap = 0.25 * min(w for _, w in polylines)
     polylines = _split_at_joins(polylines, snap)

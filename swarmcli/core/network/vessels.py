@@ -38,6 +38,7 @@ FORMAT = "swarm-network"
 VERSION = 1
 MM = 1e-3
 BUILTIN = ("tree5", "straight", "y")
+MAX_NAME_CHARS = 200  # a short name shown in outputs (it names flow caches, plots, ...)
 MAX_COORD_MM = 10_000.0  # 10 m: far beyond any microfluidic or vascular sample
 WIDTH_RANGE_MM = (0.01, 1000.0)
 SIZE_RANGE_MM = (0.001, MAX_COORD_MM)
@@ -315,6 +316,14 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
     name = doc.get("name", Path(source).stem)
     if not isinstance(name, str):
         problems.add(f"'name' must be a string, found {name!r}")
+    elif "name" in doc and not 1 <= len(name) <= MAX_NAME_CHARS:
+        shown = name if len(name) <= 40 else f"{name[:20]}... ({len(name)} characters)"
+        problems.add(f"'name' {shown!r}; allowed: a short name of 1 to {MAX_NAME_CHARS} "
+                     "characters")
+    units = doc.get("units", "mm")
+    if units != "mm":
+        problems.add(f"'units' {str(units)[:40]!r}; allowed: \"mm\" (coordinates and widths "
+                     "are always millimetres)")
     pieces, ramps = region_pieces(nodes, vessels, end_widths)
     polygon = draft.polygon = problems.attempt(region_polygon, pieces)
     if polygon is None:
