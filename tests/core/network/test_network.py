@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -317,3 +318,26 @@ def test_chains_pressed_on_the_wall_pass_a_width_step(monkeypatch):
     monkeypatch.setattr(geometry, "RAMP_MIN", math.inf)
     ledge = outcome()
     assert ledge.outlets["out"] < 150 and ledge.in_network > 150
+
+
+def _straight_doc(**changes) -> dict:
+    doc = {"format": "swarm-network", "version": 1, "name": "s", "units": "mm",
+           "nodes": {"in": [0, 0], "out": [10, 0]},
+           "vessels": [{"from": "in", "to": "out", "width": 1.0}],
+           "inlet": "in", "outlets": ["out"]}
+    doc.update(changes)
+    return doc
+
+
+@pytest.mark.parametrize(("changes", "says"), [
+    ({"units": "furlongs"}, "'units' 'furlongs'; allowed: \"mm\""),
+    ({"units": 3}, "'units' '3'; allowed"),
+    ({"name": "n" * 5000}, "(5000 characters)'; allowed: a short name of 1 to 200"),
+    ({"name": ""}, "'name' ''; allowed"),
+])
+def test_units_other_than_mm_and_names_not_short_are_refused(changes, says):
+    """schemas/network-v1.md: coordinates are always mm, so a file saying otherwise would be
+    read wrongly; a name is short (the fuzz of issue 29 gave 5000 characters)."""
+    with pytest.raises(NetworkError, match=re.escape(says)):
+        parse_network(json.dumps(_straight_doc(**changes)))
+
