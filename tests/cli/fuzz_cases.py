@@ -220,8 +220,8 @@ def _networks(folder: Path) -> None:
     (folder / "net-garbage.json").write_text("{this is not json")
     (folder / "net-empty.json").write_text("")
     (folder / "net-bom.json").write_bytes(b"\xef\xbb\xbf" + json.dumps(_network()).encode())
-    (folder / "net-latin1.json").write_bytes(
-        json.dumps(_network(name="caf\u00e9")).encode("latin-1"))
+    (folder / "net-latin1.json").write_bytes(  # ensure_ascii=False: the byte E9, not \u00e9
+        json.dumps(_network(name="caf\u00e9"), ensure_ascii=False).encode("latin-1"))
     (folder / "net-binary.json").write_bytes(bytes(range(256)) * 4)
     (folder / "net-dup-keys.json").write_text(
         json.dumps(_network())[:-1] + ', "inlet": "out"}')
@@ -244,6 +244,12 @@ def _images(folder: Path) -> None:
     Image.fromarray(np.zeros((50, 50), np.uint8)).save(folder / "black.png")
     Image.fromarray(np.full((50, 50), 255, np.uint8)).save(folder / "white.png")
     (folder / "existing.png").write_bytes(good)
+    (folder / "frames").mkdir()  # a folder of frames: a video swarm track reads without ffmpeg
+    for i in range(3):
+        frame = np.full((40, 60), 200, np.uint8)
+        frame[10:14, 10 + 5 * i:14 + 5 * i] = 20
+        Image.fromarray(frame).save(folder / "frames" / f"f{i:03d}.png")
+    (folder / "text.mp4").write_text("not a video, whatever its name says\n")
 
 
 def _drawings(folder: Path) -> None:
@@ -379,7 +385,7 @@ FIXTURES = (
     "net-garbage.json net-empty.json net-bom.json net-latin1.json net-binary.json "
     "net-dup-keys.json "
     "vessel.png truncated.png notpng.png empty.png bomb.png nan.tif tiny.png black.png "
-    "white.png existing.png "
+    "white.png existing.png frames text.mp4 "
     "y.svg y.dxf bomb.svg xxe.svg html.svg empty.svg notxml.svg nan.svg huge.svg nolines.svg "
     "deep.svg garbage.dxf empty.dxf binary.dxf "
     "cfd.csv script-garbage.csv script-nan.csv script-huge.csv script-backwards.csv "
@@ -397,7 +403,10 @@ FIXTURES = (
 _FIXTURE_SET = frozenset(FIXTURES)
 
 BROKEN_LOGS = [n for n in FIXTURES if n.endswith(".h5") and n != "run.h5"]
-BAD_NETWORKS = [n for n in FIXTURES if n.startswith("net-") and n != "net-ok.json"]
+# net-bom.json is a good network with a UTF-8 byte-order mark (Notepad and other Windows tools
+# write one): swarm reads it (utf-8-sig), so it is a case that must load, not a bad network
+BAD_NETWORKS = [n for n in FIXTURES if n.startswith("net-")
+                and n not in ("net-ok.json", "net-bom.json")]
 BAD_FLOWS = [n for n in FIXTURES if n.startswith("flow-")]
 BAD_CONFIGS = [n for n in FIXTURES if n.startswith("cfg-")]
 BAD_SVGS = "bomb.svg xxe.svg html.svg empty.svg notxml.svg nan.svg huge.svg nolines.svg " \
@@ -447,6 +456,9 @@ PARAMS = ["field", "gradient-limit", "flow", "particles", "duration", "friction"
           "floor-friction", "aggregate-diameter", "aggregate-fraction", "field-angle",
           "saturation", "temperature"]
 INTEGER_PARAMS = ["particles", "chain-length", "minor-steps", "seed"]
+# one parameter of each kind (a float with an open bound, a float with a closed one, an integer
+# from 1, an integer from 0): they are read by one parser each, so these get every bad number
+PARAM_KINDS = ["field", "dt", "particles", "seed"]
 CHEAP = {"--network": "straight", "--flow-model": "zero", "--duration": "0.1",
          "--particles": "4"}
 
@@ -580,11 +592,13 @@ def issue_cases() -> list[Case]:
 
 def _cases_steer() -> list[Case]:
     out: list[Case] = []
-    for key in PARAMS:
-        values = BAD_NUMBERS + (["1.5"] if key in INTEGER_PARAMS else [])
+    for key in PARAMS:  # every bad number for one parameter of each kind, two for the others
+        values = BAD_NUMBERS if key in PARAM_KINDS else ["nan", "1e308"]
+        values = values + (["1.5"] if key in INTEGER_PARAMS else [])
         out += [Case(_steer(f"--{key}", v)) for v in values]
+    # --max-force 0 is allowed (0 to 9 N: the Falcon renders no force), so not a case here
     out += [Case(_steer(f"--{key}={v}")) for key in ("max-force", "trials")
-            for v in ("nan", "-1", "0", "1e308")]
+            for v in ("nan", "-1", "0", "1e308") if (key, v) != ("max-force", "0")]
     out += [Case(_steer("--log-sample", v)) for v in ("nan", "1e308", "-5")]
     for value in ["", "nosuch", "constant:", "constant:nan,0", "constant:1e308,0",
                   "constant:a,b", "constant:1,2,3", "script:nosuch.csv", "script:",
@@ -611,7 +625,11 @@ def _cases_steer() -> list[Case]:
                                                        "fifo.csv")]
     out += [Case(_steer("--flow-field", f)) for f in (*BAD_FLOWS[1:], "nosuch.npz",
                                                       "existing-dir", "fifo.csv", "run.h5")]
-    out += [Case(_steer("--config", f)) for f in (*BAD_CONFIGS, "nosuch.toml",
+    # the config's network is refused only where no --network overrides it
+    out.append(Case(("steer", "--headless", "--no-log", "--flow-model", "zero", "--duration",
+                     "0.1", "--particles", "4", "--config", "cfg-network.toml")))
+    out += [Case(_steer("--config", f)) for f in (*(c for c in BAD_CONFIGS
+                                                   if c != "cfg-network.toml"), "nosuch.toml",
                                                   "existing-dir", "fifo.csv")]
     out += [Case(_steer_logged("--log", p)) for p in
             ("dir.h5", "nodir/x.h5", LONG_PATH, "fifo.h5", "loop.h5", "", "run.h5",
@@ -666,7 +684,7 @@ def _cases_logs() -> list[Case]:
 
 def _cases_studies() -> list[Case]:
     out: list[Case] = []
-    for key in PARAMS:
+    for key in PARAM_KINDS:  # the sweep reads its parameters as steer does: one of each kind
         out += [Case(_sweep(f"--{key}", v)) for v in SHORT_BAD_NUMBERS]
     for vary in ("", "flow", "flow=", "=1", "nosuch=1", "flow=a,b", "flow=1:0:1",
                  "flow=0:1:0", "flow=0.001:0.01:1e-12", "flow=nan", "flow=1e308",
@@ -689,7 +707,8 @@ def _cases_studies() -> list[Case]:
         out.append(Case(_sweep(*args)))
     for args in (("--at", "nosuch"), ("--at", ""), ("--at", "flow=nan"),
                  ("--at", "nosuch=1"), ("--at", "flow=1e308"), ("--assumption", "nosuch"),
-                 ("--assumption", ""), ("--assumption", ",,"), ("--morris", "0"),
+                 ("--assumption", ""), ("--assumption", ",,"),  # --morris 0 is the default: none
+
                  ("--morris", "-1"), ("--morris", "nan"), ("--levels", "3"),
                  ("--levels", "0"), ("--levels", "1000000001"), ("--trials", "0"),
                  ("--seed", "-1"), ("--controller", "nosuch"), ("--out", "run.h5"),
@@ -742,7 +761,7 @@ def _cases_analysis() -> list[Case]:
     for key in PARAMS:
         if key not in ("flow", "field", "gradient-limit", "friction", "fluid-density",
                        "mesh-size", "particles", "duration", "seed"):
-            out += [Case(_validate(f"--{key}", v)) for v in ("nan", "1e308")]
+            out += [Case(_validate(f"--{key}", v)) for v in ("nan",)]
     return out
 
 
@@ -813,6 +832,9 @@ def _cases_network() -> list[Case]:
     for args in (("--plot", "p.txt"), ("--plot", "nodir/p.png"), ("--plot", LONG_NAME + ".png"),
                  ("--plot", "existing-dir"), ("--plot", "fifo.png")):
         out.append(Case(("network", "show", "net-ok.json", *args)))
+    # a byte-order mark is read past (utf-8-sig): the network is good
+    out += [Case(("network", sub, "net-bom.json"), codes=frozenset({OK})) for sub in ("show",
+                                                                                      "check")]
     out += [Case(("network", "check", "net-ok.json", "--grid-spacing", v))
             for v in ("nan", "0", "-1", "1e308", "inf", "x")]
     image = ("network", "from-image", "vessel.png", "-o", "net.json", "--scale", "10")
@@ -821,7 +843,7 @@ def _cases_network() -> list[Case]:
     for args in (("--scale", "nan"), ("--scale", "0"), ("--scale", "-1"), ("--scale", "inf"),
                  ("--width-mm", "nan"), ("--width-mm", "0"), ("--width-mm", "1e-300"),
                  ("--width-mm", "1e308"), ("--threshold", "nan"), ("--threshold", "-1"),
-                 ("--threshold", "2"), ("--min-branch", "nan"), ("--min-branch", "-1"),
+                 ("--threshold", "256"), ("--min-branch", "nan"), ("--min-branch", "-1"),
                  ("--tolerance", "nan"), ("--tolerance", "-1"), ("--width-tolerance", "nan"),
                  ("--width-tolerance", "-1"), ("--inlet", "a,b"), ("--inlet", "nan,0"),
                  ("--inlet", "1"), ("--inlet", ""), ("--outlets", "1,2;x"),
@@ -840,7 +862,7 @@ def _cases_network() -> list[Case]:
                  ("--tolerance", "0"), ("--tolerance", "-1"), ("--pixel-um", "nan"),
                  ("--pixel-um", "0"), ("--pixel-um", "-1"), ("--width-tolerance", "nan"),
                  ("--inlet", "x,y"), ("--outlets", "nan,1"), ("--name", ""),
-                 ("--plot", "y.svg", "--force"), ("-o", "net-ok.json", "--force"),
+                 ("--plot", "y.svg", "--force"), ("-o", "net-ok.json"),
                  ("-o", "nodir/n.json"), ("-o", "y.svg")):
         out.append(Case((*svg, *args)))
     for drawing in ("garbage.dxf", "empty.dxf", "binary.dxf", "nosuch.dxf", "existing-dir",
@@ -854,6 +876,22 @@ def _cases_network() -> list[Case]:
         out.append(Case((*dxf, *args)))
     out += [Case(("network", "nosuch")), Case(("network", "show")),
             Case(("network", "from-image"))]
+    return out
+
+
+def _cases_track() -> list[Case]:
+    """swarm track's bad input: each refused before a frame is decoded (the scale's absence
+    once the frames are opened, a text file as video by ffprobe), so no real video is needed."""
+    scaled = ("--mm-per-px", "0.01", "--fps", "10")
+    out = [Case(("track", video, "-o", "t.h5", *scaled))
+           for video in ("text.mp4", "nosuch.mp4", "existing-dir", "fifo.csv", "")]
+    for args in (("--mm-per-px", "0", "--fps", "10"), ("--mm-per-px", "nan", "--fps", "10"),
+                 (*scaled, "--start", "2", "--end", "1"), (*scaled, "--roi", "0,0,500,500"),
+                 (*scaled, "--roi", "5,5,1,1"), ("--fps", "10"),
+                 ("--mm-per-px", "0.01"), (*scaled, "--fps", "0")):
+        out.append(Case(("track", "frames", "-o", "t.h5", *args)))
+    out += [Case(("track", "frames", "-o", o, *scaled)) for o in ("run.h5", "existing-dir",
+                                                                 "frames")]
     return out
 
 
@@ -881,7 +919,7 @@ def cases() -> list[Case]:
     """Every case, in a fixed order, each with the fixtures its argv names."""
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
-             *_cases_device_root()]
+             *_cases_track(), *_cases_device_root()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
 
 

@@ -10,7 +10,9 @@ cores, so a fork server runs them: a helper process (one per test worker) import
 the heavy modules once, without starting a thread or compiling a kernel, and forks a child per
 case, which points fd 0 at /dev/null and fd 1 and 2 at files, runs ``swarmcli.cli.app.main``,
 then does what the interpreter does at exit (joins the threads that are not daemons, runs the
-atexit functions, flushes) and leaves by ``os._exit`` with the code. The server waits with a
+atexit functions, flushes) and leaves by ``os._exit`` with the code (the server builds the
+app's click commands once and freezes its objects out of the collector's reach before it
+forks, so that a child spends its time on the case). The server waits with a
 timeout, kills the child's process group on a hang and reports the status. A crash at the
 interpreter's real exit (a kernel thread still inside numba) does not show in a forked child,
 so about twenty cases also run as real subprocesses of ``python -m swarmcli``.
@@ -45,7 +47,10 @@ SUBPROCESS_CHUNK = 5
 # libraries the commands import when they run (none of them starts a thread on import)
 PRELOAD = ("numpy", "scipy.sparse.linalg", "scipy.optimize", "h5py", "numba", "skfem",
            "matplotlib", "matplotlib.pyplot", "PIL.Image", "skimage.morphology", "svgelements",
-           "ezdxf", "networkx", "SALib")
+           "ezdxf", "networkx", "SALib",
+           # typer imports these when it parses a command line
+           "pydantic", "pydantic.plugin._loader", "annotated_types", "typer._adapters",
+           "typer._click.decorators")
 
 
 # -- the fork server (runs in its own process) --------------------------------------------
@@ -70,6 +75,31 @@ def _preload() -> None:
             importlib.import_module(name)
         except Exception:
             pass
+    # numba's CPU target with its typing and lowering registries, as the first call of a
+    # cached kernel sets them up (half a second of imports a case would pay again); no thread
+    from numba.core.registry import cpu_target
+
+    cpu_target.typing_context.refresh()
+    cpu_target.target_context.refresh()
+
+
+def _build_commands_once() -> None:
+    """Build the app's click commands here, once: typer builds them from the functions'
+    signatures on every call of the app (a third of a trivial case's time), and each forked
+    child runs the app once, on its own copy of what the server built."""
+    import typer.main
+
+    from swarmcli.cli.app import app
+
+    real, built = typer.main.get_command, {}
+
+    def get_command(typer_instance):
+        if id(typer_instance) not in built:
+            built[id(typer_instance)] = (typer_instance, real(typer_instance))
+        return built[id(typer_instance)][1]
+
+    typer.main.get_command = get_command
+    get_command(app)
 
 
 def _exit_code(value) -> int:
@@ -201,10 +231,16 @@ def _fork_run(req: dict, reply_fd: int) -> dict:
 
 def serve() -> None:
     """The server's loop: one JSON request a line on stdin, one JSON reply a line on fd 1."""
+    import gc
     import threading
 
     reply_fd = os.dup(1)
     _preload()
+    _build_commands_once()
+    # what the preload made is never collected: a child's collector then leaves those pages
+    # alone, so that fewer of them are copied after each fork (its CPU time is mostly that)
+    gc.collect()
+    gc.freeze()
     threads = [t.name for t in threading.enumerate() if t is not threading.main_thread()]
 
     def reply(obj: dict) -> None:
