@@ -67,7 +67,7 @@ def sensitivity(
         "--seed", min=0, help="seed of the study [default: 0]", rich_help_panel=STUDY,
         show_default=False)] = None,
     out: Annotated[str | None, typer.Option(  # str: Path("") would be "."
-        "--out", help="output folder; a rerun into it resumes [default: "
+        "--out", metavar="<path>", help="output folder; a rerun into it resumes [default: "
         "sensitivity/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
     force: Force = False,
     as_json: Annotated[bool, typer.Option(

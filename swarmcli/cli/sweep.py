@@ -92,7 +92,7 @@ def sweep(
         "from it, the point and i (in summary.csv) [default: 0]", rich_help_panel=GRID,
         show_default=False)] = None,
     out: Annotated[str | None, typer.Option(  # str: Path("") would be "."
-        "--out", help="output folder; a rerun into it resumes [default: "
+        "--out", metavar="<path>", help="output folder; a rerun into it resumes [default: "
         "sweeps/<date>-<time>/]", rich_help_panel=OUT, show_default=False)] = None,
     log_every: Annotated[int, typer.Option(
         "--log-every", min=1, help="keep every K-th frame (and the last) in the trial logs",
