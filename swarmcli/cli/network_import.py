@@ -129,7 +129,7 @@ def from_image(
     typer.echo(f"{image.name}: {w} x {h} pixels, {mm_per_px * 1000:g} um per pixel, "
                f"{w * mm_per_px:g} x {h * mm_per_px:g} mm, {int(mask.sum())} vessel pixels")
     imported = to_document(
-        lines, name=name or output.stem, inlet=inlet, outlets=outlets,
+        lines, name=output.stem if name is None else name, inlet=inlet, outlets=outlets,
         tolerance=tolerance if tolerance is not None else 0.75 * mm_per_px,
         width_tolerance=width_tolerance,
         description=f"imported by swarm network from-image from {image.name} "
@@ -168,7 +168,8 @@ def _from_drawing(kind: str, source: Path, lines, raster, output, plot, inlet, o
     from swarmcli.importers.graph import to_document
 
     imported = to_document(
-        lines, name=name or output.stem, inlet=inlet, outlets=outlets, tolerance=tolerance,
+        lines, name=output.stem if name is None else name, inlet=inlet, outlets=outlets,
+        tolerance=tolerance,
         width_tolerance=width_tolerance,
         description=f"imported by swarm network from-{kind} from {source.name}")
     image, extent = raster if raster is not None else (None, None)

@@ -119,6 +119,7 @@ def steer(
     device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),
                             falcon)
     settings = with_backend(resolve(options, config), backend)
+    check_log_scale(log_sample, log_threshold)  # nonsense is refused, logged or not
     request = _log_request(log, no_log, participant, trial, note)
     if request is not None:
         request = _log_scale(request, log_sample, log_threshold, log_full)

@@ -15,6 +15,7 @@ import typer
 from swarmcli.cli.options import (
     PHYSICS,
     param_option,
+    parse_pulse,
     reports_errors,
     with_physics_options,
 )
@@ -97,8 +98,11 @@ def validate(
     given = {k: x for k, x in values.items() if x is not None}
     if drag_diameter is not None:
         given["drag-diameter"] = drag_diameter
+    phys = dict(physics or {})
+    if phys.get("pulse") is not None:  # as a trial takes it: FREQ_HZ:AMPLITUDE, checked
+        phys["pulse_frequency"], phys["pulse_amplitude"] = parse_pulse(phys.pop("pulse"))
     given.update((k.replace("_", "-"), str(x) if k == "chain_table" else x)
-                 for k, x in (physics or {}).items() if x is not None)
+                 for k, x in phys.items() if x is not None)
     base = Params.from_user(params_part(given))
     bs = v.parse_values(fields, "fields", 0.0, 100.0)
     gs = v.parse_values(gradients, "gradients", 0.0, 1000.0)

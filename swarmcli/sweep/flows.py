@@ -20,7 +20,7 @@ from swarmcli.core.flow.field import pulse_speeds
 from swarmcli.errors import ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
-from swarmcli.sweep.worker import FlowJob, flow_key, prepared, raster_of
+from swarmcli.sweep.worker import FlowJob, field_document, flow_key, prepared, raster_of
 
 Say = Callable[[str], None]
 Group = list[PlannedPoint]  # points that share one flow field; groups are numbered from 1
@@ -31,14 +31,13 @@ def check_names(plan: SweepPlan) -> None:
     its flow-field file is one (before any flow is solved, and before a line is said)."""
     from swarmcli.core.flow.field import FLOW_MODELS
     from swarmcli.core.network.vessels import load_network
-    from swarmcli.session.flowstore import field_network, read_field
 
     networks: dict[str, Any] = {}
     fields: set[str] = set()
     for p in plan.points:
         s = p.settings
         if s.flow_field is not None and s.flow_field not in fields:
-            _checked(p, lambda s=s: field_network(s.flow_field, read_field(s.flow_field)))
+            _checked(p, lambda s=s: field_document(s.flow_field))
             fields.add(s.flow_field)
         elif s.flow_field is None and s.flow_model not in FLOW_MODELS:
             _checked(p, lambda s=s: _unknown_model(s.flow_model, FLOW_MODELS))

@@ -17,6 +17,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from swarmcli.device.inputs import RawInput
 from swarmcli.replay.recording import LogRecording, NoLog
@@ -237,7 +238,12 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
         _flows.move_to_end(key)
         raster, flow = _flows[key]
     elif settings.flow_field is not None:
-        raster, flow, _ = prepare_flow(settings, True, progress, warn)
+        checked = None
+        if "network" not in settings.given:  # the file's own network: its read, kept
+            from swarmcli.session.setup import CheckedTrial
+
+            checked = CheckedTrial(*field_document(settings.flow_field))
+        raster, flow, _ = prepare_flow(settings, True, progress, warn, checked=checked)
     else:
         raster = raster_of(settings)
         spec = flowstore.spec_of(settings)
@@ -251,6 +257,31 @@ def prepared(settings: TrialSettings, progress=None, warn=None):
     if settings.flow_field is not None:  # the field file's inlet speed, as prepare_flow does
         params = replace(params, flow_m_per_s=flow.inlet_speed_m_per_s)
     return raster, flow, params
+
+
+_documents: dict[str, tuple[tuple, Any, Any]] = {}  # field file -> (stat, network, document)
+
+
+def field_document(path: str) -> tuple[Any, Any]:
+    """A flow-field file's network and document, read once per process while the file stays
+    as it was (its size and modification time): the sweep's check and its trials share it."""
+    import os
+
+    from swarmcli.session.flowstore import field_network, read_field
+
+    try:
+        st = os.stat(path)
+        sig: tuple = (st.st_size, st.st_mtime_ns, st.st_ino)
+    except OSError:
+        sig = ()
+    kept = _documents.get(path)
+    if kept is not None and sig and kept[0] == sig:
+        return kept[1], kept[2]
+    doc = read_field(path)
+    network = field_network(path, doc)
+    _documents.clear()  # one field file's arrays at a time
+    _documents[path] = (sig, network, doc)
+    return network, doc
 
 
 @dataclass(frozen=True)

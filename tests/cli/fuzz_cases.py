@@ -725,8 +725,12 @@ def _cases_analysis() -> list[Case]:
     for args in (("--kind", "nosuch"), ("--kind", ""), ("--x", "nosuch"),
                  ("--group", "nosuch"), ("--by", "nosuch"), ("--paper", "nosuch"),
                  ("--paper", "fig9"), ("--table", "nosuch"), ("--table", "xml"),
-                 ("--kind", "sensitivity"), ("--kind", "learning"), ("--by", "participant")):
+                 ("--kind", "sensitivity")):
         out.append(Case(("report", "run.h5", "-o", "r.png", *args)))
+    # the golden log's two trials are participant P01's: a learning curve of one person is
+    # a figure that can be drawn (it is not a bad input)
+    for args in (("--kind", "learning"), ("--by", "participant")):
+        out.append(Case(("report", "run.h5", "-o", "r.png", *args), codes=frozenset({0})))
     for args in (("-o", "r.txt"), ("-o", "r"), ("-o", "nodir/r.png"),
                  ("-o", LONG_NAME + ".png"), ("-o", "run.h5"), ("-o", "existing-dir"),
                  ("-o", "fifo.png"), ("-o", "r.png", "--table", "csv", "--table-out",
