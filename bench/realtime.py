@@ -83,7 +83,7 @@ def run(n: int, seconds: float, with_view: bool, folder: Path) -> dict:
         finally:
             if view is not None:
                 view.__exit__(None, None, None)
-    errors = [abs(e) * 1e3 for e in result.stats.all_errors[1:]]
+    errors = [abs(e) * 1e3 for e in list(result.stats.all_errors)[1:]]
     errors.sort()
     return {"particles": n, "seconds": seconds, "view": with_view,
             "ticks": result.stats.ticks, "overruns": result.stats.overruns,

@@ -1,8 +1,9 @@
 """Benchmark of ``swarm track``'s pipeline: frames per second, decode included.
 
 Renders a filmed trial (tests/experiment/render.py: a dark particle cloud on a noisy, uneven,
-brightening background) at 1920x1080 and at 640x480, writes each as H.264 MP4 (yuv420p, as
-cameras do), and times, in this process, (a) the whole tracking (``experiment.track.track``:
+brightening background) at 1920x1080 and at 640x480, 450 frames (15 s at 30 fps), writes
+each as H.264 MP4 (yuv420p, constant quality 23, a key frame every second, as cameras do),
+and times, in this process, (a) the whole tracking (``experiment.track.track``:
 probe, median background, every frame decoded to grey and measured) against (b) the
 baseline: a plain loop over the same decoded frames (imageio-ffmpeg, grey) with
 ``skimage.filters.threshold_otsu`` and ``scipy.ndimage.center_of_mass`` per frame. The
@@ -48,7 +49,7 @@ def baseline(path: Path) -> tuple[float, int]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--frames", type=int, default=450)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     from swarmcli.device.camera import open_frames
@@ -64,7 +65,8 @@ def main() -> None:
                           speed_px=2.0 * k, start=(80.0 * k, 150.0 * k), spread_px=9.0 * k,
                           radius_px=1.6 * k, particles=300)
             frames, _ = render(scene)
-            path = write_mp4(frames, scene.fps, Path(tmp) / f"{name}.mp4")
+            # as a camera writes it: constant quality 23, a key frame every second
+            path = write_mp4(frames, scene.fps, Path(tmp) / f"{name}.mp4", crf=23, gop=30)
             del frames
             t0 = time.perf_counter()
             src = open_frames(path)

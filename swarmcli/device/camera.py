@@ -60,7 +60,19 @@ class Frames:
         """The frames in order (every ``every``-th one), grey levels of 255, rows top down."""
         if self.kind == "video":
             yield from _video_frames(self.path, self.width, self.height, every)
-        elif self.kind == "folder":
+        else:
+            yield from self._stills(every)
+
+    def key_frames(self) -> Iterator[np.ndarray]:
+        """A video's key frames alone (decoded without the frames between them: quick), in
+        order; a folder's or a TIFF's frames are all key frames."""
+        if self.kind == "video":
+            yield from _video_frames(self.path, self.width, self.height, 1, keys_only=True)
+        else:
+            yield from self._stills(1)
+
+    def _stills(self, every: int) -> Iterator[np.ndarray]:
+        if self.kind == "folder":
             for f in self.files[::every]:
                 yield _grey(_read_image(f), f, (self.height, self.width))
         else:
@@ -181,11 +193,13 @@ def _video(path: Path, fps: float | None) -> Frames:
     return Frames(path, "video", width, height, fps, None, codec=codec, duration_s=duration)
 
 
-def _video_frames(path: Path, width: int, height: int, every: int) -> Iterator[np.ndarray]:
+def _video_frames(path: Path, width: int, height: int, every: int,
+                  keys_only: bool = False) -> Iterator[np.ndarray]:
     exe = _ffmpeg()
     vf = [] if every == 1 else ["-vf", f"select=not(mod(n\\,{every}))",
                                 "-fps_mode", "passthrough"]
-    cmd = [exe, "-hide_banner", "-loglevel", "error", "-i", str(path), *vf,
+    keys = ["-skip_frame", "nokey"] if keys_only else []
+    cmd = [exe, "-hide_banner", "-loglevel", "error", *keys, "-i", str(path), *vf,
            "-f", "rawvideo", "-pix_fmt", "gray", "-"]
     size = width * height
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -4,7 +4,8 @@ The pipeline, per frame, is the paper's (binarise, then centres of mass) made ro
 lab camera sees:
 
 1. **Contrast.** The frame's grey level against a background image: the median of frames
-   spread over the video (``median``, the default: particles that move vanish from it, a
+   spread over the video (its key frames where it has 15 or more, decoded alone; else
+   frames at even steps) (``median``, the default: particles that move vanish from it, a
    fixed speck of dust stays in it and so drops out), the first frame (``first``), or an image
    file. Dark particles (the default) weigh by darkness, background minus frame; bright ones
    by frame minus background; negative values are clipped, so bright gaps between particles
@@ -46,6 +47,8 @@ NOISE_SIGMAS = 4.0  # a threshold below this many noise deviations detects nothi
 MIN_NOISE = 0.5  # grey levels: the noise assumed at least (an 8-bit frame's rounding)
 Q, QSHIFT = 4, 2  # the contrast is worked in int16 steps of 1/Q grey level (Q = 2**QSHIFT)
 MAX_BACKGROUND_FRAMES = 41  # frames the median background is taken over, at most
+PROBE_PIXELS = 40_000  # pixels a frame's level and noise are estimated from, about
+MIN_KEY_FRAMES = 15  # a video with this many key frames takes its background from them
 BACKGROUND_BYTES = 128 << 20  # ... and at most this many pixels' bytes for them
 WHOLE_FRAME_SHARE = 0.3  # a threshold that keeps more of the region than this is refused
 STILL_FRAMES = 5  # --start auto: the first frames, taken as still, give the centroid's noise
@@ -141,7 +144,13 @@ def background_of(frames: Frames, how: str, dark: bool = True) -> np.ndarray:
     n = max(3, min(MAX_BACKGROUND_FRAMES, BACKGROUND_BYTES // max(per, 1)))
     total = frames.count if frames.count is not None else frames.estimated_count
     every = max(1, math.ceil((total or n) / n))  # spread over the whole video
-    taken = list(islice(frames.frames(every), n))
+    taken: list = []
+    if frames.kind == "video":  # its key frames, if they are enough: no full decode
+        keys = list(islice(frames.key_frames(), 4 * n))
+        if len(keys) >= MIN_KEY_FRAMES:
+            taken = keys[::max(1, math.ceil(len(keys) / n))]
+    if not taken:
+        taken = list(islice(frames.frames(every), n))
     if not taken:
         raise TrackError(f"{frames.path}: no frames")
     sample = np.stack(taken)  # (n, h, w), uint8 for 8-bit video
@@ -247,6 +256,7 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
     first_image = last_image = None
     whole = 0
     c = np.empty((h, w), np.int16)  # the contrast, in steps of 1/Q grey level
+    stride = max(1, int(math.sqrt(h * w / PROBE_PIXELS)))  # the level and noise estimate's
     fq = np.empty((h, w), np.int16)
     for k, frame in enumerate(frames.frames()):
         if k < first:
@@ -267,7 +277,7 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
             np.subtract(fq, bgq, out=c)
         if flat is not None:
             np.rint(np.clip(c * flat, -32767, 32767), out=c, casting="unsafe")
-        probe = (c[::4, ::4] if inside is None else c[inside]).ravel()
+        probe = (c[::stride, ::stride] if inside is None else c[inside]).ravel()
         level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
         c -= np.int16(level)
         noise = _noise(probe.astype(np.float32) - level) / Q

@@ -40,6 +40,7 @@ from swarmcli.session.warm import COMPILING_AFTER_S, KernelWarmup
 from swarmcli.view.state import NoView, View, ViewState
 
 STATS_WINDOW = 200  # ticks (10 s) over which rate and jitter are measured
+KEEP_ERRORS = 72_000  # ticks (an hour) whose timing errors the stats keep for benchmarks
 LARGE_VIEW = 20_000  # above this many chains the view draws a density grid (cheaper)
 
 
@@ -53,7 +54,9 @@ class LoopStats:
     errors: deque = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     starts: deque = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     kernel: deque = field(default_factory=lambda: deque(maxlen=20))
-    all_errors: list = field(default_factory=list)  # every tick's error (s), for benchmarks
+    # every tick's error (s), for benchmarks: the last hour's (a week-long session would
+    # otherwise keep 12 million, 0.04 MB a minute: bench/soak.py)
+    all_errors: deque = field(default_factory=lambda: deque(maxlen=KEEP_ERRORS))
 
     @property
     def rate_hz(self) -> float:

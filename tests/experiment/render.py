@@ -76,14 +76,17 @@ def render(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return out, truth
 
 
-def write_mp4(frames: np.ndarray, fps: float, path: Path, crf: int = 18) -> Path:
-    """H.264 (yuv420p) in MP4, as lab cameras write it."""
+def write_mp4(frames: np.ndarray, fps: float, path: Path, crf: int = 18,
+              gop: int | None = None) -> Path:
+    """H.264 (yuv420p) in MP4, as lab cameras write it (``gop``: frames between key frames,
+    x264's own choice by default)."""
     from swarmcli.device.camera import find_ffmpeg
 
     n, h, w = frames.shape
     cmd = [find_ffmpeg(), "-y", "-hide_banner", "-loglevel", "error", "-f", "rawvideo",
            "-pix_fmt", "gray", "-s", f"{w}x{h}", "-r", f"{fps:g}", "-i", "-",
-           "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(crf), str(path)]
+           "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(crf),
+           *([] if gop is None else ["-g", str(gop)]), str(path)]
     subprocess.run(cmd, input=frames.tobytes(), check=True)
     return path
 

@@ -222,3 +222,20 @@ def test_a_table_of_videos_becomes_one_tidy_table(tmp_path, capsys):
     code, err = _run(["validate", "--experiment", str(out / "fig6.csv"), "--fields", "3",
                       "--gradients", "200,400,800"], capsys)
     assert code == 0, err
+
+
+def test_a_video_with_many_key_frames_takes_its_background_from_them(filmed, tmp_path):
+    """A key frame every 4 frames (15 of them): the median background comes from the key
+    frames alone, decoded without the others, and the track is as good."""
+    from swarmcli.experiment import track as tracking
+
+    scene = filmed["scene"]
+    path = write_mp4(filmed["frames"], scene.fps, tmp_path / "keys.mp4", gop=4)
+    frames = open_frames(path)
+    assert len(list(frames.key_frames())) >= tracking.MIN_KEY_FRAMES
+    tr = track(frames, scales.plain(MM_PER_PX, frames.height), TrackOptions(start_s="auto"))
+    err = np.hypot(*(tr.centroid_mm - _truth_mm(scene, filmed["truth"])).T)
+    assert err.max() < 0.05
+    s = summary(tr)
+    truth = _truth_time_per_mm(scene)
+    assert abs(s["time_per_mm_s"] - truth) / truth < 0.03

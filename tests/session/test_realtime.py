@@ -159,3 +159,14 @@ def test_the_log_gets_session_time_trials_and_a_flush_when_frames_stop():
     assert begins[1][2] == pytest.approx(0.45)
     times = [c[1] for c in calls if c[0] == "frame"]
     assert all(b > a for a, b in zip(times, times[1:], strict=False))
+
+
+def test_the_timing_errors_kept_for_benchmarks_are_bounded():
+    """A week-long session must not grow: the stats keep the last hour's tick errors."""
+    from swarmcli.session.realtime import KEEP_ERRORS, LoopStats
+
+    stats = LoopStats(0.05)
+    for k in range(KEEP_ERRORS + 500):
+        stats.all_errors.append(float(k))
+    assert len(stats.all_errors) == KEEP_ERRORS
+    assert stats.all_errors[0] == 500.0 and stats.all_errors[-1] == KEEP_ERRORS + 499.0
