@@ -23,6 +23,7 @@ import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -401,13 +402,13 @@ class _Linear:
     and any after an update above REFACTOR_AFTER, is an LU factorisation (SuperLU,
     ``factorise``); the others are GMRES preconditioned with the last LU, whose Jacobian
     differs from theirs only through the velocity the convection is linearised at, so about
-    ten iterations reach ``LINEAR_TOL``. Where they do not (residual above 100x that), the system is factorised
-    afresh and its LU kept. An inexact step only slows Newton: the solution it converges to
-    is the one the residual defines."""
+    ten iterations reach ``LINEAR_TOL``. Where they do not (residual above 100x that), the
+    system is factorised afresh and its LU kept. An inexact step only slows Newton: the
+    solution it converges to is the one the residual defines."""
 
     def __init__(self, fixed: np.ndarray) -> None:
         self.fixed = fixed
-        self.lu = None
+        self.lu: Any = None  # scipy's SuperLU of the last factorised Jacobian
 
     def solve(self, jac, rhs: np.ndarray, fresh: bool = False) -> np.ndarray:
         """dx; ``fresh``: factorise this Jacobian rather than precondition with the last."""
