@@ -13,7 +13,6 @@ its log nor any HDF5 file (``fileio.is_hdf5``: one with a user block too), ``for
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmcli.device.camera import find_ffmpeg
 from swarmcli.errors import LogFileError, ParameterError, SwarmError
 from swarmcli.fileio import atomic_path, check_new_output, refuse_log_as_output
 from swarmcli.plots import pyplot
@@ -89,22 +89,6 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
             renderer.close()
     return VideoResult(out, len(picked), fps, renderer.size,
                        "ffmpeg" if ffmpeg is not None else "pillow")
-
-
-def find_ffmpeg() -> str | None:
-    """ffmpeg on PATH, else the binary of the imageio-ffmpeg wheel (imported only here: the
-    extra is optional), else None."""
-    found = shutil.which("ffmpeg")
-    if found is not None:
-        return found
-    try:
-        import imageio_ffmpeg
-    except ImportError:
-        return None
-    try:
-        return str(imageio_ffmpeg.get_ffmpeg_exe())
-    except (RuntimeError, OSError):  # the wheel without a binary for this platform
-        return None
 
 
 class _Renderer:
