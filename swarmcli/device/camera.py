@@ -76,7 +76,7 @@ class Frames:
             for f in self.files[::every]:
                 yield _grey(_read_image(f), f, (self.height, self.width))
         else:
-            import tifffile
+            tifffile = _library("tifffile")
 
             with tifffile.TiffFile(self.path) as tif:
                 for page in tif.pages[::every]:
@@ -121,7 +121,7 @@ def _folder(path: Path, fps: float | None) -> Frames:
 
 
 def _tiff(path: Path, fps: float | None) -> Frames:
-    import tifffile
+    tifffile = _library("tifffile")
 
     try:
         with tifffile.TiffFile(path) as tif:
@@ -136,6 +136,17 @@ def _tiff(path: Path, fps: float | None) -> Frames:
     if fps is None:
         raise TrackError(f"{path}: a TIFF stack has no frame rate; give --fps")
     return Frames(path, "tiff", first.shape[1], first.shape[0], fps, pages)
+
+
+def _library(name: str):
+    """An optional reader library (the extra swarmcli[track]), or one line saying so."""
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        raise TrackError(f"reading frames needs {name.split('.')[0]}: pip install "
+                         "'swarmcli[track]'") from None
 
 
 def find_ffmpeg() -> str | None:
@@ -245,13 +256,13 @@ def _video_frames(path: Path, width: int, height: int, every: int,
 
 def _read_image(path: Path) -> np.ndarray:
     if path.suffix.lower() in (".tif", ".tiff"):
-        import tifffile
+        tifffile = _library("tifffile")
 
         try:
             return tifffile.imread(path)
         except Exception as e:
             raise TrackError(f"{path}: not a readable TIFF ({e})") from None
-    import imageio.v3 as iio
+    iio = _library("imageio.v3")
 
     try:
         return np.asarray(iio.imread(path))

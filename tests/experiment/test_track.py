@@ -239,3 +239,17 @@ def test_a_video_with_many_key_frames_takes_its_background_from_them(filmed, tmp
     s = summary(tr)
     truth = _truth_time_per_mm(scene)
     assert abs(s["time_per_mm_s"] - truth) / truth < 0.03
+
+
+def test_a_missing_reader_library_is_one_line(filmed, tmp_path, monkeypatch, capsys):
+    """Without the track extra's tifffile, a TIFF stack is refused with the install line."""
+    import sys
+
+    import tifffile
+
+    path = tmp_path / "stack.tif"
+    tifffile.imwrite(path, filmed["frames"][:3])
+    monkeypatch.setitem(sys.modules, "tifffile", None)  # import tifffile raises ImportError
+    code, err = _run(["track", str(path), "-o", str(tmp_path / "x.h5"), "--fps", "30",
+                      "--mm-per-px", "0.01"], capsys)
+    assert code == 2 and "pip install 'swarmcli[track]'" in err and len(err.splitlines()) == 1
