@@ -64,7 +64,7 @@ def test_a_tiff_stack_tracks_as_the_frames_do(filmed, tmp_path):
 
     scene = filmed["scene"]
     path = tmp_path / "stack.tif"
-    tifffile.imwrite(path, filmed["frames"])
+    tifffile.imwrite(path, filmed["frames"], photometric="minisblack")
     frames = open_frames(path, fps=scene.fps)
     assert frames.count == 60
     tr = track(frames, scales.plain(MM_PER_PX, frames.height), TrackOptions())
@@ -248,7 +248,7 @@ def test_a_missing_reader_library_is_one_line(filmed, tmp_path, monkeypatch, cap
     import tifffile
 
     path = tmp_path / "stack.tif"
-    tifffile.imwrite(path, filmed["frames"][:3])
+    tifffile.imwrite(path, filmed["frames"][:3], photometric="minisblack")
     monkeypatch.setitem(sys.modules, "tifffile", None)  # import tifffile raises ImportError
     code, err = _run(["track", str(path), "-o", str(tmp_path / "x.h5"), "--fps", "30",
                       "--mm-per-px", "0.01"], capsys)
