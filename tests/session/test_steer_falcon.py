@@ -154,3 +154,72 @@ def test_falcon_inputs_take_no_argument():
     source = make_input("mock", 0.5)
     assert source.interactive and source.kind == "mock" and source.default_trials == 1
     assert math.isclose(source.peak_T_per_m, 0.5)
+
+
+TRACING = textwrap.dedent("""
+    import os
+
+    from swarmcli.device.falcon import fake, fake_dsp
+    from swarmcli.device.falcon.input import mock_buttons, mock_trajectory
+
+    _trace = open(os.environ["SWARM_TEST_FORCE_TRACE"], "a", buffering=1)
+    _answer = fake_dsp.FakeFalcon._answer
+
+    def _traced(self, cmd):  # every motor command the device takes, a line each, at once
+        _trace.write("%d %d %d\\n" % tuple(cmd.motors))
+        return _answer(self, cmd)
+
+    fake_dsp.FakeFalcon._answer = _traced
+
+    def tracing():  # the mock operator's grip: the spring pulls it, so forces are not zero
+        return fake.get_backend(firmware_running=True, trajectory=mock_trajectory,
+                                buttons=mock_buttons, homing_after=300)
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, code, phase", [(15, 143, "trial"), (2, 130, "trial"),
+                                                 (1, 129, "trial"), (15, 143, "warm-up")])
+def test_a_signal_during_a_falcon_session_leaves_its_force_zero_last(tmp_path, signum, code,
+                                                                     phase):
+    """SIGTERM, Ctrl-C or a closed terminal while the Falcon renders the spring in a trial,
+    or while the kernels compile (an empty numba cache) with the device open: the process
+    exits with the signal's code, and the last motor command the device took is zero."""
+    import signal
+    import time
+
+    trace = tmp_path / "forces.txt"
+    (tmp_path / "outside_backends.py").write_text(TRACING)
+    env = dict(os.environ)
+    env.pop("SWARM_FALCON_FIRMWARE", None)
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), env.get("PYTHONPATH", "")])
+    env["SWARM_USB_BACKEND"] = "outside_backends:tracing"
+    env["SWARM_TEST_FORCE_TRACE"] = str(trace)
+    if phase == "warm-up":
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")  # empty: the compile takes seconds
+    proc = subprocess.Popen([*STEER, "--input", "falcon", "--duration", "30", "--no-log"],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 90
+        pushed = 0
+        while time.monotonic() < deadline and pushed < 200:  # the spring rendered a while
+            time.sleep(0.2)
+            if trace.exists():
+                lines = trace.read_text().splitlines()
+                if phase == "warm-up" and len(lines) >= 300:  # the device runs, the compile too
+                    break
+                pushed = sum(1 for line in lines
+                             if line.strip() and line.split() != ["0", "0", "0"])
+        assert phase == "warm-up" or pushed >= 200, "the spring never pushed"
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    last = trace.read_text().splitlines()[-1].split()
+    assert last == ["0", "0", "0"], (last, err[-400:])
