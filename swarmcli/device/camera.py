@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import TrackError
+from swarmcli.fileio import refuse_special_file
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".avi", ".mkv", ".webm", ".mpg", ".mpeg", ".wmv")
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
@@ -93,8 +94,8 @@ def open_frames(path: str | Path, fps: float | None = None) -> Frames:
         return _folder(path, fps)
     if not path.exists():
         raise TrackError(f"{path}: no such video file or folder of frames")
-    if not path.is_file():
-        raise TrackError(f"{path}: not a regular file (a video, a TIFF or a folder of frames)")
+    refuse_special_file(path, allowed="a video, a TIFF or a folder of frames",
+                        error=TrackError)
     suffix = path.suffix.lower()
     if suffix in (".tif", ".tiff"):
         return _tiff(path, fps)
@@ -252,6 +253,11 @@ def _video_frames(path: Path, width: int, height: int, every: int,
             proc.stderr.close()
     if proc.returncode not in (0, -9) and err.strip():
         raise TrackError(f"{path}: ffmpeg could not decode it: {err.strip().splitlines()[-1]}")
+
+
+def read_still(path: Path) -> np.ndarray:
+    """One image file (a background, a mask) as a frame is read: grey levels of 255."""
+    return _grey(_read_image(path), path, None)
 
 
 def _read_image(path: Path) -> np.ndarray:

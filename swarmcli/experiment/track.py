@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -100,7 +100,6 @@ class Track:
     background: np.ndarray | None = None  # grey levels of 255, of the region
     first_image: np.ndarray | None = None
     last_image: np.ndarray | None = None
-    notes: list[str] = field(default_factory=list)
 
 
 def _region(frames: Frames, roi: tuple[int, int, int, int] | None) -> tuple[int, int, int, int]:
@@ -114,12 +113,12 @@ def _region(frames: Frames, roi: tuple[int, int, int, int] | None) -> tuple[int,
 
 
 def _image(path: str, frames: Frames, what: str) -> np.ndarray:
-    from swarmcli.device.camera import _grey, _read_image
+    from swarmcli.device.camera import read_still
 
     p = Path(path)
     if not p.is_file():
         raise TrackError(f"{what} {path}: no such image file")
-    a = _grey(_read_image(p), p, None)
+    a = read_still(p)
     if a.shape != (frames.height, frames.width):
         raise TrackError(f"{what} {path}: {a.shape[1]}x{a.shape[0]} pixels; allowed: the "
                          f"video's {frames.width}x{frames.height}")

@@ -119,8 +119,9 @@ def is_experiment(path: str | Path) -> bool:
         return False
 
 
-def read_experiment(path: str | Path, masks: bool = False) -> Experiment:
-    """Read an experiment log (``masks``: the masks too, as ``frames["masks"]``)."""
+def read_experiment(path: str | Path, masks: bool = False, images: bool = True) -> Experiment:
+    """Read an experiment log (``masks``: the masks too, as ``frames["masks"]``; ``images``:
+    the background and first and last frames, which ``info`` and ``export`` do not need)."""
     import h5py
 
     path = Path(path)
@@ -147,17 +148,18 @@ def read_experiment(path: str | Path, masks: bool = False) -> Experiment:
                     pass
             attrs[k] = v.item() if isinstance(v, np.generic) else v
         frames = {k: np.asarray(f["frames"][k]) for k in FRAME_FIELDS if k in f["frames"]}
-        images = {k: np.asarray(v) for k, v in f["images"].items()} if "images" in f else {}
+        stills = ({k: np.asarray(v) for k, v in f["images"].items()}
+                  if images and "images" in f else {})
         if masks and "masks" in f:
             frames["masks"] = np.asarray(f["masks"])
-        return Experiment(path, attrs, frames, images, "masks" in f)
+        return Experiment(path, attrs, frames, stills, "masks" in f)
 
 
 def describe(path: str | Path) -> dict:
     """What ``swarm info --json`` prints for an experiment log."""
     import os
 
-    exp = read_experiment(path)
+    exp = read_experiment(path, images=False)
     a, fr = exp.attrs, exp.frames
     t = fr["time"]
     return {
@@ -216,7 +218,7 @@ def export_experiment(path: str | Path, kind: str, out: Path, every: int = 1
     archive (arrays by column name, ``meta`` a JSON text); the caller checked ``out``."""
     from swarmcli.fileio import atomic_path, write_atomic
 
-    exp = read_experiment(path)
+    exp = read_experiment(path, images=False)
     cols = {k: v[::every] for k, v in _columns(exp.frames).items()}
     meta = json.dumps({"attributes": exp.attrs, "summary": exp.summary}, indent=1,
                       allow_nan=False, default=str)

@@ -27,6 +27,7 @@ import numpy as np
 
 from swarmcli.device.inputs import RawInput
 from swarmcli.errors import DiskFullError, LogFileError
+from swarmcli.fileio import refuse_special_file
 from swarmcli.replay import format as fmt
 from swarmcli.replay import trials
 from swarmcli.replay.chunks import ChunkCompressor
@@ -585,9 +586,8 @@ def open_file(path: str | Path):
     """
     p = Path(path)
     try:
-        if os.path.exists(p) and not (os.path.isfile(p) or os.path.isdir(p)):
-            raise LogFileError(f"log {p} is not a regular file (a FIFO, socket or device); "
-                               "allowed: a session log file (.h5)")  # opening a FIFO blocks
+        refuse_special_file(p, "log", allowed="a session log file (.h5)",
+                            error=LogFileError)  # opening a FIFO blocks
         with open(p, "rb") as raw:
             empty = raw.read(1) == b""
     except FileNotFoundError:

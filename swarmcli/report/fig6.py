@@ -16,7 +16,6 @@ import csv
 import io
 import json
 import math
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -28,7 +27,7 @@ from swarmcli.core.grid.raster import Raster, rasterise
 from swarmcli.core.model.params import SPEC_BY_KEY, Params, magnetization_eq5
 from swarmcli.core.network.vessels import parse_network
 from swarmcli.errors import ParameterError
-from swarmcli.fileio import write_atomic
+from swarmcli.fileio import refuse_special_file, write_atomic
 
 DISTANCE_M = 1e-3
 DEFAULT_FIELDS_MT = (2.0, 3.0)
@@ -181,9 +180,7 @@ def simulate(base: Params, fields_mT, gradients_mT_per_m, space=None,
 def read_experiment(path: str | Path) -> list[Measured]:
     """Read an experiment CSV; any problem raises ParameterError naming file, line, problem."""
     path = Path(path)
-    if os.path.exists(path) and not os.path.isfile(path):  # a FIFO would wait for ever
-        raise ParameterError(f"experiment file {path} is not a regular file; allowed: a CSV "
-                             "file")
+    refuse_special_file(path, "experiment file", allowed="a CSV file")  # a FIFO would block
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
