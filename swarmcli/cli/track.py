@@ -105,7 +105,7 @@ def track(
     an experiment log; print the distance, time per mm and a line fit's speed."""
     from swarmcli.experiment.run import track_video
     from swarmcli.experiment.track import TrackOptions
-    from swarmcli.fileio import check_new_output
+    from swarmcli.fileio import check_new_output, refuse_input_as_output, same_file
 
     options = TrackOptions(background=background, flat_field=flat_field, roi=_roi(roi),
                            mask=mask, threshold=threshold, dark=dark, min_area_px=min_area,
@@ -118,14 +118,16 @@ def track(
     if workers is not None:
         raise TrackError("--workers is for a table of videos; one video is tracked in one "
                          "process")
+    inputs = [video, mask, None if background in ("median", "first") else background]
+    refuse_input_as_output(output, inputs, "--output", error=TrackError)
     check_new_output(output, "--output", kind="an experiment log", example="exp.h5",
                      force=force, error=TrackError)
     if plot is not None:
+        refuse_input_as_output(plot, inputs, "--plot", error=TrackError)
+        if same_file(plot, output):
+            raise TrackError(f"--plot {plot} is the --output log; allowed: another file")
         check_new_output(plot, "--plot", kind="a PNG", example="track.png", force=force,
                          error=TrackError)
-    for out, name in ((output, "--output"), (plot, "--plot")):
-        if out is not None and video.exists() and out.exists() and out.samefile(video):
-            raise TrackError(f"{name} {out} is the video itself; allowed: a new file")
     progress = None
     if sys.stderr.isatty():
         def progress(k: int, total: int | None) -> None:

@@ -184,7 +184,11 @@ def test_an_existing_output_or_the_video_itself_is_refused(filmed, tmp_path, cap
     before = filmed["mp4"].read_bytes()
     code, err = _run(["track", str(filmed["mp4"]), "-o", str(filmed["mp4"]), "--force",
                       "--mm-per-px", "0.01"], capsys)
-    assert code == 2 and "the video itself" in err and filmed["mp4"].read_bytes() == before
+    assert code == 2 and "is an input of this command" in err
+    assert filmed["mp4"].read_bytes() == before
+    code, err = _run(["track", str(filmed["mp4"]), "-o", str(tmp_path / "new.h5"), "--plot",
+                      str(tmp_path / "new.h5"), "--mm-per-px", "0.01"], capsys)
+    assert code == 2 and "--plot" in err and not (tmp_path / "new.h5").exists()
 
 
 def test_a_table_of_videos_becomes_one_tidy_table(tmp_path, capsys):
