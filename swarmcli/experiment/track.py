@@ -47,6 +47,7 @@ NOISE_SIGMAS = 4.0  # a threshold below this many noise deviations detects nothi
 MIN_NOISE = 0.5  # grey levels: the noise assumed at least (an 8-bit frame's rounding)
 Q, QSHIFT = 4, 2  # the contrast is worked in int16 steps of 1/Q grey level (Q = 2**QSHIFT)
 MAX_BACKGROUND_FRAMES = 41  # frames the median background is taken over, at most
+MAX_VIDEO_S = 1e6  # --start and --end: about 11 days of video at most
 PROBE_PIXELS = 40_000  # pixels a frame's level and noise are estimated from, about
 MIN_KEY_FRAMES = 15  # a video with this many key frames takes its background from them
 BACKGROUND_BYTES = 128 << 20  # ... and at most this many pixels' bytes for them
@@ -232,8 +233,8 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         raise TrackError(f"--min-area {o.min_area_px}; allowed: a number of pixels >= 1")
     numeric_start = o.start_s if isinstance(o.start_s, (int, float)) else None
     for name, v in (("--start", numeric_start), ("--end", o.end_s)):
-        if v is not None and not (math.isfinite(v) and v >= 0):
-            raise TrackError(f"{name} {v:g}; allowed: seconds >= 0")
+        if v is not None and not (math.isfinite(v) and 0 <= v <= MAX_VIDEO_S):
+            raise TrackError(f"{name} {v:g}; allowed: seconds from 0 to {MAX_VIDEO_S:g}")
     if numeric_start is not None and o.end_s is not None and numeric_start >= o.end_s:
         raise TrackError(f"--start {numeric_start:g} s is not before --end {o.end_s:g} s")
     x0, y0, x1, y1 = _region(frames, o.roi)

@@ -257,3 +257,9 @@ def test_a_missing_reader_library_is_one_line(filmed, tmp_path, monkeypatch, cap
     code, err = _run(["track", str(path), "-o", str(tmp_path / "x.h5"), "--fps", "30",
                       "--mm-per-px", "0.01"], capsys)
     assert code == 2 and "pip install 'swarmcli[track]'" in err and len(err.splitlines()) == 1
+
+
+def test_a_start_or_end_beyond_any_video_is_one_line(filmed, tmp_path, capsys):
+    for opt in ("--start", "--end"):
+        _bad(capsys, tmp_path, [str(filmed["mp4"]), "--mm-per-px", "0.01", opt, "1e308"],
+             f"{opt} 1e+308")
