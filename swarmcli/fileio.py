@@ -18,7 +18,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from swarmcli.errors import ParameterError, SwarmError
+from swarmcli.errors import DiskFullError, ParameterError, SwarmError
 
 TEMPORARY_MARK = ".tmp"
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -132,9 +132,11 @@ def atomic_path(path: Path, what: str = "", *, error: type[SwarmError] = Paramet
     renamed to ``path`` when the block ends without an exception, removed when it raises.
 
     An OSError while writing or renaming becomes ``error`` with one line naming ``what`` (or
-    the path); a swarm error that names the temporary is raised again naming the target, which
-    is the name the user gave. A leftover at the temporary path (from a dead process that had
-    this process id) is removed first: a writer such as an HDF5 log refuses an existing file.
+    the path), or a ``DiskFullError`` (exit 1, with the room left) where the disk, a quota or
+    the file-size limit had no room for it; a swarm error that names the temporary is raised
+    again naming the target, which is the name the user gave. A leftover at the temporary path
+    (from a dead process that had this process id) is removed first: a writer such as an HDF5
+    log refuses an existing file.
     """
     path = Path(path)
     tmp = temporary_path(path)
@@ -145,6 +147,9 @@ def atomic_path(path: Path, what: str = "", *, error: type[SwarmError] = Paramet
     except OSError as e:
         _remove_quietly(tmp)
         why = str(e.strerror or e).replace(str(tmp), str(path))
+        if DiskFullError.matches(e):
+            raise DiskFullError(f"cannot write {what or path}: {why} "
+                                f"({DiskFullError.room(path)})") from None
         raise error(f"cannot write {what or path}: {why}") from None
     except SwarmError as e:
         _remove_quietly(tmp)

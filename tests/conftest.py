@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -64,6 +65,30 @@ def flows():
 @pytest.fixture(scope="session")
 def fems():
     return fem_of
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A real small file system: a 4 MB tmpfs at ``tmp_path/disk``, as ``(disk, mount)`` where
+    ``mount(size, again=True)`` resizes it (root may mount one; skipped elsewhere). The tests
+    of a full disk fill it, then write."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+
+    def mount(size: int, again: bool = False) -> subprocess.CompletedProcess:
+        how = f"remount,size={size}" if again else f"size={size}"
+        return subprocess.run(["mount", "-t", "tmpfs", "-o", how, "tmpfs", str(disk)],
+                              capture_output=True, text=True, timeout=30)
+
+    try:
+        done = mount(4 << 20)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        pytest.skip(f"cannot mount a tmpfs here: {e}")
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    try:
+        yield disk, mount
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True, timeout=30)
 
 
 def pytest_collection_modifyitems(config, items):

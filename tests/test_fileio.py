@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmcli.errors import LogFileError, ParameterError
+from swarmcli.errors import DiskFullError, LogFileError, ParameterError
 from swarmcli.fileio import (
     HDF5_SIGNATURE,
     atomic_path,
@@ -72,8 +72,8 @@ def test_a_folder_is_renamed_whole_or_removed_whole(tmp_path):
 def test_an_oserror_is_one_line_of_the_callers_class_naming_the_target(tmp_path):
     target = tmp_path / "a.txt"
     with pytest.raises(ParameterError) as e, atomic_path(target, "the table a.txt"):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-    assert str(e.value) == f"cannot write the table a.txt: {os.strerror(errno.ENOSPC)}"
+        raise OSError(errno.EACCES, os.strerror(errno.EACCES))
+    assert str(e.value) == f"cannot write the table a.txt: {os.strerror(errno.EACCES)}"
     with pytest.raises(LogFileError) as e, atomic_path(target, error=LogFileError) as tmp:
         tmp.write_text("x")
         os.mkdir(target)
@@ -210,3 +210,21 @@ def test_a_name_the_system_refuses_is_one_line(tmp_path):
         with pytest.raises(LogFileError) as e:
             check_new_output(target, action="create log", error=LogFileError)
         assert str(e.value) == f"cannot create log {target}: File name too long"
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG, errno.EDQUOT])
+def test_no_room_is_a_disk_full_failure_with_the_room_left(tmp_path, code):
+    """A full disk, a quota or the file-size limit is a failure (exit 1), not bad input (exit
+    2), whichever class the caller names; the line says how much room there is."""
+    target = tmp_path / "f.npz"
+    target.write_bytes(b"the old field")
+    with pytest.raises(DiskFullError) as e, atomic_path(target, f"flow field {target}",
+                                                        error=LogFileError) as tmp:
+        tmp.write_bytes(b"half")
+        raise OSError(code, os.strerror(code))
+    line = str(e.value)
+    assert e.value.exit_code == 1 and "\n" not in line
+    assert line.startswith(f"cannot write flow field {target}: {os.strerror(code)} (")
+    assert "free on its disk" in line and ".tmp" not in line
+    assert target.read_bytes() == b"the old field"
+    assert [p.name for p in tmp_path.iterdir()] == ["f.npz"]

@@ -33,7 +33,7 @@ from swarmcli.core.flow.field import (
 )
 from swarmcli.core.grid.raster import Grid, Raster
 from swarmcli.core.network.vessels import Network, parse_network
-from swarmcli.errors import FlowFieldError
+from swarmcli.errors import DiskFullError, FlowFieldError
 from swarmcli.fileio import atomic_path, refuse_special_file, temporaries, write_atomic
 
 FORMAT = "swarm-flow-field"
@@ -57,7 +57,9 @@ def _flow_cache() -> Path:
 # -- field files ------------------------------------------------------------------------------
 
 def save_field(path: str | Path, flow: FlowField, network: Network) -> int:
-    """Write a field file atomically (a temporary file, then rename); returns its size."""
+    """Write a field file atomically (a temporary file, then rename); returns its size. No
+    room for it (a full disk, a quota, the file-size limit) is a ``DiskFullError``, and the
+    file that was there before stays."""
     path = Path(path)
     g = flow.grid
     arrays = {
@@ -79,6 +81,8 @@ def save_field(path: str | Path, flow: FlowField, network: Network) -> int:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)  # the cache's folder, made on first use
     except OSError as e:
+        if DiskFullError.matches(e):
+            raise DiskFullError.of("flow field", path, e) from None
         raise FlowFieldError(f"cannot write {what}: {e.strerror or e}") from None
     with atomic_path(path, what, error=FlowFieldError) as tmp:
         tmp.write_bytes(data)
@@ -248,9 +252,9 @@ def cached_flow(raster: Raster, spec: FlowSpec, use_cache: bool = True,
     nearby = _nearest_cached(raster, spec) if use_cache and spec.model == "navier-stokes" else []
     flow = build_flow(raster, spec, say, nearby=nearby)
     if use_cache:
-        try:
+        try:  # a cache that cannot keep the field (a full disk) does not stop the trial
             save_field(path, flow, raster.network)
-        except FlowFieldError as e:
+        except (FlowFieldError, DiskFullError) as e:
             if warn:
                 warn(f"the solved field is not cached: {e}")
     flow.info["cached"] = False

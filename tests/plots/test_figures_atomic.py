@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from swarmcli.core.network.info import summary
 from swarmcli.core.network.vessels import load_network
-from swarmcli.errors import FlowFieldError, ParameterError
+from swarmcli.errors import DiskFullError
 from swarmcli.plots import pyplot
 from swarmcli.plots.flow import plot_flow
 from swarmcli.plots.network import plot_network
@@ -57,15 +57,14 @@ def _flow(path: Path) -> None:
               {"reynolds": 0.005})
 
 
-WRITERS = {"report": (_report, ParameterError), "validation": (_validation, ParameterError),
-           "network": (_network, ParameterError), "preview": (_preview, ParameterError),
-           "flow": (_flow, FlowFieldError)}
+WRITERS = {"report": _report, "validation": _validation, "network": _network,
+           "preview": _preview, "flow": _flow}
 
 
 @pytest.mark.parametrize("name", WRITERS)
 def test_a_save_failing_midway_leaves_the_old_figure_and_no_temporary(tmp_path, monkeypatch,
                                                                      name):
-    write, error = WRITERS[name]
+    write = WRITERS[name]
     target = tmp_path / "fig.png"
     target.write_bytes(OLD)
     written = []
@@ -78,13 +77,13 @@ def test_a_save_failing_midway_leaves_the_old_figure_and_no_temporary(tmp_path, 
 
     monkeypatch.setattr(Figure, "savefig", half)
     open_before = pyplot().get_fignums()
-    with pytest.raises(error) as e:
+    with pytest.raises(DiskFullError) as e:  # no room: a failure (exit 1), not bad input
         write(target)
     assert written and written[0] != target  # it wrote to a temporary, never to the target
     line = str(e.value)
     assert "\n" not in line and ".tmp" not in line
     assert line.startswith("cannot write ") and str(target) in line
-    assert line.endswith(os.strerror(errno.ENOSPC))
+    assert f": {os.strerror(errno.ENOSPC)} (" in line and line.endswith("free on its disk)")
     assert target.read_bytes() == OLD
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig.png"]
     assert pyplot().get_fignums() == open_before  # the figure is closed all the same
@@ -92,7 +91,7 @@ def test_a_save_failing_midway_leaves_the_old_figure_and_no_temporary(tmp_path, 
 
 @pytest.mark.parametrize("name", WRITERS)
 def test_a_save_that_works_replaces_the_old_figure_whole(tmp_path, name):
-    write, _ = WRITERS[name]
+    write = WRITERS[name]
     target = tmp_path / "fig.png"
     target.write_bytes(OLD)
     write(target)

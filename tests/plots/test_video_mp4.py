@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
-from swarmcli.errors import LogFileError
+from swarmcli.errors import DiskFullError
 from swarmcli.fileio import temporaries
 from swarmcli.plots import video
 
@@ -161,9 +161,9 @@ def test_gif_failing_midway_leaves_the_old_file_and_no_temporary(session, tmp_pa
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(Image.Image, "save", half)
-    with pytest.raises(LogFileError) as e:
+    with pytest.raises(DiskFullError) as e:  # no room: a failure (exit 1), not bad input
         video.write_video(log, out, width=200, every=5, force=True)
-    assert str(e.value) == f"cannot write {out}: No space left on device"
+    assert str(e.value).startswith(f"cannot write {out}: No space left on device (")
     monkeypatch.setattr(Image.Image, "save", save)
     assert out.read_bytes() == b"the old animation"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.gif"]

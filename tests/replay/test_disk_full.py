@@ -67,26 +67,10 @@ def test_a_limit_too_small_for_the_log_leaves_no_file_and_one_line(tmp_path):
     assert "nothing was recorded" in proc.stderr and not log.exists()
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    """A 300 kB tmpfs (root may mount one; skipped elsewhere)."""
-    disk = tmp_path / "disk"
-    disk.mkdir()
-    try:
-        done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(disk)],
-                              capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        pytest.skip(f"cannot mount a tmpfs here: {e}")
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
-    try:
-        yield disk
-    finally:
-        subprocess.run(["umount", str(disk)], capture_output=True, timeout=30)
-
-
 def test_a_full_disk_stops_the_trial_with_one_line_and_keeps_the_frames(small_disk, tmp_path):
-    (small_disk / "filler").write_bytes(bytes(180_000))  # a disk mostly full already
-    log = small_disk / "run.h5"
+    disk, mount = small_disk
+    assert mount(300 << 10, again=True).returncode == 0  # a 300 kB disk
+    (disk / "filler").write_bytes(bytes(180_000))  # mostly full already
+    log = disk / "run.h5"
     proc = _steer(log)
     _check_stopped(proc, log, "No space left on device", tmp_path)

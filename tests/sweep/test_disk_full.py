@@ -144,29 +144,6 @@ def test_a_file_size_limit_on_summary_csv_keeps_whole_rows_and_resumes(tmp_path)
     _resume(UNLOGGED, out, ref, before)
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    """A tmpfs of the size the test sets (root may mount one; skipped elsewhere)."""
-    disk = tmp_path / "disk"
-    disk.mkdir()
-
-    def mount(size: int, again: bool = False) -> subprocess.CompletedProcess:
-        how = f"remount,size={size}" if again else f"size={size}"
-        return subprocess.run(["mount", "-t", "tmpfs", "-o", how, "tmpfs", str(disk)],
-                              capture_output=True, text=True, timeout=30)
-
-    try:
-        done = mount(4 << 20)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        pytest.skip(f"cannot mount a tmpfs here: {e}")
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
-    try:
-        yield disk, mount
-    finally:
-        subprocess.run(["umount", str(disk)], capture_output=True, timeout=30)
-
-
 def test_a_full_disk_stops_a_logged_sweep_that_resumes_after(small_disk, logged_ref):
     disk, mount = small_disk
     ref = logged_ref
