@@ -1,4 +1,5 @@
-"""The log commands: ``swarm info``, ``check``, ``recover`` and ``export`` of a session log."""
+"""The log commands: ``swarm info``, ``check``, ``recover`` and ``export`` of a session log (and
+of an experiment log, ``schemas/log-v2.md``: ``recover`` says why it does not apply)."""
 
 from __future__ import annotations
 
@@ -39,11 +40,14 @@ def check(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Validate a session log against its spec, read-only: exit 0 valid and closed, 1 invalid
-    or not closed cleanly, 2 unreadable."""
+    or not closed cleanly, 2 unreadable (an experiment log: also its video's SHA-256, where
+    the video is found next to the log or at its recorded path)."""
     from swarmcli.errors import EXIT_FAILURE
+    from swarmcli.replay import experiment
     from swarmcli.replay.check import check_log
+    from swarmcli.replay.experiment_check import check_experiment
 
-    result = check_log(log)
+    result = check_experiment(log) if experiment.is_experiment(log) else check_log(log)
     typer.echo(json.dumps(result.to_dict()) if as_json else result.text())
     if not result.ok:
         raise typer.Exit(EXIT_FAILURE)
@@ -59,9 +63,14 @@ def recover(
     dropped and what was rebuilt. Exit 1 if damaged data (unreadable, or breaking the spec)
     had to be dropped."""
     from swarmcli.errors import EXIT_FAILURE
+    from swarmcli.replay import experiment
     from swarmcli.replay.check import check_log
     from swarmcli.replay.recover import recover_log
 
+    if experiment.is_experiment(log):
+        raise ParameterError(f"{log} is an experiment log: swarm track writes it whole or not "
+                             f"at all, so there is nothing to recover; swarm check {log} "
+                             "validates it, and swarm track rebuilds it from its video")
     report = recover_log(log, output)
     typer.echo(report.text())
     result = check_log(output)
