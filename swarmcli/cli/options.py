@@ -138,6 +138,11 @@ Goal = Annotated[str | None, typer.Option(
 Start = Annotated[str | None, typer.Option(
     "--start", help="start configuration or region of the network, e.g. clump, split "
     "[default: clump]", rich_help_panel=TRIAL, show_default=False)]
+StartFrom = Annotated[str | None, typer.Option(
+    "--start-from", help="seed the chains from an experiment log (swarm track) at video time "
+    "T s: EXP.h5[@T] [default T: the log's start_s]; the tracked mask's pixels, or the "
+    "centroid and spread ellipse without masks, in the network's lumen (instead of --start)",
+    rich_help_panel=TRIAL, show_default=False, metavar="EXP.h5[@T]")]
 Particles = Annotated[int | None, param_option("particles")]
 Flow = Annotated[float | None, param_option("flow")]
 Field = Annotated[float | None, param_option("field")]

@@ -21,6 +21,7 @@ from swarmcli.cli.options import (
     NO_CACHE_OPTION,
     Backend,
     Config,
+    StartFrom,
     check_log_scale,
     param_option,
     reports_errors,
@@ -62,6 +63,7 @@ def steer(
         "--trials", min=1, help="live: end the session after N trials [default: 1; with the "
         "keyboard until q, with a Falcon until Ctrl-C]", show_default=False)] = None,
     seed: Annotated[int | None, param_option("seed")] = None,
+    start_from: StartFrom = None,
     trial_values: dict[str, Any] | None = None,  # with_trial_options
     no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
     config: Config = None,
@@ -119,6 +121,8 @@ def steer(
     device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),
                             falcon)
     settings = with_backend(resolve(options, config), backend)
+    if start_from is not None:
+        settings = _seeded(settings, start_from)
     check_log_scale(log_sample, log_threshold)  # nonsense is refused, logged or not
     request = _log_request(log, no_log, participant, trial, note)
     if request is not None:
@@ -142,6 +146,18 @@ def steer(
                    "the limit", err=True)
     _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
                   real_time=real_time)
+
+
+def _seeded(settings, text: str):
+    """The settings with chains seeded from an experiment log (``--start-from``)."""
+    from dataclasses import replace
+
+    from swarmcli.experiment.seed import seeded_start
+
+    if "start" in settings.given:
+        raise ParameterError("--start-from and --start (or a config file's start) exclude each "
+                             "other; allowed: one of them")
+    return replace(settings, start_from=seeded_start(text, warn=warn))
 
 
 def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None) -> None:

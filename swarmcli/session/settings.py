@@ -7,9 +7,11 @@ The config file uses the same keys as the CLI options of ``swarm steer`` (``grad
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from swarmcli.core.model.params import SPEC_BY_KEY, TEXT_PARAMS, Params, check_chain_table
 from swarmcli.errors import ConfigError, ParameterError
@@ -34,6 +36,88 @@ class TrialSettings:
     flow_field: str | None = None  # a flow-field file to use instead of a solve
     given: frozenset[str] = frozenset()  # keys set by the config file or an option
     backend: str = "cpu"  # where the minor loop runs: cpu | cuda (core.backend)
+    start_from: SeededStart | None = None  # chains seeded from a filmed frame (--start-from)
+
+
+SEED_BATCH = 4096  # candidate positions drawn at a time for a seeded start
+SEED_ROUNDS = 64  # ... at most this many times (a start mostly inside the lumen needs one)
+SEED_CHECK = 4000  # positions drawn (seed 0) to measure the share inside the lumen
+MIN_INSIDE_SHARE = 0.5  # a start with less of its particles inside the lumen is refused
+
+
+@dataclass(frozen=True, eq=False)
+class SeededStart:
+    """Start positions drawn from what a camera saw (``swarm steer --start-from``, made by
+    ``experiment.seed``): pixels of the tracked mask, each a quad in the network's frame
+    (``centres_m`` plus ``cells_m`` times a point of the unit square centred on 0), chosen
+    with probability ``weights``; or, without a mask, a Gaussian (``centres_m`` its one mean,
+    ``cells_m`` the Cholesky factor of its covariance). Each trial draws with its own seed;
+    draws outside the lumen are dropped, so every chain starts inside the vessels.
+    ``label`` is the start's name in outcomes and logs (it records the source: see
+    ``experiment.seed``)."""
+
+    label: str
+    centres_m: np.ndarray  # (m, 2) pixel centres, or (1, 2) the Gaussian's mean, m
+    cells_m: np.ndarray  # (m, 2, 2) d(x, y)/d(col, row) per pixel, m; or (1, 2, 2) Cholesky
+    weights: np.ndarray  # (m,), summing to 1
+    gaussian: bool = False
+    source: dict[str, Any] = field(default_factory=dict)  # what it came from, for people
+    # an unregistered log: its mm per pixel, which a network made by ``swarm network
+    # from-image`` from a frame of the same video shares (None: registered to network mm)
+    frame_mm_per_px: float | None = None
+
+    def check(self, network) -> None:
+        """Refuse a network this start does not belong to: an unregistered log with a network
+        not imported from a picture at the log's scale, or a start whose particles lie mostly
+        outside the network's lumen (``MIN_INSIDE_SHARE``: a registration gone wrong)."""
+        import json
+        import re
+
+        import shapely
+
+        if self.frame_mm_per_px is not None:
+            text = json.loads(network.text).get("description") or ""
+            m = re.search(r"swarm network from-image from .* \(([-+.\deE]+) um per pixel",
+                          str(text))
+            um = f"{self.frame_mm_per_px * 1000:g}"
+            if m is None or m[1] != um:
+                raise ParameterError(
+                    f"--start-from {self.label}: the log is not registered (mm from the video "
+                    f"frame's corner, {um} um per pixel) and network {network.name!r} was not "
+                    f"made by swarm network from-image at {um} um per pixel; allowed: a log "
+                    "tracked with --register onto the network's mm, or a network made from a "
+                    "whole frame of the same video")
+        pts = self.candidates(np.random.default_rng(0), SEED_CHECK)
+        share = float(np.mean(shapely.contains_xy(network.polygon, pts[:, 0], pts[:, 1])))
+        if share < MIN_INSIDE_SHARE:
+            raise ParameterError(
+                f"--start-from {self.label}: {share:.0%} of the particles lie inside network "
+                f"{network.name!r}'s lumen; allowed: at least {MIN_INSIDE_SHARE:.0%} (is the "
+                "log registered to this network?)")
+
+    def candidates(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` positions (m) from the start's distribution, inside the lumen or not."""
+        if self.gaussian:
+            return self.centres_m[0] + rng.standard_normal((n, 2)) @ self.cells_m[0].T
+        k = rng.choice(len(self.weights), size=n, p=self.weights)
+        u = rng.random((n, 2)) - 0.5
+        return self.centres_m[k] + np.einsum("kij,kj->ki", self.cells_m[k], u)
+
+    def draw(self, raster, n: int, seed: int) -> np.ndarray:
+        """``n`` start positions (m) inside the lumen of ``raster``, from ``seed``."""
+        rng = np.random.default_rng(seed)
+        kept: list[np.ndarray] = []
+        have = 0
+        for _ in range(SEED_ROUNDS):
+            pts = self.candidates(rng, SEED_BATCH)
+            pts = pts[raster.contains(pts)]
+            kept.append(pts)
+            have += len(pts)
+            if have >= n:
+                return np.concatenate(kept)[:n]
+        raise ParameterError(f"--start-from {self.label}: too few positions fall inside the "
+                             "network's lumen; allowed: a frame whose particles lie in the "
+                             "vessels of a registered network")
 
 
 def known_keys() -> tuple[str, ...]:

@@ -45,7 +45,10 @@ def check_trial(settings: TrialSettings) -> CheckedTrial:
     else:
         network = load_network(settings.network)
     network.check_goal(network.goal if settings.goal is None else settings.goal)
-    network.start_plan(settings.start)
+    if settings.start_from is None:
+        network.start_plan(settings.start)
+    else:  # a start seeded from a filmed frame: registered to this network, in its lumen
+        settings.start_from.check(network)
     grid_of(network, settings.params.grid_spacing_m)
     return CheckedTrial(network, doc)
 
@@ -64,11 +67,18 @@ def build_simulation(settings: TrialSettings, use_cache: bool = True,
 def trial_simulation(settings: TrialSettings, raster: Raster, flow: FlowField, params: Params,
                      trial: int = 1) -> Simulation:
     """The simulation of a session's trial (1, 2, ...): new start positions from seed +
-    trial - 1 on the session's raster and flow field."""
+    trial - 1 on the session's raster and flow field (drawn from the start configuration,
+    or from the filmed frame of ``settings.start_from``)."""
     from swarmcli.core.engine.simulation import Simulation
 
-    return Simulation(replace(params, seed=params.seed + trial - 1), raster, flow,
-                      start=settings.start, goal=settings.goal, backend=settings.backend)
+    params = replace(params, seed=params.seed + trial - 1)
+    seeded = settings.start_from
+    if seeded is None:
+        return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
+                          backend=settings.backend)
+    return Simulation(params, raster, flow, start=seeded.label, goal=settings.goal,
+                      positions=seeded.draw(raster, params.particles, params.seed),
+                      backend=settings.backend)
 
 
 def prepare_flow(settings: TrialSettings, use_cache: bool = True,
