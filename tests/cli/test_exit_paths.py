@@ -7,8 +7,10 @@ and the FEM solve) and while a headless trial writes its log: the documented exi
 (the compile's helper process), and the log closed cleanly. A process that finalised under the
 warm-up's compile died of SIGSEGV or SIGABRT after its last line in a few runs of a hundred,
 so each case runs several times, a few at once; ``SWARM_EXIT_REPEATS=N`` runs each N times
-(a stress run by hand). The children reset SIGINT to Python's handler themselves, since a
-non-interactive shell starts its background jobs with SIGINT ignored.
+(a stress run by hand). The cause of those crashes shows in every run, not one in tens: each
+run fails whose interpreter finalised while the warm-up still compiled (``assert_clean``).
+The children reset SIGINT to Python's handler themselves, since a non-interactive shell starts
+its background jobs with SIGINT ignored.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ REPEATS = int(os.environ.get("SWARM_EXIT_REPEATS", "0"))  # 0: each test's own d
 AT_ONCE = 3  # runs at the same time
 TIMEOUT_S = 120.0
 HELPER = "<the compile's helper process>"  # a trigger: see run_swarm
+WARMUP_THREAD = "swarm-compile"  # session.warm.KernelWarmup's thread
 
 # The entry point as the console script runs it; once it returns (no warm-up running, so the
 # interpreter finalises as usual) the threads still alive are printed last on stdout.
@@ -156,6 +159,18 @@ def assert_clean(results: list[dict], code: int) -> None:
     assert not traced, _shown(traced[0])
     stray = [r for r in results if r["left"]]
     assert not stray, f"{len(stray)} runs left processes {stray[0]['left']} behind"
+    # The crash itself came in a few runs of a hundred; its cause shows in every run: the
+    # interpreter finalised (CHILD's last line printed) with the warm-up still compiling.
+    unsafe = [r for r in results if WARMUP_THREAD in _threads_at_exit(r)]
+    assert not unsafe, (f"{len(unsafe)} of {len(results)} runs finalised the interpreter "
+                        f"while the kernel warm-up ran: {_shown(unsafe[0])}")
+
+
+def _threads_at_exit(r: dict) -> list[str]:
+    """The threads alive when the entry point returned, as CHILD printed them; none where the
+    process left at once (``warm.exit_now``), never finalising."""
+    last = [ln for ln in r["stdout"].splitlines() if ln.startswith("threads: ")]
+    return last[-1].removeprefix("threads: ").split(",") if last else []
 
 
 # -- bad inputs: one line, exit 2, and no compile started ------------------------------------
