@@ -10,11 +10,12 @@ from typing import Annotated
 
 import typer
 
-from swarmcli.cli.options import reports_errors
+from swarmcli.cli.options import Goal, reports_errors
 from swarmcli.errors import TrackError
 
 IMAGE = "Image"
 SCALE = "Scale and time"
+VESSELS = "Vessels on video"
 
 
 def _roi(text: str | None) -> tuple[int, int, int, int] | None:
@@ -92,6 +93,12 @@ def track(
     end: Annotated[float | None, typer.Option(
         help="seconds [default: the last frame with particles]", rich_help_panel=SCALE,
         show_default=False)] = None,
+    network: Annotated[str | None, typer.Option(
+        "--network", help="tree5, straight, y or a network file (JSON) that --register "
+        "places on the video: each frame's share of the particles in each vessel and "
+        "outlet, and the goal's share at the end", rich_help_panel=VESSELS,
+        show_default=False)] = None,
+    goal: Goal = None,
     plot: Annotated[Path | None, typer.Option(
         help="a preview PNG: first and last frame, the threshold, the track",
         show_default=False)] = None,
@@ -113,7 +120,8 @@ def track(
     if video.suffix.lower() == ".csv":
         _batch(video, output, options, force, workers, plot,
                {"mm_per_px": mm_per_px, "scale_bar": scale_bar, "register": register,
-                "register_model": register_model, "fps": fps})
+                "register_model": register_model, "fps": fps, "network": network,
+                "goal": goal})
         return
     if workers is not None:
         raise TrackError("--workers is for a table of videos; one video is tracked in one "
@@ -137,7 +145,7 @@ def track(
                 sys.stderr.flush()
     _, info = track_video(video, output, options, mm_per_px=mm_per_px, scale_bar=scale_bar,
                           register=register, register_model=register_model, fps=fps,
-                          plot=plot, progress=progress)
+                          plot=plot, progress=progress, network=network, goal=goal)
     if progress is not None:
         sys.stderr.write("\n")
     if as_json:
@@ -154,7 +162,17 @@ def track(
         typer.echo(f"  line fit: {info['fit_speed_mm_s']:.4f} mm/s (SE "
                    f"{info['fit_speed_se_mm_s']:.2g}, r^2 {info['fit_r2']:.4f}), "
                    f"{fit:.3f} s per mm")
+    shares = info.get("shares")
+    if shares:
+        typer.echo(f"  {shares['network']}: {_pct(shares['success_percent'])} of the "
+                   f"particles' weight at the goal {shares['goal']} at {shares['at_s']:.2f} s; "
+                   "outlets " + ", ".join(f"{k} {_pct(v)}" for k, v in
+                                          shares["outlets_percent"].items()))
     typer.echo(f"  log: {output}" + (f"; preview: {plot}" if plot else ""))
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}%"
 
 
 def _batch(table: Path, folder: Path, options, force: bool, workers: int | None,

@@ -28,7 +28,7 @@ REQUIRED = ("video", "field_mT", "gradient_mT_per_m")
 PER_VIDEO = ("mm_per_px", "fps")
 SUMMARY_COLUMNS = ("frames", "fps", "detected_frames", "start_s", "end_s", "distance_mm",
                    "duration_s", "speed_mm_s", "time_per_mm_s", "fit_speed_mm_s",
-                   "fit_time_per_mm_s", "fit_r2", "fit_speed_se_mm_s")
+                   "fit_time_per_mm_s", "fit_r2", "fit_speed_se_mm_s", "success_percent")
 TRACKS = "tracks.csv"
 FIG6 = "fig6.csv"  # swarm validate --experiment's table of the same tests
 MAX_ROWS = 10_000
@@ -104,8 +104,12 @@ def _track_one(row: Row, out: Path, options: TrackOptions, scale: dict) -> dict:
     """In a worker: one row tracked into its log; its summary, or its error."""
     from swarmcli.experiment.run import track_video
 
-    kw = dict(scale)  # mm_per_px, scale_bar, register, register_model, fps
+    kw = dict(scale)  # mm_per_px, scale_bar, register, register_model, fps, network, goal
     if row.mm_per_px is not None:
+        if kw.get("network") is not None:
+            return {"row": row.number, "log": "", "error": (
+                f"row {row.number}: mm_per_px {row.mm_per_px:g} replaces --register, which "
+                "--network needs; leave mm_per_px empty for a registered video")}
         kw.update(mm_per_px=row.mm_per_px, scale_bar=None, register=None)
     if row.fps is not None:
         kw["fps"] = row.fps

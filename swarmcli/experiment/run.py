@@ -16,18 +16,38 @@ def track_video(video: str | Path, out: Path, options: TrackOptions, *,
                 mm_per_px: float | None = None, scale_bar: str | None = None,
                 register: str | None = None, register_model: str | None = None,
                 fps: float | None = None, plot: Path | None = None,
-                progress: Callable[[int, int | None], None] | None = None
+                progress: Callable[[int, int | None], None] | None = None,
+                network: str | None = None, goal: str | None = None
                 ) -> tuple[Track, dict]:
     """Track ``video`` into the experiment log ``out`` (and the preview ``plot``); returns the
-    track and its summary. Nothing is written when any step fails."""
+    track and its summary. With ``network`` (a shipped name or a network file, registered by
+    ``register``), each frame's shares of the vessels and outlets too. Nothing is written
+    when any step fails."""
     from swarmcli import __version__
     from swarmcli.replay.experiment import sha256_of, write_experiment
 
+    net = None
+    if network is not None:
+        from swarmcli.core.network.vessels import load_network
+        from swarmcli.errors import TrackError
+
+        if register is None:
+            raise TrackError(f"--network {network} needs --register COL,ROW:X,Y;... (the "
+                             "video's pixels to the network's mm); a plain scale does not "
+                             "place the vessels")
+        net = load_network(network)
+        if goal is not None:
+            net.check_goal(goal)
+    elif goal is not None:
+        from swarmcli.errors import TrackError
+
+        raise TrackError(f"--goal {goal} needs --network: the outlets are the network's")
     frames = open_frames(video, fps)
     px = scales.choose(frames.height, mm_per_px, scale_bar, register, register_model)
     total = frames.estimated_count
     tr = track(frames, px, options,
-               None if progress is None else (lambda k: progress(k + 1, total)))
+               None if progress is None else (lambda k: progress(k + 1, total)),
+               network=net, goal=goal)
     info = summary(tr)
     attrs = {
         "swarm_version": __version__,
@@ -42,6 +62,9 @@ def track_video(video: str | Path, out: Path, options: TrackOptions, *,
               "area": tr.area_mm2, "spread": tr.spread_mm, "orientation": tr.orientation_deg,
               "blobs": tr.blobs, "detected": tr.detected, "threshold": tr.threshold,
               "noise": tr.noise}
+    if tr.vessels is not None:
+        arrays.update(vessel_share=tr.vessel_share, outlet_share=tr.outlet_share)
+        attrs["network"] = {**tr.vessels.describe(), "text": tr.vessels.network.text}
     images = {name: None if a is None else np.asarray(a, np.float32) / 255  # grey 0-1
               for name, a in (("background", tr.background), ("first", tr.first_image),
                               ("last", tr.last_image))}

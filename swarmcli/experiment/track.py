@@ -36,12 +36,17 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarmcli.device.camera import Frames
 from swarmcli.errors import TrackError
 from swarmcli.experiment.scale import PixelScale
+
+if TYPE_CHECKING:
+    from swarmcli.core.network.vessels import Network
+    from swarmcli.experiment.regions import VesselMap
 
 NOISE_SIGMAS = 4.0  # a threshold below this many noise deviations detects nothing
 MIN_NOISE = 0.5  # grey levels: the noise assumed at least (an 8-bit frame's rounding)
@@ -101,6 +106,9 @@ class Track:
     background: np.ndarray | None = None  # grey levels of 255, of the region
     first_image: np.ndarray | None = None
     last_image: np.ndarray | None = None
+    vessels: VesselMap | None = None  # the registered network's pixel labels, when given
+    vessel_share: np.ndarray | None = None  # (n, V) of each frame's weight; NaN: none seen
+    outlet_share: np.ndarray | None = None  # (n, O): in each outlet's end region
 
 
 def _region(frames: Frames, roi: tuple[int, int, int, int] | None) -> tuple[int, int, int, int]:
@@ -216,8 +224,11 @@ def _otsu_q(cq: np.ndarray, q: int) -> float:
 
 
 def track(frames: Frames, scale: PixelScale, options: TrackOptions,
-          progress: Callable[[int], None] | None = None) -> Track:
-    """Track every frame of ``frames`` between the options' start and end (see the module)."""
+          progress: Callable[[int], None] | None = None,
+          network: Network | None = None, goal: str | None = None) -> Track:
+    """Track every frame of ``frames`` between the options' start and end (see the module);
+    with a ``network`` (the registration's: ``scale`` maps pixels to its mm), each frame's
+    share of the weight in each vessel and each outlet's end region (experiment.regions)."""
     from scipy import ndimage
 
     try:
@@ -243,6 +254,11 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         inside = _image(o.mask, frames, "--mask")[y0:y1, x0:x1] > 127.5
         if not inside.any():
             raise TrackError(f"--mask {o.mask}: no pixel inside (white marks the region)")
+    vessels = None
+    if network is not None:
+        from swarmcli.experiment.regions import vessel_map
+
+        vessels = vessel_map(network, scale, (x0, y0, x1, y1), goal)
     bg = np.ascontiguousarray(background_of(frames, o.background, o.dark)[y0:y1, x0:x1])
     bgq = np.rint(bg * Q).astype(np.int16)  # the contrast is worked in steps of 1/Q level
     flat = (255.0 / np.maximum(bg, 1.0)).astype(np.float32) if o.flat_field else None
@@ -251,7 +267,8 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
     first = int(round(numeric_start * frames.fps)) if numeric_start is not None else 0
     last = int(math.floor(o.end_s * frames.fps)) if o.end_s is not None else None
     structure = np.ones((3, 3), bool)
-    out: dict[str, list] = {k: [] for k in ("t", "c", "a", "s", "b", "th", "n", "d")}
+    out: dict[str, list] = {k: [] for k in ("t", "c", "a", "s", "b", "th", "n", "d", "vs",
+                                             "os")}
     masks: list[np.ndarray] = []
     first_image = last_image = None
     whole = 0
@@ -317,6 +334,10 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         out["n"].append(noise / 255.0)
         wts = c.ravel()[idx] / float(Q) if n_blobs else None
         total = float(wts.sum()) if wts is not None else 0.0
+        if vessels is not None:
+            vs, os_ = vessels.shares(idx, wts if wts is not None else np.zeros(0))
+            out["vs"].append(vs)
+            out["os"].append(os_)
         if wts is None or total <= 0:
             out["d"].append(False)
             for key, v in (("c", (math.nan, math.nan)), ("a", 0.0), ("s", (math.nan,) * 3),
@@ -378,7 +399,9 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
                  np.array(out["b"], np.int32), np.array(out["th"]), np.array(out["n"]),
                  detected_arr, first, start, end,
                  np.stack(masks) if masks else None, (x0, y0, x1, y1),
-                 bg, first_image, last_image)
+                 bg, first_image, last_image, vessels,
+                 np.array(out["vs"]) if vessels is not None else None,
+                 np.array(out["os"]) if vessels is not None else None)
 
 
 def _jacobian(scale: PixelScale, col: float, row: float) -> np.ndarray:
@@ -454,4 +477,16 @@ def summary(tr: Track) -> dict:
         "speed_mm_s": distance / duration if duration > 0 else None,
         "time_per_mm_s": duration / distance if distance > 0 else None,
         **fit,
+        **_shares(tr, e),
     }
+
+
+def _shares(tr: Track, row: int) -> dict:
+    """With a registered network: the success figure and the shares at ``row`` (the end)."""
+    if tr.vessels is None or tr.vessel_share is None or tr.outlet_share is None:
+        return {}
+    from swarmcli.experiment.regions import share_summary
+
+    shares = share_summary(tr.vessels, tr.vessel_share, tr.outlet_share, row,
+                           float(tr.time_s[row]))
+    return {"success_percent": shares["success_percent"], "shares": shares}

@@ -6,7 +6,9 @@ per tracked video frame in ``/frames``: ``time`` (s, the video's own clock), ``c
 (mm, y up; NaN where nothing was detected), ``centroid_px`` (col, row), ``area`` (mm^2),
 ``spread`` (major and minor axis as standard deviations, mm), ``orientation`` (degrees of the
 major axis from +x, counterclockwise), ``blobs``, ``detected``, ``threshold`` and ``noise``
-(contrast, 0-1 of the grey range); optionally ``/masks`` (uint8, one region-sized image per
+(contrast, 0-1 of the grey range), and for a video registered to a network ``vessel_share``
+and ``outlet_share`` (of each frame's weight, per vessel and outlet end region; the
+``network`` attribute names them); optionally ``/masks`` (uint8, one region-sized image per
 frame, gzip) with the region's corner as attribute; ``/images`` the background and the first
 and last frames (for previews). Root attributes: the video's name, path, size, frame count,
 rate, codec and SHA-256, every tracking option and the scale (JSON), and the summary (JSON).
@@ -32,6 +34,9 @@ EXPERIMENT_VERSION = 2
 KIND = "experiment"
 FRAME_FIELDS = ("time", "centroid", "centroid_px", "area", "spread", "orientation", "blobs",
                 "detected", "threshold", "noise")
+# written only for a video registered to a network (swarm track --network); a log without
+# them (any log before them) reads as before
+SHARE_FIELDS = ("vessel_share", "outlet_share")
 
 
 def sha256_of(path: Path, chunk: int = 1 << 20) -> str:
@@ -65,7 +70,7 @@ def write_experiment(path: Path, frames: dict[str, np.ndarray], attrs: dict[str,
         for k, v in attrs.items():
             f.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
         g = f.create_group("frames")
-        for name in FRAME_FIELDS:
+        for name in (*FRAME_FIELDS, *(k for k in SHARE_FIELDS if k in frames)):
             a = np.asarray(frames[name])
             if a.dtype == bool:
                 a = a.astype(np.uint8)
@@ -95,6 +100,23 @@ class Experiment:
     @property
     def summary(self) -> dict:
         return self.attrs.get("summary", {})
+
+    @property
+    def network(self) -> dict | None:
+        """The registered network's description (name, goal, vessel and outlet names, the
+        end regions), or None for a log without one."""
+        return self.attrs.get("network")
+
+    def shares(self) -> dict[str, dict[str, np.ndarray]] | None:
+        """Per frame, the share (0-1) of the weight in each outlet's end region and in each
+        vessel, by name (``{"outlets": {name: (n,)}, "vessels": {...}}``), or None."""
+        net = self.network
+        if net is None or not all(k in self.frames for k in SHARE_FIELDS):
+            return None
+        return {"outlets": dict(zip(net["outlets"], self.frames["outlet_share"].T,
+                                    strict=True)),
+                "vessels": dict(zip(net["vessels"], self.frames["vessel_share"].T,
+                                    strict=True))}
 
 
 def is_experiment(path: str | Path) -> bool:
@@ -147,7 +169,8 @@ def read_experiment(path: str | Path, masks: bool = False, images: bool = True) 
                 except ValueError:
                     pass
             attrs[k] = v.item() if isinstance(v, np.generic) else v
-        frames = {k: np.asarray(f["frames"][k]) for k in FRAME_FIELDS if k in f["frames"]}
+        frames = {k: np.asarray(f["frames"][k]) for k in (*FRAME_FIELDS, *SHARE_FIELDS)
+                  if k in f["frames"]}
         stills = ({k: np.asarray(v) for k, v in f["images"].items()}
                   if images and "images" in f else {})
         if masks and "masks" in f:
@@ -171,7 +194,20 @@ def describe(path: str | Path) -> dict:
         "detected_frames": int(np.count_nonzero(fr["detected"])),
         "masks": exp.has_masks, "tracking": a.get("tracking"), "scale": a.get("scale"),
         "summary": exp.summary,
+        **({"network": _network_info(exp)} if exp.network is not None else {}),
     }
+
+
+def _network_info(exp: Experiment) -> dict:
+    """``swarm info``'s network part: the registered network, the goal and the end shares."""
+    net = dict(exp.network or {})
+    s = exp.summary.get("shares") or {}
+    return {"name": net.get("name"), "source": net.get("source"), "goal": net.get("goal"),
+            "end_region": net.get("end_region"), "vessels": net.get("vessels"),
+            "outlets": net.get("outlets"), "success_percent": s.get("success_percent"),
+            "at_s": s.get("at_s"), "outlets_percent": s.get("outlets_percent"),
+            "vessels_percent": s.get("vessels_percent"),
+            "in_network_percent": s.get("in_network_percent")}
 
 
 def text(d: dict) -> str:
@@ -195,6 +231,18 @@ def text(d: dict) -> str:
                      f"{s['end_s']:.2f} s: " + (f"{tpm:.3f} s per mm" if tpm else "none")
                      + (f"; line fit {s['fit_time_per_mm_s']:.3f} s per mm (r^2 "
                         f"{s['fit_r2']:.4f})" if s.get("fit_time_per_mm_s") else ""))
+    net = d.get("network")
+    if net:
+        def pct(v) -> str:
+            return "-" if v is None else f"{v:.1f}%"
+
+        lines.append(f"  network: {net['name']}, goal {net['goal']}: {pct(net['success_percent'])}"
+                     f" of the particles' weight at the goal at {net['at_s'] or 0:.2f} s")
+        lines.append("  outlets: " + ", ".join(f"{k} {pct(v)}" for k, v in
+                                               (net["outlets_percent"] or {}).items()))
+        lines.append("  vessels: " + ", ".join(f"{k} {pct(v)}" for k, v in
+                                               (net["vessels_percent"] or {}).items())
+                     + f"; in the network {pct(net['in_network_percent'])}")
     return "\n".join(lines)
 
 
@@ -204,12 +252,19 @@ COLUMNS = ("time_s", "centroid_x_mm", "centroid_y_mm", "area_mm2", "spread_major
            "centroid_row_px", "threshold", "noise")
 
 
-def _columns(fr: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    return dict(zip(COLUMNS, (
+def _columns(fr: dict[str, np.ndarray], net: dict | None = None) -> dict[str, np.ndarray]:
+    """The export's columns: COLUMNS, then with a registered network each outlet's and
+    vessel's share (``outlet_share_NAME``, ``vessel_share_NAME``, 0-1)."""
+    cols = dict(zip(COLUMNS, (
         fr["time"], fr["centroid"][:, 0], fr["centroid"][:, 1], fr["area"], fr["spread"][:, 0],
         fr["spread"][:, 1], fr["orientation"], fr["blobs"], fr["detected"],
         fr["centroid_px"][:, 0], fr["centroid_px"][:, 1], fr["threshold"], fr["noise"]),
         strict=True))
+    if net is not None and all(k in fr for k in SHARE_FIELDS):
+        for kind, names in (("outlet", net["outlets"]), ("vessel", net["vessels"])):
+            for k, name in enumerate(names):
+                cols[f"{kind}_share_{name}"] = fr[f"{kind}_share"][:, k]
+    return cols
 
 
 def export_experiment(path: str | Path, kind: str, out: Path, every: int = 1
@@ -219,7 +274,7 @@ def export_experiment(path: str | Path, kind: str, out: Path, every: int = 1
     from swarmcli.fileio import atomic_path, write_atomic
 
     exp = read_experiment(path, images=False)
-    cols = {k: v[::every] for k, v in _columns(exp.frames).items()}
+    cols = {k: v[::every] for k, v in _columns(exp.frames, exp.network).items()}
     meta = json.dumps({"attributes": exp.attrs, "summary": exp.summary}, indent=1,
                       allow_nan=False, default=str)
     if kind == "npz":
@@ -227,7 +282,7 @@ def export_experiment(path: str | Path, kind: str, out: Path, every: int = 1
             np.savez_compressed(fh, **cols, meta=np.array(meta))
         return [out.name]
     out.mkdir(exist_ok=True)
-    rows = [",".join(COLUMNS)]
+    rows = [",".join(cols)]
     for i in range(len(cols["time_s"])):
         rows.append(",".join("" if v.dtype.kind == "f" and not np.isfinite(v[i])
                              else (f"{v[i]:.9g}" if v.dtype.kind == "f" else str(int(v[i])))

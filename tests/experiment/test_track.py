@@ -90,7 +90,7 @@ def test_the_command_writes_an_experiment_log_and_a_preview(filmed, tmp_path, ca
     assert exp.summary == info
     assert exp.frames["centroid"].shape == (60, 2) and exp.frames["masks"].shape == (60, 240, 320)
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # swarm info and export read it; the session-only commands refuse it by its version
+    # swarm info, export and check read it
     with pytest.raises(SystemExit) as done:
         main(["info", str(out), "--json"])
     assert done.value.code == 0
@@ -104,10 +104,9 @@ def test_the_command_writes_an_experiment_log_and_a_preview(filmed, tmp_path, ca
     assert rows[0].startswith("time_s,centroid_x_mm,centroid_y_mm,area_mm2,") and len(rows) == 61
     first = dict(zip(rows[0].split(","), rows[1].split(","), strict=True))
     assert float(first["centroid_x_mm"]) == pytest.approx(exp.frames["centroid"][0, 0])
-    with pytest.raises(SystemExit) as done:
+    with pytest.raises(SystemExit) as done:  # swarm check reads experiment logs too
         main(["check", str(out)])
-    assert done.value.code == 2
-    assert "format version 2" in capsys.readouterr().err
+    assert done.value.code == 0, capsys.readouterr().err
 
 
 def test_a_registration_maps_pixels_to_the_network():
