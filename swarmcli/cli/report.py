@@ -19,7 +19,8 @@ FIGURE = "Figure"
 @reports_errors
 def report(
     paths: Annotated[list[Path], typer.Argument(
-        help="sweep folders (swarm sweep --out) or session logs (.h5), not both",
+        help="sweep folders (swarm sweep --out), session logs (.h5) or experiment logs "
+        "(swarm track), one kind at a time",
         show_default=False)],
     out: Annotated[Path, typer.Option(
         "--out", "-o", help="the figure to write: .png, .svg or .pdf", show_default=False)],
@@ -27,7 +28,8 @@ def report(
         "--kind", help="success (against --x, one line per --group) | outlets | density | "
         "input | time-to-goal | learning | overview | sensitivity (a tornado chart of swarm "
         "sensitivity) [default: success for sweeps, overview (density, outlets, input, time "
-        "to goal) for logs]", rich_help_panel=FIGURE,
+        "to goal) for logs]; experiment logs: overview (default), track, distance, area, "
+        "spread", rich_help_panel=FIGURE,
         show_default=False)] = None,
     x: Annotated[str | None, typer.Option(
         "--x", help="the parameter on the x axis (flow, gradient-limit, field, ...) "
@@ -81,12 +83,40 @@ def report(
 
     from swarmcli.plots.report import draw, save
     from swarmcli.report import make_report
+    from swarmcli.report.collect import EXPERIMENT, input_kind
 
+    if input_kind(list(paths)) == EXPERIMENT:
+        _experiment(list(paths), out, kind, where, table,
+                    {"--x": x, "--group": group, "--by": by, "--paper": paper})
+        return
     result = make_report(list(paths), kind=kind, x=x, group=group, by=by, paper=paper)
     save(draw(result), out)
     what = ", ".join(p.kind for p in result.panels)
     typer.echo(f"report: {result.kind} ({what}) of {result.trials} trials from "
                f"{len(result.sources)} input(s) -> {out}")
+    if where is not None:
+        assert table is not None
+        write_table(result, where, table)
+        typer.echo(f"report: numbers -> {where}")
+
+
+def _experiment(paths: list[Path], out: Path, kind: str | None, where: Path | None,
+                table: str | None, session_options: dict) -> None:
+    """The figure (and table) of experiment logs (``report/experiment.py``)."""
+    from swarmcli.plots.experiment import draw
+    from swarmcli.plots.report import save
+    from swarmcli.report.experiment import experiment_report
+    from swarmcli.report.tables import write_table
+
+    given = [name for name, v in session_options.items() if v is not None]
+    if given:
+        raise ParameterError(f"{', '.join(given)}: for sweeps and session logs; a report of "
+                             "experiment logs takes --kind, --table, --table-out and --force")
+    result = experiment_report(paths, kind)
+    save(draw(result), out)
+    frames = len(result.panels[0].rows)  # one row per frame with particles, in every panel
+    typer.echo(f"report: experiment {result.kind} ({', '.join(p.kind for p in result.panels)})"
+               f" of {result.trials} experiment log(s), {frames} frames with particles -> {out}")
     if where is not None:
         assert table is not None
         write_table(result, where, table)

@@ -4,7 +4,8 @@ A sweep folder (schemas/sweep-v1.md) gives one row per line of its summary.csv, 
 settings of the manifest (``fixed``) and the point's values; a session log
 (schemas/log-v1.md) gives one row per trial in it, with its ``parameters``, network, start,
 goal, flow model, input, participant and trial label. Settings keep the CLI's units (m/s, mT,
-mT/m, s). A report takes sweep folders or session logs, not both.
+mT/m, s). A report takes sweep folders or session logs, not both; ``input_kind`` also
+recognises experiment logs (schemas/log-v2.md), which ``report/experiment.py`` reads.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from swarmcli.errors import LogFileError, ParameterError
 from swarmcli.fileio import is_hdf5
 from swarmcli.sweep import outputs
 
-SWEEP, LOG = "sweep", "log"
+SWEEP, LOG, EXPERIMENT = "sweep", "log", "experiment"  # experiment logs: report/experiment.py
+WHAT = {SWEEP: "sweep folders", LOG: "session logs", EXPERIMENT: "experiment logs"}
 
 
 @dataclass(frozen=True)
@@ -124,10 +126,11 @@ def input_kind(paths: list[str | Path]) -> str:
     kinds = [(Path(p), _kind(Path(p))) for p in paths]
     found = {k for _, k in kinds}
     if len(found) > 1:
-        sweep = next(p for p, k in kinds if k == SWEEP)
-        log = next(p for p, k in kinds if k == LOG)
-        raise ParameterError(f"cannot mix sweep folders ({sweep}) and session logs ({log}) "
-                             "in one report; allowed: sweep folders only, or session logs only")
+        a, b = [next((p, k) for p, k in kinds if k == kind)
+                for kind in (SWEEP, LOG, EXPERIMENT) if kind in found][:2]
+        raise ParameterError(f"cannot mix {WHAT[a[1]]} ({a[0]}) and {WHAT[b[1]]} ({b[0]}) "
+                             f"in one report; allowed: {WHAT[a[1]]} only, or {WHAT[b[1]]} "
+                             "only")
     return found.pop()
 
 
@@ -159,7 +162,9 @@ def _kind(path: Path) -> str:
     if not is_hdf5(path):
         raise ParameterError(f"{path} is neither a sweep folder nor a session log (not "
                              "HDF5); allowed: a folder made by swarm sweep, or a .h5 log")
-    return LOG
+    from swarmcli.replay.experiment import is_experiment
+
+    return EXPERIMENT if is_experiment(path) else LOG
 
 
 # -- sweeps ---------------------------------------------------------------------------------
