@@ -15,6 +15,7 @@ import typer
 
 from swarmcli import __version__
 from swarmcli.cli import network_import  # noqa: F401  (registers swarm network from-*)
+from swarmcli.cli.compare import compare
 from swarmcli.cli.device import device_app
 from swarmcli.cli.flow import flow_app
 from swarmcli.cli.logs import check, export, info, recover
@@ -67,6 +68,7 @@ app.command(rich_help_panel="Analysis")(replay)
 app.command(rich_help_panel="Analysis")(report)
 app.command(rich_help_panel="Analysis")(validate)
 app.command(rich_help_panel="Experiments")(track)
+app.command(rich_help_panel="Experiments")(compare)
 app.command(rich_help_panel="Studies")(warmup)
 app.add_typer(device_app, rich_help_panel="Device")
 

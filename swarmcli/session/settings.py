@@ -70,23 +70,10 @@ class SeededStart:
         """Refuse a network this start does not belong to: an unregistered log with a network
         not imported from a picture at the log's scale, or a start whose particles lie mostly
         outside the network's lumen (``MIN_INSIDE_SHARE``: a registration gone wrong)."""
-        import json
-        import re
-
         import shapely
 
         if self.frame_mm_per_px is not None:
-            text = json.loads(network.text).get("description") or ""
-            m = re.search(r"swarm network from-image from .* \(([-+.\deE]+) um per pixel",
-                          str(text))
-            um = f"{self.frame_mm_per_px * 1000:g}"
-            if m is None or m[1] != um:
-                raise ParameterError(
-                    f"--start-from {self.label}: the log is not registered (mm from the video "
-                    f"frame's corner, {um} um per pixel) and network {network.name!r} was not "
-                    f"made by swarm network from-image at {um} um per pixel; allowed: a log "
-                    "tracked with --register onto the network's mm, or a network made from a "
-                    "whole frame of the same video")
+            check_shared_frame(f"--start-from {self.label}", self.frame_mm_per_px, network)
         pts = self.candidates(np.random.default_rng(0), SEED_CHECK)
         share = float(np.mean(shapely.contains_xy(network.polygon, pts[:, 0], pts[:, 1])))
         if share < MIN_INSIDE_SHARE:
@@ -118,6 +105,26 @@ class SeededStart:
         raise ParameterError(f"--start-from {self.label}: too few positions fall inside the "
                              "network's lumen; allowed: a frame whose particles lie in the "
                              "vessels of a registered network")
+
+
+def check_shared_frame(what: str, mm_per_px: float, network) -> None:
+    """Refuse an unregistered experiment log (mm from the video frame's bottom-left corner at
+    ``mm_per_px``) with a network that does not share its frame: one not made by ``swarm
+    network from-image`` at the same scale (its description says how it was made; the
+    picture must be a whole frame of the same video, which from-image maps as the tracker
+    does: pixel centres at (col + 0.5, height - row - 0.5) times the scale)."""
+    import json
+    import re
+
+    text = json.loads(network.text).get("description") or ""
+    m = re.search(r"swarm network from-image from .* \(([-+.\deE]+) um per pixel", str(text))
+    um = f"{mm_per_px * 1000:g}"
+    if m is None or m[1] != um:
+        raise ParameterError(
+            f"{what}: the experiment log is not registered (mm from the video frame's corner, "
+            f"{um} um per pixel) and network {network.name!r} was not made by swarm network "
+            f"from-image at {um} um per pixel; allowed: a log tracked with --register onto the "
+            "network's mm, or a network made from a whole frame of the same video")
 
 
 def known_keys() -> tuple[str, ...]:
