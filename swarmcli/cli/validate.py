@@ -41,8 +41,16 @@ def validate(
         "--experiment", help="measured times: CSV with columns field_mT,gradient_mT_per_m,"
         "seconds and optionally sd (seconds empty or nan: the particles did not move)",
         show_default=False)] = None,
+    experiments: Annotated[Path | None, typer.Option(
+        "--experiments", help="tracked videos: the tidy table of swarm track TABLE.csv -o DIR "
+        "(DIR/tracks.csv) or DIR itself; per field and gradient the mean and SD over the "
+        "repeats", show_default=False, metavar="TABLE")] = None,
+    measure: Annotated[str, typer.Option(
+        "--measure", help="which tracked time per mm --experiments takes: paper (centres of "
+        "mass of the start and end frames) | fit (the line fit of distance against time)")
+    ] = "paper",
     fit: Annotated[str | None, typer.Option(
-        "--fit", help="calibrate one parameter to the experiment by least squares on the log "
+        "--fit", help="calibrate one parameter to the experiment(s) by least squares on the log "
         "of the times: chain-length | particle-diameter | particle-density | viscosity | "
         "magnetization | saturation | floor-friction | aggregate-diameter | aggregate-fraction",
         show_default=False, metavar="PARAM")] = None,
@@ -84,7 +92,8 @@ def validate(
     The engine runs each field and gradient in a straight channel 6 mm wide with zero flow,
     the chains starting in a 0.8 mm square; the time at which their centre of mass has moved
     the distance is set beside distance / drift speed. With --experiment, each measured
-    point's deviation |sim - exp| / exp and the means per field, beside the paper's.
+    point's deviation |sim - exp| / exp and the means per field, beside the paper's; with
+    --experiments the same from the lab's tracked videos, averaged over repeats.
     """
     from swarmcli.core.model.params import Params
     from swarmcli.errors import ParameterError
@@ -109,8 +118,14 @@ def validate(
     if not (math.isfinite(distance) and 0 < distance <= 3.0):
         raise ParameterError(f"--distance {distance:g} mm; allowed: > 0 and <= 3 mm (the "
                              "free-space channel)")
-    if fit is not None and experiment is None:
-        raise ParameterError("--fit needs --experiment FILE.csv: the times to fit to")
+    if experiment is not None and experiments is not None:
+        raise ParameterError("--experiment and --experiments given together; allowed: one of "
+                             "them (a table of times, or the tracked videos)")
+    if measure != "paper" and experiments is None:
+        raise ParameterError(f"--measure {measure} is for --experiments (tracked videos)")
+    if fit is not None and experiment is None and experiments is None:
+        raise ParameterError("--fit needs --experiment FILE.csv or --experiments TABLE: the "
+                             "times to fit to")
     if fit is not None and fit not in v.FIT_KEYS:
         raise ParameterError(f"--fit {fit!r} is not a parameter that can be fitted; allowed: "
                              f"{', '.join(v.FIT_KEYS)}")
@@ -118,7 +133,13 @@ def validate(
         raise ParameterError(f"--fields {fields!r} and --gradients {gradients!r} give "
                              f"{len(bs) * len(gs):,} points; allowed: at most "
                              f"{v.MAX_POINTS:,} (each is an engine run)")
-    inputs = (experiment, (physics or {}).get("chain_table"))
+    tracked = None
+    if experiments is not None:
+        from swarmcli.report.tracked import read_tracked, table_path
+
+        experiments = table_path(experiments)
+        tracked = read_tracked(experiments, measure)
+    inputs = (experiment, experiments, (physics or {}).get("chain_table"))
     if table is not None:
         from swarmcli.fileio import check_new_output, refuse_hdf5_as_output, refuse_input_as_output
 
@@ -130,7 +151,8 @@ def validate(
         check_new_output(table, "--table", kind="a CSV file", force=force)
     if plot is not None:
         check_figure_output(plot, force, inputs)
-    measured = v.read_experiment(experiment) if experiment is not None else []
+    measured = (v.read_experiment(experiment) if experiment is not None
+                else tracked.points if tracked is not None else [])
     extra = [(m.field_mT, m.gradient_mT_per_m) for m in measured]
     space = v.free_space(base.grid_spacing_m)
     distance_m = distance * 1e-3
@@ -147,6 +169,8 @@ def validate(
 
         plot_validation(plot, points, distance, fitted=fitted_points)
     report = _report(v, base, points, measured, distance, result)
+    if tracked is not None:
+        report["experiments"] = tracked.to_dict()
     if as_json:
         typer.echo(json.dumps(report, allow_nan=False))
     else:
@@ -185,6 +209,8 @@ def _text(r: dict) -> str:
              f"{'field':>6} {'gradient':>9} {'engine':>9} {'formula':>9} {'diff':>9} "
              f"{'measured':>9} {'SD':>7} {'deviation':>9}",
              f"{'mT':>6} {'mT/m':>9} {'s':>9} {'s':>9} {'%':>9} {'s':>9} {'s':>7} {'%':>9}"]
+    if r.get("experiments") is not None:  # the videos averaged per setting
+        lines[1] += f" {'n':>3}"
     for p in r["points"]:
         if p["held"]:  # floor friction: neither the engine nor the formula moves them
             row = f"{p['field_mT']:>6g} {p['gradient_mT_per_m']:>9g} {'(held on the floor)':>29}"
@@ -196,8 +222,16 @@ def _text(r: dict) -> str:
         elif p["experiment_s"] is not None:
             sd = "" if p["sd_s"] is None else f"{p['sd_s']:.3f}"
             row += f" {p['experiment_s']:>9.3f} {sd:>7} {p['deviation_percent']:>9.1f}"
+            if p.get("repeats") is not None:
+                row += f" {p['repeats']:>3}"
         lines.append(row)
     lines.append(f"engine against formula: largest difference {r['max_difference_percent']:.2g}%")
+    ex = r.get("experiments")
+    if ex is not None:
+        lines.append(f"measured: {ex['videos'] - ex['failed']} tracked videos of {ex['table']} "
+                     f"({ex['measure']}; {ex['failed']} failed, left out) in "
+                     f"{len(ex['settings'])} settings, the mean and SD over each setting's "
+                     "repeats (last column: videos)")
     paper = r["paper_mean_deviation_percent"]
     if r["mean_deviation_percent"] is not None:
         lines.append("mean deviation |engine - measured| / measured: " + _means(

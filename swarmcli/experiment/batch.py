@@ -179,6 +179,30 @@ def fig6_table(tidy: list[dict]) -> str:
     """The tracked tests as ``swarm validate --experiment``'s CSV: per field and gradient,
     the mean time per mm over its videos (the paper's measure, averaged over its repeats),
     the sample SD and the number of videos; empty seconds where none moved."""
+    lines = ["field_mT,gradient_mT_per_m,seconds,sd,n"]
+    for r in repeats(tidy):
+        lines.append(f"{r.field_mT:g},{r.gradient_mT_per_m:g},{_cell(r.mean_s)},"
+                     f"{_cell(r.sd_s)},{r.moved}")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class Setting:
+    """The repeats of one field and gradient: the mean and sample SD of a measure over the
+    videos in which the swarm moved (None: none moved; SD None below two)."""
+
+    field_mT: float
+    gradient_mT_per_m: float
+    mean_s: float | None
+    sd_s: float | None
+    moved: int  # videos whose swarm moved (their measure is a number)
+    videos: int  # videos tracked at this setting
+    values_s: tuple[float, ...]
+
+
+def repeats(tidy: list[dict], measure: str = "time_per_mm_s") -> list[Setting]:
+    """The tidy rows (failed ones left out) grouped by field and gradient, sorted: the mean and
+    SD of ``measure`` over each group's repeats (the paper averaged 4 tests per setting)."""
     import statistics
 
     groups: dict[tuple[float, float], list[float | None]] = {}
@@ -186,14 +210,14 @@ def fig6_table(tidy: list[dict]) -> str:
         if rec.get("error"):
             continue
         groups.setdefault((rec["field_mT"], rec["gradient_mT_per_m"]), []).append(
-            rec.get("time_per_mm_s"))
-    lines = ["field_mT,gradient_mT_per_m,seconds,sd,n"]
+            rec.get(measure))
+    out = []
     for (b, g), times in sorted(groups.items()):
-        moved = [t for t in times if t is not None]
-        mean = _cell(statistics.fmean(moved)) if moved else ""
-        sd = _cell(statistics.stdev(moved)) if len(moved) > 1 else ""
-        lines.append(f"{b:g},{g:g},{mean},{sd},{len(moved)}")
-    return "\n".join(lines) + "\n"
+        moved = tuple(float(t) for t in times if t is not None)
+        out.append(Setting(b, g, statistics.fmean(moved) if moved else None,
+                           statistics.stdev(moved) if len(moved) > 1 else None, len(moved),
+                           len(times), moved))
+    return out
 
 
 def _cell(v) -> str:

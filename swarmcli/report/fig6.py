@@ -5,9 +5,9 @@ glass slide) with the ``zero`` flow model; the chains start in a 0.8 mm square f
 walls and a uniform gradient pulls them along the channel. The time at which the centre of mass
 has moved the distance (1 mm) is interpolated between major steps (exact for the constant drift
 of free space) and set beside the formula's value, distance / drift speed (design.md 3). An
-experiment CSV (``field_mT,gradient_mT_per_m,seconds[,sd]``) adds measured times and their
-deviations; ``fit_parameter`` calibrates one model parameter to it by least squares on the log
-of the times.
+experiment CSV (``field_mT,gradient_mT_per_m,seconds[,sd]``), or a batch of tracked videos
+(``report.tracked``), adds measured times and their deviations; ``fit_parameter`` calibrates
+one model parameter to them by least squares on the log of the times.
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ class TravelTime:
     formula_s: float
     experiment_s: float | None = None  # None: not measured; nan: the particles did not move
     sd_s: float | None = None
+    repeats: int | None = None  # the measured mean's videos (tracked experiments), if known
 
     @property
     def held(self) -> bool:
@@ -80,7 +81,7 @@ class TravelTime:
                 "held": self.held, "difference_percent": num(self.difference_percent),
                 "experiment_s": num(self.experiment_s), "sd_s": num(self.sd_s),
                 "stationary": self.experiment_s is not None and math.isnan(self.experiment_s),
-                "deviation_percent": self.deviation_percent}
+                "deviation_percent": self.deviation_percent, "repeats": self.repeats}
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,7 @@ class Measured:
     seconds: float  # nan: the particles stayed stationary
     sd: float | None
     line: int
+    repeats: int | None = None  # videos averaged (swarm validate --experiments), if known
 
 
 # -- free space and the measurement ---------------------------------------------------------
@@ -252,7 +254,8 @@ def with_experiment(points: list[TravelTime], experiment: list[Measured]) -> lis
     out = []
     for p in points:
         m = by_key.get((p.field_mT, p.gradient_mT_per_m))
-        out.append(p if m is None else replace(p, experiment_s=m.seconds, sd_s=m.sd))
+        out.append(p if m is None else replace(p, experiment_s=m.seconds, sd_s=m.sd,
+                                               repeats=m.repeats))
     return out
 
 
@@ -387,14 +390,17 @@ TABLE_COLUMNS = ("field_mT", "gradient_mT_per_m", "simulated_s", "formula_s",
 
 def write_table(path: str | Path, points: list[TravelTime], fitted: list[TravelTime] | None = None
                 ) -> None:
-    """The points as CSV (empty cells where there is no measurement); with a fit, the fitted
-    model's times in a last column ``fitted_s``."""
+    """The points as CSV (empty cells where there is no measurement); with tracked repeats a
+    column ``repeats`` (videos averaged); with a fit, the fitted model's times in a last
+    column ``fitted_s``."""
     path = Path(path)
-    rows = [TABLE_COLUMNS + (("fitted_s",) if fitted is not None else ())]
+    columns = TABLE_COLUMNS + (("repeats",) if any(p.repeats is not None for p in points)
+                               else ())
+    rows = [columns + (("fitted_s",) if fitted is not None else ())]
     again = {(p.field_mT, p.gradient_mT_per_m): p.simulated_s for p in fitted or ()}
     for p in points:
         d = p.to_dict()
-        row = ["" if d[c] is None else f"{d[c]:.6g}" for c in TABLE_COLUMNS]
+        row = ["" if d[c] is None else f"{d[c]:.6g}" for c in columns]
         if fitted is not None:
             t = again.get((p.field_mT, p.gradient_mT_per_m))
             row.append("" if t is None else f"{t:.6g}")
