@@ -21,7 +21,8 @@ from swarmcli.errors import EXIT_FAILURE, ParameterError
 
 PLAY = "Playback"
 VERIFY = "Verify"
-LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md)", show_default=False)
+LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md) or experiment log "
+                         "(swarm track, schemas/log-v2.md)", show_default=False)
 
 
 @reports_errors
@@ -63,7 +64,25 @@ def replay(
     Keys: space pause, . one frame (paused), left/right seek 1 s, +/- speed, [ ] previous/next
     event or trial, r from the start, q quit. When stdout is not a terminal, print the log's
     events and summary. --verify re-runs the session and compares it with the recording.
+    An experiment log (swarm track) plays its video's track: the mask, the spread ellipse,
+    the centroid and its track.
     """
+    from swarmcli.replay.experiment import is_experiment
+
+    if is_experiment(log):
+        session_only = [name for name, on in (("--verify", verify), ("--follow", follow),
+                                              ("--flow-field", flow_field is not None),
+                                              ("--no-cache", no_cache)) if on]
+        if session_only:
+            raise ParameterError(f"{', '.join(session_only)}: for session logs; {log} is an "
+                                 "experiment log (a tracked video, written whole: nothing to "
+                                 "re-run or follow)")
+        _check_options(speed, start_at, until)
+        from swarmcli.cli.replay_experiment import replay_experiment
+
+        replay_experiment(log, speed=speed, start_at=start_at, until=until, loop=loop,
+                          start_paused=start_paused, as_json=as_json)
+        return
     if verify:
         given = [name for name, on in (("--speed", speed != 1.0), ("--start-at", start_at),
                                        ("--until", until), ("--loop", loop),

@@ -25,6 +25,8 @@ DOTS_X, DOTS_Y = 2, 4
 # Layer codes of a cell, lowest priority first: a cell shows the highest layer it holds.
 EMPTY, OUTLINE, INPUT, PARTICLES_1, PARTICLES_FEW, PARTICLES_MANY, PARTICLES_DENSE = range(7)
 GOAL, JUNCTION, LABEL, GOAL_LABEL = range(7, 11)
+# The replay of an experiment log (view/experiment.py): its video frame's edge is OUTLINE
+TRACK, MASK, ELLIPSE, START, CENTROID = range(11, 16)
 PARTICLE_LAYERS = (PARTICLES_1, PARTICLES_FEW, PARTICLES_MANY, PARTICLES_DENSE)
 # Chains per cell at which each particle layer starts (1 chain, 2-4, 5-15, 16 or more).
 DENSITY_STEPS = (1, 2, 5, 16)

@@ -14,6 +14,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from rich.console import Console, RenderableType
@@ -38,6 +39,11 @@ CELL_STYLE = {
     cv.JUNCTION: "bold dodger_blue1",
     cv.LABEL: "grey62",
     cv.GOAL_LABEL: "bold green",
+    cv.TRACK: "dodger_blue1",
+    cv.MASK: "yellow",
+    cv.ELLIPSE: "bold magenta",
+    cv.START: "bold cyan",
+    cv.CENTROID: "bold bright_red",
 }
 STATE_STYLE = {"waiting": "bold cyan", "running": "bold green", "paused": "bold yellow",
                "stopped": "bold red", "quitting": "bold magenta"}
@@ -98,6 +104,31 @@ def compose(state: ViewState, width: int, height: int) -> Screen:
     lines.append(_fit(Text(_clean(state.keys_help), style="grey62"), width))
     lines = [_fit(line, width, pad=False) for line in lines[:height]]
     return Screen(lines, pic, (0, 0), side)
+
+
+def render_beside(draw: Callable[[int, int], cv.Canvas],
+                  panel: Sequence[Sequence[Sequence[tuple[str, str]]]], message: str,
+                  keys_help: str, width: int, height: int) -> RenderableType:
+    """A canvas drawn by ``draw(cols, rows)`` with a panel beside it (sections of lines of
+    (text, style) pieces), then the message and the key help: the screen of the replay of an
+    experiment log (``view/experiment.py``)."""
+    width, height = max(int(width), 1), max(int(height), 1)
+    body = max(height - FOOTER_ROWS, 1)
+    side_w = min(max(SIDE_MIN, round(0.3 * width)), SIDE_MAX)
+    pic = draw(max(width - side_w - 1, 1), body)
+    sections = [[Text.assemble(*((_clean(t), s) for t, s in line)) for line in section]
+                for section in panel]
+    rows = [row for section in sections for row in section]
+    if len(rows) + len(sections) - 1 <= body:  # a blank line between sections where they fit
+        rows = [row for k, section in enumerate(sections)
+                for row in ([Text()] if k else []) + section]
+    sep = Text("│", style="grey35")
+    lines = [Text.assemble(_canvas_line(pic, r), sep,
+                           _fit(rows[r] if r < len(rows) else Text(), side_w))
+             for r in range(body)]
+    lines.append(_fit(Text(_clean(message), style="bold"), width))
+    lines.append(_fit(Text(_clean(keys_help), style="grey62"), width))
+    return _join([_fit(line, width, pad=False) for line in lines[:height]])
 
 
 def _needed_cols(vp: cv.Viewport, bounds: tuple[float, float, float, float]) -> int:
@@ -286,10 +317,15 @@ class LiveView:
     period_s = 0.1  # the live loop hands it a state about 10 times a second
 
     def __init__(self, console: Console | None = None, plain_every_s: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic,
+                 screen: Callable[[Any, int, int], RenderableType] | None = None,
+                 line: Callable[[Any], str] | None = None):
         self.console = console if console is not None else Console()
         self.plain_every_s = plain_every_s
         self.clock = clock
+        # what a state looks like: the steer view's by default (view/experiment.py has its own)
+        self._screen = screen if screen is not None else render
+        self._line = line if line is not None else status_line
         self._live: Live | None = None
         self._last_plain: float | None = None
 
@@ -309,17 +345,18 @@ class LiveView:
             self._live = live
         return self
 
-    def update(self, state: ViewState) -> None:
+    def update(self, state: Any) -> None:
+        """Show a ``ViewState`` (or the state its ``screen`` and ``line`` take)."""
         if self._live is not None:
             width, height = self.console.size  # asked every frame: follows resizes
-            self._live.update(render(state, width, height), refresh=True)
+            self._live.update(self._screen(state, width, height), refresh=True)
             return
         if self.is_terminal:  # outside the with block: nothing to draw on
             return
         now = self.clock()
         if self._last_plain is None or now - self._last_plain >= self.plain_every_s:
             self._last_plain = now
-            self.console.file.write(status_line(state) + "\n")
+            self.console.file.write(self._line(state) + "\n")
             self.console.file.flush()
 
     def __exit__(self, *exc) -> None:
