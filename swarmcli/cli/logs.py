@@ -12,7 +12,8 @@ import typer
 from swarmcli.cli.options import reports_errors
 from swarmcli.errors import ParameterError
 
-LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md)", show_default=False)
+LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md) or experiment log "
+                         "(swarm track, schemas/log-v2.md)", show_default=False)
 
 
 @reports_errors
