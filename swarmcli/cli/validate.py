@@ -167,7 +167,10 @@ def validate(
     if plot is not None:
         from swarmcli.plots.validate import plot_validation
 
-        plot_validation(plot, points, distance, fitted=fitted_points)
+        title = "" if tracked is None else (
+            f"time to travel {distance:g} mm: engine in free space, "
+            f"{tracked.videos - tracked.failed} tracked videos (mean and SD)")
+        plot_validation(plot, points, distance, title=title, fitted=fitted_points)
     report = _report(v, base, points, measured, distance, result)
     if tracked is not None:
         report["experiments"] = tracked.to_dict()
@@ -228,10 +231,10 @@ def _text(r: dict) -> str:
     lines.append(f"engine against formula: largest difference {r['max_difference_percent']:.2g}%")
     ex = r.get("experiments")
     if ex is not None:
-        lines.append(f"measured: {ex['videos'] - ex['failed']} tracked videos of {ex['table']} "
-                     f"({ex['measure']}; {ex['failed']} failed, left out) in "
-                     f"{len(ex['settings'])} settings, the mean and SD over each setting's "
-                     "repeats (last column: videos)")
+        failed = f", {ex['failed']} failed and left out" if ex["failed"] else ""
+        lines.append(f"measured: {ex['videos'] - ex['failed']} tracked videos of {ex['table']}"
+                     f"{failed}, in {len(ex['settings'])} settings: the mean and SD of "
+                     f"{ex['measure']} over the n videos of each")
     paper = r["paper_mean_deviation_percent"]
     if r["mean_deviation_percent"] is not None:
         lines.append("mean deviation |engine - measured| / measured: " + _means(

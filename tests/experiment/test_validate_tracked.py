@@ -99,7 +99,8 @@ def test_figure_6_from_tracked_videos_with_a_fit_matches_the_rendered_truth(batc
               "--gradients", "400,800", "--particles", "100", "--measure", "fit"])
     text = capsys.readouterr().out
     assert done.value.code == 0
-    assert "measured: 4 tracked videos of" in text and "(fit_time_per_mm_s;" in text
+    assert "measured: 4 tracked videos of" in text
+    assert "SD of fit_time_per_mm_s over the n videos" in text
     assert "mean deviation |engine - measured| / measured: 3 mT " in text
     assert "(paper 5.9%)" in text
     row = next(line for line in text.splitlines() if line.split()[:2] == ["3", "400"])
