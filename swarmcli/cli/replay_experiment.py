@@ -21,7 +21,8 @@ import numpy as np
 import typer
 
 from swarmcli.errors import LogFileError, ParameterError
-from swarmcli.replay.experiment import Experiment, read_experiment
+from swarmcli.replay.experiment import Experiment
+from swarmcli.replay.experiment_check import read_checked
 from swarmcli.replay.experiment_file import ExperimentFile
 
 
@@ -112,7 +113,7 @@ def replay_experiment(log: Path, *, speed: float, start_at: float | None, until:
     """The command: play on a terminal, else print the marks and the summary."""
     from swarmcli.view.terminal import console as make_console
 
-    exp = read_experiment(log, images=False)
+    exp = read_checked(log)
     t = exp.frames["time"]
     if len(t) == 0:
         raise LogFileError(f"{log}: the experiment log has no frames to play")

@@ -385,3 +385,33 @@ def video_check(log: Path, a: dict, p: list[str]) -> dict:
     looked = ", ".join(str(q) for q in places) or "no name or path recorded"
     out["text"] = f"{name} not found (looked at {looked}): its SHA-256 is not checked"
     return out
+
+
+def read_checked(path: str | Path) -> exp.Experiment:
+    """``read_experiment`` (no images) for the commands that use the frames (replay,
+    report): a log whose frames or summary they would trip over is one LogFileError line
+    that sends to ``swarm check``, not a traceback."""
+    try:
+        e = exp.read_experiment(path, images=False)
+    except (KeyError, OSError, RuntimeError, ValueError) as err:
+        raise LogFileError(f"{path}: the experiment log cannot be read ({err}); swarm check "
+                           f"{path} says what is wrong") from None
+    problems: list[str] = []
+    for name, (kinds, shape) in FRAMES.items():
+        a = e.frames.get(name)
+        if a is None or a.dtype.kind not in kinds or a.shape[1:] != shape:
+            problems.append(f"/frames/{name}")
+    lengths = {len(a) for a in e.frames.values()}
+    s = e.summary
+    if not problems and (len(lengths) != 1 or lengths == {0}):
+        problems.append("frame datasets of one length")
+    if not isinstance(s, dict) or not all(isinstance(s.get(k), float | int)
+                                          for k in ("start_s", "end_s")):
+        problems.append("a summary with start_s and end_s")
+    for key in ("video_width", "video_height"):
+        if not _is_int(e.attrs.get(key)):
+            problems.append(key)
+    if problems:
+        raise LogFileError(f"{path}: the experiment log lacks (or has damaged) "
+                           f"{', '.join(problems)}; swarm check {path} says more")
+    return e

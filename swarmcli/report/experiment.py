@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from swarmcli.errors import ParameterError
-from swarmcli.replay.experiment import Experiment, read_experiment
+from swarmcli.replay.experiment import Experiment
+from swarmcli.replay.experiment_check import read_checked
 from swarmcli.report.panels import Panel, Report
 
 EXPERIMENT_KINDS = ("overview", "track", "distance", "area", "spread")
@@ -36,7 +37,7 @@ def check_kind(kind: str | None) -> str:
 def experiment_report(paths: Sequence[str | Path], kind: str | None = None) -> Report:
     """Read the experiment logs and compute the panels of ``kind``."""
     kind = check_kind(kind)
-    logs = [read_experiment(p, images=False) for p in paths]
+    logs = [read_checked(p) for p in paths]
     names = _names(logs)
     makers = {"track": track, "distance": distance, "area": area, "spread": spread}
     chosen = list(makers) if kind == "overview" else [kind]

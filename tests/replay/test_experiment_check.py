@@ -127,3 +127,23 @@ def test_recover_of_an_experiment_log_says_why_it_does_not_apply(logs, tmp_path,
     assert code == 2 and not out and err.count("\n") == 1
     assert "is an experiment log" in err and "nothing to recover" in err
     assert not out_file.exists()
+
+
+@pytest.mark.parametrize("damage", ["no-spread", "no-frames", "no-summary"])
+@pytest.mark.parametrize("command", ["replay", "report"])
+def test_replay_and_report_of_a_damaged_log_are_one_line(logs, tmp_path, capsys, damage,
+                                                         command):
+    bad = copy_log(logs["plain"], tmp_path, "bad.h5")
+    with h5py.File(bad, "a") as f:
+        if damage == "no-spread":
+            del f["frames/spread"]
+        elif damage == "no-frames":
+            del f["frames"]
+        else:
+            f.attrs["summary"] = "{}"
+    fig = tmp_path / "f.png"
+    args = ["replay", str(bad)] if command == "replay" else ["report", str(bad), "-o", str(fig)]
+    code, out, err = _run(args, capsys)
+    assert code == 2 and not out and err.count("\n") == 1, err
+    assert f"swarm check {bad}" in err and "Traceback" not in err
+    assert not fig.exists()
