@@ -33,6 +33,7 @@ import numpy as np
 
 from swarmcli.core.network.geometry import cap_extension
 from swarmcli.core.network.vessels import Network
+from swarmcli.errors import TrackError
 from swarmcli.experiment.scale import PixelScale
 
 END_WIDTHS = 1.0  # the end region inside the outlet vessel: this many widths before the cap
@@ -130,7 +131,11 @@ def vessel_map(network: Network, scale: PixelScale, region: tuple[int, int, int,
         lo_x, lo_y, hi_x, hi_y = geom.bounds
         near = np.flatnonzero((xs >= lo_x) & (xs <= hi_x) & (ys >= lo_y) & (ys <= hi_y))
         hit = near[shapely.contains_xy(geom, xs[near], ys[near])]
-        outlet[hit[outlet[hit] < 0]] = k  # end regions do not overlap in a valid network
+        outlet[hit[outlet[hit] < 0]] = k  # where two overlap (close outlets), the first
+    if not (vessel >= 0).any():
+        raise TrackError(f"--network {network.name}: none of its vessels is in the tracked "
+                         f"region of the frame through --register; allowed: points that "
+                         "place the network on the video (pixels to the network's mm)")
     return VesselMap(network, goal, vessel, outlet)
 
 

@@ -136,6 +136,9 @@ def test_bad_network_input_is_one_line_exit_2_and_nothing_written(filmed, tmp_pa
          "goal 'o9' is not an outlet")
     _bad(capsys, tmp_path, [mp4, "--register", reg, "--network", "nosuch"],
          "network 'nosuch' is neither")
+    far = "0,0:100,100;299,0:121,100;0,321:100,78;299,321:121,78"  # tree5 is out of view
+    _bad(capsys, tmp_path, [mp4, "--register", far, "--network", "tree5"],
+         "none of its vessels is in the tracked region")
 
 
 def test_a_table_row_with_its_own_scale_cannot_place_the_network(filmed, tmp_path, capsys):
