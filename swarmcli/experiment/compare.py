@@ -77,6 +77,9 @@ def _kind(path: Path) -> str:
     if not path.exists():
         raise ParameterError(f"{path}: no such file; allowed: an experiment log (swarm track) "
                              "or a session log (swarm steer)")
+    if path.is_dir():
+        raise ParameterError(f"{path} is a folder; allowed: an experiment log (swarm track) or "
+                             "a session log (swarm steer)")
     refuse_special_file(path, allowed="an experiment or session log")
     if not is_hdf5(path):
         raise ParameterError(f"{path}: not an HDF5 log; allowed: an experiment log (swarm "
