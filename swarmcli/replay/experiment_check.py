@@ -52,7 +52,7 @@ FRAMES: dict[str, tuple[str, tuple[int, ...]]] = {
     "detected": ("iub", ()), "threshold": ("f", ()), "noise": ("f", ()),
 }
 IMAGES = ("background", "first", "last")
-MASK_BLOCK = 64  # masks checked this many frames at a time
+MASK_BLOCK_BYTES = 32 << 20  # masks checked this many bytes of frames at a time
 SHA256 = re.compile(r"^[0-9a-f]{64}$")
 REL = 1e-6  # relative slack of the numbers the checker recomputes
 
@@ -300,8 +300,9 @@ def _masks(f: ExperimentFile, a: dict, doc: dict, fr: dict[str, np.ndarray],
         return
     counts = np.zeros(lay.shape[0], np.int64)
     odd = 0
-    for i0 in range(0, lay.shape[0], MASK_BLOCK):
-        block = f.read("masks", slice(i0, i0 + MASK_BLOCK))
+    step = max(1, MASK_BLOCK_BYTES // max(lay.shape[1] * lay.shape[2], 1))
+    for i0 in range(0, lay.shape[0], step):
+        block = f.read("masks", slice(i0, i0 + step))
         odd += int(np.count_nonzero(block > 1))
         counts[i0:i0 + len(block)] = np.count_nonzero(block, axis=(1, 2))
     on = fr["detected"] == 1

@@ -142,3 +142,20 @@ def test_options_that_do_not_apply_are_one_line_exit_2(logs, capsys, extra):
     assert code == 2 and not out and err.count("\n") == 1 and "Traceback" not in err
     if extra[0] in ("--verify", "--follow", "--no-cache", "--flow-field"):
         assert f"{extra[0]}: for session logs" in err and "is an experiment log" in err
+
+
+REGISTER = "10,10:0,0;150,10:2.8,0.1;10,110:0.05,-2;150,110:2.9,-1.95"
+
+
+@pytest.mark.parametrize("registered", [False, True])
+def test_the_mask_is_drawn_where_the_centroid_is(logs, tmp_path, registered, capsys):
+    """The mask's pixels map to mm as the centroid does (y up, or through a registration):
+    their centre lies on the darkness-weighted centroid, within a pixel or so."""
+    log = (track_log(logs["masks"].parent, "--save-masks", "--register", REGISTER,
+                     name="registered.h5") if registered else logs["masks"])
+    capsys.readouterr()
+    exp, st, mask = _state(log)
+    assert len(st.mask_mm) == np.count_nonzero(mask)
+    np.testing.assert_allclose(st.mask_mm.mean(axis=0), st.centroid_mm, atol=0.03)
+    code, out, _ = _run(["check", log], capsys)
+    assert code == 0, out

@@ -18,14 +18,15 @@ SCENE = Scene(width=160, height=120, frames=30, still=6, particles=150, start=(4
 
 def track_log(folder: Path, *extra: str, name: str = "exp.h5") -> Path:
     """Render SCENE as PNG frames in ``folder``/frames and track them into ``folder``/name
-    (``extra``: more options of swarm track)."""
+    (``extra``: more options of swarm track; MM_PER_PX unless ``--register`` is one)."""
     frames = folder / "frames"
     if not frames.exists():
         write_pngs(render(SCENE)[0], frames)
     out = folder / name
+    scale = [] if "--register" in extra else ["--mm-per-px", str(MM_PER_PX)]
     with pytest.raises(SystemExit) as done:
-        main(["track", str(frames), "-o", str(out), "--fps", "30", "--mm-per-px",
-              str(MM_PER_PX), "--start", "auto", *extra])
+        main(["track", str(frames), "-o", str(out), "--fps", "30", *scale, "--start", "auto",
+              *extra])
     assert done.value.code == 0
     return out
 
