@@ -186,6 +186,9 @@ def _batch(table: Path, folder: Path, options, force: bool, workers: int | None,
                          "validate --experiments")
     if workers is not None and workers < 1:
         raise TrackError(f"--workers {workers}; allowed: 1 or more")
+    from swarmcli.experiment.run import registered_network
+
+    registered_network(scale["network"], scale["goal"], scale["register"])  # before any row
     out, rows = track_table(table, folder, options, scale, workers=workers, force=force,
                             said=lambda line: typer.echo(f"swarm {line}", err=True))
     failed = [r for r in rows if r["error"]]

@@ -4,12 +4,38 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarmcli.device.camera import open_frames
 from swarmcli.experiment import scale as scales
 from swarmcli.experiment.track import Track, TrackOptions, summary, track
+
+if TYPE_CHECKING:
+    from swarmcli.core.network.vessels import Network
+
+
+def registered_network(network: str | None, goal: str | None, register: str | None
+                       ) -> Network | None:
+    """The network ``--network`` names (a shipped name or a file), checked with its ``--goal``
+    and against the registration that places it; None without one."""
+    from swarmcli.errors import TrackError
+
+    if network is None:
+        if goal is not None:
+            raise TrackError(f"--goal {goal} needs --network: the outlets are the network's")
+        return None
+    from swarmcli.core.network.vessels import load_network
+
+    if register is None:
+        raise TrackError(f"--network {network} needs --register COL,ROW:X,Y;... (the video's "
+                         "pixels to the network's mm); a plain scale does not place the "
+                         "vessels")
+    net = load_network(network)
+    if goal is not None:
+        net.check_goal(goal)
+    return net
 
 
 def track_video(video: str | Path, out: Path, options: TrackOptions, *,
@@ -26,22 +52,7 @@ def track_video(video: str | Path, out: Path, options: TrackOptions, *,
     from swarmcli import __version__
     from swarmcli.replay.experiment import sha256_of, write_experiment
 
-    net = None
-    if network is not None:
-        from swarmcli.core.network.vessels import load_network
-        from swarmcli.errors import TrackError
-
-        if register is None:
-            raise TrackError(f"--network {network} needs --register COL,ROW:X,Y;... (the "
-                             "video's pixels to the network's mm); a plain scale does not "
-                             "place the vessels")
-        net = load_network(network)
-        if goal is not None:
-            net.check_goal(goal)
-    elif goal is not None:
-        from swarmcli.errors import TrackError
-
-        raise TrackError(f"--goal {goal} needs --network: the outlets are the network's")
+    net = registered_network(network, goal, register)
     frames = open_frames(video, fps)
     px = scales.choose(frames.height, mm_per_px, scale_bar, register, register_model)
     total = frames.estimated_count

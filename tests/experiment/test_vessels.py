@@ -151,3 +151,12 @@ def test_a_table_row_with_its_own_scale_cannot_place_the_network(filmed, tmp_pat
     assert code == 1 and "replaces --register, which --network needs" in err
     row = next(csv.DictReader((out / "tracks.csv").open()))
     assert row["error"] and row["success_percent"] == "" and not list(out.glob("*.h5"))
+    # the table's options are checked before any row: one line, exit 2, no folder
+    for args, match in ((["--mm-per-px", "0.07", "--network", "tree5"], "needs --register"),
+                        (["--register", filmed["scene"].register(), "--goal", "o2"],
+                         "--goal o2 needs --network")):
+        fresh = tmp_path / "fresh"
+        code, err = _run(["track", str(tmp_path / "tests.csv"), "-o", str(fresh), *args],
+                         capsys)
+        assert code == 2 and match in err and len(err.strip().splitlines()) == 1, err
+        assert not fresh.exists()
