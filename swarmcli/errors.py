@@ -108,6 +108,12 @@ class TrackError(SwarmError):
     exit_code = EXIT_BAD_INPUT
 
 
+class RigError(SwarmError):
+    """A rig calibration or a request of it cannot be used (``swarm rig``, ``--rig``)."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
 class DiskFullError(SwarmError):
     """A file could not be written for want of room: its disk or the user's quota is full
     (ENOSPC, EDQUOT), or the process's file-size limit (``ulimit -f``, EFBIG) was reached.

@@ -23,6 +23,7 @@ from swarmcli.cli.network import network_app
 from swarmcli.cli.options import STATE
 from swarmcli.cli.replay import replay
 from swarmcli.cli.report import report
+from swarmcli.cli.rig import rig_app
 from swarmcli.cli.sensitivity import sensitivity
 from swarmcli.cli.steer import steer
 from swarmcli.cli.sweep import sweep
@@ -70,6 +71,7 @@ app.command(rich_help_panel="Analysis")(validate)
 app.command(rich_help_panel="Experiments")(track)
 app.command(rich_help_panel="Experiments")(compare)
 app.command(rich_help_panel="Studies")(warmup)
+app.add_typer(rig_app, rich_help_panel="Rig")
 app.add_typer(device_app, rich_help_panel="Device")
 
 

@@ -899,6 +899,45 @@ def _cases_track() -> list[Case]:
     return out
 
 
+def _cases_compare() -> list[Case]:
+    """swarm compare's bad input: two sessions, what is not a log, the figure onto an input."""
+    out = [Case(("compare", "run.h5", other)) for other in (
+        "run.h5", "nosuch.h5", "text.mp4", "fifo.csv", "existing-dir", "", *BROKEN_LOGS[:2])]
+    out += [Case(("compare", "run.h5", "run.h5", *a)) for a in (
+        ("-o", "run.h5"), ("-o", "run.h5", "--force"), ("--trial", "0"), ("--trial", "x"))]
+    return out
+
+
+def _cases_rig() -> list[Case]:
+    """swarm rig's bad input: what is not a calibration, and requests out of the allowed."""
+    out = [Case(("rig", command, cal)) for command in ("show", "check")
+           for cal in ("text.mp4", "nosuch.txt", "existing-dir", "fifo.csv", "run.h5", "",
+                       "cfg-not-toml.toml", "cfg-unknown.toml", "y.svg")]
+    field = ("rig", "field", "minimag-maps")
+    for args in (("--currents", "1,2"), ("--currents", "nan,0,0,0,0,0,0,0"),
+                 ("--currents", "1e308,0,0,0,0,0,0,0"), ("--currents", ""),
+                 ("--currents", "1,1,1,1,1,1,1,1", "--at", "nan,0,0"),
+                 ("--currents", "1,1,1,1,1,1,1,1", "--at", "6,0,0"),
+                 ("--currents", "1,1,1,1,1,1,1,1", "--at", ";;"),
+                 ("--currents", "1,1,1,1,1,1,1,1", "--at", "1e308,0,0")):
+        out.append(Case((*field, *args)))
+    paper = ("--field", "3,0,0", "--gradient", "1000,0,0,0,0")
+    for cal, args in (("minimag-maps", ("--field", "3,0,0", "--gradient", "1,2")),
+                      ("minimag-maps", ("--field", "x", "--gradient", "1,0,0,0,0")),
+                      ("minimag-maps", (*paper, "--max-current", "0")),
+                      ("minimag-maps", (*paper, "--max-current", "nan")),
+                      ("minimag-maps", (*paper, "--max-current", "-1")),
+                      ("minimag-maps", (*paper, "--at", "0,0,9")),
+                      ("minimag-mpem", (*paper, "--at", "0,0,9")),
+                      ("minimag-maps", ("--field", "1e308,0,0", "--gradient", "0,0,0,0,0")),
+                      ("ideal", paper)):
+        out.append(Case(("rig", "currents", cal, *args)))
+    out += [Case(("rig", "show", "minimag-maps", "--max-current", v)) for v in ("0", "nan")]
+    out += [Case(("rig", "show", "ideal", "--plot", "p.png")),
+            Case(("rig", "show", "minimag-maps", "--plot", "run.h5", "--force"))]
+    return out
+
+
 def _cases_device_root() -> list[Case]:
     dev = frozenset({BAD, DEVICE})
     out = [Case(("device", "probe", "--seconds", v)) for v in ("nan", "-1", "1e308", "inf",
@@ -923,7 +962,7 @@ def cases() -> list[Case]:
     """Every case, in a fixed order, each with the fixtures its argv names."""
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
-             *_cases_track(), *_cases_device_root()]
+             *_cases_track(), *_cases_compare(), *_cases_rig(), *_cases_device_root()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
 
 
