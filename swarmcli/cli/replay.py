@@ -131,10 +131,11 @@ def _check_options(speed: float, start_at: float | None, until: float | None) ->
 
 
 def _verify(log: Path, flow_field: Path | None, use_cache: bool, as_json: bool) -> None:
+    from swarmcli.experiment.seed import from_label
     from swarmcli.session.verify import verify_log
 
     result = verify_log(log, flow_field=flow_field, use_cache=use_cache,
-                        progress=solve_progress(), warn=warn)
+                        progress=solve_progress(), warn=warn, seeded_start=from_label)
     typer.echo(json.dumps(result.to_dict(), allow_nan=False) if as_json else result.text())
     if not result.ok:
         raise typer.Exit(EXIT_FAILURE)

@@ -18,10 +18,14 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarmcli.errors import FlowFieldError, LogFileError
+
+if TYPE_CHECKING:
+    from swarmcli.session.settings import SeededStart
 
 SEED_IN_TEXT = re.compile(r"\bseed (\d+)\b")
 
@@ -106,8 +110,12 @@ class VerifyResult:
 
 def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
                use_cache: bool = True, progress: Callable[[str], None] | None = None,
-               warn: Callable[[str], None] | None = None) -> VerifyResult:
-    """Re-run the session of the log at ``path`` and compare it frame by frame."""
+               warn: Callable[[str], None] | None = None,
+               seeded_start: Callable[[str, Path], SeededStart] | None = None) -> VerifyResult:
+    """Re-run the session of the log at ``path`` and compare it frame by frame.
+    ``seeded_start(start, folder)``: the start a session seeded from a filmed frame recorded
+    (``experiment.seed.from_label``, given by the CLI: the experiment layer is above this
+    one); without it such a session is refused by its start's name."""
     from swarmcli.core.engine.simulation import Simulation
     from swarmcli.replay.reader import LogReader
 
@@ -127,10 +135,14 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
         result = VerifyResult(r.path, where, str(r.attrs.get("software_version", "?")))
         seeds = _seeds(r, params.seed)
         dtype, offset = r.encoding
+        start = str(r.attrs["start"])
+        seeded = (seeded_start(start, r.path.parent)
+                  if seeded_start is not None and start.startswith("experiment:") else None)
         for span in r.spans():
             seed = seeds.get(span.trial, params.seed + span.trial - 1)
-            sim = Simulation(replace(params, seed=seed), raster, flow, start=str(r.attrs["start"]),
-                             goal=r.goal)
+            positions = None if seeded is None else seeded.draw(raster, params.particles, seed)
+            sim = Simulation(replace(params, seed=seed), raster, flow, start=start,
+                             goal=r.goal, positions=positions)
             check = TrialCheck(span.trial, seed, span.frames)
             result.trials.append(check)
             t0 = span.start_time_s

@@ -128,9 +128,6 @@ def test_the_recorded_start_draws_the_same_positions_again_and_a_changed_log_is_
         from_label(label.replace(str(logs["mask"]), str(changed)))
 
 
-@pytest.mark.xfail(strict=True, reason="session/verify.py builds the Simulation from the "
-                   "start's name alone; it needs experiment.seed.from_label (through the CLI) to "
-                   "reseed a start-from session")
 def test_a_start_from_session_verifies(logs, tmp_path):
     log = tmp_path / "s.h5"
     _steer(["--start-from", str(logs["mask"]), "--particles", "30", "--log", str(log)])
