@@ -9,8 +9,9 @@ warm-up's compile died of SIGSEGV or SIGABRT after its last line in a few runs o
 so each case runs several times, a few at once; ``SWARM_EXIT_REPEATS=N`` runs each N times
 (a stress run by hand). The cause of those crashes shows in every run, not one in tens: each
 run fails whose interpreter finalised while the warm-up still compiled (``assert_clean``).
-The children reset SIGINT to Python's handler themselves, since a non-interactive shell starts
-its background jobs with SIGINT ignored.
+The children reset SIGINT to Python's handler and SIGHUP to its default themselves, as a
+terminal would have them: a non-interactive shell starts its background jobs with SIGINT
+ignored, and nohup ignores SIGHUP (which swarm then leaves ignored, as it should).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ WARMUP_THREAD = "swarm-compile"  # session.warm.KernelWarmup's thread
 # interpreter finalises as usual) the threads still alive are printed last on stdout.
 CHILD = ("import signal, sys, threading\n"
          "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+         "signal.signal(signal.SIGHUP, signal.SIG_DFL)\n"
          "from swarmcli.cli.app import main\n"
          "try:\n"
          "    main(sys.argv[1:])\n"

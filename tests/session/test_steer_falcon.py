@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -177,6 +178,13 @@ TRACING = textwrap.dedent("""
 """)
 
 
+def _as_in_a_terminal() -> None:
+    """The child's SIGINT and SIGHUP at their defaults, as in a terminal (a background job
+    ignores SIGINT, and nohup SIGHUP; swarm keeps an ignored signal ignored)."""
+    for s in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(s, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("signum, code, phase", [(15, 143, "trial"), (2, 130, "trial"),
                                                  (1, 129, "trial"), (15, 143, "warm-up")])
@@ -185,7 +193,6 @@ def test_a_signal_during_a_falcon_session_leaves_its_force_zero_last(tmp_path, s
     """SIGTERM, Ctrl-C or a closed terminal while the Falcon renders the spring in a trial,
     or while the kernels compile (an empty numba cache) with the device open: the process
     exits with the signal's code, and the last motor command the device took is zero."""
-    import signal
     import time
 
     trace = tmp_path / "forces.txt"
@@ -200,7 +207,7 @@ def test_a_signal_during_a_falcon_session_leaves_its_force_zero_last(tmp_path, s
     proc = subprocess.Popen([*STEER, "--input", "falcon", "--duration", "30", "--no-log"],
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            preexec_fn=_as_in_a_terminal)
     try:
         deadline = time.monotonic() + 90
         pushed = 0

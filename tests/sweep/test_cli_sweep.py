@@ -194,7 +194,8 @@ def test_ctrl_c_stops_cleanly_and_keeps_the_completed_rows(tmp_path):
     args = [sys.executable, "-m", "swarmcli", "sweep", *SMALL_ARGS, "--duration", "60",
             "--vary", "flow=0.001,0.002", "--trials", "40", "--workers", "2", "--no-logs",
             "--out", str(out)]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     csv_path = out / "summary.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
