@@ -71,7 +71,7 @@ def report(
     if table is not None and table not in ("csv", "json"):
         raise ParameterError(f"--table {table!r} is not known; allowed: csv, json")
     from swarmcli.fileio import same_file
-    from swarmcli.report.tables import table_path, write_table
+    from swarmcli.report.tables import table_path
 
     where = None if table is None else table_path(out, table, table_out)
     if where is not None and same_file(where, out):
@@ -94,6 +94,13 @@ def report(
     what = ", ".join(p.kind for p in result.panels)
     typer.echo(f"report: {result.kind} ({what}) of {result.trials} trials from "
                f"{len(result.sources)} input(s) -> {out}")
+    _numbers(result, where, table)
+
+
+def _numbers(result, where: Path | None, table: str | None) -> None:
+    """The numbers drawn, to ``--table-out`` in ``--table``'s format, if asked."""
+    from swarmcli.report.tables import write_table
+
     if where is not None:
         assert table is not None
         write_table(result, where, table)
@@ -106,7 +113,6 @@ def _experiment(paths: list[Path], out: Path, kind: str | None, where: Path | No
     from swarmcli.plots.experiment import draw
     from swarmcli.plots.report import save
     from swarmcli.report.experiment import experiment_report
-    from swarmcli.report.tables import write_table
 
     given = [name for name, v in session_options.items() if v is not None]
     if given:
@@ -117,10 +123,7 @@ def _experiment(paths: list[Path], out: Path, kind: str | None, where: Path | No
     frames = len(result.panels[0].rows)  # one row per frame with particles, in every panel
     typer.echo(f"report: experiment {result.kind} ({', '.join(p.kind for p in result.panels)})"
                f" of {result.trials} experiment log(s), {frames} frames with particles -> {out}")
-    if where is not None:
-        assert table is not None
-        write_table(result, where, table)
-        typer.echo(f"report: numbers -> {where}")
+    _numbers(result, where, table)
 
 
 def _check_output(path: Path, option: str, force: bool, inputs: list[Path]) -> None:
