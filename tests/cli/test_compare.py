@@ -12,14 +12,10 @@ from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
 from swarmcli.replay.experiment import read_experiment
-from tests.experiment.render import Scene, render, write_mp4
+from tests.experiment.render import render, write_mp4
+from tests.experiment.test_start_from import MM_PER_PX, REGISTER, SCENE  # the same filmed trial
 
 runner = CliRunner()
-MM_PER_PX = 0.02
-REGISTER = ";".join(f"{c},{r}:{(c + 0.5) * MM_PER_PX + 0.5:.6f},{(40 - r - 0.5) * MM_PER_PX:.6f}"
-                    for c, r in ((0, 0), (150, 0), (0, 70)))
-SCENE = Scene(width=160, height=80, frames=24, still=6, start=(40.0, 40.0), direction=(1.0, 0.0),
-              speed_px=1.5, particles=120, spread_px=4.0, fps=25.0)
 # 400 mT/m at 3 mT: a magnetic drift of 0.7288 mm/s (design.md), 1.372 s per mm; the flow is
 # too slow to count (0.01 mm/s at the centre line)
 DRIFT_MM_S = 0.7288
