@@ -1,0 +1,157 @@
+"""A study's analysis as one document: the numbers (``--json``), plain text, and a Markdown or
+HTML report that embeds the figures (``swarm study analyse``)."""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+from typing import Any
+
+from swarmcli.study import analysis
+
+
+def analyse(trials, *, expert=None, include_practice: bool = False) -> dict[str, Any]:
+    """Every part of the analysis of a trials table, as plain data."""
+    df = analysis.prepared(trials, include_practice)
+    pooled, people = analysis.learning_curves(df)
+    doc: dict[str, Any] = {
+        "trials": int(len(df)), "participants": int(df["participant"].nunique()),
+        "practice_included": include_practice,
+        "conditions": analysis.conditions(df),
+        "learning": {"pooled": _curve(pooled), "participants": [_curve(c) for c in people]},
+        "mixed_model": None, "expert": None, "tlx": analysis.tlx(df),
+    }
+    if df["participant"].nunique() >= 2:
+        m = analysis.mixed_model(df)
+        doc["mixed_model"] = {"formula": m.formula, "groups": m.groups,
+                              "observations": m.observations, "terms": m.rows,
+                              "participant_variance": m.group_variance,
+                              "residual_variance": m.residual_variance,
+                              "converged": m.converged}
+    if expert is not None:
+        doc["expert"] = analysis.against_expert(df, expert)
+    doc["_curves"] = (pooled, people)  # for the figures; dropped from --json
+    return doc
+
+
+def _curve(c) -> dict[str, Any]:
+    return {"who": c.who, "trials": int(len(c.t)), "best": c.best,
+            "fits": {k: {"formula": f.formula, "params": f.params, "se": f.se, "aic": f.aic,
+                         "rss": f.rss} for k, f in c.fits.items()}}
+
+
+def plain(doc: dict[str, Any]) -> dict[str, Any]:
+    """The document without its figures' objects, for JSON (NaN as null)."""
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items() if not k.startswith("_")}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+    return clean(doc)
+
+
+def figures(doc: dict[str, Any], folder: Path) -> dict[str, Path]:
+    """The figures, written into ``folder``: learning curves, conditions, NASA-TLX."""
+    from swarmcli.plots.study import plot_conditions, plot_learning, plot_tlx
+
+    folder.mkdir(parents=True, exist_ok=True)
+    pooled, people = doc["_curves"]
+    out = {"learning": folder / "learning-curves.png", "conditions": folder / "conditions.png"}
+    plot_learning(out["learning"], pooled, people)
+    plot_conditions(out["conditions"], doc["conditions"])
+    if doc["tlx"]:
+        out["tlx"] = folder / "nasa-tlx.png"
+        plot_tlx(out["tlx"], doc["tlx"])
+    return out
+
+
+def _f(v: Any, digits: int = 2) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}" if abs(v) >= 10 ** -digits or v == 0 else f"{v:.2e}"
+    return str(v)
+
+
+def tables(doc: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The report's tables: (title, header, rows)."""
+    out = [("Success per condition (95 % CI over participants' means)",
+            ["condition", "trials", "participants", "mean %", "SD", "CI low", "CI high"],
+            [[r["condition"], _f(r["trials"]), _f(r["participants"]), _f(r["mean"]),
+              _f(r["sd"]), _f(r["ci95_low"]), _f(r["ci95_high"])] for r in doc["conditions"]])]
+    pooled = doc["learning"]["pooled"]
+    out.append((f"Learning curve, pooled ({pooled['trials']} trials; lower AIC is better)",
+                ["model", "formula", "parameters (SE)", "AIC"],
+                [[k, f["formula"], ", ".join(f"{p} {_f(v, 3)} ({_f(f['se'][p], 3)})"
+                                             for p, v in f["params"].items()), _f(f["aic"], 1)]
+                 for k, f in pooled["fits"].items()]))
+    m = doc["mixed_model"]
+    if m is not None:
+        out.append((f"Mixed model: {m['formula']}, random intercept per participant "
+                    f"({m['groups']} participants, {m['observations']} trials"
+                    f"{'' if m['converged'] else '; did NOT converge'})",
+                    ["term", "estimate", "SE", "z", "p", "CI low", "CI high"],
+                    [[r["term"], _f(r["estimate"]), _f(r["se"]), _f(r["z"]), _f(r["p"], 4),
+                      _f(r["ci95_low"]), _f(r["ci95_high"])] for r in m["terms"]]))
+    if doc["expert"]:
+        out.append(("Novices against the expert (one-sample t-test of participants' means)",
+                    ["condition", "expert %", "novices %", "difference", "t", "p"],
+                    [[r["condition"], _f(r["expert_mean"]), _f(r["novice_mean"]),
+                      _f(r["difference"]), _f(r["t"]), _f(r["p"], 4)] for r in doc["expert"]]))
+    if doc["tlx"]:
+        cols = [c for c in doc["tlx"][0] if c != "condition"]
+        out.append(("NASA-TLX per condition (means)", ["condition", *[c[4:] for c in cols]],
+                    [[r["condition"], *[_f(r[c], 1) for c in cols]] for r in doc["tlx"]]))
+    return out
+
+
+def text(doc: dict[str, Any]) -> str:
+    lines = [f"{doc['trials']} trials of {doc['participants']} participants"
+             f"{' (practice included)' if doc['practice_included'] else ''}"]
+    for title, head, rows in tables(doc):
+        widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h)
+                  for i, h in enumerate(head)]
+        lines += ["", title, "  " + "  ".join(h.rjust(w) for h, w in zip(head, widths,
+                                                                          strict=True))]
+        lines += ["  " + "  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True))
+                  for r in rows]
+    return "\n".join(lines)
+
+
+def markdown(doc: dict[str, Any], figs: dict[str, Path], where: Path) -> str:
+    parts = [f"# Study analysis\n\n{doc['trials']} trials of {doc['participants']} "
+             "participants.\n"]
+    for title, head, rows in tables(doc):
+        parts.append(f"## {title}\n\n| " + " | ".join(head) + " |\n|" + "---|" * len(head)
+                     + "\n" + "".join("| " + " | ".join(r) + " |\n" for r in rows))
+    for name, path in figs.items():
+        parts.append(f"![{name}]({_relative(path, where)})\n")
+    return "\n".join(parts)
+
+
+def html_page(doc: dict[str, Any], figs: dict[str, Path], where: Path) -> str:
+    e = html.escape
+    body = [f"<h1>Study analysis</h1><p>{doc['trials']} trials of {doc['participants']} "
+            "participants.</p>"]
+    for title, head, rows in tables(doc):
+        body.append(f"<h2>{e(title)}</h2><table><tr>" + "".join(f"<th>{e(h)}</th>"
+                                                              for h in head) + "</tr>"
+                    + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>"
+                              for r in rows) + "</table>")
+    body += [f'<p><img src="{e(_relative(p, where))}" alt="{e(n)}"></p>' for n, p in
+             figs.items()]
+    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:"
+             "collapse}td,th{border:1px solid #999;padding:.2em .6em;text-align:right}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>Study analysis</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
+
+
+def _relative(path: Path, report: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(report.resolve().parent))
+    except ValueError:
+        return str(path.resolve())
