@@ -7,13 +7,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
-pd = pytest.importorskip("pandas")
-pytest.importorskip("statsmodels")
-
-from swarmcli.errors import ParameterError  # noqa: E402
-from swarmcli.study import analysis  # noqa: E402
+from swarmcli.errors import ParameterError
+from swarmcli.study import analysis
 
 RATE = 0.25  # the learning rate of y = 80 - 40 exp(-r (t - 1))
 EFFECT = 10.0  # condition "high" over "low", in success points
