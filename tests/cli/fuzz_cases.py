@@ -935,6 +935,24 @@ def _cases_rig() -> list[Case]:
     out += [Case(("rig", "show", "minimag-maps", "--max-current", v)) for v in ("0", "nan")]
     out += [Case(("rig", "show", "ideal", "--plot", "p.png")),
             Case(("rig", "show", "minimag-maps", "--plot", "run.h5", "--force"))]
+    # swarm rig ping: bad actuator specs, coils, seconds and currents (a value wrongly
+    # accepted pings the null actuator for a tenth of a second)
+    ping = ("rig", "ping", "--seconds", "0.1")
+    for spec in ("nosuch", "", "tcp", "tcp:localhost", "tcp::5555", "tcp:localhost:0",
+                 "tcp:localhost:99999", "tcp:localhost:x", "tcp:localhost:5555?timeout=nan",
+                 "tcp:localhost:5555?timeout=0", "tcp:localhost:5555?bogus=1", "null:x",
+                 "log:", "log:run.h5", "log:existing-dir", "log:fifo.csv", "log:nosuch/x.jsonl",
+                 f"log:{LONG_NAME}", SHELL[0], UNICODE[1], SURROGATES):
+        out.append(Case((*ping, "--actuator", spec, "--coils", "2")))
+    null = (*ping, "--actuator", "null")
+    out += [Case((*null, "--coils", v)) for v in ("0", "-1", "65", "x", "1e9", "")]
+    out += [Case(("rig", "ping", "--actuator", "null", "--coils", "2", "--seconds", v))
+            for v in ("nan", "-1", "0", "inf", "1e308", "x")]
+    out += [Case((*null, "--coils", "3", "--currents", v))
+            for v in ("1,2", "nan,0,0", "1e308,0,0", "", "x,y,z", "1,2,3,4", "2000,0,0")]
+    out += [Case(("rig", "ping", "--coils", "2")), Case(("rig", "ping", "--actuator", "null")),
+            Case((*ping, "--actuator", "tcp:127.0.0.1:1", "--coils", "2"),
+                 frozenset({DEVICE}), "no rig listens: connection refused")]
     return out
 
 
