@@ -26,6 +26,7 @@ from swarmcli.cli.report import report
 from swarmcli.cli.rig import rig_app
 from swarmcli.cli.sensitivity import sensitivity
 from swarmcli.cli.steer import steer
+from swarmcli.cli.study import study_app
 from swarmcli.cli.sweep import sweep
 from swarmcli.cli.track import track
 from swarmcli.cli.validate import validate
@@ -71,6 +72,7 @@ app.command(rich_help_panel="Analysis")(validate)
 app.command(rich_help_panel="Experiments")(track)
 app.command(rich_help_panel="Experiments")(compare)
 app.command(rich_help_panel="Studies")(warmup)
+app.add_typer(study_app, rich_help_panel="Studies")
 app.add_typer(rig_app, rich_help_panel="Rig")
 app.add_typer(device_app, rich_help_panel="Device")
 
