@@ -422,3 +422,29 @@ def test_rig_ping_bad_input_is_one_line_exit_2(args, says):
 def test_rig_ping_to_a_rig_that_is_not_there_is_exit_3():
     result = swarm("rig", "ping", "--actuator", f"tcp:127.0.0.1:{_free_port()}", "--coils", "2")
     assert result.exit_code == 3 and "Connection refused" in result.stderr
+
+
+def test_ping_keeps_its_deadlines_and_a_late_line_is_not_followed_by_a_burst():
+    """On a simulated clock: line 3 takes 0.12 s to go out; the next goes at the next
+    deadline still ahead (t 0.3), the times of all lines stay on the 50 ms grid."""
+    now = [0.0]
+
+    class Slow(Actuator):
+        def transmit(self, t_s, seq, currents_A, final):
+            now[0] += 0.12 if seq == 3 else 0.001
+            self.round_trip_s = 0.001
+
+        def describe(self):
+            return "slow"
+
+    def sleep(s):
+        assert s >= 0
+        now[0] += s
+
+    with Slow(["a"]) as actuator:
+        sent = []
+        actuator.transmit = lambda t, seq, c, final, f=actuator.transmit: (  # type: ignore
+            sent.append(t), f(t, seq, c, final))
+        result = ping(actuator, np.zeros(1), 0.4, clock=lambda: now[0], sleep=sleep)
+    assert sent == [0.0, 0.05, 0.1, 0.15, 0.3, 0.35, 0.4, 0.45, 0.45]  # the zero: last t
+    assert result.lines == 8 and len(result.round_trips_s) == 8

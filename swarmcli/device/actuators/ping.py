@@ -57,15 +57,13 @@ def ping(actuator: Actuator, currents_A: np.ndarray, seconds: float, *,
     count = max(1, round(seconds * rate_hz))
     trips: list[float] = []
     start = clock()
-    deadline = start
+    tick = 0  # the deadline of a line is start + tick * period, its t is tick / rate_hz
     for seq in range(count):
-        actuator.send(deadline - start, seq, currents_A)
+        actuator.send(tick / rate_hz, seq, currents_A)
         if actuator.round_trip_s is not None:
             trips.append(actuator.round_trip_s)
-        deadline += period
         now = clock()
-        while deadline < now:  # late: the next deadline still ahead, no burst
-            deadline += period
+        tick = max(tick + 1, math.ceil((now - start) / period))  # late: no burst
         if seq + 1 < count:
-            sleep(deadline - now)
+            sleep(max(0.0, start + tick * period - now))
     return PingResult(count, clock() - start, tuple(trips))
