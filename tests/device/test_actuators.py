@@ -7,6 +7,7 @@ and SIGHUP to a process using an actuator), the entry-point plugins, bad specs, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import socket
@@ -448,3 +449,61 @@ def test_ping_keeps_its_deadlines_and_a_late_line_is_not_followed_by_a_burst():
         result = ping(actuator, np.zeros(1), 0.4, clock=lambda: now[0], sleep=sleep)
     assert sent == [0.0, 0.05, 0.1, 0.15, 0.3, 0.35, 0.4, 0.45, 0.45]  # the zero: last t
     assert result.lines == 8 and len(result.round_trips_s) == 8
+
+
+def _scripted_rig(answers: list):
+    """A rig in a thread that answers each line it gets with the next of ``answers`` (bytes,
+    or a tuple of pieces sent 20 ms apart)."""
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    got: list[bytes] = []
+
+    def run():
+        conn, _ = server.accept()
+        with conn, conn.makefile("rb") as lines, contextlib.suppress(OSError):  # reset
+            for answer in answers:
+                line = lines.readline()
+                if not line:
+                    return
+                got.append(line)
+                for piece in answer if isinstance(answer, tuple) else (answer,):
+                    conn.sendall(piece)
+                    time.sleep(0.02)
+            got.extend(lines.readlines())
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return f"tcp:127.0.0.1:{server.getsockname()[1]}?timeout=0.5", got, server
+
+
+@pytest.mark.parametrize("answer, says", [
+    (b"hello\n", "answered seq 1 wrongly: 'hello' is not JSON"),
+    (b'{"ack": "1"}\n', "is not an acknowledgement"),
+    (b'{"ack": 99}\n', "acknowledged seq 99, which was never sent"),
+    (b'{"error": "coil 3\\nover temperature"}\n', "the rig refused: coil 3 over temperature"),
+    (b"x" * 70_000, "more than 65536 bytes without a line end"),
+])
+def test_an_answer_that_is_no_acknowledgement_stops_the_sends(answer, says):
+    """One line each; the zero goes out after it: on the same connection where the rig
+    answered in lines, on a new one where its stream is garbage (here nobody accepts that
+    one, so the zero is not acknowledged)."""
+    spec, got, server = _scripted_rig([b'{"ack": 0}\n', answer, b'{"ack": 2}\n'])
+    with server, pytest.raises(DeviceLostError) as caught, \
+            open_actuator(spec, ["a"]) as actuator:
+        actuator.send(0.0, 0, [1.0])
+        actuator.send(0.05, 1, [1.0])
+    assert says in str(caught.value) and "\n" not in str(caught.value)
+    garbage = b"{" not in answer
+    assert actuator.zeroed is not garbage and actuator.connects == 1 + garbage
+
+
+def test_late_acknowledgements_and_split_answers_are_read_right():
+    spec, got, server = _scripted_rig([b'{"ack": 0}\n{"ac', b'k": 0}\n\n{"ack": 1}\n',
+                                       (b'{"ack', b'": 2}\n'), b'{"ack": 3}\n'])
+    with server, open_actuator(spec, ["a"]) as actuator:
+        actuator.send(0.0, 0, [1.0])  # the answer ends with the start of a late second ack
+        actuator.send(0.05, 1, [2.0])  # that ack's end, an empty line, then its own
+        actuator.send(0.1, 2, [3.0])  # its answer in two pieces
+    assert actuator.zeroed and actuator.sent == 4
+    assert [json.loads(g)["seq"] for g in got] == [0, 1, 2, 3]

@@ -153,6 +153,8 @@ class TcpActuator(Actuator):
                 try:
                     acked = wire.parse_answer(line)
                 except wire.AnswerError as e:
+                    if not e.in_step:
+                        self._drop()  # out of step: the zero goes out on a new connection
                     raise DeviceLostError(f"the rig at {self.where} answered seq {seq} "
                                           f"wrongly: {e}") from None
                 if acked == seq:
@@ -162,6 +164,7 @@ class TcpActuator(Actuator):
                                           f"which was never sent (the last was {seq})")
                 continue  # a late acknowledgement of an earlier line
             if len(self._buffer) > wire.MAX_LINE_BYTES:
+                self._drop()
                 raise DeviceLostError(f"the rig at {self.where} sent more than "
                                       f"{wire.MAX_LINE_BYTES} bytes without a line end")
             left = deadline - self.clock()

@@ -17,7 +17,13 @@ def currents_line(t_s: float, seq: int, currents_A: Iterable[float]) -> bytes:
 
 
 class AnswerError(ValueError):
-    """A line from the rig that is not an acknowledgement (the message says what it is)."""
+    """A line from the rig that is not an acknowledgement (the message says what it is).
+    ``in_step``: the rig answered in lines of JSON (a refusal, a wrong seq), so that the
+    stream can still be trusted; False for a line that is not JSON."""
+
+    def __init__(self, message: str, in_step: bool = True):
+        super().__init__(message)
+        self.in_step = in_step
 
 
 def parse_answer(line: bytes) -> int:
@@ -27,7 +33,7 @@ def parse_answer(line: bytes) -> int:
     try:
         doc = json.loads(line)
     except (ValueError, UnicodeDecodeError):
-        raise AnswerError(f"{shown!r} is not JSON") from None
+        raise AnswerError(f"{shown!r} is not JSON", in_step=False) from None
     if isinstance(doc, dict) and "error" in doc:
         raise AnswerError(f"the rig refused: {' '.join(str(doc['error']).split())[:200]}")
     seq = doc.get("ack") if isinstance(doc, dict) else None
