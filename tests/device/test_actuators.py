@@ -289,6 +289,14 @@ PLUGIN = textwrap.dedent("""
 
     def wrong(args, coils):
         return object()
+
+    class Buggy(Recorder):
+        def transmit(self, t_s, seq, currents_A, final):
+            SENT.append((seq, list(currents_A), final))
+            raise OSError("the amplifier's driver failed")
+
+    def buggy(args, coils):
+        return Buggy(args, coils)
 """)
 
 
@@ -303,7 +311,7 @@ def plugin_on_path(tmp_path, monkeypatch):
     (info / "entry_points.txt").write_text(
         "[swarmcli.actuators]\nrecorder = swarm_test_rig_plugin:make\n"
         "wrong = swarm_test_rig_plugin:wrong\nbroken = swarm_test_no_such_module:make\n"
-        "null = swarm_test_rig_plugin:make\n")
+        "null = swarm_test_rig_plugin:make\nbuggy = swarm_test_rig_plugin:buggy\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     yield
     sys.modules.pop("swarm_test_rig_plugin", None)
@@ -319,6 +327,22 @@ def test_a_plugin_from_an_entry_point_gets_its_args_and_the_rules(plugin_on_path
 
     assert swarm_test_rig_plugin.SENT == [(7, [1.0, 2.0], False), (8, [0.0, 0.0], True)]
     assert "recorder[:ARGS] (plugin swarm_test_rig_plugin:make)" in available()
+
+
+def test_a_plugin_whose_transmit_fails_sends_nothing_more_but_tries_the_zero(plugin_on_path):
+    with pytest.raises(OSError, match="driver failed"), \
+            open_actuator("buggy", ["x"]) as actuator:
+        with pytest.raises(OSError):
+            actuator.send(0.0, 0, [1.0])
+        with pytest.raises(DeviceLostError, match="OSError: the amplifier's driver failed"):
+            actuator.send(0.05, 1, [1.0])  # nothing goes out
+        raise OSError("driver failed, and the zero too: the caller's error is the one seen")
+    with pytest.raises(DeviceLostError, match="the zero currents could not be sent: OSError"):
+        with open_actuator("buggy", ["x"]):
+            pass
+    import swarm_test_rig_plugin
+
+    assert swarm_test_rig_plugin.SENT == [(0, [1.0], False), (1, [0.0], True), (0, [0.0], True)]
 
 
 def test_plugins_that_fail_and_a_built_in_name_taken(plugin_on_path):

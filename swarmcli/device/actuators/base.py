@@ -103,8 +103,9 @@ class Actuator(abc.ABC):
         self._seq, self._t = int(seq), float(t_s)
         try:
             self.transmit(self._t, self._seq, currents, False)
-        except DeviceLostError as e:
-            self._failure = str(e)
+        except Exception as e:  # a plugin's own error too: no currents after it but the zero
+            self._failure = str(e) if isinstance(e, DeviceLostError) else (
+                f"{self.describe()}: {type(e).__name__}: {e}")
             raise
         self.sent += 1
 
@@ -134,6 +135,11 @@ class Actuator(abc.ABC):
                     self.transmit(self._t, seq, np.zeros(len(self.coils)), True)
                     self.sent += 1
                     self.zeroed = True
+                except DeviceLostError:
+                    raise
+                except Exception as e:  # a plugin's bug: still the one error of a lost zero
+                    raise DeviceLostError(f"{self.describe()}: the zero currents could not be "
+                                          f"sent: {type(e).__name__}: {e}") from e
                 finally:
                     self.release()
         finally:
