@@ -14,7 +14,7 @@ from typing import Annotated
 import typer
 
 from swarmcli import __version__
-from swarmcli.cli import network_import, rig_actuator  # noqa: F401  (network from-*, rig ping)
+from swarmcli.cli import network_3d, network_import, rig_actuator  # noqa: F401  (register)
 from swarmcli.cli.compare import compare
 from swarmcli.cli.device import device_app
 from swarmcli.cli.flow import flow_app

@@ -42,15 +42,19 @@ def show(
                      ] = False,
 ) -> None:
     """Nodes, vessels, inlet, outlets, goal, start regions, the narrowest vessel and the step
-    and grid it allows, loops and dead ends."""
+    and grid it allows, loops and dead ends; of a 3-D network (tree5-3d, version 2) its box,
+    narrowest lumen and tortuosity, and --plot in three projections."""
     from swarmcli.core.network.info import summary
-    from swarmcli.core.network.vessels import load_network
+    from swarmcli.core.network.tubes import TubeNetwork, load_any
 
     if plot is not None:
         from swarmcli.plots.validate import check_figure_output
 
         check_figure_output(plot, force, (net,))
-    network = load_network(net)
+    network = load_any(net)
+    if isinstance(network, TubeNetwork):
+        show_3d(network, plot, as_json)
+        return
     info = summary(network)
     if plot is not None:
         from swarmcli.plots.network import plot_network
@@ -58,6 +62,38 @@ def show(
         plot_network(plot, network, info)
         typer.echo(f"swarm: wrote {plot}", err=True)
     typer.echo(json.dumps(info, allow_nan=False) if as_json else "\n".join(_show_lines(info)))
+
+
+def show_3d_lines(info: dict) -> list[str]:
+    box = " x ".join(f"{lo:.4g}..{hi:.4g}" for lo, hi in info["bounding_box_mm"])
+    n, t = info["narrowest_lumen"], info["tortuosity"]
+    lines = [f"network {info['network']} ({info['source']}): 3-D, {len(info['nodes_mm'])} "
+             f"nodes, {len(info['vessels'])} vessels, {info['centre_line_length_mm']:.4g} mm "
+             "of centre line"]
+    if info["description"]:
+        lines.append(f"  {info['description']}")
+    lines += [f"bounding box (x, y, z): {box} mm",
+              f"inlet: {info['inlet']}; outlets: {', '.join(info['outlets'])}; goal: "
+              f"{info['goal']}",
+              f"narrowest lumen: vessel {n['index']} ({n['from']}-{n['to']}), {n['diameter_mm']:g}"
+              " mm across",
+              f"tortuosity (centre line / chord): largest {t['largest']:.4g} (vessel "
+              f"{t['index']}), mean {t['mean']:.4g}",
+              "projected area (mm^2): " + ", ".join(f"{p} {a:.4g}" for p, a in
+                                                    info["projected_area_mm2"].items())]
+    return lines
+
+
+def show_3d(network, plot: Path | None, as_json: bool) -> None:
+    from swarmcli.core.network.tubes import summary
+
+    info = summary(network)
+    if plot is not None:
+        from swarmcli.plots.network3d import plot_projections
+
+        plot_projections(plot, network, info)
+        typer.echo(f"swarm: wrote {plot}", err=True)
+    typer.echo(json.dumps(info, allow_nan=False) if as_json else "\n".join(show_3d_lines(info)))
 
 
 def _xy(p) -> str:
@@ -135,6 +171,9 @@ def check(
     spacing_m = (grid_spacing if grid_spacing is not None else 20.0) * 1e-6
     text, problems = _read(file)
     network = None
+    if text is not None and _is_3d(text):
+        _check_3d(file, text)
+        return
     if text is not None:
         result = check_network(text, _source(file), spacing_m)
         problems, network = result.problems, result.network
@@ -155,19 +194,48 @@ def check(
                f"{len(info['dead_ends'])} dead ends")
 
 
+def _is_3d(text: str) -> bool:
+    """Whether the text is a version-2 (3-D) network file, by its version alone."""
+    try:
+        doc = json.loads(text)
+    except (ValueError, RecursionError):
+        return False
+    return isinstance(doc, dict) and doc.get("version") == 2
+
+
+def _check_3d(file: str, text: str) -> None:
+    from swarmcli.core.network.tubes import parse_tubes, summary
+    from swarmcli.errors import NetworkError
+
+    try:
+        network = parse_tubes(text, _source(file))
+    except NetworkError as e:
+        typer.echo(f"{file}: {str(e).removeprefix(f'network file {file}: ')}")
+        typer.echo(f"{file}: 1 problem; see schemas/network-v2.md")
+        raise typer.Exit(EXIT_FAILURE) from None
+    info = summary(network)
+    n = info["narrowest_lumen"]
+    typer.echo(f"{file}: valid: 3-D network {info['network']}, {len(info['nodes_mm'])} nodes, "
+               f"{len(info['vessels'])} vessels, {len(info['outlets'])} outlets, narrowest "
+               f"lumen {n['diameter_mm']:g} mm ({n['from']}-{n['to']}), largest tortuosity "
+               f"{info['tortuosity']['largest']:.4g}")
+
+
 def _source(file: str) -> str:
+    from swarmcli.core.network.tubes import BUILTIN_3D
     from swarmcli.core.network.vessels import BUILTIN
 
-    return f"builtin:{file}" if file in BUILTIN else file  # as load_network reads it
+    return f"builtin:{file}" if file in (*BUILTIN, *BUILTIN_3D) else file  # as load_any does
 
 
 def _read(file: str) -> tuple[str | None, list[str]]:
     """The file's text, or the one problem that it cannot be read."""
     from importlib import resources
 
+    from swarmcli.core.network.tubes import BUILTIN_3D
     from swarmcli.core.network.vessels import BUILTIN
 
-    if file in BUILTIN:
+    if file in (*BUILTIN, *BUILTIN_3D):
         return resources.files("swarmcli.networks").joinpath(f"{file}.json").read_text(), []
     try:
         if os.path.exists(file) and not os.path.isfile(file):  # a FIFO would wait for a writer

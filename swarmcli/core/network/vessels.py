@@ -38,6 +38,7 @@ FORMAT = "swarm-network"
 VERSION = 1
 MM = 1e-3
 BUILTIN = ("tree5", "straight", "y")
+BUILTIN_3D = ("tree5-3d",)  # shipped 3-D networks (version 2: core.network.tubes)
 MAX_NAME_CHARS = 200  # a short name shown in outputs (it names flow caches, plots, ...)
 MAX_COORD_MM = 10_000.0  # 10 m: far beyond any microfluidic or vascular sample
 WIDTH_RANGE_MM = (0.01, 1000.0)
@@ -151,6 +152,8 @@ class Network:
 def load_network(spec: str | Path) -> Network:
     """Load a shipped network by name (tree5, straight, y) or a network file by path."""
     spec_str = str(spec)
+    if spec_str in BUILTIN_3D:
+        raise three_d_error(spec_str)
     if spec_str in BUILTIN:
         text = resources.files("swarmcli.networks").joinpath(f"{spec_str}.json").read_text()
         return parse_network(text, source=f"builtin:{spec_str}")
@@ -179,11 +182,27 @@ def parse_network(text: str, source: str = "<string>") -> Network:
     """Parse and validate network JSON text; any problem raises NetworkError naming it."""
     where = source.removeprefix("builtin:")
     try:
-        draft = _build(_decode(text), text, source, _Problems(collect=False))
+        doc = _decode(text)
+        if isinstance(doc, dict) and doc.get("version") == 2 and doc.get("format") == FORMAT:
+            raise three_d_error(where)
+        draft = _build(doc, text, source, _Problems(collect=False))
     except NetworkError as e:
+        if getattr(e, "three_d", False):
+            raise
         raise NetworkError(f"network file {where}: {e}") from e.__cause__
     assert draft.network is not None  # the strict collector raised otherwise
     return draft.network
+
+
+def three_d_error(where: str) -> NetworkError:
+    """The one line for a 3-D network (version 2) where only a 2-D one can be used yet; it
+    carries ``three_d = True`` (``tubes.load_any`` reads the file then)."""
+    what = f"network {where}" if where in BUILTIN_3D else f"network file {where}"
+    e = NetworkError(f"{what}: a 3-D network (format version 2, schemas/network-v2.md): "
+                     "swarm network show and check read it; trials in tubes (flow, kernels, "
+                     "steering in three planes) are still to come")
+    e.three_d = True  # type: ignore[attr-defined]
+    return e
 
 
 def validate_network(text: str, source: str = "<string>") -> Draft:
@@ -276,7 +295,8 @@ def _build(doc: Any, text: str, source: str, problems: _Problems) -> Draft:
         problems.add(f"'format' must be {FORMAT!r}, found {doc.get('format')!r}")
     version = doc.get("version")
     if type(version) is not int or version != VERSION:
-        problems.add(f"version {version!r} is not supported; this swarm reads version 1")
+        problems.add(f"version {version!r} is not supported; this swarm reads version 1 "
+                     "(2-D) and version 2 (3-D, schemas/network-v2.md)")
     for key in ("nodes", "vessels", "inlet", "outlets"):
         if key not in doc:
             problems.add(f"missing required key {key!r}")

@@ -84,7 +84,8 @@ def _set(key, value):
 BAD_FILES = [
     ("{not json", "not valid JSON"),
     ("[1, 2]", "must be a JSON object"),
-    (_mutate(_set("version", 2)), "version 2 is not supported"),
+    (_mutate(_set("version", 3)), "version 3 is not supported"),
+    (_mutate(_set("version", 2)), "a 3-D network (format version 2"),
     (_mutate(_set("format", "other")), "'format' must be 'swarm-network'"),
     (_mutate(lambda d: d.pop("inlet")), "missing required key 'inlet'"),
     (_mutate(lambda d: d["vessels"].append({"from": "b4", "to": "b9", "width": 1})),
