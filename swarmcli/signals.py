@@ -28,13 +28,13 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from typing import NoReturn
+from typing import Any, NoReturn
 
 RETRY_S = 0.02  # a signal put off out of numba's code is delivered again after this long
 UNSAFE_WAIT_S = 0.5  # and the process is ended at once when it is still there after this long
 _UNSAFE_PACKAGES = ("numba", "llvmlite")
 
-_state = {"depth": 0, "pending": None}
+_state: dict[str, Any] = {"depth": 0, "pending": None}
 
 
 class Terminated(BaseException):  # noqa: N818 - like KeyboardInterrupt, not an error

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import abc
 import contextlib
-import importlib
 import math
 import signal
 import threading
@@ -28,11 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from swarmcli import signals
 from swarmcli.errors import DeviceError, DeviceLostError, ParameterError
-
-# swarmcli.signals by name, not by an import statement: mypy checks device/ and would follow
-# the import into signals.py, whose module state it does not type (two errors there, not here)
-signals: Any = importlib.import_module("swarmcli.signals")
 
 MAX_COILS = 256
 
