@@ -883,6 +883,25 @@ def _cases_network() -> list[Case]:
     return out
 
 
+def _cases_network_3d() -> list[Case]:
+    """swarm network from-swc / from-csv's bad input: what is not a centre-line file, units,
+    the output onto its input."""
+    out = [Case(("network", "from-swc", f, "-o", "n3.json"))
+           for f in ("text.mp4", "nosuch.swc", "existing-dir", "fifo.csv", "run.h5", "y.svg",
+                     "")]
+    out += [Case(("network", "from-swc", "text.mp4", "-o", "n3.json", "--units", u))
+            for u in ("furlong", "", "UM")]
+    out += [Case(("network", "from-swc", "y.svg", "-o", o, "--force")) for o in ("y.svg",
+                                                                                 "n3.txt")]
+    out += [Case(("network", "from-csv", n, "--edges", e, "--inlet", "0", "-o", "n3.json"))
+            for n, e in (("text.mp4", "text.mp4"), ("nosuch.csv", "text.mp4"),
+                         ("fifo.csv", "text.mp4"), ("text.mp4", "fifo.csv"),
+                         ("existing-dir", "text.mp4"))]
+    out += [Case(("network", "from-csv", "text.mp4", "--edges", "text.mp4", "--inlet", "0",
+                  "-o", "text.mp4", "--force"))]
+    return out
+
+
 def _cases_track() -> list[Case]:
     """swarm track's bad input: each refused before a frame is decoded (the scale's absence
     once the frames are opened, a text file as video by ffprobe), so no real video is needed."""
@@ -980,7 +999,8 @@ def cases() -> list[Case]:
     """Every case, in a fixed order, each with the fixtures its argv names."""
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
-             *_cases_track(), *_cases_compare(), *_cases_rig(), *_cases_device_root()]
+             *_cases_network_3d(), *_cases_track(), *_cases_compare(), *_cases_rig(),
+             *_cases_device_root()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
 
 
