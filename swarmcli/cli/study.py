@@ -52,7 +52,11 @@ def init(
     if not name.parent.is_dir():
         raise ParameterError(f"NAME {name}: folder {name.parent} does not exist; allowed: a "
                              "new folder in an existing one")
-    name.mkdir(exist_ok=True)
+    try:
+        name.mkdir(exist_ok=True)
+    except OSError as e:
+        raise ParameterError(f"NAME {name}: cannot make the folder ({e.strerror or e})"
+                             ) from None
     check_new_output(path, "NAME", kind="a protocol file", force=force)
     write_atomic(path, template(name.resolve().name))
     typer.echo(f"swarm: wrote {path}; edit it, then: swarm study run {name} --participant P01",

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmcli.errors import ConfigError, ParameterError
+from swarmcli.fileio import refuse_special_file
 from swarmcli.session.settings import TrialSettings, load_config, resolve
 from swarmcli.study.counterbalance import METHODS
 
@@ -102,6 +103,8 @@ def protocol_path(study: str | Path) -> Path:
 def load_protocol(study: str | Path) -> Protocol:
     path = protocol_path(study)
     where = f"protocol {path}"
+    refuse_special_file(path, "protocol", allowed="a protocol TOML file (swarm study init)",
+                        error=ConfigError)  # a FIFO would block the read
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -96,8 +96,8 @@ class ParticipantRun:
                  sleep: Callable[[float], None] = time.sleep):
         from swarmcli.session.setup import check_trial
 
-        self.protocol = protocol = load_protocol(study)
         self.participant = rec.check_participant_id(participant, allow_id)
+        self.protocol = protocol = load_protocol(study)
         self.record = StudyRecord(protocol.folder)
         self.version = self.record.check_protocol(protocol, new_version)
         self.spec = choose_input(protocol, input_spec, headless)

@@ -66,6 +66,8 @@ class Terminal:
 
     def __exit__(self, *exc: object) -> None:
         if self._source is not None:
+            if exc[0] is None:  # keys typed after the last answer must not reach the trial
+                self.drain()
             self._source.__exit__(*exc)
             self._source = None
 
@@ -78,15 +80,15 @@ class Terminal:
         or None when ``timeout_s`` passes first."""
         end = None if timeout_s is None else self.clock() + timeout_s
         while not self._keys:
-            left = 0.1 if end is None else end - self.clock()
-            if left <= 0:
-                return None
+            left = 0.1 if end is None else max(0.0, end - self.clock())
             assert self._source is not None
-            if self._source.wait(min(left, 0.1)):
+            if self._source.wait(min(left, 0.1)):  # looks at least once, even at 0 s
                 data = self._source.read()
                 if data is None:  # the terminal is gone
                     raise EOFError("the terminal closed")
                 self._keys += self._decoder.feed(data.replace(b"\r", b" ").replace(b"\n", b" "))
+            elif left <= 0:
+                return None
         return self._keys.pop(0)
 
     def drain(self) -> None:
