@@ -232,8 +232,13 @@ def show(
 ) -> None:
     """Fluxes through the inlet and each outlet, shares, maximum speed and Reynolds number.
 
-    Of a field file (--flow-field) or of the solve the options describe (cached, or solved).
+    Of a field file (--flow-field) or of the solve the options describe (cached, or solved);
+    of a 3-D network (tree5-3d), its tubes' Hagen-Poiseuille flow by a resistance network.
     """
+    tubes = _tube_network(network)
+    if tubes is not None:
+        _show_tubes(tubes, flow_model, flow, viscosity, fluid_density, plot, as_json)
+        return
     if plot is not None:
         from swarmcli.plots.validate import check_figure_output
 
@@ -391,3 +396,59 @@ def clear_cache() -> None:
     files, size = flowstore.clear_cache()
     typer.echo(f"removed {files} cached flow field{'s' * (files != 1)} ({size / 1e6:.1f} MB) "
                f"from {flowstore.cache_dir() / 'flow'}")
+
+
+def _tube_network(network: str | None):
+    """The 3-D network ``--network`` names, or None (a 2-D one, or none given)."""
+    from swarmcli.core.network.tubes import load_any, names_3d
+
+    return load_any(network) if network is not None and names_3d(network) else None
+
+
+def _show_tubes(net, flow_model: str | None, flow: float | None, viscosity: float | None,
+                fluid_density: float | None, plot: Path | None, as_json: bool) -> None:
+    """``flow show`` of a 3-D network: per vessel and outlet, the resistance network's flow."""
+    from swarmcli.core.flow.tube_network import solve_tubes
+    from swarmcli.core.model.params import Params
+
+    if flow_model not in (None, "poiseuille"):
+        raise ParameterError(f"--flow-model {flow_model}: a 3-D network's flow is its tubes' "
+                             "Hagen-Poiseuille flow (a resistance network); allowed: poiseuille")
+    if plot is not None:
+        raise ParameterError("--plot: not for a 3-D network yet; swarm network show --plot "
+                             "draws its three projections")
+    defaults = Params()
+    speed = defaults.flow_m_per_s if flow is None else flow
+    mu = defaults.viscosity_Pa_s if viscosity is None else viscosity
+    rho = defaults.fluid_density_kg_m3 if fluid_density is None else fluid_density
+    for name, value in (("--flow", speed), ("--viscosity", mu), ("--fluid-density", rho)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{name} {value:g}: allowed: a number above 0")
+    f = solve_tubes(net, speed, mu, rho)
+    vessels = [{"index": t.index, "from": t.start, "to": t.end,
+                "flow_m3_per_s": float(f.flow_m3_per_s[t.index]),
+                "mean_speed_m_per_s": float(f.mean_speed_m_per_s[t.index]),
+                "peak_speed_m_per_s": float(f.peak_speed_m_per_s[t.index]),
+                "reynolds": float(f.reynolds[t.index])} for t in net.tubes]
+    report = {"network": net.name, "model": "poiseuille-tubes", "dimensions": 3,
+              "inlet_speed_m_per_s": speed, "inlet_flow_m3_per_s": f.inflow_m3_per_s,
+              "outlet_flow_m3_per_s": f.outlet_flow_m3_per_s,
+              "outlet_share_percent": f.outlet_share_percent,
+              "max_speed_m_per_s": float(abs(f.peak_speed_m_per_s).max()),
+              "reynolds": float(f.reynolds.max()),
+              "junction_imbalance_m3_per_s": f.imbalance_m3_per_s, "vessels": vessels}
+    if as_json:
+        typer.echo(json.dumps(report, allow_nan=False))
+        return
+    shares = ", ".join(f"{k} {v:.2f}%" for k, v in report["outlet_share_percent"].items())
+    lines = [f"flow of {net.name} (3-D): Hagen-Poiseuille in each tube, a resistance network "
+             f"for the graph; inlet centre-line speed {speed:g} m/s",
+             f"inflow {f.inflow_m3_per_s * 1e9:.6g} mm^3/s; outlets: {shares}",
+             f"largest speed {report['max_speed_m_per_s']:.4g} m/s (on an axis), Reynolds "
+             f"number up to {report['reynolds']:.3g}; mass conserved at every junction to "
+             f"{f.imbalance_m3_per_s:.1e} m^3/s",
+             f"  {'#':>3}  {'vessel':<12} {'flow mm^3/s':>12} {'mean m/s':>10} {'peak m/s':>10}"]
+    lines += [f"  {v['index']:>3}  {v['from'] + '-' + v['to']:<12} "
+              f"{v['flow_m3_per_s'] * 1e9:12.5g} {v['mean_speed_m_per_s']:10.4g} "
+              f"{v['peak_speed_m_per_s']:10.4g}" for v in vessels]
+    typer.echo("\n".join(lines))

@@ -125,6 +125,23 @@ def load_any(spec: str | Path) -> Network | TubeNetwork:
     return parse_tubes(Path(text_spec).read_text(encoding="utf-8-sig"), text_spec)
 
 
+def names_3d(spec: str | Path) -> bool:
+    """Whether ``spec`` names a 3-D network: a shipped one, or a readable file of version 2
+    (read as JSON only; anything else is for ``vessels.load_network`` to judge)."""
+    if str(spec) in BUILTIN_3D:
+        return True
+    if str(spec) in BUILTIN:
+        return False
+    try:
+        path = Path(spec)
+        if not path.is_file():
+            return False
+        doc = _decode(path.read_text(encoding="utf-8-sig"))
+    except (OSError, ValueError, NetworkError):
+        return False
+    return isinstance(doc, dict) and doc.get("version") == VERSION
+
+
 def parse_tubes(text: str, source: str = "<string>") -> TubeNetwork:
     """Parse and validate a version-2 network; the first problem raises NetworkError."""
     where = source.removeprefix("builtin:")
