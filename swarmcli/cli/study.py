@@ -38,6 +38,14 @@ def init(
         "run).")] = False,
 ) -> None:
     """Write NAME/protocol.toml: a commented template of every key of a protocol."""
+    try:
+        _init(name, force)
+    except OSError as e:  # a name too long, a folder not ours to look in
+        raise ParameterError(f"NAME {name}: cannot make the study ({e.strerror or e})"
+                             ) from None
+
+
+def _init(name: Path, force: bool) -> None:
     from swarmcli.fileio import check_new_output, write_atomic
     from swarmcli.study.records import STUDY_FILE
     from swarmcli.study.template import template
@@ -52,11 +60,7 @@ def init(
     if not name.parent.is_dir():
         raise ParameterError(f"NAME {name}: folder {name.parent} does not exist; allowed: a "
                              "new folder in an existing one")
-    try:
-        name.mkdir(exist_ok=True)
-    except OSError as e:
-        raise ParameterError(f"NAME {name}: cannot make the folder ({e.strerror or e})"
-                             ) from None
+    name.mkdir(exist_ok=True)
     check_new_output(path, "NAME", kind="a protocol file", force=force)
     write_atomic(path, template(name.resolve().name))
     typer.echo(f"swarm: wrote {path}; edit it, then: swarm study run {name} --participant P01",

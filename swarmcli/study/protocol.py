@@ -97,7 +97,11 @@ class Protocol:
 def protocol_path(study: str | Path) -> Path:
     """The protocol of a study: STUDY/protocol.toml, or a .toml file given itself."""
     p = Path(study)
-    return p / "protocol.toml" if p.is_dir() or p.suffix != ".toml" else p
+    try:
+        folder = p.is_dir()
+    except OSError as e:  # a name too long, a loop of links
+        raise ConfigError(f"study {study}: cannot be read ({e.strerror or e})") from None
+    return p / "protocol.toml" if folder or p.suffix != ".toml" else p
 
 
 def load_protocol(study: str | Path) -> Protocol:

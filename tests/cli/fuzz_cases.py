@@ -899,6 +899,10 @@ def _cases_network_3d() -> list[Case]:
                          ("existing-dir", "text.mp4"))]
     out += [Case(("network", "from-csv", "text.mp4", "--edges", "text.mp4", "--inlet", "0",
                   "-o", "text.mp4", "--force"))]
+    out += [Case(("network", "from-vtp", f, "-o", "n3.json"))
+            for f in ("text.mp4", "nosuch.vtp", "existing-dir", "fifo.csv", "y.svg", "")]
+    out += [Case(("network", "from-vtp", "text.mp4", "-o", "n3.json", *a))
+            for a in (("--inlet", "x"), ("--inlet", "1,2"), ("--units", "furlong"))]
     return out
 
 
@@ -1000,7 +1004,7 @@ def cases() -> list[Case]:
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
              *_cases_network_3d(), *_cases_track(), *_cases_compare(), *_cases_rig(),
-             *_cases_device_root()]
+             *_cases_device_root(), *_cases_study()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
 
 
@@ -1011,3 +1015,25 @@ def subprocess_cases() -> list[Case]:
     crashes = table[:6]
     others = [table[i] for i in (6, 9, 11, 13, 18, 29, 32, 33)]
     return [*crashes, *crashes, *others]
+
+
+def _cases_study() -> list[Case]:
+    """swarm study's bad input: what is no study or protocol, IDs that are no pseudonyms, and
+    options that exclude each other; each refused before a study folder is touched."""
+    out: list[Case] = []
+    for study in ("nosuch", "existing-dir", "cfg-unknown.toml", "cfg-not-toml.toml",
+                  "cfg-wrong-type.toml", "fifo.csv", "run.h5", "text.mp4", "", LONG_NAME):
+        out.append(Case(("study", "run", study, "--participant", "P01", "--headless")))
+        out += [Case(("study", command, study)) for command in ("status", "export")]
+    for ident in ("jane.doe@example.org", "Alice", "Jane Doe", "../P01", "", "P01/x",
+                  LONG_NAME, SURROGATES, *SHELL[:3]):
+        out.append(Case(("study", "run", "existing-dir", "--participant", ident)))
+    for args in (("--real-time",), ("--headless", "--input", "keyboard"),
+                 ("--headless", "--input", "nosuch"), ("--json", "extra")):
+        out.append(Case(("study", "run", "existing-dir", "--participant", "P01", *args)))
+    out.append(Case(("study", "run", "existing-dir")))  # no --participant
+    for name in ("existing.csv", "fifo.csv", "existing-dir/no/such", LONG_NAME, LONG_PATH,
+                 "run.h5"):
+        out.append(Case(("study", "init", name)))
+    out.append(Case(("study", "export", "existing-dir", "--out", "existing.csv")))
+    return out

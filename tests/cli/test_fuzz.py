@@ -396,7 +396,8 @@ def test_the_table_covers_every_command():
     for name, command in group.commands.items():
         subs = getattr(command, "commands", None)
         commands |= {(name, s) for s in subs} if subs else {(name,)}
-    covered = {c.argv[:2] if c.argv[0] in ("flow", "network", "device", "rig") else c.argv[:1]
+    covered = {c.argv[:2] if c.argv[0] in ("flow", "network", "device", "rig", "study")
+               else c.argv[:1]
                for c in CASES}
     assert commands - covered == set()
     assert len(CASES) >= 400
