@@ -49,6 +49,30 @@ def from_swc(
     _write(doc, output, swc)
 
 
+@network_app.command("from-vtp")
+@reports_errors
+def from_vtp(
+    vtp: Annotated[Path, typer.Argument(
+        help="VMTK centre lines (.vtp: polylines with MaximumInscribedSphereRadius), one "
+        "line per vessel", show_default=False)],
+    output: Output,
+    inlet: Annotated[str, typer.Option(
+        "--inlet", help="auto (the first line's first point) or X,Y,Z in mm: the end nearest "
+        "it")] = "auto",
+    units: Annotated[str, typer.Option(
+        "--units", help="the file's unit of coordinates and radii: um, mm or m")] = "mm",
+    name: Name = None,
+    force: Force = False,
+) -> None:
+    """A 3-D network from VMTK centre lines, through vtk (pip install 'swarmcli[centrelines]')."""
+    from swarmcli.importers.centrelines import read_vtp
+
+    _check_outputs(output, None, force, vtp)
+    doc = read_vtp(vtp, units, inlet, name or output.stem,
+                   f"from {vtp.name} (VMTK centre lines, {units})")
+    _write(doc, output, vtp)
+
+
 @network_app.command("from-csv")
 @reports_errors
 def from_csv(

@@ -5,6 +5,7 @@
   the outlets; points with two children or more are junctions; the points between are a
   vessel's centre line, and its radius is the median of theirs (the junction's own radius
   belongs to the vessel that reaches it).
+- **VMTK centre lines** (``.vtp``, through vtk): ``read_vtp``.
 - **Node and edge tables** (CSV, as VesselGraph publishes graphs): a node table with ``x, y,
   z`` (or ``pos_x, pos_y, pos_z``) and an optional ``id`` (else the row number from 0), and an
   edge table with ``node1, node2`` and a radius (``radius``, or VesselGraph's ``avgRadiusAvg``);
@@ -249,6 +250,99 @@ def _chains(edges: list[tuple[str, str, float]], nodes: dict, degree: dict, inle
                 vessel["points"] = [[round(float(c), 9) for c in nodes[k]] for k in inner]
             out.append(vessel)
     return out
+
+
+def read_vtp(path: Path, units: str = "mm", inlet: str = "auto",
+             name: str = "", description: str = "") -> dict[str, Any]:
+    """The version-2 document of VMTK centre lines (``.vtp``: polylines with the point array
+    ``MaximumInscribedSphereRadius``), read through vtk (the extra ``swarmcli[centrelines]``).
+
+    One polyline per vessel, as VMTK's branch extractor splits them: lines are joined where
+    their end points meet (within a micrometre); a line's inner points are its vessel's
+    points, its radius the median of the inscribed spheres' after its first point. The inlet is
+    the first point of the first line (``auto``) or the end nearest ``X,Y,Z`` (mm); the other
+    ends met by one line are the outlets. Lines that start together and run along each other
+    (one per outlet, from the inlet, as vmtkcenterlines writes before branch splitting) are
+    refused: split them into branches first."""
+    import importlib.util
+
+    if importlib.util.find_spec("vtkmodules") is None:
+        raise NetworkError(f"reading {path} needs vtk, which is not installed; allowed: pip "
+                           "install 'swarmcli[centrelines]'")
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    scale = _scale(units)
+    reader = vtkXMLPolyDataReader()
+    if not reader.CanReadFile(str(path)):
+        raise NetworkError(f"{path} is not a VTK XML PolyData file (.vtp)")
+    reader.SetFileName(str(path))
+    reader.Update()
+    data = reader.GetOutput()
+    if data is None or data.GetNumberOfPoints() == 0 or data.GetNumberOfLines() == 0:
+        raise NetworkError(f"{path} holds no polylines (VMTK centre lines are lines)")
+    radii_array = data.GetPointData().GetArray("MaximumInscribedSphereRadius")
+    if radii_array is None:
+        raise NetworkError(f"{path} has no point array MaximumInscribedSphereRadius (the "
+                           "radius VMTK gives each centre-line point)")
+    points = vtk_to_numpy(data.GetPoints().GetData()).astype(float) * scale
+    radii = vtk_to_numpy(radii_array).astype(float) * scale
+    cells = data.GetLines()
+    offsets = vtk_to_numpy(cells.GetOffsetsArray()).astype(int)
+    connectivity = vtk_to_numpy(cells.GetConnectivityArray()).astype(int)
+    lines = [connectivity[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    if not (np.isfinite(points).all() and np.isfinite(radii).all()):
+        raise NetworkError(f"{path}: points or radii hold NaN or infinite values")
+    lines = [ln for ln in lines if len(ln) >= 2]
+    ends: list[np.ndarray] = []
+
+    def end_node(p: np.ndarray) -> str:
+        for k, q in enumerate(ends):
+            if np.linalg.norm(p - q) <= 1e-3:  # a micrometre, in mm
+                return f"e{k}"
+        ends.append(p)
+        return f"e{len(ends) - 1}"
+
+    vessels = []
+    starts = {}
+    for k, ln in enumerate(lines):
+        a, b = end_node(points[ln[0]]), end_node(points[ln[-1]])
+        second = points[ln[1]]
+        if a in starts and np.linalg.norm(second - starts[a]) <= 1e-3:
+            raise NetworkError(f"{path}: lines {list(starts).index(a)} and {k} start together "
+                               "and run along each other (one line per outlet, before branch "
+                               "splitting); allowed: one line per vessel (vmtkbranchextractor)")
+        starts.setdefault(a, second)
+        r = float(np.median(radii[ln[1:]]))
+        if r <= 0:
+            raise NetworkError(f"{path}: line {k} has radius {r:g} mm; a lumen needs a radius "
+                               "above 0")
+        vessel: dict[str, Any] = {"from": a, "to": b, "radius": round(r, 9)}
+        if len(ln) > 2:
+            vessel["points"] = [[round(float(c), 9) for c in points[j]] for j in ln[1:-1]]
+        vessels.append(vessel)
+    nodes = {f"e{k}": [round(float(c), 9) for c in p] for k, p in enumerate(ends)}
+    degree = dict.fromkeys(nodes, 0)
+    for v in vessels:
+        degree[v["from"]] += 1
+        degree[v["to"]] += 1
+    if inlet == "auto":
+        first = "e0"
+    else:
+        try:
+            at = np.array([float(c) for c in inlet.split(",")])
+        except ValueError:
+            at = np.zeros(0)
+        if at.shape != (3,) or not np.isfinite(at).all():
+            raise NetworkError(f"--inlet {inlet!r}: allowed: auto or X,Y,Z in mm")
+        first = min(nodes, key=lambda k: float(np.linalg.norm(np.array(nodes[k]) - at)))
+    if degree[first] != 1:
+        raise NetworkError(f"the inlet {first} at {nodes[first]} mm ends {degree[first]} lines; "
+                           "the inlet must end exactly one")
+    outlets = [k for k in nodes if degree[k] == 1 and k != first]
+    if not outlets:
+        raise NetworkError(f"{path}: no end other than the inlet: no outlet")
+    return _document(name or path.stem, description, nodes, vessels, first, outlets)
 
 
 def write(doc: dict[str, Any], source: str) -> str:

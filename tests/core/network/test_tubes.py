@@ -122,10 +122,49 @@ def _geometry(d: dict) -> list:
                    tuple(map(tuple, v.get("points", [])))) for v in d["vessels"])
 
 
-def test_swc_and_node_edge_tables_of_one_tree_give_the_same_network():
+def write_vtp(path, lines: list[list[tuple[float, float, float, float]]]) -> None:
+    """VMTK centre lines as vtk writes them: polylines of (x, y, z, radius) in mm, the radius
+    as the point array MaximumInscribedSphereRadius, binary appended and compressed."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+    from vtkmodules.vtkCommonCore import vtkPoints
+    from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData, vtkPolyLine
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+    pts, cells, radius = vtkPoints(), vtkCellArray(), []
+    for line in lines:
+        poly = vtkPolyLine()
+        poly.GetPointIds().SetNumberOfIds(len(line))
+        for k, (x, y, z, r) in enumerate(line):
+            poly.GetPointIds().SetId(k, pts.InsertNextPoint(x, y, z))
+            radius.append(r)
+        cells.InsertNextCell(poly)
+    data = vtkPolyData()
+    data.SetPoints(pts)
+    data.SetLines(cells)
+    array = numpy_to_vtk(np.array(radius), deep=True)
+    array.SetName("MaximumInscribedSphereRadius")
+    data.GetPointData().AddArray(array)
+    writer = vtkXMLPolyDataWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(data)
+    writer.SetDataModeToAppended()
+    assert writer.Write() == 1
+
+
+# SWC's tree as one polyline per vessel, in mm: in - bend - junction, then the two branches
+VTP_LINES = [[(0, 0, 0, 0.25), (3, 0, 1, 0.25), (6, 0, 0, 0.25)],
+             [(6, 0, 0, 0.25), (8, 2, 0, 0.15)], [(6, 0, 0, 0.25), (8, -2, -1.5, 0.1)]]
+
+
+def test_swc_vmtk_and_node_edge_tables_of_one_tree_give_the_same_network(tmp_path):
+    from swarmcli.importers.centrelines import read_vtp
+
     from_swc = swc_network(read_swc(SWC, "t.swc"), "t")
     from_csv = table_network(NODES, EDGES, "n.csv", "e.csv", "1", "t")
-    assert _geometry(from_swc) == _geometry(from_csv)
+    vtp = tmp_path / "t.vtp"
+    write_vtp(vtp, VTP_LINES)
+    from_vtp = read_vtp(vtp)
+    assert _geometry(from_swc) == _geometry(from_csv) == _geometry(from_vtp)
     assert len(from_swc["vessels"]) == 3 and from_swc["vessels"][0]["points"] == [[3, 0, 1]]
     assert len(from_swc["outlets"]) == len(from_csv["outlets"]) == 2
     net = parse_tubes(json.dumps(from_swc))
@@ -172,3 +211,19 @@ def test_the_import_commands_write_a_network_and_refuse_their_input(tmp_path):
     plot = tmp_path / "p.png"
     shown = runner.invoke(app, ["network", "show", str(table), "--plot", str(plot)])
     assert shown.exit_code == 0 and plot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_overlapping_vmtk_lines_are_refused(tmp_path):
+    from swarmcli.importers.centrelines import read_vtp
+
+    vtp = tmp_path / "o.vtp"  # one line per outlet from the inlet, before branch splitting
+    write_vtp(vtp, [[(0, 0, 0, 0.2), (3, 0, 0, 0.2), (5, 2, 0, 0.2)],
+                    [(0, 0, 0, 0.2), (3, 0, 0, 0.2), (5, -2, 0, 0.2)]])
+    with pytest.raises(NetworkError, match="start together and run along each other"):
+        read_vtp(vtp)
+    done = runner.invoke(app, ["network", "from-vtp", str(vtp), "-o", str(tmp_path / "o.json")])
+    assert done.exit_code == 2 and len(done.output.strip().splitlines()) == 1
+    text = tmp_path / "x.vtp"
+    text.write_text("not xml at all")
+    done = runner.invoke(app, ["network", "from-vtp", str(text), "-o", str(tmp_path / "x.json")])
+    assert done.exit_code == 2 and "not a VTK XML PolyData" in done.output
