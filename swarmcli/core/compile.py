@@ -67,7 +67,7 @@ class CompileReport:
 
 
 def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
-                 sort: bool = True, load: bool = True) -> CompileReport:
+                 sort: bool = True, load: bool = True, rig: bool = False) -> CompileReport:
     """Compile, or load from numba's cache, every kernel a trial of this backend runs.
 
     That is the raster and start-position kernels and the minor loop (kernels.advance, or on
@@ -81,6 +81,7 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     ``load=False``: only fill numba's cache, for a process that runs no trial (``swarm
     warmup``): when the helper process compiled its part, this process does not load it
     afterwards (the last tiny trial, a load of a fifth of a second), since it would only drop it.
+    ``rig``: also the minor loop under a rig's coils (kernels.rig_loop: swarm steer --rig).
     """
     from swarmcli.core.engine.backend import check_backend
 
@@ -102,6 +103,8 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
         theirs = _helper_result(helper, start + HELPER_TIMEOUT_S - time.perf_counter())
     if load or theirs is None or not minor_loop:  # else both parts are compiled and cached
         _tiny_trial(backend, autopilot, sort)
+    if rig and backend == "cpu":
+        _rig_step()
     after = _cache_counts(backend)
     hits = {k: h - before.get(k, (0, 0))[0] for k, (h, _) in after.items()}
     compiled = {k: m - before.get(k, (0, 0))[1] for k, (_, m) in after.items()}
@@ -171,6 +174,28 @@ def _minor_loop() -> None:
     params = Params()
     swarm = HostSwarm(empty_tables(), np.zeros((0, 2)))
     swarm.advance(np.zeros((1, 2)), 0.0, params.dt_s, params.minor_steps, params.friction)
+
+
+def _rig_step() -> None:
+    """One major step of a few chains in ``straight`` through the coils of a tiny rig (one
+    coil, one dipole: engine.coils, kernels.rig_loop): the signatures of every rig's."""
+    from swarmcli.core.engine.coils import CoilDrive, RigOptions
+    from swarmcli.core.engine.simulation import Simulation
+    from swarmcli.core.field.mpem import Multipole, Sources
+    from swarmcli.core.flow.field import analytic_flow
+    from swarmcli.core.grid.raster import rasterise
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network.vessels import load_network
+
+    params = Params(particles=16)
+    raster = rasterise(load_network("straight"), params.grid_spacing_m)
+    flow = analytic_flow(raster, "poiseuille", params.flow_m_per_s)
+    dipole = Sources(np.array([[-0.05, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]),
+                     np.array([1e-7]))
+    rig = Multipole("warm-up", ["coil"], np.array([[-0.01, 0.01]] * 3), "mpem", True,
+                    [dipole])
+    drive = CoilDrive(rig, RigOptions(max_current_A=1000.0), params, raster.network.polygon)
+    Simulation(params, raster, flow, drive=drive).major_step((0.1, 0.0))
 
 
 def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = True) -> None:

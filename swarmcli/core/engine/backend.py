@@ -29,6 +29,8 @@ if TYPE_CHECKING:
 
 BACKENDS = ("cpu", "cuda")
 INSTALL_HINT = "pip install 'swarmcli[gpu]'"
+RIG_ON_CUDA = ("--rig with --backend cuda: the rig's minor loop runs on the cpu only; allowed: "
+               "--backend cpu, or no --rig (the ideal rig)")
 
 
 def check_backend(name: str) -> str:
@@ -149,6 +151,11 @@ class DeviceSwarm:
             return args
         at = 5  # the grid's five scalars, then the flow (DeviceTables.arguments)
         return (*args[:at], self._flow, *args[at + 1:])
+    def advance_rig(self, table: Any, t0: float, dt: float, n_steps: int, friction: float,
+                    kicks: np.ndarray | None = None) -> None:
+        """Not on the GPU yet: the CLI refuses --rig with --backend cuda before this."""
+        raise ParameterError(RIG_ON_CUDA)
+
     def advance(self, drift: np.ndarray, t0: float, dt: float, n_steps: int,
                 friction: float, kicks: np.ndarray | None = None) -> None:
         from numba import cuda

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from swarmcli.core.engine.backend import check_backend, make_swarm
+from swarmcli.core.engine.coils import CoilDrive
 from swarmcli.core.engine.swarm import Swarm
 from swarmcli.core.flow.field import FlowField, pulse_speeds
 from swarmcli.core.grid.raster import Raster
@@ -65,7 +66,8 @@ class Simulation:
 
     def __init__(self, params: Params, raster: Raster, flow: FlowField, start: str = "clump",
                  goal: str | None = None, positions: np.ndarray | None = None,
-                 backend: str = "cpu", _swarm: tuple[Swarm, int] | None = None):
+                 backend: str = "cpu", _swarm: tuple[Swarm, int] | None = None,
+                 drive: CoilDrive | None = None):
         if flow.grid != raster.grid:
             raise FlowFieldError("the flow field was built on another grid than the network's")
         self.params = params
@@ -90,6 +92,12 @@ class Simulation:
         self._counts = self._swarm.counts[self._trial].copy()
         self._pulse = Pulse.of(params, flow)
         self._gradient = (0.0, 0.0)  # the last major step's gradient (T/m), after clipping
+        # steering through a rig's coils (engine.coils; None: the ideal rig, one drift)
+        self.drive = drive
+        if drive is not None:
+            if self._swarm.trials != 1:
+                raise ParameterError("a trial steered through a rig's coils is a batch of one")
+            drive.reset()
 
     @property
     def inlet_speed_m_per_s(self) -> float:
@@ -155,8 +163,23 @@ class Simulation:
         drift = np.array([self._drift(gradient_T_per_m)])
         kicks = self._kicks() if p.brownian == "on" else None
         self._set_flow()
-        self._swarm.advance(drift, self.time_s, p.dt_s, p.minor_steps, p.friction, kicks)
+        if self.drive is None:
+            self._swarm.advance(drift, self.time_s, p.dt_s, p.minor_steps, p.friction, kicks)
+        else:  # the currents of the (clipped) command, and the drift where each chain is
+            centroid = self.centroid_m if self.drive.options.target == "swarm" else None
+            table = self.drive.step(self._gradient, centroid)
+            self._swarm.advance_rig(table, self.time_s, p.dt_s, p.minor_steps, p.friction,
+                                    kicks)
         self._stepped()
+
+    @property
+    def centroid_m(self) -> tuple[float, float] | None:
+        """The mean position (m) of the chains still in the network; None: none is."""
+        pos = self.positions[self.status == kernels.ACTIVE]
+        if len(pos) == 0:
+            return None
+        x, y = pos.mean(axis=0)
+        return float(x), float(y)
 
     def _kicks(self) -> np.ndarray:
         """This major step's Brownian velocities of the trial's chains (brownian_kicks)."""

@@ -18,6 +18,7 @@ import numpy as np
 
 from swarmcli.core.kernels import minor_loop as kernels
 from swarmcli.core.kernels import raster as kernels_raster
+from swarmcli.core.kernels import rig_loop
 from swarmcli.core.kernels.region import (
     canonical_grid,
     in_parts,
@@ -25,6 +26,7 @@ from swarmcli.core.kernels.region import (
     readonly_table,
     threads_for,
 )
+from swarmcli.core.kernels.rig_loop import DriftTable
 from swarmcli.core.kernels.tables import KernelTables
 from swarmcli.errors import ParameterError
 
@@ -52,6 +54,12 @@ class Swarm(Protocol):
         trial t under the magnetic drift drift[t] (m/s, (trials, 2)), chain i in step k also
         under the random velocity kicks[k, i] (m/s, (n_steps, N, 2) in the chains' order;
         None: none)."""
+        ...
+
+    def advance_rig(self, table: DriftTable, t0: float, dt: float, n_steps: int,
+                    friction: float, kicks: np.ndarray | None = None) -> None:
+        """``advance`` of a single trial, each chain under the drift (m/s) that ``table``
+        gives where it is (a rig's field: engine.coils)."""
         ...
 
     def set_flow(self, velocity: np.ndarray) -> None:
@@ -153,6 +161,28 @@ class HostSwarm:
                 float(dt), int(n_steps), float(friction), tb.grid, tb.flow, tb.walls,
                 tb.region, tb.caps, tb.free, k)
         in_parts(kernels.advance, args, threads_for(self.n))
+        self._count()
+
+    def advance_rig(self, table: DriftTable, t0: float, dt: float, n_steps: int,
+                    friction: float, kicks: np.ndarray | None = None) -> None:
+        """``advance`` of a single trial under a rig's field: each chain under the drift of
+        ``table`` where it is (kernels.rig_loop)."""
+        if self.trials != 1:
+            raise ParameterError("a trial steered through a rig's coils is a batch of one")
+        if self.per_trial >= SORT_MIN_PARTICLES and self.version % SORT_EVERY == 0:
+            self.sort()
+        if kicks is not None and self._perm is not None:
+            kicks = np.asarray(kicks)[:, self._perm]
+        k = checked_kicks(kicks, n_steps, self.n)
+        tb = self.tables
+        args = (self._pos, self._status, self._exit_time, table, float(t0), float(dt),
+                int(n_steps), float(friction), tb.grid, tb.flow, tb.walls, tb.region, tb.caps,
+                tb.free, k)
+        in_parts(rig_loop.advance_rig, args, threads_for(self.n))
+        self._count()
+
+    def _count(self) -> None:
+        """The per-trial counts of each status code after a major step."""
         codes = self.counts.shape[1]
         if self.trials == 1:
             self.counts[0] = np.bincount(self._status, minlength=codes)

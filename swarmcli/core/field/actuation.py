@@ -12,6 +12,7 @@ bind, what the currents realise falls short, and ``shortfall`` says by how much.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,14 +28,7 @@ GRADIENT_FLOOR_T_PER_M = 1e-2
 def actuation_matrix(rig: CoilRig, point: np.ndarray) -> np.ndarray:
     """(8, k): the field per ampere (rows Bx, By, Bz) and the five gradient components per
     ampere (Gxx, Gxy, Gxz, Gyy, Gyz) of each coil at ``point`` (3,) in m."""
-    b, g = rig.per_amp(np.asarray(point, dtype=np.float64)[None, :])
-    five = five_of(np.moveaxis(g[0], -1, 0))  # (k, 5)
-    return np.vstack([b[0], five.T])
-
-
-def _offset_rows(rig: CoilRig, point: np.ndarray) -> np.ndarray:
-    b0, g0 = rig.offset(np.asarray(point, dtype=np.float64)[None, :])
-    return np.concatenate([b0[0], five_of(g0[0])])
+    return Allocator(rig, point).matrix
 
 
 @dataclass
@@ -50,7 +44,13 @@ class Allocation:
     max_current_A: float
     field_error: float  # |realised - requested| / |requested| (floored scales)
     gradient_error: float
-    condition_number: float
+    weighted_matrix: np.ndarray  # (8, k): the actuation matrix, its rows weighed as solved
+
+    @property
+    def condition_number(self) -> float:
+        """Of the weighted actuation matrix (computed when asked: a steered trial solves
+        every major step and never asks)."""
+        return float(np.linalg.cond(self.weighted_matrix))
 
     @property
     def feasible(self) -> bool:
@@ -63,9 +63,14 @@ class Allocation:
         return [i for i, c in enumerate(self.currents_A) if abs(c) >= limit]
 
 
-def _scales(field_T: np.ndarray, gradient: np.ndarray) -> tuple[float, float]:
-    return (max(float(np.linalg.norm(field_T)), FIELD_FLOOR_T),
-            max(float(np.linalg.norm(five_of(gradient))), GRADIENT_FLOOR_T_PER_M))
+def _scales(field_T: np.ndarray, five: np.ndarray) -> tuple[float, float]:
+    """The request's scales: |B| and the norm of its five gradient components, floored."""
+    return (max(math.sqrt(field_T @ field_T), FIELD_FLOOR_T),
+            max(math.sqrt(five @ five), GRADIENT_FLOOR_T_PER_M))
+
+
+def _length(v: np.ndarray) -> float:
+    return math.sqrt(v @ v)
 
 
 def currents_for(rig: CoilRig, point: np.ndarray, field_T: np.ndarray,
@@ -73,24 +78,52 @@ def currents_for(rig: CoilRig, point: np.ndarray, field_T: np.ndarray,
     """The currents, each within +-``max_current_A``, that realise the field (3,) in T and the
     gradient given by its five components (Gxx, Gxy, Gxz, Gyy, Gyz) in T/m at ``point`` (m),
     by weighted bounded least squares; and what they realise."""
-    point = np.asarray(point, dtype=np.float64)
-    field_T = np.asarray(field_T, dtype=np.float64)
-    want_g = full_gradient(np.asarray(gradient_five_T_per_m, dtype=np.float64))
-    a = actuation_matrix(rig, point)
-    target = np.concatenate([field_T, five_of(want_g)]) - _offset_rows(rig, point)
-    sb, sg = _scales(field_T, want_g)
-    w = np.array([1 / sb] * 3 + [1 / sg] * 5)
-    solved = lsq_linear(w[:, None] * a, w * target, bounds=(-max_current_A, max_current_A),
-                        method="bvls", tol=1e-12)
-    currents = np.clip(solved.x, -max_current_A, max_current_A)
-    b, g = rig.field(point[None, :], currents)
-    return Allocation(
-        point_m=point, requested_field_T=field_T, requested_gradient_T_per_m=want_g,
-        currents_A=currents, field_T=b[0], gradient_T_per_m=g[0], max_current_A=max_current_A,
-        field_error=float(np.linalg.norm(b[0] - field_T)) / sb,
-        gradient_error=float(np.linalg.norm(five_of(g[0]) - five_of(want_g))) / sg,
-        condition_number=float(np.linalg.cond(w[:, None] * a)),
-    )
+    return Allocator(rig, point).solve(field_T, gradient_five_T_per_m, max_current_A)
+
+
+class Allocator:
+    """``currents_for`` at one point, its rig's field there evaluated once: a trial steered
+    through the coils asks for new currents at the same point every major step."""
+
+    def __init__(self, rig: CoilRig, point: np.ndarray):
+        self.point = np.asarray(point, dtype=np.float64)
+        b, g = rig.per_amp(self.point[None, :])
+        b0, g0 = rig.offset(self.point[None, :])
+        self._b, self._g, self._b0, self._g0 = b[0], g[0], b0[0], g0[0]
+        self.matrix = np.vstack([self._b, five_of(np.moveaxis(self._g, -1, 0)).T])  # (8, k)
+        self._offset = np.concatenate([self._b0, five_of(self._g0)])
+        # as many coils as rows, well conditioned: the exact solution, whatever the weights
+        square = self.matrix.shape[0] == self.matrix.shape[1]
+        self._inverse = (np.linalg.inv(self.matrix)
+                         if square and np.linalg.cond(self.matrix) < 1e10 else None)
+
+    def solve(self, field_T: np.ndarray, gradient_five_T_per_m: np.ndarray,
+              max_current_A: float) -> Allocation:
+        """As ``currents_for`` at this point."""
+        field_T = np.asarray(field_T, dtype=np.float64)
+        five = np.asarray(gradient_five_T_per_m, dtype=np.float64)
+        want_g = full_gradient(five)
+        wanted = np.concatenate([field_T, five]) - self._offset
+        sb, sg = _scales(field_T, five)
+        w = np.array([1 / sb] * 3 + [1 / sg] * 5)
+        wa = w[:, None] * self.matrix
+        wt = w * wanted
+        # the least-squares currents without bounds; where they keep within them they are the
+        # bounded problem's solution too (a convex problem), else the bounds bind: BVLS
+        currents = (np.linalg.lstsq(wa, wt, rcond=None)[0] if self._inverse is None
+                    else self._inverse @ wanted)
+        if not np.all(np.abs(currents) <= max_current_A):
+            solved = lsq_linear(wa, wt, bounds=(-max_current_A, max_current_A), method="bvls",
+                                tol=1e-12)
+            currents = np.clip(solved.x, -max_current_A, max_current_A)
+        b, g = self._b @ currents + self._b0, self._g @ currents + self._g0
+        return Allocation(
+            point_m=self.point, requested_field_T=field_T, requested_gradient_T_per_m=want_g,
+            currents_A=currents, field_T=b, gradient_T_per_m=g, max_current_A=max_current_A,
+            field_error=_length(b - field_T) / sb,
+            gradient_error=_length(five_of(g) - five) / sg,
+            weighted_matrix=wa,
+        )
 
 
 def largest_gradient(rig: CoilRig, point: np.ndarray, direction: np.ndarray, field_T: float,

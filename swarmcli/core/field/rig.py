@@ -29,8 +29,10 @@ def five_of(g: np.ndarray) -> np.ndarray:
     """The five components of a 3x3 gradient, its symmetric part's (Gxx, Gxy, Gxz, Gyy, Gyz):
     a measured gradient is symmetric and traceless only nearly."""
     s = 0.5 * (g + np.swapaxes(g, -1, -2))
-    return np.stack([s[..., 0, 0], s[..., 0, 1], s[..., 0, 2], s[..., 1, 1], s[..., 1, 2]],
-                    axis=-1)
+    return s.reshape(*s.shape[:-2], 9)[..., _FIVE]
+
+
+_FIVE = [0, 1, 2, 4, 5]  # (0, 0), (0, 1), (0, 2), (1, 1), (1, 2) of a 3x3, flattened
 
 
 @dataclass
