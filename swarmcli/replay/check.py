@@ -33,6 +33,7 @@ class CheckResult:
     frames: int = 0
     problems: list[str] = field(default_factory=list)  # breaks the spec
     unclean: list[str] = field(default_factory=list)  # not closed by its writer
+    version: int = fmt.FORMAT_VERSION  # 3: steered through a rig (log-v3.md)
 
     @property
     def valid(self) -> bool:
@@ -49,7 +50,7 @@ class CheckResult:
 
     def text(self) -> str:
         head = (f"{self.path}: {'valid' if self.valid else 'INVALID'} {fmt.FORMAT_NAME} "
-                f"v{fmt.FORMAT_VERSION}, {self.frames} frames, state {self.state!r}")
+                f"v{self.version}, {self.frames} frames, state {self.state!r}")
         if self.ok:
             return head + (", closed cleanly" if self.state == "closed" else ", recovered copy")
         shown = self.unclean + self.problems
@@ -62,7 +63,7 @@ class CheckResult:
 def check_log(path) -> CheckResult:
     """Validate a log; raises LogFileError if it cannot be read at all."""
     with LogReader(path, strict=False) as log:
-        res = CheckResult(str(path), _text(log.state), log.frames)
+        res = CheckResult(str(path), _text(log.state), log.frames, version=log.version)
         res.problems.extend(d.message for d in log.defects)
         parts = {d.part for d in log.defects}
         attributes = {d.name for d in log.defects if d.part == "attributes"}
@@ -147,9 +148,41 @@ def _check_datasets(log: LogReader, problems: list[str], damaged: set[str]) -> N
             problems.append(f"/{name} is {ds.dtype}, not {dtype}")
         if "units" not in ds.attrs:
             problems.append(f"/{name} has no units attribute")
-    lengths = {k: log.dataset(k).shape[0] for k in fmt.FRAME_NAMES if k not in damaged}
+    _check_rig(log, problems, damaged)
+    names = fmt.FRAME_NAMES + (fmt.RIG_NAMES if log.version == fmt.RIG_VERSION else ())
+    lengths = {k: log.dataset(k).shape[0] for k in names if k not in damaged}
     if len(set(lengths.values())) > 1 and log.state != "recording":
         problems.append(f"frame datasets differ in length: {lengths}")
+
+
+def _check_rig(log: LogReader, problems: list[str], damaged: set[str]) -> None:
+    """A version-3 log's rig attribute and datasets (log-v3.md); none in another."""
+    present = [k for k in fmt.RIG_NAMES if f"frames/{k}" in log.h5]
+    if log.version != fmt.RIG_VERSION:
+        if present or "rig" in log.attrs:
+            problems.append(f"a version {log.version} log holds a rig's data "
+                            f"({', '.join(present) or 'the rig attribute'}); those are "
+                            f"version {fmt.RIG_VERSION}'s")
+        return
+    rig = log.rig
+    coils = rig.get("coils") if rig is not None else None
+    if not isinstance(coils, list) or not coils:
+        problems.append("root attribute rig is missing or not a JSON object with its coils")
+        return
+    missing = [k for k in fmt.RIG_NAMES if k not in present]
+    if missing:
+        problems.append(f"a version {fmt.RIG_VERSION} log without /frames/"
+                        f"{', /frames/'.join(missing)}")
+    for spec in fmt.rig_fields(len(coils)):
+        if spec.name in missing or spec.name in damaged:
+            continue
+        ds = log.dataset(spec.name)
+        if ds.dtype != np.dtype(spec.dtype) or ds.shape[1:] != spec.shape:
+            problems.append(f"/frames/{spec.name} is {ds.dtype} {ds.shape[1:]} per frame, "
+                            f"not {spec.dtype} {spec.shape} ({len(coils)} coils)")
+        elif ds.attrs.get("units") != spec.units:
+            problems.append(f"/frames/{spec.name} has units {ds.attrs.get('units')!r}, not "
+                            f"{spec.units!r}")
 
 
 def _check_frames(log: LogReader, problems: list[str], with_exits: bool = True) -> None:

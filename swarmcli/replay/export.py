@@ -83,6 +83,8 @@ def _meta(log: LogReader) -> dict:
     attrs = dict(log.attrs)
     for key in JSON_ATTRIBUTES:
         attrs[key] = json.loads(attrs[key])  # JSON objects: the reader checked
+    if "rig" in attrs:  # a version-3 log
+        attrs["rig"] = log.rig
     return {"attributes": attrs, "state": log.state, "summary": log.summary}
 
 
@@ -90,7 +92,8 @@ def _csv(log: LogReader, out: Path, every: int, exits: np.ndarray, events: list)
     """Write the CSV files into a new folder (a temporary one, renamed at the end) or, with
     --force into an existing folder, each through a temporary of its own (others' files stay,
     and a failure leaves ours as they were)."""
-    names = [*CSV_FILES, *(["counts.csv"] if log.subsampled else [])]
+    names = [*CSV_FILES, *(["counts.csv"] if log.subsampled else []),
+             *(["coils.csv"] if _coils(log) else [])]
     with ExitStack() as stack:
         if out.is_dir():
             paths = {n: stack.enter_context(atomic_path(out / n, error=LogFileError))
@@ -145,6 +148,27 @@ def _csv_files(log: LogReader, paths: dict[str, Path], every: int, exits: np.nda
                            delimiter=",", fmt=["%d", "%.6f"] + ["%d"] * (1 + b["counts"].shape[1]))
 
 
+    coils = _coils(log)
+    if coils:  # a version-3 log: the coils' currents and the realised field, per frame
+        with open(paths["coils.csv"], "w", newline="") as fh:
+            fh.write(",".join(["frame", "time_s", *(f"{c}_A" for c in coils), "bx_mT", "by_mT",
+                               "bz_mT", "saturated", "trial"]) + "\n")
+            for idx, b in _blocks(log, every):
+                np.savetxt(fh, np.column_stack([idx, b["time"], b[fmt.COIL_CURRENTS],
+                                                b[fmt.RIG_FIELD], b[fmt.RIG_SATURATED],
+                                                b["trial"]]),
+                           delimiter=",", fmt=["%d", "%.6f"] + ["%.6g"] * (len(coils) + 3)
+                           + ["%d", "%d"])
+
+
+def _coils(log: LogReader) -> list[str]:
+    """The coils of a version-3 log with its coil datasets ([] for others)."""
+    rig = log.rig
+    if rig is None or not all(k in log.frame_names for k in fmt.RIG_NAMES):
+        return []
+    return [str(c) for c in rig.get("coils") or []]
+
+
 def _outlet_labels(log: LogReader, exits: np.ndarray) -> list[str]:
     """Each exit's outlet name ('inlet' for -1; the number where it names no outlet)."""
     names = ["inlet", *log.outlets]
@@ -185,6 +209,12 @@ def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: 
             streams["counts"] = ("<i4", (2 + len(log.outlets),))
             streams["density"] = (dens.dtype.str, tuple(dens.shape[1:]))
             source.update(counts="counts", density="density")
+        coils = _coils(log)
+        if coils:
+            streams.update(coil_currents_A=("<f8", (len(coils),)), rig_field_mT=("<f8", (3,)),
+                           rig_saturated=("i1", ()))
+            source.update(coil_currents_A=fmt.COIL_CURRENTS, rig_field_mT=fmt.RIG_FIELD,
+                          rig_saturated=fmt.RIG_SATURATED)
         for name, (dtype, shape) in streams.items():
             with z.open(name + ".npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array_header_1_0(
@@ -207,6 +237,8 @@ def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: 
             "outlets": np.array(log.outlets, dtype=str),
             "meta_json": np.array(json.dumps(_meta(log))),
         }
+        if coils:
+            small["coils"] = np.array(coils, dtype=str)
         if log.subsampled:
             small.update(sample=log.sample, density_bin_um=np.array(log.grid.bin_um),
                          density_origin_um=np.array(log.grid.origin_um))

@@ -14,6 +14,11 @@ import numpy as np
 
 FORMAT_NAME = "swarm-log"
 FORMAT_VERSION = 1
+# A session steered through a rig's coils (swarm steer --rig) is version 3 (log-v3.md): v1 and
+# the per-frame coil currents and realised field, and the rig attribute. Version 2 is the
+# experiment log (log-v2.md, replay.experiment). Session readers take SESSION_VERSIONS.
+RIG_VERSION = 3
+SESSION_VERSIONS = (FORMAT_VERSION, RIG_VERSION)
 
 # The file's life: "recording" from creation until a clean close, then "closed";
 # a repaired copy written by ``swarm recover`` says "recovered".
@@ -94,7 +99,25 @@ FRAME_NAMES = tuple(f.name for f in frame_fields())
 # Written only where the inlet speed changes in time (a pulsatile inflow, --pulse)
 INLET_SPEED = FrameField("inlet_speed", "float64", (), "m/s", math.nan,
                          "inlet centre-line flow speed at the frame's time")
-OPTIONAL_FRAME_NAMES = (INLET_SPEED.name,)
+COIL_CURRENTS, RIG_FIELD, RIG_SATURATED = "coil_currents", "rig_field", "rig_saturated"
+RIG_NAMES = (COIL_CURRENTS, RIG_FIELD, RIG_SATURATED)
+OPTIONAL_FRAME_NAMES = (INLET_SPEED.name, *RIG_NAMES)
+
+
+def rig_fields(coils: int) -> tuple[FrameField, ...]:
+    """The frame datasets of a version-3 log (a rig of ``coils`` coils)."""
+    nan = math.nan
+    return (
+        FrameField(COIL_CURRENTS, "float64", (coils,), "A", nan,
+                   "coil currents of the major step that ended at time (their mean over it), "
+                   "in the order of the rig attribute's coils"),
+        FrameField(RIG_FIELD, "float64", (3,), "mT", nan,
+                   "field (x, y, z) those currents make at the centroid of the chains still "
+                   "in the network (NaN: none is)"),
+        FrameField(RIG_SATURATED, "int8", (), "", -1,
+                   "1: the step's request drove a coil to the current limit, 0: it did not, "
+                   "-1: not known (a trial's start frame)"),
+    )
 
 # Root attributes: name -> (python type, meaning). JSON-valued ones are strings.
 ROOT_ATTRS: dict[str, tuple[type, str]] = {
@@ -126,6 +149,9 @@ ROOT_ATTRS: dict[str, tuple[type, str]] = {
     "note": (str, "free-text note (may be empty)"),
 }
 OPTIONAL_ROOT_ATTRS: dict[str, tuple[type, str]] = {
+    "rig": (str, "version 3 only: JSON object: the rig steered through (source, form, sha256, "
+                 "name, coils, max_current_A, coil_tau_s, target, allow_extrapolation, "
+                 "placement)"),
     "recovered_from": (str, "recovered files only: path of the damaged file"),
     "recovered_utc": (str, "recovered files only: when swarm recover wrote this copy"),
 }

@@ -13,6 +13,8 @@ import os
 import textwrap
 from pathlib import Path
 
+import numpy as np
+
 from swarmcli.replay.reader import LogReader
 
 
@@ -53,6 +55,7 @@ def describe(path: str | Path) -> dict:
             "file_bytes": size,
             "bytes_per_particle_frame": size / (frames * n) if frames and n else None,
             "subsample": _subsample(log),
+            "rig": _rig(log),
         }
         units = json.loads(a["parameter_units"])  # a JSON object: the reader checked
     d["parameter_units"] = units
@@ -120,6 +123,14 @@ def text(d: dict) -> str:
         lines.append(f"  subsampled positions of {sub['sample']} of {d['particles']} chains "
                      f"(seed {sub['seed']}); every chain's exits and counts; density grid "
                      f"{sub['bins'][1]} x {sub['bins'][0]} bins of {sub['bin_um']} um")
+    rig = d.get("rig")
+    if rig is not None:
+        peak = rig.get("peak_current_A") or []
+        use = (f"; peak {max(peak):.2f} A, {rig['saturated_frames']} frames saturated"
+               if peak and all(math.isfinite(v) for v in peak) else "")
+        lines.append(f"  rig        {rig.get('source')} ({rig.get('form')}, "
+                     f"{len(rig.get('coils') or [])} coils, limit {rig.get('max_current_A')} A, "
+                     f"tau {rig.get('coil_tau_s')} s, target {rig.get('target')}){use}")
     units = d["parameter_units"]
     params = ", ".join(f"{k} {_value(v)}{' ' + units.get(k, '') if units.get(k) else ''}"
                        for k, v in d["parameters"].items() if v is not None)
@@ -129,6 +140,22 @@ def text(d: dict) -> str:
     lines.append(f"  events     {events}; {d['clipped_frames']} frames with the gradient "
                  "clipped to the limit")
     return "\n".join(lines)
+
+
+def _rig(log: LogReader) -> dict | None:
+    """A version-3 log's rig (its attribute) and its coils' use: the largest |current| of
+    each coil (A) and the frames whose request drove a coil to the limit; None for others."""
+    rig = log.rig
+    if rig is None:
+        return None
+    use = log.coil_currents()
+    out = dict(rig)
+    if use is not None and len(use.time_s):
+        peak = np.nanmax(np.abs(use.currents_A), axis=0) if np.isfinite(
+            use.currents_A).any() else np.full(use.currents_A.shape[1], np.nan)
+        out.update(peak_current_A=[float(v) for v in peak],
+                   saturated_frames=int((use.saturated == 1).sum()))
+    return out
 
 
 def _subsample(log: LogReader) -> dict | None:

@@ -55,7 +55,7 @@ class SessionWriter:
                  compression: int = fmt.GZIP_LEVEL, clock: Callable[[], float] = time.monotonic,
                  fsync: bool = False, encoding: tuple[str, tuple[int, int]] | None = None,
                  attributes: dict[str, str] | None = None, background: bool | None = None,
-                 scale: Plan | None = None, inlet_speed: bool = False):
+                 scale: Plan | None = None, inlet_speed: bool = False, coils: int = 0):
         self.path = Path(path)
         self.particles = n = int(particles)
         self.meta = meta
@@ -74,7 +74,12 @@ class SessionWriter:
         self._inlet = inlet_speed  # frames also hold the inlet speed (fmt.INLET_SPEED)
         if inlet_speed:
             self._fields = (*self._fields[:-1], fmt.INLET_SPEED, self._fields[-1])
+        self._coils = int(coils)  # a rig's coils: a version-3 log (fmt.rig_fields)
+        if self._coils:
+            self._fields = (*self._fields[:-1], *fmt.rig_fields(self._coils), self._fields[-1])
         extra = dict(attributes or {})
+        if self._coils and "rig" not in extra:
+            raise ValueError("a log of a rig's coils needs the rig attribute")
         unknown = set(extra) - set(fmt.OPTIONAL_ROOT_ATTRS)
         if unknown:
             raise ValueError(f"attributes {sorted(unknown)} are not in the log format")
@@ -85,6 +90,8 @@ class SessionWriter:
             self._room.check()
             self._layout(meta, n, compression)
             self._f.attrs.update(extra)
+            if self._coils:
+                self._f.attrs["format_version"] = fmt.RIG_VERSION
             self._f.swmr_mode = True
         except BaseException as e:
             if DiskFullError.matches(e) or _errno(e) is not None:
@@ -170,13 +177,18 @@ class SessionWriter:
     def frame(self, t_s: float, gradient_mT_per_m, positions_m: np.ndarray, status: np.ndarray,
               raw_input: RawInput | None = None, exit_time: np.ndarray | None = None,
               wall_time_s: float | None = None, density: np.ndarray | None = None,
-              inlet_speed_m_per_s: float | None = None) -> None:
+              inlet_speed_m_per_s: float | None = None,
+              coil_currents_A: np.ndarray | None = None,
+              rig_field_T: np.ndarray | None = None, rig_saturated: bool | None = None
+              ) -> None:
         """Add one major-loop frame: the state at simulated time t_s (s), the gradient of the
         step that led to it; wall_time_s (s since the writer opened) is the writer's clock
         unless given (when copying a log). A subsampled log (``scale``) takes every chain's
         statuses and either every chain's positions, or (copying a log) the sample's with the
         frame's density grid. A writer made with ``inlet_speed`` also takes the inlet speed
-        at t_s (m/s; None: not known, NaN)."""
+        at t_s (m/s; None: not known, NaN); one made with ``coils`` the step's coil currents
+        (A), the realised field at the swarm's centroid (T, stored in mT; None: NaN) and
+        whether the request drove a coil to the limit (None: not known)."""
         self._check_open()
         t = float(t_s)
         positions_m, status = np.asarray(positions_m, dtype=np.float64), np.asarray(status)
@@ -210,6 +222,12 @@ class SessionWriter:
             if self._inlet:
                 b["inlet_speed"][k] = (math.nan if inlet_speed_m_per_s is None
                                        else float(inlet_speed_m_per_s))
+            if self._coils:
+                b[fmt.COIL_CURRENTS][k] = (math.nan if coil_currents_A is None
+                                           else np.asarray(coil_currents_A, dtype=np.float64))
+                b[fmt.RIG_FIELD][k] = (math.nan if rig_field_T is None
+                                       else np.asarray(rig_field_T, dtype=np.float64) * 1e3)
+                b[fmt.RIG_SATURATED][k] = -1 if rig_saturated is None else int(rig_saturated)
             if raw_input is None:
                 b["device_position"][k], b["device_buttons"][k] = math.nan, 0
                 b["device_force"][k] = math.nan

@@ -51,6 +51,16 @@ class Frame(NamedTuple):
     trial: int  # 1-based number of the frame's trial
 
 
+class CoilUse(NamedTuple):
+    """A version-3 log's coils, per frame (log-v3.md)."""
+
+    time_s: np.ndarray  # (frames,)
+    trial: np.ndarray  # (frames,) int16
+    currents_A: np.ndarray  # (frames, coils): the mean over the step that ended at the frame
+    field_mT: np.ndarray  # (frames, 3): realised at the centroid of the chains in the network
+    saturated: np.ndarray  # (frames,) int8: 1 a coil at the limit, 0 not, -1 not known
+
+
 class Event(NamedTuple):
     time_s: float
     wall_time_s: float
@@ -87,9 +97,11 @@ class LogReader:
             got = "no 'format' attribute" if name is None else f"format {name!r}"
             raise LogFileError(f"log {self.path} is not a swarm session log ({got})")
         version = structure.plain(raw.get("format_version"))
-        if version != fmt.FORMAT_VERSION:
+        if version not in fmt.SESSION_VERSIONS:
             raise LogFileError(f"log {self.path} has format version {version!r}; swarm "
-                               f"{__version__} reads version {fmt.FORMAT_VERSION}")
+                               f"{__version__} reads version {fmt.FORMAT_VERSION} (and "
+                               f"{fmt.RIG_VERSION}, steered through a rig)")
+        self.version = int(version)
         missing = [k for k in fmt.ROOT_ATTRS if k not in raw]
         missing += [f"/frames/{k}" for k in fmt.FRAME_NAMES if f"frames/{k}" not in self.h5]
         missing += [f"/{k}" for k in TABLES if k not in self.h5]
@@ -220,6 +232,28 @@ class LogReader:
     def frame_names(self) -> tuple[str, ...]:
         """The frame datasets of this log: the v1 ones, and counts and density if any."""
         return self._names
+
+    @property
+    def rig(self) -> dict | None:
+        """A version-3 log's rig (its ``rig`` attribute, JSON), or None."""
+        text = self.attrs.get("rig")
+        if not isinstance(text, str):
+            return None
+        try:
+            value = json.loads(text)
+        except ValueError:
+            return None
+        return value if isinstance(value, dict) else None
+
+    def coil_currents(self) -> CoilUse | None:
+        """A version-3 log's coil currents per frame (``CoilUse``); None without a rig."""
+        if not all(k in self._names for k in fmt.RIG_NAMES):
+            return None
+        n = self.frames
+        return CoilUse(self.times, self._read("trial", slice(0, n)),
+                       self._read(fmt.COIL_CURRENTS, slice(0, n)),
+                       self._read(fmt.RIG_FIELD, slice(0, n)),
+                       self._read(fmt.RIG_SATURATED, slice(0, n)))
 
     @property
     def chain_ids(self) -> np.ndarray:

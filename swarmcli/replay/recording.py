@@ -12,6 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
+
 from swarmcli.device.inputs import RawInput
 
 
@@ -118,13 +120,14 @@ class LogRecording:
     def start_trial(self, number: int, sim: Any, t0_s: float, text: str) -> None:
         self.writer.begin_trial(number, t0_s, text)
         self.writer.frame(t0_s + sim.time_s, (0.0, 0.0), sim.positions, sim.status,
-                          inlet_speed_m_per_s=sim.inlet_speed_m_per_s)
+                          inlet_speed_m_per_s=sim.inlet_speed_m_per_s, **coil_state(sim))
 
     def frame_of(self, sim: Any, t0_s: float, gradient_mT_per_m: tuple[float, float],
                  raw_input: RawInput | None = None) -> None:
         self.writer.frame(t0_s + sim.time_s, gradient_mT_per_m, sim.positions, sim.status,
                           exit_time=sim.exit_time + t0_s if t0_s else sim.exit_time,
-                          raw_input=raw_input, inlet_speed_m_per_s=sim.inlet_speed_m_per_s)
+                          raw_input=raw_input, inlet_speed_m_per_s=sim.inlet_speed_m_per_s,
+                          **coil_state(sim))
 
     def end_trial(self, t_s: float, reason: str) -> None:
         self.writer.end_trial(t_s, reason)
@@ -134,6 +137,20 @@ class LogRecording:
 
     def flush(self) -> None:
         self.writer.flush()
+
+
+def coil_state(sim: Any) -> dict[str, Any]:
+    """A frame's coil currents (A) and the field (T) they make at the swarm's centroid, for a
+    trial steered through a rig's coils (``sim.drive``); nothing for one without. Before the
+    first major step the coils carry no current."""
+    drive = sim.drive
+    if drive is None:
+        return {}
+    last = drive.last
+    centroid = sim.centroid_m
+    return {"coil_currents_A": np.zeros(drive.k) if last is None else last.currents_A,
+            "rig_field_T": None if centroid is None else drive.field_at(centroid),
+            "rig_saturated": None if last is None else bool(last.saturated)}
 
 
 def recording(writer: Any | None) -> TrialLog:

@@ -86,6 +86,10 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
         report.rebuilt.append("the summary, from the frames (the source's /summary cannot be "
                               "read)")
     attrs = {"recovered_from": str(log.path), "recovered_utc": utc_now()}
+    coils = 0  # a version-3 log keeps its rig: the attribute and the coils' datasets
+    if log.rig is not None and all(k in log.frame_names for k in fmt.RIG_NAMES):
+        attrs["rig"] = str(log.attrs["rig"])
+        coils = log.dataset(fmt.COIL_CURRENTS).shape[1]
     chunk = (log.dataset("time").chunks or (fmt.CHUNK_FRAMES,))[0]
     wall = [0.0]  # the copy's clock: the source's wall time, so added events fit in
     plan = None
@@ -95,7 +99,8 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
     with SessionWriter(tmp, log.meta(), log.particles, encoding=log.encoding,
                        chunk_frames=chunk, attributes=attrs, clock=lambda: wall[0],
                        max_delay_s=math.inf, scale=plan,
-                       inlet_speed=fmt.INLET_SPEED.name in log.frame_names) as w:
+                       inlet_speed=fmt.INLET_SPEED.name in log.frame_names,
+                       coils=coils) as w:
         first_frames = _copy_frames(log, w, src_exits, wall, report)
         incomplete = max(lengths.values()) - log.frames
         if incomplete:
@@ -120,6 +125,16 @@ def _inlet(b: dict, k: int) -> float | None:
     """Frame k's inlet speed (m/s), where the log has it."""
     speeds = b.get(fmt.INLET_SPEED.name)
     return None if speeds is None else float(speeds[k])
+
+
+def _coils(b: dict, k: int) -> dict:
+    """Frame k's coil currents, realised field (T) and saturation, where the log has them."""
+    if fmt.COIL_CURRENTS not in b:
+        return {}
+    sat = int(b[fmt.RIG_SATURATED][k])
+    return {"coil_currents_A": b[fmt.COIL_CURRENTS][k],
+            "rig_field_T": b[fmt.RIG_FIELD][k] * 1e-3,
+            "rig_saturated": None if sat < 0 else bool(sat)}
 
 
 def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: list,
@@ -180,10 +195,11 @@ def _copy_frames(log: LogReader, w: SessionWriter, src_exits: np.ndarray, wall: 
                 left = (status != fmt.ACTIVE) & (full[log.sample] == fmt.ACTIVE)
                 full[log.sample[left]] = status[left]  # exits lost from the table
                 w.frame(t, b["gradient"][k], xy, full, _raw(b, k), exit_time,
-                        density=b["density"][k], inlet_speed_m_per_s=_inlet(b, k))
+                        density=b["density"][k], inlet_speed_m_per_s=_inlet(b, k),
+                        **_coils(b, k))
             else:
                 w.frame(t, b["gradient"][k], xy, status, _raw(b, k), exit_time,
-                        inlet_speed_m_per_s=_inlet(b, k))
+                        inlet_speed_m_per_s=_inlet(b, k), **_coils(b, k))
             t_prev = t
         if limit < 0:  # stopped at a trial that cannot follow
             break
