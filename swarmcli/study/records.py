@@ -160,8 +160,8 @@ def columns(protocol: Protocol, outlets: list[str]) -> list[str]:
     if quest:
         quest.append("questionnaire_source")
     return ["participant", "protocol_version", "session", "block", "order", "condition",
-            *options, "repetition", "practice", "attempt", "repeated", "seed", "input",
-            "started_utc", "success_percent", *(f"share_{o}_percent" for o in outlets),
+            *options, "repetition", "practice", "in_analysis", "attempt", "repeated", "seed",
+            "input", "started_utc", "success_percent", *(f"share_{o}_percent" for o in outlets),
             "inlet_percent", "inside_percent", "trial_time_s", "wall_s",
             "input_path_mT_per_m", "input_effort_mT_per_m_s", "device_path_mm", *quest,
             "log", "log_sha256"]

@@ -200,7 +200,8 @@ class ParticipantRun:
             "condition": t.condition,
             **{rec.option_column(k): v for k, v in condition.options.items()
                if k not in ("seed", "input")},
-            "repetition": t.repetition, "practice": t.practice, "attempt": attempt,
+            "repetition": t.repetition, "practice": t.practice,
+            "in_analysis": not t.practice or p.practice_in_analysis, "attempt": attempt,
             "repeated": repeated, "seed": seed, "input": spec, "started_utc": started,
             **rec.outcome_cells(outcome), "wall_s": wall_s, **rec.input_measures(log),
             **self.answers.get(str(t.block), {}), "log": log.name,

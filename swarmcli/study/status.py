@@ -103,6 +103,8 @@ _FIXED: dict[str, tuple[str, str, str]] = {
     "condition": ("text", "", "the condition's name in the protocol"),
     "repetition": ("integer", "", "repetition of the condition (practice: of the practice)"),
     "practice": ("boolean", "", "1: a practice trial (left out of analyses by default)"),
+    "in_analysis": ("boolean", "", "1: analyses use the trial (practice: the protocol's "
+                    "[practice] in_analysis, false by default)"),
     "attempt": ("integer", "", "attempt of the trial (1 + the interrupted attempts before)"),
     "repeated": ("boolean", "", "1: an earlier attempt was interrupted; this one repeats it"),
     "seed": ("integer", "", "seed of the start positions"),
@@ -137,7 +139,9 @@ def describe(column: str) -> dict[str, str]:
     elif column.startswith("tlx_weight_"):
         kind, unit, text = "integer", "0-5", f"NASA-TLX weight of {column[11:]} (pairs won)"
     elif column.startswith("tlx_"):
-        kind, unit, text = "number", "0-100", f"NASA-TLX rating of {column[4:]} demand"
+        kind, unit = "number", "0-100"
+        text = (f"NASA-TLX rating of {column[4:]} (0 very low, 100 very high; performance: 0 "
+                "perfect, 100 failure), the same on every trial of its block")
     elif column.startswith("likert_"):
         kind, unit, text = "integer", "points", f"Likert item {column[7:]} of the protocol"
     elif (key := column.replace("_", "-")) in SPEC_BY_KEY:

@@ -113,6 +113,7 @@ def test_every_planned_trial_once_and_the_interrupted_one_repeated(study):
             assert r["gradient_limit"] == {"low": "100", "mid": "500", "high": "1000"}[
                 r["condition"]]
             assert r["tlx_raw"] != "" and r["questionnaire_source"] == "simulated"
+            assert r["practice"] == "0" and r["in_analysis"] == "1"
             assert float(r["trial_time_s"]) == pytest.approx(1.5)
     folder = study / "participants" / "P02"
     assert not (folder / "current.json").exists()
