@@ -93,6 +93,9 @@ def run(
     no_cache: Annotated[bool, typer.Option(
         "--no-cache", help="solve the flow again; neither read nor write the flow cache")
     ] = False,
+    lsl: Annotated[bool, typer.Option(
+        "--lsl", help="Send event markers (session, block, trial, questionnaire, rest) on a "
+        "Lab Streaming Layer outlet, stamped with its clock (needs pylsl).")] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
     """Run a participant's sequence: practice, blocks, questionnaires and rests, one log per
@@ -103,11 +106,19 @@ def run(
     if real_time and not headless:
         raise ParameterError("--real-time is for --headless runs; live trials always run in "
                              "real time")
+    if lsl:
+        from swarmcli.study.markers import lsl_available
+
+        lsl_available()  # before anything is checked or written
     flow = {"use_cache": not no_cache, "progress": solve_progress(), "warn": warn}
     runner = (headless_trials(real_time, **flow) if headless else live_trials(_say, **flow))
     job = ParticipantRun(study, participant, headless=headless, input_spec=input,
                          new_version=new_version, allow_id=allow_id, run_trial=runner,
                          say=_say)
+    if lsl:
+        from swarmcli.study.markers import lsl_outlet
+
+        job.markers = lsl_outlet(job.protocol.name, job.participant)
     try:
         with terminate_on_signals():
             report = job.run()

@@ -93,7 +93,8 @@ class ParticipantRun:
                  allow_id: bool = False, run_trial: TrialRunner | None = None,
                  say: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
                  terminal: Callable[[], Terminal] = Terminal,
-                 sleep: Callable[[float], None] = time.sleep):
+                 sleep: Callable[[float], None] = time.sleep,
+                 markers: Callable[[dict[str, Any]], None] | None = None):
         from swarmcli.session.setup import check_trial
 
         self.participant = rec.check_participant_id(participant, allow_id)
@@ -114,6 +115,8 @@ class ParticipantRun:
         self.columns = rec.columns(protocol, list(outlets))
         self.run_trial = run_trial or (headless_trials() if headless else live_trials(say))
         self.say, self.terminal, self.sleep = say, terminal, sleep
+        self.markers = markers  # --lsl: events on a Lab Streaming Layer outlet (markers.py)
+        self.block_started: int | None = None
         self.folder = protocol.folder / "participants" / self.participant
         self.number = self.record.number(self.participant)
         self.plan = sequence(protocol, self.number)
@@ -141,11 +144,13 @@ class ParticipantRun:
                    "started_utc": now_utc(), "ended_utc": None, "trials": 0}
         self.info["sessions"].append(session)
         write_json(folder / rec.PARTICIPANT, self.info)
+        self.mark("session_start", session=report.session)
         try:
             self._run(done, current)
         finally:
             session.update(ended_utc=now_utc(), trials=len(report.rows))
             write_json(folder / rec.PARTICIPANT, self.info)
+            self.mark("session_end", session=report.session, trials=len(report.rows))
         report.finished = len({int(r["order"]) for r in self.rows}) == len(self.plan)
         return report
 
@@ -165,6 +170,10 @@ class ParticipantRun:
             ended_now.add(t.block)
         if self.plan:
             self._block_end(self.plan[-1].block, ended_now)
+
+    def mark(self, event: str, **fields: Any) -> None:
+        if self.markers is not None:
+            self.markers({"event": event, "participant": self.participant, **fields})
 
     def _trial(self, t: PlannedTrial) -> bool:
         p, folder = self.protocol, self.folder
@@ -190,7 +199,14 @@ class ParticipantRun:
         self.say(f"swarm: study {p.name}, participant {self.participant}: trial {t.order} of "
                  f"{len(self.plan)} ({label}{', repeated' if repeated else ''})")
         request = LogRequest(log, self.participant, label, f"study {p.name}")
+        if t.block != self.block_started:  # a block's first trial, or this run's first
+            self.block_started = t.block
+            self.mark("block_start", block=t.block, condition=t.condition)
+        self.mark("trial_start", order=t.order, block=t.block, condition=t.condition,
+                  repetition=t.repetition, practice=t.practice, attempt=attempt, log=log.name)
         outcome, wall_s = self.run_trial(settings, request, condition)
+        self.mark("trial_end", order=t.order, completed=outcome is not None,
+                  success_percent=None if outcome is None else outcome.success_percent)
         if outcome is None:  # the participant quit before the trial ran: it stays pending
             self.say(f"swarm: stopped before trial {t.order}; run again to go on")
             return False
@@ -228,13 +244,16 @@ class ParticipantRun:
     def _block_end(self, block: int, ended_now: set[int]) -> None:
         """After a block: its questionnaires (once), then the rest screen (when its time)."""
         p = self.protocol
+        self.mark("block_end", block=block)
         if block == 0:
             if self.person:
                 self._screen(lambda term: term.wait_for_space(
                     "\nThe practice trials are over. Press space to begin the study."))
             return
         if p.questionnaires and str(block) not in self.answers:
+            self.mark("questionnaire_start", block=block)
             answers = self._questionnaires(block)
+            self.mark("questionnaire_end", block=block)
             self.answers[str(block)] = answers
             write_json(self.folder / rec.ANSWERS, self.answers)
             for row in self.rows:
@@ -245,9 +264,11 @@ class ParticipantRun:
         k = self.blocks.index(block) + 1
         if (block in ended_now and p.break_every and k % p.break_every == 0
                 and k < len(self.blocks)):
+            self.mark("rest_start", block=block, seconds=p.rest_s)
             if self.person:
                 self._screen(lambda term: _rest(term, p.rest_s, k, len(self.blocks),
                                                 self.sleep))
+                self.mark("rest_end", block=block)
             else:
                 self.say(f"swarm: block {k} of {len(self.blocks)} done; the rest of "
                          f"{p.rest_s:g} s is skipped (no person)")
