@@ -167,10 +167,15 @@ def export_study(study: str | Path, out: Path | None = None, force: bool = False
         parquet = False
         say("swarm: pyarrow is not installed (pip install pyarrow): the CSV only, no Parquet")
     names = EXPORT_NAMES if parquet else (EXPORT_NAMES[0], EXPORT_NAMES[2])
-    if out.exists() and not out.is_dir():
-        from swarmcli.errors import ParameterError
+    from swarmcli.errors import ParameterError
 
+    if out.exists() and not out.is_dir():
         raise ParameterError(f"--out {out} is a file; allowed: a folder for {', '.join(names)}")
+    people_folder = (protocol.folder / "participants").resolve()
+    if out.resolve() == people_folder or people_folder in out.resolve().parents:
+        raise ParameterError(f"--out {out} is inside the participants' folder {people_folder}; "
+                             "an export never writes among the records it reads, --force or "
+                             "not: choose another folder")
     out.mkdir(parents=True, exist_ok=True)
     for name in names:
         check_new_output(out / name, "--out", kind="an export file", force=force)

@@ -159,6 +159,11 @@ def test_status_and_export(study, tmp_path):
     assert dictionary["columns"]["success_percent"]["unit"] == "%"
     again = swarm("study", "export", str(study), "--out", str(out))
     assert again.returncode == 2 and "exists already" in again.stderr
+    table = study / "participants" / "P01" / "trials.csv"
+    before = table.read_bytes()
+    onto = swarm("study", "export", str(study), "--out", str(table.parent), "--force")
+    assert onto.returncode == 2 and "never writes among the records" in onto.stderr
+    assert table.read_bytes() == before
 
 
 def test_a_changed_protocol_needs_a_new_version(study, tmp_path):
