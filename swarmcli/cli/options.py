@@ -203,6 +203,30 @@ Backend = Annotated[str, typer.Option(
     "--backend", help="where the minor loop runs: cpu | cuda (an NVIDIA GPU; pip install "
     "'swarmcli[gpu]')", rich_help_panel=PHYSICS)]
 
+RIG = "Rig (steering through coils)"
+RigSpec = Annotated[str | None, typer.Option(
+    "--rig", help="steer through a rig's coils: a calibration (a folder of field maps, an MPEM "
+    ".yaml, a swarm rig .toml) or minimag-maps | minimag-mpem | ideal [default: ideal, the "
+    "paper's one field and gradient]", rich_help_panel=RIG, show_default=False)]
+MaxCurrent = Annotated[float | None, typer.Option(
+    "--max-current", help="each coil's amplifier limit, A [default: 10]", rich_help_panel=RIG,
+    show_default=False)]
+CoilTau = Annotated[float | None, typer.Option(
+    "--coil-tau", help="the coils' first-order lag, s [default: 0, none]", rich_help_panel=RIG,
+    show_default=False)]
+RigTarget = Annotated[str | None, typer.Option(
+    "--rig-target", help="where each request is met: centre (of the workspace) | swarm (its "
+    "centroid, as closed-loop systems do) [default: centre]", rich_help_panel=RIG,
+    show_default=False)]
+AllowExtrapolation = Annotated[bool, typer.Option(
+    "--allow-extrapolation", help="let a network leave the calibrated volume of a multipole "
+    "model (MPEM), which extrapolates; field maps never do", rich_help_panel=RIG)]
+
+Actuator = Annotated[str | None, typer.Option(
+    "--actuator", help="send each major step's coil currents to a real rig: tcp:HOST:PORT | "
+    "log:FILE | null | a plugin's NAME[:ARGS]; zero currents last on every way out (needs "
+    "--rig)", rich_help_panel=RIG, show_default=False)]
+
 TRIAL_OPTIONS: dict[str, Any] = {
     "network": Network, "goal": Goal, "start": Start, "particles": Particles, "flow": Flow,
     "field": Field, "gradient_limit": GradientLimit, "duration": Duration,

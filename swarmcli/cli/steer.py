@@ -19,8 +19,14 @@ from swarmcli.cli.options import (
     LOG_SAMPLE_OPTION,
     LOG_THRESHOLD_OPTION,
     NO_CACHE_OPTION,
+    Actuator,
+    AllowExtrapolation,
     Backend,
+    CoilTau,
     Config,
+    MaxCurrent,
+    RigSpec,
+    RigTarget,
     StartFrom,
     check_log_scale,
     param_option,
@@ -104,6 +110,12 @@ def steer(
         "--falcon", help="which Falcon: INDEX (0, 1, ...) or SERIAL [default: the first]",
         rich_help_panel=FALCON, show_default=False)] = None,
     backend: Backend = "cpu",
+    rig: RigSpec = None,
+    max_current: MaxCurrent = None,
+    coil_tau: CoilTau = None,
+    rig_target: RigTarget = None,
+    allow_extrapolation: AllowExtrapolation = False,
+    actuator: Actuator = None,
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """Steer the swarm through a network: live in the terminal view, or headless.
@@ -121,6 +133,7 @@ def steer(
     device = HapticSettings(haptics, max_force, None if firmware is None else str(firmware),
                             falcon)
     settings = with_backend(resolve(options, config), backend)
+    settings = with_rig(settings, rig, max_current, coil_tau, rig_target, allow_extrapolation)
     if start_from is not None:
         settings = _seeded(settings, start_from)
     check_log_scale(log_sample, log_threshold)  # nonsense is refused, logged or not
@@ -131,7 +144,7 @@ def steer(
         if real_time:
             raise ParameterError("--real-time is for --headless trials; live steering always "
                                  "runs in real time")
-        _run_live(settings, trials, request, not no_cache, as_json, device)
+        _run_live(settings, trials, request, not no_cache, as_json, device, actuator)
         return
     if trials not in (None, 1):
         raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
@@ -145,7 +158,18 @@ def steer(
                    f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
                    "the limit", err=True)
     _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
-                  real_time=real_time)
+                  real_time=real_time, actuator=actuator)
+
+
+def with_rig(settings, rig: str | None, max_current: float | None, coil_tau: float | None,
+             target: str | None, allow_extrapolation: bool):
+    """The settings with the rig of --rig and its options, checked (one line, exit 2)."""
+    from dataclasses import replace
+
+    from swarmcli.session.coils import trial_rig
+
+    return replace(settings, rig=trial_rig(rig, max_current, coil_tau, target,
+                                           allow_extrapolation, settings.backend))
 
 
 def _seeded(settings, text: str):
@@ -160,7 +184,23 @@ def _seeded(settings, text: str):
     return replace(settings, start_from=seeded_start(text, warn=warn))
 
 
-def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None) -> None:
+def _actuated(stack, spec: str | None, settings):
+    """The step hook that sends the currents to ``--actuator SPEC`` (opened into ``stack``,
+    which closes it last: zero currents), or None without one."""
+    from swarmcli.session.actuation import CoilSender, open_for
+
+    actuator = open_for(spec, settings)
+    if actuator is None:
+        return None
+    stack.enter_context(actuator)
+    typer.echo(f"swarm: currents to {actuator.describe()}", err=True)
+    return CoilSender(actuator)
+
+
+def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None,
+              actuator: str | None = None) -> None:
+    import contextlib
+
     from swarmcli.session.steering import run_live, summary_lines
     from swarmcli.signals import Terminated, terminate_on_signals
 
@@ -173,10 +213,12 @@ def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=
         # SIGTERM and SIGHUP end the session's setup (the compile, a flow solve) as they end
         # its trials: by Terminated and the exit code 128 + the signal, not by the default
         # action that kills the process (run_live's own handlers take over for the trials)
-        with terminate_on_signals():
+        with terminate_on_signals(), contextlib.ExitStack() as stack:
+            sender = _actuated(stack, actuator, settings)
             result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
                               progress=solve_progress(), warn=warn,
-                              say=lambda line: typer.echo(line, err=True), haptics=device)
+                              say=lambda line: typer.echo(line, err=True), haptics=device,
+                              step_hook=sender)
     except Terminated as e:  # the view, the keyboard and the log are closed already
         typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
         raise typer.Exit(e.exit_code) from None
@@ -219,7 +261,10 @@ def _log_scale(request, sample: int, threshold: int, full: bool):
 
 
 def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=None,
-                  real_time: bool = False) -> None:
+                  real_time: bool = False, actuator: str | None = None) -> None:
+    import contextlib
+
+    from swarmcli.session.actuation import chained
     from swarmcli.session.headless import run_headless
     from swarmcli.signals import Terminated, terminate_on_signals
 
@@ -231,9 +276,10 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         typer.echo(f"swarm: logging to {path}", err=True)
 
     try:
-        with terminate_on_signals():
+        with terminate_on_signals(), contextlib.ExitStack() as stack:
+            sender = _actuated(stack, actuator, settings)
             result = run_headless(
-                settings, source, on_step=progress, use_cache=use_cache,
+                settings, source, on_step=chained(progress, sender), use_cache=use_cache,
                 progress=solve_progress(), warn=warn, log=log, real_time=real_time,
                 on_log_open=log_opened, write=_stderr, terminal=sys.stderr.isatty())
     except BaseException as e:  # interrupted or failed: the log has been closed, say where
@@ -269,12 +315,24 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         setup_s=result.setup_s,
         compile_s=result.compile_s,
         kernels_compiled=result.kernels_compiled,
+        rig=None if settings.rig is None else {**settings.rig.describe(),
+                                                **(result.rig or {})},
         log=None if result.log_path is None else str(result.log_path),
     )
     if as_json:
         typer.echo(json.dumps(report, allow_nan=False))
         return
     typer.echo(_summary(report))
+
+
+def _rig_line(rig: dict) -> str:
+    """The summary's line of the rig: its name, and its coils' use (if steered through)."""
+    if "peak_current_A" not in rig:
+        return f"rig {rig['source']} (ideal: one field and gradient)"
+    peak = max(rig["peak_current_A"], default=0.0)
+    return (f"rig {rig['source']} ({len(rig['coils'])} coils, target {rig['target']}): peak "
+            f"{peak:.2f} of {rig['max_current_A']:g} A, {rig['saturated_steps']} of "
+            f"{rig['steps']} steps saturated")
 
 
 def _stderr(text: str) -> None:
@@ -293,6 +351,7 @@ def _summary(r: dict) -> str:
         *(["physics: " + ", ".join(f"{k} {v}" for k, v in r["physics"].items())]
           if r.get("physics") else []),
         f"simulated {r['duration_s']:.2f} s in {r['wall_s']:.2f} s ({pace}x real time)",
+        *([_rig_line(r["rig"])] if r.get("rig") else []),
         f"success: {r['success_percent']:.1f}% through {r['goal']}",
     ]
     for name, count in r["outlets"].items():

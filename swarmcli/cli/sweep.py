@@ -16,8 +16,13 @@ from swarmcli.cli.options import (
     LOG_FULL_OPTION,
     LOG_SAMPLE_OPTION,
     LOG_THRESHOLD_OPTION,
+    AllowExtrapolation,
     Backend,
+    CoilTau,
     Config,
+    MaxCurrent,
+    RigSpec,
+    RigTarget,
     reports_errors,
     solve_progress,
     trial_options,
@@ -113,6 +118,11 @@ def sweep(
     trial_values: dict[str, Any] | None = None,  # with_trial_options
     config: Config = None,
     backend: Backend = "cpu",
+    rig: RigSpec = None,
+    max_current: MaxCurrent = None,
+    coil_tau: CoilTau = None,
+    rig_target: RigTarget = None,
+    allow_extrapolation: AllowExtrapolation = False,
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """Run a grid of headless trials with an autopilot: the paper's Figs. 7 and 8 or any study.
@@ -131,6 +141,10 @@ def sweep(
     plan = make_plan(options, config, vary=vary, presets=preset, trials=trials,
                      controller=controller, seed=seed, logs=not no_logs, log_every=log_every,
                      log_scale=(log_sample, log_threshold, log_full), participants=participants)
+    from swarmcli.session.coils import trial_rig
+
+    plan = plan.with_rig(trial_rig(rig, max_current, coil_tau, rig_target, allow_extrapolation,
+                                   backend))
     executor = choose(workers, scheduler, dask)
     reach(executor)  # a --scheduler where none listens: one line, before any other
     if backend != "cpu":

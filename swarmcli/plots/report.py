@@ -218,5 +218,33 @@ def _learning(ax, panel) -> None:
     ax.legend(fontsize=8, title="participant")
 
 
+def _currents(ax, panel) -> None:
+    """Each coil's current of one session (the limit dashed, saturated steps shaded), or of
+    several sessions the largest |current| of any coil."""
+    traces = panel.data["traces"]
+    for k, t in enumerate(traces):
+        if len(traces) == 1:
+            for j, coil in enumerate(t["coils"]):
+                ax.plot(t["t"], t["currents"][:, j], color=f"C{j % 10}", linewidth=0.9,
+                        label=coil, gid=f"coil:{coil}", **STEPS)
+        else:
+            ax.plot(t["t"], abs(t["currents"]).max(axis=1), color=f"C{k % 10}", linewidth=1.0,
+                    label=t["label"], gid=f"peak:{t['label']}", **STEPS)
+        limit = t["limit"]
+        if k == 0 and limit == limit:  # not NaN
+            for sign in (1, -1):
+                ax.axhline(sign * limit, color="black", linestyle="--", linewidth=0.8)
+        if t["saturated"].any() and len(t["t"]) > 1:
+            ax.fill_between(t["t"], 0, 1, where=t["saturated"], step="pre", color="red",
+                            alpha=0.15, transform=ax.get_xaxis_transform(),
+                            label="saturated" if k == 0 else None)
+    _labels(ax, panel)
+    if len(traces) > 1:
+        ax.set_ylabel("largest |current| (A)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=3)
+
+
 DRAW = {"success": _success, "outlets": _outlets, "density": _density, "input": _input,
-        "time-to-goal": _time_to_goal, "learning": _learning, "sensitivity": _sensitivity}
+        "time-to-goal": _time_to_goal, "learning": _learning, "sensitivity": _sensitivity,
+        "currents": _currents}

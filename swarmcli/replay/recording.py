@@ -143,7 +143,7 @@ def coil_state(sim: Any) -> dict[str, Any]:
     """A frame's coil currents (A) and the field (T) they make at the swarm's centroid, for a
     trial steered through a rig's coils (``sim.drive``); nothing for one without. Before the
     first major step the coils carry no current."""
-    drive = sim.drive
+    drive = getattr(sim, "drive", None)  # an engine's Simulation has one (None: no rig)
     if drive is None:
         return {}
     last = drive.last

@@ -22,7 +22,7 @@ from swarmcli.report import stats
 from swarmcli.report.collect import LOG, SWEEP, TrialRow, TrialTable
 
 KINDS = ("success", "outlets", "density", "input", "time-to-goal", "learning", "overview",
-         "sensitivity")
+         "sensitivity", "currents")
 SWEEP_KINDS = ("success", "outlets", "density", "time-to-goal", "sensitivity")
 PAPER_X = {"fig7": "flow", "fig8": "gradient-limit"}
 NAMES = {"flow": "inlet flow speed", "gradient-limit": "gradient limit",
@@ -91,6 +91,8 @@ def build(table: TrialTable, kind: str, x: str | None = None, group: str | None 
         panels = [time_to_goal(table, group)]
     elif kind == "learning":
         panels = [learning(table)]
+    elif kind == "currents":
+        panels = [currents(table)]
     else:
         panels = [density(table), outlets(table, x, group), inputs(table, stacked=False),
                   time_to_goal(table, group)]
@@ -406,6 +408,42 @@ def inputs(table: TrialTable, stacked: bool) -> Panel:
     return Panel("input", "input: commanded gradient", "session time (s)", "gradient (mT/m)",
                  rows, {"traces": traces, "stacked": stacked,
                         "pulsed": any(t["inlet"] is not None for t in traces)})
+
+
+# -- coil currents (sessions steered through a rig) -------------------------------------------
+
+def currents(table: TrialTable) -> Panel:
+    """The coil currents (A) of every frame of each session steered through a rig's coils
+    (log-v3.md), on session time, with the amplifier limit and the frames whose request drove
+    a coil to it."""
+    from swarmcli.replay.reader import LogReader
+
+    traces, rows = [], []
+    for path in _logs(table, "currents"):
+        with LogReader(path) as r:
+            use, rig = r.coil_currents(), r.rig
+            if use is None or rig is None:
+                raise ParameterError(f"--kind currents needs session logs steered through a "
+                                     f"rig's coils (swarm steer --rig, log version 3); {path} "
+                                     "has none")
+            who = str(r.attrs.get("participant", "")) or path.stem
+            label = f"{who} {r.attrs.get('trial', '')}".strip()
+        coils = [str(c) for c in rig.get("coils") or []]
+        traces.append({"label": label, "t": use.time_s, "currents": use.currents_A,
+                       "coils": coils, "saturated": use.saturated == 1,
+                       "limit": float(rig.get("max_current_A") or math.nan),
+                       "rig": str(rig.get("source", ""))})
+        for i in range(len(use.time_s)):
+            rows.append({"session": label, "time_s": float(use.time_s[i]),
+                         "trial": int(use.trial[i]), "saturated": int(use.saturated[i]),
+                         **{f"{c}_A": float(use.currents_A[i, j])
+                            for j, c in enumerate(coils)},
+                         **{f"b{a}_mT": float(use.field_mT[i, k])
+                            for k, a in enumerate("xyz")}})
+    title = "coil currents" + (f" ({traces[0]['rig']})" if len({t["rig"] for t in traces}) == 1
+                               else "")
+    return Panel("currents", title, "session time (s)", "current (A)", rows,
+                 {"traces": traces})
 
 
 # -- time to goal ---------------------------------------------------------------------------

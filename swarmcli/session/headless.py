@@ -36,6 +36,7 @@ class HeadlessResult:
     compile_s: float = 0.0  # the kernels' compile (or cache load) before the trial, overlapped
     #                         with the setup; not part of wall_s
     kernels_compiled: int = 0  # kernels compiled for this trial (0: all from numba's cache)
+    rig: dict | None = None  # steered through a rig's coils: their use (CoilDrive.summary)
 
 
 def _nothing(sim: Simulation) -> None:
@@ -92,7 +93,8 @@ def run_headless(settings: TrialSettings, source: LiveInput,
                           None if writer is None else writer.path,
                           0 if writer is None else writer.frames, overruns, sim.flow.model,
                           sim.flow.inlet_speed_m_per_s, bool(sim.flow.info.get("cached")),
-                          compiled.seconds, compiled.compiled)
+                          compiled.seconds, compiled.compiled,
+                          None if sim.drive is None else sim.drive.summary())
 
 
 def trial_loop(sim: Simulation, source: GradientSource, log: TrialLog,

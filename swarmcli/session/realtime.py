@@ -37,7 +37,7 @@ from swarmcli.replay.recording import TrialLog, recording
 from swarmcli.session.settings import TrialSettings
 from swarmcli.session.setup import trial_simulation
 from swarmcli.session.warm import COMPILING_AFTER_S, KernelWarmup
-from swarmcli.view.state import NoView, View, ViewState
+from swarmcli.view.state import NoView, View, ViewState, coil_line
 
 STATS_WINDOW = 200  # ticks (10 s) over which rate and jitter are measured
 KEEP_ERRORS = 72_000  # ticks (an hour) whose timing errors the stats keep for benchmarks
@@ -254,7 +254,13 @@ class LiveSession:
         t = self.clock()
         sim.major_step(gradient)
         if self.step_hook is not None:
-            self.step_hook(sim)
+            try:
+                self.step_hook(sim)
+            except DeviceLostError as e:  # the rig took no currents: the trial ends there
+                self._end_trial("rig lost")
+                self._event("device-lost", str(e))
+                self.state = "device lost"
+                raise
         self.stats.kernel.append(self.clock() - t)
         self.session_time = self._trial_t0 + sim.time_s
         limit = self.params.gradient_limit_T_per_m
@@ -354,4 +360,14 @@ class LiveSession:
             input_name=self.settings.input,
             log_path=None if self.log.path is None else str(self.log.path),
             message=self.message, keys_help=self.source.keys_help if self.interactive else "",
+            coils=self._coil_line(),
         )
+
+    def _coil_line(self) -> str:
+        """The view's line of the rig's coils ("" without a rig, or before a step)."""
+        drive = None if self.sim is None else self.sim.drive
+        if drive is None or drive.last is None:
+            return ""
+        last = drive.last
+        return coil_line(last.currents_A, last.saturated, last.feasible,
+                         drive.options.max_current_A)

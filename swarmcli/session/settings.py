@@ -9,13 +9,16 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from swarmcli.core.model.params import SPEC_BY_KEY, TEXT_PARAMS, Params, check_chain_table
 from swarmcli.errors import ConfigError, ParameterError
 from swarmcli.fileio import refuse_special_file
+
+if TYPE_CHECKING:
+    from swarmcli.session.coils import TrialRig
 
 TEXT_KEYS = ("network", "goal", "start", "input", "flow-model", "flow-field", "chain-table",
              *TEXT_PARAMS)
@@ -37,6 +40,7 @@ class TrialSettings:
     given: frozenset[str] = frozenset()  # keys set by the config file or an option
     backend: str = "cpu"  # where the minor loop runs: cpu | cuda (core.backend)
     start_from: SeededStart | None = None  # chains seeded from a filmed frame (--start-from)
+    rig: TrialRig | None = None  # --rig and its options (session.coils); None: the ideal rig
 
 
 SEED_BATCH = 4096  # candidate positions drawn at a time for a seeded start

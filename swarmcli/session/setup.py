@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from swarmcli.core.flow.field import FlowField
 from swarmcli.core.grid.raster import Raster, grid_of, rasterise
@@ -50,6 +50,8 @@ def check_trial(settings: TrialSettings) -> CheckedTrial:
     else:  # a start seeded from a filmed frame: registered to this network, in its lumen
         settings.start_from.check(network)
     grid_of(network, settings.params.grid_spacing_m)
+    if settings.rig is not None:  # the network within the calibrated volume
+        settings.rig.drive(settings.params, network)
     return CheckedTrial(network, doc)
 
 
@@ -73,12 +75,13 @@ def trial_simulation(settings: TrialSettings, raster: Raster, flow: FlowField, p
 
     params = replace(params, seed=params.seed + trial - 1)
     seeded = settings.start_from
+    drive = None if settings.rig is None else settings.rig.drive(params, raster.network)
     if seeded is None:
         return Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
-                          backend=settings.backend)
+                          backend=settings.backend, drive=drive)
     return Simulation(params, raster, flow, start=seeded.label, goal=settings.goal,
                       positions=seeded.draw(raster, params.particles, params.seed),
-                      backend=settings.backend)
+                      backend=settings.backend, drive=drive)
 
 
 def prepare_flow(settings: TrialSettings, use_cache: bool = True,
@@ -151,5 +154,9 @@ def open_log(sim: Simulation, settings: TrialSettings, source: GradientSource, l
     n = sim.params.particles
     plan = scale.plan(n, meta.bounds_m, meta.seed, sample=log.sample, threshold=log.threshold,
                       full=log.full)
+    coils: dict[str, Any] = {}
+    if sim.drive is not None and settings.rig is not None:  # a version-3 log (log-v3.md)
+        coils = {"coils": len(settings.rig.coils),
+                 "attributes": {"rig": settings.rig.to_json()}}
     return SessionWriter(path, meta, n, scale=plan,
-                         inlet_speed=sim.params.pulse_amplitude > 0.0)
+                         inlet_speed=sim.params.pulse_amplitude > 0.0, **coils)

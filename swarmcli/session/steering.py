@@ -25,9 +25,11 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
              say: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
              clock: Callable[[], float] = time.perf_counter,
              sleep: Callable[[float], None] = time.sleep, haptics=None,
-             find_falcons: Callable[[], list] | None = None) -> SessionResult:
+             find_falcons: Callable[[], list] | None = None,
+             step_hook: Callable | None = None) -> SessionResult:
     """One live session; returns the outcomes of its trials. ``haptics``: the Falcon's
-    ``HapticSettings`` (force model, limit, firmware, which device)."""
+    ``HapticSettings`` (force model, limit, firmware, which device); ``step_hook(sim)``:
+    called after every major step (the currents out to a rig: session.actuation)."""
     from dataclasses import replace
 
     from swarmcli.session.setup import check_trial, prepare_flow
@@ -66,7 +68,8 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
         view = stack.enter_context(LiveView(console))
         session = LiveSession(settings, source, raster=raster, flow=flow, params=params,
                               trials=trials, writer=writer, view=view,
-                              clock=clock, sleep=sleep, kernels=kernels, first=first)
+                              clock=clock, sleep=sleep, kernels=kernels, first=first,
+                              step_hook=step_hook)
         result = session.run()
     return result
 

@@ -108,6 +108,24 @@ class VerifyResult:
         return "\n".join(lines)
 
 
+def _rig(r):
+    """The rig a version-3 log was steered through (session.coils.TrialRig), read again from
+    its source and options; refused where the calibration there is not the one recorded
+    (its SHA-256). None for a log without a rig."""
+    rig = r.rig
+    if rig is None:
+        return None
+    from swarmcli.session.coils import trial_rig
+
+    again = trial_rig(str(rig.get("source")), rig.get("max_current_A"), rig.get("coil_tau_s"),
+                      rig.get("target"), bool(rig.get("allow_extrapolation")))
+    if again is None or again.calibration.sha256 != rig.get("sha256"):
+        raise LogFileError(f"log {r.path} was steered through rig {rig.get('source')!r} "
+                           f"(sha256 {str(rig.get('sha256'))[:12]}...), which is not the "
+                           "calibration found there now; allowed: the same calibration")
+    return again
+
+
 def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
                use_cache: bool = True, progress: Callable[[str], None] | None = None,
                warn: Callable[[str], None] | None = None,
@@ -138,11 +156,15 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
         start = str(r.attrs["start"])
         seeded = (seeded_start(start, r.path.parent)
                   if seeded_start is not None and start.startswith("experiment:") else None)
+        rig = _rig(r)
         for span in r.spans():
             seed = seeds.get(span.trial, params.seed + span.trial - 1)
             positions = None if seeded is None else seeded.draw(raster, params.particles, seed)
-            sim = Simulation(replace(params, seed=seed), raster, flow, start=start,
-                             goal=r.goal, positions=positions)
+            trial_params = replace(params, seed=seed)
+            sim = Simulation(trial_params, raster, flow, start=start, goal=r.goal,
+                             positions=positions,
+                             drive=None if rig is None else rig.drive(trial_params,
+                                                                      raster.network))
             check = TrialCheck(span.trial, seed, span.frames)
             result.trials.append(check)
             t0 = span.start_time_s

@@ -49,8 +49,11 @@ def needs(settings: TrialSettings, guide: bool = False) -> dict[str, Any]:
     from swarmcli.core.engine.swarm import SORT_MIN_PARTICLES
 
     autopilot = settings.input.startswith("autopilot") or guide
-    return {"backend": settings.backend, "autopilot": autopilot,
-            "sort": settings.params.particles >= SORT_MIN_PARTICLES}
+    out: dict[str, Any] = {"backend": settings.backend, "autopilot": autopilot,
+                           "sort": settings.params.particles >= SORT_MIN_PARTICLES}
+    if settings.rig is not None and not settings.rig.ideal:  # the minor loop under its coils
+        out["rig"] = True
+    return out
 
 
 _warmed: dict[tuple, Any] = {}  # options -> report: this process has these kernels already
@@ -142,6 +145,8 @@ class KernelWarmup:
         self._options = {"backend": every[0]["backend"],
                          "autopilot": any(o["autopilot"] for o in every),
                          "sort": any(o["sort"] for o in every)}
+        if any(o.get("rig") for o in every):
+            self._options["rig"] = True
         self.started_s = clock()
         self.finished_s: float | None = None
         self.report: Any = None

@@ -274,8 +274,9 @@ def summarize(plan, rows: dict[tuple[int, int], dict]) -> dict:
             "in_network_mean": _mean([r["in_network"] for r in mine]),
             "simulated_s": math.fsum(r["duration_s"] for r in mine),
             "wall_s": math.fsum(r["wall_s"] for r in mine),
-            "rerun": shlex.join(["swarm", *steer_args(p.options, p.controller, 0)[:-1],
-                                 "SEED"]),
+            "rerun": shlex.join(["swarm", *steer_args(p.options, p.controller, 0)[:-2],
+                                 *([] if p.settings.rig is None else p.settings.rig.options_args()),
+                                 "--seed", "SEED"]),
         })
     done = sum(pt["trials"] for pt in points)
     return {"format": "swarm-sweep-summary", "version": VERSION,

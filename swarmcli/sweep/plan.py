@@ -10,9 +10,9 @@ that order, through ``executor``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from swarmcli.device.autopilot import (
     autopilot_names,
@@ -24,6 +24,9 @@ from swarmcli.errors import ConfigError, ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings, load_config, resolve
 from swarmcli.sweep import grid
 from swarmcli.sweep.worker import PointJob
+
+if TYPE_CHECKING:
+    from swarmcli.session.coils import TrialRig
 
 DEFAULT_TRIALS = 10
 LOG_SCALE = (2000, 20000, False)  # large-swarm logs: sample, threshold, full (as steer)
@@ -56,10 +59,27 @@ class SweepPlan:
 
     def settings(self) -> dict[str, Any]:
         """What makes two sweeps the same sweep (stored in the manifest, compared on resume)."""
-        return {"controller": self.controller, "seed": self.seed, "trials": self.trials,
-                "preset": self.preset, "axes": {a.key: list(a.values) for a in self.axes},
-                "fixed": self.fixed, "logs": self.logs, "log_every": self.log_every,
-                "log_scale": list(self.log_scale)}
+        out = {"controller": self.controller, "seed": self.seed, "trials": self.trials,
+               "preset": self.preset, "axes": {a.key: list(a.values) for a in self.axes},
+               "fixed": self.fixed, "logs": self.logs, "log_every": self.log_every,
+               "log_scale": list(self.log_scale)}
+        rig = self.points[0].settings.rig if self.points else None
+        if rig is not None:  # a sweep steered through a rig's coils (swarm sweep --rig)
+            out["rig"] = rig.describe()
+        return out
+
+    def with_rig(self, rig: TrialRig | None) -> SweepPlan:
+        """The plan with every point steered through ``rig`` (``--rig``; None: as it is),
+        each point's network checked against the calibrated volume (one line, exit 2)."""
+        if rig is None:
+            return self
+        from swarmcli.core.network.vessels import load_network
+
+        points = tuple(replace(p, settings=replace(p.settings, rig=rig)) for p in self.points)
+        for p in points:
+            if p.settings.flow_field is None:  # a field file's network is checked by its run
+                rig.drive(p.settings.params, load_network(p.settings.network))
+        return replace(self, points=points)
 
     def seeds(self, p: PlannedPoint) -> list[tuple[int, int]]:
         return [(i, grid.trial_seed(self.seed, p.point.values, i)) for i in range(self.trials)]

@@ -61,7 +61,8 @@ def run_job(job: PointJob) -> list[dict]:
     from swarmcli.session.warm import warm_once
 
     warm_once(job.settings)  # a worker's first trial does not pay for loading the kernels
-    if job.batch and job.log_dir is None and len(job.trials) > 1:
+    coils = job.settings.rig is not None and not job.settings.rig.ideal
+    if job.batch and job.log_dir is None and len(job.trials) > 1 and not coils:
         return run_batch(job, raster, flow, params)
     return [run_trial(job, raster, flow, params, trial, seed) for trial, seed in job.trials]
 
@@ -76,8 +77,9 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     params = replace(params, seed=int(seed))
     settings = replace(job.settings, params=params,
                        input=f"autopilot:{trial_controller(job, trial)}")
+    drive = None if settings.rig is None else settings.rig.drive(params, raster.network)
     sim = Simulation(params, raster, flow, start=settings.start, goal=settings.goal,
-                     backend=settings.backend)
+                     backend=settings.backend, drive=drive)  # a rig's: a trial of its own
     source = parse_input(f"autopilot:{trial_controller(job, trial)}",
                          limit_T_per_m=params.gradient_limit_T_per_m)
     t0 = time.perf_counter()

@@ -47,6 +47,21 @@ class ViewState:
     # a subsampled log's density of every active chain: (counts (ny, nx), bin centres x (nx,)
     # and y (ny,) in m); positions then hold the sample only and the canvas draws the density
     density: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    # steering through a rig's coils: its status line (the currents, a saturated request;
+    # view.state.coil_line); "" without a rig
+    coils: str = ""
+
+
+def coil_line(currents_A, saturated, feasible: bool, limit_A: float) -> str:
+    """The view's line of a rig's coils: each current (A), and which coils a request drives
+    to the limit (``saturated``: their indices; ``feasible``: the request was met)."""
+    amps = " ".join(f"{float(c):+.1f}" for c in currents_A)
+    if saturated:
+        where = ",".join(str(i + 1) for i in saturated)
+        state = f"SATURATED (coil {where} at {limit_A:g} A)"
+    else:
+        state = "ok" if feasible else "short of the request"
+    return f"coils A {amps}  {state}"
 
 
 

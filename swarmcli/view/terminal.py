@@ -229,6 +229,9 @@ def _sections(s: ViewState, width: int, per_line: int = 1) -> list[list[Text]]:
     if len(log) > width - 6:  # keep the end of the path: the file name
         log = "…" + log[-max(width - 7, 1):]
     info = [Text.assemble("input ", (_clean(s.input_name), "bold")), Text(f"log   {log}")]
+    if s.coils:
+        info.append(Text(_clean(s.coils)[:max(width, 1)],
+                         "bold red" if "SATURATED" in s.coils else ""))
     return [head, grad, out, loop, info]
 
 
