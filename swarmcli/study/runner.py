@@ -11,15 +11,16 @@ marked ``repeated`` (its interrupted log stays beside the others).
 
 from __future__ import annotations
 
+import contextlib
 import re
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarmcli.errors import InputSpecError
+from swarmcli.errors import InputSpecError, ParameterError
 from swarmcli.fileio import temporaries
 from swarmcli.study import records as rec
 from swarmcli.study.plan import PlannedTrial, blocks, sequence
@@ -124,8 +125,13 @@ class ParticipantRun:
 
     def run(self) -> RunReport:
         folder = self.folder
-        self.record.save()
         folder.mkdir(parents=True, exist_ok=True)
+        with _one_run_at_a_time(folder, self.participant):
+            self.record.save()
+            return self._session()
+
+    def _session(self) -> RunReport:
+        folder = self.folder
         for tmp in temporaries(folder):  # what a killed write left: never a whole file
             tmp.unlink(missing_ok=True)
         self.rows = rec.read_rows(folder / rec.TRIALS)
@@ -207,8 +213,9 @@ class ParticipantRun:
         outcome, wall_s = self.run_trial(settings, request, condition)
         self.mark("trial_end", order=t.order, completed=outcome is not None,
                   success_percent=None if outcome is None else outcome.success_percent)
-        if outcome is None:  # the participant quit before the trial ran: it stays pending
-            self.say(f"swarm: stopped before trial {t.order}; run again to go on")
+        if not _ran_to_its_end(outcome, settings.params):  # quit, or stopped by the operator
+            self.say(f"swarm: trial {t.order} was stopped before its end; it is repeated "
+                     "when this participant runs again")
             return False
         row: dict[str, Any] = {
             "participant": self.participant, "protocol_version": self.version,
@@ -296,6 +303,34 @@ class ParticipantRun:
             return
         with self.terminal() as term:
             show(term)
+
+
+@contextlib.contextmanager
+def _one_run_at_a_time(folder: Path, participant: str) -> Iterator[None]:
+    """Hold the participant's lock (``.lock``, flock: the system drops it when the process
+    dies, SIGKILL included): a second run of the same person at the same time is refused."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: no lock
+        yield
+        return
+    with open(folder / ".lock", "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ParameterError(f"participant {participant} is being run already (another "
+                                 f"swarm study run holds {folder / '.lock'}); allowed: one "
+                                 "run per participant at a time") from None
+        yield
+
+
+def _ran_to_its_end(outcome, params) -> bool:
+    """A trial that ended by itself: at its time limit, or with no particle left in the
+    network (not one the participant stopped or quit; None: quit before it started)."""
+    if outcome is None:
+        return False
+    return (outcome.in_network == 0
+            or outcome.duration_s >= params.duration_s - 0.5 * params.major_period_s)
 
 
 def _instructions(term: Terminal, text: str) -> None:

@@ -127,3 +127,17 @@ def test_init_writes_a_template_that_runs_and_refuses_to_overwrite(tmp_path, cap
     assert "0 participants" in capsys.readouterr().out
     line = refused(capsys, "study", "init", str(tmp_path / "no" / "such"))
     assert "does not exist" in line
+
+
+def test_a_second_run_of_the_same_participant_at_once_is_refused(tmp_path, capsys):
+    import fcntl
+
+    folder = study_with(tmp_path, GOOD)
+    people = folder / "participants" / "P01"
+    people.mkdir(parents=True)
+    with open(people / ".lock", "a") as held:  # as a run in progress holds it
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        line = refused(capsys, "study", "run", str(folder), "--participant", "P01",
+                       "--headless")
+    assert "P01 is being run already" in line
+    assert sorted(p.name for p in people.iterdir()) == [".lock"]

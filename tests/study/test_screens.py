@@ -175,3 +175,28 @@ def test_likert_and_rest_and_simulated_answers():
     assert all(a[f"tlx_{s}"] % 5 == 0 for s in ("mental", "effort"))
     assert 1 <= a["likert_fun"] <= 7 and sum(v for k, v in a.items()
                                              if k.startswith("tlx_weight_")) == 15
+
+
+def test_a_trial_the_participant_quits_is_repeated_on_the_next_run(tmp_path):
+    """q in the middle of a live trial ends the run; that trial is not in trials.csv, and
+    the next run repeats it (attempt 2, marked) and goes on."""
+    study = tmp_path / "live"
+    study.mkdir()
+    (study / "protocol.toml").write_text(PROTOCOL.replace("duration = 1", "duration = 3")
+                                         .replace('after_block = ["nasa-tlx"]',
+                                                  "after_block = []"))
+    args = ["study", "run", str(study), "--participant", "P07"]
+    code, out, pending = drive(args, [("Press space to begin.", b" "), ("running", b"q")])
+    text = out.decode("utf-8", "replace")
+    assert code == 0 and not pending, text[-2000:]
+    assert "trial 1 was stopped before its end" in text
+    folder = study / "participants" / "P07"
+    assert not (folder / "trials.csv").exists() and (folder / "current.json").exists()
+    code, out, pending = drive(args, [("Press space to go on.", b" ")])
+    assert code == 0 and not pending, out.decode("utf-8", "replace")[-2000:]
+    with open(folder / "trials.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["order"], r["attempt"], r["repeated"]) for r in rows] == [
+        ("1", "2", "1"), ("2", "1", "0")]
+    assert sorted(p.name for p in folder.glob("o001-*.h5")) == [
+        "o001-low-r1-a1.h5", "o001-low-r1-a2.h5"]
