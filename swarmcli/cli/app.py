@@ -14,7 +14,12 @@ from typing import Annotated
 import typer
 
 from swarmcli import __version__
-from swarmcli.cli import network_3d, network_import, rig_actuator  # noqa: F401  (register)
+from swarmcli.cli import (  # noqa: F401  (they register commands)
+    network_3d,
+    network_import,
+    rig_actuator,
+    study_analysis,
+)
 from swarmcli.cli.compare import compare
 from swarmcli.cli.device import device_app
 from swarmcli.cli.flow import flow_app

@@ -23,6 +23,8 @@ def plot_learning(path: Path, pooled, people, title: str = "") -> None:
     ax.plot(ts, means, "o", color="k", ms=4, label="mean over participants", zorder=3)
     grid = np.linspace(ts.min(), ts.max(), 200)
     for name, fit in pooled.fits.items():  # each fit is the curve it found (analysis.CurveFit)
+        if not fit.identified:
+            continue
         best = name == pooled.best
         ax.plot(grid, fit(grid), lw=2 if best else 1.2, ls="-" if best else "--", zorder=2,
                 label=f"{name}: {fit.formula} (AIC {fit.aic:.1f}{', better' if best else ''})")

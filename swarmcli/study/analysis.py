@@ -117,6 +117,13 @@ class CurveFit:
     n: int
 
     @property
+    def identified(self) -> bool:
+        """Whether the data pin the curve down: every parameter's SE finite and within 100
+        times its size (flat or falling data leave a curve's bend free, its SEs huge)."""
+        return all(math.isfinite(se) and se <= 100 * max(abs(self.params[k]), 1.0)
+                   for k, se in self.se.items())
+
+    @property
     def formula(self) -> str:
         return MODELS[self.model][1]
 
@@ -136,7 +143,7 @@ class LearningCurve:
 
     @property
     def best(self) -> str | None:
-        done = {k: f for k, f in self.fits.items() if math.isfinite(f.aic)}
+        done = {k: f for k, f in self.fits.items() if math.isfinite(f.aic) and f.identified}
         return min(done, key=lambda k: done[k].aic) if done else None
 
 
@@ -202,21 +209,25 @@ def mixed_model(df) -> MixedModel:
 
     if df["participant"].nunique() < 2:
         raise ParameterError("the mixed model needs two participants or more")
+    spread = float(df["success_percent"].std())
+    if not spread > 1e-9:
+        raise ParameterError(f"the success does not vary (every trial "
+                             f"{float(df['success_percent'].iloc[0]):g} %): no model to fit; "
+                             "longer or harder trials tell conditions apart")
     formula = ("success_percent ~ C(condition) + trial_index"
                if df["condition"].nunique() > 1 else "success_percent ~ trial_index")
     model = smf.mixedlm(formula, df, groups=df["participant"])
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # convergence chatter: reported as `converged`
-        fit = model.fit(reml=False)
-    ci = fit.conf_int()
-    rows = []
-    for name in fit.fe_params.index:
-        rows.append({"term": str(name), "estimate": float(fit.fe_params[name]),
-                     "se": float(fit.bse_fe[name]), "z": float(fit.tvalues[name]),
-                     "p": float(fit.pvalues[name]), "ci95_low": float(ci.loc[name, 0]),
-                     "ci95_high": float(ci.loc[name, 1])})
-    return MixedModel(formula, rows, int(df["participant"].nunique()), int(len(df)),
-                      float(fit.cov_re.iloc[0, 0]), float(fit.scale), bool(fit.converged))
+        warnings.simplefilter("ignore")  # a singular fit's chatter: NaN standard errors,
+        fit = model.fit(reml=False)      # and `converged`, are what the table reports
+        ci = fit.conf_int()
+        rows = [{"term": str(name), "estimate": float(fit.fe_params[name]),
+                 "se": float(fit.bse_fe[name]), "z": float(fit.tvalues[name]),
+                 "p": float(fit.pvalues[name]), "ci95_low": float(ci.loc[name, 0]),
+                 "ci95_high": float(ci.loc[name, 1])} for name in fit.fe_params.index]
+        return MixedModel(formula, rows, int(df["participant"].nunique()), int(len(df)),
+                          float(fit.cov_re.iloc[0, 0]), float(fit.scale),
+                          bool(fit.converged))
 
 
 def against_expert(df, expert) -> list[dict[str, Any]]:
@@ -271,4 +282,4 @@ def effect_p_value(df, condition: str, baseline: str) -> float:
     term = next((r for r in fit.rows if r["term"].endswith(f"[T.{condition}]")), None)
     if term is None:
         raise ParameterError(f"the model has no term for {condition!r}")
-    return float(term["p"])
+    return float(term["p"]) if math.isfinite(term["p"]) else 1.0  # a singular fit finds nothing

@@ -8,7 +8,48 @@ import math
 from pathlib import Path
 from typing import Any
 
+from swarmcli.errors import ParameterError
 from swarmcli.study import analysis
+
+
+def study_trials(study: str | Path):
+    """Every participant's trials of a study folder (``swarm study run``'s trials.csv), as one
+    table with the analysis's column names (``order`` is the trial index)."""
+    import pandas as pd
+
+    from swarmcli.study import records as rec
+    from swarmcli.study.protocol import load_protocol
+
+    protocol = load_protocol(study)
+    rows = []
+    for ident in rec.StudyRecord(protocol.folder).data["participants"]:
+        rows += rec.read_rows(protocol.folder / "participants" / ident / rec.TRIALS)
+    return _as_trials(pd.DataFrame(rows), str(study))
+
+
+def trials_of_folder(folder: Path):
+    """An expert's trials: a study folder, or one participant's folder (its trials.csv)."""
+    import pandas as pd
+
+    from swarmcli.study import records as rec
+
+    own = folder / rec.TRIALS
+    if own.is_file():
+        return _as_trials(pd.DataFrame(rec.read_rows(own)), str(own))
+    return study_trials(folder)
+
+
+def _as_trials(df, source: str):
+    from swarmcli.errors import ParameterError
+
+    if df.empty:
+        raise ParameterError(f"{source}: no trials yet (swarm study run records them)")
+    if "trial_index" not in df.columns and "order" in df.columns:
+        df = df.rename(columns={"order": "trial_index"})
+    if "in_analysis" in df.columns:  # the runner's own flag: practice and such are out
+        df = df.assign(practice=~df["in_analysis"].astype(str).str.lower().isin(
+            ("1", "true", "yes")))
+    return df
 
 
 def analyse(trials, *, expert=None, include_practice: bool = False) -> dict[str, Any]:
@@ -22,15 +63,20 @@ def analyse(trials, *, expert=None, include_practice: bool = False) -> dict[str,
         "learning": {"pooled": _curve(pooled), "participants": [_curve(c) for c in people]},
         "mixed_model": None, "expert": None, "tlx": analysis.tlx(df),
     }
-    if df["participant"].nunique() >= 2:
+    doc["mixed_model_note"] = None
+    try:
         m = analysis.mixed_model(df)
+    except ParameterError as e:  # one person, or no variance: the rest still stands
+        doc["mixed_model_note"] = str(e)
+    else:
         doc["mixed_model"] = {"formula": m.formula, "groups": m.groups,
                               "observations": m.observations, "terms": m.rows,
                               "participant_variance": m.group_variance,
                               "residual_variance": m.residual_variance,
                               "converged": m.converged}
     if expert is not None:
-        doc["expert"] = analysis.against_expert(df, expert)
+        doc["expert"] = analysis.against_expert(df, analysis.prepared(expert,
+                                                                      include_practice))
     doc["_curves"] = (pooled, people)  # for the figures; dropped from --json
     return doc
 
@@ -38,7 +84,8 @@ def analyse(trials, *, expert=None, include_practice: bool = False) -> dict[str,
 def _curve(c) -> dict[str, Any]:
     return {"who": c.who, "trials": int(len(c.t)), "best": c.best,
             "fits": {k: {"formula": f.formula, "params": f.params, "se": f.se, "aic": f.aic,
-                         "rss": f.rss} for k, f in c.fits.items()}}
+                         "rss": f.rss, "identified": f.identified}
+                     for k, f in c.fits.items()}}
 
 
 def plain(doc: dict[str, Any]) -> dict[str, Any]:
@@ -87,8 +134,9 @@ def tables(doc: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     out.append((f"Learning curve, pooled ({pooled['trials']} trials; lower AIC is better)",
                 ["model", "formula", "parameters (SE)", "AIC"],
                 [[k, f["formula"], ", ".join(f"{p} {_f(v, 3)} ({_f(f['se'][p], 3)})"
-                                             for p, v in f["params"].items()), _f(f["aic"], 1)]
-                 for k, f in pooled["fits"].items()]))
+                                             for p, v in f["params"].items())
+                  if f["identified"] else "not identified: the data show no such curve",
+                  _f(f["aic"], 1)] for k, f in pooled["fits"].items()]))
     m = doc["mixed_model"]
     if m is not None:
         out.append((f"Mixed model: {m['formula']}, random intercept per participant "
@@ -112,6 +160,8 @@ def tables(doc: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
 def text(doc: dict[str, Any]) -> str:
     lines = [f"{doc['trials']} trials of {doc['participants']} participants"
              f"{' (practice included)' if doc['practice_included'] else ''}"]
+    if doc.get("mixed_model_note"):
+        lines.append(f"mixed model: none: {doc['mixed_model_note']}")
     for title, head, rows in tables(doc):
         widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h)
                   for i, h in enumerate(head)]

@@ -66,6 +66,13 @@ def parse_sizes(text: str) -> list[int]:
     return sorted(set(sizes))
 
 
+def check_run(repeats: int, alpha: float) -> None:
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise ParameterError(f"--repeats {repeats}: allowed: 1 to {MAX_REPEATS}")
+    if not 0 < alpha < 1:
+        raise ParameterError(f"--alpha {alpha:g}: allowed: above 0 and below 1")
+
+
 @dataclass
 class Model:
     """What the cohorts are drawn from: the fitted variance and learning, and the design."""
@@ -116,7 +123,7 @@ def wilson(hits: int, n: int, z: float = 1.959963984540054) -> tuple[float, floa
     p = hits / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    return (max(0.0, min(centre - half, p)), min(1.0, max(centre + half, p)))
 
 
 def power(df, effect: Effect, sizes: list[int], repeats: int, alpha: float = 0.05,
@@ -124,10 +131,7 @@ def power(df, effect: Effect, sizes: list[int], repeats: int, alpha: float = 0.0
           ) -> list[dict[str, Any]]:
     """Per cohort size: the share of ``repeats`` simulated cohorts in which the mixed model
     finds ``effect.b`` different from ``effect.a`` at ``alpha``, with its Wilson interval."""
-    if not 1 <= repeats <= MAX_REPEATS:
-        raise ParameterError(f"--repeats {repeats}: allowed: 1 to {MAX_REPEATS}")
-    if not 0 < alpha < 1:
-        raise ParameterError(f"--alpha {alpha:g}: allowed: above 0 and below 1")
+    check_run(repeats, alpha)
     model = fitted(df, effect)
     rng = np.random.default_rng(seed)
     out, done, total = [], 0, repeats * len(sizes)

@@ -1036,4 +1036,14 @@ def _cases_study() -> list[Case]:
                  "run.h5"):
         out.append(Case(("study", "init", name)))
     out.append(Case(("study", "export", "existing-dir", "--out", "existing.csv")))
+    for study in ("nosuch", "existing-dir", "cfg-unknown.toml", "fifo.csv", "run.h5", ""):
+        out.append(Case(("study", "analyse", study)))
+        out.append(Case(("study", "power", study, "--effect", "a vs b: 10 pp")))
+    for args in (("--effect", "nonsense"), ("--effect", "a vs b: 10 pp", "--participants", "1"),
+                 ("--effect", "a vs b: 10 pp", "--repeats", "-1"),
+                 ("--effect", "a vs b: 10 pp", "--alpha", "nan"), ()):
+        out.append(Case(("study", "power", "existing-dir", *args)))
+    for args in (("--report", "r.pdf", "--plots", "p"), ("--report", "r.md"),
+                 ("--plots", "existing.csv")):
+        out.append(Case(("study", "analyse", "existing-dir", *args)))
     return out

@@ -86,8 +86,9 @@ def test_a_null_effect_is_significant_about_five_percent_of_the_time():
 
 def test_novices_against_an_expert():
     df = analysis.prepared(cohort(3))
-    expert = pd.DataFrame({"condition": ["low", "high"] * 3,
-                           "success_percent": [90.0, 95.0] * 3})
+    expert = analysis.prepared(pd.DataFrame({
+        "participant": "E", "condition": ["low", "high"] * 3, "trial_index": range(1, 7),
+        "success_percent": [90.0, 95.0] * 3}))
     rows = {r["condition"]: r for r in analysis.against_expert(df, expert)}
     assert rows["low"]["expert_mean"] == 90 and rows["high"]["expert_trials"] == 3
     assert rows["low"]["difference"] < 0 and rows["low"]["p"] < 0.01

@@ -1,0 +1,131 @@
+"""``swarm study analyse`` and ``swarm study power`` (registered on ``study.study_app``): the
+analysis of a study's trials and the cohort size a question needs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarmcli.cli.options import reports_errors
+from swarmcli.cli.study import JSON_OPTION, STUDY_ARGUMENT, study_app
+from swarmcli.errors import ParameterError
+
+
+def _need_libraries() -> None:
+    from swarmcli.study.analysis import require_libraries
+
+    require_libraries()
+
+
+@study_app.command("analyse")
+@reports_errors
+def analyse(
+    study: Annotated[Path, STUDY_ARGUMENT],
+    plots: Annotated[Path | None, typer.Option(
+        "--plots", help="folder for the figures: learning curves, conditions, NASA-TLX",
+        show_default=False)] = None,
+    report: Annotated[Path | None, typer.Option(
+        "--report", help="a report that embeds the figures (.md or .html; needs --plots)",
+        show_default=False)] = None,
+    expert: Annotated[Path | None, typer.Option(
+        "--expert", help="an expert's trials: a study folder or a participant's folder",
+        show_default=False)] = None,
+    include_practice: Annotated[bool, typer.Option(
+        "--include-practice", help="count the practice trials too")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace existing figures/report.")
+                     ] = False,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Success per condition (mean, SD, 95 % CI), learning curves (exponential and power law,
+    AIC), the mixed model success ~ condition + trial index with a random intercept per
+    participant, novices against an expert, NASA-TLX per condition."""
+    from swarmcli.fileio import check_new_output
+    from swarmcli.study import analysis_report as ar
+
+    _need_libraries()
+    if plots is not None:
+        if plots.exists() and not plots.is_dir():
+            raise ParameterError(f"--plots {plots} is a file; allowed: a folder")
+        plots.mkdir(parents=True, exist_ok=True)
+        for name in ("learning-curves.png", "conditions.png", "nasa-tlx.png"):
+            check_new_output(plots / name, "--plots", kind="a figure", force=force)
+    if report is not None:
+        if report.suffix.lower() not in (".md", ".html"):
+            raise ParameterError(f"--report {report}: allowed: a file name ending in .md or "
+                                 ".html")
+        if plots is None:
+            raise ParameterError("--report needs --plots DIR: the folder of the figures it "
+                                 "embeds")
+        check_new_output(report, "--report", kind="a report", force=force)
+    trials = ar.study_trials(study)
+    experts = ar.trials_of_folder(expert) if expert is not None else None
+    doc = ar.analyse(trials, expert=experts, include_practice=include_practice)
+    figs = ar.figures(doc, plots) if plots is not None else {}
+    if report is not None:
+        from swarmcli.fileio import write_atomic
+
+        text = (ar.markdown(doc, figs, report) if report.suffix.lower() == ".md"
+                else ar.html_page(doc, figs, report))
+        write_atomic(report, text, f"report {report}")
+    if as_json:
+        typer.echo(json.dumps(ar.plain(doc), allow_nan=False))
+    else:
+        typer.echo(ar.text(doc))
+        for path in [*figs.values(), *([report] if report is not None else [])]:
+            typer.echo(f"wrote {path}")
+
+
+@study_app.command("power")
+@reports_errors
+def power(
+    study: Annotated[Path, STUDY_ARGUMENT],
+    effect: Annotated[str, typer.Option(
+        "--effect", help="the effect to detect: 'A vs B: N pp' (B scores N percentage "
+        "points above A)", show_default=False)],
+    participants: Annotated[str, typer.Option(
+        "--participants", help="cohort sizes, e.g. 8,16,32")] = "8,16,32",
+    repeats: Annotated[int, typer.Option("--repeats", help="simulated cohorts per size")] = 200,
+    alpha: Annotated[float, typer.Option("--alpha", help="the significance level")] = 0.05,
+    seed: Annotated[int, typer.Option("--seed", help="of the simulated cohorts")] = 1,
+    include_practice: Annotated[bool, typer.Option(
+        "--include-practice", help="fit the practice trials too")] = False,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """The probability that the mixed model detects a stated effect at each cohort size, by
+    simulating cohorts from the variance this study's trials (or a dry run's) show."""
+    from swarmcli.study import analysis
+    from swarmcli.study import power as pw
+    from swarmcli.study.analysis_report import study_trials
+
+    _need_libraries()
+    sizes = pw.parse_sizes(participants)
+    pw.check_run(repeats, alpha)
+    df = analysis.prepared(study_trials(study), include_practice)
+    stated = pw.parse_effect(effect, sorted(df["condition"].unique()))
+    last = {"shown": -1}
+
+    def progress(done: int, total: int) -> None:
+        pct = 100 * done // total
+        if not as_json and pct // 10 != last["shown"]:
+            last["shown"] = pct // 10
+            typer.echo(f"swarm study power: {done}/{total} cohorts", err=True)
+
+    rows = pw.power(df, stated, sizes, repeats, alpha, seed, progress)
+    doc = {"effect": {"a": stated.a, "b": stated.b, "points": stated.points}, "alpha": alpha,
+           "model": pw.model_doc(df, stated), "sizes": rows}
+    if as_json:
+        typer.echo(json.dumps(doc, allow_nan=False))
+        return
+    m = doc["model"]
+    lines = [f"power to find {stated.b} {stated.points:+g} pp against {stated.a} (alpha "
+             f"{alpha:g}), the mixed model on {repeats} simulated cohorts per size; drawn from "
+             f"this study's fit: participants' SD {m['participant_sd']:.3g} pp, residual SD "
+             f"{m['residual_sd']:.3g} pp, learning {m['trial_slope']:+.3g} pp per trial, "
+             f"{m['designs']} people's designs",
+             f"  {'people':>6}  {'power':>6}  95 % CI"]
+    lines += [f"  {r['participants']:>6}  {r['power']:6.2f}  {r['ci95_low']:.2f}-"
+              f"{r['ci95_high']:.2f}" for r in rows]
+    typer.echo("\n".join(lines))

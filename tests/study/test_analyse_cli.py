@@ -1,0 +1,102 @@
+"""``swarm study analyse`` and ``swarm study power`` on a study run headless by simulated
+participants (issue 32, items 4 and 6): the tables, the figures, the report, the power table,
+and their bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from swarmcli.cli.app import app
+
+PROTOCOL = """\
+format = 1
+[study]
+name = "limits"
+seed = 2
+counterbalance = "williams"
+repetitions = 2
+input = "keyboard"
+[trial]
+network = "y"
+flow-model = "poiseuille"
+duration = 3.5
+particles = 40
+[conditions.low]
+gradient-limit = 100
+[conditions.high]
+gradient-limit = 1000
+[questionnaires]
+after_block = ["nasa-tlx"]
+"""
+runner = CliRunner()
+
+
+def swarm(*args: str):
+    return runner.invoke(app, list(args))
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("study") / "limits"
+    folder.mkdir()
+    (folder / "protocol.toml").write_text(PROTOCOL)
+    for who in ("P01", "P02", "P03"):
+        done = swarm("study", "run", str(folder), "--participant", who, "--headless")
+        assert done.exit_code == 0, done.output
+    return folder
+
+
+def test_analyse_tells_conditions_learning_and_the_model(study, tmp_path):
+    plots, report = tmp_path / "plots", tmp_path / "plots" / "report.html"
+    done = swarm("study", "analyse", str(study), "--plots", str(plots), "--report", str(report))
+    assert done.exit_code == 0, done.output
+    assert "12 trials of 3 participants" in done.output
+    assert "Mixed model: success_percent ~ C(condition) + trial_index" in done.output
+    for name in ("learning-curves.png", "conditions.png", "nasa-tlx.png"):
+        assert (plots / name).read_bytes()[:4] == b"\x89PNG"
+    page = report.read_text()
+    assert "<table>" in page and 'src="learning-curves.png"' in page
+    doc = json.loads(swarm("study", "analyse", str(study), "--json").stdout)
+    rows = {r["condition"]: r for r in doc["conditions"]}
+    assert rows["low"]["trials"] == rows["high"]["trials"] == 6
+    assert rows["high"]["participants"] == 3
+    assert {t["term"] for t in doc["mixed_model"]["terms"]} == {
+        "Intercept", "C(condition)[T.low]", "trial_index"}
+    assert {r["condition"] for r in doc["tlx"]} == {"low", "high"}
+    again = swarm("study", "analyse", str(study), "--plots", str(plots))
+    assert again.exit_code == 2 and "--force" in again.output
+
+
+def test_novices_against_an_experts_folder(study):
+    doc = json.loads(swarm("study", "analyse", str(study), "--json", "--expert",
+                           str(study / "participants" / "P01")).stdout)
+    assert {r["condition"] for r in doc["expert"]} == {"low", "high"}
+    assert all(r["expert_trials"] == 2 for r in doc["expert"])
+
+
+def test_power_gives_one_row_per_cohort_size(study):
+    done = swarm("study", "power", str(study), "--effect", "low vs high: 20 pp",
+                 "--participants", "4,8", "--repeats", "30", "--json")
+    assert done.exit_code == 0, done.output
+    doc = json.loads(done.stdout)
+    assert [r["participants"] for r in doc["sizes"]] == [4, 8]
+    assert all(0 <= r["ci95_low"] <= r["power"] <= r["ci95_high"] <= 1 for r in doc["sizes"])
+    assert doc["model"]["designs"] == 3 and doc["effect"]["points"] == 20
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["power", "{s}", "--effect", "low vs medium: 5 pp"], "condition 'medium' is not in"),
+    (["power", "{s}", "--effect", "low vs high: 5 pp", "--participants", "1"],
+     "--participants '1'"),
+    (["power", "{s}", "--effect", "low vs high: 5 pp", "--repeats", "0"], "--repeats 0"),
+    (["power", "{s}", "--effect", "low vs high: 5 pp", "--alpha", "2"], "--alpha 2"),
+    (["analyse", "{s}", "--report", "r.pdf", "--plots", "p"], "ending in .md or .html"),
+    (["analyse", "{s}", "--report", "r.md"], "needs --plots"),
+])
+def test_bad_input_is_one_line(study, tmp_path, args, needle):
+    done = swarm("study", *[a.replace("{s}", str(study)) for a in args])
+    assert done.exit_code == 2, done.output
+    assert needle in done.output and len(done.output.strip().splitlines()) == 1, done.output
