@@ -45,7 +45,6 @@ from swarmcli.core.field.steering import (
     pull_of,
     request_for,
 )
-from swarmcli.core.kernels.region import readonly
 from swarmcli.core.kernels.rig_loop import DriftTable, node_drift
 from swarmcli.core.model.params import (
     GRAVITY_M_S2,
@@ -138,6 +137,10 @@ class CoilDrive:
                         * GRAVITY_M_S2 * d.volume_m3)
         self.k = len(rig.coils)
         self._centre = np.asarray(rig.centre, dtype=np.float64)
+        # node_drift's arguments after the tables and currents, up to its output
+        self._constants = (float(LAW_TABLE_T[1]), self._law, self._per_m, self._weight,
+                           float(params.floor_friction), d.drag_coefficient_N_s_per_m,
+                           d.drag_across_N_s_per_m, params.mobility == "rod")
         self._allocated: tuple[bytes, Allocation, tuple[int, ...]] | None = None
         self._allocator: Allocator | None = None
         self._table: tuple[bytes, DriftTable] | None = None
@@ -201,13 +204,12 @@ class CoilDrive:
 
     def drift_table(self, currents_A: np.ndarray) -> DriftTable:
         """The magnetic drift (m/s) at the plane table's nodes under the currents."""
-        t, p, d = self.tables, self.params, self.params.derived
+        t = self.tables
         drift = self._drift.copy()
         node_drift(t.b, t.g, t.b0, t.g0, np.ascontiguousarray(currents_A, dtype=np.float64),
-                   t.nodes, float(LAW_TABLE_T[1]), self._law, self._per_m, self._weight,
-                   float(p.floor_friction), d.drag_coefficient_N_s_per_m,
-                   d.drag_across_N_s_per_m, p.mobility == "rod", drift)
-        return DriftTable(t.x0, t.y0, 1.0 / t.h, t.nx, t.ny, readonly(drift))
+                   t.nodes, *self._constants, drift)
+        drift.flags.writeable = False  # as kernels.region.readonly: one signature
+        return DriftTable(t.x0, t.y0, 1.0 / t.h, t.nx, t.ny, drift)
 
     def drift_of(self, field_T: np.ndarray, gradient_T_per_m: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:

@@ -44,13 +44,14 @@ class Allocation:
     max_current_A: float
     field_error: float  # |realised - requested| / |requested| (floored scales)
     gradient_error: float
-    weighted_matrix: np.ndarray  # (8, k): the actuation matrix, its rows weighed as solved
+    matrix: np.ndarray  # (8, k): the actuation matrix at the point
+    weights: np.ndarray  # (8,): its rows' weights in the solve (1/|B|, 1/|G| of the request)
 
     @property
     def condition_number(self) -> float:
         """Of the weighted actuation matrix (computed when asked: a steered trial solves
         every major step and never asks)."""
-        return float(np.linalg.cond(self.weighted_matrix))
+        return float(np.linalg.cond(self.weights[:, None] * self.matrix))
 
     @property
     def feasible(self) -> bool:
@@ -106,14 +107,15 @@ class Allocator:
         wanted = np.concatenate([field_T, five]) - self._offset
         sb, sg = _scales(field_T, five)
         w = np.array([1 / sb] * 3 + [1 / sg] * 5)
-        wa = w[:, None] * self.matrix
-        wt = w * wanted
         # the least-squares currents without bounds; where they keep within them they are the
         # bounded problem's solution too (a convex problem), else the bounds bind: BVLS
-        currents = (np.linalg.lstsq(wa, wt, rcond=None)[0] if self._inverse is None
-                    else self._inverse @ wanted)
-        if not np.all(np.abs(currents) <= max_current_A):
-            solved = lsq_linear(wa, wt, bounds=(-max_current_A, max_current_A), method="bvls",
+        if self._inverse is not None:
+            currents = self._inverse @ wanted
+        else:
+            currents = np.linalg.lstsq(w[:, None] * self.matrix, w * wanted, rcond=None)[0]
+        if np.abs(currents).max() > max_current_A:
+            solved = lsq_linear(w[:, None] * self.matrix, w * wanted,
+                                bounds=(-max_current_A, max_current_A), method="bvls",
                                 tol=1e-12)
             currents = np.clip(solved.x, -max_current_A, max_current_A)
         b, g = self._b @ currents + self._b0, self._g @ currents + self._g0
@@ -122,7 +124,7 @@ class Allocator:
             currents_A=currents, field_T=b, gradient_T_per_m=g, max_current_A=max_current_A,
             field_error=_length(b - field_T) / sb,
             gradient_error=_length(five_of(g) - five) / sg,
-            weighted_matrix=wa,
+            matrix=self.matrix, weights=w,
         )
 
 

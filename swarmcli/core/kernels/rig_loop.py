@@ -54,13 +54,12 @@ def drift_at(x, y, table):
     d = table.drift
     b0 = np.uint64((iy * table.nx + ix) * 2)
     b1 = b0 + np.uint64(2 * table.nx)
-    w00 = (1.0 - tx) * (1.0 - ty)
-    w10 = tx * (1.0 - ty)
-    w01 = (1.0 - tx) * ty
-    w11 = tx * ty
-    vx = w00 * d[b0] + w10 * d[b0 + 2] + w01 * d[b1] + w11 * d[b1 + 2]
-    vy = w00 * d[b0 + 1] + w10 * d[b0 + 3] + w01 * d[b1 + 1] + w11 * d[b1 + 3]
-    return vx, vy
+    # along x on the two rows, then along y
+    x0 = d[b0] + tx * (d[b0 + 2] - d[b0])
+    x1 = d[b1] + tx * (d[b1 + 2] - d[b1])
+    y0 = d[b0 + 1] + tx * (d[b0 + 3] - d[b0 + 1])
+    y1 = d[b1 + 1] + tx * (d[b1 + 3] - d[b1 + 1])
+    return x0 + ty * (x1 - x0), y0 + ty * (y1 - y0)
 
 
 @njit(**KERNEL)
@@ -137,15 +136,10 @@ def node_drift(b, g, b0, g0, currents, nodes, law_step, law_m, per_m, weight, fl
         ux = bx / size
         uy = by / size
         uz = bz / size
-        # the pull (b . grad) B = G b_hat, row by row
-        p0 = g0[q] * ux + g0[q + 1] * uy + g0[q + 2] * uz
-        p1 = g0[q + 3] * ux + g0[q + 4] * uy + g0[q + 5] * uz
-        p2 = g0[q + 6] * ux + g0[q + 7] * uy + g0[q + 8] * uz
-        for c in range(k):
-            i_c = currents[c]
-            p0 += _row_dot(g, q, c, ux, uy, uz) * i_c
-            p1 += _row_dot(g, q + 3, c, ux, uy, uz) * i_c
-            p2 += _row_dot(g, q + 6, c, ux, uy, uz) * i_c
+        # the pull (b . grad) B = G b_hat, each row of G summed over the coils first
+        p0 = _pull_row(g, g0, q, currents, k, ux, uy, uz)
+        p1 = _pull_row(g, g0, q + 3, currents, k, ux, uy, uz)
+        p2 = _pull_row(g, g0, q + 6, currents, k, ux, uy, uz)
         at = size / law_step
         if at >= last:
             m_m = law_m[last]
@@ -181,10 +175,18 @@ def node_drift(b, g, b0, g0, currents, nodes, law_step, law_m, per_m, weight, fl
 
 
 @njit(**INLINE)
-def _row_dot(g, row, c, ux, uy, uz):
-    """Coil c's gradient row (rows row .. row + 2 of g: dB_i/dx, dB_i/dy, dB_i/dz) dotted
-    with the field's direction."""
-    return g[row, c] * ux + g[row + 1, c] * uy + g[row + 2, c] * uz
+def _pull_row(g, g0, row, currents, k, ux, uy, uz):
+    """One row of the realised gradient (rows row .. row + 2 of g and g0: dB_i/dx, dB_i/dy,
+    dB_i/dz) under the currents, dotted with the field's direction."""
+    gx = g0[row]
+    gy = g0[row + 1]
+    gz = g0[row + 2]
+    for c in range(k):
+        i_c = currents[c]
+        gx += g[row, c] * i_c
+        gy += g[row + 1, c] * i_c
+        gz += g[row + 2, c] * i_c
+    return gx * ux + gy * uy + gz * uz
 
 
 tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded
