@@ -11,8 +11,9 @@ from swarmcli.plots import pyplot, save_figure
 
 
 def plot_learning(path: Path, pooled, people, title: str = "") -> None:
-    """Each participant's success against trial index (thin), the pooled means per trial index
-    (points) and the pooled fits of both models (the better by AIC drawn solid)."""
+    """Each participant's success (adjusted for condition) against trial index (thin), the
+    pooled means per trial index (points) and the pooled fits of both models (the better by
+    AIC drawn solid; a fit the data do not pin down is left out)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.2, 4.4), constrained_layout=True)
     for c in people:
@@ -29,7 +30,7 @@ def plot_learning(path: Path, pooled, people, title: str = "") -> None:
         ax.plot(grid, fit(grid), lw=2 if best else 1.2, ls="-" if best else "--", zorder=2,
                 label=f"{name}: {fit.formula} (AIC {fit.aic:.1f}{', better' if best else ''})")
     ax.set_xlabel("trial (in each participant's sequence)")
-    ax.set_ylabel("success (% at the goal outlet)")
+    ax.set_ylabel("success, adjusted for condition (%)")
     ax.set_title(title or f"learning curves of {len(people)} participants")
     ax.legend(fontsize=8, loc="lower right")
     save_figure(fig, path)

@@ -9,7 +9,8 @@ where present.
 - **Conditions**: per condition the mean and SD of success over trials, and the 95 % confidence
   interval of the mean over participants (each person's mean in the condition is one
   observation: trials of one person are not independent), by Student's t.
-- **Learning curves**: success against trial index, per participant and pooled, fitted by an
+- **Learning curves**: success (adjusted for condition: less its condition's mean, plus the
+  mean of all) against trial index, per participant and pooled, fitted by an
   exponential ``y = a - b exp(-r (t - 1))`` and a power law ``y = a - b t^(-c)`` (least squares,
   scipy ``curve_fit``), compared by AIC (``n ln(RSS / n) + 2 k``, k = 3 each): the lower wins.
 - **Condition effects**: a linear mixed model (statsmodels ``MixedLM``, maximum likelihood),
@@ -116,12 +117,18 @@ class CurveFit:
     aic: float
     n: int
 
+    span: float = 100.0  # the data's scale: the largest |success| and its range, summed
+
     @property
     def identified(self) -> bool:
         """Whether the data pin the curve down: every parameter's SE finite and within 100
-        times its size (flat or falling data leave a curve's bend free, its SEs huge)."""
-        return all(math.isfinite(se) and se <= 100 * max(abs(self.params[k]), 1.0)
-                   for k, se in self.se.items())
+        times its size, the asymptote a within ten times the data's scale, and a bend (r or
+        c) above 1e-3 per trial. Flat or falling data leave the bend free: the fit then runs
+        off to a near-straight line with an asymptote far out of the data."""
+        bend = self.params["r" if self.model == "exponential" else "c"]
+        return (all(math.isfinite(se) and se <= 100 * max(abs(self.params[k]), 1.0)
+                    for k, se in self.se.items())
+                and abs(self.params["a"]) <= 10 * self.span and bend > 1e-3)
 
     @property
     def formula(self) -> str:
@@ -169,14 +176,21 @@ def fit_curve(t: np.ndarray, y: np.ndarray, model: str) -> CurveFit | None:
     se = np.sqrt(np.clip(np.diag(pcov), 0, None)) if np.isfinite(pcov).all() else \
         np.full(len(popt), math.nan)
     return CurveFit(model, dict(zip(names, map(float, popt), strict=True)),
-                    dict(zip(names, map(float, se), strict=True)), rss, aic, n)
+                    dict(zip(names, map(float, se), strict=True)), rss, aic, n,
+                    float(np.max(np.abs(y)) + np.ptp(y)) or 1.0)
 
 
 def learning_curves(df) -> tuple[LearningCurve, list[LearningCurve]]:
-    """The pooled curve (every trial of everyone) and one per participant."""
+    """The pooled curve (every trial of everyone) and one per participant, of success
+    adjusted for condition: each trial's success less its condition's mean, plus the mean of
+    all trials, so that an order of conditions does not pass for learning."""
+    offset = df.groupby("condition")["success_percent"].transform("mean") \
+        - df["success_percent"].mean()
+    df = df.assign(adjusted=df["success_percent"] - offset)
+
     def curve(who: str, part) -> LearningCurve:
         t = part["trial_index"].to_numpy(dtype=float)
-        y = part["success_percent"].to_numpy(dtype=float)
+        y = part["adjusted"].to_numpy(dtype=float)
         c = LearningCurve(who, t, y)
         for m in MODELS:
             fit = fit_curve(t, y, m)

@@ -100,3 +100,16 @@ def test_bad_input_is_one_line(study, tmp_path, args, needle):
     done = swarm("study", *[a.replace("{s}", str(study)) for a in args])
     assert done.exit_code == 2, done.output
     assert needle in done.output and len(done.output.strip().splitlines()) == 1, done.output
+
+
+def test_the_export_writes_parquet_with_the_csvs_rows_and_typed_columns(study, tmp_path):
+    import pandas as pd
+
+    done = swarm("study", "export", str(study), "--out", str(tmp_path / "export"))
+    assert done.exit_code == 0, done.output
+    table = pd.read_parquet(tmp_path / "export" / "trials.parquet")
+    csv = pd.read_csv(tmp_path / "export" / "trials.csv")
+    assert table.shape == csv.shape == (12, len(csv.columns))
+    assert list(table.columns) == list(csv.columns)
+    assert table["order"].dtype.kind == "i" and table["success_percent"].dtype.kind == "f"
+    assert (table["success_percent"].to_numpy() == csv["success_percent"].to_numpy()).all()
