@@ -156,6 +156,9 @@ class Simulation:
         """Run one major step (minor_steps x dt) under a uniform gradient (T/m, 2-D).
 
         A gradient larger than the limit is scaled down to it: the engine never applies more.
+        With a ``drive`` (steering through a rig's coils, engine.coils) the gradient is the
+        operator's command: the drive turns it into currents, and each chain moves under the
+        drift those currents make where it is (kernels.rig_loop).
         """
         if self._swarm.trials != 1:
             raise ParameterError("a trial of a batch steps with Simulation.step_batch")
