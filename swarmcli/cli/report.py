@@ -26,7 +26,8 @@ def report(
         "--out", "-o", help="the figure to write: .png, .svg or .pdf", show_default=False)],
     kind: Annotated[str | None, typer.Option(
         "--kind", help="success (against --x, one line per --group) | outlets | density | "
-        "input | time-to-goal | learning | overview | sensitivity (a tornado chart of swarm "
+        "input | time-to-goal | learning | overview | currents (a rig session's coil currents) "
+        "| sensitivity (a tornado chart of swarm "
         "sensitivity) [default: success for sweeps, overview (density, outlets, input, time "
         "to goal) for logs]; experiment logs: overview (default), track, distance, area, "
         "spread", rich_help_panel=FIGURE,
