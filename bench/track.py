@@ -61,9 +61,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, (w, h) in (("1080p", (1920, 1080)), ("480p", (640, 480))):
             k = w / 320
+            # the swarm stays in the frame to the end: it crosses half the width
             scene = Scene(width=w, height=h, frames=args.frames, fps=30.0, still=10,
-                          speed_px=2.0 * k, start=(80.0 * k, 150.0 * k), spread_px=9.0 * k,
-                          radius_px=1.6 * k, particles=300)
+                          speed_px=0.5 * w / args.frames, start=(80.0 * k, 150.0 * k),
+                          spread_px=9.0 * k, radius_px=1.6 * k, particles=300)
             frames, _ = render(scene)
             # as a camera writes it: constant quality 23, a key frame every second
             path = write_mp4(frames, scene.fps, Path(tmp) / f"{name}.mp4", crf=23, gop=30)

@@ -54,6 +54,7 @@ Q, QSHIFT = 4, 2  # the contrast is worked in int16 steps of 1/Q grey level (Q =
 MAX_BACKGROUND_FRAMES = 41  # frames the median background is taken over, at most
 MAX_VIDEO_S = 1e6  # --start and --end: about 11 days of video at most
 PROBE_PIXELS = 40_000  # pixels a frame's level and noise are estimated from, about
+OTSU_FULL_PIXELS = 2_000_000  # frames above this take Otsu's histogram from every 2nd row/col
 MIN_KEY_FRAMES = 15  # a video with this many key frames takes its background from them
 BACKGROUND_BYTES = 128 << 20  # ... and at most this many pixels' bytes for them
 WHOLE_FRAME_SHARE = 0.3  # a threshold that keeps more of the region than this is refused
@@ -140,8 +141,6 @@ def background_of(frames: Frames, how: str, dark: bool = True) -> np.ndarray:
     image file."""
     from itertools import islice
 
-    from scipy import ndimage
-
     if how == "first":
         for f in frames.frames():
             return np.asarray(f, np.float32)
@@ -173,7 +172,7 @@ def background_of(frames: Frames, how: str, dark: bool = True) -> np.ndarray:
         c -= np.median(c[::3, ::3])
         t = _otsu(c)
         if t >= NOISE_SIGMAS * max(_noise(c[::3, ::3]), MIN_NOISE):
-            hidden[k] = ndimage.binary_dilation(c > t, iterations=3)
+            hidden[k] = _dilated(c > t, 3)
     touched = np.flatnonzero(hidden.any(axis=0))
     if touched.size == 0:
         return first
@@ -189,6 +188,21 @@ def background_of(frames: Frames, how: str, dark: bool = True) -> np.ndarray:
     out = first.ravel().copy()
     out[touched] = np.where(valid > 0, med, out[touched])
     return out.reshape(first.shape)
+
+
+def _dilated(mask: np.ndarray, iterations: int) -> np.ndarray:
+    """``ndimage.binary_dilation(mask, iterations=...)``, worked in the box of the mask's
+    pixels widened by the iterations (the same result; a swarm is a small part of a frame)."""
+    from scipy import ndimage
+
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    out = np.zeros_like(mask)
+    if rows.size == 0:
+        return out
+    r0, r1 = max(rows[0] - iterations, 0), min(rows[-1] + iterations + 1, mask.shape[0])
+    c0, c1 = max(cols[0] - iterations, 0), min(cols[-1] + iterations + 1, mask.shape[1])
+    out[r0:r1, c0:c1] = ndimage.binary_dilation(mask[r0:r1, c0:c1], iterations=iterations)
+    return out
 
 
 def _noise(values: np.ndarray) -> float:
@@ -274,6 +288,8 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
     whole = 0
     c = np.empty((h, w), np.int16)  # the contrast, in steps of 1/Q grey level
     stride = max(1, int(math.sqrt(h * w / PROBE_PIXELS)))  # the level and noise estimate's
+    otsu_step = 2 if h * w > OTSU_FULL_PIXELS else 1  # Otsu's histogram: a quarter of a large
+    #                                                   frame (half a million pixels or more)
     fq = np.empty((h, w), np.int16)
     for k, frame in enumerate(frames.frames()):
         if k < first:
@@ -299,7 +315,7 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         c -= np.int16(level)
         noise = _noise(probe.astype(np.float32) - level) / Q
         t = o.threshold if o.threshold is not None else _otsu_q(
-            c if inside is None else c[inside], Q)
+            (c[::otsu_step, ::otsu_step] if inside is None else c[inside][::otsu_step ** 2]), Q)
         tq = min(math.floor(t * Q), 32767) if math.isfinite(t) else 32767
         keep = c > tq
         if inside is not None:

@@ -84,7 +84,9 @@ def render(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
         img = img + rng.normal(0.0, s.noise, img.shape)
         out[k] = np.clip(np.round(img * 255), 0, 255).astype(np.uint8)
         w = bg * s.darkness * dark  # the darkness the cloud casts, without noise
-        truth[k] = (float((w * cols).sum() / w.sum()), float((w * rows).sum() / w.sum()))
+        mass = float(w.sum())  # 0 once the cloud has left the frame: its truth is NaN
+        truth[k] = ((float((w * cols).sum()) / mass, float((w * rows).sum()) / mass) if mass
+                    else (np.nan, np.nan))
     return out, truth
 
 

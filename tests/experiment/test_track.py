@@ -262,3 +262,27 @@ def test_a_start_or_end_beyond_any_video_is_one_line(filmed, tmp_path, capsys):
     for opt in ("--start", "--end"):
         _bad(capsys, tmp_path, [str(filmed["mp4"]), "--mm-per-px", "0.01", opt, "1e308"],
              f"{opt} 1e+308")
+
+
+
+def test_a_full_hd_frame_takes_otsus_histogram_from_a_quarter_and_tracks_the_same(
+        tmp_path, monkeypatch):
+    """Frames above OTSU_FULL_PIXELS (1080p) take Otsu's histogram from every other row and
+    column, for speed (bench/track.py): the centroids are those of the full histogram, to a
+    fraction of a pixel (a frame's threshold may move by a grey level)."""
+    from swarmcli.experiment import track as tracking
+
+    k = 6.0  # the default scene, scaled to 1920 x 1080
+    scene = Scene(width=1920, height=1080, frames=14, still=2, speed_px=2.0 * k,
+                  start=(80.0 * k, 150.0 * k), spread_px=9.0 * k, radius_px=1.6 * k,
+                  particles=300)
+    assert scene.width * scene.height > tracking.OTSU_FULL_PIXELS
+    frames, _ = render(scene)
+    video = write_mp4(frames, scene.fps, tmp_path / "hd.mp4")
+    quarter = track(open_frames(video), scales.plain(MM_PER_PX / k, 1080), TrackOptions())
+    monkeypatch.setattr(tracking, "OTSU_FULL_PIXELS", 10 ** 9)
+    full = track(open_frames(video), scales.plain(MM_PER_PX / k, 1080), TrackOptions())
+    assert (quarter.detected == full.detected).all() and quarter.detected.sum() >= 10
+    seen = quarter.detected
+    shift = np.hypot(*(quarter.centroid_mm[seen] - full.centroid_mm[seen]).T) / (MM_PER_PX / k)
+    assert shift.max() < 0.5 and np.median(shift) < 0.01, shift  # pixels
