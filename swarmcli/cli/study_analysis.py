@@ -129,3 +129,68 @@ def power(
     lines += [f"  {r['participants']:>6}  {r['power']:6.2f}  {r['ci95_low']:.2f}-"
               f"{r['ci95_high']:.2f}" for r in rows]
     typer.echo("\n".join(lines))
+
+
+@study_app.command("fit-operator")
+@reports_errors
+def fit_operator(
+    study: Annotated[Path, STUDY_ARGUMENT],
+    grid: Annotated[list[str] | None, typer.Option(
+        "--grid", help="NAME=V1,V2,...: an operator parameter's candidate values (repeat for "
+        "more) [default: reaction=0.08,0.15,0.25 and direction-sd=5,15,30]",
+        show_default=False)] = None,
+    seeds: Annotated[int, typer.Option("--seeds", help="trials per grid point and condition")
+                     ] = 2,
+    include_practice: Annotated[bool, typer.Option(
+        "--include-practice", help="fit the practice trials too")] = False,
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Fit the simulated operator to the participants: per person the grid point nearest
+    their success per condition, the population's spread, and how well it predicts a person
+    left out. Writes STUDY/operator-fit.json; its --input plays the fitted population."""
+    from swarmcli.study import analysis
+    from swarmcli.study import fit_operator as fo
+    from swarmcli.study.analysis_report import study_trials
+    from swarmcli.study.protocol import load_protocol
+
+    _need_libraries()
+    if not 1 <= seeds <= 100:
+        raise ParameterError(f"--seeds {seeds}: allowed: 1 to 100")
+    points = fo.parse_grid(grid)
+    protocol = load_protocol(study)
+    df = analysis.prepared(study_trials(study), include_practice)
+    last = {"shown": -1}
+
+    def progress(done: int, total: int) -> None:
+        if not as_json and (10 * done // total) != last["shown"]:
+            last["shown"] = 10 * done // total
+            typer.echo(f"swarm study fit-operator: {done}/{total} simulated trials", err=True)
+
+    doc = fo.fit(df, fo.simulate_grid(protocol, points, seeds, progress))
+    doc["grid"] = {k: list(v) for k, v in points.items()}
+    doc["seeds"] = seeds
+    path = fo.save(protocol.folder, doc)
+    if as_json:
+        typer.echo(json.dumps(doc, allow_nan=False))
+        return
+    conds = doc["conditions"]
+    lines = [f"the operator fitted to {len(doc['participants'])} participants on a grid of "
+             f"{doc['grid_points']} points x {len(conds)} conditions x {seeds} seeds",
+             "  " + f"{'who':<10}" + "".join(f"{k:>14}" for k in doc["grid"])
+             + "".join(f"{c + ' obs/sim':>20}" for c in conds)]
+    for who, p in doc["participants"].items():
+        lines.append("  " + f"{who:<10}" + "".join(f"{p['fit'][k]:>14g}" for k in doc["grid"])
+                     + "".join(f"{p['observed'][c]:>11.1f} /{p['simulated'][c]:>6.1f}"
+                               for c in conds))
+    pop = ", ".join(f"{k} {v['mean']:.3g} (SD {v['sd']:.2g})"
+                    for k, v in doc["population"].items())
+    held = ", ".join(f"{c} {doc['held_out']['mean_abs_error_pp'][c]:.1f} pp (SD "
+                     f"{doc['held_out']['sd_abs_error_pp'][c]:.1f})" for c in conds)
+    edge = sorted({k for p in doc["participants"].values() for k in p["at_grid_edge"]})
+    if edge:
+        lines.append(f"some fits lie on the grid's edge in {', '.join(edge)}: widen --grid "
+                     "there to see whether the people lie beyond it")
+    lines += [f"population: {pop}",
+              f"a person left out, predicted by the others' population: off by {held}",
+              f"its input: --input {doc['input']}", f"wrote {path}"]
+    typer.echo("\n".join(lines))

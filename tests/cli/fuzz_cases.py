@@ -1046,4 +1046,8 @@ def _cases_study() -> list[Case]:
     for args in (("--report", "r.pdf", "--plots", "p"), ("--report", "r.md"),
                  ("--plots", "existing.csv")):
         out.append(Case(("study", "analyse", "existing-dir", *args)))
+    for args in ((), ("--grid", "nosuch=1,2"), ("--grid", "reaction="), ("--grid", "x"),
+                 ("--grid", "reaction=nan"), ("--seeds", "0"), ("--seeds", "1000")):
+        out.append(Case(("study", "fit-operator", "existing-dir", *args)))
+    out.append(Case(("study", "fit-operator", "nosuch")))
     return out

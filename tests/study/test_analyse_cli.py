@@ -113,3 +113,41 @@ def test_the_export_writes_parquet_with_the_csvs_rows_and_typed_columns(study, t
     assert list(table.columns) == list(csv.columns)
     assert table["order"].dtype.kind == "i" and table["success_percent"].dtype.kind == "f"
     assert (table["success_percent"].to_numpy() == csv["success_percent"].to_numpy()).all()
+
+
+def test_the_fit_finds_the_grid_point_people_were_drawn_from():
+    """fit() on a simulated grid whose success per condition is known: people made from one
+    point (plus noise) are fitted to it, and the held-out error is the noise's size."""
+    import numpy as np
+    import pandas as pd
+
+    from swarmcli.study import fit_operator as fo
+
+    simulated = [{"point": {"reaction": r, "direction-sd": d},
+                  "success": {"low": 60 - 100 * r - d, "high": 90 - 100 * r - 0.5 * d}}
+                 for r in (0.1, 0.2, 0.3) for d in (5.0, 15.0, 30.0)]
+    truth = simulated[4]  # reaction 0.2, direction-sd 15
+    rng = np.random.default_rng(0)
+    rows = [{"participant": f"P{i}", "condition": c, "trial_index": t,
+             "success_percent": truth["success"][c] + rng.normal(0, 1.0)}
+            for i in range(5) for t, c in enumerate(["low", "high"] * 3, 1)]
+    doc = fo.fit(pd.DataFrame(rows), simulated)
+    assert all(p["fit"] == truth["point"] for p in doc["participants"].values())
+    assert doc["population"]["reaction"] == {"mean": 0.2, "sd": 0.0}
+    assert all(e < 1.5 for e in doc["held_out"]["mean_abs_error_pp"].values())
+    assert doc["input"] == "autopilot:operator:reaction=0.2,direction-sd=15"
+    assert not any(p["at_grid_edge"] for p in doc["participants"].values())
+
+
+def test_fit_operator_writes_the_fit_and_its_input_steers(study):
+    done = swarm("study", "fit-operator", str(study), "--grid", "reaction=0.1,0.2",
+                 "--grid", "direction-sd=10", "--seeds", "1", "--json")
+    assert done.exit_code == 0, done.output
+    doc = json.loads(done.stdout)
+    assert set(doc["participants"]) == {"P01", "P02", "P03"} and doc["grid_points"] == 2
+    assert json.loads((study / "operator-fit.json").read_text())["input"] == doc["input"]
+    run = swarm("steer", "--headless", "--no-log", "--network", "y", "--duration", "0.5",
+                "--input", doc["input"])
+    assert run.exit_code == 0, run.output
+    bad = swarm("study", "fit-operator", str(study), "--grid", "nosuch=1,2")
+    assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1, bad.output
