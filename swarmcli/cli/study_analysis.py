@@ -194,3 +194,31 @@ def fit_operator(
               f"a person left out, predicted by the others' population: off by {held}",
               f"its input: --input {doc['input']}", f"wrote {path}"]
     typer.echo("\n".join(lines))
+
+
+@study_app.command("simulate")
+@reports_errors
+def simulate(
+    study: Annotated[Path, STUDY_ARGUMENT],
+    participants: Annotated[int, typer.Option(
+        "--participants", help="how many simulated participants (IDs PREFIX001, ...)")] = 8,
+    population: Annotated[Path | None, typer.Option(
+        "--population", help="operator-fit.json of swarm study fit-operator (or its study "
+        "folder) [default: the built-in population]", show_default=False)] = None,
+    seed: Annotated[int, typer.Option("--seed", help="of the fitted population's draws")] = 1,
+    prefix: Annotated[str, typer.Option("--prefix", help="the simulated IDs' letters")] = "S",
+    as_json: Annotated[bool, JSON_OPTION] = False,
+) -> None:
+    """Run a cohort of simulated participants through the protocol, headless, as swarm study
+    run --headless runs a person; then swarm study power tells how many people a question
+    needs from their variance."""
+    from swarmcli.study.simulate import simulate as run_cohort
+
+    done = run_cohort(study, participants, population=population, seed=seed, prefix=prefix,
+                      say=lambda line: None if as_json else typer.echo(line, err=True))
+    if as_json:
+        typer.echo(json.dumps({"participants": done}, allow_nan=False))
+        return
+    trials = sum(d["trials"] for d in done)
+    typer.echo(f"{len(done)} simulated participants, {trials} trials run; next: swarm study "
+               f"analyse {study} or swarm study power {study} --effect 'A vs B: N pp'")

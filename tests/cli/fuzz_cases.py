@@ -1050,4 +1050,9 @@ def _cases_study() -> list[Case]:
                  ("--grid", "reaction=nan"), ("--seeds", "0"), ("--seeds", "1000")):
         out.append(Case(("study", "fit-operator", "existing-dir", *args)))
     out.append(Case(("study", "fit-operator", "nosuch")))
+    for args in (("--participants", "0"), ("--participants", "x"), ("--prefix", "1x"),
+                 ("--prefix", ""), ("--population", "nosuch.json"),
+                 ("--population", "text.mp4"), ("--population", "fifo.csv")):
+        out.append(Case(("study", "simulate", "existing-dir", *args)))
+    out.append(Case(("study", "simulate", "nosuch")))
     return out

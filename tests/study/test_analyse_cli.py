@@ -151,3 +151,32 @@ def test_fit_operator_writes_the_fit_and_its_input_steers(study):
     assert run.exit_code == 0, run.output
     bad = swarm("study", "fit-operator", str(study), "--grid", "nosuch=1,2")
     assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1, bad.output
+
+
+def test_simulate_runs_a_cohort_from_a_fitted_population(study, tmp_path):
+    fitted = swarm("study", "fit-operator", str(study), "--grid", "reaction=0.1,0.2",
+                   "--grid", "direction-sd=10,20", "--seeds", "1")
+    assert fitted.exit_code == 0, fitted.output
+    cohort = tmp_path / "dry"
+    cohort.mkdir()
+    (cohort / "protocol.toml").write_text(PROTOCOL)
+    done = swarm("study", "simulate", str(cohort), "--participants", "2", "--population",
+                 str(study), "--json")
+    assert done.exit_code == 0, done.output
+    doc = json.loads(done.stdout.strip().splitlines()[-1])
+    assert [d["participant"] for d in doc["participants"]] == ["S001", "S002"]
+    assert all(d["trials"] == 4 and d["finished"] for d in doc["participants"])
+    import csv
+
+    text = (cohort / "participants" / "S002" / "trials.csv").read_text()
+    rows = list(csv.DictReader(text.splitlines()))
+    assert len(rows) == 4 and rows[0]["input"].startswith("autopilot:operator:")
+    assert rows[0]["input"] == doc["participants"][1]["input"]
+    again = json.loads(swarm("study", "simulate", str(cohort), "--participants", "2",
+                             "--population", str(study), "--json").stdout.splitlines()[-1])
+    assert all(d["trials"] == 0 for d in again["participants"])  # complete: left as they are
+    for args, needle in ((["--participants", "0"], "--participants 0"),
+                         (["--prefix", "1x"], "--prefix '1x'"),
+                         (["--population", str(tmp_path / "none.json")], "does not exist")):
+        bad = swarm("study", "simulate", str(cohort), *args)
+        assert bad.exit_code == 2 and needle in bad.output, bad.output
