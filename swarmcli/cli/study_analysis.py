@@ -31,7 +31,8 @@ def analyse(
         "--report", help="a report that embeds the figures (.md or .html; needs --plots)",
         show_default=False)] = None,
     expert: Annotated[Path | None, typer.Option(
-        "--expert", help="an expert's trials: a study folder or a participant's folder",
+        "--expert", help="an expert's trials: a participant's folder, a study folder, or a "
+        "folder of the expert's session logs (matched to the conditions by their options)",
         show_default=False)] = None,
     include_practice: Annotated[bool, typer.Option(
         "--include-practice", help="count the practice trials too")] = False,
@@ -61,7 +62,12 @@ def analyse(
                                  "embeds")
         check_new_output(report, "--report", kind="a report", force=force)
     trials = ar.study_trials(study)
-    experts = ar.trials_of_folder(expert) if expert is not None else None
+    if expert is not None:
+        from swarmcli.study.protocol import load_protocol
+
+        experts = ar.trials_of_folder(expert, load_protocol(study))
+    else:
+        experts = None
     doc = ar.analyse(trials, expert=experts, include_practice=include_practice)
     figs = ar.figures(doc, plots) if plots is not None else {}
     if report is not None:

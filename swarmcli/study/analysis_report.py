@@ -27,8 +27,9 @@ def study_trials(study: str | Path):
     return _as_trials(pd.DataFrame(rows), str(study))
 
 
-def trials_of_folder(folder: Path):
-    """An expert's trials: a study folder, or one participant's folder (its trials.csv)."""
+def trials_of_folder(folder: Path, protocol=None):
+    """An expert's trials: one participant's folder (its trials.csv), a study folder, or a
+    folder of session logs (``swarm steer --log``) matched to ``protocol``'s conditions."""
     import pandas as pd
 
     from swarmcli.study import records as rec
@@ -36,7 +37,53 @@ def trials_of_folder(folder: Path):
     own = folder / rec.TRIALS
     if own.is_file():
         return _as_trials(pd.DataFrame(rec.read_rows(own)), str(own))
+    if protocol is not None and not (folder / "protocol.toml").is_file() and any(
+            folder.glob("*.h5")):
+        return _as_trials(pd.DataFrame(logs_as_trials(folder, protocol)), str(folder))
     return study_trials(folder)
+
+
+def logs_as_trials(folder: Path, protocol) -> list[dict[str, Any]]:
+    """The session logs in ``folder`` as trials of the protocol's conditions: a log is a trial
+    of the condition whose options it shares on every option the conditions differ in (read
+    from the log's parameters, network and flow model); in the order they were made. A log
+    that matches no condition, or two, is left out; none matching is one line."""
+    from swarmcli.replay.reader import LogReader
+
+    conds = protocol.conditions
+    keys = sorted({k for c in conds for k in c.options}
+                  - {k for k in conds[0].options
+                     if all(c.options.get(k) == conds[0].options[k] for c in conds)})
+    found = []
+    for path in sorted(folder.glob("*.h5")):
+        try:
+            with LogReader(path) as r:
+                seen = {**r.parameters, "network": str(r.attrs.get("network_name", "")),
+                        "flow-model": str(r.attrs.get("flow_model", ""))}
+                made = str(r.attrs.get("created_utc", ""))
+                success = r.summary.get("success_percent")
+        except Exception:  # noqa: BLE001 - not a readable session log: not a trial
+            continue
+        match = [c for c in conds if all(_same(seen.get(k), c.options.get(k)) for k in keys)]
+        if len(match) == 1 and success is not None:
+            found.append((made, path.name, match[0].name, float(success)))
+    if not found:
+        raise ParameterError(f"--expert {folder}: no session log there matches one condition "
+                             f"of the protocol (by {', '.join(keys) or 'its options'})")
+    return [{"participant": "expert", "condition": cond, "trial_index": i,
+             "success_percent": success, "log": name}
+            for i, (_, name, cond, success) in enumerate(sorted(found), 1)]
+
+
+def _same(seen: Any, wanted: Any) -> bool:
+    if isinstance(wanted, int | float) and not isinstance(wanted, bool):
+        try:
+            return math.isclose(float(seen), float(wanted), rel_tol=1e-9, abs_tol=1e-12)
+        except (TypeError, ValueError):
+            return False
+    if isinstance(wanted, str) and isinstance(seen, str):
+        return seen == wanted or Path(wanted).stem == seen
+    return seen == wanted
 
 
 def _as_trials(df, source: str):

@@ -180,3 +180,23 @@ def test_simulate_runs_a_cohort_from_a_fitted_population(study, tmp_path):
                          (["--population", str(tmp_path / "none.json")], "does not exist")):
         bad = swarm("study", "simulate", str(cohort), *args)
         assert bad.exit_code == 2 and needle in bad.output, bad.output
+
+
+def test_an_experts_session_logs_are_matched_to_the_conditions(study, tmp_path):
+    logs = tmp_path / "expert"
+    logs.mkdir()
+    trial = ["steer", "--headless", "--network", "y", "--flow-model", "poiseuille",
+             "--duration", "3.5", "--particles", "40", "--input", "autopilot:expert"]
+    for name, limit in (("a", "100"), ("b", "1000"), ("c", "1000"), ("d", "500")):
+        done = swarm(*trial, "--gradient-limit", limit, "--log", str(logs / f"{name}.h5"))
+        assert done.exit_code == 0, done.output
+    doc = json.loads(swarm("study", "analyse", str(study), "--json", "--expert",
+                           str(logs)).stdout)
+    rows = {r["condition"]: r for r in doc["expert"]}
+    # d (500 mT/m) is no condition of the protocol: left out
+    assert rows["low"]["expert_trials"] == 1 and rows["high"]["expert_trials"] == 2
+    empty = tmp_path / "none"
+    empty.mkdir()
+    swarm(*trial, "--gradient-limit", "500", "--log", str(empty / "x.h5"))
+    bad = swarm("study", "analyse", str(study), "--expert", str(empty))
+    assert bad.exit_code == 2 and "no session log there matches" in bad.output
