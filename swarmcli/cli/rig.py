@@ -39,8 +39,8 @@ def _floats(text: str, count: int, option: str, unit: str, example: str) -> list
     except ValueError:
         values = []
     if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise ParameterError(f"{option} {text!r}: allowed: {count} finite numbers in {unit}, "
-                             f"separated by commas, e.g. {example}")
+        raise ParameterError(f"{option} {text[:60]!r}: allowed: {count} finite numbers in "
+                             f"{unit}, separated by commas, e.g. {example}")
     return values
 
 
@@ -278,13 +278,9 @@ def field(
 
 
 def _currents(text: str, count: int) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != count or not all(math.isfinite(v) and abs(v) <= 1e4 for v in values):
-        raise ParameterError(f"--currents {text[:60]!r}: allowed: {count} finite currents in "
-                             "A (one per coil, |I| at most 10000), separated by commas")
+    values = _floats(text, count, "--currents", "A (one per coil)", ",".join(["1"] * count))
+    if max(abs(v) for v in values) > 1e4:
+        raise ParameterError(f"--currents {text[:60]!r}: allowed: currents of at most 10000 A")
     return values
 
 

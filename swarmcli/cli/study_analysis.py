@@ -13,6 +13,9 @@ from swarmcli.cli.options import reports_errors
 from swarmcli.cli.study import JSON_OPTION, STUDY_ARGUMENT, study_app
 from swarmcli.errors import ParameterError
 
+INCLUDE_PRACTICE = typer.Option("--include-practice",
+                                help="count the practice trials too (they are left out)")
+
 
 def _need_libraries() -> None:
     from swarmcli.study.analysis import require_libraries
@@ -34,8 +37,7 @@ def analyse(
         "--expert", help="an expert's trials: a participant's folder, a study folder, or a "
         "folder of the expert's session logs (matched to the conditions by their options)",
         show_default=False)] = None,
-    include_practice: Annotated[bool, typer.Option(
-        "--include-practice", help="count the practice trials too")] = False,
+    include_practice: Annotated[bool, INCLUDE_PRACTICE] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace existing figures/report.")
                      ] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
@@ -51,7 +53,7 @@ def analyse(
         if plots.exists() and not plots.is_dir():
             raise ParameterError(f"--plots {plots} is a file; allowed: a folder")
         plots.mkdir(parents=True, exist_ok=True)
-        for name in ("learning-curves.png", "conditions.png", "nasa-tlx.png"):
+        for name in ar.FIGURES.values():
             check_new_output(plots / name, "--plots", kind="a figure", force=force)
     if report is not None:
         if report.suffix.lower() not in (".md", ".html"):
@@ -96,8 +98,7 @@ def power(
     repeats: Annotated[int, typer.Option("--repeats", help="simulated cohorts per size")] = 200,
     alpha: Annotated[float, typer.Option("--alpha", help="the significance level")] = 0.05,
     seed: Annotated[int, typer.Option("--seed", help="of the simulated cohorts")] = 1,
-    include_practice: Annotated[bool, typer.Option(
-        "--include-practice", help="fit the practice trials too")] = False,
+    include_practice: Annotated[bool, INCLUDE_PRACTICE] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
     """The probability that the mixed model detects a stated effect at each cohort size, by
@@ -119,9 +120,10 @@ def power(
             last["shown"] = pct // 10
             typer.echo(f"swarm study power: {done}/{total} cohorts", err=True)
 
-    rows = pw.power(df, stated, sizes, repeats, alpha, seed, progress)
+    model = pw.fitted(df, stated)
+    rows = pw.power(df, stated, sizes, repeats, alpha, seed, progress, model=model)
     doc = {"effect": {"a": stated.a, "b": stated.b, "points": stated.points}, "alpha": alpha,
-           "model": pw.model_doc(df, stated), "sizes": rows}
+           "model": pw.model_doc(model, stated), "sizes": rows}
     if as_json:
         typer.echo(json.dumps(doc, allow_nan=False))
         return
@@ -147,8 +149,7 @@ def fit_operator(
         show_default=False)] = None,
     seeds: Annotated[int, typer.Option("--seeds", help="trials per grid point and condition")
                      ] = 2,
-    include_practice: Annotated[bool, typer.Option(
-        "--include-practice", help="fit the practice trials too")] = False,
+    include_practice: Annotated[bool, INCLUDE_PRACTICE] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
     """Fit the simulated operator to the participants: per person the grid point nearest

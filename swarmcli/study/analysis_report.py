@@ -148,17 +148,20 @@ def plain(doc: dict[str, Any]) -> dict[str, Any]:
     return clean(doc)
 
 
+FIGURES = {"learning": "learning-curves.png", "conditions": "conditions.png",
+           "tlx": "nasa-tlx.png"}  # the figures' file names in --plots DIR
+
+
 def figures(doc: dict[str, Any], folder: Path) -> dict[str, Path]:
     """The figures, written into ``folder``: learning curves, conditions, NASA-TLX."""
     from swarmcli.plots.study import plot_conditions, plot_learning, plot_tlx
 
     folder.mkdir(parents=True, exist_ok=True)
     pooled, people = doc["_curves"]
-    out = {"learning": folder / "learning-curves.png", "conditions": folder / "conditions.png"}
+    out = {k: folder / v for k, v in FIGURES.items() if k != "tlx" or doc["tlx"]}
     plot_learning(out["learning"], pooled, people)
     plot_conditions(out["conditions"], doc["conditions"])
-    if doc["tlx"]:
-        out["tlx"] = folder / "nasa-tlx.png"
+    if "tlx" in out:
         plot_tlx(out["tlx"], doc["tlx"])
     return out
 

@@ -127,12 +127,13 @@ def wilson(hits: int, n: int, z: float = 1.959963984540054) -> tuple[float, floa
 
 
 def power(df, effect: Effect, sizes: list[int], repeats: int, alpha: float = 0.05,
-          seed: int = 1, progress: Callable[[int, int], None] | None = None
-          ) -> list[dict[str, Any]]:
+          seed: int = 1, progress: Callable[[int, int], None] | None = None,
+          model: Model | None = None) -> list[dict[str, Any]]:
     """Per cohort size: the share of ``repeats`` simulated cohorts in which the mixed model
-    finds ``effect.b`` different from ``effect.a`` at ``alpha``, with its Wilson interval."""
+    finds ``effect.b`` different from ``effect.a`` at ``alpha``, with its Wilson interval;
+    ``model``: ``fitted(df, effect)`` where the caller has it already."""
     check_run(repeats, alpha)
-    model = fitted(df, effect)
+    model = fitted(df, effect) if model is None else model
     rng = np.random.default_rng(seed)
     out, done, total = [], 0, repeats * len(sizes)
     for n in sizes:
@@ -149,9 +150,8 @@ def power(df, effect: Effect, sizes: list[int], repeats: int, alpha: float = 0.0
     return out
 
 
-def model_doc(df, effect: Effect) -> dict[str, Any]:
-    """The fitted parts the cohorts are drawn from, for the report."""
-    m = fitted(df, effect)
+def model_doc(m: Model, effect: Effect) -> dict[str, Any]:
+    """The fitted parts the cohorts are drawn from (``fitted``), for the report."""
     return {"intercept": m.intercept, "trial_slope": m.slope,
             "participant_sd": m.participant_sd, "residual_sd": m.residual_sd,
             "designs": len(m.designs), "effect": {"a": effect.a, "b": effect.b,

@@ -179,7 +179,7 @@ def test_a_broken_multipole_model_is_one_line_and_exit_2(tmp_path, name, text, n
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["rig", "field", "minimag-maps", "--currents", "1,2,3"], "8 finite currents"),
+    (["rig", "field", "minimag-maps", "--currents", "1,2,3"], "8 finite numbers in A"),
     (["rig", "field", "minimag-maps"], "--currents is needed"),
     (["rig", "field", "minimag-maps", "--currents", "1,1,1,1,1,1,1,1", "--at", "6,0,0"],
      "outside the calibrated workspace"),

@@ -115,13 +115,8 @@ def load_any(spec: str | Path) -> Network | TubeNetwork:
     if text_spec in BUILTIN_3D:
         text = resources.files("swarmcli.networks").joinpath(f"{text_spec}.json").read_text()
         return parse_tubes(text, f"builtin:{text_spec}")
-    if text_spec in BUILTIN:
-        return load_network(text_spec)
-    try:
-        return load_network(spec)
-    except NetworkError as e:
-        if not getattr(e, "three_d", False):
-            raise
+    if not names_3d(spec):
+        return load_network(spec)  # a 2-D network, or the one line of what is wrong
     return parse_tubes(Path(text_spec).read_text(encoding="utf-8-sig"), text_spec)
 
 

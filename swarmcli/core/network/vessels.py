@@ -183,26 +183,25 @@ def parse_network(text: str, source: str = "<string>") -> Network:
     where = source.removeprefix("builtin:")
     try:
         doc = _decode(text)
-        if isinstance(doc, dict) and doc.get("version") == 2 and doc.get("format") == FORMAT:
-            raise three_d_error(where)
+    except NetworkError as e:
+        raise NetworkError(f"network file {where}: {e}") from e.__cause__
+    if isinstance(doc, dict) and doc.get("version") == 2 and doc.get("format") == FORMAT:
+        raise three_d_error(where)
+    try:
         draft = _build(doc, text, source, _Problems(collect=False))
     except NetworkError as e:
-        if getattr(e, "three_d", False):
-            raise
         raise NetworkError(f"network file {where}: {e}") from e.__cause__
     assert draft.network is not None  # the strict collector raised otherwise
     return draft.network
 
 
 def three_d_error(where: str) -> NetworkError:
-    """The one line for a 3-D network (version 2) where only a 2-D one can be used yet; it
-    carries ``three_d = True`` (``tubes.load_any`` reads the file then)."""
+    """The one line for a 3-D network (version 2) where only a 2-D one can be used yet
+    (``tubes.load_any`` reads either)."""
     what = f"network {where}" if where in BUILTIN_3D else f"network file {where}"
-    e = NetworkError(f"{what}: a 3-D network (format version 2, schemas/network-v2.md): "
-                     "swarm network show and check read it; trials in tubes (flow, kernels, "
-                     "steering in three planes) are still to come")
-    e.three_d = True  # type: ignore[attr-defined]
-    return e
+    return NetworkError(f"{what}: a 3-D network (format version 2, schemas/network-v2.md): "
+                        "swarm network show and check read it; trials in tubes (flow, "
+                        "kernels, steering in three planes) are still to come")
 
 
 def validate_network(text: str, source: str = "<string>") -> Draft:
