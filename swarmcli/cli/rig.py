@@ -125,6 +125,10 @@ def show(
         from swarmcli.plots.validate import check_figure_output
 
         check_figure_output(plot, force, calibration.files)
+        box = getattr(calibration.rig, "workspace", None)
+        if box is not None and not (math.isfinite(z) and box[2, 0] <= z * 1e-3 <= box[2, 1]):
+            raise ParameterError(f"--z {z:g}: allowed: a plane within the calibrated "
+                                 f"workspace, {box[2, 0] * 1e3:g} to {box[2, 1] * 1e3:g} mm")
     from swarmcli.core.field.rig import IdealRig
 
     rig = calibration.rig

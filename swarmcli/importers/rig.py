@@ -69,8 +69,12 @@ def read_calibration(spec: str | Path) -> Calibration:
             cal.rig.name = text
         return cal
     path = Path(spec)
-    if not path.exists():
-        raise RigError(f"rig {text} does not exist; allowed: {ALLOWED}")
+    shown = text if len(text) <= 80 else f"{text[:60]}... ({len(text)} characters)"
+    try:
+        path.stat()
+    except (OSError, ValueError) as e:  # missing, a name too long, a NUL byte
+        why = getattr(e, "strerror", None) or "not a usable path"
+        raise RigError(f"rig {shown} does not exist ({why}); allowed: {ALLOWED}") from None
     if path.is_dir():
         return _read_map_folder(path)
     refuse_special_file(path, "rig", allowed=ALLOWED, error=RigError)

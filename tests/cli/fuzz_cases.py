@@ -956,6 +956,10 @@ def _cases_rig() -> list[Case]:
                       ("ideal", paper)):
         out.append(Case(("rig", "currents", cal, *args)))
     out += [Case(("rig", "show", "minimag-maps", "--max-current", v)) for v in ("0", "nan")]
+    out += [Case(("rig", command, name)) for command in ("show", "check")
+            for name in (LONG_NAME, LONG_PATH)]
+    out += [Case(("rig", "show", "minimag-maps", "--z", z, "--plot", "p.png"))
+            for z in ("nan", "6", "-1e308")]
     out += [Case(("rig", "show", "ideal", "--plot", "p.png")),
             Case(("rig", "show", "minimag-maps", "--plot", "run.h5", "--force"))]
     # swarm rig ping: bad actuator specs, coils, seconds and currents (a value wrongly
