@@ -189,7 +189,7 @@ def test_a_broken_multipole_model_is_one_line_and_exit_2(tmp_path, name, text, n
      "--field '3,0': allowed: 3 finite numbers"),
     (["rig", "currents", "minimag-maps", *PAPER, "--max-current", "0"], "--max-current 0"),
     (["rig", "currents", "minimag-mpem", *PAPER, "--at", "9,0,0"], "--allow-extrapolation"),
-    (["rig", "show", "nosuchrig"], "does not exist; allowed:"),
+    (["rig", "show", "nosuchrig"], "does not exist (No such file or directory); allowed:"),
 ])
 def test_bad_requests_are_one_line_and_exit_2(args, needle):
     done = swarm(*args)
