@@ -14,6 +14,7 @@ from typing import Annotated, Any
 
 import typer
 
+from swarmcli.cli.camera_options import camera_request, open_feed, with_camera_options
 from swarmcli.cli.options import (
     LOG_FULL_OPTION,
     LOG_SAMPLE_OPTION,
@@ -55,6 +56,7 @@ def with_backend(settings, backend: str):
 @reports_errors
 @with_physics_options
 @with_trial_options()
+@with_camera_options
 def steer(
     headless: Annotated[bool, typer.Option(
         "--headless", help="Run one trial as fast as the machine allows, without the view "
@@ -116,6 +118,7 @@ def steer(
     rig_target: RigTarget = None,
     allow_extrapolation: AllowExtrapolation = False,
     actuator: Actuator = None,
+    camera_values: dict[str, Any] | None = None,  # with_camera_options
     physics: dict[str, Any] | None = None,  # with_physics_options
 ) -> None:
     """Steer the swarm through a network: live in the terminal view, or headless.
@@ -136,6 +139,7 @@ def steer(
     settings = with_rig(settings, rig, max_current, coil_tau, rig_target, allow_extrapolation)
     if start_from is not None:
         settings = _seeded(settings, start_from)
+    camera = camera_request(camera_values, settings)  # opened last, before the log
     check_log_scale(log_sample, log_threshold)  # nonsense is refused, logged or not
     request = _log_request(log, no_log, participant, trial, note)
     if request is not None:
@@ -144,7 +148,7 @@ def steer(
         if real_time:
             raise ParameterError("--real-time is for --headless trials; live steering always "
                                  "runs in real time")
-        _run_live(settings, trials, request, not no_cache, as_json, device, actuator)
+        _run_live(settings, trials, request, not no_cache, as_json, device, actuator, camera)
         return
     if trials not in (None, 1):
         raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
@@ -158,7 +162,7 @@ def steer(
                    f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
                    "the limit", err=True)
     _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
-                  real_time=real_time, actuator=actuator)
+                  real_time=real_time, actuator=actuator, camera=camera)
 
 
 def with_rig(settings, rig: str | None, max_current: float | None, coil_tau: float | None,
@@ -198,7 +202,7 @@ def _actuated(stack, spec: str | None, settings):
 
 
 def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=None,
-              actuator: str | None = None) -> None:
+              actuator: str | None = None, camera=None) -> None:
     import contextlib
 
     from swarmcli.session.steering import run_live, summary_lines
@@ -215,10 +219,12 @@ def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=
         # action that kills the process (run_live's own handlers take over for the trials)
         with terminate_on_signals(), contextlib.ExitStack() as stack:
             sender = _actuated(stack, actuator, settings)
+            feed = open_feed(stack, camera, settings, live=True)
             result = run_live(settings, trials=trials, log=request, use_cache=use_cache,
                               progress=solve_progress(), warn=warn,
                               say=lambda line: typer.echo(line, err=True), haptics=device,
-                              step_hook=sender)
+                              step_hook=sender, camera=feed,
+                              assimilate_s=None if camera is None else camera.assimilate_s)
     except Terminated as e:  # the view, the keyboard and the log are closed already
         typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
         raise typer.Exit(e.exit_code) from None
@@ -228,6 +234,7 @@ def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=
         typer.echo(json.dumps({
             "trials": [o.to_dict() for o in result.outcomes], "major_steps": result.stats.ticks,
             "overruns": result.stats.overruns, "jitter_p99_ms": result.stats.jitter_ms,
+            "camera": result.camera,
             "log": None if result.log_path is None else str(result.log_path)},
             allow_nan=False))
         return
@@ -261,7 +268,7 @@ def _log_scale(request, sample: int, threshold: int, full: bool):
 
 
 def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=None,
-                  real_time: bool = False, actuator: str | None = None) -> None:
+                  real_time: bool = False, actuator: str | None = None, camera=None) -> None:
     import contextlib
 
     from swarmcli.session.actuation import chained
@@ -278,10 +285,12 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
     try:
         with terminate_on_signals(), contextlib.ExitStack() as stack:
             sender = _actuated(stack, actuator, settings)
+            feed = open_feed(stack, camera, settings, live=real_time)
             result = run_headless(
                 settings, source, on_step=chained(progress, sender), use_cache=use_cache,
                 progress=solve_progress(), warn=warn, log=log, real_time=real_time,
-                on_log_open=log_opened, write=_stderr, terminal=sys.stderr.isatty())
+                on_log_open=log_opened, write=_stderr, terminal=sys.stderr.isatty(),
+                camera=feed, assimilate_s=None if camera is None else camera.assimilate_s)
     except BaseException as e:  # interrupted or failed: the log has been closed, say where
         if progress is not None:
             progress.close()
@@ -317,6 +326,7 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         kernels_compiled=result.kernels_compiled,
         rig=None if settings.rig is None else {**settings.rig.describe(),
                                                 **(result.rig or {})},
+        camera=result.camera,
         log=None if result.log_path is None else str(result.log_path),
     )
     if as_json:

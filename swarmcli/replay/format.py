@@ -52,7 +52,8 @@ SUMMARY_CHUNK = 4096
 KIND_PATTERN = re.compile(r"^[a-z][a-z0-9-]*$")
 # Kinds this version writes; readers accept any kind that matches KIND_PATTERN.
 EVENT_KINDS = ("trial-start", "trial-stop", "pause", "resume", "marker", "overrun",
-               "device-lost", "signal", "close", "recovered", "note")
+               "device-lost", "signal", "close", "recovered", "note", "assimilate",
+               "assimilate-skip", "camera-end", "camera-lost")
 MAX_LABEL_CHARS = 200
 MAX_NOTE_CHARS = 10_000
 
@@ -101,7 +102,13 @@ INLET_SPEED = FrameField("inlet_speed", "float64", (), "m/s", math.nan,
                          "inlet centre-line flow speed at the frame's time")
 COIL_CURRENTS, RIG_FIELD, RIG_SATURATED = "coil_currents", "rig_field", "rig_saturated"
 RIG_NAMES = (COIL_CURRENTS, RIG_FIELD, RIG_SATURATED)
-OPTIONAL_FRAME_NAMES = (INLET_SPEED.name, *RIG_NAMES)
+# A session with a camera beside it (swarm steer --camera, schemas/log-camera.md): what the
+# tracker saw per major frame, in every version (optional datasets, as inlet_speed is)
+CAMERA_FRAME, CAMERA_TIME = "camera_frame", "camera_time"
+TRACKED_CENTROID, TRACKED_SPREAD, TRACKED_BLOBS = ("tracked_centroid", "tracked_spread",
+                                                   "tracked_blobs")
+CAMERA_NAMES = (CAMERA_FRAME, CAMERA_TIME, TRACKED_CENTROID, TRACKED_SPREAD, TRACKED_BLOBS)
+OPTIONAL_FRAME_NAMES = (INLET_SPEED.name, *RIG_NAMES, *CAMERA_NAMES)
 
 
 def rig_fields(coils: int) -> tuple[FrameField, ...]:
@@ -117,6 +124,24 @@ def rig_fields(coils: int) -> tuple[FrameField, ...]:
         FrameField(RIG_SATURATED, "int8", (), "", -1,
                    "1: the step's request drove a coil to the current limit, 0: it did not, "
                    "-1: not known (a trial's start frame)"),
+    )
+
+
+def camera_fields() -> tuple[FrameField, ...]:
+    """The frame datasets of a session with a camera (schemas/log-camera.md)."""
+    nan = math.nan
+    return (
+        FrameField(CAMERA_FRAME, "int32", (), "", -1,
+                   "index of the camera frame the major step used (from 0, the first frame "
+                   "the camera gave); -1: none yet"),
+        FrameField(CAMERA_TIME, "float64", (), "s", nan,
+                   "that frame's time on the camera's clock (a video's frame time)"),
+        FrameField(TRACKED_CENTROID, "float64", (2,), "mm", nan,
+                   "tracked centre of mass (x, y) in the network's mm; NaN: nothing seen"),
+        FrameField(TRACKED_SPREAD, "float64", (2,), "mm", nan,
+                   "tracked spread: the major and minor axis as standard deviations"),
+        FrameField(TRACKED_BLOBS, "int32", (), "", -1,
+                   "particles (blobs) the tracker found in the frame; -1: no frame"),
     )
 
 # Root attributes: name -> (python type, meaning). JSON-valued ones are strings.
@@ -152,6 +177,8 @@ OPTIONAL_ROOT_ATTRS: dict[str, tuple[type, str]] = {
     "rig": (str, "version 3 only: JSON object: the rig steered through (source, form, sha256, "
                  "name, coils, max_current_A, coil_tau_s, target, allow_extrapolation, "
                  "placement)"),
+    "camera": (str, "sessions with a camera (log-camera.md): JSON object: the source, its "
+                    "frame size and rate, the tracking options, the scale, assimilate_s"),
     "recovered_from": (str, "recovered files only: path of the damaged file"),
     "recovered_utc": (str, "recovered files only: when swarm recover wrote this copy"),
 }

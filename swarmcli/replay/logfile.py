@@ -55,7 +55,8 @@ class SessionWriter:
                  compression: int = fmt.GZIP_LEVEL, clock: Callable[[], float] = time.monotonic,
                  fsync: bool = False, encoding: tuple[str, tuple[int, int]] | None = None,
                  attributes: dict[str, str] | None = None, background: bool | None = None,
-                 scale: Plan | None = None, inlet_speed: bool = False, coils: int = 0):
+                 scale: Plan | None = None, inlet_speed: bool = False, coils: int = 0,
+                 camera: bool = False):
         self.path = Path(path)
         self.particles = n = int(particles)
         self.meta = meta
@@ -77,6 +78,11 @@ class SessionWriter:
         self._coils = int(coils)  # a rig's coils: a version-3 log (fmt.rig_fields)
         if self._coils:
             self._fields = (*self._fields[:-1], *fmt.rig_fields(self._coils), self._fields[-1])
+        # a camera beside the session (fmt.camera_fields): what it saw, per frame
+        self._camera = bool(camera)
+        if self._camera:
+            self._fields = (*self._fields[:-1], *fmt.camera_fields(), self._fields[-1])
+        self._seen: tuple | None = None  # the camera's values for the next frame (note_camera)
         extra = dict(attributes or {})
         if self._coils and "rig" not in extra:
             raise ValueError("a log of a rig's coils needs the rig attribute")
@@ -228,6 +234,8 @@ class SessionWriter:
                 b[fmt.RIG_FIELD][k] = (math.nan if rig_field_T is None
                                        else np.asarray(rig_field_T, dtype=np.float64) * 1e3)
                 b[fmt.RIG_SATURATED][k] = -1 if rig_saturated is None else int(rig_saturated)
+            if self._camera:
+                self._put_camera(b, k)
             if raw_input is None:
                 b["device_position"][k], b["device_buttons"][k] = math.nan, 0
                 b["device_force"][k] = math.nan
@@ -258,6 +266,25 @@ class SessionWriter:
                 self._submit()
             elif full or late:
                 self.flush()
+
+    def note_camera(self, index: int, time_s: float, centroid_mm, spread_mm,
+                    blobs: int) -> None:
+        """What the camera saw for the next frame (a writer made with ``camera``): the camera
+        frame's index and time, the tracked centroid and spread (mm; NaN: nothing seen) and
+        the particles found. Used by the next ``frame`` only; a frame without a note holds
+        the fill values (no camera frame)."""
+        self._seen = (int(index), float(time_s), centroid_mm, spread_mm, int(blobs))
+
+    def _put_camera(self, b: dict, k: int) -> None:
+        seen, self._seen = self._seen, None
+        if seen is None:
+            for fld in fmt.camera_fields():
+                b[fld.name][k] = fld.fill
+            return
+        index, t, centroid, spread, blobs = seen
+        b[fmt.CAMERA_FRAME][k], b[fmt.CAMERA_TIME][k] = index, t
+        b[fmt.TRACKED_CENTROID][k], b[fmt.TRACKED_SPREAD][k] = centroid, spread
+        b[fmt.TRACKED_BLOBS][k] = blobs
 
     # -- trials -----------------------------------------------------------------------------
 

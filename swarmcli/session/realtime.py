@@ -34,6 +34,7 @@ from swarmcli.core.network.route import route_to
 from swarmcli.device.inputs import LiveInput
 from swarmcli.errors import DeviceLostError
 from swarmcli.replay.recording import TrialLog, recording
+from swarmcli.session.camera import CameraLink
 from swarmcli.session.settings import TrialSettings
 from swarmcli.session.setup import trial_simulation
 from swarmcli.session.warm import COMPILING_AFTER_S, KernelWarmup
@@ -82,6 +83,7 @@ class SessionResult:
     stats: LoopStats
     log_path: object = None
     quit: bool = False
+    camera: dict | None = None  # a camera beside the session (session.camera.CameraLink)
 
 
 class LiveSession:
@@ -92,12 +94,14 @@ class LiveSession:
                  view: View | None = None, clock: Callable[[], float] = time.perf_counter,
                  sleep: Callable[[float], None] = time.sleep,
                  step_hook: Callable[[Simulation], None] | None = None,
-                 kernels: KernelWarmup | None = None, first: Simulation | None = None):
+                 kernels: KernelWarmup | None = None, first: Simulation | None = None,
+                 camera: CameraLink | None = None):
         """``writer``: an open ``logfile.SessionWriter`` (None: not logged); ``interactive``
         overrides the input's own (trials wait for the operator's start); ``kernels``: their
         compile, still running in the background (None: ready); ``first``: trial 1's
         simulation, built already (``trial_simulation``: the log was described from it), which the
-        session then runs rather than building it again."""
+        session then runs rather than building it again; ``camera``: a camera beside the
+        trials (``session.camera``: its frames logged and drawn, the chains re-seeded)."""
         self.settings, self.source = settings, source
         self.raster, self.flow, self.params = raster, flow, params
         self.trials_planned = trials
@@ -120,6 +124,7 @@ class LiveSession:
         self.kernels = kernels
         self._start_pending = False  # asked to start while the kernels compile
         self._first = first
+        self.camera = camera
 
     # -- trials -----------------------------------------------------------------------------
 
@@ -137,6 +142,8 @@ class LiveSession:
         self._gradient = (0.0, 0.0)
         self.state = "running"
         self.message = f"trial {self.trial} started"
+        if self.camera is not None:
+            self.camera.trial_started(self.sim)
         self.log.start_trial(self.trial, self.sim, self.session_time,
                              f"trial {self.trial}: {params.particles} particles, seed "
                              f"{params.seed}, input {self.settings.input}")
@@ -267,6 +274,8 @@ class LiveSession:
         size = math.hypot(*gradient)
         scale = min(1.0, limit / size) if size > 0 else 1.0
         self._gradient = (gradient[0] * scale, gradient[1] * scale)
+        if self.camera is not None:  # what the camera saw, and its assimilation, if due
+            self.camera.stepped(sim, self.session_time, self.log.event)
         self.log.frame_of(sim, self._trial_t0, (gradient[0] * 1e3, gradient[1] * 1e3),
                           self.source.raw_input())
         if sim.finished:
@@ -313,7 +322,8 @@ class LiveSession:
             if going:
                 self.sleep(max(0.0, t0 + k * period - self.clock()))
         return SessionResult(self.outcomes, self.stats, self.log.path,
-                             quit=self.state == "quitting")
+                             quit=self.state == "quitting",
+                             camera=None if self.camera is None else self.camera.summary())
 
     def _update_view(self, force: bool = False) -> None:
         now = self.clock()
@@ -361,6 +371,7 @@ class LiveSession:
             log_path=None if self.log.path is None else str(self.log.path),
             message=self.message, keys_help=self.source.keys_help if self.interactive else "",
             coils=self._coil_line(),
+            camera=None if self.camera is None else self.camera.view(),
         )
 
     def _coil_line(self) -> str:

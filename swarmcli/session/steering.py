@@ -26,10 +26,13 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
              clock: Callable[[], float] = time.perf_counter,
              sleep: Callable[[float], None] = time.sleep, haptics=None,
              find_falcons: Callable[[], list] | None = None,
-             step_hook: Callable | None = None) -> SessionResult:
+             step_hook: Callable | None = None, camera=None,
+             assimilate_s: float | None = None) -> SessionResult:
     """One live session; returns the outcomes of its trials. ``haptics``: the Falcon's
     ``HapticSettings`` (force model, limit, firmware, which device); ``step_hook(sim)``:
-    called after every major step (the currents out to a rig: session.actuation)."""
+    called after every major step (the currents out to a rig: session.actuation);
+    ``camera``: an open ``session.camera.CameraFeed`` beside the trials, logged and drawn,
+    re-seeding the chains every ``assimilate_s`` seconds of trial time."""
     from dataclasses import replace
 
     from swarmcli.session.setup import check_trial, prepare_flow
@@ -58,18 +61,26 @@ def run_live(settings: TrialSettings, *, trials: int | None, log=None, use_cache
             say(f"swarm: {line}")
         writer = first = None
         if log is not None:
+            from swarmcli.session.camera import open_camera_log
             from swarmcli.session.setup import open_log, trial_simulation
 
             # trial 1's Simulation describes the session (network, flow, parameters, start);
             # the session then runs it: its start positions and tables are built once
             first = trial_simulation(settings, raster, flow, params)
-            writer = stack.enter_context(open_log(first, settings, source, log, "live"))
+            writer = stack.enter_context(
+                open_log(first, settings, source, log, "live") if camera is None else
+                open_camera_log(first, settings, source, log, "live", camera, assimilate_s))
             say(f"swarm: logging to {writer.path}")
         view = stack.enter_context(LiveView(console))
+        link = None
+        if camera is not None:
+            from swarmcli.session.camera import CameraLink
+
+            link = CameraLink(camera, writer, assimilate_s)
         session = LiveSession(settings, source, raster=raster, flow=flow, params=params,
                               trials=trials, writer=writer, view=view,
                               clock=clock, sleep=sleep, kernels=kernels, first=first,
-                              step_hook=step_hook)
+                              step_hook=step_hook, camera=link)
         result = session.run()
     return result
 
@@ -79,6 +90,11 @@ def summary_lines(result: SessionResult) -> list[str]:
     st = result.stats
     lines = [f"{len(result.outcomes)} trial{'s' * (len(result.outcomes) != 1)}, {st.ticks} "
              f"major steps, {st.overruns} overruns, jitter p99 {st.jitter_ms:.2f} ms"]
+    if result.camera is not None:
+        c = result.camera
+        lines.append(f"  camera {c['source']}: {c['frames_received']} frames at "
+                     f"{c['fps']:.1f} fps, {c['frames_dropped']} dropped, "
+                     f"{c['assimilations']} assimilations")
     for k, o in enumerate(result.outcomes, start=1):
         others = ", ".join(f"{n} {c}" for n, c in o.outlets.items() if n != o.goal)
         lines.append(f"  trial {k}: {o.success_percent:.1f}% through {o.goal} in "

@@ -27,6 +27,8 @@ EMPTY, OUTLINE, INPUT, PARTICLES_1, PARTICLES_FEW, PARTICLES_MANY, PARTICLES_DEN
 GOAL, JUNCTION, LABEL, GOAL_LABEL = range(7, 11)
 # The replay of an experiment log (view/experiment.py): its video frame's edge is OUTLINE
 TRACK, MASK, ELLIPSE, START, CENTROID = range(11, 16)
+# A camera beside a live session: the tracked swarm's spread ellipse and centre (draw's tracked)
+TRACKED = 16
 PARTICLE_LAYERS = (PARTICLES_1, PARTICLES_FEW, PARTICLES_MANY, PARTICLES_DENSE)
 # Chains per cell at which each particle layer starts (1 chain, 2-4, 5-15, 16 or more).
 DENSITY_STEPS = (1, 2, 5, 16)
@@ -106,10 +108,13 @@ class _Static:
 
 def draw(network: Network, positions: np.ndarray, status: np.ndarray, goal: str,
          next_junction: tuple[float, float] | None, gradient: tuple[float, float],
-         limit: float, cols: int, rows: int, density=None, weight: float = 1.0) -> Canvas:
+         limit: float, cols: int, rows: int, density=None, weight: float = 1.0,
+         tracked=None) -> Canvas:
     """Rasterise one frame onto cols x rows braille cells; positions (N, 2) in m; density:
     (counts (ny, nx), bin centres x, y in m) to draw instead of the positions; weight: what
-    one chain counts for in the shades."""
+    one chain counts for in the shades; tracked: the swarm a camera sees, (centroid m,
+    spread (major, minor) m, orientation deg), drawn over the chains as its 2-sigma ellipse
+    and a cross at its centre (NaN: nothing seen, nothing drawn)."""
     st = _static(network, goal, max(int(cols), 1), max(int(rows), 1))
     vp = st.viewport
     wide, high = vp.dots
@@ -122,7 +127,10 @@ def draw(network: Network, positions: np.ndarray, status: np.ndarray, goal: str,
     dots_j = np.zeros((high, wide), dtype=bool)
     if next_junction is not None:
         _plot(dots_j, _ring(vp, next_junction, network.min_width()))
-    union = st.outline | st.goal | dots_p | dots_in | dots_j
+    dots_t = np.zeros((high, wide), dtype=bool)
+    if tracked is not None:
+        _plot(dots_t, _tracked_points(vp, *tracked))
+    union = st.outline | st.goal | dots_p | dots_in | dots_j | dots_t
     blocks = union.reshape(vp.rows, DOTS_Y, vp.cols, DOTS_X)
     mask = (blocks * DOT_BITS[None, :, None, :]).sum(axis=(1, 3), dtype=np.uint32)
     chars = np.where(mask > 0, BRAILLE + mask, 0x20).astype(np.uint32)
@@ -134,6 +142,7 @@ def draw(network: Network, positions: np.ndarray, status: np.ndarray, goal: str,
     layers[level > 0] = np.asarray(PARTICLE_LAYERS, dtype=np.int8)[level[level > 0] - 1]
     layers[_cells(st.goal, vp)] = GOAL
     layers[_cells(dots_j, vp)] = JUNCTION
+    layers[_cells(dots_t, vp)] = TRACKED
     for r, c, text, is_goal in st.labels:
         chars[r, c:c + len(text)] = [ord(ch) for ch in text]
         layers[r, c:c + len(text)] = GOAL_LABEL if is_goal else LABEL
@@ -215,6 +224,28 @@ def _input_points(vp: Viewport, gradient: tuple[float, float], limit: float) -> 
     length = frac * (min(wide, high) / 2 - 0.5)
     end = centre + length * np.array([[gx, -gy]]) / size  # screen y points down
     return _segment_points(centre, end)
+
+
+def _tracked_points(vp: Viewport, centre: tuple[float, float], spread: tuple[float, float],
+                    orientation_deg: float) -> np.ndarray:
+    """The tracked swarm's mark in dot coordinates: its ellipse at two standard deviations
+    (at least a few dots across) and a cross at its centre; nothing where it is NaN."""
+    values = (*centre, *spread, orientation_deg)
+    if not all(math.isfinite(float(v)) for v in values):
+        return np.zeros((0, 2))
+    c = vp.to_dots(np.asarray(centre, dtype=np.float64))
+    a = max(2.0 * float(spread[0]) * vp.scale, 2.5)
+    b = max(2.0 * float(spread[1]) * vp.scale, 2.5)
+    n = max(24, int(2 * math.pi * max(a, b) * 2))
+    t = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    phi = -math.radians(float(orientation_deg))  # screen y points down
+    ex, ey = a * np.cos(t), b * np.sin(t)
+    ring = np.stack([c[0] + ex * math.cos(phi) - ey * math.sin(phi),
+                     c[1] + ex * math.sin(phi) + ey * math.cos(phi)], axis=1)
+    arm = np.arange(-1.0, 1.5, 1.0)
+    cross = np.concatenate([np.stack([c[0] + arm, np.full(3, c[1])], 1),
+                            np.stack([np.full(3, c[0]), c[1] + arm], 1)])
+    return np.concatenate([ring, cross])
 
 
 def _ring(vp: Viewport, at: tuple[float, float], width: float) -> np.ndarray:

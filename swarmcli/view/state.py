@@ -50,6 +50,10 @@ class ViewState:
     # steering through a rig's coils: its status line (the currents, a saturated request;
     # view.state.coil_line); "" without a rig
     coils: str = ""
+    # a camera beside the session (session.camera.CameraLink.view): the tracked swarm's
+    # centroid (m), spread (major, minor axis, m; NaN: nothing seen), orientation (deg) and
+    # the camera's status line; None without a camera
+    camera: tuple[tuple[float, float], tuple[float, float], float, str] | None = None
 
 
 def coil_line(currents_A, saturated, feasible: bool, limit_A: float) -> str:

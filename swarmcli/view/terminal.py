@@ -44,6 +44,7 @@ CELL_STYLE = {
     cv.ELLIPSE: "bold magenta",
     cv.START: "bold cyan",
     cv.CENTROID: "bold bright_red",
+    cv.TRACKED: "bold bright_cyan",
 }
 STATE_STYLE = {"waiting": "bold cyan", "running": "bold green", "paused": "bold yellow",
                "stopped": "bold red", "quitting": "bold magenta"}
@@ -142,7 +143,8 @@ def _draw(state: ViewState, cols: int, rows: int) -> cv.Canvas:
     weight = min(1.0, cv.REFERENCE_CHAINS / max(state.particles, 1))
     return cv.draw(state.network, state.positions, state.status, state.goal,
                    state.next_junction, state.gradient_mT_per_m, state.limit_mT_per_m, cols, rows,
-                   density=state.density, weight=weight)
+                   density=state.density, weight=weight,
+                   tracked=None if state.camera is None else state.camera[:3])
 
 
 def _canvas_line(pic: cv.Canvas, r: int) -> Text:
@@ -232,6 +234,9 @@ def _sections(s: ViewState, width: int, per_line: int = 1) -> list[list[Text]]:
     if s.coils:
         info.append(Text(_clean(s.coils)[:max(width, 1)],
                          "bold red" if "SATURATED" in s.coils else ""))
+    if s.camera is not None:  # the tracked swarm is the cyan ellipse on the canvas
+        rate, _, seen = _clean(s.camera[3]).partition(": ")
+        info += [Text(part[:max(width, 1)], "bright_cyan") for part in (rate, seen) if part]
     return [head, grad, out, loop, info]
 
 
@@ -303,6 +308,8 @@ def status_line(state: ViewState) -> str:
         f"loop={s.loop_rate_hz:.1f}Hz jitter={s.jitter_ms:.2f}ms overruns={s.overruns} "
         f"kernel={s.kernel_ms:.2f}ms" if not s.replay else _clean(s.replay),
     ]
+    if s.camera is not None:
+        parts.append(_clean(s.camera[3]))
     if s.message:
         parts.append(_clean(s.message))
     return " | ".join(parts)

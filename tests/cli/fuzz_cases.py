@@ -1008,8 +1008,41 @@ def cases() -> list[Case]:
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
              *_cases_network_3d(), *_cases_track(), *_cases_compare(), *_cases_rig(),
-             *_cases_device_root(), *_cases_study()]
+             *_cases_device_root(), *_cases_study(), *_cases_camera()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
+
+
+CAMERA_REGISTER = "0,0:0,0;10,0:1,0;0,10:0,-1"  # pixels to straight's mm (a valid affine map)
+
+
+def _cases_camera() -> list[Case]:
+    """swarm steer --camera's bad input (issue 31 item 5): a source that cannot be opened, a
+    camera that is not there, --assimilate without a camera or out of range, swarm track's
+    options out of range; each refused before the trial (and its log) starts."""
+    reg = ("--register", CAMERA_REGISTER)
+    framed = ("--camera", "frames", "--camera-fps", "10", *reg)
+    out = [Case(_steer("--camera", source, *reg))
+           for source in ("text.mp4", "nosuch.mp4", "existing-dir", "fifo.csv", "", "99",
+                          "frames", "vessel.png", "\u2603.mp4", *SHELL[:3])]
+    out.append(Case(_steer_logged("--camera", "nosuch.mp4", *reg, "--log", "cam.h5")))
+    out += [Case(_steer(*framed, "--assimilate", v))
+            for v in ("0", "-1", "nan", "inf", "1e308", "x", "")]
+    out += [Case(_steer(opt, v)) for opt, v in (("--assimilate", "1"), ("--threshold", "20"),
+                                                ("--register", CAMERA_REGISTER),
+                                                ("--camera-fps", "10"), ("--roi", "0,0,5,5"))]
+    out += [Case(_steer(*framed, opt, v)) for opt, v in (
+        ("--camera-fps", "nan"), ("--camera-fps", "0"), ("--threshold", "300"),
+        ("--threshold", "nan"), ("--min-area", "0"), ("--roi", "0,0,500,500"),
+        ("--roi", "x"), ("--mask", "nosuch.png"), ("--mask", "notpng.png"),
+        ("--background", "notpng.png"), ("--background", "nosuch"),
+        ("--register-model", "nosuch"))]
+    out += [Case(_steer("--camera", "frames", "--camera-fps", "10", *a))
+            for a in ((), ("--mm-per-px", "0.01"), ("--mm-per-px", "nan"),
+                      ("--register", "x"), ("--scale-bar", "1,2"),
+                      ("--register", CAMERA_REGISTER, "--mm-per-px", "0.01"))]
+    out.append(Case(_steer(*framed, "--assimilate", "1", "--backend", "cuda"),
+                    codes=frozenset({BAD})))
+    return out
 
 
 def subprocess_cases() -> list[Case]:
