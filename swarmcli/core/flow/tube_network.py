@@ -9,8 +9,9 @@ inlet it is the inflow), the outlets held at one pressure (zero): a sparse linea
 so loops are allowed. The inflow is set by the inlet vessel's centre-line speed, as the 2-D
 models' ``--flow`` is: ``Q_in = pi r_in^2 v / 2``.
 
-The junction blending of the profiles and the 3-D grid for the kernels come with the 3-D model
-(design.md 11); this module gives the flows, speeds, shares and Reynolds numbers.
+This module gives the flows, speeds, shares and Reynolds numbers; ``tube_field`` makes the
+3-D velocity field of them (the profiles blended through junctions) that the 3-D kernels
+read.
 """
 
 from __future__ import annotations

@@ -1,0 +1,80 @@
+"""The tables the 3-D minor loop (``tube_loop``) reads, as named tuples: capsules, cells, caps.
+
+A 3-D network's lumen is the union of capsules, one per centre-line segment of each vessel
+(design.md 11): the points within the segment's radius of it. The kernels find the capsules
+near a chain through a regular grid of cubic cells, each listing every capsule that comes
+within ``margin`` (the longest minor step) of it, and the end discs near it.
+
+This module is the kernels' side of the seam and imports nothing but numpy: ``grid.tubes``
+fills the tables from a network, ``flow.tube_field`` gives the segments' mean speeds.
+SI units.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+# columns of Capsules.rows
+SEG_X, SEG_Y, SEG_Z = 0, 1, 2  # m: the segment's start
+SEG_UX, SEG_UY, SEG_UZ = 3, 4, 5  # its unit axis, start to end
+SEG_LENGTH = 6  # m
+SEG_RADIUS = 7  # m
+SEG_COLUMNS = 8
+
+
+class Capsules(NamedTuple):
+    """The lumen's capsules, one per centre-line segment, packed one row each (a chain's
+    step reads one row: one cache line)."""
+
+    rows: np.ndarray  # (S, SEG_COLUMNS) float64: start, unit axis, length, radius (SEG_*)
+    vessel: np.ndarray  # (S,) int32: the vessel (network order) the segment belongs to
+
+
+class TubeCells(NamedTuple):
+    """A grid of cubic cells over the lumen's box: cell (iz, iy, ix) spans
+    [x0 + ix h, x0 + (ix + 1) h) and so on; its flat index is (iz ny + iy) nx + ix."""
+
+    x0: float  # m
+    y0: float  # m
+    z0: float  # m
+    inv_h: float  # 1/m: one over the cell size h
+    nx: int  # cells along x
+    ny: int
+    nz: int
+    margin: float  # m: every step of at most this length is covered by its cell's lists
+    ptr: np.ndarray  # (cells + 1,) int32: cell c's capsules are ids[ptr[c]:ptr[c + 1]]
+    ids: np.ndarray  # (ptr[-1],) int32: rows of Capsules
+    cap: np.ndarray  # (cells,) int16: the one end disc within margin, or -1 none, -2 several
+    fast: np.ndarray  # (cells,) int32: the one capsule that meets the cell, where no disc is
+    #                   within margin, else -1 (tube_loop.fast_step moves such a cell's chains)
+    lone: np.ndarray  # (cells,) int8: 1 where that capsule is also the only one within margin
+    #                   (fast_step reflects a step off its wall without other tests)
+
+
+class Discs(NamedTuple):
+    """The end discs where chains leave: disc 0 is the inlet's, 1.. the outlets'."""
+
+    centre: np.ndarray  # (C, 3) float64, m
+    outward: np.ndarray  # (C, 3) float64: unit normal, pointing out of the network
+    radius: np.ndarray  # (C,) float64, m
+    status: np.ndarray  # (C,) int16: the status of a chain that leaves through disc c
+
+
+class TubeTables(NamedTuple):
+    """All that the 3-D minor loop reads besides the chains' state and the flow's speeds."""
+
+    capsules: Capsules
+    cells: TubeCells
+    discs: Discs
+
+
+def empty_tube_tables() -> TubeTables:
+    """Tables of no network (every array empty, of the documented dtype and rank)."""
+    f8, i4, i2 = np.float64, np.int32, np.int16
+    return TubeTables(
+        Capsules(np.zeros((0, SEG_COLUMNS), f8), np.zeros(0, i4)),
+        TubeCells(0.0, 0.0, 0.0, 1.0, 1, 1, 1, 0.0, np.zeros(2, i4), np.zeros(0, i4),
+                  np.full(1, -1, i2), np.full(1, -1, i4), np.zeros(1, np.int8)),
+        Discs(np.zeros((0, 3), f8), np.zeros((0, 3), f8), np.zeros(0, f8), np.zeros(0, i2)))
