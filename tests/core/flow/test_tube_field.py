@@ -1,6 +1,6 @@
 """The 3-D Poiseuille field of a network of tubes (issue 33 item 2): the profile's mean and
 peak exact in a tilted tube, the flux through each vessel the network solve's (so conserved
-at junctions), continuity through a junction."""
+at junctions), continuity through a junction, and the kernels' field the same as numpy's."""
 
 from __future__ import annotations
 
@@ -10,8 +10,11 @@ import math
 import numpy as np
 import pytest
 
+from swarmcli.core.engine.tubes import TubeTrial
 from swarmcli.core.flow.tube_field import tube_field
 from swarmcli.core.grid.tubes import contains
+from swarmcli.core.kernels import tube_loop
+from swarmcli.core.model.params import Params
 from swarmcli.core.network.tubes import load_any, parse_tubes
 
 AXIS = np.array([0.6, 0.48, 0.64])  # a unit vector, tilted out of every coordinate plane
@@ -105,3 +108,17 @@ def test_the_field_is_continuous_through_a_junction_and_never_faster_than_a_peak
     axis3 = (b3 - b1) / np.linalg.norm(b3 - b1)
     assert v[0] / np.linalg.norm(v[0]) == pytest.approx([1, 0, 0], abs=1e-12)
     assert v[-1] / np.linalg.norm(v[-1]) == pytest.approx(axis3, abs=1e-12)
+
+
+def test_the_kernels_field_is_the_numpy_field():
+    net = load_any("tree5-3d")
+    trial = TubeTrial(Params(particles=1), net)
+    rng = np.random.default_rng(5)
+    lo, hi = net.bounds_m()[:, 0], net.bounds_m()[:, 1]
+    pts = rng.uniform(lo, hi, (100_000, 3))
+    pts = pts[contains(pts, trial.tables.capsules)]
+    assert len(pts) > 500
+    out = np.zeros_like(pts)
+    tube_loop.flow_points(pts, out, trial.tables.cells, trial.tables.capsules.rows,
+                          trial.field.speed_m_per_s)
+    np.testing.assert_allclose(out, trial.field.velocity_at(pts), rtol=0, atol=1e-15)

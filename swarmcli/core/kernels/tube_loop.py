@@ -1,0 +1,371 @@
+"""Compiled kernels (numba) of the 3-D minor loop: chains in a network of tubes.
+
+``advance_tubes`` moves every active chain through n_steps minor steps of the flow plus its
+drift (magnetic, gravity and buoyancy: the engine's sum, engine.tubes) and Brownian kicks, as
+``minor_loop.advance`` does in 2-D, with the same status codes. The lumen is the union of the
+capsules of ``tube_tables`` and the flow is ``flow.tube_field``'s: each capsule's Poiseuille
+profile, blended where capsules overlap by the weights (1 - d^2 / r^2)^2.
+
+A step that ends outside every capsule is reflected off the wall of the capsule whose surface
+is nearest its end: the step's component along that wall's normal (the radial direction
+there) is mirrored at the wall, its tangential component loses friction x the normal
+component (Coulomb friction in the overdamped limit, as in 2-D: walls.reflect), never
+reversing. A step that crosses an end disc (the inlet's, an outlet's) leaves there. A step
+ends inside a capsule or where it began: no chain ever ends a step outside the lumen.
+
+Steps are checked at their ends: the straight path of a step no longer than the cells'
+margin between two points of the lumen can only graze a crease where two capsules meet, by
+at most (step length)^2 / radius. Same conventions as ``region``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from swarmcli.core.kernels.minor_loop import BLOCK, CHUNK, _coprime_stride
+from swarmcli.core.kernels.region import ACTIVE, INLINE, KERNEL, ONCE
+from swarmcli.core.kernels.stamp import tie_caches
+
+__all__ = ["advance_tubes", "flow_points"]
+
+
+@njit(**INLINE)
+def capsule_d2(rows, s, x, y, z):
+    """Squared distance of (x, y, z) from capsule s's segment, and the position along it."""
+    rx = x - rows[s, 0]
+    ry = y - rows[s, 1]
+    rz = z - rows[s, 2]
+    ux = rows[s, 3]
+    uy = rows[s, 4]
+    uz = rows[s, 5]
+    t = rx * ux + ry * uy + rz * uz
+    if t < 0.0:
+        t = 0.0
+    elif t > rows[s, 6]:
+        t = rows[s, 6]
+    px = rx - t * ux
+    py = ry - t * uy
+    pz = rz - t * uz
+    return px * px + py * py + pz * pz, t
+
+
+@njit(**INLINE)
+def cell_of(x, y, z, cells):
+    """The flat index of the cell holding (x, y, z), or -1 off the grid."""
+    fx = (x - cells.x0) * cells.inv_h
+    fy = (y - cells.y0) * cells.inv_h
+    fz = (z - cells.z0) * cells.inv_h
+    if not (fx >= 0.0 and fx < cells.nx and fy >= 0.0 and fy < cells.ny
+            and fz >= 0.0 and fz < cells.nz):
+        return -1
+    return (np.int64(fz) * cells.ny + np.int64(fy)) * cells.nx + np.int64(fx)
+
+
+@njit(**INLINE)
+def candidate(ids, j, every):
+    return j if every else ids[j]
+
+
+@njit(**INLINE)
+def flow_at(x, y, z, lo, hi, ids, every, rows, speed):
+    """The blended Poiseuille velocity at (x, y, z) from the capsules lo..hi of the list
+    (ids, or every capsule)."""
+    sw = 0.0
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    for j in range(lo, hi):
+        s = candidate(ids, j, every)
+        d2, _ = capsule_d2(rows, s, x, y, z)
+        r = rows[s, 7]
+        f = 1.0 - d2 / (r * r)
+        if f > 0.0:
+            w = f * f
+            a = 2.0 * speed[s] * f * w
+            ux += a * rows[s, 3]
+            uy += a * rows[s, 4]
+            uz += a * rows[s, 5]
+            sw += w
+    if sw > 0.0:
+        return ux / sw, uy / sw, uz / sw
+    return 0.0, 0.0, 0.0
+
+
+@njit(**INLINE)
+def inside_any(x, y, z, lo, hi, ids, every, rows):
+    for j in range(lo, hi):
+        s = candidate(ids, j, every)
+        d2, _ = capsule_d2(rows, s, x, y, z)
+        r = rows[s, 7]
+        if d2 <= r * r:
+            return True
+    return False
+
+
+@njit(**INLINE)
+def crossed_disc(x, y, z, qx, qy, qz, first, last, discs):
+    """The end disc among first..last that the step (x, y, z) -> (qx, qy, qz) crosses, and
+    where along it (0..1); -1 none."""
+    for c in range(first, last + 1):
+        ex = discs.centre[c, 0]
+        ey = discs.centre[c, 1]
+        ez = discs.centre[c, 2]
+        nx = discs.outward[c, 0]
+        ny = discs.outward[c, 1]
+        nz = discs.outward[c, 2]
+        s0 = (x - ex) * nx + (y - ey) * ny + (z - ez) * nz
+        s1 = (qx - ex) * nx + (qy - ey) * ny + (qz - ez) * nz
+        if s0 <= 0.0 and s1 > 0.0:
+            f = s0 / (s0 - s1)
+            px = x + f * (qx - x) - ex
+            py = y + f * (qy - y) - ey
+            pz = z + f * (qz - z) - ez
+            r = discs.radius[c]
+            if px * px + py * py + pz * pz <= r * r:
+                return c, f
+    return -1, 0.0
+
+
+@njit(**ONCE)
+def wall_step(x, y, z, dx, dy, dz, friction, lo, hi, ids, every, rows):
+    """Where a step that ends outside every capsule of the list ends instead: reflected off
+    the capsule whose surface is nearest its end (see the module)."""
+    qx = x + dx
+    qy = y + dy
+    qz = z + dz
+    best = -1
+    gap = 1e300
+    for j in range(lo, hi):
+        s = candidate(ids, j, every)
+        d2, _ = capsule_d2(rows, s, qx, qy, qz)
+        g = math.sqrt(d2) - rows[s, 7]
+        if g < gap:
+            gap = g
+            best = s
+    if best < 0:
+        return x, y, z
+    q2, tq = capsule_d2(rows, best, qx, qy, qz)
+    return reflect_off(x, y, z, dx, dy, dz, friction, best, rows, q2, tq)
+
+
+@njit(**INLINE)
+def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
+    """The end of a step (dx, dy, dz) from (x, y, z) inside capsule s that ends outside it,
+    q2 and tq from it (capsule_d2 of the end), reflected off s's wall: the step's normal
+    component there (radial from the segment at the end) mirrored at the wall, its
+    tangential component less friction x the normal one (Coulomb, never reversing). The
+    result lies in capsule s (its distance from the segment at most r (1 - 1e-12): rounding
+    never puts it outside); where the normal is undefined, the chain stays."""
+    r = rows[s, 7]
+    ux = rows[s, 3]
+    uy = rows[s, 4]
+    uz = rows[s, 5]
+    dist = math.sqrt(q2)
+    if not dist > 0.0:
+        return x, y, z
+    fx = rows[s, 0] + tq * ux
+    fy = rows[s, 1] + tq * uy
+    fz = rows[s, 2] + tq * uz
+    nx = (x + dx - fx) / dist
+    ny = (y + dy - fy) / dist
+    nz = (z + dz - fz) / dist
+    dn = dx * nx + dy * ny + dz * nz  # > 0: into the wall
+    if not dn > 0.0:
+        return x, y, z
+    tx = dx - dn * nx
+    ty = dy - dn * ny
+    tz = dz - dn * nz
+    tl = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if tl > 0.0:
+        keep = max(0.0, 1.0 - friction * dn / tl)
+        tx *= keep
+        ty *= keep
+        tz *= keep
+    mx = x + tx + dn * nx
+    my = y + ty + dn * ny
+    mz = z + tz + dn * nz
+    m2, tm = capsule_d2(rows, s, mx, my, mz)
+    if m2 <= r * r:
+        return mx, my, mz  # friction alone kept it inside
+    dist = math.sqrt(m2)
+    back = min(2.0 * r - dist, r * (1.0 - 1e-12))  # the overshoot mirrored at the wall
+    if not back >= 0.0:
+        return x, y, z
+    fx = rows[s, 0] + tm * ux
+    fy = rows[s, 1] + tm * uy
+    fz = rows[s, 2] + tm * uz
+    k = back / dist
+    return fx + (mx - fx) * k, fy + (my - fy) * k, fz + (mz - fz) * k
+
+
+@njit(**INLINE)
+def minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells, rows,
+               discs, speed):
+    """One minor step of chain i (step k of the call), wherever it is."""
+    x = pos[i, 0]
+    y = pos[i, 1]
+    z = pos[i, 2]
+    c = cell_of(x, y, z, cells)
+    ids = cells.ids
+    every = c < 0
+    lo = 0
+    hi = rows.shape[0]
+    if not every:
+        lo = cells.ptr[c]
+        hi = cells.ptr[c + 1]
+    u, v, w = flow_at(x, y, z, lo, hi, ids, every, rows, speed)
+    dx = (u + vx) * dt
+    dy = (v + vy) * dt
+    dz = (w + vz) * dt
+    margin = cells.margin
+    first = 0
+    last = discs.status.shape[0] - 1
+    if every or dx * dx + dy * dy + dz * dz > margin * margin:
+        every = True  # a step longer than the lists cover: every capsule and disc
+        lo = 0
+        hi = rows.shape[0]
+    else:
+        near = cells.cap[c]
+        if near == -1:
+            last = -1
+        elif near >= 0:
+            first = near
+            last = near
+    qx = x + dx
+    qy = y + dy
+    qz = z + dz
+    d, f = crossed_disc(x, y, z, qx, qy, qz, first, last, discs)
+    if d < 0 and not inside_any(qx, qy, qz, lo, hi, ids, every, rows):
+        qx, qy, qz = wall_step(x, y, z, dx, dy, dz, friction, lo, hi, ids, every, rows)
+        d, f = crossed_disc(x, y, z, qx, qy, qz, first, last, discs)  # slid out of an end
+    if d >= 0:
+        pos[i, 0] = x + f * (qx - x)
+        pos[i, 1] = y + f * (qy - y)
+        pos[i, 2] = z + f * (qz - z)
+        status[i] = discs.status[d]
+        exit_time[i] = t0 + (k + f) * dt
+        return
+    pos[i, 0] = qx
+    pos[i, 1] = qy
+    pos[i, 2] = qz
+
+
+@njit(**INLINE)
+def fast_step(xyz, j, vx, vy, vz, dt, friction, cells, rows, speed):
+    """minor_step of the chain at xyz[j:j + 3] where one capsule alone meets its cell and no
+    disc is near (tube_tables.TubeCells.fast) and the step ends in that capsule, or leaves it
+    where no other capsule is within reach (lone): move it and return True; else move
+    nothing and return False (minor_step decides)."""
+    j1 = j + np.uint64(1)
+    j2 = j + np.uint64(2)
+    x = xyz[j]
+    y = xyz[j1]
+    z = xyz[j2]
+    c = cell_of(x, y, z, cells)
+    if c < 0:
+        return False
+    s = cells.fast[c]
+    if s < 0:
+        return False
+    d2, _ = capsule_d2(rows, s, x, y, z)
+    r2 = rows[s, 7] * rows[s, 7]
+    f = 1.0 - d2 / r2
+    if not f > 0.0:
+        return False
+    a = 2.0 * speed[s] * f
+    dx = (a * rows[s, 3] + vx) * dt
+    dy = (a * rows[s, 4] + vy) * dt
+    dz = (a * rows[s, 5] + vz) * dt
+    if not dx * dx + dy * dy + dz * dz <= cells.margin * cells.margin:
+        return False
+    qx = x + dx
+    qy = y + dy
+    qz = z + dz
+    q2, tq = capsule_d2(rows, s, qx, qy, qz)
+    if not q2 <= r2:
+        if cells.lone[c] == 0:
+            return False
+        # capsule s is the only one within reach: the step left the lumen through its wall
+        qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
+    xyz[j] = qx
+    xyz[j1] = qy
+    xyz[j2] = qz
+    return True
+
+
+@njit(**KERNEL)
+def advance_tubes(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction, cells,
+                  rows, discs, speed, kicks, part, parts):
+    """Advance every active chain of part ``part`` of ``parts`` by n_steps minor steps of dt
+    from time t0: ``minor_loop.advance`` in 3-D.
+
+    pos (N, 3) m, status (N,) int16 and exit_time (N,) s are updated in place; chain i
+    belongs to trial i // per_trial and moves with the flow plus drift[trial] (m/s,
+    (trials, 3)) plus kicks[k, i] (m/s, (n_steps, N, 3); shape (0, 0, 3): none). cells,
+    discs: tube_tables.TubeCells and Discs; rows: Capsules.rows; speed: (S,) m/s, each
+    capsule's mean speed along its axis (the pulse's factor already in it). Chunks of
+    neighbouring chains advance in lockstep and the parts share the blocks as in 2-D.
+    """
+    n = pos.shape[0]
+    xyz = pos.reshape(3 * n)
+    noisy = kicks.shape[0] > 0
+    trials = n // per_trial if per_trial > 0 else 0
+    per_chunks = (per_trial + CHUNK - 1) // CHUNK
+    chunks = trials * per_chunks
+    blocks = (chunks + BLOCK - 1) // BLOCK
+    stride = _coprime_stride(blocks)
+    total = blocks * BLOCK
+    for b in range(part * total // parts, (part + 1) * total // parts):
+        chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
+        if chunk >= chunks:
+            continue
+        trial = chunk // per_chunks
+        first = trial * per_trial + (chunk - trial * per_chunks) * CHUNK
+        lo = np.uint64(first)
+        hi = np.uint64(min((trial + 1) * per_trial, first + CHUNK))
+        gx = drift[trial, 0]
+        gy = drift[trial, 1]
+        gz = drift[trial, 2]
+        for k in range(n_steps):
+            for i in range(lo, hi):
+                if status[i] != ACTIVE:
+                    continue
+                vx = gx
+                vy = gy
+                vz = gz
+                if noisy:
+                    vx += kicks[k, i, 0]
+                    vy += kicks[k, i, 1]
+                    vz += kicks[k, i, 2]
+                if fast_step(xyz, i * np.uint64(3), vx, vy, vz, dt, friction, cells, rows,
+                             speed):
+                    continue
+                minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells,
+                           rows, discs, speed)
+
+
+@njit(**KERNEL)
+def flow_points(points, out, cells, rows, speed):
+    """out[i] = the field at points[i] (m/s), from the cells' lists: what the minor step
+    moves a chain with (tests compare it with flow.tube_field.TubeField.velocity_at)."""
+    for i in range(points.shape[0]):
+        x = points[i, 0]
+        y = points[i, 1]
+        z = points[i, 2]
+        c = cell_of(x, y, z, cells)
+        every = c < 0
+        lo = 0
+        hi = rows.shape[0]
+        if not every:
+            lo = cells.ptr[c]
+            hi = cells.ptr[c + 1]
+        u, v, w = flow_at(x, y, z, lo, hi, cells.ids, every, rows, speed)
+        out[i, 0] = u
+        out[i, 1] = v
+        out[i, 2] = w
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded
