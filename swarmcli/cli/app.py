@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from swarmcli import __version__
+from swarmcli._version import __version__
 from swarmcli.cli import (  # noqa: F401  (they register commands)
     network_3d,
     network_import,

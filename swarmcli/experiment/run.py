@@ -49,7 +49,7 @@ def track_video(video: str | Path, out: Path, options: TrackOptions, *,
     track and its summary. With ``network`` (a shipped name or a network file, registered by
     ``register``), each frame's shares of the vessels and outlets too. Nothing is written
     when any step fails."""
-    from swarmcli import __version__
+    from swarmcli._version import __version__
     from swarmcli.replay.experiment import sha256_of, write_experiment
 
     net = registered_network(network, goal, register)

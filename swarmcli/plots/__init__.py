@@ -15,10 +15,17 @@ from swarmcli.fileio import atomic_path
 
 
 def pyplot():
-    """matplotlib.pyplot on the non-interactive Agg backend."""
+    """matplotlib.pyplot on the non-interactive Agg backend, unless pyplot is loaded already
+    or a notebook's kernel runs this (the Python API's figures then show where the user's
+    backend shows them)."""
+    import os
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg")
+    if ("matplotlib.pyplot" not in sys.modules and "ipykernel" not in sys.modules
+            and "inline" not in os.environ.get("MPLBACKEND", "")):
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

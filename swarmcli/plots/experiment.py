@@ -8,12 +8,14 @@ panel, 2 x 2 for the overview); ``plots.report.save`` writes it. Each series is 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from swarmcli.plots import pyplot
 
 
-def draw(report):
+def draw(report: Any) -> Any:
     plt = pyplot()
     panels = report.panels
     if len(panels) == 1:

@@ -11,7 +11,14 @@ from swarmcli.plots import pyplot, save_figure
 
 
 def plot_flow(path: str | Path, flow, raster, report: dict) -> None:
-    """Speed as colour, streamlines and the vessel outline, in mm; caps labelled."""
+    """``flow_figure`` written to ``path`` whole or not at all."""
+    save_figure(flow_figure(flow, raster, report), path, error=FlowFieldError,
+                bbox_inches="tight")
+
+
+def flow_figure(flow, raster, report: dict | None = None):
+    """Speed as colour, streamlines and the vessel outline, in mm; caps labelled; the
+    title has the Reynolds number of ``report`` (``swarm flow show``'s), if given."""
     plt = pyplot()
     g, net = raster.grid, raster.network
     speed = np.hypot(flow.velocity[..., 0], flow.velocity[..., 1])
@@ -42,7 +49,8 @@ def plot_flow(path: str | Path, flow, raster, report: dict) -> None:
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_aspect("equal")
-    ax.set_title(f"{net.name}: {flow.model}, inlet {flow.inlet_speed_m_per_s:g} m/s, "
-                 f"Re = {report['reynolds']:.3g}", fontsize=10)
+    reynolds = "" if report is None else f", Re = {report['reynolds']:.3g}"
+    ax.set_title(f"{net.name}: {flow.model}, inlet {flow.inlet_speed_m_per_s:g} m/s"
+                 f"{reynolds}", fontsize=10)
     fig.colorbar(image, ax=ax, label="speed (mm/s)", shrink=0.8)
-    save_figure(fig, path, error=FlowFieldError, bbox_inches="tight")
+    return fig

@@ -16,10 +16,15 @@ REGION_COLOUR = "tab:purple"
 
 
 def plot_network(path: str | Path, network, info: dict) -> None:
+    """``network_figure`` written to ``path`` whole or not at all."""
+    path = Path(path)
+    save_figure(network_figure(network, info), path, f"--plot {path}", bbox_inches="tight")
+
+
+def network_figure(network, info: dict):
     """The region (the network polygon) in mm, centre lines, node names, the caps marked
     (inlet blue, outlets orange, the goal green), start regions as their rotated squares and
-    dead ends as crosses; written whole or not at all."""
-    path = Path(path)
+    dead ends as crosses (``info``: ``core.network.info.summary`` of the network)."""
     plt = pyplot()
     poly = network.polygon
     x0, y0, x1, y1 = (b * 1e3 for b in poly.bounds)
@@ -66,4 +71,4 @@ def plot_network(path: str | Path, network, info: dict) -> None:
     ax.set_title(f"{network.name}: {len(network.vessels)} vessels, {len(network.outlets)} "
                  f"outlets, goal {network.goal}; narrowest {n['width_mm']:g} mm, "
                  f"{info['loop_count']} loops, {len(info['dead_ends'])} dead ends", fontsize=9)
-    save_figure(fig, path, f"--plot {path}", bbox_inches="tight")
+    return fig

@@ -25,6 +25,13 @@ def _fill(ax, geometry, **style) -> None:
 
 
 def plot_projections(path: Path, network, info: dict) -> None:
+    """``projections_figure`` written to ``path`` whole or not at all."""
+    save_figure(projections_figure(network, info), path)
+
+
+def projections_figure(network, info: dict):
+    """A 3-D network's top, front and side projections: lumen, centre lines, the inlet,
+    outlets and goal named (``info``: ``core.network.tubes.summary``)."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), constrained_layout=True)
     for ax, (plane, title, (xl, yl)) in zip(axes, VIEWS, strict=True):
@@ -45,4 +52,4 @@ def plot_projections(path: Path, network, info: dict) -> None:
         ax.set_ylabel(yl)
     fig.suptitle(f"{info['network']}: {len(info['vessels'])} tubes, narrowest "
                  f"{info['narrowest_lumen']['diameter_mm']:g} mm across")
-    save_figure(fig, path)
+    return fig

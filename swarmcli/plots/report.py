@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +19,7 @@ FORMATS = (".png", ".svg", ".pdf")
 STEPS = {"drawstyle": "steps-pre"}
 
 
-def draw(report):
+def draw(report: Any) -> Any:
     plt = pyplot()
     panels = report.panels
     if len(panels) == 1 and panels[0].kind == "input" and panels[0].data["stacked"]:

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarmcli import __version__
+from swarmcli._version import __version__
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from swarmcli import __version__
+from swarmcli._version import __version__
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
 from swarmcli.replay import scale, structure

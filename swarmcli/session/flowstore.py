@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli import __version__
+from swarmcli._version import __version__
 from swarmcli.core.flow.fem import SOLVER_VERSION, solver_reynolds_number
 from swarmcli.core.flow.field import (
     FEM_MODELS,

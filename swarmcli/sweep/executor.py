@@ -127,14 +127,14 @@ def reach(backend: Backend, timeout_s: float | None = None) -> None:
 def local_pool(backend: Backend) -> Iterator[Any]:
     """The process pool of a ``processes`` backend (None for the others), started now and
     shared by every ``run_tasks`` within the block: its workers start meanwhile (each
-    imports the engine and, where numba's cache holds them, loads the kernels: _start_worker).
+    imports the engine and, where numba's cache holds them, loads the kernels: load_worker).
     Closed when the block ends; stopped at once if it raises (Ctrl-C)."""
     if backend.kind != "processes":
         yield None
         return
     import multiprocessing as mp
 
-    pool = mp.get_context("spawn").Pool(backend.workers, initializer=_start_worker)
+    pool = mp.get_context("spawn").Pool(backend.workers, initializer=load_worker)
     try:
         yield pool
         pool.close()
@@ -145,7 +145,7 @@ def local_pool(backend: Backend) -> Iterator[Any]:
         pool.join()
 
 
-def _start_worker() -> None:
+def load_worker() -> None:
     """A pool worker's start: SIGINT ignored; the kernels loaded if numba's cache holds them
     (a cold cache is being filled by the parent meanwhile: the first job loads them then)."""
     _ignore_sigint()

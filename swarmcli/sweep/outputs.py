@@ -21,7 +21,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from swarmcli import __version__
+from swarmcli._version import __version__
 from swarmcli.errors import DiskFullError, ParameterError, SwarmError
 from swarmcli.fileio import atomic_path, temporaries
 

@@ -306,7 +306,7 @@ def test_every_kernel_and_helper_is_counted_and_cached():
 
 
 def test_a_new_worker_loads_the_kernels_only_from_a_warm_cache(tmp_path):
-    """A sweep's pool worker (executor._start_worker) loads the kernels as it starts if
+    """A sweep's pool worker (executor.load_worker) loads the kernels as it starts if
     numba's cache holds them, and compiles nothing while the cache is cold (the parent is
     compiling them then)."""
     if os.environ.get("NUMBA_DISABLE_JIT") == "1":
