@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import math
 import os
 import sys
 import tempfile
@@ -144,15 +143,15 @@ def main() -> None:
         cam = (f"; camera {r['camera_fps']} fps, {r['frames_received']} frames, "
                f"{r['frames_dropped']} dropped, {r['assimilations']} assimilations"
                if r["frames_received"] else "")
-        print(f"  {name:<32} p99 {r['jitter_p99_ms']:6.3f} ms (+{r['added_p99_ms']:.3f}), "
+        print(f"  {name:<32} p99 {r['jitter_p99_ms']:6.3f} ms ({r['added_p99_ms']:+.3f}), "
               f"median {r['jitter_median_ms']:.3f}, max {r['jitter_max_ms']:.2f} ms, "
               f"{r['overruns']} overruns in {r['ticks']} ticks, kernel {r['kernel_ms']:.2f} ms"
               f"{cam}")
     la = report["load_average"]
     print(f"load average before {la['before']}, after {la['after']}")
-    worst = max(report[n]["added_p99_ms"] for n in variants)
-    print(f"goal (< 1 ms added): {'met' if worst < 1.0 else 'NOT met'} "
-          f"(worst +{worst:.3f} ms)" if math.isfinite(worst) else "")
+    worst = max(report[n]["added_p99_ms"] for n in variants if n != "no camera")
+    print(f"goal (< 1 ms added to the p99): {'met' if worst < 1.0 else 'NOT met'} (worst "
+          f"{worst:+.3f} ms)")
 
 
 if __name__ == "__main__":

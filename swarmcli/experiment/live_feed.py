@@ -72,6 +72,9 @@ class LiveFeed:
             self.close()
             raise ParameterError(info)
         self._info = info
+        # the worker's scale, made again here once: the mask's pixels become positions here
+        like = Frames(Path(spec.source), "folder", info["width"], info["height"], info["fps"], 0)
+        self._tracker = FrameTracker(spec, like, np.zeros((1, 1), np.float32))
 
     def start(self) -> None:
         self._conn.send(("go",))
@@ -94,7 +97,7 @@ class LiveFeed:
         return self._latest
 
     def positions(self, frame: TrackedFrame, raster: Any, n: int, seed: int):
-        return _positions_of(self._info, self.spec, frame, raster, n, seed)
+        return self._tracker.positions(frame, raster, n, seed)
 
     def describe(self) -> dict:
         return {**self._info, "feed": "newest frame (live)"}
@@ -118,14 +121,6 @@ class LiveFeed:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _positions_of(info: dict, spec: CameraSpec, frame: TrackedFrame, raster: Any, n: int,
-                  seed: int):
-    """Positions from a frame the worker tracked: its scale, rebuilt here from the options."""
-    frames = Frames(Path(spec.source), "folder", info["width"], info["height"], info["fps"], 0)
-    tracker = FrameTracker(spec, frames, np.zeros((1, 1), np.float32))
-    return tracker.positions(frame, raster, n, seed)
 
 
 class _Newest:
@@ -177,7 +172,11 @@ def _read(newest: _Newest, images: Iterator[np.ndarray], fps: float, paced: bool
 
 
 def _serve(conn: Any, spec: CameraSpec) -> None:
-    """The worker process: open, answer ready (or the error's line), then track on request."""
+    """The worker process: open, answer ready (or the error's line), then track on request.
+    Ctrl-C reaches the whole process group: the session decides, and closes the feed."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         frames = probe(spec)
         images = frames.frames() if spec.kind == "file" else _ffmpeg_frames(spec, frames)

@@ -267,3 +267,38 @@ def test_bad_camera_input_is_one_line_exit_2_and_leaves_no_log(filmed, tmp_path,
     assert len(errors) == 1 and words in errors[0], r.output
     assert "Traceback" not in r.output
     assert not log.exists()
+
+
+def test_a_live_session_logs_draws_and_assimilates_what_its_camera_sees(filmed, tmp_path):
+    """``run_live`` (the live loop with the view) and the camera's worker process: the frames
+    are logged with the camera's (newest tracked) frame, the view's lines name the camera, and
+    --assimilate re-seeds the chains from a mask the worker sent."""
+    import io
+
+    from rich.console import Console
+
+    from swarmcli.experiment.live import CameraSpec
+    from swarmcli.experiment.live_feed import LiveFeed
+    from swarmcli.replay.meta import LogRequest
+    from swarmcli.session.settings import resolve
+    from swarmcli.session.steering import run_live
+
+    settings = resolve({"network": "straight", "flow_model": "poiseuille", "flow": 0.002,
+                        "duration": 0.8, "particles": 200, "input": "none"})
+    out = io.StringIO()
+    log = tmp_path / "live.h5"
+    with LiveFeed(CameraSpec(str(filmed["video"]), register=REGISTER)) as feed:
+        result = run_live(settings, trials=1, log=LogRequest(log), console=Console(file=out),
+                          stdin_is_terminal=False, camera=feed, assimilate_s=0.3,
+                          say=lambda line: None)
+    assert result.camera["frames_received"] > 0 and result.camera["assimilations"] >= 1
+    cam = _camera(log)
+    seen = cam["camera_frame"] >= 0
+    assert seen.sum() >= 8 and (np.diff(cam["camera_frame"][seen]) >= 0).all()
+    k = cam["camera_frame"][seen]
+    err = np.hypot(*(cam["tracked_centroid"][seen] - _truth_mm(filmed["truth"])[k]).T)
+    assert err.max() < TOLERANCE_MM
+    done = [t for t, kind, _ in cam["events"] if kind == "assimilate"]
+    assert done and min(done) >= 0.3 - 1e-9
+    assert cam["attrs"]["feed"] == "newest frame (live)" and cam["attrs"]["assimilate_s"] == 0.3
+    assert f"camera {filmed['video']}" in out.getvalue()  # the view's status line
