@@ -95,5 +95,11 @@ def pytest_collection_modifyitems(config, items):
     """Modules holding slow tests first, each module kept whole (its fixtures set up once):
     under xdist's work stealing the long tests start at once and the run ends on short ones,
     so both cores finish together. The same order in every worker (xdist checks it)."""
-    slow_modules = {item.module.__name__ for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.module.__name__ not in slow_modules)
+    slow_modules = {_module(item) for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: _module(item) not in slow_modules)
+
+
+def _module(item) -> str:
+    """The test's module, or the file of a code block of the docs (pytest-markdown-docs)."""
+    module = getattr(item, "module", None)
+    return module.__name__ if module is not None else item.nodeid.split("::")[0]

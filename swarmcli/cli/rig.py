@@ -252,7 +252,7 @@ def field(
     allow_extrapolation: Annotated[bool, EXTRAPOLATE_OPTION] = False,
     as_json: Annotated[bool, JSON_OPTION] = False,
 ) -> None:
-    """The field (mT) and its gradient G[i][j] = dB_i/dx_j (mT/m) at points under currents."""
+    """The field (mT) and its gradient G_ij = dB_i/dx_j (mT/m) at points under currents."""
     import numpy as np
 
     from swarmcli.core.field.rig import IdealRig
