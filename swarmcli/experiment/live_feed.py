@@ -18,6 +18,7 @@ its time says so.
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from collections.abc import Iterator
@@ -181,6 +182,10 @@ def _serve(conn: Any, spec: CameraSpec) -> None:
         frames = probe(spec)
         images = frames.frames() if spec.kind == "file" else _ffmpeg_frames(spec, frames)
         tracker = FrameTracker.of(spec, frames, images)
+        # the decoder started now, not at the first trial: its start (a process, its
+        # libraries) would compete with the loop's first ticks for the processor
+        first = next(images, None)
+        images = itertools.chain(() if first is None else [first], images)
     except SwarmError as e:
         conn.send(("error", str(e)))
         return
