@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmcli.core.engine.simulation import BROWNIAN_STREAM, Outcome, Pulse
+from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES
 from swarmcli.core.flow.tube_field import TubeField, tube_field
 from swarmcli.core.grid.tubes import contains, tube_tables
 from swarmcli.core.kernels import tube_loop
@@ -138,6 +139,7 @@ class TubeTrial:
         n = len(self._pos)
         self._status = np.zeros(n, dtype=np.int16)
         self._exit_time = np.full(n, np.nan)
+        self._home = np.full(n, -1, dtype=np.int32)  # the kernel's hint (advance_tubes)
         self._speed = readonly(self.field.speed_m_per_s)
         a, f, v = params.pulse_amplitude, params.pulse_frequency_Hz, params.flow_m_per_s
         self._pulse = (Pulse(f, a, v, (v,), (self.field.speed_m_per_s,))
@@ -147,6 +149,7 @@ class TubeTrial:
         self._last_step = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
         self.clipped_steps = 0
         self._no_kicks = np.zeros((0, 0, 3))
+        self._perm: np.ndarray | None = None  # slot s holds chain _perm[s] (None: chain s)
 
     def _start(self, positions: np.ndarray | None) -> np.ndarray:
         p, caps = self.params, self.tables.capsules
@@ -188,13 +191,17 @@ class TubeTrial:
             g *= limit / size
             self.clipped_steps += 1
         drift = readonly(drift_3d(p, g).reshape(1, 3))
+        if len(self._pos) >= SORT_MIN_PARTICLES and self.major_steps % SORT_EVERY == 0:
+            self._sort()
         kicks = (brownian_kicks_3d(p, self.major_steps, len(self._pos), g)
                  if p.brownian == "on" else self._no_kicks)
+        if self._perm is not None and p.brownian == "on":
+            kicks = kicks[:, self._perm]  # each chain its own kicks, wherever its slot
         speed = self._speed
         if self._pulse is not None:
             speed = readonly(self._pulse.velocity(self.time_s, p.major_period_s))
         tb = self.tables
-        args = (self._pos, self._status, self._exit_time, drift, len(self._pos),
+        args = (self._pos, self._status, self._exit_time, self._home, drift, len(self._pos),
                 float(self.time_s), float(p.dt_s), int(p.minor_steps), float(p.friction),
                 tb.cells, tb.capsules.rows, tb.discs, speed, readonly(kicks))
         in_parts(tube_loop.advance_tubes, args, threads_for(len(self._pos)))
@@ -218,32 +225,55 @@ class TubeTrial:
                 on_step(self)
         return self.outcome()
 
+    def _sort(self) -> None:
+        """Reorder the slots by cell (exited chains last), so that neighbouring slots read
+        the same table rows (as the 2-D swarm does, engine.swarm.HostSwarm.sort)."""
+        c = self.tables.cells
+        idx = np.floor((self._pos - [c.x0, c.y0, c.z0]) * c.inv_h).astype(np.int64)
+        key = (idx[:, 2] * c.ny + idx[:, 1]) * c.nx + idx[:, 0]
+        key[self._status != ACTIVE] = c.nx * c.ny * c.nz
+        order = np.argsort(key, kind="stable")
+        self._pos = np.ascontiguousarray(self._pos[order])
+        self._status = np.ascontiguousarray(self._status[order])
+        self._exit_time = np.ascontiguousarray(self._exit_time[order])
+        self._home = np.ascontiguousarray(self._home[order])
+        self._perm = order if self._perm is None else self._perm[order]
+
+    def _chain_order(self, a: np.ndarray) -> np.ndarray:
+        if self._perm is None:
+            return a
+        out = np.empty_like(a)
+        out[self._perm] = a
+        out.flags.writeable = False
+        return out
+
     @property
     def positions(self) -> np.ndarray:
-        """(N, 3) m: the chains' positions (exited ones where they crossed their disc)."""
-        return self._pos
+        """(N, 3) m: the chains' positions (exited ones where they crossed their disc); a
+        read-only copy once the trial sorts its slots (SORT_MIN_PARTICLES chains or more)."""
+        return self._chain_order(self._pos)
 
     @property
     def status(self) -> np.ndarray:
         """(N,) int16 status codes (kernels ACTIVE, INLET, FIRST_OUTLET + j), as in 2-D."""
-        return self._status
+        return self._chain_order(self._status)
 
     @property
     def exit_time(self) -> np.ndarray:
-        return self._exit_time
+        return self._chain_order(self._exit_time)
 
     @property
     def exit_outlet(self) -> list[str | None]:
         """Per chain: the outlet it left through, "inlet", or None (still in the network)."""
         names: list[str | None] = [None, "inlet", *self.network.outlets]
-        return [names[int(s)] for s in self._status]
+        return [names[int(s)] for s in self.status]
 
     def outcome(self) -> Outcome:
         outs = self.network.outlets
         counts = np.bincount(self._status, minlength=FIRST_OUTLET + len(outs))
         times: dict[str, dict[str, float] | None] = {}
         for j, name in enumerate(outs):
-            t = self._exit_time[self._status == FIRST_OUTLET + j]
+            t = self._exit_time[self._status == FIRST_OUTLET + j]  # any order will do
             times[name] = (None if t.size == 0 else {"first": float(t.min()),
                                                      "mean": float(t.mean()),
                                                      "last": float(t.max())})

@@ -18,6 +18,8 @@ from swarmcli.core.kernels.tube_tables import (
     SEG_COLUMNS,
     SEG_LENGTH,
     SEG_RADIUS,
+    SEG_ZONE_HI,
+    SEG_ZONE_LO,
     Capsules,
     Discs,
     TubeCells,
@@ -38,7 +40,7 @@ def capsules(net: TubeNetwork) -> Capsules:
             length = float(np.linalg.norm(b - a))
             if length <= 0.0:
                 continue  # a repeated centre-line point
-            rows.append([*a, *((b - a) / length), length, t.radius_m])
+            rows.append([*a, *((b - a) / length), length, t.radius_m, 1.0, 0.0])  # no zone
             vessel.append(t.index)
     return Capsules(np.array(rows, dtype=np.float64).reshape(-1, SEG_COLUMNS),
                     np.array(vessel, dtype=np.int32))
@@ -142,7 +144,45 @@ def tube_tables(net: TubeNetwork, margin_m: float, cell_m: float | None = None) 
     grid = TubeCells(float(lo[0]), float(lo[1]), float(lo[2]), 1.0 / h, nx, ny, nz,
                      float(margin_m), ptr.astype(np.int32), segs.astype(np.int32), cap, fast,
                      lone)
-    return TubeTables(caps, grid, ends)
+    return TubeTables(Capsules(_zones(caps, ends, margin_m), caps.vessel), grid, ends)
+
+
+def _zones(caps: Capsules, ends: Discs, margin_m: float) -> np.ndarray:
+    """caps.rows with each capsule's zone (SEG_ZONE_LO, SEG_ZONE_HI): the longest stretch
+    of its axis whose points c are farther than r + r_k + margin from every other capsule k's
+    segment and than r + margin from every end disc, so that no point within the margin of
+    the capsule's cross-section at c lies in another capsule or beyond a disc. Sampled every
+    r / 8 along the axis, each sample held to that spacing more (the stretch between two
+    samples that pass passes)."""
+    rows = caps.rows.copy()
+    lo_all = rows[:, 0:3]
+    hi_all = lo_all + rows[:, 3:6] * rows[:, SEG_LENGTH, None]
+    box_lo = np.minimum(lo_all, hi_all) - rows[:, SEG_RADIUS, None]
+    box_hi = np.maximum(lo_all, hi_all) + rows[:, SEG_RADIUS, None]
+    for s, row in enumerate(caps.rows):
+        r, length = row[SEG_RADIUS], row[SEG_LENGTH]
+        step = r / 8.0
+        t = np.append(np.arange(0.0, length, step), length)
+        centres = row[0:3] + t[:, None] * row[3:6]
+        reach = r + margin_m + step
+        near = ((box_lo <= box_hi[s] + reach) & (box_hi >= box_lo[s] - reach)).all(axis=1)
+        near[s] = False
+        ok = np.ones(len(t), dtype=bool)
+        if near.any():
+            others = Capsules(caps.rows[near], caps.vessel[near])
+            d, _ = distances(centres, others)
+            ok &= (d > others.rows[:, SEG_RADIUS] + reach).all(axis=1)
+        for e, u, rad in zip(ends.centre, ends.outward, ends.radius, strict=True):
+            rel = centres - e
+            axial = rel @ u
+            radial = np.linalg.norm(rel - axial[:, None] * u, axis=1)
+            ok &= np.hypot(axial, np.maximum(radial - rad, 0.0)) > reach
+        if ok.any():  # the longest run of passing samples
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+            starts, stops = edges[::2], edges[1::2]
+            k = int(np.argmax(stops - starts))
+            rows[s, SEG_ZONE_LO], rows[s, SEG_ZONE_HI] = t[starts[k]], t[stops[k] - 1]
+    return rows
 
 
 def _near_discs(ends: Discs, lo: np.ndarray, h: float, n: tuple[int, int, int],

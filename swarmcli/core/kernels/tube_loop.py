@@ -13,6 +13,11 @@ component (Coulomb friction in the overdamped limit, as in 2-D: walls.reflect), 
 reversing. A step that crosses an end disc (the inlet's, an outlet's) leaves there. A step
 ends inside a capsule or where it began: no chain ever ends a step outside the lumen.
 
+Three paths, the same physics: a chain in its capsule's zone (tube_tables.SEG_ZONE_LO: no
+other capsule or disc within reach) moves by that capsule alone (zone_step); one in a cell
+that one capsule alone meets takes the cells' fast path (fast_step); every other step
+(junctions, bends, ends) blends and tests every capsule its cell lists (minor_step).
+
 Steps are checked at their ends: the straight path of a step no longer than the cells'
 margin between two points of the lumen can only graze a crease where two capsules meet, by
 at most (step length)^2 / radius. Same conventions as ``region``.
@@ -41,11 +46,7 @@ def capsule_d2(rows, s, x, y, z):
     ux = rows[s, 3]
     uy = rows[s, 4]
     uz = rows[s, 5]
-    t = rx * ux + ry * uy + rz * uz
-    if t < 0.0:
-        t = 0.0
-    elif t > rows[s, 6]:
-        t = rows[s, 6]
+    t = min(max(rx * ux + ry * uy + rz * uz, 0.0), rows[s, 6])
     px = rx - t * ux
     py = ry - t * uy
     pz = rz - t * uz
@@ -254,22 +255,44 @@ def minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells
 
 
 @njit(**INLINE)
-def fast_step(xyz, j, vx, vy, vz, dt, friction, cells, rows, speed):
+def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, ny, fast_sq,
+              fast, lone, home, rows, speed):
     """minor_step of the chain at xyz[j:j + 3] where one capsule alone meets its cell and no
     disc is near (tube_tables.TubeCells.fast) and the step ends in that capsule, or leaves it
     where no other capsule is within reach (lone): move it and return True; else move
-    nothing and return False (minor_step decides)."""
+    nothing and return False (minor_step decides). A chain in the zone of the capsule its
+    last fast step found (home[i], tube_tables.SEG_ZONE_LO) takes zone_step, without the
+    cells; home[i] is updated from the cells otherwise. The cells' scalars come hoisted out of
+    their tuple (ends: the grid's extent in cells as floats; nx, ny unsigned; fast_sq: the
+    margin squared), as minor_loop.fast_step takes the grid's: loads the loop need not
+    repeat."""
     j1 = j + np.uint64(1)
     j2 = j + np.uint64(2)
     x = xyz[j]
     y = xyz[j1]
     z = xyz[j2]
-    c = cell_of(x, y, z, cells)
-    if c < 0:
+    k = home[i]
+    if k >= 0:  # the capsule of the chain's last fast step: is the chain in its zone?
+        s = np.uint64(k)
+        rx = x - rows[s, 0]
+        ry = y - rows[s, 1]
+        rz = z - rows[s, 2]
+        t = rx * rows[s, 3] + ry * rows[s, 4] + rz * rows[s, 5]
+        if t >= rows[s, 8] and t <= rows[s, 9]:
+            return zone_step(xyz, j, j1, j2, x, y, z, vx, vy, vz, dt, friction, fast_sq, s,
+                             rows, speed)
+    fx = (x - x0) * inv_h
+    fy = (y - y0) * inv_h
+    fz = (z - z0) * inv_h
+    if not (fx >= 0.0 and fx < ends[0] and fy >= 0.0 and fy < ends[1]
+            and fz >= 0.0 and fz < ends[2]):
         return False
-    s = cells.fast[c]
-    if s < 0:
+    c = (np.uint64(np.int64(fz)) * ny + np.uint64(np.int64(fy))) * nx + np.uint64(np.int64(fx))
+    k = fast[c]
+    home[i] = k
+    if k < 0:
         return False
+    s = np.uint64(k)
     d2, _ = capsule_d2(rows, s, x, y, z)
     r2 = rows[s, 7] * rows[s, 7]
     f = 1.0 - d2 / r2
@@ -279,14 +302,14 @@ def fast_step(xyz, j, vx, vy, vz, dt, friction, cells, rows, speed):
     dx = (a * rows[s, 3] + vx) * dt
     dy = (a * rows[s, 4] + vy) * dt
     dz = (a * rows[s, 5] + vz) * dt
-    if not dx * dx + dy * dy + dz * dz <= cells.margin * cells.margin:
+    if not dx * dx + dy * dy + dz * dz <= fast_sq:
         return False
     qx = x + dx
     qy = y + dy
     qz = z + dz
     q2, tq = capsule_d2(rows, s, qx, qy, qz)
     if not q2 <= r2:
-        if cells.lone[c] == 0:
+        if lone[c] == 0:
             return False
         # capsule s is the only one within reach: the step left the lumen through its wall
         qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
@@ -296,13 +319,43 @@ def fast_step(xyz, j, vx, vy, vz, dt, friction, cells, rows, speed):
     return True
 
 
+@njit(**INLINE)
+def zone_step(xyz, j, j1, j2, x, y, z, vx, vy, vz, dt, friction, fast_sq, s, rows, speed):
+    """fast_step of a chain in the zone of capsule s, where s alone is within reach: its
+    flow, and its wall if the step leaves it (no other test); False: a step longer than the
+    margin, or a chain outside s (rounding), for minor_step."""
+    d2, _ = capsule_d2(rows, s, x, y, z)
+    r2 = rows[s, 7] * rows[s, 7]
+    f = 1.0 - d2 / r2
+    if not f > 0.0:
+        return False
+    a = 2.0 * speed[s] * f
+    dx = (a * rows[s, 3] + vx) * dt
+    dy = (a * rows[s, 4] + vy) * dt
+    dz = (a * rows[s, 5] + vz) * dt
+    if not dx * dx + dy * dy + dz * dz <= fast_sq:
+        return False
+    qx = x + dx
+    qy = y + dy
+    qz = z + dz
+    q2, tq = capsule_d2(rows, s, qx, qy, qz)
+    if not q2 <= r2:
+        qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
+    xyz[j] = qx
+    xyz[j1] = qy
+    xyz[j2] = qz
+    return True
+
+
 @njit(**KERNEL)
-def advance_tubes(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, friction, cells,
-                  rows, discs, speed, kicks, part, parts):
+def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_steps, friction,
+                  cells, rows, discs, speed, kicks, part, parts):
     """Advance every active chain of part ``part`` of ``parts`` by n_steps minor steps of dt
     from time t0: ``minor_loop.advance`` in 3-D.
 
-    pos (N, 3) m, status (N,) int16 and exit_time (N,) s are updated in place; chain i
+    pos (N, 3) m, status (N,) int16, exit_time (N,) s and home (N,) int32 (a hint: the
+    capsule of chain i's last fast step, -1 none; any value in -1 .. S - 1 gives the same
+    steps) are updated in place; chain i
     belongs to trial i // per_trial and moves with the flow plus drift[trial] (m/s,
     (trials, 3)) plus kicks[k, i] (m/s, (n_steps, N, 3); shape (0, 0, 3): none). cells,
     discs: tube_tables.TubeCells and Discs; rows: Capsules.rows; speed: (S,) m/s, each
@@ -318,6 +371,16 @@ def advance_tubes(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, fri
     blocks = (chunks + BLOCK - 1) // BLOCK
     stride = _coprime_stride(blocks)
     total = blocks * BLOCK
+    x0 = cells.x0
+    y0 = cells.y0
+    z0 = cells.z0
+    inv_h = cells.inv_h
+    ends = (float(cells.nx), float(cells.ny), float(cells.nz))
+    nx = np.uint64(cells.nx)
+    ny = np.uint64(cells.ny)
+    fast_sq = cells.margin * cells.margin
+    fast = cells.fast
+    lone = cells.lone
     for b in range(part * total // parts, (part + 1) * total // parts):
         chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
         if chunk >= chunks:
@@ -340,8 +403,8 @@ def advance_tubes(pos, status, exit_time, drift, per_trial, t0, dt, n_steps, fri
                     vx += kicks[k, i, 0]
                     vy += kicks[k, i, 1]
                     vz += kicks[k, i, 2]
-                if fast_step(xyz, i * np.uint64(3), vx, vy, vz, dt, friction, cells, rows,
-                             speed):
+                if fast_step(xyz, i, i * np.uint64(3), vx, vy, vz, dt, friction, x0, y0, z0,
+                             inv_h, ends, nx, ny, fast_sq, fast, lone, home, rows, speed):
                     continue
                 minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells,
                            rows, discs, speed)

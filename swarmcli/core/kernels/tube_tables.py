@@ -21,14 +21,19 @@ SEG_X, SEG_Y, SEG_Z = 0, 1, 2  # m: the segment's start
 SEG_UX, SEG_UY, SEG_UZ = 3, 4, 5  # its unit axis, start to end
 SEG_LENGTH = 6  # m
 SEG_RADIUS = 7  # m
-SEG_COLUMNS = 8
+# The capsule's zone: the stretch of its axis, lo to hi (m from its start; lo > hi: none),
+# where no other capsule and no end disc comes within the margin of any point of the capsule
+# (tube_loop.fast_step moves a chain there by this capsule alone, without the cells)
+SEG_ZONE_LO = 8
+SEG_ZONE_HI = 9
+SEG_COLUMNS = 10
 
 
 class Capsules(NamedTuple):
     """The lumen's capsules, one per centre-line segment, packed one row each (a chain's
     step reads one row: one cache line)."""
 
-    rows: np.ndarray  # (S, SEG_COLUMNS) float64: start, unit axis, length, radius (SEG_*)
+    rows: np.ndarray  # (S, SEG_COLUMNS) float64: start, unit axis, length, radius, zone
     vessel: np.ndarray  # (S,) int32: the vessel (network order) the segment belongs to
 
 
