@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -252,3 +253,21 @@ def test_bad_input_is_refused_in_one_line():
     trial = TubeTrial(Params(particles=5, gradient_limit_T_per_m=0.1), net)
     trial.major_step((1.0, 0.0, 0.0))
     assert trial.clipped_steps == 1
+
+
+def test_a_large_trial_sorted_by_cell_steps_each_chain_as_a_small_one():
+    net = load_any("tree5-3d")
+    n = 20_000  # above SORT_MIN_PARTICLES: the trial reorders its slots by cell
+    p = Params(particles=n, duration_s=100, seed=4, gradient_limit_T_per_m=1.0)
+    big = TubeTrial(p, net)
+    start = big.positions.copy()
+    halves = [TubeTrial(replace(p, particles=n // 2), net,
+                        positions=start[k * n // 2:(k + 1) * n // 2]) for k in (0, 1)]
+    for k in range(12):
+        g = (0.6 * math.cos(k), 0.6 * math.sin(k), 0.3)
+        for t in (big, *halves):
+            t.major_step(g)
+    assert big._perm is not None
+    both = np.concatenate([h.positions for h in halves])
+    assert np.array_equal(big.positions, both)
+    assert np.array_equal(big.status, np.concatenate([h.status for h in halves]))
