@@ -184,12 +184,12 @@ class Trial:
     a file), with its ``max_current_A``, ``coil_tau_s`` and ``rig_target``.
     """
 
-    network: str = "tree5"
+    network: str | None = None  # None: tree5, or the flow field file's own network
     input: str = "none"
     start: str = "clump"
-    goal: str | None = None
-    flow_model: str = "navier-stokes"
-    flow_field: str | None = None
+    goal: str | None = None  # None: the network's own goal
+    flow_model: str | None = None  # None: navier-stokes (or the flow field file)
+    flow_field: str | None = None  # a field file (swarm flow solve -o, flow import)
     options: Mapping[str, Option] = field(default_factory=dict)
     rig: str | None = None
     max_current_A: float | None = None
@@ -207,14 +207,11 @@ class Trial:
         from swarmcli.core.engine.backend import check_backend
         from swarmcli.session.coils import trial_rig
 
-        values: dict[str, Option] = {"network": self.network, "input": self.input,
-                                     "start": self.start, "flow-model": self.flow_model}
-        if self.goal is not None:
-            values["goal"] = self.goal
-        if self.flow_field is not None:
-            values["flow-field"] = self.flow_field
-            if self.network == "tree5":  # the field file's own network
-                del values["network"]
+        values: dict[str, Option] = {"input": self.input, "start": self.start}
+        for key, value in (("network", self.network), ("goal", self.goal),
+                           ("flow-model", self.flow_model), ("flow-field", self.flow_field)):
+            if value is not None:
+                values[key] = value
         settings = _resolve({**values, **_option_keys(self.options)})
         settings = replace(settings, backend=check_backend(self.backend))
         rig = trial_rig(self.rig, self.max_current_A, self.coil_tau_s, self.rig_target,
@@ -224,8 +221,13 @@ class Trial:
     def labels(self) -> dict[str, Option]:
         """The trial's choices as one flat row (its options under the command line's keys):
         the columns that describe it in ``run_many``'s table."""
-        row: dict[str, Option] = {"network": self.network, "input": self.input,
-                                  "start": self.start, "flow_model": self.flow_model}
+        row: dict[str, Option] = {"network": self.network or "tree5", "input": self.input,
+                                  "start": self.start,
+                                  "flow_model": self.flow_model or "navier-stokes"}
+        if self.flow_field is not None:
+            row["flow_model"] = self.flow_model or "(the flow field's)"
+            if self.network is None:
+                row["network"] = "(the flow field's)"
         for key, value in (("goal", self.goal), ("flow_field", self.flow_field),
                            ("rig", self.rig)):
             if value is not None:

@@ -206,6 +206,14 @@ def test_a_flow_is_solved_once_and_loaded_from_a_file(tmp_path):
     assert cli.exit_code == 0, cli.output
     again = sw.load_flow(out)
     np.testing.assert_allclose(again.velocity, flow.velocity, atol=1e-12)
+    # a trial on the field file runs on it (its own network), as steer --flow-field does
+    on_file = sw.run(sw.Trial(flow_field=str(out), options={"particles": 30, "seed": 1}))
+    cli = CliRunner().invoke(app, ["steer", "--headless", "--json", "--no-log",
+                                   "--flow-field", str(out), "--particles", "30",
+                                   "--seed", "1"])
+    assert cli.exit_code == 0, cli.output
+    assert on_file.outlets == json.loads(cli.stdout)["outlets"]
+    assert sw.Trial(flow_field=str(out)).labels()["flow_model"] == "(the flow field's)"
     with pytest.raises(ParameterError, match="option 'viscosty'"):
         sw.solve_flow(options={"viscosty": 1})
 
