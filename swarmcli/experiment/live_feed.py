@@ -19,6 +19,7 @@ its time says so.
 from __future__ import annotations
 
 import itertools
+import os
 import threading
 import time
 from collections.abc import Iterator
@@ -39,6 +40,8 @@ from swarmcli.experiment.live import (
     status_line,
 )
 from swarmcli.session.camera import TrackedFrame
+
+WORKER_NICE = 10  # the camera's process runs this much nicer than the session's
 
 
 class LiveFeed:
@@ -178,6 +181,10 @@ def _serve(conn: Any, spec: CameraSpec) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:  # the real-time loop first: where both want a core, the camera waits (its decoder too)
+        os.nice(WORKER_NICE)
+    except (AttributeError, OSError):
+        pass
     try:
         frames = probe(spec)
         images = frames.frames() if spec.kind == "file" else _ffmpeg_frames(spec, frames)
