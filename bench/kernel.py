@@ -15,8 +15,15 @@ Two workloads: "steering" (particles spread over the network, a 500 mT/m gradien
 direction turns 90 degrees per second) and "pinned" (the same after 2 s of a fixed gradient,
 so that most particles press against a wall, the costly case).
 
+Beside each 2-D measurement, the same workload in 3-D (issue 33): chains spread over the
+lumen of tree5-3d (tree5 bent out of plane, core.engine.tubes), under the same gradient in
+the x-y plane, with gravity and buoyancy along -z (so chains also sink onto the lower walls),
+in the same process; ``cost_3d_over_2d`` is the 2-D rate over the 3-D one (the goal: at most
+2). --no-matlab leaves the MATLAB-style baselines out (they take most of the run).
+
     python bench/kernel.py                 # N = 500, 1e4, 1e5, 1e6
     python bench/kernel.py --json --sizes 500,100000
+    python bench/kernel.py --sizes 500,100000 --no-matlab
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 
 import numba
@@ -33,10 +41,13 @@ from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import cKDTree
 
 from swarmcli.core.engine.simulation import Simulation
+from swarmcli.core.engine.tubes import TubeTrial
 from swarmcli.core.flow.field import analytic_flow, sample_bilinear
 from swarmcli.core.grid.raster import rasterise
+from swarmcli.core.grid.tubes import capsules, contains
 from swarmcli.core.kernels import minor_loop as kernels
 from swarmcli.core.model.params import Params
+from swarmcli.core.network.tubes import load_any
 from swarmcli.core.network.vessels import load_network
 
 FLOW = 0.005  # m/s: Table 1's default; --flow 0.02 for the paper's Figure 8 setting
@@ -83,6 +94,43 @@ def time_swarm(raster, flow, positions, seconds, pinned):
         if sim.active < 0.5 * len(positions):  # refill: keep the swarm size near N
             sim = make_sim(raster, flow, positions.copy())
     return steps / spent, sim
+
+
+def spread_3d(net, n, rng):
+    """n points uniformly over the lumen of a 3-D network."""
+    caps = capsules(net)
+    lo, hi = net.bounds_m()[:, 0], net.bounds_m()[:, 1]
+    out = np.zeros((0, 3))
+    while len(out) < n:
+        pts = rng.uniform(lo, hi, (20 * n + 64, 3))
+        out = np.concatenate([out, pts[contains(pts, caps)]])
+    return out[:n]
+
+
+def make_trial(net, flow_m_per_s, positions):
+    params = Params(particles=len(positions), flow_m_per_s=flow_m_per_s,
+                    gradient_limit_T_per_m=LIMIT, duration_s=86_400)
+    return TubeTrial(params, net, positions=positions)
+
+
+def time_tubes(net, flow_m_per_s, positions, seconds, pinned):
+    """Particle-steps per second of TubeTrial.major_step in 3-D, the gradients of
+    time_swarm with no vertical component."""
+    trial = make_trial(net, flow_m_per_s, positions.copy())
+    if pinned:
+        for _ in range(40):
+            trial.major_step((0.3, 0.4, 0.0))
+    steps, spent = 0, 0.0
+    while spent < seconds:
+        active = trial.active
+        g = (0.3, 0.4) if pinned else gradient_at(trial.time_s)
+        t0 = time.perf_counter()
+        trial.major_step((g[0], g[1], 0.0))
+        spent += time.perf_counter() - t0
+        steps += active * trial.params.minor_steps
+        if trial.active < 0.5 * len(positions):
+            trial = make_trial(net, flow_m_per_s, positions.copy())
+    return steps / spent
 
 
 class MatlabStyle:
@@ -165,35 +213,51 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=2.0, help="timed seconds per measurement")
     ap.add_argument("--flow", type=float, default=FLOW, help="inlet centre-line speed, m/s")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-matlab", action="store_true",
+                    help="leave out the MATLAB-style baselines (2-D against 3-D only)")
     args = ap.parse_args()
     sizes = [int(float(s)) for s in args.sizes.split(",")]
     raster = rasterise(load_network("tree5"))
     flow = analytic_flow(raster, "poiseuille", args.flow)
+    net3 = load_any("tree5-3d")
     rng = np.random.default_rng(0)
     make_sim(raster, flow, spread(raster, 10, rng)).major_step((0.1, 0.1))  # compile / load
+    make_trial(net3, args.flow, spread_3d(net3, 10, rng)).major_step((0.1, 0.1, 0.0))
+    load_before = os.getloadavg()
     rows = []
     for n in sizes:
         positions = spread(raster, n, rng)
+        positions_3d = spread_3d(net3, n, rng)
         for workload in ("steering", "pinned"):
             pinned = workload == "pinned"
             ours, sim = time_swarm(raster, flow, positions, args.seconds, pinned)
-            linear = time_baseline(raster, flow, positions, args.seconds, rng, pinned, sim,
-                                   "linear")
-            nearest = time_baseline(raster, flow, positions, args.seconds, rng, pinned, sim,
-                                    "nearest")
-            rows.append({"particles": n, "workload": workload, "swarm_steps_per_s": ours,
-                         "matlab_style_steps_per_s": linear, "ratio": ours / linear,
-                         "nearest_lookup_steps_per_s": nearest,
-                         "ratio_to_nearest_lookup": ours / nearest})
+            ours_3d = time_tubes(net3, args.flow, positions_3d, args.seconds, pinned)
+            row = {"particles": n, "workload": workload, "swarm_steps_per_s": ours,
+                   "swarm_3d_steps_per_s": ours_3d, "cost_3d_over_2d": ours / ours_3d}
+            line = (f"N={n:>8} {workload:>8}: swarm {ours:9.3g} particle-steps/s | 3-D "
+                    f"{ours_3d:9.3g} (a 3-D step costs {ours / ours_3d:4.2f} 2-D ones)")
+            if not args.no_matlab:
+                linear = time_baseline(raster, flow, positions, args.seconds, rng, pinned, sim,
+                                       "linear")
+                nearest = time_baseline(raster, flow, positions, args.seconds, rng, pinned,
+                                        sim, "nearest")
+                row.update({"matlab_style_steps_per_s": linear, "ratio": ours / linear,
+                            "nearest_lookup_steps_per_s": nearest,
+                            "ratio_to_nearest_lookup": ours / nearest})
+                line += (f" | MATLAB-style {linear:9.3g} (ratio {ours / linear:6.0f}) | "
+                         f"nearest-sample variant {nearest:9.3g} (ratio "
+                         f"{ours / nearest:5.0f})")
+            rows.append(row)
             if not args.json:
-                print(f"N={n:>8} {workload:>8}: swarm {ours:9.3g} particle-steps/s | "
-                      f"MATLAB-style {linear:9.3g} (ratio {ours / linear:6.0f}) | "
-                      f"nearest-sample variant {nearest:9.3g} (ratio {ours / nearest:5.0f})",
-                      flush=True)
+                print(line, flush=True)
+    load = {"before": load_before, "after": os.getloadavg()}
     if args.json:
-        print(json.dumps({"network": "tree5", "flow_m_per_s": args.flow,
-                          "gradient_mT_per_m": LIMIT * 1e3, "threads": numba.get_num_threads(),
-                          "lookup_points": LOOKUP_POINTS, "results": rows}, indent=2))
+        print(json.dumps({"network": "tree5", "network_3d": "tree5-3d",
+                          "flow_m_per_s": args.flow, "gradient_mT_per_m": LIMIT * 1e3,
+                          "threads": numba.get_num_threads(), "lookup_points": LOOKUP_POINTS,
+                          "load_average_1_5_15_min": load, "results": rows}, indent=2))
+    else:
+        print(f"load average (1, 5, 15 min): before {load_before}, after {load['after']}")
 
 
 if __name__ == "__main__":

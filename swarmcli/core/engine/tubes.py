@@ -129,9 +129,18 @@ class TubeTrial:
                                  f"{', '.join(network.outlets)}")
         self.field = field or tube_field(network, params.flow_m_per_s, params.viscosity_Pa_s,
                                          params.fluid_density_kg_m3)
-        margin = MAX_STEP_FRACTION * 2.0 * min(t.radius_m for t in network.tubes)
-        _check_step_length(params, self.field, margin)
-        t = tube_tables(network, margin)
+        allowed = MAX_STEP_FRACTION * 2.0 * min(t.radius_m for t in network.tubes)
+        step = longest_step_m(params, self.field)
+        if step > allowed:
+            raise ParameterError(
+                f"dt = {params.dt_s * 1e3:g} ms moves a chain up to {step * 1e3:.3g} mm per "
+                f"minor step at this flow and gradient limit; allowed: at most "
+                f"{allowed * 1e3:g} mm (a quarter of the narrowest lumen's diameter): lower "
+                "dt, flow or gradient-limit")
+        # The cells list what a step of up to twice the longest drift-and-flow step can
+        # reach: tight lists, wide fast zones; a longer step (a Brownian kick) takes the
+        # general path over every capsule.
+        t = tube_tables(network, min(allowed, max(2.0 * step, 1e-9)))
         self.tables = TubeTables(Capsules(readonly(t.capsules.rows), readonly(t.capsules.vessel)),
                                  _canonical_cells(t.cells),
                                  Discs(*(readonly(a) for a in t.discs)))
@@ -310,16 +319,11 @@ def _canonical_cells(c: TubeCells) -> TubeCells:
                      readonly(c.cap), readonly(c.fast), readonly(c.lone))
 
 
-def _check_step_length(params: Params, field: TubeField, margin: float) -> None:
-    """The longest minor step (flow at the pulse's peak, drift at the gradient limit, sinking)
-    must stay within the cells' margin: a quarter of the narrowest lumen's diameter."""
+def longest_step_m(params: Params, field: TubeField) -> float:
+    """The longest minor step without Brownian kicks (m): the flow at the pulse's peak plus
+    the drift at the gradient limit in any direction, sinking included."""
     d = params.derived
     force = d.force_per_gradient_N_per_T_per_m * params.gradient_limit_T_per_m
     drift = (force + abs(submerged_weight_N(params))) / min(d.drag_coefficient_N_s_per_m,
                                                           d.drag_across_N_s_per_m)
-    step = (field.max_speed_m_per_s * (1.0 + params.pulse_amplitude) + drift) * params.dt_s
-    if step > margin:
-        raise ParameterError(
-            f"dt = {params.dt_s * 1e3:g} ms moves a chain up to {step * 1e3:.3g} mm per minor "
-            f"step at this flow and gradient limit; allowed: at most {margin * 1e3:g} mm (a "
-            "quarter of the narrowest lumen's diameter): lower dt, flow or gradient-limit")
+    return (field.max_speed_m_per_s * (1.0 + params.pulse_amplitude) + drift) * params.dt_s

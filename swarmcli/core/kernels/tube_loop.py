@@ -279,8 +279,8 @@ def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, 
         rz = z - rows[s, 2]
         t = rx * rows[s, 3] + ry * rows[s, 4] + rz * rows[s, 5]
         if t >= rows[s, 8] and t <= rows[s, 9]:
-            return zone_step(xyz, j, j1, j2, x, y, z, vx, vy, vz, dt, friction, fast_sq, s,
-                             rows, speed)
+            return zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction,
+                             fast_sq, s, rows, speed)
     fx = (x - x0) * inv_h
     fy = (y - y0) * inv_h
     fz = (z - z0) * inv_h
@@ -320,25 +320,39 @@ def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, 
 
 
 @njit(**INLINE)
-def zone_step(xyz, j, j1, j2, x, y, z, vx, vy, vz, dt, friction, fast_sq, s, rows, speed):
+def zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, fast_sq, s,
+              rows, speed):
     """fast_step of a chain in the zone of capsule s, where s alone is within reach: its
     flow, and its wall if the step leaves it (no other test); False: a step longer than the
-    margin, or a chain outside s (rounding), for minor_step."""
-    d2, _ = capsule_d2(rows, s, x, y, z)
+    margin, or a chain outside s (rounding), for minor_step. (rx, ry, rz): the chain from
+    the segment's start; t: along its axis, within the zone (so within the segment)."""
+    ux = rows[s, 3]
+    uy = rows[s, 4]
+    uz = rows[s, 5]
+    px = rx - t * ux
+    py = ry - t * uy
+    pz = rz - t * uz
+    d2 = px * px + py * py + pz * pz
     r2 = rows[s, 7] * rows[s, 7]
     f = 1.0 - d2 / r2
     if not f > 0.0:
         return False
     a = 2.0 * speed[s] * f
-    dx = (a * rows[s, 3] + vx) * dt
-    dy = (a * rows[s, 4] + vy) * dt
-    dz = (a * rows[s, 5] + vz) * dt
+    dx = (a * ux + vx) * dt
+    dy = (a * uy + vy) * dt
+    dz = (a * uz + vz) * dt
     if not dx * dx + dy * dy + dz * dz <= fast_sq:
         return False
     qx = x + dx
     qy = y + dy
     qz = z + dz
-    q2, tq = capsule_d2(rows, s, qx, qy, qz)
+    # the end against the segment, from the start's (its ends are beyond the zone's reach
+    # but for a dead end's: clamped)
+    tq = min(max(t + dx * ux + dy * uy + dz * uz, 0.0), rows[s, 6])
+    ex = rx + dx - tq * ux
+    ey = ry + dy - tq * uy
+    ez = rz + dz - tq * uz
+    q2 = ex * ex + ey * ey + ez * ez
     if not q2 <= r2:
         qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
     xyz[j] = qx
