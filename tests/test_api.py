@@ -23,6 +23,10 @@ SMALL = {"particles": 150, "seed": 4}
 
 
 def test_the_names_of_all_are_the_api_and_load_lazily():
+    import swarmcli.api
+
+    # the package lists the API's names itself (to load them lazily): the same names
+    assert set(sw.__all__) == {*swarmcli.api.__all__, "__version__"}
     assert set(sw.__all__) <= set(dir(sw))
     for name in sw.__all__:
         assert getattr(sw, name) is not None
