@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from swarmcli.errors import ParameterError
+from swarmcli.study.runner import ParticipantRun
 
 MAX_PARTICIPANTS = 1000
 STREAM = 0x53494D  # the simulated cohort's random stream
@@ -60,26 +61,49 @@ def drawn_input(population: dict[str, dict[str, float]], seed: int, number: int)
     return "autopilot:operator:" + ",".join(f"{k}={x:.4g}" for k, x in values.items())
 
 
-def simulate(study: str | Path, participants: int, *, population: Path | None = None,
-             seed: int = 1, prefix: str = "S",
+def simulate(study: str | Path, participants: int, *,
+             population: Path | dict[str, dict[str, float]] | None = None,
+             seed: int = 1, prefix: str = "S", people_seed: int | None = None,
              say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
     """Run ``participants`` simulated participants (IDs PREFIX001, ...) through the study;
-    those already complete are left as they are (a run stopped half way goes on)."""
-    from swarmcli.study.runner import run_participant
+    those already complete are left as they are (a run stopped half way goes on).
+    ``population``: an operator-fit.json (``read_population``), its population as read, or
+    None (the built-in population, drawn from the protocol's seed as ``swarm study run
+    --headless`` draws it, or from ``people_seed``: other people, the same trials)."""
 
     if not 1 <= participants <= MAX_PARTICIPANTS:
         raise ParameterError(f"--participants {participants}: allowed: 1 to "
                              f"{MAX_PARTICIPANTS}")
     if not (prefix.isalpha() and prefix.isascii() and 1 <= len(prefix) <= 8):
         raise ParameterError(f"--prefix {prefix!r}: allowed: 1 to 8 letters")
-    pop = read_population(population) if population is not None else None
+    pop = read_population(population) if isinstance(population, Path) else population
     done = []
     for number in range(1, participants + 1):
         ident = f"{prefix}{number:03d}"
         spec = drawn_input(pop, seed, number) if pop is not None else None
-        report = run_participant(study, ident, headless=True, input_spec=spec, say=say)
+        report = _Simulated(study, ident, headless=True, input_spec=spec, say=say,
+                            people_seed=people_seed).run()
         done.append({"participant": ident, "input": spec or "the built-in population",
                      "trials": len(report.rows), "finished": report.finished})
         say(f"swarm study simulate: {number}/{participants} participants ({ident}: "
             f"{len(report.rows)} trials run)")
     return done
+
+
+
+class _Simulated(ParticipantRun):
+    """A simulated participant whose built-in operator is drawn from ``people_seed`` (None:
+    from the protocol's seed, as ParticipantRun draws it), learning as it does."""
+
+    def __init__(self, *args: Any, people_seed: int | None = None, **kw: Any):
+        super().__init__(*args, **kw)
+        self.people_seed = people_seed
+
+    def _operator(self) -> str:
+        if self.people_seed is None:
+            return super()._operator()
+        from swarmcli.device.autopilot import operator_spec
+        from swarmcli.device.operator import participant_settings
+
+        drawn = participant_settings(self.people_seed, self.number + 1)
+        return "autopilot:" + operator_spec({**drawn, "experience": str(len(self.rows))})

@@ -1092,4 +1092,23 @@ def _cases_study() -> list[Case]:
                  ("--population", "text.mp4"), ("--population", "fifo.csv")):
         out.append(Case(("study", "simulate", "existing-dir", *args)))
     out.append(Case(("study", "simulate", "nosuch")))
+    # simulated studies for the power (--repeats, several sizes): checked before any folder
+    for args in (("--participants", "4,x"), ("--participants", "4,1"), ("--repeats", "0"),
+                 ("--repeats", "-1"), ("--participants", "4,6", "--repeats", "100000"),
+                 ("--participants", "8", "--workers", "2"), ("--participants", "8", "--out",
+                                                              "x"),
+                 ("--participants", "8", "--force"), ("--participants", "4,6", "--dask",
+                                                      "remote"),
+                 ("--participants", "4,6", "--scheduler", "nohost"),
+                 ("--participants", "4,6", "--workers", "0"),
+                 ("--participants", "4,6", "--dask", "local", "--scheduler", "tcp://h:1"),
+                 ("--participants", "4,6", "--prefix", "P"),
+                 ("--participants", "4,6", "--out", "existing.csv"),
+                 ("--participants", "4,6", "--out", "fifo.csv"), ("--seed", "-1")):
+        out.append(Case(("study", "simulate", "existing-dir", *args)))
+    out.append(Case(("study", "simulate", "nosuch", "--participants", "4,6", "--repeats", "2")))
+    for args in (("--effect", "a vs b: 1 pp", "--workers", "2"),
+                 ("--effect", "a vs b: 1 pp", "--dask", "local"), ("--effect", "a vs b"),
+                 ("--effect", "a vs b: 1 pp", "--seed", "x")):
+        out.append(Case(("study", "power", "existing-dir", *args)))
     return out
