@@ -44,7 +44,7 @@ from swarmcli.core.engine.simulation import Simulation
 from swarmcli.core.engine.tubes import TubeTrial
 from swarmcli.core.flow.field import analytic_flow, sample_bilinear
 from swarmcli.core.grid.raster import rasterise
-from swarmcli.core.grid.tubes import capsules, contains
+from swarmcli.core.grid.tubes import capsules, discs, in_network
 from swarmcli.core.kernels import minor_loop as kernels
 from swarmcli.core.model.params import Params
 from swarmcli.core.network.tubes import load_any
@@ -98,12 +98,12 @@ def time_swarm(raster, flow, positions, seconds, pinned):
 
 def spread_3d(net, n, rng):
     """n points uniformly over the lumen of a 3-D network."""
-    caps = capsules(net)
+    caps, ends = capsules(net), discs(net)
     lo, hi = net.bounds_m()[:, 0], net.bounds_m()[:, 1]
     out = np.zeros((0, 3))
     while len(out) < n:
         pts = rng.uniform(lo, hi, (20 * n + 64, 3))
-        out = np.concatenate([out, pts[contains(pts, caps)]])
+        out = np.concatenate([out, pts[in_network(pts, caps, ends)]])
     return out[:n]
 
 

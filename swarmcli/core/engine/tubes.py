@@ -35,7 +35,7 @@ import numpy as np
 from swarmcli.core.engine.simulation import BROWNIAN_STREAM, Outcome, Pulse
 from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES
 from swarmcli.core.flow.tube_field import TubeField, tube_field
-from swarmcli.core.grid.tubes import contains, tube_tables
+from swarmcli.core.grid.tubes import in_network, tube_tables
 from swarmcli.core.kernels import tube_loop
 from swarmcli.core.kernels.region import (
     ACTIVE,
@@ -161,10 +161,10 @@ class TubeTrial:
         self._perm: np.ndarray | None = None  # slot s holds chain _perm[s] (None: chain s)
 
     def _start(self, positions: np.ndarray | None) -> np.ndarray:
-        p, caps = self.params, self.tables.capsules
+        p, caps, ends = self.params, self.tables.capsules, self.tables.discs
         if positions is not None:
             chains = np.array(positions, dtype=np.float64).reshape(-1, 3)
-            if len(chains) != p.particles or not contains(chains, caps).all():
+            if len(chains) != p.particles or not in_network(chains, caps, ends).all():
                 raise ParameterError(f"{len(chains)} given start positions; allowed: exactly "
                                      f"particles = {p.particles} positions, all in the lumen")
             return chains
@@ -181,7 +181,7 @@ class TubeTrial:
                 break
             batch = max(64, 2 * (p.particles - len(out)))
             pts = centre + rng.uniform(-START_SIZE_M / 2, START_SIZE_M / 2, (batch, 3))
-            out = np.concatenate([out, pts[contains(pts, caps)]])
+            out = np.concatenate([out, pts[in_network(pts, caps, ends)]])
         if len(out) < p.particles:
             raise ParameterError("the start cube holds too little of the inlet vessel")
         return out[:p.particles]

@@ -84,6 +84,19 @@ def contains(points: np.ndarray, caps: Capsules, chunk: int = 4096) -> np.ndarra
     return out
 
 
+def in_network(points: np.ndarray, caps: Capsules, ends: Discs) -> np.ndarray:
+    """(n,) bool: which points lie in the lumen and not beyond an end disc (in the round end
+    of an inlet's or outlet's capsule, which a chain leaves through the disc)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = contains(pts, caps)
+    for e, u, rad in zip(ends.centre, ends.outward, ends.radius, strict=True):
+        rel = pts - e
+        axial = rel @ u
+        radial = np.linalg.norm(rel - axial[:, None] * u, axis=1)
+        out &= ~((axial > 0.0) & (radial <= rad))
+    return out
+
+
 def tube_tables(net: TubeNetwork, margin_m: float, cell_m: float | None = None) -> TubeTables:
     """The kernels' tables of a network for steps of at most ``margin_m``: cells of
     ``cell_m`` (default: half the narrowest radius), each listing every capsule that comes

@@ -278,9 +278,10 @@ def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, 
         ry = y - rows[s, 1]
         rz = z - rows[s, 2]
         t = rx * rows[s, 3] + ry * rows[s, 4] + rz * rows[s, 5]
-        if t >= rows[s, 8] and t <= rows[s, 9]:
-            return zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction,
-                             fast_sq, s, rows, speed)
+        if t >= rows[s, 8] and t <= rows[s, 9] and zone_step(
+                xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, fast_sq, s,
+                rows, speed):
+            return True
     fx = (x - x0) * inv_h
     fy = (y - y0) * inv_h
     fz = (z - z0) * inv_h

@@ -246,6 +246,8 @@ def test_bad_input_is_refused_in_one_line():
         TubeTrial(Params(dt_s=0.05, flow_m_per_s=0.01, minor_steps=1), net)
     with pytest.raises(ParameterError, match="all in the lumen"):
         TubeTrial(Params(particles=1), net, positions=[[0.0, 0.0, 0.6e-3]])
+    with pytest.raises(ParameterError, match="all in the lumen"):  # in the inlet's round end
+        TubeTrial(Params(particles=1), net, positions=[[-0.2e-3, 0.0, 0.0]])
     with pytest.raises(ParameterError, match="allowed: clump"):
         TubeTrial(Params(particles=1), net, start="split")
     with pytest.raises(ParameterError, match="is not an outlet"):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from swarmcli.core.engine.tubes import TubeTrial
-from swarmcli.core.grid.tubes import contains, distances
+from swarmcli.core.grid.tubes import distances, in_network
 from swarmcli.core.kernels.region import ACTIVE, FIRST_OUTLET, INLET
 from swarmcli.core.kernels.tube_tables import SEG_RADIUS
 from swarmcli.core.model.params import Params
@@ -43,7 +43,8 @@ def spread(trial: TubeTrial, n: int, rng) -> np.ndarray:
     out = np.zeros((0, 3))
     while len(out) < n:
         pts = rng.uniform(lo, hi, (20 * n, 3))
-        out = np.concatenate([out, pts[contains(pts, trial.tables.capsules)]])
+        out = np.concatenate([out, pts[in_network(pts, trial.tables.capsules,
+                                                  trial.tables.discs)]])
     return out[:n]
 
 
@@ -66,6 +67,7 @@ def test_a_million_steps_into_bends_and_junctions_leave_no_chain_outside(network
         active = trial.status == ACTIVE
         d, _ = distances(trial.positions[active], caps)
         assert (d <= caps.rows[:, SEG_RADIUS]).any(axis=1).all(), f"major step {k}"
+        assert in_network(trial.positions[active], caps, discs).all()  # none past a disc
         longest = max(longest, float(np.linalg.norm(trial.positions[active] - before[active],
                                                     axis=1).max(initial=0.0)) / minors)
     left = trial.status != ACTIVE
