@@ -6,11 +6,11 @@ drift (magnetic, gravity and buoyancy: the engine's sum, engine.tubes) and Brown
 capsules of ``tube_tables`` and the flow is ``flow.tube_field``'s: each capsule's Poiseuille
 profile, blended where capsules overlap by the weights (1 - d^2 / r^2)^2.
 
-A step that ends outside every capsule is reflected off the wall of the capsule whose surface
-is nearest its end: the step's component along that wall's normal (the radial direction
-there) is mirrored at the wall, its tangential component loses friction x the normal
-component (Coulomb friction in the overdamped limit, as in 2-D: walls.reflect), never
-reversing. A step that crosses an end disc (the inlet's, an outlet's) leaves there. A step
+A step that ends outside every capsule is reflected (``tube_walls``) off the wall of the
+capsule whose surface is nearest its end: the step's component along that wall's normal (the
+radial direction there) is mirrored at the wall, its tangential component loses friction x
+the normal component (Coulomb friction in the overdamped limit, as in 2-D: walls.reflect),
+never reversing. A step that crosses an end disc (the inlet's, an outlet's) leaves there. A step
 ends inside a capsule or where it began: no chain ever ends a step outside the lumen.
 
 Three paths, the same physics: a chain in its capsule's zone (tube_tables.SEG_ZONE_LO: no
@@ -25,32 +25,22 @@ at most (step length)^2 / radius. Same conventions as ``region``.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
 from swarmcli.core.kernels.minor_loop import BLOCK, CHUNK, _coprime_stride
-from swarmcli.core.kernels.region import ACTIVE, INLINE, KERNEL, ONCE
+from swarmcli.core.kernels.region import ACTIVE, INLINE, KERNEL
 from swarmcli.core.kernels.stamp import tie_caches
+from swarmcli.core.kernels.tube_walls import (
+    candidate,
+    capsule_d2,
+    crossed_disc,
+    inside_any,
+    reflect_off,
+    wall_step,
+)
 
 __all__ = ["advance_tubes", "flow_points"]
-
-
-@njit(**INLINE)
-def capsule_d2(rows, s, x, y, z):
-    """Squared distance of (x, y, z) from capsule s's segment, and the position along it."""
-    rx = x - rows[s, 0]
-    ry = y - rows[s, 1]
-    rz = z - rows[s, 2]
-    ux = rows[s, 3]
-    uy = rows[s, 4]
-    uz = rows[s, 5]
-    t = min(max(rx * ux + ry * uy + rz * uz, 0.0), rows[s, 6])
-    px = rx - t * ux
-    py = ry - t * uy
-    pz = rz - t * uz
-    return px * px + py * py + pz * pz, t
 
 
 @njit(**INLINE)
@@ -63,11 +53,6 @@ def cell_of(x, y, z, cells):
             and fz >= 0.0 and fz < cells.nz):
         return -1
     return (np.int64(fz) * cells.ny + np.int64(fy)) * cells.nx + np.int64(fx)
-
-
-@njit(**INLINE)
-def candidate(ids, j, every):
-    return j if every else ids[j]
 
 
 @njit(**INLINE)
@@ -93,113 +78,6 @@ def flow_at(x, y, z, lo, hi, ids, every, rows, speed):
     if sw > 0.0:
         return ux / sw, uy / sw, uz / sw
     return 0.0, 0.0, 0.0
-
-
-@njit(**INLINE)
-def inside_any(x, y, z, lo, hi, ids, every, rows):
-    for j in range(lo, hi):
-        s = candidate(ids, j, every)
-        d2, _ = capsule_d2(rows, s, x, y, z)
-        r = rows[s, 7]
-        if d2 <= r * r:
-            return True
-    return False
-
-
-@njit(**INLINE)
-def crossed_disc(x, y, z, qx, qy, qz, first, last, discs):
-    """The end disc among first..last that the step (x, y, z) -> (qx, qy, qz) crosses, and
-    where along it (0..1); -1 none."""
-    for c in range(first, last + 1):
-        ex = discs.centre[c, 0]
-        ey = discs.centre[c, 1]
-        ez = discs.centre[c, 2]
-        nx = discs.outward[c, 0]
-        ny = discs.outward[c, 1]
-        nz = discs.outward[c, 2]
-        s0 = (x - ex) * nx + (y - ey) * ny + (z - ez) * nz
-        s1 = (qx - ex) * nx + (qy - ey) * ny + (qz - ez) * nz
-        if s0 <= 0.0 and s1 > 0.0:
-            f = s0 / (s0 - s1)
-            px = x + f * (qx - x) - ex
-            py = y + f * (qy - y) - ey
-            pz = z + f * (qz - z) - ez
-            r = discs.radius[c]
-            if px * px + py * py + pz * pz <= r * r:
-                return c, f
-    return -1, 0.0
-
-
-@njit(**ONCE)
-def wall_step(x, y, z, dx, dy, dz, friction, lo, hi, ids, every, rows):
-    """Where a step that ends outside every capsule of the list ends instead: reflected off
-    the capsule whose surface is nearest its end (see the module)."""
-    qx = x + dx
-    qy = y + dy
-    qz = z + dz
-    best = -1
-    gap = 1e300
-    for j in range(lo, hi):
-        s = candidate(ids, j, every)
-        d2, _ = capsule_d2(rows, s, qx, qy, qz)
-        g = math.sqrt(d2) - rows[s, 7]
-        if g < gap:
-            gap = g
-            best = s
-    if best < 0:
-        return x, y, z
-    q2, tq = capsule_d2(rows, best, qx, qy, qz)
-    return reflect_off(x, y, z, dx, dy, dz, friction, best, rows, q2, tq)
-
-
-@njit(**INLINE)
-def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
-    """The end of a step (dx, dy, dz) from (x, y, z) inside capsule s that ends outside it,
-    q2 and tq from it (capsule_d2 of the end), reflected off s's wall: the step's normal
-    component there (radial from the segment at the end) mirrored at the wall, its
-    tangential component less friction x the normal one (Coulomb, never reversing). The
-    result lies in capsule s (its distance from the segment at most r (1 - 1e-12): rounding
-    never puts it outside); where the normal is undefined, the chain stays."""
-    r = rows[s, 7]
-    ux = rows[s, 3]
-    uy = rows[s, 4]
-    uz = rows[s, 5]
-    dist = math.sqrt(q2)
-    if not dist > 0.0:
-        return x, y, z
-    fx = rows[s, 0] + tq * ux
-    fy = rows[s, 1] + tq * uy
-    fz = rows[s, 2] + tq * uz
-    nx = (x + dx - fx) / dist
-    ny = (y + dy - fy) / dist
-    nz = (z + dz - fz) / dist
-    dn = dx * nx + dy * ny + dz * nz  # > 0: into the wall
-    if not dn > 0.0:
-        return x, y, z
-    tx = dx - dn * nx
-    ty = dy - dn * ny
-    tz = dz - dn * nz
-    tl = math.sqrt(tx * tx + ty * ty + tz * tz)
-    if tl > 0.0:
-        keep = max(0.0, 1.0 - friction * dn / tl)
-        tx *= keep
-        ty *= keep
-        tz *= keep
-    mx = x + tx + dn * nx
-    my = y + ty + dn * ny
-    mz = z + tz + dn * nz
-    m2, tm = capsule_d2(rows, s, mx, my, mz)
-    if m2 <= r * r:
-        return mx, my, mz  # friction alone kept it inside
-    dist = math.sqrt(m2)
-    back = min(2.0 * r - dist, r * (1.0 - 1e-12))  # the overshoot mirrored at the wall
-    if not back >= 0.0:
-        return x, y, z
-    fx = rows[s, 0] + tm * ux
-    fy = rows[s, 1] + tm * uy
-    fz = rows[s, 2] + tm * uz
-    k = back / dist
-    return fx + (mx - fx) * k, fy + (my - fy) * k, fz + (mz - fz) * k
 
 
 @njit(**INLINE)
