@@ -167,28 +167,32 @@ def power(
 
 
 def _progress(command: str, what: str, quiet: bool):
-    """A progress callback (done, total): a line on stderr at each tenth, with the time left."""
+    """A progress callback (done, total): a line on stderr at each tenth, with the time left
+    at the pace since the first was done (a pool's start is no pace)."""
     import time
 
     from swarmcli.study.simulations import eta
 
-    last, t0 = {"shown": -1}, time.perf_counter()
+    last, first = {"shown": -1}, {"t": 0.0}
 
     def progress(done: int, total: int) -> None:
+        first["t"] = first["t"] or time.perf_counter()
         if not quiet and (10 * done // total) != last["shown"]:
             last["shown"] = 10 * done // total
-            typer.echo(f"{command}: {done}/{total} {what}"
-                       f"{eta(time.perf_counter() - t0, done, total)}", err=True)
+            left = eta(time.perf_counter() - first["t"], done - 1, total - 1)
+            typer.echo(f"{command}: {done}/{total} {what}{left}", err=True)
 
     return progress
 
 
-def _backend(options: tuple[int | None, str | None, str | None], jobs: int):
-    from swarmcli.sweep.executor import capped, choose, reach
+def _backend(options: tuple[int | None, str | None, str | None]):
+    """The backend of --workers, --scheduler and --dask; a --scheduler where none listens is
+    one line, before anything runs."""
+    from swarmcli.sweep.executor import choose, reach
 
     backend = choose(*options)
-    reach(backend)  # a --scheduler where none listens: one line, before anything runs
-    return capped(backend, jobs)
+    reach(backend)
+    return backend
 
 
 def _simulated_power(out: Path, effect: str, participants: str | None, repeats: int | None,
@@ -196,7 +200,7 @@ def _simulated_power(out: Path, effect: str, participants: str | None, repeats: 
                      options: tuple[int | None, str | None, str | None], as_json: bool) -> None:
     from swarmcli.study import power as pw
     from swarmcli.study import simulations as sims
-    from swarmcli.sweep.executor import choose, local_pool, run_tasks
+    from swarmcli.sweep.executor import capped, local_pool, run_tasks
 
     manifest = sims.read_manifest(out)
     stated = pw.parse_effect(effect, list(manifest["conditions"]), sized=False)
@@ -207,7 +211,7 @@ def _simulated_power(out: Path, effect: str, participants: str | None, repeats: 
                              "first that many finished simulated studies)")
     if not 0 < alpha < 1:
         raise ParameterError(f"--alpha {alpha:g}: allowed: above 0 and below 1")
-    choose(*options)  # bad --workers, --scheduler or --dask: before the folders are read
+    backend = _backend(options)  # bad --workers, --scheduler or --dask: before any reading
     most = max((people for _, _, people in sims.finished_repeats(out)), default=0)
     again = (f"swarm study simulate {manifest['protocol']} --participants "
              f"{','.join(map(str, sizes))} --repeats {manifest['repeats']} --out {out}")
@@ -219,7 +223,7 @@ def _simulated_power(out: Path, effect: str, participants: str | None, repeats: 
                              f"have {most} participants; allowed: sizes up to {most} (or "
                              f"simulate more: {again})")
     jobs = sims.fit_jobs(out, sizes, stated.a, stated.b, include_practice, repeats)
-    backend = _backend(options, len(jobs))
+    backend = capped(backend, len(jobs))
     progress = _progress("swarm study power", "simulated studies fitted", as_json)
     fits: list[dict] = []
 
@@ -405,22 +409,23 @@ def _studies(study: Path, sizes: list[int], repeats: int, out: Path | None,
     import time
 
     from swarmcli.study import simulations as sims
-    from swarmcli.sweep.executor import choose, local_pool, run_tasks
+    from swarmcli.sweep.executor import capped, local_pool, run_tasks
 
     sims.check_request(sizes, repeats)
-    choose(*options)  # bad --workers, --scheduler or --dask: before anything is written
+    backend = _backend(options)  # bad --workers, --scheduler or --dask: before any writing
     p = sims.plan(study, sizes, repeats, out=out, population=population, seed=seed,
                   force=force)
-    backend = _backend(options, len(p.jobs))
+    backend = capped(backend, len(p.jobs))
     say(f"swarm study simulate: {sims.describe_cost(p)}, on {backend.describe()}")
     ran: list[dict] = []
-    t0 = time.perf_counter()
+    first = {"t": 0.0}
 
     def done(doc: dict) -> None:
         ran.append(doc)
+        first["t"] = first["t"] or time.perf_counter()  # the workers' start is no pace
         say(f"swarm study simulate: {len(ran)}/{len(p.jobs)} studies (r{doc['repeat']:03d}: "
             f"{doc['trials_run']} trials in {doc['wall_s']:.0f} s)"
-            f"{sims.eta(time.perf_counter() - t0, len(ran), len(p.jobs))}")
+            f"{sims.eta(time.perf_counter() - first['t'], len(ran) - 1, len(p.jobs) - 1)}")
 
     try:
         with local_pool(backend) as pool:

@@ -198,7 +198,8 @@ def plan(study: str | Path, sizes: list[int], repeats: int, *, out: Path | None 
         folder.mkdir(exist_ok=True)
         if not (folder / "protocol.toml").exists():
             write_atomic(folder / "protocol.toml", protocol_text(protocol))
-        jobs.append(RepeatJob(str(folder), r, need, repeat_seed(seed, r), pop))
+        # absolute: a Dask worker elsewhere does not share this process's folder
+        jobs.append(RepeatJob(str(folder.resolve()), r, need, repeat_seed(seed, r), pop))
     return Plan(out, manifest, jobs, finished, len(sequence(protocol, 0)))
 
 
@@ -302,8 +303,9 @@ def fit_jobs(out: Path, sizes: list[int], a: str, b: str, include_practice: bool
              repeats: int | None = None) -> list[FitJob]:
     """One job per finished repeat (the first ``repeats`` of them): the sizes it has, and
     all its participants (for the simulated difference, ``power.simulated_difference``)."""
-    return [FitJob(str(folder), r, tuple(sorted({n for n in sizes if n <= people} | {people})),
-                   a, b, include_practice)
+    return [FitJob(str(folder.resolve()), r,
+                   tuple(sorted({n for n in sizes if n <= people} | {people})), a, b,
+                   include_practice)
             for r, folder, people in finished_repeats(out)[:repeats]]
 
 
@@ -317,7 +319,8 @@ def describe_cost(p: Plan) -> str:
 
 
 def eta(elapsed_s: float, done: int, total: int) -> str:
-    if done == 0 or total <= done:
+    """"; about N min left" at the pace of ``done`` of ``total`` in ``elapsed_s``."""
+    if done <= 0 or total <= done:
         return ""
     left = elapsed_s / done * (total - done)
     return f"; about {math.ceil(left / 60)} min left" if left >= 60 else \

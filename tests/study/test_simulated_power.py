@@ -272,6 +272,8 @@ def test_simulated_power_counts_as_the_normal_law_says():
      "is an input"),
     (["simulate", "{s}", "--participants", "4,6", "--out", "{t}/other"], "holds no simulated"),
     (["simulate", "{s}", "--participants", "4,6", "--out", "{t}/no/such"], "does not exist"),
+    (["simulate", "{s}", "--participants", "4,6", "--out", "{t}/new", "--scheduler",
+      "tcp://127.0.0.1:9"], "cannot connect"),
     (["power", "{o}", "--effect", "low vs mid: 5 pp", "--seed", "3"], "--seed 3"),
     (["power", "{o}", "--effect", "low vs mid: 5 pp", "--participants", "12"],
      "have 6 participants"),
@@ -294,3 +296,4 @@ def test_bad_input_is_one_line_and_writes_nothing(simulated, tmp_path, args, nee
     assert sorted(p.name for p in out.iterdir()) == before
     assert not (study / "participants").exists()
     assert sorted(p.name for p in (tmp_path / "other").iterdir()) == ["notes.txt"]
+    assert not (tmp_path / "new").exists()
