@@ -106,6 +106,7 @@ nav:
       - Reports: howto/report.md
       - The Figure 6 check: howto/validate.md
       - Export a video: howto/video.md
+      - The camera beside the simulation: howto/camera.md
   - Gallery: generated/gallery
   - Reference:
       - Commands: reference/commands.md
@@ -118,6 +119,7 @@ nav:
           - Session log v1: reference/schemas/log-v1.md
           - Experiment log v2: reference/schemas/log-v2.md
           - Session log v3 (rig): reference/schemas/log-v3.md
+          - Session log with a camera: reference/schemas/log-camera.md
           - Network file v1: reference/schemas/network-v1.md
           - Network file v2 (3-D): reference/schemas/network-v2.md
           - Flow field v1: reference/schemas/flow-field-v1.md
