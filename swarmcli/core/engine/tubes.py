@@ -21,7 +21,8 @@ axis (--field-angle's direction in the x-y plane, or the gradient's) and across 
 an axis (no gradient) its mobility is the orientation average (1/along + 2/across) / 3.
 Brownian motion (--brownian) adds Gaussian kicks of variance 2 D dt on each of the three
 axes (a rod: D along its axis, D_across on the two across it); a pulsatile inflow scales the
-field's speeds (``simulation.Pulse``: the field is linear in the inlet speed).
+field's speeds (``simulation.Pulse``: the field is linear in the inlet speed). The cuda
+backend (``backend="cuda"``) runs the same steps on a GPU (``kernels.tube_cuda``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmcli.core.engine.backend import check_backend
 from swarmcli.core.engine.simulation import BROWNIAN_STREAM, Outcome, Pulse
 from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES
 from swarmcli.core.flow.tube_field import TubeField, tube_field
@@ -117,12 +119,13 @@ class TubeTrial:
 
     def __init__(self, params: Params, network: TubeNetwork, start: str = "clump",
                  goal: str | None = None, positions: np.ndarray | None = None,
-                 field: TubeField | None = None):
+                 field: TubeField | None = None, backend: str = "cpu"):
         if params.floor_friction > 0.0:
             raise ParameterError(f"floor-friction = {params.floor_friction:g} in a 3-D network; "
                                  "allowed: 0 (chains rest on the lumen's lower wall, held by "
                                  "--friction against their weight)")
         self.params, self.network, self.start = params, network, start
+        self.backend = check_backend(backend)
         self.goal = goal or network.goal
         if self.goal not in network.outlets:
             raise ParameterError(f"goal {self.goal!r} is not an outlet; allowed: "
@@ -159,6 +162,7 @@ class TubeTrial:
         self.clipped_steps = 0
         self._no_kicks = np.zeros((0, 0, 3))
         self._perm: np.ndarray | None = None  # slot s holds chain _perm[s] (None: chain s)
+        self._gpu = _OnDevice(self) if backend == "cuda" else None
 
     def _start(self, positions: np.ndarray | None) -> np.ndarray:
         p, caps, ends = self.params, self.tables.capsules, self.tables.discs
@@ -200,7 +204,8 @@ class TubeTrial:
             g *= limit / size
             self.clipped_steps += 1
         drift = readonly(drift_3d(p, g).reshape(1, 3))
-        if len(self._pos) >= SORT_MIN_PARTICLES and self.major_steps % SORT_EVERY == 0:
+        if (self._gpu is None and len(self._pos) >= SORT_MIN_PARTICLES
+                and self.major_steps % SORT_EVERY == 0):
             self._sort()
         kicks = (brownian_kicks_3d(p, self.major_steps, len(self._pos), g)
                  if p.brownian == "on" else self._no_kicks)
@@ -210,10 +215,14 @@ class TubeTrial:
         if self._pulse is not None:
             speed = readonly(self._pulse.velocity(self.time_s, p.major_period_s))
         tb = self.tables
-        args = (self._pos, self._status, self._exit_time, self._home, drift, len(self._pos),
-                float(self.time_s), float(p.dt_s), int(p.minor_steps), float(p.friction),
-                tb.cells, tb.capsules.rows, tb.discs, speed, readonly(kicks))
-        in_parts(tube_loop.advance_tubes, args, threads_for(len(self._pos)))
+        if self._gpu is not None:
+            self._gpu.advance(drift, kicks, speed)
+        else:
+            args = (self._pos, self._status, self._exit_time, self._home, drift,
+                    len(self._pos), float(self.time_s), float(p.dt_s), int(p.minor_steps),
+                    float(p.friction), tb.cells, tb.capsules.rows, tb.discs, speed,
+                    readonly(kicks))
+            in_parts(tube_loop.advance_tubes, args, threads_for(len(self._pos)))
         self.major_steps += 1
         self.time_s = self.major_steps * p.major_period_s
 
@@ -292,6 +301,42 @@ class TubeTrial:
                        int(counts[INLET]), int(counts[ACTIVE]), times)
 
 
+class _OnDevice:
+    """A trial's chains and tables on the GPU (the cuda backend): kernels.tube_cuda steps
+    them, and each major step's positions, statuses and exit times come back to the host
+    arrays, so that the trial reads them as on the cpu backend."""
+
+    def __init__(self, trial: TubeTrial):
+        from numba import cuda
+
+        from swarmcli.core.kernels import tube_cuda
+
+        self.trial, self.kernel, self.cuda = trial, tube_cuda, cuda
+        n = len(trial._pos)
+        self.pos = cuda.to_device(trial._pos)
+        self.xyz = self.pos.reshape(3 * n)
+        self.status = cuda.to_device(trial._status)
+        self.exit_time = cuda.to_device(trial._exit_time)
+        self.home = cuda.to_device(trial._home)
+        c, d = trial.tables.cells, trial.tables.discs
+        dev = cuda.to_device
+        self.tables = (c.x0, c.y0, c.z0, c.inv_h, c.nx, c.ny, c.nz, c.margin,
+                       *(dev(np.ascontiguousarray(a)) for a in (c.ptr, c.ids, c.cap, c.fast,
+                                                                c.lone)),
+                       dev(np.ascontiguousarray(trial.tables.capsules.rows)),
+                       *(dev(np.ascontiguousarray(a)) for a in d))
+
+    def advance(self, drift: np.ndarray, kicks: np.ndarray, speed: np.ndarray) -> None:
+        t, p, dev = self.trial, self.trial.params, self.cuda.to_device
+        self.kernel.launch(len(t._pos), self.pos, self.xyz, self.status, self.exit_time,
+                           self.home, dev(np.array(drift)), dev(np.array(kicks)),
+                           len(t._pos), float(t.time_s), float(p.dt_s), int(p.minor_steps),
+                           float(p.friction), *self.tables, dev(np.array(speed)))
+        self.pos.copy_to_host(t._pos)
+        self.status.copy_to_host(t._status)
+        self.exit_time.copy_to_host(t._exit_time)
+
+
 @dataclass(frozen=True)
 class TubeResult:
     """A headless 3-D trial: its outcome and every chain's end state."""
@@ -305,9 +350,10 @@ class TubeResult:
 
 def run_tube_trial(params: Params, network: TubeNetwork,
                    gradient_T_per_m: tuple[float, float, float], start: str = "clump",
-                   positions: np.ndarray | None = None) -> TubeResult:
-    """N = params.particles chains for params.duration_s under a constant gradient (T/m)."""
-    trial = TubeTrial(params, network, start, positions=positions)
+                   positions: np.ndarray | None = None, backend: str = "cpu") -> TubeResult:
+    """N = params.particles chains for params.duration_s under a constant gradient (T/m),
+    on the cpu or the cuda backend (the same steps)."""
+    trial = TubeTrial(params, network, start, positions=positions, backend=backend)
     outcome = trial.run(lambda t: gradient_T_per_m)
     return TubeResult(outcome, trial.positions.copy(), trial.status.copy(),
                       trial.exit_time.copy(), trial.exit_outlet)
