@@ -9,10 +9,11 @@ a camera index N (Linux: ``/dev/videoN`` through ffmpeg's v4l2 input); a stream 
 (``track.background_of``): a video's median over the whole video, or its first frame, or an
 image; a camera's or a stream's median over its first ``LIVE_BACKGROUND_FRAMES`` frames.
 
-Each frame is measured by ``track.track`` itself, over a clip of three frames (the background,
-then the frame twice: the tracker needs two frames with particles to call it a track), with the
-background given as the clip's first frame, so that every option means what it means to
-``swarm track`` and a frame's centroid is the one ``swarm track`` gives it. The mask of the
+Each frame is measured by ``track.track_frame`` (what ``swarm track`` measures each frame of a
+video with) against a state prepared once (``track.prepare``: the options checked, the region,
+the mask, the background), so that every option means what it means to ``swarm track`` and a
+frame's centroid is the one ``swarm track`` gives it; a frame is seen when it has particles and
+its threshold keeps at most ``track.WHOLE_FRAME_SHARE`` of the region. The mask of the
 tracked particles, when asked for, becomes start positions as ``--start-from`` makes them
 (``experiment.seed``: each pixel a quad in network mm), its pixels weighed alike.
 
@@ -41,7 +42,12 @@ import numpy as np
 from swarmcli.device.camera import Frames, open_frames
 from swarmcli.errors import ParameterError, TrackError
 from swarmcli.experiment import scale as scales
-from swarmcli.experiment.track import TrackOptions, background_of, track
+from swarmcli.experiment.track import (
+    TrackOptions,
+    background_of,
+    prepare,
+    track_frame,
+)
 from swarmcli.session.camera import TrackedFrame
 
 LIVE_BACKGROUND_FRAMES = 41  # a camera's median background: its first frames
@@ -71,7 +77,7 @@ class CameraSpec:
 
 
 class _Clip(Frames):
-    """Frames held in memory (the tracker's three-frame clip, a camera's first frames)."""
+    """Frames held in memory (a camera's first frames)."""
 
     def __init__(self, like: Frames, images: list[np.ndarray]):
         super().__init__(like.path, "folder", like.width, like.height, like.fps, len(images))
@@ -149,14 +155,18 @@ def _ffmpeg_frames(spec: CameraSpec, frames: Frames) -> Iterator[np.ndarray]:
 
 
 class FrameTracker:
-    """One frame at a time, measured by ``track.track`` (see the module)."""
+    """One frame at a time, measured by ``track.track_frame`` (see the module)."""
 
     def __init__(self, spec: CameraSpec, frames: Frames, background: np.ndarray):
         self.spec, self.frames = spec, frames
         self.scale = scales.choose(frames.height, spec.mm_per_px, spec.scale_bar,
                                    spec.register, spec.register_model)
         self.background = np.asarray(background, np.float32)
-        self._options = replace(spec.options, background="first", start_s=None, end_s=None)
+        self._options = replace(spec.options, start_s=None, end_s=None)
+        self._state = None  # a tracker for its scale only (the feed's side) has no background
+        if self.background.shape == (frames.height, frames.width):
+            self._state = prepare(frames, self.scale, self._options,
+                                  background=self.background)
 
     @classmethod
     def of(cls, spec: CameraSpec, frames: Frames, images: Iterator[np.ndarray] | None = None
@@ -185,19 +195,14 @@ class FrameTracker:
     def measure(self, frame: np.ndarray, index: int, time_s: float, with_mask: bool,
                 **counts: Any) -> TrackedFrame:
         """The frame's centroid, spread and blobs (and its mask, ``with_mask``)."""
-        clip = _Clip(self.frames, [self.background, frame, frame])
-        try:
-            tr = track(clip, self.scale, replace(self._options, save_masks=with_mask))
-        except TrackError:  # nothing seen (or a threshold that keeps the whole frame)
+        if self._state is None:
+            raise ParameterError(f"--camera {self.spec.source}: a tracker without its "
+                                 "background measures no frame")
+        m = track_frame(self._state, frame, mask=with_mask)
+        if not m.detected or m.whole:  # nothing seen, or a threshold that keeps the frame
             return TrackedFrame(index, time_s, **counts)
-        mask: np.ndarray | None = None
-        if with_mask and tr.masks is not None:
-            mask = tr.masks[1]
-        return TrackedFrame(index, time_s, (float(tr.centroid_mm[1, 0]),
-                                            float(tr.centroid_mm[1, 1])),
-                            (float(tr.spread_mm[1, 0]), float(tr.spread_mm[1, 1])),
-                            float(tr.orientation_deg[1]), int(tr.blobs[1]), mask=mask,
-                            **counts)
+        return TrackedFrame(index, time_s, m.centroid_mm, m.spread_mm, m.orientation_deg,
+                            m.blobs, mask=m.mask, **counts)
 
     def positions(self, frame: TrackedFrame, raster: Any, n: int, seed: int
                   ) -> np.ndarray | None:
@@ -253,7 +258,8 @@ class VideoFeed:
         self.frames = probe(spec)
         self.tracker = FrameTracker.of(spec, self.frames)
         self._images = self.frames.frames()
-        self._k, self._image = -1, None
+        self._k = -1
+        self._image: np.ndarray | None = None
         self._ended = False
         self._used = 0
         self._last: TrackedFrame | None = None

@@ -237,31 +237,67 @@ def _otsu_q(cq: np.ndarray, q: int) -> float:
     return float(threshold_otsu(hist=(hist, centres)))
 
 
-def track(frames: Frames, scale: PixelScale, options: TrackOptions,
-          progress: Callable[[int], None] | None = None,
-          network: Network | None = None, goal: str | None = None) -> Track:
-    """Track every frame of ``frames`` between the options' start and end (see the module);
-    with a ``network`` (the registration's: ``scale`` maps pixels to its mm), each frame's
-    share of the weight in each vessel and each outlet's end region (experiment.regions)."""
-    from scipy import ndimage
+def _check_options(o: TrackOptions) -> None:
+    if o.threshold is not None and not (0.0 < o.threshold < 255.0):
+        raise TrackError(f"--threshold {o.threshold:g}; allowed: grey levels above 0 and "
+                         "below 255")
+    if o.min_area_px < 1:
+        raise TrackError(f"--min-area {o.min_area_px}; allowed: a number of pixels >= 1")
 
+
+@dataclass
+class FrameState:
+    """What every frame of a video is measured against (``prepare`` makes it): the region,
+    the background in the contrast's steps, the flat field, the mask, the vessels, and the
+    work arrays one frame is measured in (so a state measures one frame at a time)."""
+
+    options: TrackOptions
+    scale: PixelScale
+    region: tuple[int, int, int, int]  # x0, y0, x1, y1
+    background: np.ndarray  # float32 grey levels of 255, of the region
+    bgq: np.ndarray  # int16: the background in steps of 1/Q grey level
+    flat: np.ndarray | None  # float32: 255 / background, with flat_field
+    inside: np.ndarray | None  # bool: the mask's region
+    region_px: int
+    stride: int  # the level and noise estimate's step (rows and columns)
+    otsu_step: int  # Otsu's histogram's step
+    vessels: VesselMap | None
+    c: np.ndarray  # int16 work array: the contrast
+    fq: np.ndarray  # int16 work array: the frame in steps of 1/Q
+
+
+@dataclass(frozen=True)
+class FrameMeasure:
+    """One frame as ``track`` measures it (its row of a ``Track``)."""
+
+    detected: bool  # particles kept (with weight)
+    centroid_px: tuple[float, float]  # continuous image coordinates; NaN: nothing kept
+    centroid_mm: tuple[float, float]
+    area_mm2: float  # 0 where nothing was kept
+    spread_mm: tuple[float, float]  # major, minor (standard deviations); NaN
+    orientation_deg: float
+    blobs: int
+    threshold: float  # contrast units (0-1 of the grey range); NaN: none
+    noise: float
+    whole: bool  # the threshold keeps more than WHOLE_FRAME_SHARE of the region
+    vessel_share: np.ndarray | None = None
+    outlet_share: np.ndarray | None = None
+    mask: np.ndarray | None = None  # uint8 of the region, with save_masks
+
+
+def prepare(frames: Frames, scale: PixelScale, options: TrackOptions, *,
+            background: np.ndarray | None = None, network: Network | None = None,
+            goal: str | None = None) -> FrameState:
+    """The state ``track_frame`` measures ``frames``' frames against: the options checked,
+    the region and mask, the vessels of a ``network``, and the background (``background``:
+    this one, of the whole frame, grey levels of 255; None: the options', ``background_of``)."""
     try:
         import skimage  # noqa: F401  (Otsu's threshold)
     except ImportError:
         raise TrackError("swarm track needs scikit-image: pip install 'swarmcli[track]'"
                          ) from None
     o = options
-    if o.threshold is not None and not (0.0 < o.threshold < 255.0):
-        raise TrackError(f"--threshold {o.threshold:g}; allowed: grey levels above 0 and "
-                         "below 255")
-    if o.min_area_px < 1:
-        raise TrackError(f"--min-area {o.min_area_px}; allowed: a number of pixels >= 1")
-    numeric_start = o.start_s if isinstance(o.start_s, (int, float)) else None
-    for name, v in (("--start", numeric_start), ("--end", o.end_s)):
-        if v is not None and not (math.isfinite(v) and 0 <= v <= MAX_VIDEO_S):
-            raise TrackError(f"{name} {v:g}; allowed: seconds from 0 to {MAX_VIDEO_S:g}")
-    if numeric_start is not None and o.end_s is not None and numeric_start >= o.end_s:
-        raise TrackError(f"--start {numeric_start:g} s is not before --end {o.end_s:g} s")
+    _check_options(o)
     x0, y0, x1, y1 = _region(frames, o.roi)
     inside = None
     if o.mask is not None:
@@ -273,24 +309,138 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         from swarmcli.experiment.regions import vessel_map
 
         vessels = vessel_map(network, scale, (x0, y0, x1, y1), goal)
-    bg = np.ascontiguousarray(background_of(frames, o.background, o.dark)[y0:y1, x0:x1])
+    if background is None:
+        background = background_of(frames, o.background, o.dark)
+    elif background.shape != (frames.height, frames.width):
+        raise TrackError(f"a background of {background.shape[1]}x{background.shape[0]} "
+                         f"pixels; allowed: the video's {frames.width}x{frames.height}")
+    bg = np.ascontiguousarray(np.asarray(background, np.float32)[y0:y1, x0:x1])
     bgq = np.rint(bg * Q).astype(np.int16)  # the contrast is worked in steps of 1/Q level
     flat = (255.0 / np.maximum(bg, 1.0)).astype(np.float32) if o.flat_field else None
     h, w = y1 - y0, x1 - x0
     region_px = int(inside.sum()) if inside is not None else h * w
-    first = int(round(numeric_start * frames.fps)) if numeric_start is not None else 0
-    last = int(math.floor(o.end_s * frames.fps)) if o.end_s is not None else None
-    structure = np.ones((3, 3), bool)
-    out: dict[str, list] = {k: [] for k in ("t", "c", "a", "s", "b", "th", "n", "d", "vs",
-                                             "os")}
-    masks: list[np.ndarray] = []
-    first_image = last_image = None
-    whole = 0
-    c = np.empty((h, w), np.int16)  # the contrast, in steps of 1/Q grey level
     stride = max(1, int(math.sqrt(h * w / PROBE_PIXELS)))  # the level and noise estimate's
     otsu_step = 2 if h * w > OTSU_FULL_PIXELS else 1  # Otsu's histogram: a quarter of a large
     #                                                   frame (half a million pixels or more)
-    fq = np.empty((h, w), np.int16)
+    return FrameState(o, scale, (x0, y0, x1, y1), bg, bgq, flat, inside, region_px, stride,
+                      otsu_step, vessels, np.empty((h, w), np.int16),
+                      np.empty((h, w), np.int16))
+
+
+_STRUCTURE = np.ones((3, 3), bool)  # 8-connectivity
+
+
+def track_frame(state: FrameState, frame: np.ndarray, mask: bool | None = None
+                ) -> FrameMeasure:
+    """One frame (the whole frame, grey levels of 255) measured against ``state``: its row of
+    the ``Track`` that ``track`` gives (see the module); with its mask where ``mask`` (None:
+    where the options save masks)."""
+    from scipy import ndimage
+
+    o = state.options
+    save_masks = o.save_masks if mask is None else mask
+    x0, y0, x1, y1 = state.region
+    c, fq, inside = state.c, state.fq, state.inside
+    w = x1 - x0
+    f = frame[y0:y1, x0:x1]
+    if f.dtype == np.uint8:
+        np.left_shift(f, QSHIFT, out=fq, dtype=np.int16, casting="unsafe")
+    else:
+        np.rint(f * Q, out=fq, casting="unsafe")
+    if o.dark:
+        np.subtract(state.bgq, fq, out=c)
+    else:
+        np.subtract(fq, state.bgq, out=c)
+    if state.flat is not None:
+        np.rint(np.clip(c * state.flat, -32767, 32767), out=c, casting="unsafe")
+    stride = state.stride
+    probe = (c[::stride, ::stride] if inside is None else c[inside]).ravel()
+    level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
+    c -= np.int16(level)
+    noise = _noise(probe.astype(np.float32) - level) / Q
+    step = state.otsu_step
+    t = o.threshold if o.threshold is not None else _otsu_q(
+        (c[::step, ::step] if inside is None else c[inside][::step ** 2]), Q)
+    tq = min(math.floor(t * Q), 32767) if math.isfinite(t) else 32767
+    keep = c > tq
+    if inside is not None:
+        keep &= inside
+    # Otsu's threshold detects only what stands out of the noise; a given one is the
+    # user's call (and refused by track when it keeps most of the region)
+    detected = 0 < t < math.inf and (o.threshold is not None
+                                     or t >= NOISE_SIGMAS * max(noise, MIN_NOISE))
+    idx = np.flatnonzero(keep) if detected else np.zeros(0, np.intp)
+    n_blobs = 0
+    if idx.size:
+        # label within the box of the kept pixels only (the swarm is a small part)
+        r, q = np.divmod(idx, w)
+        r0, r1, q0, q1 = int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1
+        labels, _ = ndimage.label(keep[r0:r1, q0:q1], _STRUCTURE)
+        lab = labels[r - r0, q - q0]
+        sizes = np.bincount(lab)
+        big = sizes >= o.min_area_px
+        big[0] = False
+        n_blobs = int(big.sum())
+        sel = big[lab]
+        idx, r, q = idx[sel], r[sel], q[sel]
+        if save_masks:
+            keep[:] = False
+            keep.ravel()[idx] = True
+    elif save_masks:
+        keep[:] = False
+    whole = bool(detected and idx.size / state.region_px > WHOLE_FRAME_SHARE)
+    wts = c.ravel()[idx] / float(Q) if n_blobs else None
+    total = float(wts.sum()) if wts is not None else 0.0
+    vs = os_ = None
+    if state.vessels is not None:
+        vs, os_ = state.vessels.shares(idx, wts if wts is not None else np.zeros(0))
+    image = keep.astype(np.uint8) if save_masks else None
+    th = t / 255.0 if math.isfinite(t) else math.nan
+    if wts is None or total <= 0:
+        nan2 = (math.nan, math.nan)
+        cmm = state.scale.to_mm(np.array([math.nan]), np.array([math.nan]))
+        return FrameMeasure(False, nan2, (float(cmm[0][0]), float(cmm[1][0])), 0.0, nan2,
+                            math.nan, 0, th, noise / 255.0, whole, vs, os_, image)
+    xs, ys = q + (0.5 + x0), r + (0.5 + y0)
+    cx, cy = float(wts @ xs) / total, float(wts @ ys) / total
+    dx, dy = xs - cx, ys - cy
+    cxx, cyy = float(wts @ (dx * dx)) / total, float(wts @ (dy * dy)) / total
+    cxy = float(wts @ (dx * dy)) / total
+    scale = state.scale
+    xmm, ymm = scale.to_mm(np.array([cx]), np.array([cy]))
+    jac = _jacobian(scale, cx, cy)
+    cov = jac @ np.array([[cxx, cxy], [cxy, cyy]]) @ jac.T
+    vals, vecs = np.linalg.eigh(cov)
+    spread = np.sqrt(np.maximum(vals[::-1], 0.0))
+    major = vecs[:, 1]
+    angle = math.degrees(math.atan2(major[1], major[0]))
+    return FrameMeasure(True, (cx, cy), (float(xmm[0]), float(ymm[0])),
+                        float(idx.size) * scale.area_mm2(cx, cy),
+                        (float(spread[0]), float(spread[1])), (angle + 90.0) % 180.0 - 90.0,
+                        n_blobs, th, noise / 255.0, whole, vs, os_, image)
+
+
+def track(frames: Frames, scale: PixelScale, options: TrackOptions,
+          progress: Callable[[int], None] | None = None,
+          network: Network | None = None, goal: str | None = None) -> Track:
+    """Track every frame of ``frames`` between the options' start and end (see the module;
+    each frame by ``track_frame``); with a ``network`` (the registration's: ``scale`` maps
+    pixels to its mm), each frame's share of the weight in each vessel and each outlet's end
+    region (experiment.regions)."""
+    o = options
+    _check_options(o)
+    numeric_start = o.start_s if isinstance(o.start_s, (int, float)) else None
+    for name, v in (("--start", numeric_start), ("--end", o.end_s)):
+        if v is not None and not (math.isfinite(v) and 0 <= v <= MAX_VIDEO_S):
+            raise TrackError(f"{name} {v:g}; allowed: seconds from 0 to {MAX_VIDEO_S:g}")
+    if numeric_start is not None and o.end_s is not None and numeric_start >= o.end_s:
+        raise TrackError(f"--start {numeric_start:g} s is not before --end {o.end_s:g} s")
+    state = prepare(frames, scale, o, network=network, goal=goal)
+    first = int(round(numeric_start * frames.fps)) if numeric_start is not None else 0
+    last = int(math.floor(o.end_s * frames.fps)) if o.end_s is not None else None
+    rows: list[FrameMeasure] = []
+    times: list[float] = []
+    first_image = last_image = None
     for k, frame in enumerate(frames.frames()):
         if k < first:
             continue
@@ -299,111 +449,27 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         if first_image is None:
             first_image = frame
         last_image = frame
-        f = frame[y0:y1, x0:x1]
-        if f.dtype == np.uint8:
-            np.left_shift(f, QSHIFT, out=fq, dtype=np.int16, casting="unsafe")
-        else:
-            np.rint(f * Q, out=fq, casting="unsafe")
-        if o.dark:
-            np.subtract(bgq, fq, out=c)
-        else:
-            np.subtract(fq, bgq, out=c)
-        if flat is not None:
-            np.rint(np.clip(c * flat, -32767, 32767), out=c, casting="unsafe")
-        probe = (c[::stride, ::stride] if inside is None else c[inside]).ravel()
-        level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
-        c -= np.int16(level)
-        noise = _noise(probe.astype(np.float32) - level) / Q
-        t = o.threshold if o.threshold is not None else _otsu_q(
-            (c[::otsu_step, ::otsu_step] if inside is None else c[inside][::otsu_step ** 2]), Q)
-        tq = min(math.floor(t * Q), 32767) if math.isfinite(t) else 32767
-        keep = c > tq
-        if inside is not None:
-            keep &= inside
-        # Otsu's threshold detects only what stands out of the noise; a given one is the
-        # user's call (and refused below when it keeps most of the region)
-        detected = 0 < t < math.inf and (o.threshold is not None
-                                         or t >= NOISE_SIGMAS * max(noise, MIN_NOISE))
-        idx = np.flatnonzero(keep) if detected else np.zeros(0, np.intp)
-        n_blobs = 0
-        if idx.size:
-            # label within the box of the kept pixels only (the swarm is a small part)
-            r, q = np.divmod(idx, w)
-            r0, r1, q0, q1 = int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1
-            labels, _ = ndimage.label(keep[r0:r1, q0:q1], structure)
-            lab = labels[r - r0, q - q0]
-            sizes = np.bincount(lab)
-            big = sizes >= o.min_area_px
-            big[0] = False
-            n_blobs = int(big.sum())
-            sel = big[lab]
-            idx, r, q = idx[sel], r[sel], q[sel]
-            if o.save_masks:
-                keep[:] = False
-                keep.ravel()[idx] = True
-        elif o.save_masks:
-            keep[:] = False
-        if detected and idx.size / region_px > WHOLE_FRAME_SHARE:
-            whole += 1
-        out["t"].append(k / frames.fps)
-        out["th"].append(t / 255.0 if math.isfinite(t) else math.nan)
-        out["n"].append(noise / 255.0)
-        wts = c.ravel()[idx] / float(Q) if n_blobs else None
-        total = float(wts.sum()) if wts is not None else 0.0
-        if vessels is not None:
-            vs, os_ = vessels.shares(idx, wts if wts is not None else np.zeros(0))
-            out["vs"].append(vs)
-            out["os"].append(os_)
-        if wts is None or total <= 0:
-            out["d"].append(False)
-            for key, v in (("c", (math.nan, math.nan)), ("a", 0.0), ("s", (math.nan,) * 3),
-                           ("b", 0)):
-                out[key].append(v)
-        else:
-            xs, ys = q + (0.5 + x0), r + (0.5 + y0)
-            cx, cy = float(wts @ xs) / total, float(wts @ ys) / total
-            dx, dy = xs - cx, ys - cy
-            out["d"].append(True)
-            out["c"].append((cx, cy))
-            out["a"].append(float(idx.size))
-            out["s"].append((float(wts @ (dx * dx)) / total, float(wts @ (dy * dy)) / total,
-                             float(wts @ (dx * dy)) / total))
-            out["b"].append(n_blobs)
-        if o.save_masks:
-            masks.append(keep.astype(np.uint8))
+        rows.append(track_frame(state, frame))
+        times.append(k / frames.fps)
         if progress is not None:
             progress(k)
-    n = len(out["t"])
+    n = len(rows)
     if n == 0:
         raise TrackError(f"{frames.path}: no frames" + (" between --start and --end"
                                                         if first or last is not None else ""))
-    detected_arr = np.array(out["d"], bool)
+    detected_arr = np.array([m.detected for m in rows], bool)
     if not detected_arr.any():
         raise TrackError(f"{frames.path}: no particles found in any of its {n} frames (no "
                          f"threshold stands {NOISE_SIGMAS:g} noise deviations above the "
                          "background; try --bright, --threshold or --roi)")
+    whole = sum(m.whole for m in rows)
     if whole > detected_arr.sum() / 2:
         raise TrackError(f"{frames.path}: the threshold selects most of the frame (over "
                          f"{WHOLE_FRAME_SHARE:.0%} of the region in {whole} of {n} frames); "
                          "allowed: a threshold that leaves the background out (check "
                          "--dark/--bright, --threshold, --background)")
-    px = np.array(out["c"], float)
-    xmm, ymm = scale.to_mm(px[:, 0], px[:, 1])
-    centroid = np.column_stack([xmm, ymm])
-    spread = np.full((n, 2), math.nan)
-    orient = np.full(n, math.nan)
-    area = np.zeros(n)
-    for i in np.flatnonzero(detected_arr):
-        jac = _jacobian(scale, px[i, 0], px[i, 1])
-        cxx, cyy, cxy = out["s"][i]
-        cov = jac @ np.array([[cxx, cxy], [cxy, cyy]]) @ jac.T
-        vals, vecs = np.linalg.eigh(cov)
-        spread[i] = np.sqrt(np.maximum(vals[::-1], 0.0))
-        major = vecs[:, 1]
-        angle = math.degrees(math.atan2(major[1], major[0]))
-        orient[i] = (angle + 90.0) % 180.0 - 90.0
-        area[i] = out["a"][i] * scale.area_mm2(px[i, 0], px[i, 1])
-    time_s = np.array(out["t"])
+    time_s = np.array(times)
+    centroid = np.array([m.centroid_mm for m in rows], float)
     start = auto_start(time_s, centroid, detected_arr, scale.mm_per_px) \
         if o.start_s == "auto" else int(np.flatnonzero(detected_arr)[0])
     end = int(np.flatnonzero(detected_arr)[-1])
@@ -411,13 +477,19 @@ def track(frames: Frames, scale: PixelScale, options: TrackOptions,
         raise TrackError(f"{frames.path}: the swarm is seen in too few frames after the start "
                          f"({start / frames.fps + first / frames.fps:.2f} s) to measure a "
                          "motion")
-    return Track(frames, o, scale, time_s, centroid, px, area, spread, orient,
-                 np.array(out["b"], np.int32), np.array(out["th"]), np.array(out["n"]),
+    vessels = state.vessels
+    return Track(frames, o, scale, time_s, centroid,
+                 np.array([m.centroid_px for m in rows], float),
+                 np.array([m.area_mm2 for m in rows]),
+                 np.array([m.spread_mm for m in rows], float),
+                 np.array([m.orientation_deg for m in rows]),
+                 np.array([m.blobs for m in rows], np.int32),
+                 np.array([m.threshold for m in rows]), np.array([m.noise for m in rows]),
                  detected_arr, first, start, end,
-                 np.stack(masks) if masks else None, (x0, y0, x1, y1),
-                 bg, first_image, last_image, vessels,
-                 np.array(out["vs"]) if vessels is not None else None,
-                 np.array(out["os"]) if vessels is not None else None)
+                 np.stack([m.mask for m in rows]) if o.save_masks else None,  # type: ignore
+                 state.region, state.background, first_image, last_image, vessels,
+                 np.array([m.vessel_share for m in rows]) if vessels is not None else None,
+                 np.array([m.outlet_share for m in rows]) if vessels is not None else None)
 
 
 def _jacobian(scale: PixelScale, col: float, row: float) -> np.ndarray:
