@@ -14,7 +14,6 @@ in the lumen). Chains that have left the network stay counted where they left.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -78,31 +77,11 @@ class CameraFeed(Protocol):
 
 def reseat(sim: Any, positions_m: np.ndarray) -> int:
     """Move the chains of ``sim`` still in the network to ``positions_m`` ((k, 2) m, k the
-    number of them); returns k.
-
-    The engine has no call for this (swarmcli.core is another room: the seam to ask for is a
-    ``Swarm.set_positions``), so the host swarm's arrays are written here, in the order of
-    its slots (a large swarm keeps its chains sorted by grid cell: ``_perm``); the read-only
-    copies it hands out are dropped, so the next read sees the new positions."""
-    from swarmcli.core.engine.swarm import HostSwarm
-
-    swarm = getattr(sim, "_swarm", None)
-    if not isinstance(swarm, HostSwarm) or swarm.trials != 1:
+    number of them; ``Simulation.set_positions``); returns k."""
+    if getattr(sim, "backend", "cpu") != "cpu":
         raise ParameterError("--assimilate needs the cpu backend (a trial's chains on the "
                              "host); allowed: --backend cpu")
-    active = np.flatnonzero(np.asarray(sim.status) == 0)
-    new = np.asarray(positions_m, dtype=np.float64)
-    if new.shape != (len(active), 2):
-        raise ValueError(f"{new.shape} positions for {len(active)} chains in the network")
-    perm = swarm._perm
-    slots = active
-    if perm is not None:  # slot s holds chain perm[s]: the slot of chain c is inverse[c]
-        inverse = np.empty_like(perm)
-        inverse[perm] = np.arange(len(perm))
-        slots = inverse[active]
-    swarm._pos[slots] = new
-    swarm._view = None
-    return len(active)
+    return int(sim.set_positions(positions_m))
 
 
 class CameraLink:
@@ -193,30 +172,9 @@ class CameraLink:
 
 def open_camera_log(sim: Any, settings: Any, source: Any, log: Any, mode: str,
                     feed: CameraFeed, assimilate_s: float | None):
-    """The session log of ``setup.open_log``, with the camera's datasets and attribute
-    (``logfile.SessionWriter(camera=True)``; log-camera.md).
+    """The session log of ``setup.open_log``, with the camera's datasets and its attribute
+    (the feed's description and ``assimilate_s``; log-camera.md)."""
+    from swarmcli.session.setup import open_log
 
-    ``open_log`` makes its writer without a camera, so this builds the same writer with the
-    same pieces (its metadata, path, large-swarm plan and rig); a ``camera`` argument of
-    ``open_log`` would let this go."""
-    from swarmcli.replay import scale
-    from swarmcli.replay.logfile import SessionWriter
-    from swarmcli.replay.meta import default_log_path, from_simulation
-
-    meta = from_simulation(sim, settings.input, source.kind, participant=log.participant,
-                           trial=log.trial, note=log.note, mode=mode)
-    path = log.path
-    if path is None:
-        path = default_log_path(sim.network.name)
-        path.parent.mkdir(parents=True, exist_ok=True)
-    n = sim.params.particles
-    plan = scale.plan(n, meta.bounds_m, meta.seed, sample=log.sample, threshold=log.threshold,
-                      full=log.full)
-    attributes = {"camera": json.dumps({**feed.describe(), "assimilate_s": assimilate_s},
-                                       allow_nan=False)}
-    coils = 0
-    if sim.drive is not None and settings.rig is not None:  # a version-3 log (log-v3.md)
-        coils = len(settings.rig.coils)
-        attributes["rig"] = settings.rig.to_json()
-    return SessionWriter(path, meta, n, scale=plan, inlet_speed=sim.params.pulse_amplitude > 0.0,
-                         coils=coils, camera=True, attributes=attributes)
+    return open_log(sim, settings, source, log, mode,
+                    camera={**feed.describe(), "assimilate_s": assimilate_s})

@@ -137,9 +137,13 @@ def prepare_flow(settings: TrialSettings, use_cache: bool = True,
 
 
 def open_log(sim: Simulation, settings: TrialSettings, source: GradientSource, log: LogRequest,
-             mode: str):
+             mode: str, camera: dict | None = None):
     """The session log a LogRequest asks for, described from ``sim`` (its network, flow,
-    parameters and start), for a session of the given mode (headless, real-time, live)."""
+    parameters and start), for a session of the given mode (headless, real-time, live);
+    ``camera``: the camera's description (JSON), for a log with the camera's datasets and
+    attribute (``swarm steer --camera``; log-camera.md)."""
+    import json
+
     from swarmcli.replay import scale
     from swarmcli.replay.logfile import SessionWriter
     from swarmcli.replay.meta import default_log_path, from_simulation
@@ -158,5 +162,8 @@ def open_log(sim: Simulation, settings: TrialSettings, source: GradientSource, l
     if sim.drive is not None and settings.rig is not None:  # a version-3 log (log-v3.md)
         coils = {"coils": len(settings.rig.coils),
                  "attributes": {"rig": settings.rig.to_json()}}
+    if camera is not None:
+        coils.setdefault("attributes", {})["camera"] = json.dumps(camera, allow_nan=False)
     return SessionWriter(path, meta, n, scale=plan,
-                         inlet_speed=sim.params.pulse_amplitude > 0.0, **coils)
+                         inlet_speed=sim.params.pulse_amplitude > 0.0, camera=camera is not None,
+                         **coils)

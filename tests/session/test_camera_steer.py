@@ -302,3 +302,36 @@ def test_a_live_session_logs_draws_and_assimilates_what_its_camera_sees(filmed, 
     assert done and min(done) >= 0.3 - 1e-9
     assert cam["attrs"]["feed"] == "newest frame (live)" and cam["attrs"]["assimilate_s"] == 0.3
     assert f"camera {filmed['video']}" in out.getvalue()  # the view's status line
+
+
+def test_the_camera_log_is_open_logs_writer_with_the_camera(tmp_path):
+    """open_camera_log is setup.open_log(camera=...): the same writer, the camera's datasets
+    and its attribute (the feed's description and the assimilation period)."""
+    from swarmcli.replay.meta import LogRequest
+    from swarmcli.session.camera import open_camera_log
+    from swarmcli.session.settings import resolve
+    from swarmcli.session.setup import build_simulation, open_log
+
+    class Feed:
+        def describe(self):
+            return {"source": "cam.mp4", "kind": "file"}
+
+    settings = resolve({"network": "straight", "flow_model": "poiseuille", "particles": 20,
+                        "flow": 0.002, "seed": 1})
+    sim = build_simulation(settings, use_cache=False)
+    source = type("Source", (), {"kind": "keyboard"})()
+    with open_camera_log(sim, settings, source, LogRequest(path=tmp_path / "a.h5"), "headless",
+                         Feed(), 0.5):  # type: ignore[arg-type]
+        pass
+    with open_log(sim, settings, source, LogRequest(path=tmp_path / "b.h5"), "headless",
+                  camera={"source": "cam.mp4", "kind": "file", "assimilate_s": 0.5}):
+        pass
+    with open_log(sim, settings, source, LogRequest(path=tmp_path / "c.h5"), "headless"):
+        pass
+    with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b, \
+            h5py.File(tmp_path / "c.h5") as c:
+        assert json.loads(a.attrs["camera"]) == {"source": "cam.mp4", "kind": "file",
+                                                 "assimilate_s": 0.5}
+        assert a.attrs["camera"] == b.attrs["camera"] and "camera" not in c.attrs
+        assert sorted(a["frames"]) == sorted(b["frames"])
+        assert set(a["frames"]) - set(c["frames"])  # the camera's datasets

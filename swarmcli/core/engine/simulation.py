@@ -16,7 +16,7 @@ import numpy as np
 
 from swarmcli.core.engine.backend import check_backend, make_swarm
 from swarmcli.core.engine.coils import CoilDrive
-from swarmcli.core.engine.swarm import Swarm
+from swarmcli.core.engine.swarm import HostSwarm, Swarm
 from swarmcli.core.flow.field import FlowField, pulse_speeds
 from swarmcli.core.grid.raster import Raster
 from swarmcli.core.kernels import minor_loop as kernels
@@ -231,6 +231,27 @@ class Simulation:
     def exit_time(self) -> np.ndarray:
         """(N,) s: when each particle left (NaN: not yet)."""
         return self._swarm.exit_time(self._trial)
+
+    def set_positions(self, positions: np.ndarray) -> int:
+        """Place the chains still in the network (status kernels.ACTIVE, in the chains' order)
+        at ``positions`` ((k, 2) m, one per such chain, all inside the vessels); returns k.
+        Chains that have left stay counted where they left. The cpu backend only (a swarm on
+        the GPU is refused in one line)."""
+        if not isinstance(self._swarm, HostSwarm):
+            raise ParameterError(f"placing chains needs the cpu backend (backend "
+                                 f"{self.backend} keeps them on the GPU); allowed: cpu")
+        active = np.flatnonzero(np.asarray(self.status) == kernels.ACTIVE)
+        new = np.asarray(positions, dtype=np.float64)
+        if new.shape != (len(active), 2):
+            raise ParameterError(f"positions of shape {new.shape}; allowed: "
+                                 f"({len(active)}, 2), one per chain still in the network")
+        inside = np.asarray(np.isfinite(new).all(axis=1), dtype=bool).reshape(-1)
+        inside[inside] = self.raster.contains(new[inside])
+        if not inside.all():
+            raise ParameterError(f"{int((~inside).sum())} of {len(new)} positions outside the "
+                                 "vessels; allowed: positions inside them")
+        self._swarm.set_positions(self._trial, active, new)
+        return len(active)
 
     @property
     def active(self) -> int:

@@ -201,6 +201,29 @@ class HostSwarm:
                                  f"{self.tables.flow.size}")
         self.tables = self.tables._replace(flow=readonly(v))
 
+    def set_positions(self, trial: int, chains: np.ndarray, positions: np.ndarray) -> None:
+        """Place chains ``chains`` of trial ``trial`` (indices in the trial's own order, 0 to
+        per_trial - 1) at ``positions`` ((len(chains), 2) m); their statuses and exit times
+        stay. Sorted slots stay where they are (the next sort orders them again); the next
+        read of positions sees the new ones."""
+        idx = np.asarray(chains, dtype=np.intp).ravel()
+        new = np.asarray(positions, dtype=np.float64)
+        if not 0 <= trial < self.trials:
+            raise ParameterError(f"trial {trial}; allowed: 0 to {self.trials - 1}")
+        if new.shape != (len(idx), 2):
+            raise ParameterError(f"positions of shape {new.shape} for {len(idx)} chains; "
+                                 f"allowed: {(len(idx), 2)}")
+        bad = idx[(idx < 0) | (idx >= self.per_trial)]
+        if bad.size:
+            raise ParameterError(f"chain {int(bad[0])}; allowed: 0 to {self.per_trial - 1}")
+        slots = idx + trial * self.per_trial
+        if self._perm is not None:  # slot s holds chain _perm[s]: chain c is in inverse[c]
+            inverse = np.empty_like(self._perm)
+            inverse[self._perm] = np.arange(self.n)
+            slots = inverse[slots]
+        self._pos[slots] = new
+        self._view = None  # the read-only copies in the chains' order are stale
+
     def sort(self) -> None:
         """Reorder each trial's slots by grid cell (exited chains last); _perm keeps track.
         advance does this itself from SORT_MIN_PARTICLES chains per trial on."""
