@@ -242,7 +242,9 @@ def _simulated_power(out: Path, effect: str, participants: str | None, repeats: 
            "effect": {"a": stated.a, "b": stated.b, "points": stated.points}, "alpha": alpha,
            "population": manifest["population"], "seed": manifest["seed"], **result}
     if as_json:
-        typer.echo(json.dumps(doc, allow_nan=False))
+        from swarmcli.study.analysis_report import plain
+
+        typer.echo(json.dumps(plain(doc), allow_nan=False))  # NaN (one study's CI) as null
         return
     sim = result["simulated_difference"]
     what = (f"{stated.b} {stated.points:+g} pp against {stated.a}" if stated.points is not None

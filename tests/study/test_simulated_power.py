@@ -173,6 +173,8 @@ def test_the_power_table_in_text_and_fits_on_a_pool(simulated):
     assert "shifted by" in done.stdout and "people  studies   power" in done.stdout
     table = done.stdout.strip().splitlines()[-1].split()
     assert table[:2] == ["6", "2"]
+    one = power_of(out, "low vs mid", "--repeats", "1")["simulated_difference"]
+    assert one["studies"] == 1 and one["ci95_low"] is None  # no interval from one study
 
 
 def test_the_shift_is_the_refit_of_shifted_trials(simulated):
