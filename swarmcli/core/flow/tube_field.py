@@ -9,11 +9,12 @@ Where capsules overlap (a junction, a bend between two segments of a centre line
 their weighted mean, ``u = sum_k w_k u_k / sum_k w_k`` over the capsules that hold the point,
 with ``w_k = (1 - d_k^2 / r_k^2)^2``: each weight falls to zero, with zero slope, at its own
 capsule's surface, so the field is continuous (C1 in the weights) everywhere in the lumen and
-zero on its walls, and where one capsule alone holds the point (everywhere but within about a
-radius of a junction) it is that tube's Poiseuille profile exactly: mean Q / (pi r^2) over any
-cross-section, peak 2 U on the axis. The blend turns the streamlines from the parent into the
-branches within a radius of the junction node; it is not divergence-free there (mass is
-conserved exactly between vessels by the network solve, not point by point in the blend).
+zero on its walls, and where one capsule alone holds the point (everywhere but within a radius
+or two of a junction or bend) it is that tube's Poiseuille profile exactly: mean
+Q / (pi r^2) over any cross-section, peak 2 U on the axis. The blend turns the streamlines
+from the parent into the branches where their capsules overlap; it is not divergence-free
+there (mass is conserved exactly between vessels by the network solve, not point by point
+in the blend).
 
 The field is linear in the inlet speed, so a pulsatile inflow scales the mean speeds
 (``engine.simulation.Pulse``, as the 2-D analytic fields). ``kernels.tube_loop`` evaluates
