@@ -151,11 +151,18 @@ def plan(study: str | Path, sizes: list[int], repeats: int, *, out: Path | None 
     from swarmcli.fileio import refuse_input_as_output, write_atomic
     from swarmcli.study.plan import sequence
     from swarmcli.study.protocol import load_protocol
+    from swarmcli.study.runner import choose_input
     from swarmcli.study.simulate import read_population
 
     check_request(sizes, repeats)
     protocol = load_protocol(study)
     pop = read_population(population) if population is not None else None
+    if pop is None and choose_input(protocol, None, headless=True) is not None:
+        raise ParameterError(
+            f"protocol {protocol.path}: input = {protocol.input!r} plays every participant "
+            "alike, so the simulated studies would all be the same; allowed: a protocol whose "
+            "input is a person's (keyboard, falcon, mock: played by simulated operators "
+            "drawn per repeat), or --population FIT.json")
     out = protocol.folder / DEFAULT_FOLDER if out is None else Path(out)
     refuse_input_as_output(out, [protocol.folder, protocol.path, population], "--out")
     if out.exists() and not out.is_dir():

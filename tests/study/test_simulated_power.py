@@ -261,6 +261,17 @@ def test_simulated_power_counts_as_the_normal_law_says():
     assert row["unfitted"] == 1 and row["repeats"] == 2000 and row["power"] > 0.99
 
 
+def test_a_protocol_played_by_one_autopilot_is_refused(tmp_path):
+    """input = autopilot:expert plays everyone alike: every simulated study would be the
+    same (with --population, the fitted people play instead)."""
+    study = tmp_path / "expert"
+    study.mkdir()
+    (study / "protocol.toml").write_text(PROTOCOL.replace('"keyboard"', '"autopilot:expert"'))
+    done = swarm("study", "simulate", str(study), "--participants", "2,3", "--repeats", "2")
+    assert done.exit_code == 2 and "plays every participant alike" in done.output, done.output
+    assert sorted(p.name for p in study.iterdir()) == ["protocol.toml"]
+
+
 @pytest.mark.parametrize("args,needle", [
     (["simulate", "{s}", "--participants", "4,x"], "--participants '4,x'"),
     (["simulate", "{s}", "--participants", "4,1"], "cohort sizes from 2"),
