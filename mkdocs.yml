@@ -107,6 +107,7 @@ nav:
       - The Figure 6 check: howto/validate.md
       - Export a video: howto/video.md
       - The camera beside the simulation: howto/camera.md
+      - Power before people: howto/study-power.md
   - Gallery: generated/gallery
   - Reference:
       - Commands: reference/commands.md
