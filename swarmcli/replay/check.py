@@ -127,7 +127,7 @@ def _check_scale(log: LogReader, problems: list[str]) -> None:
 
 def _check_datasets(log: LogReader, problems: list[str], damaged: set[str]) -> None:
     n = log.columns
-    for spec in fmt.frame_fields(log.encoding[0]):
+    for spec in fmt.frame_fields(log.encoding[0], log.dims):
         if spec.name in damaged:
             continue
         ds = log.dataset(spec.name)

@@ -30,6 +30,9 @@ CSV_FILES = ("positions.csv", "inputs.csv", "exits.csv", "events.csv", "meta.jso
 POSITION_COLUMNS = "frame,time_s,particle,x_mm,y_mm,status,trial"
 INPUT_COLUMNS = ("frame,time_s,wall_time_s,gx_mT_per_m,gy_mT_per_m,device_x_m,device_y_m,"
                  "device_z_m,buttons,force_x_N,force_y_N,force_z_N,trial")
+# a 3-D session's (a version-4 log): z beside x and y
+POSITION_COLUMNS_3D = "frame,time_s,particle,x_mm,y_mm,z_mm,status,trial"
+INPUT_COLUMNS_3D = INPUT_COLUMNS.replace("gy_mT_per_m,", "gy_mT_per_m,gz_mT_per_m,")
 JSON_ATTRIBUTES = ("parameters", "parameter_units", "flow_info")  # decoded in the metadata
 
 
@@ -111,21 +114,22 @@ def _csv_files(log: LogReader, paths: dict[str, Path], every: int, exits: np.nda
     n, ids = log.columns, log.chain_ids  # a subsampled log: the sample's chains
     with (open(paths["positions.csv"], "w", newline="") as pos,
           open(paths["inputs.csv"], "w", newline="") as inp):
-        pos.write(POSITION_COLUMNS + "\n")
-        inp.write(INPUT_COLUMNS + "\n")
+        d = log.dims
+        pos.write((POSITION_COLUMNS if d == 2 else POSITION_COLUMNS_3D) + "\n")
+        inp.write((INPUT_COLUMNS if d == 2 else INPUT_COLUMNS_3D) + "\n")
         for idx, b in _blocks(log, every):
             xy = fmt.decode_positions(b["positions"], log.offset_um) * 1e3
             f = len(idx)
             table = np.column_stack([
                 np.repeat(idx, n), np.repeat(b["time"], n), np.tile(ids, f),
-                xy.reshape(-1, 2), b["status"].reshape(-1), np.repeat(b["trial"], n)])
+                xy.reshape(-1, d), b["status"].reshape(-1), np.repeat(b["trial"], n)])
             np.savetxt(pos, table, delimiter=",",
-                       fmt=["%d", "%.6f", "%d", "%.3f", "%.3f", "%d", "%d"])
+                       fmt=["%d", "%.6f", "%d", *["%.3f"] * d, "%d", "%d"])
             rows = np.column_stack([idx, b["time"], b["wall_time"], b["gradient"],
                                     b["device_position"], b["device_buttons"],
                                     b["device_force"], b["trial"]])
             np.savetxt(inp, rows, delimiter=",",
-                       fmt=["%d", "%.6f", "%.6f"] + ["%.6g"] * 5 + ["%d"] + ["%.6g"] * 3
+                       fmt=["%d", "%.6f", "%.6f"] + ["%.6g"] * (d + 3) + ["%d"] + ["%.6g"] * 3
                        + ["%d"])
     labels = _outlet_labels(log, exits)
     with open(paths["exits.csv"], "w", newline="") as fh:
@@ -197,7 +201,8 @@ def _npz_file(log: LogReader, tmp: Path, every: int, exits: np.ndarray, events: 
     names = []
     with zipfile.ZipFile(tmp, "w", allowZip64=True) as z:
         streams = {"time_s": ("<f8", ()), "wall_time_s": ("<f8", ()),
-                   "gradient_mT_per_m": ("<f8", (2,)), "positions_mm": ("<f8", (n, 2)),
+                   "gradient_mT_per_m": ("<f8", (log.dims,)),
+                   "positions_mm": ("<f8", (n, log.dims)),
                    "status": ("<i2", (n,)), "trial": ("<i2", ()),
                    "device_position_m": ("<f4", (3,)),
                    "device_buttons": ("u1", ()), "device_force_N": ("<f4", (3,))}

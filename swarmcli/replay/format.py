@@ -18,7 +18,10 @@ FORMAT_VERSION = 1
 # the per-frame coil currents and realised field, and the rig attribute. Version 2 is the
 # experiment log (log-v2.md, replay.experiment). Session readers take SESSION_VERSIONS.
 RIG_VERSION = 3
-SESSION_VERSIONS = (FORMAT_VERSION, RIG_VERSION)
+# A session in a 3-D network (log-v4.md): v1 with positions (N, 3) and gradients (3,), the
+# positions' offset_um (3,), and the network attribute a version-2 (3-D) network.
+TUBES_VERSION = 4
+SESSION_VERSIONS = (FORMAT_VERSION, RIG_VERSION, TUBES_VERSION)
 
 # The file's life: "recording" from creation until a clean close, then "closed";
 # a repaired copy written by ``swarm recover`` says "recovered".
@@ -73,18 +76,21 @@ class FrameField:
         return tuple(particles if s == "N" else s for s in self.shape)
 
 
-def frame_fields(position_dtype: str = "int16") -> tuple[FrameField, ...]:
-    """The datasets of /frames, in the order the writer writes them (time last)."""
+def frame_fields(position_dtype: str = "int16", dims: int = 2) -> tuple[FrameField, ...]:
+    """The datasets of /frames, in the order the writer writes them (time last); ``dims`` 3:
+    a version-4 log's (positions (x, y, z), gradient (GX, GY, GZ))."""
     nan = math.nan
+    axes = "x, y" if dims == 2 else "x, y, z"
     return (
-        FrameField("positions", position_dtype, ("N", 2), "um", POSITION_MISSING[position_dtype],
-                   "particle positions (x, y): value + offset_um gives micrometres"),
+        FrameField("positions", position_dtype, ("N", dims), "um",
+                   POSITION_MISSING[position_dtype],
+                   f"particle positions ({axes}): value + offset_um gives micrometres"),
         FrameField("status", "int16", ("N",), "", STATUS_MISSING,
                    "per particle: 0 active, 1 left by the inlet, 2 + j left by outlet j"),
         FrameField("trial", "int16", (), "", TRIAL_MISSING,
                    "1-based number of the trial the frame belongs to; non-decreasing"),
-        FrameField("gradient", "float64", (2,), "mT/m", nan,
-                   "commanded gradient (x, y) of the major step that ended at time"),
+        FrameField("gradient", "float64", (dims,), "mT/m", nan,
+                   f"commanded gradient ({axes}) of the major step that ended at time"),
         FrameField("device_position", "float32", (3,), "m", nan,
                    "raw device position (x, y, z); NaN without a device"),
         FrameField("device_buttons", "uint8", (), "", 0, "device buttons, bit i = button i"),
@@ -184,12 +190,13 @@ OPTIONAL_ROOT_ATTRS: dict[str, tuple[type, str]] = {
 }
 
 
-def position_dtype(bounds_m: tuple[float, float, float, float]) -> tuple[str, tuple[int, int]]:
-    """The integer type and offset (um) for positions inside bounds (minx, miny, maxx, maxy)."""
-    minx, miny, maxx, maxy = bounds_m
-    offset = (round((minx + maxx) / 2 / POSITION_SCALE_M),
-              round((miny + maxy) / 2 / POSITION_SCALE_M))
-    reach = max(maxx - minx, maxy - miny) / 2 / POSITION_SCALE_M
+def position_dtype(bounds_m: tuple[float, ...]) -> tuple[str, tuple[int, ...]]:
+    """The integer type and offset (um) for positions inside bounds (minx, miny, maxx, maxy;
+    in 3-D minx, miny, minz, maxx, maxy, maxz)."""
+    d = len(bounds_m) // 2
+    lo, hi = bounds_m[:d], bounds_m[d:]
+    offset = tuple(round((a + b) / 2 / POSITION_SCALE_M) for a, b in zip(lo, hi, strict=True))
+    reach = max(b - a for a, b in zip(lo, hi, strict=True)) / 2 / POSITION_SCALE_M
     return ("int16" if reach <= INT16_REACH_UM else "int32"), offset
 
 

@@ -57,6 +57,8 @@ def describe(path: str | Path) -> dict:
             "subsample": _subsample(log),
             "rig": _rig(log),
         }
+        if log.dims == 3:  # a session in a 3-D network (log-v4.md)
+            d["dimensions"] = 3
         units = json.loads(a["parameter_units"])  # a JSON object: the reader checked
     d["parameter_units"] = units
     return d
@@ -94,7 +96,8 @@ def text(d: dict) -> str:
         f"{d['path']}: {d['format']} v{d['format_version']}, {d['file_bytes'] / 1e3:.0f} kB, "
         f"written by swarm {d['software_version']} at {d['created_utc']} ({d['mode']})",
         f"  state      {state}",
-        f"  network    {d['network']} ({d['network_source']}), goal {d['goal']}, start "
+        f"  network    {d['network']} ({d['network_source']}"
+        f"{', 3-D' if d.get('dimensions') == 3 else ''}), goal {d['goal']}, start "
         f"{d['start']}, seed {d['seed']}",
         f"  input      {d['input']}; flow {d['flow_model']} "
         f"{d['flow_inlet_speed_m_per_s']:g} m/s",

@@ -56,7 +56,7 @@ class SessionWriter:
                  fsync: bool = False, encoding: tuple[str, tuple[int, int]] | None = None,
                  attributes: dict[str, str] | None = None, background: bool | None = None,
                  scale: Plan | None = None, inlet_speed: bool = False, coils: int = 0,
-                 camera: bool = False):
+                 camera: bool = False, dims: int = 2):
         self.path = Path(path)
         self.particles = n = int(particles)
         self.meta = meta
@@ -66,7 +66,11 @@ class SessionWriter:
         # Large swarms (scale.py): positions and statuses of a sample, counts, density
         self._scale = scale
         self._cols = n if scale is None else scale.size
-        self._fields = fmt.frame_fields(self._dtype)
+        # 3: a session in a 3-D network, a version-4 log (positions (N, 3), gradients (3,))
+        self._dims = int(dims)
+        if self._dims not in (2, 3) or (self._dims == 3 and (scale is not None or coils)):
+            raise ValueError(f"dims {dims!r}: a log is 2-D, or 3-D without a rig or a sample")
+        self._fields = fmt.frame_fields(self._dtype, self._dims)
         if scale is not None:
             codes = fmt.FIRST_OUTLET + len(meta.outlets)
             self._fields = (*self._fields[:-1], *scale_fields(scale, codes, n),
@@ -98,6 +102,8 @@ class SessionWriter:
             self._f.attrs.update(extra)
             if self._coils:
                 self._f.attrs["format_version"] = fmt.RIG_VERSION
+            if self._dims == 3:
+                self._f.attrs["format_version"] = fmt.TUBES_VERSION
             self._f.swmr_mode = True
         except BaseException as e:
             if DiskFullError.matches(e) or _errno(e) is not None:
@@ -202,8 +208,13 @@ class SessionWriter:
             raise ValueError(f"frame time {t!r} s does not follow {self._agg['t'][1]!r} s")
         sc, n = self._scale, self.particles
         rows = (n,) if sc is None or density is None else (sc.size,)
-        if positions_m.shape not in [(r, 2) for r in rows] or status.shape != (n,):
-            raise ValueError(f"a frame needs ({rows[0]}, 2) positions and ({n},) statuses")
+        dims = self._dims
+        if positions_m.shape not in [(r, dims) for r in rows] or status.shape != (n,):
+            raise ValueError(f"a frame needs ({rows[0]}, {dims}) positions and ({n},) "
+                             "statuses")
+        gradient = tuple(float(g) for g in gradient_mT_per_m)
+        if len(gradient) != dims:
+            raise ValueError(f"a frame needs a gradient of {dims} components")
         self._book.check_frame(t)
         new, when = self._exits.find(status, exit_time, t,
                                      self._agg["t"][1] if self._total else -math.inf)
@@ -213,8 +224,7 @@ class SessionWriter:
             k = self._total - self._start
             b = self._buf
             b["time"][k], b["wall_time"][k] = t, wall
-            gx, gy = (float(g) for g in gradient_mT_per_m)
-            b["gradient"][k] = (gx, gy)
+            b["gradient"][k] = gradient
             if sc is None:
                 fmt.encode_positions(positions_m, self._offset, self._dtype, b["positions"][k])
                 b["status"][k] = status
@@ -256,7 +266,7 @@ class SessionWriter:
             if self._total == 0:
                 agg["t"][0], agg["wall"][0] = t, wall
             agg["t"][1], agg["wall"][1] = t, wall
-            agg["clipped"] += math.hypot(gx, gy) > self._limit * (1 + 1e-9)
+            agg["clipped"] += math.hypot(*gradient) > self._limit * (1 + 1e-9)
             self._oldest = min(self._oldest, now)
             self._total += 1
             full = self._total % self._chunk == 0

@@ -51,7 +51,9 @@ class SessionMeta:
     parameters: dict[str, Any]  # Params.to_user()
     parameter_units: dict[str, str]
     major_period_s: float
-    bounds_m: tuple[float, float, float, float]  # where positions can be (minx, miny, maxx, maxy)
+    # where positions can be: (minx, miny, maxx, maxy); a 3-D session's (minx, miny, minz,
+    # maxx, maxy, maxz)
+    bounds_m: tuple[float, ...]
     flow_model: str = ""
     flow_inlet_speed_m_per_s: float = 0.0
     flow_key: str = ""
@@ -128,6 +130,36 @@ def from_simulation(sim, input_spec: str = "none", input_kind: str | None = None
         input=input_spec, input_kind=input_kind or input_spec.partition(":")[0],
         participant=participant, trial=trial, note=note, mode=mode,
     )
+
+
+def from_tube_trial(trial, input_spec: str = "none", input_kind: str | None = None, *,
+                    participant: str = "", trial_label: str = "", note: str = "",
+                    mode: str = "headless") -> SessionMeta:
+    """The metadata of a session in a 3-D network, driven on ``trial`` (an
+    ``engine.tubes.TubeTrial``): a version-4 log (log-v4.md)."""
+    from swarmcli.core.model.params import SPECS, TEXT_PARAMS
+
+    net = trial.network
+    pad = 1e-3  # exited chains end at most one step beyond their disc
+    box = net.bounds_m()
+    bounds = (*(float(v) - pad for v in box[:, 0]), *(float(v) + pad for v in box[:, 1]))
+    units = {s.key: s.unit for s in SPECS}
+    units.update((key, "") for key in TEXT_PARAMS)
+    field = trial.field
+    info = {"kind": "resistance-network Poiseuille tubes",
+            "max_speed_m_per_s": float(field.max_speed_m_per_s)}
+    return SessionMeta(
+        network_name=net.name, network_source=net.source, network=net.text,
+        outlets=tuple(net.outlets), goal=trial.goal, start=trial.start,
+        seed=int(trial.params.seed), parameters=trial.params.to_user(), parameter_units=units,
+        major_period_s=float(trial.params.major_period_s), bounds_m=bounds,
+        flow_model=TUBE_FLOW_MODEL, flow_inlet_speed_m_per_s=float(trial.params.flow_m_per_s),
+        flow_info=info, input=input_spec, input_kind=input_kind or input_spec.partition(":")[0],
+        participant=participant, trial=trial_label, note=note, mode=mode,
+    )
+
+
+TUBE_FLOW_MODEL = "poiseuille-tubes"  # a 3-D session's flow (flow.tube_field)
 
 
 def utc_now() -> str:

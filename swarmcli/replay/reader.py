@@ -27,7 +27,7 @@ import numpy as np
 from swarmcli._version import __version__
 from swarmcli.errors import LogFileError
 from swarmcli.replay import format as fmt
-from swarmcli.replay import scale, structure
+from swarmcli.replay import scale, structure, tubes_log
 from swarmcli.replay import trials as trials_
 from swarmcli.replay.logfile import open_file
 from swarmcli.replay.meta import SessionMeta
@@ -41,8 +41,8 @@ class Frame(NamedTuple):
 
     index: int
     time_s: float
-    gradient_mT_per_m: np.ndarray  # (2,)
-    positions_m: np.ndarray  # (N, 2)
+    gradient_mT_per_m: np.ndarray  # (2,); a 3-D session's (3,) (LogReader.dims)
+    positions_m: np.ndarray  # (N, 2); a 3-D session's (N, 3)
     status: np.ndarray  # (N,) int16: 0 active, 1 inlet, 2 + j outlet j
     device_position_m: np.ndarray  # (3,), NaN without a device
     device_buttons: int
@@ -100,8 +100,10 @@ class LogReader:
         if version not in fmt.SESSION_VERSIONS:
             raise LogFileError(f"log {self.path} has format version {version!r}; swarm "
                                f"{__version__} reads version {fmt.FORMAT_VERSION} (and "
-                               f"{fmt.RIG_VERSION}, steered through a rig)")
+                               f"{fmt.RIG_VERSION}, steered through a rig, and "
+                               f"{fmt.TUBES_VERSION}, a 3-D network)")
         self.version = int(version)
+        self.dims = tubes_log.dims_of(self.version)  # 3: positions (x, y, z), log-v4.md
         missing = [k for k in fmt.ROOT_ATTRS if k not in raw]
         missing += [f"/frames/{k}" for k in fmt.FRAME_NAMES if f"frames/{k}" not in self.h5]
         missing += [f"/{k}" for k in TABLES if k not in self.h5]
@@ -110,6 +112,8 @@ class LogReader:
                                f"{', '.join(missing)} missing")
         self.attrs = a = {k: structure.plain(v) for k, v in raw.items()}
         self.defects = structure.defects(self.h5, a, raw)
+        if self.dims == 3:  # positions and gradients by the version-4 layout
+            self.defects = tubes_log.v4_defects(self.h5, self.defects, a.get("particles"))
         fatal = [d for d in self.defects if d.part in structure.FATAL]
         if strict and fatal:
             more = f" (and {len(fatal) - 1} more)" if len(fatal) > 1 else ""
@@ -136,7 +140,7 @@ class LogReader:
         self._rows: tuple[np.ndarray, np.ndarray] | None = None
         pos = self._ds["positions"]
         self.offset_um = (tuple(int(v) for v in pos.attrs["offset_um"])
-                          if ok("frames", "positions") else (0, 0))
+                          if ok("frames", "positions") else (0,) * self.dims)
         self._count()
 
     def _count(self) -> None:
@@ -437,8 +441,9 @@ class LogReader:
         t, wall = self.times, self._read("wall_time", slice(0, n))
         grads = self._read("gradient", slice(0, n))
         limit = float(self.parameters.get("gradient-limit", math.inf))
-        clipped = int(np.count_nonzero(np.hypot(grads[:, 0], grads[:, 1])
-                                       > limit * (1 + 1e-9))) if n else 0
+        size = (np.hypot(grads[:, 0], grads[:, 1]) if self.dims == 2
+                else np.linalg.norm(grads, axis=1)) if n else grads
+        clipped = int(np.count_nonzero(size > limit * (1 + 1e-9))) if n else 0
         return summarize(frames=n, t_first=t[0] if n else 0.0, t_last=t[-1] if n else 0.0,
                          wall_first=wall[0] if n else 0.0, wall_last=wall[-1] if n else 0.0,
                          clipped_frames=clipped,
