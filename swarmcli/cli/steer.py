@@ -144,6 +144,13 @@ def steer(
     request = _log_request(log, no_log, participant, trial, note)
     if request is not None:
         request = _log_scale(request, log_sample, log_threshold, log_full)
+    from swarmcli.session.tubes3d import is_3d
+
+    if is_3d(settings):  # a network of tubes in space (session.tubes3d)
+        _steer_3d(settings, headless, real_time, trials, as_json, request, not no_cache,
+                  actuator, camera, device)
+        return
+    _refuse_3d_input(settings)
     if not headless:
         if real_time:
             raise ParameterError("--real-time is for --headless trials; live steering always "
@@ -163,6 +170,80 @@ def steer(
                    "the limit", err=True)
     _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
                   real_time=real_time, actuator=actuator, camera=camera)
+
+
+def _refuse_3d_input(settings) -> None:
+    """A constant or script of three components (GX, GY, GZ) for a 2-D network: one line."""
+    from swarmcli.device.scripted import check_dims, parse_input
+
+    if settings.input.partition(":")[0] in ("constant", "script"):
+        limit = settings.params.gradient_limit_T_per_m
+        check_dims(parse_input(settings.input, limit_T_per_m=limit), settings.network, False)
+
+
+def _steer_3d(settings, headless: bool, real_time: bool, trials, as_json: bool, request,
+              use_cache: bool, actuator: str | None, camera, haptics=None) -> None:
+    """``swarm steer`` in a 3-D network: a headless trial (session.tubes3d)."""
+    from swarmcli.session.tubes3d import check_tube_trial, parse_input_3d
+
+    network = check_tube_trial(settings, actuator=actuator, camera=camera)
+    if not headless:
+        if real_time:
+            raise ParameterError("--real-time is for --headless trials; live steering always "
+                                 "runs in real time")
+        _run_live_3d(settings, network, trials, request, as_json, haptics)
+        return
+    if trials not in (None, 1):
+        raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
+                             "a headless run is one trial")
+    if settings.input == "keyboard":
+        raise ParameterError("--input keyboard needs the live view (leave out --headless)")
+    limit = settings.params.gradient_limit_T_per_m
+    source = parse_input_3d(settings.input, limit)
+    if source.kind != "autopilot" and source.peak_T_per_m > limit * (1 + 1e-9):
+        typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
+                   f"mT/m, more than gradient-limit = {limit * 1e3:g} mT/m; it is clipped to "
+                   "the limit", err=True)
+    _run_headless(settings, source, as_json, use_cache=use_cache, log=request,
+                  real_time=real_time, network=network)
+
+
+def _run_live_3d(settings, network, trials, request, as_json: bool, haptics=None) -> None:
+    """Live steering in a 3-D network: the three-plane view (session.live3d)."""
+    from swarmcli.session.live3d import live_input, run_live_3d
+    from swarmcli.session.tubes3d import parse_input_3d
+    from swarmcli.signals import Terminated, terminate_on_signals
+
+    if settings.input == "keyboard" and "input" in settings.given and not sys.stdin.isatty():
+        from swarmcli.device.key_source import unavailable
+
+        raise unavailable("needs a terminal (standard input is not one)")
+    if settings.input not in ("keyboard", "falcon", "mock"):
+        parse_input_3d(settings.input, settings.params.gradient_limit_T_per_m)  # bad: exit 2
+    source = live_input(settings, haptics)
+    source.preflight()  # a Falcon that is not there: one line, before the log
+    try:
+        with terminate_on_signals():
+            result = run_live_3d(settings, network, trials, request, source=source)
+    except Terminated as e:
+        typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
+        raise typer.Exit(e.exit_code) from None
+    if result.log_path is not None:
+        typer.echo(f"swarm: log written: {result.log_path}", err=True)
+    if as_json:
+        typer.echo(json.dumps({
+            "trials": [o.to_dict() for o in result.outcomes], "major_steps": result.ticks,
+            "overruns": result.overruns, "dimensions": 3,
+            "log": None if result.log_path is None else str(result.log_path)},
+            allow_nan=False))
+        return
+    for k, o in enumerate(result.outcomes, start=1):
+        d = o.to_dict()
+        typer.echo(f"trial {k}: {d['success_percent']:.1f}% through {d['goal']} in "
+                   f"{d['duration_s']:.2f} s; " + ", ".join(
+                       f"{name} {n}" for name, n in d["outlets"].items())
+                   + f"; inlet {d['inlet']}, inside {d['in_network']}")
+    typer.echo(f"{result.ticks} major steps, {result.overruns} overruns")
 
 
 def with_rig(settings, rig: str | None, max_current: float | None, coil_tau: float | None,
@@ -268,12 +349,21 @@ def _log_scale(request, sample: int, threshold: int, full: bool):
 
 
 def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=None,
-                  real_time: bool = False, actuator: str | None = None, camera=None) -> None:
+                  real_time: bool = False, actuator: str | None = None, camera=None,
+                  network=None) -> None:
+    """One headless trial; ``network``: a 3-D network (``session.tubes3d``), checked."""
     import contextlib
+    import functools
 
     from swarmcli.session.actuation import chained
     from swarmcli.session.headless import run_headless
     from swarmcli.signals import Terminated, terminate_on_signals
+
+    run = run_headless
+    if network is not None:
+        from swarmcli.session.tubes3d import run_headless_3d
+
+        run = functools.partial(run_headless_3d, network=network)
 
     progress = _Progress(settings.params.duration_s) if sys.stderr.isatty() else None
     opened: list[Path] = []
@@ -286,7 +376,7 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         with terminate_on_signals(), contextlib.ExitStack() as stack:
             sender = _actuated(stack, actuator, settings)
             feed = open_feed(stack, camera, settings, live=real_time)
-            result = run_headless(
+            result = run(
                 settings, source, on_step=chained(progress, sender), use_cache=use_cache,
                 progress=solve_progress(), warn=warn, log=log, real_time=real_time,
                 on_log_open=log_opened, write=_stderr, terminal=sys.stderr.isatty(),
@@ -329,6 +419,8 @@ def _run_headless(settings, source, as_json: bool, use_cache: bool = True, log=N
         camera=result.camera,
         log=None if result.log_path is None else str(result.log_path),
     )
+    if network is not None:
+        report["dimensions"] = 3
     if as_json:
         typer.echo(json.dumps(report, allow_nan=False))
         return

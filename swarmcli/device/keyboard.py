@@ -2,7 +2,8 @@
 
 Keys: arrows and w/a/s/d steer (up = +y, right = +x), + (or =) and - (or _) change the magnitude
 by ``step_fraction`` of the limit (clamped to [0, limit]), space starts and stops a trial, r resets
-to a new trial, p pauses, m drops a marker, q quits.
+to a new trial, p pauses, m drops a marker, q quits. In a 3-D network (``dims=3``) PgUp or e
+steer up (+z) and PgDn or c down (-z), held like the direction keys; in 2-D they do nothing.
 
 A terminal reports key presses only, never releases: holding a key sends one press, then, after
 the auto-repeat delay (typically 250-600 ms), a repeat every 30-50 ms. So "the keys held" is a
@@ -45,6 +46,9 @@ __all__ = ["KEYS_HELP", "KeyDecoder", "KeyboardInput"]
 
 ESC = 0x1B
 DIRECTIONS = {"up": (0.0, 1.0), "down": (0.0, -1.0), "left": (-1.0, 0.0), "right": (1.0, 0.0)}
+DIRECTIONS_3D = {**{k: (x, y, 0.0) for k, (x, y) in DIRECTIONS.items()},
+                 "rise": (0.0, 0.0, 1.0), "sink": (0.0, 0.0, -1.0)}
+VERTICAL = ("rise", "sink")  # PgUp/e and PgDn/c: the vertical gradient of a 3-D network
 COMMANDS = ("toggle", "reset", "pause", "quit", "marker")
 _PLAIN = {
     **dict.fromkeys(b"wW", "up"), **dict.fromkeys(b"sS", "down"),
@@ -52,11 +56,15 @@ _PLAIN = {
     **dict.fromkeys(b"+=", "more"), **dict.fromkeys(b"-_", "less"),
     ord(" "): "toggle", **dict.fromkeys(b"rR", "reset"), **dict.fromkeys(b"pP", "pause"),
     **dict.fromkeys(b"qQ", "quit"), **dict.fromkeys(b"mM", "marker"),
+    **dict.fromkeys(b"eE", "rise"), **dict.fromkeys(b"cC", "sink"),
 }
+_TILDE = {b"5": "rise", b"6": "sink"}  # CSI 5 ~ (PgUp), CSI 6 ~ (PgDn)
 _ARROWS = {ord("A"): "up", ord("B"): "down", ord("C"): "right", ord("D"): "left"}
 _MAX_SEQUENCE = 32  # longer "escape sequences" are garbage; drop them rather than wait forever
 _READ_TIMEOUT_S = 0.05  # the reader thread's wait for keys: how fast it notices a stop
 KEYS_HELP = "arrows/WASD steer  +/- size  space start/stop  r new trial  p pause  m mark  q quit"
+KEYS_HELP_3D = ("arrows/WASD steer  PgUp/e up  PgDn/c down  +/- size  space start/stop  "
+                "r new  p pause  q quit")
 
 
 class KeyDecoder:
@@ -65,10 +73,13 @@ class KeyDecoder:
     Arrows come as CSI (ESC [ A..D, also with modifier parameters such as ESC [ 1 ; 2 A) or SS3
     (ESC O A..D). Any other escape sequence, an Alt+key (ESC x) and any unmapped byte are dropped
     whole. A lone ESC waits for the next bytes; ``flush`` drops it once no more bytes came.
+    ``vertical``: PgUp/e and PgDn/c are the keys rise and sink (a 3-D network); otherwise they
+    are dropped as unmapped keys are.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, vertical: bool = False) -> None:
         self._pending = bytearray()
+        self._vertical = vertical
 
     def feed(self, data: bytes) -> list[str]:
         self._pending += data
@@ -78,14 +89,14 @@ class KeyDecoder:
         while i < len(buf):
             b = buf[i]
             if b != ESC:
-                if b in _PLAIN:
+                if b in _PLAIN and (self._vertical or _PLAIN[b] not in VERTICAL):
                     keys.append(_PLAIN[b])
                 i += 1
                 continue
             used, key = _escape(buf, i)
             if used == 0:  # incomplete: wait for more bytes
                 break
-            if key is not None:
+            if key is not None and (self._vertical or key not in VERTICAL):
                 keys.append(key)
             i += used
         del buf[:i]
@@ -116,6 +127,8 @@ def _escape(buf: bytearray, i: int) -> tuple[int, str | None]:
         if j >= n:
             return 0, None
         final = buf[j]
+        if final == ord("~"):
+            return j + 1 - i, _TILDE.get(bytes(buf[i + 2:j]))
         if 0x40 <= final <= 0x7E:
             return j + 1 - i, _ARROWS.get(final)
         return j - i, None  # broken off (a control byte or another ESC): drop the start
@@ -166,6 +179,7 @@ class KeyboardInput(Input):
         repeat_hold_s: float = 0.15,
         start_fraction: float = 0.5,
         step_fraction: float = 0.1,
+        dims: int = 2,
     ):
         _check("limit_T_per_m", limit_T_per_m, "> 0 T/m", lambda v: v > 0)
         _check("hold_s", hold_s, "> 0 s", lambda v: v > 0)
@@ -180,8 +194,13 @@ class KeyboardInput(Input):
         self._step = step_fraction * self._limit
         self._magnitude = start_fraction * self._limit
         self._lock = threading.Lock()
-        self._decoder = KeyDecoder()
-        self._keys = {name: _Key() for name in DIRECTIONS}
+        self._decoder = KeyDecoder(vertical=dims == 3)
+        if dims not in (2, 3):
+            raise ParameterError(f"dims = {dims!r}; allowed: 2 or 3")
+        self.dims = dims  # 3: a 3-D network's keyboard, with the vertical keys
+        if dims == 3:
+            self.keys_help = KEYS_HELP_3D
+        self._keys = {name: _Key() for name in (DIRECTIONS if dims == 2 else DIRECTIONS_3D)}
         self._commands: list[str] = []
         self._error: str | None = None
         self._stop = threading.Event()
@@ -229,6 +248,8 @@ class KeyboardInput(Input):
             self._set_magnitude(self._magnitude + self._step)
         elif key == "less":
             self._set_magnitude(self._magnitude - self._step)
+        elif key in VERTICAL:  # 2-D: no vertical gradient
+            return
         else:
             self._commands.append(key)
 
@@ -240,6 +261,8 @@ class KeyboardInput(Input):
             if self._error is not None:
                 raise DeviceError(f"keyboard input failed: {self._error}")
             t = self._clock() if now is None else now
+            if self.dims == 3:
+                return self._poll_3d(t)  # type: ignore[return-value]
             sx = sy = 0.0
             for name, key in self._keys.items():
                 if t < key.held_until:
@@ -252,6 +275,21 @@ class KeyboardInput(Input):
                 return (0.0, 0.0), commands
             scale = self._magnitude / norm
             return (sx * scale, sy * scale), commands
+
+    def _poll_3d(self, t: float) -> tuple[tuple[float, float, float], list[str]]:
+        """``poll`` in 3-D (the lock held): (gx, gy, gz) along the held keys' summed unit
+        vectors, the current magnitude long."""
+        s = [0.0, 0.0, 0.0]
+        for name, key in self._keys.items():
+            if t < key.held_until:
+                for k, u in enumerate(DIRECTIONS_3D[name]):
+                    s[k] += u
+        commands, self._commands = self._commands, []
+        norm = math.hypot(*s)
+        if norm == 0.0 or self._magnitude == 0.0:
+            return (0.0, 0.0, 0.0), commands
+        scale = self._magnitude / norm
+        return (s[0] * scale, s[1] * scale, s[2] * scale), commands
 
     # -- terminal and reader thread -----------------------------------------------------------
 

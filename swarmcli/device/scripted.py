@@ -4,6 +4,10 @@ An input answers ``gradient_at(t_s)`` with the commanded gradient (gx, gy) in T/
 time t. Users write gradients in mT/m; the conversion happens here, once. A script is a CSV of
 ``t_s,gx_mT_per_m,gy_mT_per_m`` rows (header optional, ``#`` comments allowed); each row's
 gradient holds from its time until the next row's, and the gradient is zero before the first.
+
+In a 3-D network (``session.tubes``) the gradient has a third, vertical component: a constant
+``GX,GY,GZ`` and a script with a fourth column ``gz_mT_per_m`` give (gx, gy, gz); their
+``dims`` is 3, and a 2-D trial refuses them (``check_dims``).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ MT = 1e-3  # mT/m -> T/m
 MAX_INPUT_MT_PER_M = MAX_GRADIENT_T_PER_M / MT
 MAX_SCRIPT_S = 86_400.0
 SCRIPT_HEADER = ("t_s", "gx_mT_per_m", "gy_mT_per_m")
+SCRIPT_HEADER_3D = (*SCRIPT_HEADER, "gz_mT_per_m")
 HEADLESS_KINDS = "none, constant:GX,GY (mT/m), script:FILE, autopilot[:NAME]"
 
 
@@ -58,6 +63,24 @@ class ConstantInput(Input):
 
 
 @dataclass(frozen=True)
+class ConstantInput3D(Input):
+    """The same 3-D gradient (T/m, (GX, GY, GZ)) at all times: a 3-D network's input."""
+
+    gx: float
+    gy: float
+    gz: float
+    kind: str = "constant"
+    dims: int = 3
+
+    def gradient_at(self, t_s: float) -> tuple[float, float, float]:  # type: ignore[override]
+        return (self.gx, self.gy, self.gz)
+
+    @property
+    def peak_T_per_m(self) -> float:
+        return math.hypot(self.gx, self.gy, self.gz)
+
+
+@dataclass(frozen=True)
 class ScriptInput(Input):
     """A gradient held piecewise constant between the rows of a script."""
 
@@ -70,7 +93,12 @@ class ScriptInput(Input):
         # A tiny slack makes a row at t = 0.15 apply at the major step that starts at 0.15,
         # whatever rounding produced that step's time.
         k = bisect.bisect_right(self.times, t_s + 1e-9) - 1
-        return (0.0, 0.0) if k < 0 else self.gradients[k]
+        return (0.0,) * self.dims if k < 0 else self.gradients[k]  # type: ignore[return-value]
+
+    @property
+    def dims(self) -> int:
+        """3: a script of four columns (gz_mT_per_m), for a 3-D network; else 2."""
+        return len(self.gradients[0]) if self.gradients else 2
 
     @property
     def peak_T_per_m(self) -> float:
@@ -89,19 +117,24 @@ def parse_input(spec: str, allowed: str = HEADLESS_KINDS, limit_T_per_m: float =
     if kind == "constant":
         parts = arg.split(",")
         try:
-            if len(parts) != 2:
+            if len(parts) not in (2, 3):
                 raise ValueError
-            gx, gy = (float(p) for p in parts)
+            values = [float(p) for p in parts]
         except ValueError:
             raise InputSpecError(
-                f"--input {spec!r}: constant needs two numbers, e.g. constant:500,0 (mT/m)"
+                f"--input {spec!r}: constant needs two numbers, e.g. constant:500,0 (mT/m), "
+                "or three in a 3-D network (GX,GY,GZ)"
             ) from None
-        if not (math.isfinite(gx) and math.isfinite(gy)):
+        if not all(math.isfinite(v) for v in values):
             raise InputSpecError(f"--input {spec!r}: the gradient must be finite")
-        if max(abs(gx), abs(gy)) > MAX_INPUT_MT_PER_M:
+        if max(abs(v) for v in values) > MAX_INPUT_MT_PER_M:
             raise InputSpecError(f"--input {spec!r}: a gradient component of up to "
                                  f"{MAX_INPUT_MT_PER_M:g} mT/m is allowed (the largest "
                                  "gradient-limit)")
+        if len(values) == 3:
+            gx, gy, gz = values
+            return ConstantInput3D(gx * MT, gy * MT, gz * MT)
+        gx, gy = values
         return ConstantInput(gx * MT, gy * MT)
     if kind == "script" and arg:
         return load_script(arg)
@@ -120,7 +153,8 @@ def load_script(path_str: str) -> ScriptInput:
     except (OSError, UnicodeDecodeError) as e:
         raise InputSpecError(f"script {path_str}: cannot be read ({e})") from e
     times: list[float] = []
-    grads: list[tuple[float, float]] = []
+    grads: list[tuple[float, ...]] = []
+    width = 0  # the rows' columns: 3, or 4 with gz_mT_per_m (3-D), the same in every row
     lines = text.splitlines()
     for line_no, line in enumerate(lines, start=1):
         try:
@@ -130,24 +164,34 @@ def load_script(path_str: str) -> ScriptInput:
         cells = [c.strip() for c in row]
         if not cells or not any(cells) or cells[0].startswith("#"):
             continue
-        if not times and tuple(c.lower() for c in cells) == tuple(h.lower() for h in SCRIPT_HEADER):
+        lowered = tuple(c.lower() for c in cells)
+        if not times and lowered in (tuple(h.lower() for h in SCRIPT_HEADER),
+                                     tuple(h.lower() for h in SCRIPT_HEADER_3D)):
+            width = len(cells)
             continue
-        if len(cells) != 3:
+        if len(cells) not in (3, 4) or (width and len(cells) != width):
+            allowed = (f"3 ({','.join(SCRIPT_HEADER)})" if width == 3 else
+                       f"4 ({','.join(SCRIPT_HEADER_3D)}, as the first row)" if width else
+                       f"3 ({','.join(SCRIPT_HEADER)}), or 4 in a 3-D network (and "
+                       "gz_mT_per_m)")
             raise InputSpecError(
-                f"script {path_str} line {line_no}: {len(cells)} columns; allowed: 3 "
-                f"({','.join(SCRIPT_HEADER)})"
+                f"script {path_str} line {line_no}: {len(cells)} columns; allowed: {allowed}"
             )
+        width = len(cells)
         try:
-            t, gx, gy = (float(c) for c in cells)
+            t, *g = (float(c) for c in cells)
         except ValueError:
             raise InputSpecError(
-                f"script {path_str} line {line_no}: {str(row)[:80]} is not three numbers"
+                f"script {path_str} line {line_no}: {str(row)[:80]} is not "
+                f"{'three' if width == 3 else 'four'} numbers"
             ) from None
-        if not all(math.isfinite(v) for v in (t, gx, gy)):
+        if not all(math.isfinite(v) for v in (t, *g)):
             raise InputSpecError(f"script {path_str} line {line_no}: values must be finite")
-        if max(abs(gx), abs(gy)) > MAX_INPUT_MT_PER_M or t > MAX_SCRIPT_S:
+        if max(abs(v) for v in g) > MAX_INPUT_MT_PER_M or t > MAX_SCRIPT_S:
+            shown = ", ".join(f"{n} = {v:g}" for n, v in zip(("gx", "gy", "gz"), g,
+                                                             strict=False))
             raise InputSpecError(
-                f"script {path_str} line {line_no}: t_s = {t:g}, gx = {gx:g}, gy = {gy:g}; "
+                f"script {path_str} line {line_no}: t_s = {t:g}, {shown}; "
                 f"allowed: t_s up to {MAX_SCRIPT_S:g} s and a gradient component of up to "
                 f"{MAX_INPUT_MT_PER_M:g} mT/m (the largest gradient-limit)")
         if t < 0 or (times and t <= times[-1]):
@@ -156,7 +200,19 @@ def load_script(path_str: str) -> ScriptInput:
                 "than the previous row's"
             )
         times.append(t)
-        grads.append((gx * MT, gy * MT))
+        grads.append(tuple(v * MT for v in g))
     if not times:
         raise InputSpecError(f"script {path_str}: no rows; expected {','.join(SCRIPT_HEADER)}")
-    return ScriptInput(tuple(times), tuple(grads), path_str)
+    return ScriptInput(tuple(times), tuple(grads), path_str)  # type: ignore[arg-type]
+
+
+def check_dims(source, network: str, three_d: bool) -> None:
+    """Refuse an input of three components (``dims`` 3) for a 2-D network, in one line."""
+    if three_d or getattr(source, "dims", 2) != 3:
+        return
+    what = ("constant:GX,GY,GZ" if isinstance(source, ConstantInput3D)
+            else f"script {getattr(source, 'path', '')} with a gz_mT_per_m column")
+    allowed = "constant:GX,GY" if isinstance(source, ConstantInput3D) else \
+        "a script of t_s,gx_mT_per_m,gy_mT_per_m"
+    raise InputSpecError(f"--input {what}: a vertical gradient needs a 3-D network, and "
+                         f"network {network!r} is 2-D; allowed: {allowed}")

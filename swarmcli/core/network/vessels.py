@@ -200,8 +200,8 @@ def three_d_error(where: str) -> NetworkError:
     (``tubes.load_any`` reads either)."""
     what = f"network {where}" if where in BUILTIN_3D else f"network file {where}"
     return NetworkError(f"{what}: a 3-D network (format version 2, schemas/network-v2.md): "
-                        "swarm network show and check read it; trials in tubes (flow, "
-                        "kernels, steering in three planes) are still to come")
+                        "swarm network show and check and swarm steer read it; "
+                        "this command's 3-D counterpart is still to come")
 
 
 def validate_network(text: str, source: str = "<string>") -> Draft:
