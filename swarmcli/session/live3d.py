@@ -132,7 +132,7 @@ def _run_trial(trial, number: int, source, log, view, result: LiveResult3D, cloc
             break
         if not (paused or waiting):
             trial.major_step(g)
-            log.frame_of(trial, t0, tuple(v / MT for v in g))
+            log.frame_of(trial, t0, tuple(v / MT for v in g), source.raw_input())
         if view is not None:
             state = (getattr(source, "start_hint", "") if waiting else
                      "PAUSED" if paused else "")

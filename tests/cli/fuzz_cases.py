@@ -1008,7 +1008,7 @@ def cases() -> list[Case]:
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
              *_cases_network_3d(), *_cases_track(), *_cases_compare(), *_cases_rig(),
-             *_cases_device_root(), *_cases_study(), *_cases_camera()]
+             *_cases_device_root(), *_cases_study(), *_cases_camera(), *_cases_steer_3d()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
 
 
@@ -1111,4 +1111,34 @@ def _cases_study() -> list[Case]:
                  ("--effect", "a vs b: 1 pp", "--dask", "local"), ("--effect", "a vs b"),
                  ("--effect", "a vs b: 1 pp", "--seed", "x")):
         out.append(Case(("study", "power", "existing-dir", *args)))
+    return out
+
+
+CHEAP_3D = {"--network": "tree5-3d", "--duration": "0.1", "--particles": "4"}
+
+
+def _steer_3d(*args: str) -> tuple[str, ...]:
+    return _with(["steer", "--headless", "--no-log"], CHEAP_3D, *args)
+
+
+def _cases_steer_3d() -> list[Case]:
+    """swarm steer in a 3-D network (issue 33 item 4): a third gradient component that is no
+    number, or given for a 2-D network; what a 3-D trial cannot take (a rig's options, the
+    cuda backend, a flow model or field, a start other than the clump, the 2-D autopilots,
+    floor friction, --real-time live, the keyboard without a terminal, the Falcon's guide
+    force); each refused before the trial starts."""
+    out = [Case(_steer_3d("--input", v)) for v in (
+        "constant:1,2,3,4", "constant:1,2,nan", "constant:1,2,inf", "constant:1,2,1e308",
+        "constant:1,2,", "constant:,,", "constant:1,2,x", "autopilot:greedy",
+        "autopilot:operator", "autopilot:nosuch", "autopilot:", "keyboard", "falcon:3")]
+    out += [Case(_steer("--input", v)) for v in ("constant:1,2,3", "constant:0,0,0")]
+    out += [Case(_steer_3d(*a)) for a in (
+        ("--backend", "cuda"), ("--flow-model", "zero"), ("--start", "inlet"),
+        ("--start", ""), ("--goal", "nosuch"), ("--goal", "in"), ("--trials", "2"),
+        ("--floor-friction", "0.2"), ("--flow-field", "nosuch.npz"),
+        ("--max-current", "5"), ("--dt", "40"), ("--gradient-limit", "1e308"))]
+    out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--real-time")))
+    out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "keyboard")))
+    out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "mock",
+                     "--haptics", "guide")))
     return out
