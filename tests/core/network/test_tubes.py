@@ -84,15 +84,18 @@ def test_a_broken_3d_network_is_one_line(change, needle):
     assert needle in str(e.value) and "\n" not in str(e.value)
 
 
-def test_a_trial_refuses_a_3d_network_in_one_line(tmp_path):
+def test_a_2d_only_reader_refuses_a_3d_network_in_one_line(tmp_path):
+    """The 2-D loader (and the commands not yet 3-D) refuse a 3-D network in one line;
+    swarm steer runs it (tests/session/test_steer_3d.py)."""
     path = tmp_path / "n.json"
     path.write_text(json.dumps(doc()))
     for spec in ("tree5-3d", str(path)):
         with pytest.raises(NetworkError, match="a 3-D network .* still to come"):
             load_network(spec)
-    done = runner.invoke(app, ["steer", "--headless", "--no-log", "--network", str(path)])
-    assert done.exit_code == 2 and "3-D network" in done.output
-    assert len(done.output.strip().splitlines()) == 1
+    swept = runner.invoke(app, ["sweep", "--network", str(path), "--out",
+                                str(tmp_path / "sw"), "--trials", "1"])
+    assert swept.exit_code == 2 and "3-D network" in swept.output
+    assert len(swept.output.strip().splitlines()) == 1
     shown = runner.invoke(app, ["network", "show", str(path), "--json"])
     assert shown.exit_code == 0 and json.loads(shown.stdout)["dimensions"] == 3
     checked = runner.invoke(app, ["network", "check", str(path)])
