@@ -108,11 +108,13 @@ nav:
       - Export a video: howto/video.md
       - The camera beside the simulation: howto/camera.md
       - Power before people: howto/study-power.md
+      - Steer in 3-D: howto/steer-3d.md
   - Gallery: generated/gallery
   - Reference:
       - Commands: reference/commands.md
       - Python API: reference/api.md
       - The model: reference/model.md
+      - The model in 3-D: reference/model-3d.md
       - Physics options: reference/physics.md
       - Networks: reference/networks.md
       - File formats:
@@ -121,6 +123,7 @@ nav:
           - Experiment log v2: reference/schemas/log-v2.md
           - Session log v3 (rig): reference/schemas/log-v3.md
           - Session log with a camera: reference/schemas/log-camera.md
+          - Session log v4 (3-D): reference/schemas/log-v4.md
           - Network file v1: reference/schemas/network-v1.md
           - Network file v2 (3-D): reference/schemas/network-v2.md
           - Flow field v1: reference/schemas/flow-field-v1.md
