@@ -227,12 +227,17 @@ def _otsu(c: np.ndarray, q: int = 2) -> float:
 
 def _otsu_q(cq: np.ndarray, q: int) -> float:
     """Otsu's threshold, in grey levels, of a contrast in integer steps of 1/q grey level."""
-    from skimage.filters import threshold_otsu
-
     lo = int(cq.min())
     hist = np.bincount((cq - np.int16(lo)).view(np.uint16).ravel())
     if np.count_nonzero(hist) < 2:
         return math.inf  # one value: nothing to separate
+    return _otsu_hist(hist, lo, q)
+
+
+def _otsu_hist(hist: np.ndarray, lo: int, q: int) -> float:
+    """Otsu's threshold of the histogram of the values lo, lo + 1, ... (steps of 1/q)."""
+    from skimage.filters import threshold_otsu
+
     centres = (np.arange(len(hist)) + lo) / q
     return float(threshold_otsu(hist=(hist, centres)))
 
@@ -264,6 +269,8 @@ class FrameState:
     vessels: VesselMap | None
     c: np.ndarray  # int16 work array: the contrast
     fq: np.ndarray  # int16 work array: the frame in steps of 1/Q
+    hist: np.ndarray | None = None  # the fused passes' histogram (None: the stored contrast)
+    kept: np.ndarray | None = None  # ... and the pixels above the threshold
 
 
 @dataclass(frozen=True)
@@ -322,9 +329,21 @@ def prepare(frames: Frames, scale: PixelScale, options: TrackOptions, *,
     stride = max(1, int(math.sqrt(h * w / PROBE_PIXELS)))  # the level and noise estimate's
     otsu_step = 2 if h * w > OTSU_FULL_PIXELS else 1  # Otsu's histogram: a quarter of a large
     #                                                   frame (half a million pixels or more)
-    return FrameState(o, scale, (x0, y0, x1, y1), bg, bgq, flat, inside, region_px, stride,
+    # an 8-bit background over the whole region: 8-bit frames take the fused passes
+    fused = flat is None and inside is None and 0 <= int(bgq.min()) and int(bgq.max()) <= 255 * Q
+    state = FrameState(o, scale, (x0, y0, x1, y1), bg, bgq, flat, inside, region_px, stride,
                       otsu_step, vessels, np.empty((h, w), np.int16),
-                      np.empty((h, w), np.int16))
+                      np.empty((h, w), np.int16),
+                      np.zeros(2 * HIST_OFFSET + 1, np.int64) if fused else None,
+                      np.empty(h * w, np.intp) if fused else None)
+    if fused:  # the kernels loaded (compiled, the first time) now, not at the first frame
+        from swarmcli.experiment import track_kernels
+
+        f = np.zeros((frames.height, frames.width), np.uint8)[y0:y1, x0:x1]
+        track_kernels.contrast_histogram(f, bgq, QSHIFT, o.dark, max(h, w), HIST_OFFSET,
+                                         np.zeros_like(state.hist))  # one pixel
+        track_kernels.above(f, bgq, QSHIFT, o.dark, 1 << 40, state.kept)  # no pixel
+    return state
 
 
 _STRUCTURE = np.ones((3, 3), bool)  # 8-connectivity
@@ -340,9 +359,84 @@ def track_frame(state: FrameState, frame: np.ndarray, mask: bool | None = None
     o = state.options
     save_masks = o.save_masks if mask is None else mask
     x0, y0, x1, y1 = state.region
-    c, fq, inside = state.c, state.fq, state.inside
-    w = x1 - x0
+    h, w = y1 - y0, x1 - x0
     f = frame[y0:y1, x0:x1]
+    if state.hist is not None and f.dtype == np.uint8:  # the fused passes (track_kernels)
+        level, noise, t, detected, idx = _fused(state, f)
+    else:
+        level, noise, t, detected, idx = _stored(state, f)
+    n_blobs = 0
+    if idx.size:
+        # label within the box of the kept pixels only (the swarm is a small part)
+        r, q = np.divmod(idx, w)
+        r0, r1, q0, q1 = int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1
+        box = np.zeros((r1 - r0, q1 - q0), bool)
+        box[r - r0, q - q0] = True
+        labels, _ = ndimage.label(box, _STRUCTURE)
+        lab = labels[r - r0, q - q0]
+        sizes = np.bincount(lab)
+        big = sizes >= o.min_area_px
+        big[0] = False
+        n_blobs = int(big.sum())
+        sel = big[lab]
+        idx, r, q = idx[sel], r[sel], q[sel]
+    whole = bool(detected and idx.size / state.region_px > WHOLE_FRAME_SHARE)
+    wts = None
+    if n_blobs:  # each kept pixel's contrast (over the frame's level)
+        if state.hist is not None and f.dtype == np.uint8:
+            fr = f[r, q].astype(np.int16) << QSHIFT
+            cr = (state.bgq[r, q] - fr) if o.dark else (fr - state.bgq[r, q])
+            wts = (cr - np.int16(level)) / float(Q)
+        else:
+            wts = state.c.ravel()[idx] / float(Q)
+    total = float(wts.sum()) if wts is not None else 0.0
+    vs = os_ = None
+    if state.vessels is not None:
+        vs, os_ = state.vessels.shares(idx, wts if wts is not None else np.zeros(0))
+    image = None
+    if save_masks:
+        image = np.zeros((h, w), np.uint8)
+        image.ravel()[idx] = 1
+    th = t / 255.0 if math.isfinite(t) else math.nan
+    if wts is None or total <= 0:
+        nan2 = (math.nan, math.nan)
+        cmm = state.scale.to_mm(np.array([math.nan]), np.array([math.nan]))
+        return FrameMeasure(False, nan2, (float(cmm[0][0]), float(cmm[1][0])), 0.0, nan2,
+                            math.nan, 0, th, noise / 255.0, whole, vs, os_, image)
+    xs, ys = q + (0.5 + x0), r + (0.5 + y0)
+    # np.dot, not @: the same sums (one BLAS dot), without matmul's cost on a loaded machine
+    # (11 ms a product of 30 000 pixels with OpenBLAS's threads, against 5 us)
+    cx, cy = float(np.dot(wts, xs)) / total, float(np.dot(wts, ys)) / total
+    dx, dy = xs - cx, ys - cy
+    cxx, cyy = float(np.dot(wts, dx * dx)) / total, float(np.dot(wts, dy * dy)) / total
+    cxy = float(np.dot(wts, dx * dy)) / total
+    scale = state.scale
+    xmm, ymm = scale.to_mm(np.array([cx]), np.array([cy]))
+    jac = _jacobian(scale, cx, cy)
+    cov = jac @ np.array([[cxx, cxy], [cxy, cyy]]) @ jac.T
+    vals, vecs = np.linalg.eigh(cov)
+    spread = np.sqrt(np.maximum(vals[::-1], 0.0))
+    major = vecs[:, 1]
+    angle = math.degrees(math.atan2(major[1], major[0]))
+    return FrameMeasure(True, (cx, cy), (float(xmm[0]), float(ymm[0])),
+                        float(idx.size) * scale.area_mm2(cx, cy),
+                        (float(spread[0]), float(spread[1])), (angle + 90.0) % 180.0 - 90.0,
+                        n_blobs, th, noise / 255.0, whole, vs, os_, image)
+
+
+def _detects(o: TrackOptions, t: float, noise: float) -> bool:
+    """Otsu's threshold detects only what stands out of the noise; a given one is the user's
+    call (and refused by track when it keeps most of the region)."""
+    return 0 < t < math.inf and (o.threshold is not None
+                                 or t >= NOISE_SIGMAS * max(noise, MIN_NOISE))
+
+
+def _stored(state: FrameState, f: np.ndarray) -> tuple[int, float, float, bool, np.ndarray]:
+    """The frame's level, noise (grey levels), threshold, whether it detects, and the flat
+    indices of the region's pixels above it, from the contrast stored in ``state.c`` (any
+    frame, mask or flat field)."""
+    o = state.options
+    c, fq, inside = state.c, state.fq, state.inside
     if f.dtype == np.uint8:
         np.left_shift(f, QSHIFT, out=fq, dtype=np.int16, casting="unsafe")
     else:
@@ -356,68 +450,57 @@ def track_frame(state: FrameState, frame: np.ndarray, mask: bool | None = None
     stride = state.stride
     probe = (c[::stride, ::stride] if inside is None else c[inside]).ravel()
     level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
-    c -= np.int16(level)
+    c -= np.int16(level)  # (with stride 1 and no mask, in the probe too: a view of c)
     noise = _noise(probe.astype(np.float32) - level) / Q
     step = state.otsu_step
     t = o.threshold if o.threshold is not None else _otsu_q(
         (c[::step, ::step] if inside is None else c[inside][::step ** 2]), Q)
-    tq = min(math.floor(t * Q), 32767) if math.isfinite(t) else 32767
-    keep = c > tq
+    detected = _detects(o, t, noise)
+    if not detected:
+        return level, noise, t, False, np.zeros(0, np.intp)
+    keep = c > min(math.floor(t * Q), 32767)
     if inside is not None:
         keep &= inside
-    # Otsu's threshold detects only what stands out of the noise; a given one is the
-    # user's call (and refused by track when it keeps most of the region)
-    detected = 0 < t < math.inf and (o.threshold is not None
-                                     or t >= NOISE_SIGMAS * max(noise, MIN_NOISE))
-    idx = np.flatnonzero(keep) if detected else np.zeros(0, np.intp)
-    n_blobs = 0
-    if idx.size:
-        # label within the box of the kept pixels only (the swarm is a small part)
-        r, q = np.divmod(idx, w)
-        r0, r1, q0, q1 = int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1
-        labels, _ = ndimage.label(keep[r0:r1, q0:q1], _STRUCTURE)
-        lab = labels[r - r0, q - q0]
-        sizes = np.bincount(lab)
-        big = sizes >= o.min_area_px
-        big[0] = False
-        n_blobs = int(big.sum())
-        sel = big[lab]
-        idx, r, q = idx[sel], r[sel], q[sel]
-        if save_masks:
-            keep[:] = False
-            keep.ravel()[idx] = True
-    elif save_masks:
-        keep[:] = False
-    whole = bool(detected and idx.size / state.region_px > WHOLE_FRAME_SHARE)
-    wts = c.ravel()[idx] / float(Q) if n_blobs else None
-    total = float(wts.sum()) if wts is not None else 0.0
-    vs = os_ = None
-    if state.vessels is not None:
-        vs, os_ = state.vessels.shares(idx, wts if wts is not None else np.zeros(0))
-    image = keep.astype(np.uint8) if save_masks else None
-    th = t / 255.0 if math.isfinite(t) else math.nan
-    if wts is None or total <= 0:
-        nan2 = (math.nan, math.nan)
-        cmm = state.scale.to_mm(np.array([math.nan]), np.array([math.nan]))
-        return FrameMeasure(False, nan2, (float(cmm[0][0]), float(cmm[1][0])), 0.0, nan2,
-                            math.nan, 0, th, noise / 255.0, whole, vs, os_, image)
-    xs, ys = q + (0.5 + x0), r + (0.5 + y0)
-    cx, cy = float(wts @ xs) / total, float(wts @ ys) / total
-    dx, dy = xs - cx, ys - cy
-    cxx, cyy = float(wts @ (dx * dx)) / total, float(wts @ (dy * dy)) / total
-    cxy = float(wts @ (dx * dy)) / total
-    scale = state.scale
-    xmm, ymm = scale.to_mm(np.array([cx]), np.array([cy]))
-    jac = _jacobian(scale, cx, cy)
-    cov = jac @ np.array([[cxx, cxy], [cxy, cyy]]) @ jac.T
-    vals, vecs = np.linalg.eigh(cov)
-    spread = np.sqrt(np.maximum(vals[::-1], 0.0))
-    major = vecs[:, 1]
-    angle = math.degrees(math.atan2(major[1], major[0]))
-    return FrameMeasure(True, (cx, cy), (float(xmm[0]), float(ymm[0])),
-                        float(idx.size) * scale.area_mm2(cx, cy),
-                        (float(spread[0]), float(spread[1])), (angle + 90.0) % 180.0 - 90.0,
-                        n_blobs, th, noise / 255.0, whole, vs, os_, image)
+    return level, noise, t, True, np.flatnonzero(keep)
+
+
+HIST_OFFSET = 255 * Q  # the fused histogram's bin of contrast 0 (an 8-bit frame and background)
+
+
+def _fused(state: FrameState, f: np.ndarray) -> tuple[int, float, float, bool, np.ndarray]:
+    """``_stored`` of an 8-bit frame over a whole region with an 8-bit background and no flat
+    field, without storing the contrast: the level and noise from the probe's pixels alone,
+    Otsu's histogram and the pixels above the threshold in one pass each
+    (``track_kernels``), the same integers."""
+    from swarmcli.experiment import track_kernels
+
+    o = state.options
+    stride = state.stride
+    pf = f[::stride, ::stride].astype(np.int16) << QSHIFT
+    bp = state.bgq[::stride, ::stride]
+    probe = (bp - pf if o.dark else pf - bp).ravel()
+    level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
+    if stride == 1:  # _stored's probe is then a view of the contrast, its level taken off
+        probe -= np.int16(level)  # before the noise's (the noise as track measures it)
+    noise = _noise(probe.astype(np.float32) - level) / Q
+    t = o.threshold
+    if t is None:
+        hist = state.hist
+        assert hist is not None
+        hist[:] = 0
+        track_kernels.contrast_histogram(f, state.bgq, QSHIFT, o.dark, state.otsu_step,
+                                         HIST_OFFSET, hist)
+        used = np.flatnonzero(hist)
+        t = (math.inf if used.size < 2 else
+             _otsu_hist(hist[used[0]:used[-1] + 1], int(used[0]) - HIST_OFFSET - level, Q))
+    detected = _detects(o, t, noise)
+    if not detected:
+        return level, noise, t, False, np.zeros(0, np.intp)
+    limit = min(math.floor(t * Q), 32767) + level
+    kept = state.kept
+    assert kept is not None
+    n = track_kernels.above(f, state.bgq, QSHIFT, o.dark, limit, kept)
+    return level, noise, t, True, kept[:n]
 
 
 def track(frames: Frames, scale: PixelScale, options: TrackOptions,

@@ -88,3 +88,32 @@ def test_the_live_tracker_measures_a_frame_with_track_frame_not_track(filmed, mo
     assert not rec.detected and rec.mask is None and rec.blobs == 0
     blank = tracker.measure(np.asarray(tracker.background), 0, 0.0, with_mask=True)
     assert not blank.detected and blank.mask is None
+
+
+@pytest.mark.parametrize("options", [TrackOptions(), TrackOptions(dark=False, threshold=3.0),
+                                     TrackOptions(roi=(10, 5, 310, 236), save_masks=True),
+                                     TrackOptions(threshold=20.0, min_area_px=9)],
+                         ids=["default", "bright", "roi-masks", "threshold"])
+def test_the_fused_passes_give_the_stored_contrasts_numbers_exactly(filmed, options):
+    """An 8-bit frame over a whole region takes track_kernels' passes (the contrast never
+    stored); the general path (a mask, a flat field, float frames) stores it: the same."""
+    from dataclasses import replace
+
+    scene, images, folder = filmed
+    scale = scales.plain(MM_PER_PX, scene.height)
+    fused = prepare(open_frames(folder, fps=scene.fps), scale, options)
+    assert fused.hist is not None and fused.kept is not None
+    stored = replace(fused, hist=None, kept=None)
+    seen = 0
+    for image in images:
+        a, b = track_frame(fused, image), track_frame(stored, image)
+        for name in ("detected", "centroid_px", "centroid_mm", "area_mm2", "spread_mm",
+                     "orientation_deg", "blobs", "threshold", "noise", "whole"):
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+        assert (a.mask is None) == (b.mask is None)
+        if a.mask is not None:
+            assert np.array_equal(a.mask, b.mask)
+        seen += a.detected
+    assert seen >= 8 or options.dark is False
+    flat = prepare(open_frames(folder, fps=scene.fps), scale, replace(options, flat_field=True))
+    assert flat.hist is None  # a flat field: the stored contrast
