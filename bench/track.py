@@ -10,6 +10,12 @@ baseline: a plain loop over the same decoded frames (imageio-ffmpeg, grey) with
 goals (issue 30): at least 60 frames/s at 1080p (2x a 30 fps camera's real time) and 300
 frames/s at 640x480 on the 2-core machine. The load average is printed before and after.
 
+Each video is tracked twice: ``cold``, the process's first track (scipy.ndimage's and
+scikit-image's imports, about 3 s on the loaded machine, and the numba kernels' load, about
+1 s, included: what the issue first measured), and ``warm``, the same video again in the same
+process (what every further video of a batch or a session costs: the frames/s to compare
+with the goals). The baseline loop runs after both (its imports are done by then).
+
     python bench/track.py [--frames N] [--json]
 """
 
@@ -69,12 +75,16 @@ def main() -> None:
             # as a camera writes it: constant quality 23, a key frame every second
             path = write_mp4(frames, scene.fps, Path(tmp) / f"{name}.mp4", crf=23, gop=30)
             del frames
-            t0 = time.perf_counter()
-            src = open_frames(path)
-            tr = track(src, scales.plain(0.01, h), TrackOptions())
-            ours = time.perf_counter() - t0
+            times = []
+            for _ in ("cold", "warm"):
+                t0 = time.perf_counter()
+                tr = track(open_frames(path), scales.plain(0.01, h), TrackOptions())
+                times.append(time.perf_counter() - t0)
+            cold, ours = times
             base, n = baseline(path)
-            report[name] = {"frames": n, "track_s": round(ours, 3),
+            report[name] = {"frames": n, "cold_s": round(cold, 3),
+                            "cold_fps": round(len(tr.time_s) / cold, 1),
+                            "track_s": round(ours, 3),
                             "track_fps": round(len(tr.time_s) / ours, 1),
                             "baseline_s": round(base, 3),
                             "baseline_fps": round(n / base, 1),
@@ -88,7 +98,8 @@ def main() -> None:
     for name in ("1080p", "480p"):
         r = report[name]
         print(f"{name:>6}: track {r['track_fps']:7.1f} frames/s ({r['frames']} frames in "
-              f"{r['track_s']:.2f} s, background included); baseline loop "
+              f"{r['track_s']:.2f} s, background included; the process's first track "
+              f"{r['cold_fps']:.1f} frames/s, {r['cold_s']:.2f} s); baseline loop "
               f"{r['baseline_fps']:7.1f} frames/s; track/baseline time {r['track_over_baseline']}")
 
 
