@@ -404,12 +404,14 @@ def track_frame(state: FrameState, frame: np.ndarray, mask: bool | None = None
         return FrameMeasure(False, nan2, (float(cmm[0][0]), float(cmm[1][0])), 0.0, nan2,
                             math.nan, 0, th, noise / 255.0, whole, vs, os_, image)
     xs, ys = q + (0.5 + x0), r + (0.5 + y0)
-    # np.dot, not @: the same sums (one BLAS dot), without matmul's cost on a loaded machine
-    # (11 ms a product of 30 000 pixels with OpenBLAS's threads, against 5 us)
-    cx, cy = float(np.dot(wts, xs)) / total, float(np.dot(wts, ys)) / total
+    # numpy's own sums, not BLAS's dot (wts @ xs): OpenBLAS shares a long dot among its
+    # threads, whose wake-up cost 10-30 ms a dot on the loaded 2-core machine (5 a frame), and
+    # whose split of the sum depended on the thread count; these are pairwise sums, the same
+    # on every machine (within 1e-15 of the dot's)
+    cx, cy = float(np.sum(wts * xs)) / total, float(np.sum(wts * ys)) / total
     dx, dy = xs - cx, ys - cy
-    cxx, cyy = float(np.dot(wts, dx * dx)) / total, float(np.dot(wts, dy * dy)) / total
-    cxy = float(np.dot(wts, dx * dy)) / total
+    cxx, cyy = float(np.sum(wts * (dx * dx))) / total, float(np.sum(wts * (dy * dy))) / total
+    cxy = float(np.sum(wts * (dx * dy))) / total
     scale = state.scale
     xmm, ymm = scale.to_mm(np.array([cx]), np.array([cy]))
     jac = _jacobian(scale, cx, cy)
