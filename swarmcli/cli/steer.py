@@ -151,25 +151,38 @@ def steer(
                   actuator, camera, device)
         return
     _refuse_3d_input(settings)
+    _check_mode(settings, headless, real_time, trials)
+    if not headless:
+        _run_live(settings, trials, request, not no_cache, as_json, device, actuator, camera)
+        return
+    source = parse_input(settings.input, limit_T_per_m=settings.params.gradient_limit_T_per_m)
+    _warn_over_limit(source, settings.params.gradient_limit_T_per_m)
+    _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
+                  real_time=real_time, actuator=actuator, camera=camera)
+
+
+def _check_mode(settings, headless: bool, real_time: bool, trials) -> None:
+    """The options that only a live session or only a headless trial takes, refused in the
+    other (one line, exit 2)."""
     if not headless:
         if real_time:
             raise ParameterError("--real-time is for --headless trials; live steering always "
                                  "runs in real time")
-        _run_live(settings, trials, request, not no_cache, as_json, device, actuator, camera)
         return
     if trials not in (None, 1):
         raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
                              "a headless run is one trial")
     if settings.input == "keyboard":
         raise ParameterError("--input keyboard needs the live view (leave out --headless)")
-    source = parse_input(settings.input, limit_T_per_m=settings.params.gradient_limit_T_per_m)
-    limit_mT = settings.params.gradient_limit_T_per_m * 1e3
-    if source.kind != "autopilot" and source.peak_T_per_m * 1e3 > limit_mT * (1 + 1e-9):
+
+
+def _warn_over_limit(source, limit_T_per_m: float) -> None:
+    """One warning when a scripted or constant input asks for more than the gradient limit
+    (it is clipped to it); autopilots stay within it themselves."""
+    if source.kind != "autopilot" and source.peak_T_per_m > limit_T_per_m * (1 + 1e-9):
         typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
-                   f"mT/m, more than gradient-limit = {limit_mT:g} mT/m; it is clipped to "
-                   "the limit", err=True)
-    _run_headless(settings, source, as_json, use_cache=not no_cache, log=request,
-                  real_time=real_time, actuator=actuator, camera=camera)
+                   f"mT/m, more than gradient-limit = {limit_T_per_m * 1e3:g} mT/m; it is "
+                   "clipped to the limit", err=True)
 
 
 def _refuse_3d_input(settings) -> None:
@@ -187,23 +200,13 @@ def _steer_3d(settings, headless: bool, real_time: bool, trials, as_json: bool, 
     from swarmcli.session.tubes3d import check_tube_trial, parse_input_3d
 
     network = check_tube_trial(settings, actuator=actuator, camera=camera)
+    _check_mode(settings, headless, real_time, trials)
     if not headless:
-        if real_time:
-            raise ParameterError("--real-time is for --headless trials; live steering always "
-                                 "runs in real time")
         _run_live_3d(settings, network, trials, request, as_json, haptics)
         return
-    if trials not in (None, 1):
-        raise ParameterError(f"--trials {trials} needs the live loop (leave out --headless); "
-                             "a headless run is one trial")
-    if settings.input == "keyboard":
-        raise ParameterError("--input keyboard needs the live view (leave out --headless)")
     limit = settings.params.gradient_limit_T_per_m
     source = parse_input_3d(settings.input, limit)
-    if source.kind != "autopilot" and source.peak_T_per_m > limit * (1 + 1e-9):
-        typer.echo(f"swarm: warning: the input asks for up to {source.peak_T_per_m * 1e3:g} "
-                   f"mT/m, more than gradient-limit = {limit * 1e3:g} mT/m; it is clipped to "
-                   "the limit", err=True)
+    _warn_over_limit(source, limit)
     _run_headless(settings, source, as_json, use_cache=use_cache, log=request,
                   real_time=real_time, network=network)
 
