@@ -231,22 +231,16 @@ def _run_live_3d(settings, network, trials, request, as_json: bool, haptics=None
     except Terminated as e:
         typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
         raise typer.Exit(e.exit_code) from None
-    if result.log_path is not None:
-        typer.echo(f"swarm: log written: {result.log_path}", err=True)
-    if as_json:
-        typer.echo(json.dumps({
-            "trials": [o.to_dict() for o in result.outcomes], "major_steps": result.ticks,
-            "overruns": result.overruns, "dimensions": 3,
-            "log": None if result.log_path is None else str(result.log_path)},
-            allow_nan=False))
-        return
+    lines = []
     for k, o in enumerate(result.outcomes, start=1):
         d = o.to_dict()
-        typer.echo(f"trial {k}: {d['success_percent']:.1f}% through {d['goal']} in "
-                   f"{d['duration_s']:.2f} s; " + ", ".join(
-                       f"{name} {n}" for name, n in d["outlets"].items())
-                   + f"; inlet {d['inlet']}, inside {d['in_network']}")
-    typer.echo(f"{result.ticks} major steps, {result.overruns} overruns")
+        lines.append(f"trial {k}: {d['success_percent']:.1f}% through {d['goal']} in "
+                     f"{d['duration_s']:.2f} s; " + ", ".join(
+                         f"{name} {n}" for name, n in d["outlets"].items())
+                     + f"; inlet {d['inlet']}, inside {d['in_network']}")
+    lines.append(f"{result.ticks} major steps, {result.overruns} overruns")
+    _finish_live(result, as_json, {"major_steps": result.ticks, "overruns": result.overruns,
+                                   "dimensions": 3}, lines)
 
 
 def with_rig(settings, rig: str | None, max_current: float | None, coil_tau: float | None,
@@ -312,17 +306,24 @@ def _run_live(settings, trials, request, use_cache: bool, as_json: bool, device=
     except Terminated as e:  # the view, the keyboard and the log are closed already
         typer.echo(f"swarm: terminated by {e.name}; the log is closed", err=True)
         raise typer.Exit(e.exit_code) from None
+    _finish_live(result, as_json, {"major_steps": result.stats.ticks,
+                                   "overruns": result.stats.overruns,
+                                   "jitter_p99_ms": result.stats.jitter_ms,
+                                   "camera": result.camera}, summary_lines(result))
+
+
+def _finish_live(result, as_json: bool, numbers: dict, lines: list[str]) -> None:
+    """A live session's end, 2-D or 3-D: where its log went (stderr), then its trials and
+    ``numbers`` as one JSON object (the trials first, the log last), or ``lines``."""
     if result.log_path is not None:
         typer.echo(f"swarm: log written: {result.log_path}", err=True)
     if as_json:
         typer.echo(json.dumps({
-            "trials": [o.to_dict() for o in result.outcomes], "major_steps": result.stats.ticks,
-            "overruns": result.stats.overruns, "jitter_p99_ms": result.stats.jitter_ms,
-            "camera": result.camera,
+            "trials": [o.to_dict() for o in result.outcomes], **numbers,
             "log": None if result.log_path is None else str(result.log_path)},
             allow_nan=False))
         return
-    typer.echo("\n".join(summary_lines(result)))
+    typer.echo("\n".join(lines))
 
 
 def _log_request(log: Path | None, no_log: bool, participant: str, trial: str, note: str):
