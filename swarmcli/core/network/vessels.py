@@ -168,7 +168,8 @@ def load_network(spec: str | Path) -> Network:
         shown = spec_str if len(spec_str) <= 80 else \
             f"{spec_str[:60]}... ({len(spec_str)} characters)"
         raise NetworkError(
-            f"network {shown!r} is neither a shipped network ({', '.join(BUILTIN)}) "
+            f"network {shown!r} is neither a shipped network "
+            f"({', '.join((*BUILTIN, *BUILTIN_3D))}) "
             f"nor an existing file ({why})"
         )
     try:
