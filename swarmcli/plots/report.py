@@ -23,15 +23,18 @@ def draw(report: Any) -> Any:
     plt = pyplot()
     panels = report.panels
     if len(panels) == 1 and panels[0].kind == "input" and panels[0].data["stacked"]:
-        rows = 4 if panels[0].data.get("pulsed") else 3
+        rows = (3 + bool(panels[0].data.get("pulsed"))
+                + any(t.get("gz") is not None for t in panels[0].data["traces"]))
         fig, axes = plt.subplots(rows, 1, figsize=(8, 7 + 2 * (rows - 3)), sharex=True,
                                  dpi=120)
         _input_stacked(axes, panels[0])
         return fig
-    if len(panels) == 1:
+    if len(panels) == 1 and panels[0].kind != "projections":
         fig, ax = plt.subplots(figsize=(7.5, 5), dpi=120)
         DRAW[panels[0].kind](ax, panels[0])
         return fig
+    if panels[0].kind == "projections":  # a 3-D session: three planes, then the rest
+        return _projections_figure(plt, panels)
     fig, axes = plt.subplots(2, 2, figsize=(13, 9.5), dpi=110)
     for ax, panel in zip(axes.flat, panels, strict=False):
         DRAW[panel.kind](ax, panel)
@@ -107,12 +110,54 @@ def _density(ax, panel) -> None:
     ax.figure.colorbar(mesh, ax=ax, label="share of chain-frames (%)", shrink=0.8)
 
 
+def _projections_figure(plt, panels):
+    """A 3-D session's figure: the three projections on top, the other panels below."""
+    rows = 1 if len(panels) == 1 else 2
+    fig = plt.figure(figsize=(15, 4.6 * rows + 0.4), dpi=110)
+    grid = fig.add_gridspec(rows, 3)
+    _projections([fig.add_subplot(grid[0, k]) for k in range(3)], panels[0])
+    for k, panel in enumerate(panels[1:4]):
+        DRAW[panel.kind](fig.add_subplot(grid[1, k]), panel)
+    fig.tight_layout()
+    return fig
+
+
+def _projections(axes, panel) -> None:
+    """Top, front and side: the share of chain-frames over each projected lumen, its
+    outline, and each trial's centroid track (report/projections.py)."""
+    from swarmcli.plots.network3d import _fill
+
+    d = panel.data
+    top = max((float(p["share"].max()) for p in d["planes"].values()), default=0.0) or 1.0
+    for ax, (plane, p) in zip(axes, d["planes"].items(), strict=True):
+        shown = np.ma.masked_where(~p["inside"], p["share"])
+        mesh = ax.pcolormesh(p["edges_u_mm"], p["edges_v_mm"], shown, cmap="magma_r",
+                             shading="flat", vmin=0.0, vmax=top, gid=f"density:{plane}")
+        _fill(ax, d["network"].projection(plane), facecolor="none", edgecolor="black",
+              linewidth=0.8, zorder=3)
+        a, b = p["axes"]
+        for k, t in enumerate(d["tracks"]):
+            c = t["centroid_mm"]
+            ax.plot(c[:, a], c[:, b], color=f"C{k % 10}", linewidth=1.0, label=t["label"],
+                    gid=f"track:{plane}:{t['label']}")
+        ax.set_aspect("equal")
+        ax.set_title(f"{p['title']}", fontsize=10)
+        ax.set_xlabel(p["labels"][0])
+        ax.set_ylabel(p["labels"][1])
+    axes[0].figure.colorbar(mesh, ax=axes[-1], label="share of chain-frames (%)", shrink=0.8)
+    if 1 < len(d["tracks"]) <= 10:
+        axes[0].legend(fontsize=7)
+    axes[0].figure.suptitle(panel.title, fontsize=11)
+
+
 def _input(ax, panel) -> None:
     traces = panel.data["traces"]
     for k, t in enumerate(traces):
         if len(traces) == 1:
             ax.plot(t["t"], t["gx"], color="C0", linewidth=0.8, label="gx", **STEPS)
             ax.plot(t["t"], t["gy"], color="C1", linewidth=0.8, label="gy", **STEPS)
+            if t.get("gz") is not None:
+                ax.plot(t["t"], t["gz"], color="C2", linewidth=0.8, label="gz", **STEPS)
             ax.plot(t["t"], t["g"], color="black", linewidth=1.2, label="|g|", **STEPS)
         else:
             ax.plot(t["t"], t["g"], color=f"C{k % 10}", linewidth=1.0, label=t["label"],
@@ -125,7 +170,10 @@ def _input(ax, panel) -> None:
 
 
 def _input_stacked(axes, panel) -> None:
-    names = (("gx", "gx (mT/m)"), ("gy", "gy (mT/m)"), ("g", "|g| (mT/m)"))
+    names: tuple[tuple[str, str], ...] = (("gx", "gx (mT/m)"), ("gy", "gy (mT/m)"),
+                                          ("g", "|g| (mT/m)"))
+    if any(t.get("gz") is not None for t in panel.data["traces"]):  # a 3-D session
+        names = (*names[:2], ("gz", "gz (mT/m)"), names[2])
     for ax, (key, label) in zip(axes, names, strict=False):
         for k, t in enumerate(panel.data["traces"]):
             ax.plot(t["t"], t[key], color=f"C{k % 10}", linewidth=0.9, label=t["label"],

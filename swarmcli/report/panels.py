@@ -270,6 +270,11 @@ def density(table: TrialTable) -> Panel:
     from swarmcli.replay.reader import LogReader
 
     logs = _logs(table, "density")
+    from swarmcli.report.projections import is_3d_log, projections
+
+    if is_3d_log(logs[0]):  # a 3-D session: three projections (report/projections.py)
+        title, rows, data, extra = projections(logs, DENSITY_BIN_MM)
+        return Panel("projections", title, "", "", rows, data, extra)
     network, digest, points, weights, frames = None, None, [], [], 0
     for path in logs:
         with LogReader(path) as r:
@@ -391,17 +396,20 @@ def inputs(table: TrialTable, stacked: bool) -> Panel:
                 for key in names:
                     cols[key].append(b[key])
             t = np.concatenate(cols["time"]) if cols["time"] else np.zeros(0)
-            g = (np.concatenate(cols["gradient"]).reshape(-1, 2) if cols["gradient"]
-                 else np.zeros((0, 2)))
+            dims = r.dims  # 3: a 3-D session's (GX, GY, GZ), log-v4.md
+            g = (np.concatenate(cols["gradient"]).reshape(-1, dims) if cols["gradient"]
+                 else np.zeros((0, dims)))
             k = np.concatenate(cols["trial"]) if cols["trial"] else np.zeros(0, dtype=int)
             v = (np.concatenate(cols[INLET_SPEED.name]) if pulsed and len(t) else None)
             who = str(r.attrs.get("participant", "")) or path.stem
             label = f"{who} {r.attrs.get('trial', '')}".strip()
-        mag = np.hypot(g[:, 0], g[:, 1])
-        traces.append({"label": label, "t": t, "gx": g[:, 0], "gy": g[:, 1], "g": mag,
-                       "inlet": v})
+        mag = np.linalg.norm(g, axis=1)
+        gz = g[:, 2] if dims == 3 else None
+        traces.append({"label": label, "t": t, "gx": g[:, 0], "gy": g[:, 1], "gz": gz,
+                       "g": mag, "inlet": v})
         rows += [{"session": label, "time_s": float(t[i]), "trial": int(k[i]),
                   "gx_mT_per_m": float(g[i, 0]), "gy_mT_per_m": float(g[i, 1]),
+                  **({} if gz is None else {"gz_mT_per_m": float(gz[i])}),
                   "magnitude_mT_per_m": float(mag[i]),
                   **({} if v is None else {"inlet_speed_m_per_s": float(v[i])})}
                  for i in range(len(t))]
