@@ -23,7 +23,7 @@ from swarmcli.cli.options import (
 OUT = "Outputs"
 PHYSICS_KEYS = ("particles", "seed", "duration", "chain-length", "particle-diameter",
                 "particle-density", "viscosity", "magnetization", "dt", "minor-steps",
-                "grid-spacing")
+                "grid-spacing", "friction")
 PER_POINT = ("field", "gradient-limit", "flow")  # set by each point (flow: zero)
 
 
@@ -54,6 +54,10 @@ def validate(
         "of the times: chain-length | particle-diameter | particle-density | viscosity | "
         "magnetization | saturation | floor-friction | aggregate-diameter | aggregate-fraction",
         show_default=False, metavar="PARAM")] = None,
+    dims: Annotated[int, typer.Option(
+        "--dims", help="2: the paper's plane (a channel in the 2-D engine) | 3: a straight "
+        "tube as wide across in the 3-D engine, gravity along -z, the distance measured in "
+        "the top (x-y) projection as a camera above sees it")] = 2,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print exactly one JSON object on stdout.", rich_help_panel=OUT)
     ] = False,
@@ -82,6 +86,9 @@ def validate(
     dt: Annotated[float | None, param_option("dt", PHYSICS)] = None,
     minor_steps: Annotated[int | None, param_option("minor-steps", PHYSICS)] = None,
     grid_spacing: Annotated[float | None, param_option("grid-spacing", PHYSICS)] = None,
+    friction: Annotated[float | None, typer.Option(
+        "--friction", help="--dims 3: Coulomb friction of the tube's wall, where the sinking "
+        "swarm meets it [default: 0.3]", rich_help_panel=PHYSICS, show_default=False)] = None,
     force: Annotated[bool, typer.Option(
         "--force", help="Replace the --table and --plot files if they exist.",
         rich_help_panel=OUT)] = False,
@@ -103,7 +110,7 @@ def validate(
 
     values = dict(zip(PHYSICS_KEYS, (particles, seed, duration, chain_length, particle_diameter,
                                      particle_density, viscosity, magnetization, dt,
-                                     minor_steps, grid_spacing), strict=True))
+                                     minor_steps, grid_spacing, friction), strict=True))
     given = {k: x for k, x in values.items() if x is not None}
     if drag_diameter is not None:
         given["drag-diameter"] = drag_diameter
@@ -154,7 +161,7 @@ def validate(
     measured = (v.read_experiment(experiment) if experiment is not None
                 else tracked.points if tracked is not None else [])
     extra = [(m.field_mT, m.gradient_mT_per_m) for m in measured]
-    space = v.free_space(base.grid_spacing_m)
+    space = v.free_space_of(dims, base.grid_spacing_m)
     distance_m = distance * 1e-3
     points = v.with_experiment(v.simulate(base, bs, gs, space, distance_m, extra), measured)
     result = None
@@ -171,7 +178,7 @@ def validate(
             f"time to travel {distance:g} mm: engine in free space, "
             f"{tracked.videos - tracked.failed} tracked videos (mean and SD)")
         plot_validation(plot, points, distance, title=title, fitted=fitted_points)
-    report = _report(v, base, points, measured, distance, result)
+    report = _report(v, base, points, measured, distance, result, dims)
     if tracked is not None:
         report["experiments"] = tracked.to_dict()
     if as_json:
@@ -183,14 +190,20 @@ def validate(
             typer.echo(f"swarm: {what} written: {path}", err=True)
 
 
-def _report(v, base, points, measured, distance_mm: float, fit) -> dict:
+def _report(v, base, points, measured, distance_mm: float, fit, dims: int = 2) -> dict:
     from swarmcli.report.paper import FIG6_MEAN_DEVIATION_PERCENT
 
     still = [p for p in points if p.experiment_s is not None and math.isnan(p.experiment_s)]
+    space: dict[str, Any] = {"dims": dims, "channel_mm": dict(v.CHANNEL_MM),
+                             "flow_model": "zero", "particles": base.particles}
+    if dims == 3:  # the tube, and how fast the swarm sinks in it (design.md 11)
+        from swarmcli.core.engine.tubes import drift_3d
+
+        space["sink_speed_mm_per_s"] = -float(drift_3d(base, (0.0, 0.0, 0.0))[2]) * 1e3
+        space["measured_in"] = "top (x-y) projection"
     return {
         "distance_mm": distance_mm,
-        "free_space": {"channel_mm": dict(v.CHANNEL_MM), "flow_model": "zero",
-                       "particles": base.particles},
+        "free_space": space,
         "parameters": {k: x for k, x in base.to_user().items() if k not in PER_POINT},
         "points": [p.to_dict() for p in points],
         "max_difference_percent": max((abs(p.difference_percent) for p in points
@@ -206,9 +219,12 @@ def _report(v, base, points, measured, distance_mm: float, fit) -> dict:
 
 def _text(r: dict) -> str:
     fs = r["free_space"]
+    where = (f"{fs['channel_mm']['width']:g} mm wide channel" if fs["dims"] == 2 else
+             f"3-D: a tube {fs['channel_mm']['width']:g} mm across, travel seen from above, "
+             f"sinking at {fs['sink_speed_mm_per_s']:.3g} mm/s")
     lines = [f"time to travel {r['distance_mm']:g} mm in free space: engine ({fs['particles']} "
-             f"chains, zero flow, {fs['channel_mm']['width']:g} mm wide channel) and formula "
-             f"({r['distance_mm']:g} mm / drift speed)",
+             f"chains, zero flow, {where}) and formula ({r['distance_mm']:g} mm / drift "
+             "speed)",
              f"{'field':>6} {'gradient':>9} {'engine':>9} {'formula':>9} {'diff':>9} "
              f"{'measured':>9} {'SD':>7} {'deviation':>9}",
              f"{'mT':>6} {'mT/m':>9} {'s':>9} {'s':>9} {'%':>9} {'s':>9} {'s':>7} {'%':>9}"]

@@ -25,6 +25,7 @@ from swarmcli.core.engine.simulation import Simulation
 from swarmcli.core.flow.field import FlowField, analytic_flow
 from swarmcli.core.grid.raster import Raster, rasterise
 from swarmcli.core.model.params import SPEC_BY_KEY, Params, magnetization_eq5
+from swarmcli.core.network.tubes import TubeNetwork
 from swarmcli.core.network.vessels import parse_network
 from swarmcli.errors import ParameterError
 from swarmcli.fileio import refuse_special_file, write_atomic
@@ -110,6 +111,38 @@ def free_space(spacing_m: float = 20e-6) -> tuple[Raster, FlowField]:
     return raster, analytic_flow(raster, "zero", 0.0)
 
 
+@dataclass(frozen=True)
+class FreeTube:
+    """The 3-D free space (``--dims 3``): a straight tube along x as long as the channel and
+    as wide across (``CHANNEL_MM``), zero flow, in the 3-D engine (``engine.tubes``), gravity
+    along -z. The chains start in a cube of the square's side at the channel's start, on the
+    axis; the centre of mass's travel is measured in the top (x-y) projection, as a camera
+    above the slide sees it (the swarm sinks meanwhile at its Stokes speed)."""
+
+    network: TubeNetwork
+
+
+def free_tube() -> FreeTube:
+    """The 3-D free space: a version-2 network of one tube (built once, shared)."""
+    from swarmcli.core.network.tubes import parse_tubes
+
+    c = CHANNEL_MM
+    doc = {"format": "swarm-network", "version": 2, "units": "mm", "name": "free-tube",
+           "description": "validation: a wide straight tube with zero flow",
+           "nodes": {"in": [0, 0, 0], "out": [c["length"], 0, 0]},
+           "vessels": [{"from": "in", "to": "out", "radius": c["width"] / 2}],
+           "inlet": "in", "outlets": ["out"], "goal": "out"}
+    return FreeTube(parse_tubes(json.dumps(doc), "builtin:free-tube"))
+
+
+def free_space_of(dims: int, spacing_m: float = 20e-6) -> tuple[Raster, FlowField] | FreeTube:
+    """The free space of ``--dims``: 2, the paper's plane (``free_space``); 3, ``free_tube``."""
+    if dims not in (2, 3):
+        raise ParameterError(f"--dims {dims}; allowed: 2 (the paper's plane) or 3 (a tube "
+                             "in the 3-D engine)")
+    return free_space(spacing_m) if dims == 2 else free_tube()
+
+
 def point_params(base: Params, field_mT: float, gradient_mT_per_m: float) -> Params:
     """The base parameters at one field, with the gradient limit at the point's gradient."""
     return replace(base, field_T=field_mT * 1e-3, gradient_limit_T_per_m=gradient_mT_per_m * 1e-3,
@@ -128,16 +161,11 @@ def travel_time(params: Params, gradient_mT_per_m: float, space: tuple[Raster, F
     """Simulated time (s) until the swarm's centre of mass has moved distance_m along the
     gradient (along the channel), interpolated between major steps; nan when it does not get
     there within the trial's duration."""
+    if isinstance(space, FreeTube):
+        return _travel_time_3d(params, gradient_mT_per_m, space, distance_m)
     raster, flow = space
     sim = Simulation(params, raster, flow, start="clump")
-    margin = (CHANNEL_MM["length"] - CHANNEL_MM["start"] - CHANNEL_MM["square"]) * 1e-3
-    per_step = params.derived.drift_speed_m_per_s(gradient_mT_per_m * 1e-3) * \
-        params.major_period_s
-    if distance_m + per_step > margin:
-        raise ParameterError(
-            f"the swarm would move {per_step * 1e3:.3g} mm per major step at "
-            f"{gradient_mT_per_m:g} mT/m; allowed: at most {(margin - distance_m) * 1e3:g} mm "
-            "for the free-space channel (lower dt or minor-steps, or the distance)")
+    _check_step(params, gradient_mT_per_m, distance_m)
     start = sim.positions.mean(axis=0)
     gradient = (gradient_mT_per_m * 1e-3, 0.0)
     steps = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
@@ -152,6 +180,43 @@ def travel_time(params: Params, gradient_mT_per_m: float, space: tuple[Raster, F
             return t_prev + (distance_m - d_prev) / (d - d_prev) * (sim.time_s - t_prev)
         t_prev, d_prev = sim.time_s, d
     return math.nan
+
+
+def _travel_time_3d(params: Params, gradient_mT_per_m: float, space: FreeTube,
+                    distance_m: float) -> float:
+    """``travel_time`` in the free tube: the top projection's travel of the centre of mass."""
+    from swarmcli.core.engine.tubes import TubeTrial
+
+    c = CHANNEL_MM
+    _check_step(params, gradient_mT_per_m, distance_m)
+    rng = np.random.default_rng(params.seed)
+    start = np.array([c["start"], 0.0, 0.0]) * 1e-3 + rng.uniform(
+        -c["square"] / 2e3, c["square"] / 2e3, (params.particles, 3))
+    trial = TubeTrial(params, space.network, positions=start)
+    gradient = (gradient_mT_per_m * 1e-3, 0.0, 0.0)
+    t_prev, d_prev = 0.0, 0.0
+    for _ in range(max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))):
+        trial.major_step(gradient)
+        if trial.active != params.particles:
+            raise ParameterError("particles left the free-space tube before the centre of "
+                                 "mass had moved the distance; shorten the distance")
+        d = float(np.linalg.norm(trial.positions[:, :2].mean(axis=0) - start[:, :2].mean(0)))
+        if d >= distance_m:
+            return t_prev + (distance_m - d_prev) / (d - d_prev) * (trial.time_s - t_prev)
+        t_prev, d_prev = trial.time_s, d
+    return math.nan
+
+
+def _check_step(params: Params, gradient_mT_per_m: float, distance_m: float) -> None:
+    """The swarm must not step past the channel's end in its last major step."""
+    margin = (CHANNEL_MM["length"] - CHANNEL_MM["start"] - CHANNEL_MM["square"]) * 1e-3
+    per_step = params.derived.drift_speed_m_per_s(gradient_mT_per_m * 1e-3) * \
+        params.major_period_s
+    if distance_m + per_step > margin:
+        raise ParameterError(
+            f"the swarm would move {per_step * 1e3:.3g} mm per major step at "
+            f"{gradient_mT_per_m:g} mT/m; allowed: at most {(margin - distance_m) * 1e3:g} mm "
+            "for the free-space channel (lower dt or minor-steps, or the distance)")
 
 
 def simulate(base: Params, fields_mT, gradients_mT_per_m, space=None,

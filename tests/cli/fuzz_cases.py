@@ -760,7 +760,9 @@ def _cases_analysis() -> list[Case]:
                  ("--plot", "nodir/p.png"), ("--table", "existing-dir"),
                  ("--table", LONG_NAME + ".csv"), ("--chain-table", "chain-garbage.csv"),
                  ("--particles", "0"), ("--seed", "-1"), ("--duration", "nan"),
-                 ("--mobility", "nosuch"), ("--pulse", "x")):
+                 ("--mobility", "nosuch"), ("--pulse", "x"), ("--dims", "4"),
+                 ("--dims", "x"), ("--dims", "3", "--floor-friction", "0.5"),
+                 ("--dims", "3", "--friction", "nan"), ("--friction", "-1")):
         out.append(Case(_validate(*args)))
     for key in PARAMS:
         if key not in ("flow", "field", "gradient-limit", "friction", "fluid-density",
