@@ -101,6 +101,8 @@ def sensitivity(
     backend = choose(workers, scheduler, dask)
     folder = Path(out) if out else default_out(None, root="sensitivity")
     check_study(plan, folder if out != "" else out, force)
+    for line in plan.skipped:  # what a 3-D study leaves out (sweep.sensitivity.FLAT_ONLY)
+        _say(line)
     sites = len({d["site"] for d in plan.design})
     _say(f"{sites} site(s) x {len(plan.points) // sites} points x {plan.trials} trials = "
          f"{plan.total_trials} trials of autopilot {plan.controller} into {folder}")

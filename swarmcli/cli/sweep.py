@@ -52,7 +52,8 @@ Dask = Annotated[str | None, typer.Option(
     "(swarm[cluster])", rich_help_panel=RUN, show_default=False)]
 Controller = Annotated[str | None, typer.Option(
     "--controller", help="the autopilot that steers every trial: none, greedy, expert, "
-    "operator[:KEY=VALUE,...] (a simulated person) [default: expert]",
+    "operator[:KEY=VALUE,...] (a simulated person); in a 3-D network none or expert (the "
+    "route's centre line) [default: expert]",
     rich_help_panel=GRID, show_default=False)]
 
 
@@ -132,7 +133,9 @@ def sweep(
     summary.json holds the mean and SD of success per point. A rerun of the same command
     with the same --out resumes an interrupted sweep. Flow fields are solved (or read from
     the cache) once, before the trials start. With --backend cuda the trials of a grid point
-    run as one batch, in this process.
+    run as one batch, in this process. In a 3-D network (--network tree5-3d or a version-2
+    file) the trials are those of swarm steer --network NET --headless, with its refusals (no
+    rig or flow model, the cpu backend, the clump start, no floor friction).
     """
     from swarmcli.sweep.executor import choose, reach
     from swarmcli.sweep.plan import make_plan
@@ -148,6 +151,7 @@ def sweep(
     executor = choose(workers, scheduler, dask)
     reach(executor)  # a --scheduler where none listens: one line, before any other
     if backend != "cpu":
+        _refuse_3d_backend(plan, backend)  # before the GPU is looked for: it does not matter
         plan, executor = on_backend(plan, backend, executor)
     folder = Path(out) if out else default_out(plan.preset)
     check_study(plan, folder if out != "" else out, force)
@@ -213,6 +217,18 @@ def _interrupted(e: BaseException, folder: Path, what: str, terminated: type) ->
         typer.echo(f"swarm: {what} stopped by {name} before its first trial", err=True)
     raise typer.Exit(EXIT_INTERRUPTED if isinstance(e, KeyboardInterrupt)
                      else e.exit_code) from None  # type: ignore[attr-defined]
+
+
+def _refuse_3d_backend(plan, name: str) -> None:
+    """A minor-loop backend other than cpu for a point in a 3-D network: its one line."""
+    from dataclasses import replace
+
+    from swarmcli.session.tubes3d import check_tube_trial
+    from swarmcli.sweep.worker import is_3d
+
+    for p in plan.points:
+        if is_3d(p.settings):
+            check_tube_trial(replace(p.settings, backend=name))
 
 
 def on_backend(plan, name: str, executor):

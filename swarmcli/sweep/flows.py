@@ -17,10 +17,18 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from swarmcli.core.flow.field import pulse_speeds
+from swarmcli.device.autopilot import autopilot_names
 from swarmcli.errors import ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
-from swarmcli.sweep.worker import FlowJob, field_document, flow_key, prepared, raster_of
+from swarmcli.sweep.worker import (
+    FlowJob,
+    field_document,
+    flow_key,
+    is_3d,
+    prepared,
+    raster_of,
+)
 
 Say = Callable[[str], None]
 Group = list[PlannedPoint]  # points that share one flow field; groups are numbered from 1
@@ -36,6 +44,9 @@ def check_names(plan: SweepPlan) -> None:
     fields: set[str] = set()
     for p in plan.points:
         s = p.settings
+        if is_3d(s):
+            _checked(p, lambda p=p: check_tube_point(p))
+            continue
         if s.flow_field is not None and s.flow_field not in fields:
             _checked(p, lambda s=s: field_document(s.flow_field))
             fields.add(s.flow_field)
@@ -51,14 +62,61 @@ def check_names(plan: SweepPlan) -> None:
             _checked(p, names)
 
 
+def check_tube_point(p: PlannedPoint) -> None:
+    """A point in a 3-D network: what a 3-D trial cannot take refused in one line, as ``swarm
+    steer`` refuses it (``session.tubes3d.check_tube_trial``: a rig, the cuda backend, a flow
+    model, a start other than the clump, an outlet the network lacks as the goal; the
+    engine: floor friction, too long a minor step), and an autopilot with no 3-D counterpart
+    (greedy, operator and so a cohort)."""
+    from swarmcli.device.autopilot3d import NAMES_3D
+
+    tube_check_trial(p.settings)
+    if p.controller not in NAMES_3D:
+        name = p.controller.partition(":")[0]  # a cohort's operator: its name, not its limits
+        allowed = [n for n in NAMES_3D if n in autopilot_names()]
+        raise ParameterError(f"--controller {name!r}: network {p.settings.network!r} is 3-D; "
+                             f"allowed: {', '.join(allowed)} (the route's centre line; greedy "
+                             "and operator, and so --participants, are 2-D only)")
+
+
+def tube_check_trial(s: TrialSettings):
+    """The ``TubeTrial`` of a 3-D point with at most 64 chains, built to check what only the
+    engine refuses (floor-friction, a minor step too long for the narrowest lumen)."""
+    from swarmcli.session.tubes3d import check_tube_trial, tube_trial
+
+    few = replace(s, params=replace(s.params, particles=min(s.params.particles, 64)))
+    return tube_trial(few, check_tube_trial(few))
+
+
+def check_tube_points(plan: SweepPlan, say: Say | None = None) -> list[str]:
+    """The outlets of the sweep's 3-D networks, in order; the first 3-D point's trial (checked
+    by ``check_names``) takes a major step, so that the 3-D minor loop is compiled (or loaded
+    from numba's cache) here, once, before the workers need it."""
+    outlets: list[str] = []
+    for p in plan.points:
+        s = p.settings
+        if not is_3d(s):
+            continue
+        trial = _checked(p, lambda s=s: tube_check_trial(s))
+        if not outlets:
+            if say is not None:
+                say(f"3-D network {s.network}: resistance-network Poiseuille flow in its "
+                    "tubes (no flow field to solve)")
+            trial.major_step((0.0, 0.0, 0.0))
+        outlets += [name for name in trial.network.outlets if name not in outlets]
+    return outlets
+
+
 def _unknown_model(model: str, known: tuple[str, ...]) -> None:
     raise ParameterError(f"flow model {model!r} is not known; allowed: {', '.join(known)}")
 
 
 def field_groups(plan: SweepPlan) -> list[Group]:
-    """The plan's points (and their pulse companions) grouped by the flow field they need."""
+    """The plan's points (and their pulse companions) grouped by the flow field they need;
+    points in a 3-D network need none (``check_tube_points``)."""
     groups: dict[tuple, Group] = {}
-    for p in [*plan.points, *pulse_companions(plan.points)]:
+    flat = tuple(p for p in plan.points if not is_3d(p.settings))
+    for p in [*flat, *pulse_companions(flat)]:
         groups.setdefault(flow_key(p.settings), []).append(p)
     return list(groups.values())
 

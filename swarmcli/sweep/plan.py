@@ -23,7 +23,7 @@ from swarmcli.device.autopilot import (
 from swarmcli.errors import ConfigError, ParameterError, SwarmError
 from swarmcli.session.settings import TrialSettings, load_config, resolve
 from swarmcli.sweep import grid
-from swarmcli.sweep.worker import PointJob
+from swarmcli.sweep.worker import PointJob, is_3d
 
 if TYPE_CHECKING:
     from swarmcli.session.coils import TrialRig
@@ -77,7 +77,9 @@ class SweepPlan:
 
         points = tuple(replace(p, settings=replace(p.settings, rig=rig)) for p in self.points)
         for p in points:
-            if p.settings.flow_field is None:  # a field file's network is checked by its run
+            # a field file's network is checked by its run; a 3-D network refuses a rig
+            # (flows.check_tube_point)
+            if p.settings.flow_field is None and not is_3d(p.settings):
                 rig.drive(p.settings.params, load_network(p.settings.network))
         return replace(self, points=points)
 

@@ -8,6 +8,13 @@ samples. Every point of a site runs the same trial seeds (common random numbers)
 change in success against the baseline is measured trial by trial, free of the spread between
 start positions. ``analyse`` turns the rows into sensitivity.json (schemas/sweep-v1.md), which
 ``swarm report --kind sensitivity`` draws as a tornado chart.
+
+At a site in a 3-D network (``--network tree5-3d``, or a version-2 network file) the trials are
+``engine.tubes.TubeTrial``'s (``worker.run_trial_3d``), and the assumptions with no 3-D meaning
+(FLAT_ONLY: the floor's friction, the simulation grid, the flow solve's mesh) are left out of the
+default study and of Morris screening, saying so (``SensitivityPlan.skipped``); asked for by
+name (``--assumption``) they are refused in one line. The paper's split start has no 3-D
+counterpart either: the fig7 sites of a split start are left out too.
 """
 
 from __future__ import annotations
@@ -64,6 +71,13 @@ ASSUMPTIONS = (
 )
 BY_NAME = {a.name: a for a in ASSUMPTIONS}
 
+# Assumptions with no meaning in a 3-D network (engine.tubes), and why
+FLAT_ONLY = {
+    "floor-friction": "a chain rests on the lumen's lower wall, held by --friction",
+    "grid-spacing": "the lumen is the vessels' capsules, not a grid",
+    "mesh-size": "the flow is the tubes' Poiseuille flow, not a finite element solve",
+}
+
 # Morris screening: numeric factors and their ranges (a factor's value in [lo, hi]); brownian
 # is on in the upper half of its range. Grid and mesh are left out: each sample would need a
 # flow solve of its own.
@@ -72,10 +86,18 @@ MORRIS_FACTORS = (("friction", 0.0, 1.0), ("floor-friction", 0.0, 0.3), ("dt", 1
                   ("brownian", 0.0, 1.0))
 
 
-def morris_settings(values: list[float]) -> dict[str, Any]:
-    """The settings of one Morris sample (values in MORRIS_FACTORS' order)."""
+def morris_factors(three_d: bool = False) -> tuple[tuple[str, float, float], ...]:
+    """The Morris factors of a study: all of MORRIS_FACTORS, or in 3-D those with a meaning
+    there (not FLAT_ONLY)."""
+    return tuple(f for f in MORRIS_FACTORS if not (three_d and f[0] in FLAT_ONLY))
+
+
+def morris_settings(values: list[float],
+                    factors: tuple[tuple[str, float, float], ...] = MORRIS_FACTORS
+                    ) -> dict[str, Any]:
+    """The settings of one Morris sample (values in ``factors``' order)."""
     out: dict[str, Any] = {}
-    for (name, _, _), v in zip(MORRIS_FACTORS, values, strict=True):
+    for (name, _, _), v in zip(factors, values, strict=True):
         if name == "brownian":
             out["brownian"] = "on" if v >= 0.5 else "off"
         elif name == "chain-length":
@@ -91,6 +113,7 @@ def morris_settings(values: list[float]) -> dict[str, Any]:
 class Site:
     label: str
     settings: dict[str, Any]
+    preset: str | None = None  # the paper's study it is a point of (fig7, fig8), if any
 
 
 def sites_of(specs: list[str] | None) -> list[Site]:
@@ -102,7 +125,8 @@ def sites_of(specs: list[str] | None) -> list[Site]:
         if name in grid.PRESETS:
             preset = grid.PRESETS[name]
             for point in grid.points(preset.axes):
-                out.append(Site(f"{name} {point.label}", {**preset.fixed, **point.values}))
+                out.append(Site(f"{name} {point.label}", {**preset.fixed, **point.values},
+                                name))
             continue
         values: dict[str, Any] = {}
         for part in (p for p in spec.split(",") if p.strip()):
@@ -147,6 +171,7 @@ class SensitivityPlan(SweepPlan):
 
     design: tuple[dict[str, Any], ...] = ()  # per point: site, assumption, value, settings
     morris: dict[str, Any] | None = None  # the Morris problem and samples, if any
+    skipped: tuple[str, ...] = ()  # what a 3-D study left out, and why (one line each)
 
     def seeds(self, p: PlannedPoint) -> list[tuple[int, int]]:
         site = {"site": p.point.values["site"]}
@@ -169,23 +194,37 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
                      logs=False)
     common = base.points[0].options
     chosen = assumptions_of(assumptions)
+    sites, skipped = _flat_sites(sites_of(at), common, base.controller)
+    three_d = {site.label for site in sites if _site_is_3d(site, common, base.controller)}
+    if three_d:
+        chosen, dropped = _in_3d(chosen, assumptions is not None, sorted(three_d)[0])
+        skipped += dropped
     variants: list[tuple[str, str, dict[str, Any]]] = [(BASELINE, "as given", {})]
     variants += [(a.name, label, extra) for a in chosen for label, extra in a.variants]
     problem = None
-    sites = sites_of(at)
+    factors = morris_factors(bool(three_d))
     if morris:
+        if three_d and len(three_d) < len(sites):
+            raise ParameterError(f"--morris with sites in 2-D and 3-D networks ({len(three_d)} "
+                                 f"of {len(sites)} in 3-D); allowed: one kind of network per "
+                                 "Morris study (their factors differ)")
+        left = [f[0] for f in MORRIS_FACTORS if f not in factors]
+        if left:
+            skipped.append(f"morris: {', '.join(left)} left out of the factors (no meaning in "
+                           "a 3-D network)")
         if morris < 2 or levels < 2 or levels % 2:
             raise ParameterError(f"--morris {morris} --levels {levels}; allowed: at least 2 "
                                  "trajectories and an even number of levels >= 2")
-        _check_morris_size(morris, len(sites), len(variants), base.trials)
+        _check_morris_size(morris, len(sites), len(variants), base.trials, len(factors))
         morris_sample = _salib("sample")
 
-        problem = {"num_vars": len(MORRIS_FACTORS), "names": [f for f, _, _ in MORRIS_FACTORS],
-                   "bounds": [[lo, hi] for _, lo, hi in MORRIS_FACTORS]}
+        problem = {"num_vars": len(factors), "names": [f for f, _, _ in factors],
+                   "bounds": [[lo, hi] for _, lo, hi in factors]}
         x = morris_sample.sample(problem, N=morris, num_levels=levels, seed=base.seed)
         problem = {**problem, "levels": levels, "trajectories": morris,
                    "samples": [[float(v) for v in row] for row in x]}
-        variants += [(MORRIS, str(j), morris_settings(list(row))) for j, row in enumerate(x)]
+        variants += [(MORRIS, str(j), morris_settings(list(row), factors))
+                     for j, row in enumerate(x)]
     planned, design = [], []
     for site in sites:
         for name, label, extra in variants:
@@ -207,19 +246,68 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
                  for k in ("site", "assumption", "value"))
     kept = {f.name: getattr(base, f.name) for f in fields(SweepPlan)}
     kept.update(axes=axes, points=tuple(planned), preset=None)
-    return SensitivityPlan(**kept, design=tuple(design), morris=problem)
+    return SensitivityPlan(**kept, design=tuple(design), morris=problem,
+                           skipped=tuple(skipped))
 
 
-def _check_morris_size(morris: int, sites: int, variants: int, trials: int) -> None:
+def _site_is_3d(site: Site, common: dict[str, Any], controller: str) -> bool:
+    """Whether a site's trials run in a 3-D network (a bad site is refused here, with it)."""
+    from swarmcli.sweep.worker import is_3d
+
+    try:
+        return is_3d(resolve({**common, **site.settings, "input": f"autopilot:{controller}"}))
+    except SwarmError as e:
+        raise type(e)(f"sensitivity site {site.label}: {e}") from None
+
+
+def _flat_sites(sites: list[Site], common: dict[str, Any], controller: str
+                ) -> tuple[list[Site], list[str]]:
+    """The sites without the paper's split starts (fig7) in a 3-D network, which starts
+    every trial from the clump; the line that says so, if any. A split start asked for by
+    name (--at start=split) is kept, to be refused in one line."""
+    kept, left = [], []
+    for site in sites:
+        if (site.preset is not None and site.settings.get("start", "clump") != "clump"
+                and _site_is_3d(site, common, controller)):
+            left.append(site.label)
+        else:
+            kept.append(site)
+    if not kept:
+        raise ParameterError("every site has a start other than the clump, which a 3-D "
+                             "network cannot take; allowed: sites of start=clump (--at fig8, "
+                             "--at KEY=VALUE,...)")
+    return kept, ([f"{len(left)} site(s) of the paper's split start left out ("
+                   f"{left[0]}{', ...' if len(left) > 1 else ''}): a 3-D trial starts "
+                   "from the clump"] if left else [])
+
+
+def _in_3d(chosen: tuple[Assumption, ...], named: bool, site: str
+           ) -> tuple[tuple[Assumption, ...], list[str]]:
+    """The assumptions of a study with a site in a 3-D network: those with no 3-D meaning
+    (FLAT_ONLY) left out, with one line saying so; asked for by name (``named``), refused."""
+    flat = [a.name for a in chosen if a.name in FLAT_ONLY]
+    if flat and named:
+        name = flat[0]
+        allowed = [a.name for a in ASSUMPTIONS if a.name not in FLAT_ONLY]
+        raise ParameterError(f"--assumption {name}: site {site} is in a 3-D network, where "
+                             f"it has no meaning ({FLAT_ONLY[name]}); allowed: "
+                             f"{', '.join(allowed)}")
+    lines = [f"{name} left out: no meaning in a 3-D network ({FLAT_ONLY[name]})"
+             for name in flat]
+    return tuple(a for a in chosen if a.name not in FLAT_ONLY), lines
+
+
+def _check_morris_size(morris: int, sites: int, variants: int, trials: int,
+                       factors: int = len(MORRIS_FACTORS)) -> None:
     """Refuse, before SALib draws a single sample, a Morris design whose study would exceed
     grid.MAX_TRIALS: each trajectory is one point per factor and one more, at every site
     (--morris 100000000 drew samples and resolved points for ever, silently)."""
-    per_site = variants + morris * (len(MORRIS_FACTORS) + 1)
+    per_site = variants + morris * (factors + 1)
     total = sites * per_site * trials
     if total > grid.MAX_TRIALS:
-        most = (grid.MAX_TRIALS // (sites * trials) - variants) // (len(MORRIS_FACTORS) + 1)
+        most = (grid.MAX_TRIALS // (sites * trials) - variants) // (factors + 1)
         raise ParameterError(
-            f"--morris {morris}: {morris} trajectories x {len(MORRIS_FACTORS) + 1} points at "
+            f"--morris {morris}: {morris} trajectories x {factors + 1} points at "
             f"{sites} site(s) x {trials} trials = {total:,} trials; allowed: at most "
             f"{grid.MAX_TRIALS:,} trials (here --morris {max(most, 0)} or fewer, or fewer "
             "--at sites or --trials)")
@@ -276,7 +364,7 @@ def analyse(plan: SensitivityPlan, rows: dict[tuple[int, int], dict]) -> dict:
                              "values": [label for label, _ in a.variants]}
                             for a in ASSUMPTIONS if any(d["assumption"] == a.name
                                                         for d in plan.design)],
-            "sites": out_sites}
+            "sites": out_sites, **({"skipped": list(plan.skipped)} if plan.skipped else {})}
 
 
 def _stats(xs: list[float]) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from pathlib import Path
 from swarmcli.errors import DiskFullError, ParameterError, SwarmError
 from swarmcli.fileio import temporaries
 from swarmcli.session.warm import KernelWarmup, announce
-from swarmcli.sweep import executor, flows
+from swarmcli.sweep import executor, flows, worker
 from swarmcli.sweep.executor import Backend, choose, local_pool
 from swarmcli.sweep.outputs import LOG_DIR, SweepDir, columns, rows_on_disk, summarize
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
@@ -116,7 +116,9 @@ def prepare(plan: SweepPlan, say: Callable[[str], None] | None = None,
 
             say(f"flow fields: {len(solves.done) - len(solved)} solved by the workers are "
                 f"not in this machine's cache ({cache_dir()}); solving them here")
-    return flows.check_points(groups, solved, say, progress, warn)
+    outlets = flows.check_points(groups, solved, say, progress, warn)
+    return [*outlets, *(name for name in flows.check_tube_points(plan, say)
+                        if name not in outlets)]
 
 
 def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend: Backend,
@@ -127,9 +129,10 @@ def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend:
     # behind their compile (numba compiles under one lock), and with it every flow solve.
     started: list[KernelWarmup] = []
 
-    def start_kernels() -> None:
-        if plan.points:
-            started.append(KernelWarmup([p.settings for p in plan.points]))
+    def start_kernels() -> None:  # the 2-D kernels; a 3-D plan's are loaded by its check
+        flat = [p.settings for p in plan.points if not worker.is_3d(p.settings)]
+        if flat:
+            started.append(KernelWarmup(flat))
 
     outlets = prepare(plan, say, progress, warn, backend=backend, pool=pool,
                       planned=start_kernels)

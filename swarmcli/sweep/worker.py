@@ -6,15 +6,19 @@ chooses (this one, a pool process or a Dask worker) and a plain result comes bac
 a solve's record); nothing here touches the terminal, knows the backend or imports the rest
 of the sweep. Each trial is built exactly as ``swarm steer --headless --input autopilot:NAME
 --seed SEED`` builds it (the same raster, flow field, parameters and trial loop), so any row
-can be re-run alone and gives the same outcome. A worker keeps the rasters and flow fields it
-has loaded, so the trials of a point, and the points that share a network and a flow, prepare
-them once.
+can be re-run alone and gives the same outcome. In a 3-D network (``session.tubes3d``) each
+trial is ``swarm steer --network NET --headless``'s: a ``TubeTrial`` steered by the route
+follower (``device.autopilot3d``), with no flow field to prepare. A worker keeps the rasters
+and flow fields it has loaded, so the trials of a point, and the points that share a network
+and a flow, prepare them once.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -56,7 +60,10 @@ def log_name(point: int, trial: int) -> str:
 
 
 def run_job(job: PointJob) -> list[dict]:
-    """Run the job's trials in order; one row per trial (see ``run_trial``)."""
+    """Run the job's trials in order; one row per trial (see ``run_trial``; in a 3-D network
+    ``run_trial_3d``, one after another)."""
+    if is_3d(job.settings):
+        return [run_trial_3d(job, trial, seed) for trial, seed in job.trials]
     raster, flow, params = prepared(job.settings)
     from swarmcli.session.warm import warm_once
 
@@ -89,6 +96,59 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     else:
         log = _logged_trial(job, sim, settings, source, trial)
     return _row(job, trial, seed, sim, time.perf_counter() - t0, log)
+
+
+def is_3d(settings: TrialSettings) -> bool:
+    """Whether the trials of these settings run in a 3-D network (``session.tubes3d``)."""
+    from swarmcli.session.tubes3d import is_3d as tubes
+
+    return tubes(settings)
+
+
+def run_trial_3d(job: PointJob, trial: int, seed: int) -> dict:
+    """One trial in a 3-D network, built and stepped as ``swarm steer --network NET --headless
+    --input autopilot:NAME --seed SEED`` does (``session.tubes3d``: ``engine.tubes.TubeTrial``,
+    the route follower of ``device.autopilot3d``, one frame of a version-4 log per major
+    step); its row as ``run_trial`` gives one."""
+    from swarmcli.session.tubes3d import (
+        check_tube_trial,
+        parse_input_3d,
+        tube_trial,
+        tube_trial_loop,
+    )
+
+    spec = f"autopilot:{trial_controller(job, trial)}"
+    params = replace(job.settings.params, seed=int(seed))
+    settings = replace(job.settings, params=params, input=spec)
+    sim = tube_trial(settings, check_tube_trial(settings))  # trial 1: the seed as it is
+    source = parse_input_3d(spec, params.gradient_limit_T_per_m)
+    t0 = time.perf_counter()
+    log = ""
+    if job.log_dir is None:
+        tube_trial_loop(sim, source, NoLog())
+    else:
+        def record(request) -> None:
+            from swarmcli.session.tubes3d import open_tube_log
+
+            with open_tube_log(sim, settings, source, request, "sweep") as writer:
+                tube_trial_loop(sim, source, _thinned_tubes(writer, job.log_every))
+
+        log = _logged(job, trial, record)
+    return _row(job, trial, seed, sim, time.perf_counter() - t0, log)
+
+
+@functools.cache
+def _thinned_tubes_class() -> type:
+    from swarmcli.session.tubes3d import TubeRecording
+
+    class ThinnedTubes(Thinned, TubeRecording):
+        """``Thinned`` frames of a 3-D trial, to a version-4 log."""
+
+    return ThinnedTubes
+
+
+def _thinned_tubes(writer, every: int) -> LogRecording:
+    return _thinned_tubes_class()(writer, every)
 
 
 def _row(job: PointJob, trial: int, seed: int, sim, wall: float, log: str) -> dict:
@@ -129,11 +189,23 @@ def run_batch(job: PointJob, raster, flow, params) -> list[dict]:
 
 def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
     """Run the trial into its log; the log gets its final name only once it is closed."""
+    from swarmcli.session.headless import trial_loop
+    from swarmcli.session.setup import open_log
+
+    def record(request) -> None:
+        with open_log(sim, settings, source, request, "sweep") as writer:
+            trial_loop(sim, source, Thinned(writer, job.log_every))
+        # the writer is closed here: only a closed log is renamed to its final name
+
+    return _logged(job, trial, record)
+
+
+def _logged(job: PointJob, trial: int, record: Callable[[Any], None]) -> str:
+    """``record(request)`` runs the trial into the log of ``request`` (a LogRequest) and
+    closes it; the log gets its final name only once it is closed."""
     from swarmcli.errors import DiskFullError, LogFileError
     from swarmcli.fileio import atomic_path, temporaries
     from swarmcli.replay.meta import LogRequest
-    from swarmcli.session.headless import trial_loop
-    from swarmcli.session.setup import open_log
 
     folder = Path(job.log_dir)
     name = log_name(job.point, trial)
@@ -146,9 +218,7 @@ def _logged_trial(job: PointJob, sim, settings, source, trial: int) -> str:
                                  trial=f"point {job.point} trial {trial}",
                                  note=f"sweep point {job.point}: {job.label}"[:10_000],
                                  sample=sample, threshold=threshold, full=full)
-            with open_log(sim, settings, source, request, "sweep") as writer:
-                trial_loop(sim, source, Thinned(writer, job.log_every))
-            # the writer is closed here: only a closed log is renamed to its final name
+            record(request)
     except DiskFullError as e:  # the unfinished log is removed: this trial runs again
         raise DiskFullError(f"{_without_frames(str(e))}; trial {trial} of point {job.point} "
                             "is not kept (it runs again on resume)") from None

@@ -1010,7 +1010,8 @@ def cases() -> list[Case]:
     table = [*issue_cases(), *_cases_steer(), *_cases_logs(), *_cases_studies(),
              *_cases_analysis(), *_cases_warmup_flow(), *_cases_network(),
              *_cases_network_3d(), *_cases_track(), *_cases_compare(), *_cases_rig(),
-             *_cases_device_root(), *_cases_study(), *_cases_camera(), *_cases_steer_3d()]
+             *_cases_device_root(), *_cases_study(), *_cases_camera(), *_cases_steer_3d(),
+             *_cases_sweep_3d()]
     return [Case(c.argv, c.codes, c.note, inputs_of(c.argv)) for c in table]
 
 
@@ -1143,4 +1144,22 @@ def _cases_steer_3d() -> list[Case]:
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "keyboard")))
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "mock",
                      "--haptics", "guide")))
+    return out
+
+
+def _cases_sweep_3d() -> list[Case]:
+    """swarm sweep and swarm sensitivity in a 3-D network (issue 33 item 6): what a 3-D trial
+    cannot take, a 2-D autopilot or cohort, and an assumption with no 3-D meaning asked for
+    by name; each refused before any trial runs."""
+    sweep = {k: v for k, v in {**SWEEP_CHEAP, **CHEAP_3D}.items() if k != "--flow-model"}
+    out = [Case(_with(["sweep"], sweep, *a)) for a in (
+        ("--floor-friction", "0.2"), ("--start", "split"), ("--controller", "greedy"),
+        ("--controller", "operator", "--participants", "2"), ("--rig", "ideal"),
+        ("--flow-model", "poiseuille"), ("--vary", "flow-model=poiseuille,zero"),
+        ("--backend", "cuda"), ("--goal", "o9"), ("--vary", "start=clump,split"))]
+    study = ["sensitivity", "--workers", "1", "--trials", "1", "--out", "se", "--network",
+             "tree5-3d", "--particles", "4", "--duration", "0.1"]
+    out += [Case((*study, *a)) for a in (
+        ("--assumption", "floor-friction"), ("--assumption", "dt,mesh-size"),
+        ("--at", "start=split"), ("--floor-friction", "0.1"), ("--controller", "greedy"))]
     return out
