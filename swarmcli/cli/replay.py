@@ -1,9 +1,11 @@
 """``swarm replay``: play a session log back in the steer view, or re-run it (``--verify``).
 
 On a terminal the player (``replay/player.py``) shows each frame in the same view as ``swarm
-steer``, paced by the recorded times; when stdout is not a terminal the events and the summary
-are printed as plain text. ``--verify`` re-runs the simulation from the log
-(``replay/verify.py``) and exits 1 when the recording is not reproduced exactly.
+steer``, paced by the recorded times (a 3-D session's log, version 4: the three-plane view,
+``cli/replay_tubes.py``); when stdout is not a terminal the events and the summary are
+printed as plain text. ``--verify`` re-runs the simulation from the log
+(``session/verify.py``; 3-D: ``session/verify3d.py``) and exits 1 when the recording is not
+reproduced exactly.
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ from swarmcli.errors import EXIT_FAILURE, ParameterError
 
 PLAY = "Playback"
 VERIFY = "Verify"
-LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md) or experiment log "
-                         "(swarm track, schemas/log-v2.md)", show_default=False)
+LOG_ARG = typer.Argument(help="session log (HDF5, schemas/log-v1.md; a 3-D session's: "
+                         "log-v4.md) or experiment log (swarm track, schemas/log-v2.md)",
+                         show_default=False)
 
 
 @reports_errors
@@ -200,6 +203,7 @@ class ReplayScreen:
         import numpy as np
 
         from swarmcli.device.replay_keys import KEYS_HELP
+        from swarmcli.replay.player import applied_gradient, event_message
         from swarmcli.view.terminal import ViewState
 
         r, net = self.reader, self.network
@@ -213,15 +217,10 @@ class ReplayScreen:
                                  minlength=2 + len(net.outlets))
         active = f.positions_m[f.status == 0]
         step = max(1, len(active) // 2000)
-        gx, gy = (float(v) for v in f.gradient_mT_per_m)
-        size = math.hypot(gx, gy)
-        if size > self.limit > 0:  # the view shows what the engine applied
-            gx, gy = gx * self.limit / size, gy * self.limit / size
+        gx, gy = applied_gradient(f.gradient_mT_per_m, self.limit)
         span = next((s for s in r.spans() if s.trial == f.trial), None)
         t0 = span.start_time_s if span is not None else 0.0
-        last = [e for e in r.events() if e.time_s <= ps.position_s + 1e-9
-                and e.kind not in ("overrun",)]
-        message = ps.message or (f"{last[-1].kind}: {last[-1].text}" if last else "")
+        message = event_message(r, ps)
         return ViewState(
             network=net, positions=f.positions_m, status=f.status, goal=r.goal,
             next_junction=self.route.next_junction(active[::step]),
@@ -248,6 +247,11 @@ def play(reader, console, *, speed: float = 1.0, start_at: float | None = None,
     from swarmcli.replay.player import LogSource, Player
     from swarmcli.view.terminal import LiveView
 
+    if reader.dims == 3:  # a 3-D session (log-v4.md): the three-plane view of swarm steer
+        from swarmcli.cli.replay_tubes import play_tubes
+
+        return play_tubes(reader, speed=speed, start_at=start_at, until=until, loop=loop,
+                          start_paused=start_paused, follow=follow)
     screen = ReplayScreen(reader)
     with contextlib.ExitStack() as stack:
         keys = None

@@ -90,6 +90,25 @@ class LogSource:
         self._marks = None
 
 
+def applied_gradient(recorded_mT_per_m, limit_mT_per_m: float) -> tuple[float, ...]:
+    """A frame's recorded gradient as the engine applied it: scaled down to the limit when it
+    was larger (the view shows what moved the chains)."""
+    g = tuple(float(v) for v in recorded_mT_per_m)
+    size = math.hypot(*g)
+    if size > limit_mT_per_m > 0:
+        g = tuple(v * limit_mT_per_m / size for v in g)
+    return g
+
+
+def event_message(reader, ps: PlayerState) -> str:
+    """The player's message, else the last event up to the playback position (no overruns)."""
+    if ps.message:
+        return ps.message
+    last = [e for e in reader.events() if e.time_s <= ps.position_s + 1e-9
+            and e.kind not in ("overrun",)]
+    return f"{last[-1].kind}: {last[-1].text}" if last else ""
+
+
 class Player:
     """Play a log's frames through ``show(state)`` (see the module docstring)."""
 
