@@ -14,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmcli.cli.app import app
+from swarmcli.errors import LogFileError
 from swarmcli.replay.reader import LogReader
 from tests.session.test_steering import run_in_pty
 
@@ -155,3 +156,41 @@ def test_verify_each_trial_of_a_live_session_on_its_seed(tmp_path):
         f["frames/status"][15, 0] = 3  # trial 2's chain 0 said to have left by o2
     v = verify_log(path)
     assert not v.ok and v.trials[0].ok and v.trials[1].status_mismatches == 1
+
+
+def test_follow_plays_a_3d_session_while_it_is_recorded(tmp_path):
+    """swarm steer records a live 3-D session (2 s at 20 Hz) in another process; the player
+    follows its log (SWMR) and ends on its last frame when the writer closes it."""
+    import subprocess
+    import sys
+    import time
+
+    from swarmcli.cli.replay_tubes import play_tubes
+
+    path = tmp_path / "live.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "swarmcli", "steer", "--network",
+                             "tree5-3d", "--input", "constant:0,0,400", "--particles", "30",
+                             "--duration", "2", "--log", str(path)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        reader = None
+        while reader is None or reader.frames == 0:
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+            try:
+                reader = reader or LogReader(path)
+                reader.refresh()
+            except (LogFileError, OSError):  # not there yet, or its header not yet flushed
+                reader = None
+        first = reader.frames
+        shown = io.StringIO()
+        res = play_tubes(reader, out=shown, size=(80, 24), follow=True)
+        assert proc.wait(timeout=30) == 0
+        assert not res.quit and reader.state == "closed" and res.last_index == 40 > first
+        frames = {int(m) for m in re.findall(r"frame (\d+) ", shown.getvalue())}
+        assert 40 in frames and len(frames - set(range(first))) >= (41 - first) // 2
+        assert "waiting for frames" in shown.getvalue()
+        reader.close()
+    finally:
+        proc.kill()
