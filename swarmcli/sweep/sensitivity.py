@@ -11,8 +11,8 @@ start positions. ``analyse`` turns the rows into sensitivity.json (schemas/sweep
 
 At a site in a 3-D network (``--network tree5-3d``, or a version-2 network file) the trials are
 ``engine.tubes.TubeTrial``'s (``worker.run_trial_3d``), and the assumptions with no 3-D meaning
-(FLAT_ONLY: the floor's friction, the simulation grid, the flow solve's mesh) are left out of the
-default study and of Morris screening, saying so (``SensitivityPlan.skipped``); asked for by
+(FLAT_ONLY: the floor's friction, the simulation grid, the flow solve's mesh) are left out at
+that site and of Morris screening, saying so (``SensitivityPlan.skipped``); asked for by
 name (``--assumption``) they are refused in one line. The paper's split start has no 3-D
 counterpart either: the fig7 sites of a split start are left out too.
 """
@@ -197,8 +197,7 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
     sites, skipped = _flat_sites(sites_of(at), common, base.controller)
     three_d = {site.label for site in sites if _site_is_3d(site, common, base.controller)}
     if three_d:
-        chosen, dropped = _in_3d(chosen, assumptions is not None, sorted(three_d)[0])
-        skipped += dropped
+        skipped += _in_3d(chosen, assumptions is not None, sorted(three_d)[0])
     variants: list[tuple[str, str, dict[str, Any]]] = [(BASELINE, "as given", {})]
     variants += [(a.name, label, extra) for a in chosen for label, extra in a.variants]
     problem = None
@@ -228,6 +227,8 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
     planned, design = [], []
     for site in sites:
         for name, label, extra in variants:
+            if name in FLAT_ONLY and site.label in three_d:  # no meaning there (_in_3d)
+                continue
             opts = {**common, **site.settings, **extra}
             where = f"site {site.label}, {name} {label}"
             try:
@@ -281,10 +282,10 @@ def _flat_sites(sites: list[Site], common: dict[str, Any], controller: str
                    "from the clump"] if left else [])
 
 
-def _in_3d(chosen: tuple[Assumption, ...], named: bool, site: str
-           ) -> tuple[tuple[Assumption, ...], list[str]]:
-    """The assumptions of a study with a site in a 3-D network: those with no 3-D meaning
-    (FLAT_ONLY) left out, with one line saying so; asked for by name (``named``), refused."""
+def _in_3d(chosen: tuple[Assumption, ...], named: bool, site: str) -> list[str]:
+    """The lines that say which of the assumptions of a study with a site in a 3-D network
+    have no 3-D meaning (FLAT_ONLY) and are left out at its 3-D sites; asked for by name
+    (``named``), they are refused."""
     flat = [a.name for a in chosen if a.name in FLAT_ONLY]
     if flat and named:
         name = flat[0]
@@ -292,9 +293,8 @@ def _in_3d(chosen: tuple[Assumption, ...], named: bool, site: str
         raise ParameterError(f"--assumption {name}: site {site} is in a 3-D network, where "
                              f"it has no meaning ({FLAT_ONLY[name]}); allowed: "
                              f"{', '.join(allowed)}")
-    lines = [f"{name} left out: no meaning in a 3-D network ({FLAT_ONLY[name]})"
-             for name in flat]
-    return tuple(a for a in chosen if a.name not in FLAT_ONLY), lines
+    return [f"{name} left out at the 3-D sites: no meaning in a 3-D network "
+            f"({FLAT_ONLY[name]})" for name in flat]
 
 
 def _check_morris_size(morris: int, sites: int, variants: int, trials: int,

@@ -194,3 +194,14 @@ def test_morris_in_3d_has_no_floor_friction_factor():
                                  morris=2)
     assert plan.morris is not None and "floor-friction" not in plan.morris["names"]
     assert all("floor-friction" not in d["changes"] for d in plan.design)
+
+
+def test_a_2d_site_of_the_same_study_keeps_the_flat_assumptions():
+    plan = make_sensitivity_plan({"particles": 30, "duration": 1.0}, trials=1,
+                                 at=["network=tree5-3d,flow=0.02", "network=tree5,flow=0.02"])
+    per_site: dict[str, set[str]] = {}
+    for d in plan.design:
+        per_site.setdefault(d["site"], set()).add(d["assumption"])
+    flat = set(FLAT_ONLY)
+    assert not per_site["network=tree5-3d flow=0.02"] & flat
+    assert flat <= per_site["network=tree5 flow=0.02"]
