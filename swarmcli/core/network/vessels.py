@@ -201,8 +201,9 @@ def three_d_error(where: str) -> NetworkError:
     (``tubes.load_any`` reads either)."""
     what = f"network {where}" if where in BUILTIN_3D else f"network file {where}"
     return NetworkError(f"{what}: a 3-D network (format version 2, schemas/network-v2.md): "
-                        "swarm network show and check and swarm steer read it; "
-                        "this command's 3-D counterpart is still to come")
+                        "swarm network, flow show, steer, replay, report, sweep and "
+                        "sensitivity take it; this command is 2-D only (its 3-D counterpart "
+                        "is still to come)")
 
 
 def validate_network(text: str, source: str = "<string>") -> Draft:

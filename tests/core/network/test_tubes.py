@@ -92,10 +92,9 @@ def test_a_2d_only_reader_refuses_a_3d_network_in_one_line(tmp_path):
     for spec in ("tree5-3d", str(path)):
         with pytest.raises(NetworkError, match="a 3-D network .* still to come"):
             load_network(spec)
-    swept = runner.invoke(app, ["sweep", "--network", str(path), "--out",
-                                str(tmp_path / "sw"), "--trials", "1"])
-    assert swept.exit_code == 2 and "3-D network" in swept.output
-    assert len(swept.output.strip().splitlines()) == 1
+    warm = runner.invoke(app, ["warmup", "--network", str(path)])
+    assert warm.exit_code == 2 and "3-D network" in warm.output and "2-D only" in warm.output
+    assert len(warm.output.strip().splitlines()) == 1
     shown = runner.invoke(app, ["network", "show", str(path), "--json"])
     assert shown.exit_code == 0 and json.loads(shown.stdout)["dimensions"] == 3
     checked = runner.invoke(app, ["network", "check", str(path)])
