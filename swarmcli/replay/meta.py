@@ -146,15 +146,18 @@ def from_tube_trial(trial, input_spec: str = "none", input_kind: str | None = No
     units = {s.key: s.unit for s in SPECS}
     units.update((key, "") for key in TEXT_PARAMS)
     field = trial.field
-    info = {"kind": "resistance-network Poiseuille tubes",
-            "max_speed_m_per_s": float(field.max_speed_m_per_s)}
+    info = dict(getattr(field, "info", None) or {  # a CFD table's: its file, SHA-256, grid
+        "kind": "resistance-network Poiseuille tubes",
+        "max_speed_m_per_s": float(field.max_speed_m_per_s)})
     return SessionMeta(
         network_name=net.name, network_source=net.source, network=net.text,
         outlets=tuple(net.outlets), goal=trial.goal, start=trial.start,
         seed=int(trial.params.seed), parameters=trial.params.to_user(), parameter_units=units,
         major_period_s=float(trial.params.major_period_s), bounds_m=bounds,
-        flow_model=TUBE_FLOW_MODEL, flow_inlet_speed_m_per_s=float(trial.params.flow_m_per_s),
-        flow_info=info, input=input_spec, input_kind=input_kind or input_spec.partition(":")[0],
+        flow_model=str(getattr(field, "model", TUBE_FLOW_MODEL)),
+        flow_inlet_speed_m_per_s=float(trial.params.flow_m_per_s),
+        flow_key=str(info.get("key", "")), flow_info=info,
+        input=input_spec, input_kind=input_kind or input_spec.partition(":")[0],
         participant=participant, trial=trial_label, note=note, mode=mode,
     )
 

@@ -2,12 +2,14 @@
 
 ``swarm steer --network tree5-3d`` (or any version-2 network file) comes here instead of
 ``setup``/``headless``, which build the 2-D engine: ``check_tube_trial`` refuses in one line
-what a 3-D trial cannot do yet (a rig, an actuator, a flow-field file, a flow model, a start
-other than the clump, ``--start-from``, a camera, the cuda backend), ``parse_input_3d`` reads the
+what a 3-D trial cannot do yet (a rig, an actuator, a flow model, a start other than the
+clump, ``--start-from``, a camera, the cuda backend), ``parse_input_3d`` reads the
 input (a constant or a script of three components, GZ = 0 where two are given; the 3-D
 autopilot of ``device.autopilot3d``), and ``run_headless_3d`` steps the trial to its end, one
 frame of a version-4 session log (schemas/log-v4.md: positions (N, 3), gradients (3,)) per
-major step, as ``headless.trial_loop`` does in 2-D.
+major step, as ``headless.trial_loop`` does in 2-D. ``--flow-field TABLE`` takes the flow
+from a 3-D CFD table (``session.table3d``: COMSOL, ParaView, OpenFOAM, Fluent) in place of
+the tubes' Poiseuille flow; its inlet speed is the trial's flow, as a 2-D field file's is.
 """
 
 from __future__ import annotations
@@ -46,8 +48,6 @@ def check_tube_trial(settings: TrialSettings, *, actuator: str | None = None,
         (settings.rig is not None, "--rig", "the ideal rig (leave out --rig and its options)"),
         (actuator is not None, "--actuator", "none (a rig's coils are 2-D only)"),
         (camera is not None, "--camera", "none (the tracker sees a plane)"),
-        (settings.flow_field is not None, "--flow-field", "none (the tubes' Poiseuille flow "
-         "of a resistance-network solve)"),
         ("flow-model" in settings.given, f"flow-model {settings.flow_model}",
          f"none ({TUBE_FLOW_MODEL}: the resistance network's Poiseuille tubes)"),
         (settings.start_from is not None, "--start-from", "none (the clump)"),
@@ -62,7 +62,24 @@ def check_tube_trial(settings: TrialSettings, *, actuator: str | None = None,
     if goal is not None and goal not in net.outlets:
         raise ParameterError(f"goal {goal!r} is not an outlet of network {net.name!r}; "
                              f"allowed: {', '.join(net.outlets)}")
+    if settings.flow_field is not None:
+        _table_params(settings, net)  # read and checked now: a bad table fails first
     return net
+
+
+def _table_params(settings: TrialSettings, network: TubeNetwork):
+    """The CFD table's field of a 3-D trial, and the parameters with its inlet speed (a
+    ``flow`` given must agree within 1%, as with a 2-D field file)."""
+    from swarmcli.session.table3d import table_field
+
+    assert settings.flow_field is not None
+    field = table_field(settings.flow_field, network)
+    p, speed = settings.params, field.inlet_speed_m_per_s
+    if "flow" in settings.given and abs(p.flow_m_per_s - speed) > 1e-9 + 0.01 * speed:
+        raise ParameterError(
+            f"flow = {p.flow_m_per_s:g} m/s, but flow field {settings.flow_field} has an "
+            f"inlet speed of {speed:.6g} m/s; allowed: within 1% of it (or leave out flow)")
+    return field, replace(p, flow_m_per_s=speed)
 
 
 def parse_input_3d(spec: str, limit_T_per_m: float):
@@ -89,8 +106,11 @@ def tube_trial(settings: TrialSettings, network: TubeNetwork, trial: int = 1):
     """The ``TubeTrial`` of a session's trial (1, 2, ...): its seed is seed + trial - 1."""
     from swarmcli.core.engine.tubes import TubeTrial
 
-    params = replace(settings.params, seed=settings.params.seed + trial - 1)
-    return TubeTrial(params, network, start=settings.start, goal=settings.goal)
+    field, params = None, settings.params
+    if settings.flow_field is not None:
+        field, params = _table_params(settings, network)
+    params = replace(params, seed=params.seed + trial - 1)
+    return TubeTrial(params, network, start=settings.start, goal=settings.goal, field=field)
 
 
 class TubeRecording(LogRecording):
@@ -195,5 +215,6 @@ def run_headless_3d(settings: TrialSettings, source, on_step=None,
         t2 = clock()
     return HeadlessResult(trial.outcome(), t2 - t1, t_setup, trial.major_steps,
                           trial.clipped_steps, None if writer is None else writer.path,
-                          0 if writer is None else writer.frames, overruns, TUBE_FLOW_MODEL,
+                          0 if writer is None else writer.frames, overruns,
+                          getattr(trial.field, "model", TUBE_FLOW_MODEL),
                           trial.params.flow_m_per_s, False)

@@ -23,6 +23,11 @@ Brownian motion (--brownian) adds Gaussian kicks of variance 2 D dt on each of t
 axes (a rod: D along its axis, D_across on the two across it); a pulsatile inflow scales the
 field's speeds (``simulation.Pulse``: the field is linear in the inlet speed). The cuda
 backend (``backend="cuda"``) runs the same steps on a GPU (``kernels.tube_cuda``).
+
+``field`` may instead be a CFD table's field on a regular grid (``flow.cfd_grid3d``): the
+chains then move by its trilinear interpolation (``tube_grid.advance_tubes_grid``), with the
+same walls, discs, drift and kicks; a pulse scales it by the step's mean inlet speed over the
+table's. That path runs on the CPU only.
 """
 
 from __future__ import annotations
@@ -36,9 +41,10 @@ import numpy as np
 from swarmcli.core.engine.backend import check_backend
 from swarmcli.core.engine.simulation import BROWNIAN_STREAM, Outcome, Pulse
 from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES
+from swarmcli.core.flow.cfd_grid3d import TableField3D
 from swarmcli.core.flow.tube_field import TubeField, tube_field
 from swarmcli.core.grid.tubes import in_network, tube_tables
-from swarmcli.core.kernels import tube_loop
+from swarmcli.core.kernels import tube_grid, tube_loop
 from swarmcli.core.kernels.region import (
     ACTIVE,
     FIRST_OUTLET,
@@ -119,12 +125,16 @@ class TubeTrial:
 
     def __init__(self, params: Params, network: TubeNetwork, start: str = "clump",
                  goal: str | None = None, positions: np.ndarray | None = None,
-                 field: TubeField | None = None, backend: str = "cpu"):
+                 field: TubeField | TableField3D | None = None, backend: str = "cpu"):
         if params.floor_friction > 0.0:
             raise ParameterError(f"floor-friction = {params.floor_friction:g} in a 3-D network; "
                                  "allowed: 0 (chains rest on the lumen's lower wall, held by "
                                  "--friction against their weight)")
         self.params, self.network, self.start = params, network, start
+        self._grid = field.grid if isinstance(field, TableField3D) else None
+        if self._grid is not None and backend != "cpu":
+            raise ParameterError(f"backend {backend} with a CFD table's flow field; allowed: "
+                                 "cpu (the grid path has no CUDA kernel)")
         self.backend = check_backend(backend)
         self.goal = goal or network.goal
         if self.goal not in network.outlets:
@@ -152,10 +162,13 @@ class TubeTrial:
         self._status = np.zeros(n, dtype=np.int16)
         self._exit_time = np.full(n, np.nan)
         self._home = np.full(n, -1, dtype=np.int32)  # the kernel's hint (advance_tubes)
-        self._speed = readonly(self.field.speed_m_per_s)
         a, f, v = params.pulse_amplitude, params.pulse_frequency_Hz, params.flow_m_per_s
-        self._pulse = (Pulse(f, a, v, (v,), (self.field.speed_m_per_s,))
-                       if a > 0.0 and v > 0.0 else None)
+        if isinstance(self.field, TableField3D):  # the pulse scales the grid by a factor
+            v = self.field.inlet_speed_m_per_s
+            self._speed = readonly(np.full(1, v))  # Pulse.velocity: [the step's speed]
+        else:
+            self._speed = readonly(self.field.speed_m_per_s)
+        self._pulse = (Pulse(f, a, v, (v,), (self._speed,)) if a > 0.0 and v > 0.0 else None)
         self.time_s = 0.0
         self.major_steps = 0
         self._last_step = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
@@ -215,7 +228,14 @@ class TubeTrial:
         if self._pulse is not None:
             speed = readonly(self._pulse.velocity(self.time_s, p.major_period_s))
         tb = self.tables
-        if self._gpu is not None:
+        if self._grid is not None:
+            scale = 1.0 if self._pulse is None else float(speed[0]) / self._pulse.base_m_per_s
+            on_grid = (self._pos, self._status, self._exit_time, drift, len(self._pos),
+                       float(self.time_s), float(p.dt_s), int(p.minor_steps),
+                       float(p.friction), tb.cells, tb.capsules.rows, tb.discs, self._grid,
+                       scale, readonly(kicks))
+            in_parts(tube_grid.advance_tubes_grid, on_grid, threads_for(len(self._pos)))
+        elif self._gpu is not None:
             self._gpu.advance(drift, kicks, speed)
         else:
             args = (self._pos, self._status, self._exit_time, self._home, drift,
@@ -365,7 +385,7 @@ def _canonical_cells(c: TubeCells) -> TubeCells:
                      readonly(c.cap), readonly(c.fast), readonly(c.lone))
 
 
-def longest_step_m(params: Params, field: TubeField) -> float:
+def longest_step_m(params: Params, field: TubeField | TableField3D) -> float:
     """The longest minor step without Brownian kicks (m): the flow at the pulse's peak plus
     the drift at the gradient limit in any direction, sinking included."""
     d = params.derived

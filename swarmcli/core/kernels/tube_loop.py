@@ -18,6 +18,10 @@ other capsule or disc within reach) moves by that capsule alone (zone_step); one
 that one capsule alone meets takes the cells' fast path (fast_step); every other step
 (junctions, bends, ends) blends and tests every capsule its cell lists (minor_step).
 
+``tube_grid.advance_tubes_grid`` is the same loop with the flow of a CFD table on a regular
+grid in place of the capsules' profiles; it shares minor_step's tests after the flow
+(take_step), and the Poiseuille kernels have no branch for it.
+
 Steps are checked at their ends: the straight path of a step no longer than the cells'
 margin between two points of the lumen can only graze a crease where two capsules meet, by
 at most (step length)^2 / radius. Same conventions as ``region``.
@@ -40,7 +44,7 @@ from swarmcli.core.kernels.tube_walls import (
     wall_step,
 )
 
-__all__ = ["advance_tubes", "flow_points"]
+__all__ = ["advance_tubes", "flow_points", "take_step"]
 
 
 @njit(**INLINE)
@@ -96,9 +100,17 @@ def minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells
         lo = cells.ptr[c]
         hi = cells.ptr[c + 1]
     u, v, w = flow_at(x, y, z, lo, hi, ids, every, rows, speed)
-    dx = (u + vx) * dt
-    dy = (v + vy) * dt
-    dz = (w + vz) * dt
+    take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, (u + vx) * dt,
+              (v + vy) * dt, (w + vz) * dt, t0, dt, friction, cells, rows, discs)
+
+
+@njit(**INLINE)
+def take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, dx, dy, dz, t0, dt,
+              friction, cells, rows, discs):
+    """The rest of minor_step once the step (dx, dy, dz) of chain i at (x, y, z) in cell c
+    (its capsules lo..hi, or every one) is known, whatever field gave it: the end discs,
+    the walls, the move."""
+    ids = cells.ids
     margin = cells.margin
     first = 0
     last = discs.status.shape[0] - 1

@@ -67,6 +67,24 @@ class Discs(NamedTuple):
     status: np.ndarray  # (C,) int16: the status of a chain that leaves through disc c
 
 
+class FlowGrid(NamedTuple):
+    """A flow field on a regular 3-D grid (a CFD table's, ``flow.cfd_grid3d``): node
+    (iz, iy, ix) at (x0 + ix / inv_hx, y0 + iy / inv_hy, z0 + iz / inv_hz); zero at the
+    nodes outside the lumen. ``tube_grid.advance_tubes_grid`` interpolates it trilinearly,
+    clamped to the grid's box."""
+
+    x0: float  # m
+    y0: float  # m
+    z0: float  # m
+    inv_hx: float  # 1/m: one over the node spacing along x
+    inv_hy: float
+    inv_hz: float
+    nx: int  # nodes along x (at least 2)
+    ny: int
+    nz: int
+    velocity: np.ndarray  # (nz, ny, nx, 3) float64, m/s
+
+
 class TubeTables(NamedTuple):
     """All that the 3-D minor loop reads besides the chains' state and the flow's speeds."""
 

@@ -1,0 +1,51 @@
+"""A 3-D session's flow from a CFD table file (``swarm steer --network NET3D --flow-field
+TABLE``): the file read once, checked against the network, its name and SHA-256 kept.
+
+The table is read as ``flowstore.read_table`` reads a 2-D one (UTF-8, UTF-16 or cp1252; a
+folder, a FIFO or a binary file refused) and made a field by ``core.flow.cfd_grid3d``. A
+session's trials share it: the field of a file is kept while its size, time and network stay
+the same, so that checking the settings and building each trial read it once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from swarmcli.core.flow.cfd_grid3d import TableField3D, grid_field, parse_table_3d
+from swarmcli.core.network.tubes import TubeNetwork
+from swarmcli.errors import FlowFieldError
+from swarmcli.fileio import refuse_special_file
+from swarmcli.session.flowstore import _decode
+
+
+def table_field(path: str | Path, network: TubeNetwork, length_unit: str | None = None,
+                velocity_unit: str | None = None, solution: str | None = None) -> TableField3D:
+    """The flow field of a 3-D CFD table file in a 3-D network (FlowFieldError: exit 2)."""
+    path = Path(path)
+    if path.is_dir():
+        raise FlowFieldError(f"table {path} is a folder, not a table")
+    refuse_special_file(path, "table", allowed="a CFD point table (x, y, z, u, v, w)",
+                        error=FlowFieldError)
+    try:
+        stat = path.stat()
+    except FileNotFoundError:
+        raise FlowFieldError(f"table {path} does not exist") from None
+    except OSError as e:
+        raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
+    key = (str(path), stat.st_size, stat.st_mtime_ns, network.text, length_unit,
+           velocity_unit, solution)
+    if key not in _FIELDS:
+        try:
+            data = path.read_bytes()
+        except OSError as e:
+            raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
+        points = parse_table_3d(_decode(data, path), str(path), length_unit, velocity_unit,
+                                solution)
+        field = grid_field(network, points, str(path), hashlib.sha256(data).hexdigest())
+        _FIELDS.clear()  # one table at a time: a field may hold a hundred megabytes
+        _FIELDS[key] = field
+    return _FIELDS[key]
+
+
+_FIELDS: dict[tuple, TableField3D] = {}
