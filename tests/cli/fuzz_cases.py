@@ -1140,6 +1140,11 @@ def _cases_steer_3d() -> list[Case]:
         ("--start", ""), ("--goal", "nosuch"), ("--goal", "in"), ("--trials", "2"),
         ("--floor-friction", "0.2"), ("--flow-field", "nosuch.npz"),
         ("--max-current", "5"), ("--dt", "40"), ("--gradient-limit", "1e308"))]
+    # a 3-D CFD table as the flow (issue 33 item 2): every broken table, a 2-D field file, a
+    # folder and a FIFO refused before the trial starts
+    out += [Case(_steer_3d("--network", "tree5-3d", "--flow-field", f)) for f in (
+        "cfd-garbage.csv", "cfd-empty.csv", "cfd-header.csv", "cfd-nan.csv", "cfd-one.csv",
+        "cfd-binary.csv", "cfd.csv", "flow.npz", "existing-dir", "fifo.csv", "nosuch.csv")]
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--real-time")))
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "keyboard")))
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "mock",

@@ -101,9 +101,18 @@ def parse_table_3d(text: str, source: str, length_unit: str | None = None,
     _refuse_flat(xyz, source)
     lengths = [table.columns[i].unit for i in coords.values()] + [table.meta.get("length unit")]
     default = table.dialect in SI_DIALECTS
+    speeds = [table.columns[i].unit for i in velocity.values()]
+    # swarm steer has no unit options: the header is where a table without units gets them
+    for what, given, header, units, x, pv in (
+            ("length", length_unit, lengths, LENGTH_UNITS, "x (mm)", '"Points:0 (m)"'),
+            ("velocity", velocity_unit, speeds, VELOCITY_UNITS, "u (m/s)", '"U:0 (m/s)"')):
+        if not default and given is None and not any(header):
+            raise FlowFieldError(
+                f"{source}: the {what} unit is not given; name it in the header, e.g. "
+                f"{pv if table.dialect == 'paraview' else x} (units: {', '.join(units)})")
     lu = _unit(table, "length", LENGTH_UNITS, length_unit, lengths, "m" if default else None)
-    vu = _unit(table, "velocity", VELOCITY_UNITS, velocity_unit,
-               [table.columns[i].unit for i in velocity.values()], "m/s" if default else None)
+    vu = _unit(table, "velocity", VELOCITY_UNITS, velocity_unit, speeds,
+               "m/s" if default else None)
     info: dict = {"dialect": table.dialect, "points": len(xyz), "length_unit": lu,
                   "velocity_unit": vu,
                   "points_outside_fluid": int((~np.isfinite(uvw).all(axis=1)).sum())}
@@ -114,8 +123,8 @@ def parse_table_3d(text: str, source: str, length_unit: str | None = None,
 
 def _refuse_flat(xyz: np.ndarray, source: str) -> None:
     if len(xyz) < 4:
-        raise FlowFieldError(f"{source}: {len(xyz)} points; a 3-D field needs points that "
-                             "fill the vessels")
+        raise FlowFieldError(f"{source}: {len(xyz)} point{'s' * (len(xyz) != 1)}; a 3-D "
+                             "field needs points that fill the vessels")
     s = np.linalg.svd(xyz - xyz.mean(axis=0), compute_uv=False)
     if s[0] == 0 or s[2] <= FLAT_SHARE * s[0]:
         what = "on one line (a line sample)" if s[1] <= FLAT_SHARE * s[0] else "in one plane"
@@ -188,8 +197,9 @@ def grid_field(network: TubeNetwork, points: Points3D, source: str, sha256: str 
     else:
         velocity = np.zeros((*shape, 3))
         nodes = origin + np.argwhere(carry)[:, ::-1] * steps
-        velocity[carry] = _interpolate(used, uvw[finite][near], nodes, wall_points(caps, h),
-                                       disc_points(ends, h, 2.0 * h))
+        velocity[carry] = _interpolate(used, uvw[finite][near], nodes, caps,
+                                       wall_points(caps, h), disc_points(ends, h, 2.0 * h),
+                                       2.0 * h)
     velocity[~carry] = 0.0
     velocity[~np.isfinite(velocity)] = 0.0
     grid = FlowGrid(float(origin[0]), float(origin[1]), float(origin[2]),
@@ -310,24 +320,39 @@ def disc_points(ends: Discs, spacing: float, beyond: float) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
-def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, walls: np.ndarray,
-                 caps: np.ndarray) -> np.ndarray:
+def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, caps: Capsules,
+                 walls: np.ndarray, ends: np.ndarray, reach: float) -> np.ndarray:
     """Linear interpolation of scattered points at the nodes, with zero at the walls (no
-    slip) and, across and beyond the end discs (``caps``), the nearest point's velocity (the
-    flow runs through them: the hull's faces there are not walls); a node outside the hull
-    takes its nearest point's velocity."""
+    slip) and, across and beyond the end discs (``ends``), the nearest point's velocity (the
+    flow runs through them: the hull's faces there are not walls).
+
+    One capsule at a time, over the points within ``reach`` beyond its radius: the
+    tetrahedra of a whole tree span the space between its branches, where finding a node's
+    tetrahedron takes a long walk (seconds per ten thousand nodes). A node that no capsule's
+    tetrahedra hold (beyond an end disc, outside a hull) takes its nearest point's velocity.
+    """
     from scipy.interpolate import LinearNDInterpolator
     from scipy.spatial import cKDTree
 
     tree = cKDTree(xyz)
-    _, j = tree.query(caps)
-    values = LinearNDInterpolator(np.concatenate([xyz, walls, caps]),
-                                  np.concatenate([uvw, np.zeros_like(walls), uvw[j]]))(nodes)
-    hole = ~np.isfinite(values).all(axis=1)
+    _, j = tree.query(ends)
+    known = np.concatenate([xyz, walls, ends])
+    values = np.concatenate([uvw, np.zeros_like(walls), uvw[j]])
+    out = np.full((len(nodes), 3), np.nan)
+    for s in range(len(caps.rows)):
+        one = Capsules(caps.rows[s:s + 1], caps.vessel[s:s + 1])
+        r = caps.rows[s, SEG_RADIUS]
+        todo = np.flatnonzero(np.isnan(out[:, 0]))
+        mine = todo[distances(nodes[todo], one)[0][:, 0] <= r]
+        near = distances(known, one)[0][:, 0] <= r + reach
+        if mine.size == 0 or near.sum() < 4:
+            continue
+        out[mine] = LinearNDInterpolator(known[near], values[near])(nodes[mine])
+    hole = ~np.isfinite(out).all(axis=1)
     if hole.any():
         _, idx = tree.query(nodes[hole])
-        values[hole] = uvw[idx]
-    return values
+        out[hole] = uvw[idx]
+    return out
 
 
 def _largest_gap(used: np.ndarray, box: np.ndarray, caps: Capsules, ends: Discs,

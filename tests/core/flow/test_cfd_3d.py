@@ -131,6 +131,20 @@ def test_profile_comes_back_within_the_interpolation_error(fields, dialect):
     assert f.max_speed_m_per_s <= peak * (1 + 1e-9)
 
 
+def test_paraviews_units_can_be_written_into_its_header():
+    """swarm steer has no unit options: a ParaView CSV with "(m)" and "(m/s)" in its header
+    reads as one read with length_unit="m", velocity_unit="m/s"."""
+    text = paraview_csv(3000)
+    head, _, rows = text.partition("\n")
+    named = head.replace(':0"', ':0 (m)"').replace(':1"', ':1 (m)"').replace(':2"', ':2 (m)"')
+    named = named.replace('U:0 (m)', 'U:0 (m/s)').replace('U:1 (m)', 'U:1 (m/s)').replace(
+        'U:2 (m)', 'U:2 (m/s)')
+    a = field_of(f"{named}\n{rows}", "named.csv")
+    b = field_of(text, "plain.csv", length_unit="m", velocity_unit="m/s")
+    assert a.info["length_unit"] == "m" and a.info["velocity_unit"] == "m/s"
+    np.testing.assert_array_equal(a.grid.velocity, b.grid.velocity)
+
+
 def test_a_regular_export_is_its_own_grid_reshaped_exactly(fields):
     """COMSOL's lattice (0.05 mm) is the grid: each node inside the lumen holds the table's
     row exactly, every node outside it zero (the table's NaN there too)."""
@@ -224,7 +238,8 @@ def test_the_cuda_backend_with_a_table_is_refused_in_one_line(fields):
     (comsol_text(x_to=2.5), {}, "do not cover the lumen"),
     (comsol_text().replace("% Length unit:        mm", "% Length unit:        m"), {},
      "lie outside network"),
-    (paraview_csv(2000), {}, "length unit is not given"),
+    (paraview_csv(2000), {},
+     r'length unit is not given; name it in the header, e\.g\. "Points:0 \(m\)"'),
 ])
 def test_bad_tables_are_refused_in_one_line(text, units, match):
     with pytest.raises(FlowFieldError, match=match) as e:
