@@ -158,7 +158,9 @@ def grid_field(network: TubeNetwork, points: Points3D, source: str, sha256: str 
             f"{100 * MAX_OUTSIDE_SHARE:.0f}% (wrong length unit or wrong network?)")
     holes = np.flatnonzero(~finite)
     if holes.size:
-        deep = holes[in_network(xyz[holes], _scaled(caps, 1.0 - NAN_DEPTH_SHARE), ends)]
+        inner = Discs(ends.centre - (NAN_DEPTH_SHARE * ends.radius)[:, None] * ends.outward,
+                      ends.outward, ends.radius, ends.status)  # short of the discs, too
+        deep = holes[in_network(xyz[holes], _scaled(caps, 1.0 - NAN_DEPTH_SHARE), inner)]
         if deep.size:
             r = deep[0]
             x, y, z = xyz[r] * 1e3

@@ -1,8 +1,9 @@
 """3-D CFD tables read as written (issue 33 item 2): a straight tube's Poiseuille profile
 written in COMSOL's, ParaView's and OpenFOAM's exact forms comes back on a 3-D grid (a regular
 export reshaped exactly, scattered points interpolated linearly); chains in that field drift
-as in the built-in Poiseuille field, pulsed too; a table without z or w, flat, with NaN inside
-the lumen, or not covering the network is refused in one line."""
+as in the built-in Poiseuille field, pulsed too, and split alike at a junction; a table
+without z or w, flat, with NaN inside the lumen, or not covering the network is refused in
+one line."""
 
 from __future__ import annotations
 
@@ -264,3 +265,54 @@ def test_nan_inside_the_lumen_is_refused_naming_its_line_and_place():
     with pytest.raises(FlowFieldError, match=rf"line {line}: NaN velocity at \(2\.5, ") as e:
         field_of(text, "nan.txt")
     assert "inside the lumen" in str(e.value) and "\n" not in str(e.value)
+
+
+def y_net():
+    return parse_tubes(json.dumps({
+        "format": "swarm-network", "version": 2, "name": "y3",
+        "nodes": {"in": [0, 0, 0], "b": [3, 0, 0], "up": [6, 1.5, 1], "down": [6, -1.5, -1]},
+        "vessels": [{"from": "in", "to": "b", "radius": 0.5},
+                    {"from": "b", "to": "up", "radius": 0.4},
+                    {"from": "b", "to": "down", "radius": 0.4}],
+        "inlet": "in", "outlets": ["up", "down"]}))
+
+
+def test_at_a_junction_the_table_keeps_chains_in_the_lumen_and_splits_them_alike():
+    """A Y in space, its Poiseuille tubes exported as a 0.06 mm lattice (NaN outside, OpenFOAM's
+    columns): through the junction (minor_step's general path) no chain ever ends a step
+    outside the lumen, every chain is counted once, and the outlets' shares and mean exit
+    times are those of the built-in field (within 5 points and 3%)."""
+    from swarmcli.core.flow.tube_field import tube_field
+    from swarmcli.core.grid.tubes import capsules, discs, in_network
+
+    net = y_net()
+    builtin = tube_field(net, PEAK_MM_S * 1e-3, 1e-3, 998.0)
+    lo, hi = net.bounds_m()[:, 0], net.bounds_m()[:, 1]
+    h = 6e-5
+    axes = [np.arange(lo[k], hi[k] + h, h) for k in range(3)]
+    z, y, x = (a.ravel() for a in np.meshgrid(axes[2], axes[1], axes[0], indexing="ij"))
+    pts = np.column_stack([x, y, z])
+    caps, ends = capsules(net), discs(net)
+    vel = builtin.velocity_at(pts)
+    vel[~in_network(pts, caps, ends)] = np.nan
+    rows = "\n".join(",".join(f"{v:.10g}" for v in r) for r in np.column_stack([pts, vel]))
+    field = grid_field(net, parse_table_3d(f"x,y,z,U_0,U_1,U_2\n{rows}\n", "y_U.csv"),
+                       "y_U.csv")
+    assert field.info["regular"] is True
+    outcomes = []
+    for f in (None, field):
+        p = Params(particles=300, duration_s=6, flow_m_per_s=PEAK_MM_S * 1e-3,
+                   fluid_density_kg_m3=BUOYANT, seed=2)
+        trial = TubeTrial(p, net, field=f)
+        while not trial.finished:
+            trial.major_step((0.0, 0.05, 0.0))
+            live = trial.status == 0
+            assert in_network(trial.positions[live], caps, ends).all()
+        out = trial.outcome()
+        assert sum(out.outlets.values()) + out.inlet + out.in_network == 300
+        outcomes.append(out)
+    a, b = outcomes
+    assert a.outlets["up"] > 0 and a.outlets["down"] > 0
+    for k in ("up", "down"):
+        assert abs(a.outlets[k] - b.outlets[k]) <= 15
+        assert b.exit_time_s[k]["mean"] == pytest.approx(a.exit_time_s[k]["mean"], rel=0.03)
