@@ -109,6 +109,7 @@ nav:
       - The camera beside the simulation: howto/camera.md
       - Power before people: howto/study-power.md
       - Steer in 3-D: howto/steer-3d.md
+      - A 3-D CFD table as the flow: howto/cfd-3d.md
   - Gallery: generated/gallery
   - Reference:
       - Commands: reference/commands.md
