@@ -4,8 +4,9 @@ On a terminal the player (``replay/player.py``) shows each frame in the same vie
 steer``, paced by the recorded times (a 3-D session's log, version 4: the three-plane view,
 ``cli/replay_tubes.py``); when stdout is not a terminal the events and the summary are
 printed as plain text. ``--verify`` re-runs the simulation from the log
-(``session/verify.py``; 3-D: ``session/verify3d.py``) and exits 1 when the recording is not
-reproduced exactly.
+(``session/verify.py``; 3-D: ``session/verify3d.py``, a CFD table's session too: the table
+found where the log says or given with ``--flow-field``, checked by its SHA-256) and exits 1
+when the recording is not reproduced exactly.
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ def replay(
         "is 0.", rich_help_panel=VERIFY)] = False,
     flow_field: Annotated[Path | None, typer.Option(
         "--flow-field", help="--verify: the flow-field file the session used, when it is not "
-        "in the flow cache and cannot be solved again (an imported field)",
+        "in the flow cache and cannot be solved again (an imported field); a 3-D session's "
+        "CFD table when it is no longer where the log says (its SHA-256 must be the log's)",
         rich_help_panel=VERIFY, show_default=False)] = None,
     no_cache: Annotated[bool, NO_CACHE_OPTION] = False,
     as_json: Annotated[bool, typer.Option(

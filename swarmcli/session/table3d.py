@@ -4,7 +4,9 @@ TABLE``): the file read once, checked against the network, its name and SHA-256 
 The table is read as ``flowstore.read_table`` reads a 2-D one (UTF-8, UTF-16 or cp1252; a
 folder, a FIFO or a binary file refused) and made a field by ``core.flow.cfd_grid3d``. A
 session's trials share it: the field of a file is kept while its size, time and network stay
-the same, so that checking the settings and building each trial read it once.
+the same, so that checking the settings and building each trial read it once (a sweep: once
+per worker process). ``table_sha256`` is a file's digest alone, as the log records it, for
+``swarm replay --verify`` to find the session's table before it builds the field.
 """
 
 from __future__ import annotations
@@ -17,6 +19,23 @@ from swarmcli.core.network.tubes import TubeNetwork
 from swarmcli.errors import FlowFieldError
 from swarmcli.fileio import refuse_special_file
 from swarmcli.session.flowstore import _decode
+
+
+def table_sha256(path: str | Path, name: str = "table") -> str:
+    """The SHA-256 (hex) of a table file, as ``table_field`` records it (FlowFieldError: a
+    folder, a FIFO, a missing or unreadable file, in one line naming ``name`` and the path)."""
+    path = Path(path)
+    if path.is_dir():
+        raise FlowFieldError(f"{name} {path} is a folder, not a table")
+    refuse_special_file(path, name, allowed="a CFD point table (x, y, z, u, v, w)",
+                        error=FlowFieldError)
+    try:
+        with path.open("rb") as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except FileNotFoundError:
+        raise FlowFieldError(f"{name} {path} does not exist") from None
+    except OSError as e:
+        raise FlowFieldError(f"{name} {path} cannot be read ({e.strerror or e})") from None
 
 
 def table_field(path: str | Path, network: TubeNetwork, length_unit: str | None = None,
