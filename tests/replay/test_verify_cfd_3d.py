@@ -149,3 +149,36 @@ def test_piped_replay_and_info_of_a_table_session(session):
     r = runner.invoke(app, ["info", str(log)])
     assert r.exit_code == 0, r.output
     assert "cfd-table-3d" in r.stdout and "3-D" in r.stdout
+
+
+def test_a_thinned_sweep_log_is_refused_not_failed(tmp_path, monkeypatch):
+    """swarm sweep --log-every 3 keeps every third frame: the gradients between are gone."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tube.json").write_text(tube_net().text)
+    (tmp_path / "tube.txt").write_text(comsol_text(h=0.1))
+    r = runner.invoke(app, ["sweep", "--network", "tube.json", "--flow-field", "tube.txt",
+                            "--particles", "10", "--duration", "1", "--trials", "1",
+                            "--workers", "1", "--log-every", "3", "--out", "s"])
+    assert r.exit_code == 0, r.output
+    r = verify(tmp_path / "s" / "logs" / "p0000-t000.h5")
+    assert r.exit_code == 2, r.output
+    line = one_line(r)
+    assert "3 major steps apart" in line and "--log-every 1" in line
+
+
+@pytest.mark.parametrize(("kind", "words"), [("folder", "is a folder"),
+                                             ("fifo", "not a regular file"),
+                                             ("missing", "does not exist")])
+def test_a_flow_field_that_is_no_table_file_is_one_line(session, tmp_path, kind, words):
+    import os
+
+    log, _ = session
+    bad = tmp_path / kind
+    if kind == "folder":
+        bad.mkdir()
+    elif kind == "fifo":
+        os.mkfifo(bad)
+    r = verify(log, "--flow-field", str(bad))
+    assert r.exit_code == 2, r.output
+    line = one_line(r)
+    assert words in line and "--flow-field" in line
