@@ -40,7 +40,8 @@ def capsules(net: TubeNetwork) -> Capsules:
             length = float(np.linalg.norm(b - a))
             if length <= 0.0:
                 continue  # a repeated centre-line point
-            rows.append([*a, *((b - a) / length), length, t.radius_m, 1.0, 0.0])  # no zone
+            rows.append([*a, *((b - a) / length), length, t.radius_m, 1.0, 0.0,  # no zone
+                         1.0 / (t.radius_m * t.radius_m)])
             vessel.append(t.index)
     return Capsules(np.array(rows, dtype=np.float64).reshape(-1, SEG_COLUMNS),
                     np.array(vessel, dtype=np.int32))

@@ -70,8 +70,7 @@ def flow_at(x, y, z, lo, hi, ids, every, rows, speed):
     for j in range(lo, hi):
         s = candidate(ids, j, every)
         d2, _ = capsule_d2(rows, s, x, y, z)
-        r = rows[s, 7]
-        f = 1.0 - d2 / (r * r)
+        f = 1.0 - d2 * rows[s, 10]  # 1 - d^2 / r^2
         if f > 0.0:
             w = f * f
             a = 2.0 * speed[s] * f * w
@@ -80,7 +79,8 @@ def flow_at(x, y, z, lo, hi, ids, every, rows, speed):
             uz += a * rows[s, 5]
             sw += w
     if sw > 0.0:
-        return ux / sw, uy / sw, uz / sw
+        inv = 1.0 / sw
+        return ux * inv, uy * inv, uz * inv
     return 0.0, 0.0, 0.0
 
 
@@ -185,10 +185,10 @@ def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, 
         return False
     s = np.uint64(k)
     d2, _ = capsule_d2(rows, s, x, y, z)
-    r2 = rows[s, 7] * rows[s, 7]
-    f = 1.0 - d2 / r2
+    f = 1.0 - d2 * rows[s, 10]  # 1 - d^2 / r^2
     if not f > 0.0:
         return False
+    r2 = rows[s, 7] * rows[s, 7]
     a = 2.0 * speed[s] * f
     dx = (a * rows[s, 3] + vx) * dt
     dy = (a * rows[s, 4] + vy) * dt
@@ -224,10 +224,10 @@ def zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, 
     py = ry - t * uy
     pz = rz - t * uz
     d2 = px * px + py * py + pz * pz
-    r2 = rows[s, 7] * rows[s, 7]
-    f = 1.0 - d2 / r2
+    f = 1.0 - d2 * rows[s, 10]  # 1 - d^2 / r^2
     if not f > 0.0:
         return False
+    r2 = rows[s, 7] * rows[s, 7]
     a = 2.0 * speed[s] * f
     dx = (a * ux + vx) * dt
     dy = (a * uy + vy) * dt

@@ -26,14 +26,17 @@ SEG_RADIUS = 7  # m
 # (tube_loop.fast_step moves a chain there by this capsule alone, without the cells)
 SEG_ZONE_LO = 8
 SEG_ZONE_HI = 9
-SEG_COLUMNS = 10
+SEG_INV_R2 = 10  # 1/m^2: one over the radius squared (the profile's 1 - d^2 / r^2 without a
+#                  division per step)
+SEG_COLUMNS = 11
 
 
 class Capsules(NamedTuple):
     """The lumen's capsules, one per centre-line segment, packed one row each (a chain's
     step reads one row: one cache line)."""
 
-    rows: np.ndarray  # (S, SEG_COLUMNS) float64: start, unit axis, length, radius, zone
+    rows: np.ndarray  # (S, SEG_COLUMNS) float64: start, unit axis, length, radius, zone,
+    #                   1 / radius^2
     vessel: np.ndarray  # (S,) int32: the vessel (network order) the segment belongs to
 
 

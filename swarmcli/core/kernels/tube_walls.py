@@ -81,16 +81,19 @@ def wall_step(x, y, z, dx, dy, dz, friction, lo, hi, ids, every, rows):
     qz = z + dz
     best = -1
     gap = 1e300
+    q2 = 0.0
+    tq = 0.0
     for j in range(lo, hi):
         s = candidate(ids, j, every)
-        d2, _ = capsule_d2(rows, s, qx, qy, qz)
+        d2, t = capsule_d2(rows, s, qx, qy, qz)
         g = math.sqrt(d2) - rows[s, 7]
         if g < gap:
             gap = g
             best = s
+            q2 = d2
+            tq = t
     if best < 0:
         return x, y, z
-    q2, tq = capsule_d2(rows, best, qx, qy, qz)
     return reflect_off(x, y, z, dx, dy, dz, friction, best, rows, q2, tq)
 
 
@@ -112,21 +115,28 @@ def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
     fx = rows[s, 0] + tq * ux
     fy = rows[s, 1] + tq * uy
     fz = rows[s, 2] + tq * uz
-    nx = (x + dx - fx) / dist
-    ny = (y + dy - fy) / dist
-    nz = (z + dz - fz) / dist
+    inv = 1.0 / dist
+    nx = (x + dx - fx) * inv
+    ny = (y + dy - fy) * inv
+    nz = (z + dz - fz) * inv
     dn = dx * nx + dy * ny + dz * nz  # > 0: into the wall
     if not dn > 0.0:
         return x, y, z
     tx = dx - dn * nx
     ty = dy - dn * ny
     tz = dz - dn * nz
-    tl = math.sqrt(tx * tx + ty * ty + tz * tz)
-    if tl > 0.0:
-        keep = max(0.0, 1.0 - friction * dn / tl)
-        tx *= keep
-        ty *= keep
-        tz *= keep
+    t2 = tx * tx + ty * ty + tz * tz
+    if t2 > 0.0:
+        hold = friction * dn
+        if hold * hold >= t2:  # friction * dn >= the tangential length: it stops
+            tx = 0.0
+            ty = 0.0
+            tz = 0.0
+        else:
+            keep = max(0.0, 1.0 - hold / math.sqrt(t2))
+            tx *= keep
+            ty *= keep
+            tz *= keep
     mx = x + tx + dn * nx
     my = y + ty + dn * ny
     mz = z + tz + dn * nz
