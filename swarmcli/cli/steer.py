@@ -225,6 +225,10 @@ def _run_live_3d(settings, network, trials, request, as_json: bool, haptics=None
         parse_input_3d(settings.input, settings.params.gradient_limit_T_per_m)  # bad: exit 2
     source = live_input(settings, haptics)
     source.preflight()  # a Falcon that is not there: one line, before the log
+    from swarmcli.session.warm import KernelWarmup, announce
+
+    # the 3-D kernels compiled (or loaded) before the view opens, a compile said on stderr
+    announce(KernelWarmup(settings), _stderr, terminal=sys.stderr.isatty())
     try:
         with terminate_on_signals():
             result = run_live_3d(settings, network, trials, request, source=source)

@@ -91,7 +91,9 @@ def _check_trials(settings_list: list) -> list:
     field file and the network in it, the goal, the start, the grid), before the kernels
     compile for seconds: a wrong --network or --flow-field is one line at once, with nothing
     loaded or said before it. Each network is loaded once."""
+    from swarmcli.session.settings import is_3d
     from swarmcli.session.setup import check_trial
+    from swarmcli.session.tubes3d import check_tube_trial
 
     def key(s) -> tuple:  # what check_trial reads and checks
         own = s.flow_field is not None and "network" not in s.given  # the file's network
@@ -100,8 +102,8 @@ def _check_trials(settings_list: list) -> list:
 
     done: dict[tuple, object] = {}
     for s in settings_list:
-        if key(s) not in done:
-            done[key(s)] = check_trial(s)
+        if key(s) not in done:  # a 3-D network: its tubes (session.tubes3d)
+            done[key(s)] = check_tube_trial(s) if is_3d(s) else check_trial(s)
     return [done[key(s)] for s in settings_list]
 
 
@@ -122,7 +124,8 @@ def _kernels(backend: str, required: bool) -> dict | None:
         return None
     _say(f"kernels ({backend}): compiling or loading every kernel...")
     # this process runs no trial: it fills numba's cache and need not load it afterwards
-    report = warm_kernels(backend, autopilot=True, sort=True, load=False)
+    report = warm_kernels(backend, autopilot=True, sort=True, load=False,
+                          tubes=backend == "cpu")
     how = (f"compiled {report.compiled} kernels" if report.compiled else
            f"all {report.loaded} kernels were in the cache")
     where = " in two processes" if report.helper_process else ""
@@ -134,11 +137,20 @@ def _kernels(backend: str, required: bool) -> dict | None:
 def _flows(settings_list: list, checked: list) -> list[dict]:
     """Solve (or find in the cache) each trial's flow field, one line each (``checked``: what
     ``_check_trials`` loaded for each)."""
+    from swarmcli.session.settings import is_3d
     from swarmcli.session.setup import prepare_flow
 
     done = []
     for k, (s, c) in enumerate(zip(settings_list, checked, strict=True), 1):
         what = s.flow_field or f"{s.flow_model} at {s.params.flow_m_per_s:g} m/s"
+        if is_3d(s):  # the tubes' flow is solved per trial in milliseconds: nothing to cache
+            _say(f"flow field {k}/{len(settings_list)}: {s.network} is 3-D: its tubes' "
+                 "Poiseuille flow is solved with each trial (or read from its --flow-field "
+                 "table), nothing to cache")
+            done.append({"network": s.network, "flow_model": "poiseuille-tubes" if
+                         s.flow_field is None else "cfd-table-3d", "cached_before": False,
+                         "seconds": 0.0, "key": ""})
+            continue
         t0 = time.perf_counter()
         _raster, flow, _params = prepare_flow(s, True, solve_progress(), warn, checked=c)
         seconds = time.perf_counter() - t0

@@ -67,7 +67,8 @@ class CompileReport:
 
 
 def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
-                 sort: bool = True, load: bool = True, rig: bool = False) -> CompileReport:
+                 sort: bool = True, load: bool = True, rig: bool = False, plane: bool = True,
+                 tubes: bool = False) -> CompileReport:
     """Compile, or load from numba's cache, every kernel a trial of this backend runs.
 
     That is the raster and start-position kernels and the minor loop (kernels.advance, or on
@@ -82,13 +83,17 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
     warmup``): when the helper process compiled its part, this process does not load it
     afterwards (the last tiny trial, a load of a fifth of a second), since it would only drop it.
     ``rig``: also the minor loop under a rig's coils (kernels.rig_loop: swarm steer --rig).
+    ``tubes``: also the 3-D minor loop, in the tubes' Poiseuille flow and in a 3-D CFD
+    table's grid (kernels.tube_loop, tube_grid: a trial in a 3-D network, cpu only);
+    ``plane=False``: none of the 2-D kernels (a 3-D session needs only the 3-D ones).
     """
     from swarmcli.core.engine.backend import check_backend
 
     check_backend(backend)
     start = time.perf_counter()
     before = _cache_counts(backend)
-    helper = _start_helper(autopilot, sort) if _helper_pays(backend, autopilot, sort) else None
+    helper = (_start_helper(autopilot, sort)
+              if plane and _helper_pays(backend, autopilot, sort) else None)
     theirs: dict[str, int] | None = None
     minor_loop = False
     if helper is not None:
@@ -101,10 +106,12 @@ def warm_kernels(backend: str = "cpu", *, autopilot: bool = True,
             _stop(helper)
             raise
         theirs = _helper_result(helper, start + HELPER_TIMEOUT_S - time.perf_counter())
-    if load or theirs is None or not minor_loop:  # else both parts are compiled and cached
+    if plane and (load or theirs is None or not minor_loop):  # else both parts are cached
         _tiny_trial(backend, autopilot, sort)
     if rig and backend == "cpu":
         _rig_step()
+    if tubes and backend == "cpu":
+        _tube_steps()
     after = _cache_counts(backend)
     hits = {k: h - before.get(k, (0, 0))[0] for k, (h, _) in after.items()}
     compiled = {k: m - before.get(k, (0, 0))[1] for k, (_, m) in after.items()}
@@ -135,9 +142,11 @@ def kernel_dispatchers(backend: str = "cpu") -> list[Any]:
     from swarmcli.core.kernels import minor_loop as kernels
     from swarmcli.core.kernels import raster as kernels_raster
     from swarmcli.core.kernels import region as kernels_region
+    from swarmcli.core.kernels import tube_grid, tube_loop, tube_walls
     from swarmcli.core.kernels import walls as kernels_walls
 
-    modules: list[Any] = [kernels_region, kernels_walls, kernels, kernels_raster, control_kernel]
+    modules: list[Any] = [kernels_region, kernels_walls, kernels, kernels_raster, control_kernel,
+                          tube_walls, tube_loop, tube_grid]
     if backend == "cuda":
         from swarmcli.core.kernels import cuda as kernels_cuda
 
@@ -196,6 +205,36 @@ def _rig_step() -> None:
                     [dipole])
     drive = CoilDrive(rig, RigOptions(max_current_A=1000.0), params, raster.network.polygon)
     Simulation(params, raster, flow, drive=drive).major_step((0.1, 0.0))
+
+
+# The 3-D warm-up's network: one tube 2 mm long, 1 mm across, along x (swarm-network v2)
+TINY_TUBE = {"format": "swarm-network", "version": 2, "units": "mm", "name": "warm-up-tube",
+             "nodes": {"in": [0, 0, 0], "out": [2, 0, 0]},
+             "vessels": [{"from": "in", "to": "out", "radius": 0.5}],
+             "inlet": "in", "outlets": ["out"]}
+
+
+def _tube_steps() -> None:
+    """One major step of a few chains in a tiny tube, in its Poiseuille flow and in a CFD
+    table of it (a COMSOL-style lattice made here: core.flow.cfd_grid3d): the signatures of
+    every 3-D trial's minor loop (engine.tubes)."""
+    from swarmcli.core.engine.tubes import TubeTrial
+    from swarmcli.core.flow.cfd_grid3d import grid_field, parse_table_3d
+    from swarmcli.core.model.params import Params
+    from swarmcli.core.network.tubes import parse_tubes
+
+    net = parse_tubes(json.dumps(TINY_TUBE), "builtin:warm-up-tube")
+    params = Params(particles=16)
+    TubeTrial(params, net).major_step((0.1, 0.0, 0.0))
+    h = 0.1  # mm: a lattice over the tube, Poiseuille's profile at the trial's flow
+    z, y, x = (a.ravel() for a in np.meshgrid(np.arange(-0.6, 0.61, h), np.arange(-0.6, 0.61, h),
+                                              np.arange(0.0, 2.01, h), indexing="ij"))
+    u = params.flow_m_per_s * 1e3 * np.clip(1 - (y ** 2 + z ** 2) / 0.25, 0.0, None)
+    rows = "\n".join(f"{a:.3f} {b:.3f} {c:.3f} {d:.6g} 0 0" for a, b, c, d in
+                     zip(x, y, z, u, strict=True))
+    text = f"% Length unit: mm\n% x  y  z  u (mm/s)  v (mm/s)  w (mm/s)\n{rows}\n"
+    field = grid_field(net, parse_table_3d(text, "warm-up.txt"), "warm-up.txt")
+    TubeTrial(params, net, field=field).major_step((0.1, 0.0, 0.0))
 
 
 def _tiny_trial(backend: str, autopilot: bool, sort: bool, minor_loop: bool = True) -> None:
@@ -277,16 +316,19 @@ def _helper_pays(backend: str, autopilot: bool, sort: bool) -> bool:
         return False
 
 
-def kernels_look_cached() -> bool:
+def kernels_look_cached(tubes: bool = False) -> bool:
     """Whether numba's cache holds the cpu minor loop (a current index file for
-    kernels.advance, or compiled in this process): a warm-up would then load rather than
-    compile. False on any doubt (numba's internals not as expected, NUMBA_DISABLE_JIT)."""
+    kernels.advance, or compiled in this process; ``tubes``: the 3-D one,
+    tube_loop.advance_tubes): a warm-up would then load rather than compile. False on any
+    doubt (numba's internals not as expected, NUMBA_DISABLE_JIT)."""
     try:
         from numba.core.dispatcher import Dispatcher
 
-        from swarmcli.core.kernels import minor_loop as kernels
-
-        return isinstance(kernels.advance, Dispatcher) and _cached(kernels.advance)
+        if tubes:
+            from swarmcli.core.kernels.tube_loop import advance_tubes as loop
+        else:
+            from swarmcli.core.kernels.minor_loop import advance as loop
+        return isinstance(loop, Dispatcher) and _cached(loop)
     except Exception:
         return False
 

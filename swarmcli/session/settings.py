@@ -43,6 +43,16 @@ class TrialSettings:
     rig: TrialRig | None = None  # --rig and its options (session.coils); None: the ideal rig
 
 
+def is_3d(settings: TrialSettings) -> bool:
+    """Whether the trial's network is a 3-D one (a flow-field file brings a 2-D network,
+    unless --network names a 3-D one: then the file is a 3-D CFD table)."""
+    from swarmcli.core.network.tubes import names_3d
+
+    if settings.flow_field is not None and "network" not in settings.given:
+        return False
+    return names_3d(settings.network)
+
+
 SEED_BATCH = 4096  # candidate positions drawn at a time for a seeded start
 SEED_ROUNDS = 64  # ... at most this many times (a start mostly inside the lumen needs one)
 SEED_CHECK = 4000  # positions drawn (seed 0) to measure the share inside the lumen

@@ -21,21 +21,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from swarmcli.core.network.tubes import TubeNetwork, load_any, names_3d
+from swarmcli.core.network.tubes import TubeNetwork, load_any
 from swarmcli.errors import ParameterError
 from swarmcli.replay.meta import TUBE_FLOW_MODEL, LogRequest
 from swarmcli.replay.recording import LogRecording, NoLog
 from swarmcli.session.headless import HeadlessResult
 from swarmcli.session.settings import TrialSettings
+from swarmcli.session.settings import is_3d as is_3d  # where sweeps and steer ask it
 
 MT = 1e-3  # T/m -> mT/m is 1 / MT
-
-
-def is_3d(settings: TrialSettings) -> bool:
-    """Whether the trial's network is a 3-D one (a flow-field file brings a 2-D network)."""
-    if settings.flow_field is not None and "network" not in settings.given:
-        return False
-    return names_3d(settings.network)
 
 
 def check_tube_trial(settings: TrialSettings, *, actuator: str | None = None,
@@ -190,14 +184,21 @@ def run_headless_3d(settings: TrialSettings, source, on_step=None,
                     clock: Callable[[], float] = time.perf_counter, *, log=None,
                     on_log_open: Callable[[Path], None] | None = None, real_time: bool = False,
                     sleep: Callable[[float], None] = time.sleep, network: TubeNetwork | None = None,
+                    write: Callable[[str], None] | None = None, terminal: bool = False,
                     **ignored) -> HeadlessResult:
     """One 3-D trial of ``source`` (``gradient_at(t)``: two or three components, T/m), as fast
     as the machine allows or paced at real time; ``log`` (a LogRequest) records it to a
-    version-4 session log."""
+    version-4 session log. The 3-D kernels compile (or load) while the trial is set up (a
+    CFD table read), and ``write`` (stderr) hears of a compile (``warm.announce``), as in
+    2-D; neither counts in ``wall_s``."""
+    from swarmcli.session.warm import KernelWarmup, announce
+
     t0 = clock()
     net = network if network is not None else check_tube_trial(settings)
+    kernels = KernelWarmup(settings)
     trial = tube_trial(settings, net)
     t_setup = clock() - t0
+    compiled = announce(kernels, write, terminal=terminal)
     t1 = clock()
     overruns = 0
     with contextlib.ExitStack() as stack:
@@ -217,4 +218,5 @@ def run_headless_3d(settings: TrialSettings, source, on_step=None,
                           trial.clipped_steps, None if writer is None else writer.path,
                           0 if writer is None else writer.frames, overruns,
                           getattr(trial.field, "model", TUBE_FLOW_MODEL),
-                          trial.params.flow_m_per_s, False)
+                          trial.params.flow_m_per_s, False, compile_s=compiled.seconds,
+                          kernels_compiled=compiled.compiled)

@@ -47,7 +47,11 @@ def needs(settings: TrialSettings, guide: bool = False) -> dict[str, Any]:
     """What ``warm_kernels`` must compile for trials of these settings (``guide``: a Falcon's
     guide force, which runs the default autopilot)."""
     from swarmcli.core.engine.swarm import SORT_MIN_PARTICLES
+    from swarmcli.session.settings import is_3d
 
+    if is_3d(settings):  # the 3-D minor loop alone (core.compile._tube_steps)
+        return {"backend": settings.backend, "autopilot": False, "sort": False,
+                "plane": False, "tubes": True}
     autopilot = settings.input.startswith("autopilot") or guide
     out: dict[str, Any] = {"backend": settings.backend, "autopilot": autopilot,
                            "sort": settings.params.particles >= SORT_MIN_PARTICLES}
@@ -95,17 +99,18 @@ def load_cached_kernels() -> bool:
     return True
 
 
-def cache_looks_cold() -> bool:
+def cache_looks_cold(plane: bool = True, tubes: bool = False) -> bool:
     """Whether numba would compile the kernels now rather than load them (its cache lacks the
-    minor loop, ``core.compile.kernels_look_cached``); False where numba compiles nothing
-    (NUMBA_DISABLE_JIT)."""
+    2-D minor loop, or with ``tubes`` the 3-D one: ``core.compile.kernels_look_cached``);
+    False where numba compiles nothing (NUMBA_DISABLE_JIT)."""
     from numba.core import config
 
     if config.DISABLE_JIT:
         return False
     from swarmcli.core.compile import kernels_look_cached
 
-    return not kernels_look_cached()
+    return ((plane and not kernels_look_cached()) or
+            (tubes and not kernels_look_cached(tubes=True)))
 
 
 _running: set[KernelWarmup] = set()  # warm-ups whose thread has not finished
@@ -147,6 +152,10 @@ class KernelWarmup:
                          "sort": any(o["sort"] for o in every)}
         if any(o.get("rig") for o in every):
             self._options["rig"] = True
+        if any(o.get("tubes") for o in every):  # a 3-D trial among them
+            self._options["tubes"] = True
+        if not any(o.get("plane", True) for o in every):  # 3-D trials only
+            self._options["plane"] = False
         self.started_s = clock()
         self.finished_s: float | None = None
         self.report: Any = None
@@ -158,7 +167,9 @@ class KernelWarmup:
 
     def _run(self) -> None:
         try:
-            self.cold = self._cold()
+            self.cold = (self._cold(self._options.get("plane", True),
+                                    self._options.get("tubes", False))
+                         if self._cold is cache_looks_cold else self._cold())
             self.report = self._warm(**self._options)
         except BaseException as e:  # re-raised in the thread that waits
             self._error = e
