@@ -100,8 +100,9 @@ def check_tube_points(plan: SweepPlan, say: Say | None = None) -> list[str]:
         trial = _checked(p, lambda s=s: tube_check_trial(s))
         if not outlets:
             if say is not None:
-                say(f"3-D network {s.network}: resistance-network Poiseuille flow in its "
-                    "tubes (no flow field to solve)")
+                flow = ("resistance-network Poiseuille flow in its tubes"
+                        if s.flow_field is None else f"the 3-D CFD table {s.flow_field}")
+                say(f"3-D network {s.network}: {flow} (no flow field to solve)")
             trial.major_step((0.0, 0.0, 0.0))
         outlets += [name for name in trial.network.outlets if name not in outlets]
     return outlets
