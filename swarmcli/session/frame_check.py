@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmcli.errors import LogFileError
+
 SEED_IN_TEXT = re.compile(r"\bseed (\d+)\b")
 
 
@@ -157,3 +159,17 @@ def _compare(check: TrialCheck, i: int, sim, block: dict, k: int, t0: float, off
             check.first_status_frame = i
     if abs(t - (t0 + sim.time_s)) > 1e-9:
         check.time_mismatches += 1
+
+
+def refuse_thinned(r, period_s: float) -> None:
+    """A log that keeps every K-th frame (``swarm sweep --log-every K``) lacks the gradients
+    of the steps between (an autopilot's change every step): refused, not failed."""
+    times = r.times
+    for span in r.spans():
+        gaps = np.diff(times[span.first_frame:span.end])
+        if gaps.size and gaps.max() > 1.5 * period_s:
+            raise LogFileError(
+                f"log {r.path}: trial {span.trial} keeps frames up to "
+                f"{gaps.max() / period_s:.0f} major steps apart (swarm sweep --log-every), "
+                "so the gradients between them are not recorded and it cannot be re-run; "
+                "allowed: a log of every major step (--log-every 1)")

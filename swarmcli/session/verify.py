@@ -30,6 +30,7 @@ from swarmcli.session.frame_check import (
     _compare,
     _gradient_T_per_m,
     _seeds,
+    refuse_thinned,
 )
 
 if TYPE_CHECKING:
@@ -73,6 +74,7 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
 
             return verify_tubes(r, flow_field=flow_field)
         params, raster = _setup(r)
+        refuse_thinned(r, params.major_period_s)  # before a flow is solved for nothing
         flow, where = _flow(r, raster, params, flow_field, use_cache, progress, warn)
         if params.pulse_amplitude > 0.0 and flow.model == "navier-stokes":
             from swarmcli.core.flow.field import FlowSpec

@@ -33,6 +33,7 @@ from swarmcli.session.frame_check import (
     _compare,
     _gradient_T_per_m,
     _seeds,
+    refuse_thinned,
 )
 
 MT = 1e-3  # session.tubes3d logs a gradient (T/m) as g / MT mT/m
@@ -61,7 +62,7 @@ def verify_tubes(r, *, flow_field: str | Path | None = None) -> VerifyResult:
         field, where = _table(r, network, flow_field)
         params = replace(params, flow_m_per_s=field.inlet_speed_m_per_s)  # as tubes3d did
     result = VerifyResult(r.path, where, str(r.attrs.get("software_version", "?")))
-    _refuse_thinned(r, params.major_period_s)
+    refuse_thinned(r, params.major_period_s)
     seeds = _seeds(r, params.seed)
     dtype, offset = r.encoding
     encoded = np.empty((r.columns, 3), dtype=dtype)
@@ -84,20 +85,6 @@ def verify_tubes(r, *, flow_field: str | Path | None = None) -> VerifyResult:
                     trial.major_step((gx, gy, gz))
                 _compare(check, i, trial, block, k, span.start_time_s, offset, dtype, encoded)
     return result
-
-
-def _refuse_thinned(r, period_s: float) -> None:
-    """A log that keeps every K-th frame (``swarm sweep --log-every K``) lacks the gradients
-    of the steps between (an autopilot's change every step): refused, not failed."""
-    times = r.times
-    for span in r.spans():
-        gaps = np.diff(times[span.first_frame:span.end])
-        if gaps.size and gaps.max() > 1.5 * period_s:
-            raise LogFileError(
-                f"log {r.path}: trial {span.trial} keeps frames up to "
-                f"{gaps.max() / period_s:.0f} major steps apart (swarm sweep --log-every), "
-                "so the gradients between them are not recorded and it cannot be re-run; "
-                "allowed: a log of every major step (--log-every 1)")
 
 
 def _setup(r):

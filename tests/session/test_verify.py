@@ -154,3 +154,19 @@ def test_a_tree5_session_with_many_chains_is_reproduced_exactly(tmp_path):
     assert result.exit_code == 0, result.output
     check = verify_log(path)
     assert check.ok and check.max_diff_m == 0.0, check.text()
+
+
+def test_a_thinned_sweep_log_is_refused_not_failed(tmp_path, monkeypatch):
+    """swarm sweep --log-every 2 keeps every other frame: the autopilot's gradients between
+    are not recorded, so the log cannot be re-run; one line, exit 2 (it was a FAILED
+    difference of millimetres, exit 1)."""
+    monkeypatch.chdir(tmp_path)
+    swept = runner.invoke(app, ["sweep", "--network", "y", "--flow-model", "poiseuille",
+                                "--particles", "16", "--duration", "1", "--trials", "1",
+                                "--workers", "1", "--log-every", "2", "--out", "s"])
+    assert swept.exit_code == 0, swept.output
+    (log,) = (tmp_path / "s" / "logs").glob("*.h5")
+    r = runner.invoke(app, ["replay", str(log), "--verify"])
+    assert r.exit_code == 2, r.output
+    line = r.output.strip()
+    assert "\n" not in line and "2 major steps apart" in line and "--log-every 1" in line
