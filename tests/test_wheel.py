@@ -1,7 +1,8 @@
 """A package a lab installs without the repository: the wheel and the sdist build and pass
 ``twine check``; installed from the wheel (not editable) into a fresh environment, away from
-the source tree, swarm runs a headless trial, a flow solve, a report, the rig's built-in
-calibration and the API's ten-line study, with the same version everywhere."""
+the source tree, swarm runs a headless trial, a flow solve, a report, a 3-D trial (replayed
+and reported), the rig's built-in calibration and the API's ten-line study, with the same
+version everywhere."""
 
 from __future__ import annotations
 
@@ -73,6 +74,16 @@ def test_the_wheel_installs_and_runs_without_the_repository(tmp_path):
     assert outcome["particles"] == 100 and outcome["success_percent"] > 50
     _run([swarm, "report", "one.h5", "--out", "one.png"], work, env=env)
     assert (work / "one.png").stat().st_size > 10_000
+    # the 3-D demo needs no file: tree5-3d ships, its trial logs, replays and reports
+    tubes = _run([swarm, "steer", "--network", "tree5-3d", "--headless", "--json", "--input",
+                  "autopilot", "--particles", "60", "--duration", "3", "--log", "three.h5"],
+                 work, env=env)
+    assert json.loads(tubes.stdout)["dimensions"] == 3
+    assert "compiling the simulation kernels" in tubes.stderr  # a fresh install says so
+    verified = _run([swarm, "replay", "three.h5", "--verify"], work, env=env)
+    assert "difference 0 m" in verified.stdout
+    _run([swarm, "report", "three.h5", "--out", "three.png"], work, env=env)
+    assert (work / "three.png").stat().st_size > 10_000
     rig = _run([swarm, "rig", "show", "minimag-maps"], work, env=env)
     assert "8 coils" in rig.stdout or "coils" in rig.stdout
     api = _run([str(py), "-c",
