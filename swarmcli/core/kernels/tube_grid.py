@@ -89,7 +89,7 @@ def grid_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells,
                 pos[i, 2] = qz
                 return
     take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, dx, dy, dz, t0, dt,
-              friction, cells, rows, discs)
+              friction, cells, rows, discs, -1)
 
 
 @njit(**KERNEL)

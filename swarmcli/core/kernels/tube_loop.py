@@ -39,9 +39,8 @@ from swarmcli.core.kernels.tube_walls import (
     candidate,
     capsule_d2,
     crossed_disc,
-    inside_any,
+    inside_or_nearest,
     reflect_off,
-    wall_step,
 )
 
 __all__ = ["advance_tubes", "flow_points", "take_step"]
@@ -62,16 +61,22 @@ def cell_of(x, y, z, cells):
 @njit(**INLINE)
 def flow_at(x, y, z, lo, hi, ids, every, rows, speed):
     """The blended Poiseuille velocity at (x, y, z) from the capsules lo..hi of the list
-    (ids, or every capsule)."""
+    (ids, or every capsule), and the capsule that holds the point deepest (its 1 - d^2 / r^2
+    largest; -1 none)."""
     sw = 0.0
     ux = 0.0
     uy = 0.0
     uz = 0.0
+    deep = -1
+    most = 0.0
     for j in range(lo, hi):
         s = candidate(ids, j, every)
         d2, _ = capsule_d2(rows, s, x, y, z)
         f = 1.0 - d2 * rows[s, 10]  # 1 - d^2 / r^2
         if f > 0.0:
+            if f > most:
+                most = f
+                deep = s
             w = f * f
             a = 2.0 * speed[s] * f * w
             ux += a * rows[s, 3]
@@ -80,8 +85,8 @@ def flow_at(x, y, z, lo, hi, ids, every, rows, speed):
             sw += w
     if sw > 0.0:
         inv = 1.0 / sw
-        return ux * inv, uy * inv, uz * inv
-    return 0.0, 0.0, 0.0
+        return ux * inv, uy * inv, uz * inv, deep
+    return 0.0, 0.0, 0.0, deep
 
 
 @njit(**INLINE)
@@ -99,17 +104,18 @@ def minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells
     if not every:
         lo = cells.ptr[c]
         hi = cells.ptr[c + 1]
-    u, v, w = flow_at(x, y, z, lo, hi, ids, every, rows, speed)
+    u, v, w, deep = flow_at(x, y, z, lo, hi, ids, every, rows, speed)
     take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, (u + vx) * dt,
-              (v + vy) * dt, (w + vz) * dt, t0, dt, friction, cells, rows, discs)
+              (v + vy) * dt, (w + vz) * dt, t0, dt, friction, cells, rows, discs, deep)
 
 
 @njit(**INLINE)
 def take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, dx, dy, dz, t0, dt,
-              friction, cells, rows, discs):
+              friction, cells, rows, discs, hint):
     """The rest of minor_step once the step (dx, dy, dz) of chain i at (x, y, z) in cell c
     (its capsules lo..hi, or every one) is known, whatever field gave it: the end discs,
-    the walls, the move."""
+    the walls, the move. hint: a capsule of the list likely to hold the step's end (tested
+    first), -1 none."""
     ids = cells.ids
     margin = cells.margin
     first = 0
@@ -129,9 +135,16 @@ def take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, dx, dy, d
     qy = y + dy
     qz = z + dz
     d, f = crossed_disc(x, y, z, qx, qy, qz, first, last, discs)
-    if d < 0 and not inside_any(qx, qy, qz, lo, hi, ids, every, rows):
-        qx, qy, qz = wall_step(x, y, z, dx, dy, dz, friction, lo, hi, ids, every, rows)
-        d, f = crossed_disc(x, y, z, qx, qy, qz, first, last, discs)  # slid out of an end
+    if d < 0:
+        s, q2, tq = inside_or_nearest(qx, qy, qz, lo, hi, ids, every, rows, hint)
+        if s != -2:  # outside every capsule: reflected off the nearest one's wall
+            if s < 0:
+                qx = x
+                qy = y
+                qz = z
+            else:
+                qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
+            d, f = crossed_disc(x, y, z, qx, qy, qz, first, last, discs)  # slid out of an end
     if d >= 0:
         pos[i, 0] = x + f * (qx - x)
         pos[i, 1] = y + f * (qy - y)
@@ -330,7 +343,7 @@ def flow_points(points, out, cells, rows, speed):
         if not every:
             lo = cells.ptr[c]
             hi = cells.ptr[c + 1]
-        u, v, w = flow_at(x, y, z, lo, hi, cells.ids, every, rows, speed)
+        u, v, w, _ = flow_at(x, y, z, lo, hi, cells.ids, every, rows, speed)
         out[i, 0] = u
         out[i, 1] = v
         out[i, 2] = w

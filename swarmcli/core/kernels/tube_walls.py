@@ -12,7 +12,7 @@ import math
 
 from numba import njit
 
-from swarmcli.core.kernels.region import INLINE, ONCE
+from swarmcli.core.kernels.region import INLINE
 from swarmcli.core.kernels.stamp import tie_caches
 
 
@@ -38,14 +38,41 @@ def candidate(ids, j, every):
 
 
 @njit(**INLINE)
-def inside_any(x, y, z, lo, hi, ids, every, rows):
+def inside_or_nearest(x, y, z, lo, hi, ids, every, rows, hint):
+    """The inside test of a step's end (x, y, z) against a list of capsules and, where it
+    fails, the capsule to reflect the step off, in one pass: -2 where the point lies in a
+    capsule of the list, else the capsule whose surface is nearest it (-1: an empty list),
+    with capsule_d2 of the point from it. Capsule ``hint`` (-1: none; one of the list,
+    the likeliest to hold the point) is tested first, so that a point inside it costs one
+    test and no square root; the list's order decides nothing else (a tie of gaps aside)."""
+    best = -1
+    gap = 1e300
+    q2 = 0.0
+    tq = 0.0
+    if hint >= 0:
+        d2, t = capsule_d2(rows, hint, x, y, z)
+        r = rows[hint, 7]
+        if d2 <= r * r:
+            return -2, d2, t
+        best = hint
+        gap = math.sqrt(d2) - r
+        q2 = d2
+        tq = t
     for j in range(lo, hi):
         s = candidate(ids, j, every)
-        d2, _ = capsule_d2(rows, s, x, y, z)
+        if s == hint:
+            continue
+        d2, t = capsule_d2(rows, s, x, y, z)
         r = rows[s, 7]
         if d2 <= r * r:
-            return True
-    return False
+            return -2, d2, t
+        g = math.sqrt(d2) - r
+        if g < gap:
+            gap = g
+            best = s
+            q2 = d2
+            tq = t
+    return best, q2, tq
 
 
 @njit(**INLINE)
@@ -72,31 +99,6 @@ def crossed_disc(x, y, z, qx, qy, qz, first, last, discs):
     return -1, 0.0
 
 
-@njit(**ONCE)
-def wall_step(x, y, z, dx, dy, dz, friction, lo, hi, ids, every, rows):
-    """Where a step that ends outside every capsule of the list ends instead: reflected off
-    the capsule whose surface is nearest its end (see the module)."""
-    qx = x + dx
-    qy = y + dy
-    qz = z + dz
-    best = -1
-    gap = 1e300
-    q2 = 0.0
-    tq = 0.0
-    for j in range(lo, hi):
-        s = candidate(ids, j, every)
-        d2, t = capsule_d2(rows, s, qx, qy, qz)
-        g = math.sqrt(d2) - rows[s, 7]
-        if g < gap:
-            gap = g
-            best = s
-            q2 = d2
-            tq = t
-    if best < 0:
-        return x, y, z
-    return reflect_off(x, y, z, dx, dy, dz, friction, best, rows, q2, tq)
-
-
 @njit(**INLINE)
 def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
     """The end of a step (dx, dy, dz) from (x, y, z) inside capsule s that ends outside it,
@@ -109,37 +111,39 @@ def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
     ux = rows[s, 3]
     uy = rows[s, 4]
     uz = rows[s, 5]
-    dist = math.sqrt(q2)
-    if not dist > 0.0:
+    if not q2 > 0.0:  # the end on the axis: no normal
         return x, y, z
-    fx = rows[s, 0] + tq * ux
-    fy = rows[s, 1] + tq * uy
-    fz = rows[s, 2] + tq * uz
-    inv = 1.0 / dist
-    nx = (x + dx - fx) * inv
-    ny = (y + dy - fy) * inv
-    nz = (z + dz - fz) * inv
-    dn = dx * nx + dy * ny + dz * nz  # > 0: into the wall
-    if not dn > 0.0:
+    # e: the end from its foot on the axis (length sqrt(q2), along the normal n); the step's
+    # normal component dn = d.n = de / sqrt(q2), and dn n = (de / q2) e: no square root
+    # unless the chain slides
+    ex = x + dx - (rows[s, 0] + tq * ux)
+    ey = y + dy - (rows[s, 1] + tq * uy)
+    ez = z + dz - (rows[s, 2] + tq * uz)
+    de = dx * ex + dy * ey + dz * ez  # > 0: into the wall
+    if not de > 0.0:
         return x, y, z
-    tx = dx - dn * nx
-    ty = dy - dn * ny
-    tz = dz - dn * nz
+    c = de / q2  # dn / sqrt(q2)
+    nx = c * ex  # the normal component, dn n
+    ny = c * ey
+    nz = c * ez
+    tx = dx - nx
+    ty = dy - ny
+    tz = dz - nz
     t2 = tx * tx + ty * ty + tz * tz
     if t2 > 0.0:
-        hold = friction * dn
-        if hold * hold >= t2:  # friction * dn >= the tangential length: it stops
+        hold = friction * friction * de * c  # (friction dn)^2
+        if hold >= t2:  # friction * dn >= the tangential length: it stops
             tx = 0.0
             ty = 0.0
             tz = 0.0
-        else:
-            keep = max(0.0, 1.0 - hold / math.sqrt(t2))
+        else:  # keep 1 - friction dn / |t|, dn / |t| = de / sqrt(q2 |t|^2)
+            keep = max(0.0, 1.0 - friction * de / math.sqrt(q2 * t2))
             tx *= keep
             ty *= keep
             tz *= keep
-    mx = x + tx + dn * nx
-    my = y + ty + dn * ny
-    mz = z + tz + dn * nz
+    mx = x + tx + nx
+    my = y + ty + ny
+    mz = z + tz + nz
     m2, tm = capsule_d2(rows, s, mx, my, mz)
     if m2 <= r * r:
         return mx, my, mz  # friction alone kept it inside
