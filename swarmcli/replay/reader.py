@@ -108,7 +108,8 @@ class LogReader:
         missing += [f"/frames/{k}" for k in fmt.FRAME_NAMES if f"frames/{k}" not in self.h5]
         missing += [f"/{k}" for k in TABLES if k not in self.h5]
         if missing:
-            raise LogFileError(f"log {self.path} is not a complete swarm-log v1 file: "
+            raise LogFileError(f"log {self.path} is not a complete swarm-log "
+                               f"v{self.version} file: "
                                f"{', '.join(missing)} missing")
         self.attrs = a = {k: structure.plain(v) for k, v in raw.items()}
         self.defects = structure.defects(self.h5, a, raw)

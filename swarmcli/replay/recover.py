@@ -100,7 +100,7 @@ def _copy(log: LogReader, tmp: Path, report: RecoverReport) -> None:
                        chunk_frames=chunk, attributes=attrs, clock=lambda: wall[0],
                        max_delay_s=math.inf, scale=plan,
                        inlet_speed=fmt.INLET_SPEED.name in log.frame_names,
-                       coils=coils) as w:
+                       coils=coils, dims=log.dims) as w:  # dims 3: a version-4 log
         first_frames = _copy_frames(log, w, src_exits, wall, report)
         incomplete = max(lengths.values()) - log.frames
         if incomplete:
