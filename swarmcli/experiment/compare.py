@@ -101,7 +101,9 @@ def order(a: Path, b: Path) -> tuple[Path, Path]:
 
 def session_series(path: Path, trial: int = 1) -> tuple[Series, str, object]:
     """A session trial's centroid and spread per frame (times from the trial's start), its
-    start's name and its network."""
+    start's name and its network. A 3-D session (a version-4 log) is seen as a camera above
+    the slide sees it: its chains' x and y (the top projection)."""
+    from swarmcli.core.network.tubes import parse_tubes
     from swarmcli.core.network.vessels import parse_network
     from swarmcli.replay import format as fmt
     from swarmcli.replay.reader import LogReader
@@ -121,14 +123,16 @@ def session_series(path: Path, trial: int = 1) -> tuple[Series, str, object]:
             for k in range(len(b["time"])):
                 j = i0 + k - frames.start
                 t[j] = b["time"][k]
-                xy = fmt.decode_positions(b["positions"][k], r.offset_um)[b["status"][k] == 0]
+                xy = fmt.decode_positions(b["positions"][k], r.offset_um)[b["status"][k] == 0,
+                                                                         :2]
                 if len(xy):
                     c[j] = xy.mean(axis=0) * 1e3
                 if len(xy) >= 2:
                     vals = np.linalg.eigvalsh(np.cov(xy.T) * 1e6)
                     s[j] = np.sqrt(np.maximum(vals[::-1], 0.0))
         start = str(r.attrs.get("start", ""))
-        network = parse_network(str(r.attrs["network"]), source=str(r.attrs["network_source"]))
+        parse = parse_tubes if r.dims == 3 else parse_network
+        network = parse(str(r.attrs["network"]), str(r.attrs["network_source"]))
     return Series(path, "session", t - t[0], c, s), start, network
 
 

@@ -112,3 +112,23 @@ def test_the_gap_is_measured_only_where_both_are_seen(pair):
     gap = np.array([np.nan if v is None else v for v in d["series"]["gap_mm"]])
     assert np.isfinite(gap).all()
     assert max(d["series"]["session"]["time_s"]) <= d["window_s"] + 1e-9
+
+
+def test_a_3d_session_is_compared_in_its_top_projection(pair, tmp_path):
+    """A 3-D session (a tube along x, its chains sinking at 0.42 mm/s while the gradient
+    pulls them along it) is seen as the camera above sees it: x and y only. With z its
+    centroid would move sqrt(0.7288^2 + 0.42^2) = 0.84 mm/s, 15% more."""
+    net = tmp_path / "tube.json"
+    net.write_text(json.dumps({
+        "format": "swarm-network", "version": 2, "units": "mm", "name": "tube",
+        "nodes": {"in": [0, 0, 0], "out": [8, 0, 0]},
+        "vessels": [{"from": "in", "to": "out", "radius": 3.0}],
+        "inlet": "in", "outlets": ["out"]}))
+    session = tmp_path / "tube.h5"
+    r = runner.invoke(app, ["steer", "--headless", "--network", str(net), "--flow",
+                            "0.00001", "--input", "constant:400,0,0", "--particles", "200",
+                            "--duration", "1", "--log", str(session)])
+    assert r.exit_code == 0, r.output
+    d = _json(pair["exp"], session)
+    assert d["session"]["fit_speed_mm_s"] == pytest.approx(DRIFT_MM_S, rel=0.03)
+    assert len(d["series"]["gap_mm"]) == d["experiment"]["frames"]
