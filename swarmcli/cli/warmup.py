@@ -144,9 +144,10 @@ def _flows(settings_list: list, checked: list) -> list[dict]:
     for k, (s, c) in enumerate(zip(settings_list, checked, strict=True), 1):
         what = s.flow_field or f"{s.flow_model} at {s.params.flow_m_per_s:g} m/s"
         if is_3d(s):  # the tubes' flow is solved per trial in milliseconds: nothing to cache
-            _say(f"flow field {k}/{len(settings_list)}: {s.network} is 3-D: its tubes' "
-                 "Poiseuille flow is solved with each trial (or read from its --flow-field "
-                 "table), nothing to cache")
+            if not any(d["network"] == s.network for d in done):  # once per network
+                _say(f"flow field {k}/{len(settings_list)}: {s.network} is 3-D: its tubes' "
+                     "Poiseuille flow is solved with each trial (or read from its --flow-field "
+                     "table), nothing to cache")
             done.append({"network": s.network, "flow_model": "poiseuille-tubes" if
                          s.flow_field is None else "cfd-table-3d", "cached_before": False,
                          "seconds": 0.0, "key": ""})

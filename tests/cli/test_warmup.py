@@ -101,3 +101,18 @@ def test_a_headless_trial_reports_its_compile_apart_from_its_wall_time():
     out = json.loads(r.stdout)
     assert out["compile_s"] >= 0 and out["kernels_compiled"] >= 0
     assert out["wall_s"] > 0 and out["major_steps"] == 4
+
+
+def test_warmup_of_a_3d_network_compiles_the_3d_kernels_and_has_no_flow_to_cache():
+    r = runner.invoke(app, ["warmup", "--json", "--backend", "cpu", "--network", "tree5-3d",
+                            "--vary", "flow=0.005,0.01"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout.splitlines()[-1])
+    assert [f["flow_model"] for f in d["flows"]] == ["poiseuille-tubes"] * 2
+    assert r.stderr.count("is 3-D: its tubes' Poiseuille flow") == 1  # said once
+    from swarmcli.core.compile import kernels_look_cached
+
+    assert kernels_look_cached(tubes=True)
+    bad = runner.invoke(app, ["warmup", "--network", "tree5-3d", "--flow-model", "stokes"])
+    assert bad.exit_code == 2 and "3-D" in bad.output
+    assert len(bad.output.strip().splitlines()) == 1
