@@ -2,12 +2,13 @@
 
 Each frame shows the vessel outline, the particles still in the network, the goal outlet (in
 green), the input gradient as a magenta arrow from the swarm's centre (length in proportion to
-the gradient limit) and the time. MP4 is written by piping raw RGB frames to ffmpeg: the one on
-PATH, else the binary the imageio-ffmpeg wheel ships (``pip install 'swarmcli[video]'``); GIF
-through pillow (no ffmpeg needed; pillow keeps the frames in memory, so a GIF is limited to
-``MAX_GIF_FRAMES``). Output goes to a temporary file next to the target that is renamed at the
-end (removed if writing fails, so an old file there stays as it was); a video never replaces
-its log nor any HDF5 file (``fileio.is_hdf5``: one with a user block too), ``force`` or not.
+the gradient limit) and the time; a 3-D session's frame, its three projections (``video3d``).
+MP4 is written by piping raw RGB frames to ffmpeg: the one on PATH, else the binary the
+imageio-ffmpeg wheel ships (``pip install 'swarmcli[video]'``); GIF through pillow (no ffmpeg
+needed; pillow keeps the frames in memory, so a GIF is limited to ``MAX_GIF_FRAMES``). Output
+goes to a temporary file next to the target that is renamed at the end (removed if writing
+fails, so an old file there stays as it was); a video never replaces its log nor any HDF5
+file (``fileio.is_hdf5``: one with a user block too), ``force`` or not.
 """
 
 from __future__ import annotations
@@ -78,7 +79,12 @@ def write_video(log_path: str | Path, out: str | Path, *, fps: float = 20.0, eve
             raise ParameterError(
                 f"--video {out}: {len(picked)} frames; a GIF holds at most {MAX_GIF_FRAMES} "
                 f"(pillow keeps them in memory): add --every {k} or write an MP4")
-        renderer = _Renderer(log, width)
+        if log.dims == 3:  # a 3-D session: its three projections (plots.video3d)
+            from swarmcli.plots.video3d import Renderer3D
+
+            renderer: _Renderer | Renderer3D = Renderer3D(log, width)
+        else:
+            renderer = _Renderer(log, width)
         try:
             frames = _frames(log, every, renderer, progress, len(picked))
             if ffmpeg is not None:
@@ -166,7 +172,7 @@ class _Renderer:
         self.plt.close(self.fig)
 
 
-def _frames(log, every: int, renderer: _Renderer, progress, total: int
+def _frames(log, every: int, renderer, progress, total: int
             ) -> Iterator[np.ndarray]:
     from swarmcli.replay import format as fmt
 

@@ -5,6 +5,7 @@ first."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -34,13 +35,13 @@ WORKS = [
     ("replay", "{three}", "--verify", "--json"), ("replay", "{three}", "--start-at", "0.5",
                                                    "--until", "1"),
     ("report", "{three}", "-o", "{out}/o.png"),
+    ("export", "{three}", "--video", "{out}/v.gif", "--every", "5"),
     *[("report", "{three}", "-o", f"{{out}}/{k}.png", "--kind", k, "--table", "json")
       for k in ("outlets", "density", "input", "time-to-goal")],
 ]
 # (a registered video beside a 3-D session, compared in its top projection:
 # tests/cli/test_compare.py)
 REFUSED = [
-    ("export", "{three}", "--video", "{out}/v.mp4"),  # the video is drawn in 2-D only
     ("report", "{three}", "-o", "{out}/c.png", "--kind", "currents"),  # no rig in 3-D
     ("report", "{three}", "-o", "{out}/l.png", "--by", "participant"),
     # an unregistered video (mm of its own frame) beside a network not made from that frame
@@ -67,3 +68,26 @@ def test_refused_in_one_line_on_a_3d_log(args, logs, tmp_path):
     assert r.exit_code == 2, r.output
     assert len(r.output.strip().splitlines()) == 1, r.output
     assert "Traceback" not in r.output
+
+
+def test_the_video_of_a_3d_log_draws_its_three_projections(logs, tmp_path):
+    import imageio.v3 as iio
+
+    from swarmcli.replay.reader import LogReader
+
+    out = tmp_path / "v.gif"
+    r = runner.invoke(app, ["export", str(logs["three"]), "--video", str(out), "--every", "3",
+                            "--width", "900"])
+    assert r.exit_code == 0, r.output
+    frames = iio.imread(out, index=None)
+    with LogReader(logs["three"]) as log:
+        assert len(frames) == len(range(0, log.frames, 3))
+    assert frames.shape[2] == 900
+    # three panels of the projected lumen: dark outline pixels in each third of the width
+    last = frames[-1][..., :3].min(axis=2)
+    thirds = np.array_split(last[40:], 3, axis=1)
+    assert all((t < 60).sum() > 200 for t in thirds)
+    # and chains (blue) drawn in the top view: blue pixels (b high, r low)
+    rgb = frames[1][..., :3].astype(int)
+    blue = (rgb[..., 2] > 150) & (rgb[..., 0] < 100)
+    assert blue.sum() > 20
