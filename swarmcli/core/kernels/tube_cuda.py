@@ -31,7 +31,8 @@ THREADS_PER_BLOCK = 128
 SHARED_HELPERS = {
     tube_walls: ("capsule_d2", "candidate", "inside_or_nearest", "crossed_disc",
                  "reflect_off"),
-    tube_loop: ("cell_of", "flow_at", "take_step", "minor_step", "zone_step", "fast_step"),
+    tube_loop: ("cell_of", "flow_at", "take_step", "minor_step", "zone_move", "fast_move",
+                "wall_move", "fast_step"),
 }
 
 

@@ -157,15 +157,48 @@ def take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, dx, dy, d
     pos[i, 2] = qz
 
 
+MOVED = 0  # fast_move: the step is taken (xyz holds its end)
+WALL = 1  # the step leaves its capsule through the wall: reflect_off gives its end
+GENERAL = 2  # nothing moved: minor_step takes the step
+
+
 @njit(**INLINE)
 def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, ny, fast_sq,
               fast, lone, home, rows, speed):
     """minor_step of the chain at xyz[j:j + 3] where one capsule alone meets its cell and no
     disc is near (tube_tables.TubeCells.fast) and the step ends in that capsule, or leaves it
     where no other capsule is within reach (lone): move it and return True; else move
-    nothing and return False (minor_step decides). A chain in the zone of the capsule its
-    last fast step found (home[i], tube_tables.SEG_ZONE_LO) takes zone_step, without the
-    cells; home[i] is updated from the cells otherwise. The cells' scalars come hoisted out of
+    nothing and return False (minor_step decides): fast_move, and the reflection it leaves
+    (advance_tubes does the reflections of a chunk together)."""
+    code, s, dx, dy, dz, q2, tq = fast_move(xyz, i, j, vx, vy, vz, dt, x0, y0, z0, inv_h,
+                                            ends, nx, ny, fast_sq, fast, lone, home, rows,
+                                            speed)
+    if code == WALL:
+        wall_move(xyz, j, dx, dy, dz, friction, s, rows, q2, tq)
+    return code != GENERAL
+
+
+@njit(**INLINE)
+def wall_move(xyz, j, dx, dy, dz, friction, s, rows, q2, tq):
+    """The step (dx, dy, dz) of the chain at xyz[j:j + 3] that fast_move left at capsule s's
+    wall (q2, tq: capsule_d2 of its end), reflected off it (reflect_off)."""
+    j1 = j + np.uint64(1)
+    j2 = j + np.uint64(2)
+    qx, qy, qz = reflect_off(xyz[j], xyz[j1], xyz[j2], dx, dy, dz, friction, s, rows, q2, tq)
+    xyz[j] = qx
+    xyz[j1] = qy
+    xyz[j2] = qz
+
+
+@njit(**INLINE)
+def fast_move(xyz, i, j, vx, vy, vz, dt, x0, y0, z0, inv_h, ends, nx, ny, fast_sq, fast,
+              lone, home, rows, speed):
+    """fast_step up to the wall: (code, s, dx, dy, dz, q2, tq). MOVED: the step ended in
+    capsule s, xyz holds its end; WALL: it leaves s where no other capsule is within reach,
+    xyz unchanged (wall_move reflects it, q2 and tq: capsule_d2 of its end); GENERAL:
+    nothing moved (minor_step decides). A chain in the zone of the capsule its last fast
+    step found (home[i], tube_tables.SEG_ZONE_LO) takes zone_move, without the cells;
+    home[i] is updated from the cells otherwise. The cells' scalars come hoisted out of
     their tuple (ends: the grid's extent in cells as floats; nx, ny unsigned; fast_sq: the
     margin squared), as minor_loop.fast_step takes the grid's: loads the loop need not
     repeat."""
@@ -181,55 +214,58 @@ def fast_step(xyz, i, j, vx, vy, vz, dt, friction, x0, y0, z0, inv_h, ends, nx, 
         ry = y - rows[s, 1]
         rz = z - rows[s, 2]
         t = rx * rows[s, 3] + ry * rows[s, 4] + rz * rows[s, 5]
-        if t >= rows[s, 8] and t <= rows[s, 9] and zone_step(
-                xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, fast_sq, s,
-                rows, speed):
-            return True
+        if t >= rows[s, 8] and t <= rows[s, 9]:
+            code, dx, dy, dz, q2, tq = zone_move(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx,
+                                                 vy, vz, dt, fast_sq, s, rows, speed)
+            if code != GENERAL:
+                return code, s, dx, dy, dz, q2, tq
+    none = (GENERAL, np.uint64(0), 0.0, 0.0, 0.0, 0.0, 0.0)
     fx = (x - x0) * inv_h
     fy = (y - y0) * inv_h
     fz = (z - z0) * inv_h
     if not (fx >= 0.0 and fx < ends[0] and fy >= 0.0 and fy < ends[1]
             and fz >= 0.0 and fz < ends[2]):
-        return False
+        return none
     c = (np.uint64(np.int64(fz)) * ny + np.uint64(np.int64(fy))) * nx + np.uint64(np.int64(fx))
     k = fast[c]
     home[i] = k
     if k < 0:
-        return False
+        return none
     s = np.uint64(k)
     d2, _ = capsule_d2(rows, s, x, y, z)
     f = 1.0 - d2 * rows[s, 10]  # 1 - d^2 / r^2
     if not f > 0.0:
-        return False
+        return none
     r2 = rows[s, 7] * rows[s, 7]
     a = 2.0 * speed[s] * f
     dx = (a * rows[s, 3] + vx) * dt
     dy = (a * rows[s, 4] + vy) * dt
     dz = (a * rows[s, 5] + vz) * dt
     if not dx * dx + dy * dy + dz * dz <= fast_sq:
-        return False
+        return none
     qx = x + dx
     qy = y + dy
     qz = z + dz
     q2, tq = capsule_d2(rows, s, qx, qy, qz)
     if not q2 <= r2:
         if lone[c] == 0:
-            return False
+            return none
         # capsule s is the only one within reach: the step left the lumen through its wall
-        qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
+        return WALL, s, dx, dy, dz, q2, tq
     xyz[j] = qx
     xyz[j1] = qy
     xyz[j2] = qz
-    return True
+    return MOVED, s, dx, dy, dz, q2, tq
 
 
 @njit(**INLINE)
-def zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, fast_sq, s,
-              rows, speed):
-    """fast_step of a chain in the zone of capsule s, where s alone is within reach: its
-    flow, and its wall if the step leaves it (no other test); False: a step longer than the
-    margin, or a chain outside s (rounding), for minor_step. (rx, ry, rz): the chain from
-    the segment's start; t: along its axis, within the zone (so within the segment)."""
+def zone_move(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, fast_sq, s, rows,
+              speed):
+    """fast_move of a chain in the zone of capsule s, where s alone is within reach: its
+    flow, and its wall if the step leaves it (no other test): (code, dx, dy, dz, q2, tq) as
+    fast_move's; GENERAL: a step longer than the margin, or a chain outside s (rounding),
+    for minor_step. (rx, ry, rz): the chain from the segment's start; t: along its axis,
+    within the zone (so within the segment)."""
     ux = rows[s, 3]
     uy = rows[s, 4]
     uz = rows[s, 5]
@@ -239,17 +275,14 @@ def zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, 
     d2 = px * px + py * py + pz * pz
     f = 1.0 - d2 * rows[s, 10]  # 1 - d^2 / r^2
     if not f > 0.0:
-        return False
+        return GENERAL, 0.0, 0.0, 0.0, 0.0, 0.0
     r2 = rows[s, 7] * rows[s, 7]
     a = 2.0 * speed[s] * f
     dx = (a * ux + vx) * dt
     dy = (a * uy + vy) * dt
     dz = (a * uz + vz) * dt
     if not dx * dx + dy * dy + dz * dz <= fast_sq:
-        return False
-    qx = x + dx
-    qy = y + dy
-    qz = z + dz
+        return GENERAL, 0.0, 0.0, 0.0, 0.0, 0.0
     # the end against the segment, from the start's (its ends are beyond the zone's reach
     # but for a dead end's: clamped)
     tq = min(max(t + dx * ux + dy * uy + dz * uz, 0.0), rows[s, 6])
@@ -258,11 +291,11 @@ def zone_step(xyz, j, j1, j2, x, y, z, rx, ry, rz, t, vx, vy, vz, dt, friction, 
     ez = rz + dz - tq * uz
     q2 = ex * ex + ey * ey + ez * ez
     if not q2 <= r2:
-        qx, qy, qz = reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq)
-    xyz[j] = qx
-    xyz[j1] = qy
-    xyz[j2] = qz
-    return True
+        return WALL, dx, dy, dz, q2, tq
+    xyz[j] = x + dx
+    xyz[j1] = y + dy
+    xyz[j2] = z + dz
+    return MOVED, dx, dy, dz, q2, tq
 
 
 @njit(**KERNEL)
@@ -299,6 +332,11 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
     fast_sq = cells.margin * cells.margin
     fast = cells.fast
     lone = cells.lone
+    wall_chain = np.empty(CHUNK, np.uint64)  # a chunk's steps that end at a wall, and
+    wall_seg = np.empty(CHUNK, np.uint64)  # their capsules,
+    wall_f = np.empty((CHUNK, 5), np.float64)  # dx, dy, dz, q2, tq
+    rest_chain = np.empty(CHUNK, np.uint64)  # those for minor_step, and their velocities
+    rest_v = np.empty((CHUNK, 3), np.float64)
     for b in range(part * total // parts, (part + 1) * total // parts):
         chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
         if chunk >= chunks:
@@ -311,6 +349,8 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
         gy = drift[trial, 1]
         gz = drift[trial, 2]
         for k in range(n_steps):
+            walls = 0
+            rest = 0
             for i in range(lo, hi):
                 if status[i] != ACTIVE:
                     continue
@@ -321,11 +361,34 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
                     vx += kicks[k, i, 0]
                     vy += kicks[k, i, 1]
                     vz += kicks[k, i, 2]
-                if fast_step(xyz, i, i * np.uint64(3), vx, vy, vz, dt, friction, x0, y0, z0,
-                             inv_h, ends, nx, ny, fast_sq, fast, lone, home, rows, speed):
-                    continue
-                minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction, cells,
-                           rows, discs, speed)
+                code, s, dx, dy, dz, q2, tq = fast_move(
+                    xyz, i, i * np.uint64(3), vx, vy, vz, dt, x0, y0, z0, inv_h, ends, nx, ny,
+                    fast_sq, fast, lone, home, rows, speed)
+                if code == WALL:  # reflected below, with the chunk's other reflections
+                    wall_chain[walls] = i
+                    wall_seg[walls] = s
+                    wall_f[walls, 0] = dx
+                    wall_f[walls, 1] = dy
+                    wall_f[walls, 2] = dz
+                    wall_f[walls, 3] = q2
+                    wall_f[walls, 4] = tq
+                    walls += 1
+                elif code == GENERAL:
+                    rest_chain[rest] = i
+                    rest_v[rest, 0] = vx
+                    rest_v[rest, 1] = vy
+                    rest_v[rest, 2] = vz
+                    rest += 1
+            # the chains are independent: the same steps as fast_step's, each chain's in
+            # its order, but loops of one kind of work the CPU overlaps chain with chain
+            for m in range(walls):
+                wall_move(xyz, wall_chain[m] * np.uint64(3), wall_f[m, 0], wall_f[m, 1],
+                          wall_f[m, 2], friction, wall_seg[m], rows, wall_f[m, 3],
+                          wall_f[m, 4])
+            for m in range(rest):
+                minor_step(rest_chain[m], k, pos, status, exit_time, rest_v[m, 0],
+                           rest_v[m, 1], rest_v[m, 2], t0, dt, friction, cells, rows, discs,
+                           speed)
 
 
 @njit(**KERNEL)

@@ -114,8 +114,9 @@ def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
     if not q2 > 0.0:  # the end on the axis: no normal
         return x, y, z
     # e: the end from its foot on the axis (length sqrt(q2), along the normal n); the step's
-    # normal component dn = d.n = de / sqrt(q2), and dn n = (de / q2) e: no square root
-    # unless the chain slides
+    # normal component dn = d.n = de / sqrt(q2), dn n = (de / q2) e, and the tangential
+    # one's length |t| = |d x e| / sqrt(q2): friction's hold and keep need no division by
+    # q2 (they run beside it) and a square root only where the chain slides
     ex = x + dx - (rows[s, 0] + tq * ux)
     ey = y + dy - (rows[s, 1] + tq * uy)
     ez = z + dz - (rows[s, 2] + tq * uz)
@@ -129,15 +130,18 @@ def reflect_off(x, y, z, dx, dy, dz, friction, s, rows, q2, tq):
     tx = dx - nx
     ty = dy - ny
     tz = dz - nz
-    t2 = tx * tx + ty * ty + tz * tz
-    if t2 > 0.0:
-        hold = friction * friction * de * c  # (friction dn)^2
-        if hold >= t2:  # friction * dn >= the tangential length: it stops
+    wx = dy * ez - dz * ey  # d x e: |t| sqrt(q2)
+    wy = dz * ex - dx * ez
+    wz = dx * ey - dy * ex
+    w2 = wx * wx + wy * wy + wz * wz
+    if w2 > 0.0:
+        hold = friction * de
+        if hold * hold >= w2:  # friction * dn >= |t|: it stops
             tx = 0.0
             ty = 0.0
             tz = 0.0
-        else:  # keep 1 - friction dn / |t|, dn / |t| = de / sqrt(q2 |t|^2)
-            keep = max(0.0, 1.0 - friction * de / math.sqrt(q2 * t2))
+        else:  # keep 1 - friction dn / |t| = 1 - friction de / |d x e|
+            keep = max(0.0, 1.0 - hold / math.sqrt(w2))
             tx *= keep
             ty *= keep
             tz *= keep
