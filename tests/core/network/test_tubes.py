@@ -92,7 +92,7 @@ def test_a_2d_only_reader_refuses_a_3d_network_in_one_line(tmp_path):
     for spec in ("tree5-3d", str(path)):
         with pytest.raises(NetworkError, match="a 3-D network .* still to come"):
             load_network(spec)
-    warm = runner.invoke(app, ["warmup", "--network", str(path)])
+    warm = runner.invoke(app, ["flow", "solve", "--network", str(path)])
     assert warm.exit_code == 2 and "3-D network" in warm.output and "2-D only" in warm.output
     assert len(warm.output.strip().splitlines()) == 1
     shown = runner.invoke(app, ["network", "show", str(path), "--json"])
