@@ -266,9 +266,13 @@ class TubeTrial:
     def _sort(self) -> None:
         """Reorder the slots by cell (exited chains last), so that neighbouring slots read
         the same table rows (as the 2-D swarm does, engine.swarm.HostSwarm.sort)."""
-        key = np.empty(len(self._pos), dtype=np.int64)
-        tube_loop.cell_keys(self._pos, self._status, self.tables.cells, key)
-        order = np.argsort(key, kind="stable")
+        c = self.tables.cells
+        f = self._pos - [c.x0, c.y0, c.z0]
+        f *= c.inv_h
+        idx = np.floor(f, out=f).astype(np.int64)
+        key = (idx[:, 2] * c.ny + idx[:, 1]) * c.nx + idx[:, 0]
+        key[self._status != ACTIVE] = c.nx * c.ny * c.nz
+        order = np.argsort(key, kind="stable")  # gathered by np.take: faster than a[order]
         self._pos = np.take(self._pos, order, axis=0)
         self._status = np.take(self._status, order)
         self._exit_time = np.take(self._exit_time, order)

@@ -43,7 +43,7 @@ from swarmcli.core.kernels.tube_walls import (
     reflect_off,
 )
 
-__all__ = ["advance_tubes", "cell_keys", "flow_points", "take_step"]
+__all__ = ["advance_tubes", "flow_points", "take_step"]
 
 
 @njit(**INLINE)
@@ -410,23 +410,6 @@ def flow_points(points, out, cells, rows, speed):
         out[i, 0] = u
         out[i, 1] = v
         out[i, 2] = w
-
-
-@njit(**KERNEL)
-def cell_keys(pos, status, cells, out):
-    """out[i] = the flat index of the cell holding chain i, from its position's cell
-    coordinates floor((p - (x0, y0, z0)) inv_h) (TubeCells' flat order), or the number of
-    cells where chain i is no longer ACTIVE: the key by which engine.tubes sorts the
-    chains' slots (a pass over the chains, not numpy's temporaries)."""
-    last = cells.nx * cells.ny * cells.nz
-    for i in range(pos.shape[0]):
-        if status[i] != ACTIVE:
-            out[i] = last
-            continue
-        ix = np.int64(np.floor((pos[i, 0] - cells.x0) * cells.inv_h))
-        iy = np.int64(np.floor((pos[i, 1] - cells.y0) * cells.inv_h))
-        iz = np.int64(np.floor((pos[i, 2] - cells.z0) * cells.inv_h))
-        out[i] = (iz * cells.ny + iy) * cells.nx + ix
 
 
 tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded
