@@ -30,6 +30,11 @@ from swarmcli.errors import ParameterError
 
 MAX_CELLS = 20_000_000  # a finer grid than this is a mistake (memory: 6 bytes per cell)
 CELLS_PER_RADIUS = 2  # cell size: half the narrowest radius
+# ... or a quarter of it where that grid has at most FINE_CELLS cells: finer cells hug the
+# junctions closer, so that more of the lumen takes the kernels' fast path (tree5-3d: 89%
+# of its chains rather than 84%)
+FINE_CELLS_PER_RADIUS = 4
+FINE_CELLS = 4_000_000
 
 
 def capsules(net: TubeNetwork) -> Capsules:
@@ -100,17 +105,27 @@ def in_network(points: np.ndarray, caps: Capsules, ends: Discs) -> np.ndarray:
 
 def tube_tables(net: TubeNetwork, margin_m: float, cell_m: float | None = None) -> TubeTables:
     """The kernels' tables of a network for steps of at most ``margin_m``: cells of
-    ``cell_m`` (default: half the narrowest radius), each listing every capsule that comes
-    within margin_m of it (conservatively: within margin + half the cell's diagonal of its
-    centre) and the end discs as near."""
+    ``cell_m`` (default: a quarter of the narrowest radius where that grid has at most
+    FINE_CELLS cells, else half of it), each listing every capsule that comes within
+    margin_m of it (conservatively: within margin + half the cell's diagonal of its centre)
+    and the end discs as near."""
     caps = capsules(net)
     ends = discs(net)
     rows = caps.rows
     r = rows[:, SEG_RADIUS]
-    h = float(cell_m if cell_m is not None else r.min() / CELLS_PER_RADIUS)
-    lo = net.bounds_m()[:, 0] - margin_m - h
-    hi = net.bounds_m()[:, 1] + margin_m + h
-    n = np.maximum(1, np.ceil((hi - lo) / h).astype(np.int64))
+
+    def extent(h: float) -> tuple[np.ndarray, np.ndarray]:
+        lo = net.bounds_m()[:, 0] - margin_m - h
+        hi = net.bounds_m()[:, 1] + margin_m + h
+        return lo, np.maximum(1, np.ceil((hi - lo) / h).astype(np.int64))
+
+    if cell_m is not None:
+        h = float(cell_m)
+    else:
+        h = float(r.min() / FINE_CELLS_PER_RADIUS)
+        if int(np.prod(extent(h)[1])) > FINE_CELLS:
+            h = float(r.min() / CELLS_PER_RADIUS)
+    lo, n = extent(h)
     if int(np.prod(n)) > MAX_CELLS:
         raise ParameterError(f"network {net.name!r} needs {int(np.prod(n)):.3g} cells of "
                              f"{h * 1e3:g} mm; allowed: at most {MAX_CELLS:.0e} (a network "
