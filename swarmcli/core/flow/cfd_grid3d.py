@@ -333,8 +333,9 @@ def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, caps: Caps
     tetrahedron takes a long walk (seconds per ten thousand nodes). A node that no capsule's
     tetrahedra hold (beyond an end disc, outside a hull) takes its nearest point's velocity.
     """
-    from scipy.interpolate import LinearNDInterpolator
     from scipy.spatial import cKDTree
+
+    from swarmcli.core.flow.interp import linear_at
 
     tree = cKDTree(xyz)
     _, j = tree.query(ends)
@@ -349,7 +350,7 @@ def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, caps: Caps
         near = distances(known, one)[0][:, 0] <= r + reach
         if mine.size == 0 or near.sum() < 4:
             continue
-        out[mine] = LinearNDInterpolator(known[near], values[near])(nodes[mine])
+        out[mine] = linear_at(known[near], values[near], nodes[mine])
     hole = ~np.isfinite(out).all(axis=1)
     if hole.any():
         _, idx = tree.query(nodes[hole])

@@ -192,9 +192,10 @@ def _extent_hint(xy: np.ndarray, network) -> str:
 def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tuple[np.ndarray,
                                                                                   dict]:
     """Interpolate point velocities linearly onto the grid nodes inside the vessels."""
-    from scipy.interpolate import LinearNDInterpolator
     from scipy.spatial import cKDTree
     from shapely import contains_xy
+
+    from swarmcli.core.flow.interp import linear_at
 
     net, grid = raster.network, raster.grid
     narrow = net.min_width()
@@ -240,8 +241,8 @@ def resample(raster: Raster, xy: np.ndarray, uv: np.ndarray, source: str) -> tup
     # interpolated towards the zeros at the cap's ends.
     walls = wall_points(net, grid.spacing)
     caps, cap_uv = cap_profiles(net, xy, uv, grid.spacing)
-    values = LinearNDInterpolator(np.concatenate([xy, walls, caps]),
-                                  np.concatenate([uv, np.zeros_like(walls), cap_uv]))(pts)
+    values = linear_at(np.concatenate([xy, walls, caps]),
+                       np.concatenate([uv, np.zeros_like(walls), cap_uv]), pts)
     hole = ~np.isfinite(values).all(axis=1)  # outside the points' convex hull: nearest point
     if hole.any():
         _, idx = cKDTree(xy).query(pts[hole])
