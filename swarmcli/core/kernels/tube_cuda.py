@@ -1,7 +1,7 @@
 """CUDA kernel (numba.cuda) of the 3-D minor loop: ``tube_loop``'s physics, one thread a chain.
 
 One source of the physics, as for 2-D (``kernels.cuda``): every scalar helper of
-``tube_walls`` and ``tube_loop`` (capsule_d2 ... fast_step, zone_step, minor_step) is compiled
+``tube_walls`` and ``tube_loop`` (capsule_d2 ... fast_step, zone_move, minor_step) is compiled
 a second time from its Python source as a CUDA device function, with every product rounded
 on its own (``kernels.cuda.rounded_copy``: no fused multiply-adds, as on the CPU) and the
 names of the other helpers bound to their device copies. Only ``advance_tubes``, whose loop

@@ -14,9 +14,11 @@ never reversing. A step that crosses an end disc (the inlet's, an outlet's) leav
 ends inside a capsule or where it began: no chain ever ends a step outside the lumen.
 
 Three paths, the same physics: a chain in its capsule's zone (tube_tables.SEG_ZONE_LO: no
-other capsule or disc within reach) moves by that capsule alone (zone_step); one in a cell
+other capsule or disc within reach) moves by that capsule alone (zone_move); one in a cell
 that one capsule alone meets takes the cells' fast path (fast_step); every other step
 (junctions, bends, ends) blends and tests every capsule its cell lists (minor_step).
+advance_tubes takes a chunk's fast moves, then the wall reflections they leave, then its
+general steps, in three loops (each chain's steps as fast_step takes them, in its order).
 
 ``tube_grid.advance_tubes_grid`` is the same loop with the flow of a CFD table on a regular
 grid in place of the capsules' profiles; it shares minor_step's tests after the flow
