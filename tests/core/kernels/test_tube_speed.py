@@ -15,8 +15,14 @@ from swarmcli.core.kernels import tube_walls
 from swarmcli.core.kernels.tube_tables import SEG_INV_R2, SEG_RADIUS
 from swarmcli.core.network.tubes import TubeNetwork, load_any
 
-NET = load_any("tree5-3d")
-assert isinstance(NET, TubeNetwork)
+
+def _tree() -> TubeNetwork:
+    net = load_any("tree5-3d")
+    assert isinstance(net, TubeNetwork)
+    return net
+
+
+NET = _tree()
 TABLES = tube_tables(NET, 2.5e-5)
 ROWS = TABLES.capsules.rows
 
