@@ -12,6 +12,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -173,3 +174,28 @@ def refuse_thinned(r, period_s: float) -> None:
                 f"{gaps.max() / period_s:.0f} major steps apart (swarm sweep --log-every), "
                 "so the gradients between them are not recorded and it cannot be re-run; "
                 "allowed: a log of every major step (--log-every 1)")
+
+
+def logged_setup(r, parse: Callable[..., Any], what: str) -> tuple[Any, Any]:
+    """A logged session's parameters and network (``parse``: ``vessels.parse_network`` or
+    ``tubes.parse_tubes``; ``what`` names it in errors), the network checked by its hash."""
+    from swarmcli.core.model.params import Params
+    from swarmcli.errors import SwarmError
+
+    values = {k: v for k, v in r.parameters.items() if v is not None}
+    try:
+        params = Params.from_user(values)
+    except SwarmError as e:
+        raise LogFileError(f"log {r.path}: its parameters cannot be used again ({e})") from None
+    try:
+        network = parse(str(r.attrs["network"]), source=str(r.attrs["network_source"]))
+    except SwarmError as e:
+        raise LogFileError(f"log {r.path}: its {what} cannot be rebuilt ({e})") from None
+    recorded = str(r.attrs.get("network_sha256", ""))
+    if recorded and network.content_hash != recorded:
+        raise LogFileError(f"log {r.path}: its network text does not match its recorded "
+                           "network_sha256")
+    if params.particles != r.particles:
+        raise LogFileError(f"log {r.path}: parameters say {params.particles} particles, the "
+                           f"log holds {r.particles}")
+    return params, network

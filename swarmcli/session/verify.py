@@ -30,6 +30,7 @@ from swarmcli.session.frame_check import (
     _compare,
     _gradient_T_per_m,
     _seeds,
+    logged_setup,
     refuse_thinned,
 )
 
@@ -119,26 +120,9 @@ def verify_log(path: str | Path, *, flow_field: str | Path | None = None,
 def _setup(r):
     """Parameters and raster of the logged session, with the network checked by its hash."""
     from swarmcli.core.grid.raster import rasterise
-    from swarmcli.core.model.params import Params
     from swarmcli.core.network.vessels import parse_network
-    from swarmcli.errors import SwarmError
 
-    values = {k: v for k, v in r.parameters.items() if v is not None}
-    try:
-        params = Params.from_user(values)
-    except SwarmError as e:
-        raise LogFileError(f"log {r.path}: its parameters cannot be used again ({e})") from None
-    try:
-        network = parse_network(str(r.attrs["network"]), source=str(r.attrs["network_source"]))
-    except SwarmError as e:
-        raise LogFileError(f"log {r.path}: its network cannot be rebuilt ({e})") from None
-    recorded = str(r.attrs.get("network_sha256", ""))
-    if recorded and network.content_hash != recorded:
-        raise LogFileError(f"log {r.path}: its network text does not match its recorded "
-                           "network_sha256")
-    if params.particles != r.particles:
-        raise LogFileError(f"log {r.path}: parameters say {params.particles} particles, the "
-                           f"log holds {r.particles}")
+    params, network = logged_setup(r, parse_network, "network")
     return params, rasterise(network, params.grid_spacing_m)
 
 

@@ -33,6 +33,7 @@ from swarmcli.session.frame_check import (
     _compare,
     _gradient_T_per_m,
     _seeds,
+    logged_setup,
     refuse_thinned,
 )
 
@@ -89,26 +90,9 @@ def verify_tubes(r, *, flow_field: str | Path | None = None) -> VerifyResult:
 
 def _setup(r):
     """The logged session's parameters and 3-D network, the network checked by its hash."""
-    from swarmcli.core.model.params import Params
     from swarmcli.core.network.tubes import parse_tubes
 
-    values = {k: v for k, v in r.parameters.items() if v is not None}
-    try:
-        params = Params.from_user(values)
-    except SwarmError as e:
-        raise LogFileError(f"log {r.path}: its parameters cannot be used again ({e})") from None
-    try:
-        network = parse_tubes(str(r.attrs["network"]), source=str(r.attrs["network_source"]))
-    except SwarmError as e:
-        raise LogFileError(f"log {r.path}: its 3-D network cannot be rebuilt ({e})") from None
-    recorded = str(r.attrs.get("network_sha256", ""))
-    if recorded and network.content_hash != recorded:
-        raise LogFileError(f"log {r.path}: its network text does not match its recorded "
-                           "network_sha256")
-    if params.particles != r.particles:
-        raise LogFileError(f"log {r.path}: parameters say {params.particles} particles, the "
-                           f"log holds {r.particles}")
-    return params, network
+    return logged_setup(r, parse_tubes, "3-D network")
 
 
 def _table(r, network, flow_field: str | Path | None):
