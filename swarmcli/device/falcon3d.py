@@ -6,8 +6,10 @@ towards the operator positive) -> GZ, the vertical gradient. The offsets from th
 centre are fractions of the half range, the same dead zone applied to the deflection's size
 in the ball, and the gradient at most the limit (a deflection beyond the ball is scaled onto
 it). The haptic loop keeps the 2-D mapping's spring (to the neutral position, in all three
-axes as before); the guide force pulls in the plane only, so ``--haptics guide`` is refused
-in a 3-D network.
+axes as before). ``--haptics guide`` pulls in 3-D: the spring's neutral point moves to the
+grip position that commands half the 3-D autopilot's gradient (``autopilot3d.RouteFollower``,
+which follows the route's centre line and holds the chains' weight), the vertical part on
+the grip's z, so following the pull steers along the route in space.
 
 ``FalconInput3D`` and ``MockFalconInput3D`` are the Falcon inputs (``--input falcon``,
 ``mock``) with that mapping.
@@ -18,10 +20,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from swarmcli.device.falcon.grip import GripMapping
 from swarmcli.device.falcon.input import FalconInput, HapticSettings, MockFalconInput
-from swarmcli.errors import ParameterError
 
 
 @dataclass(frozen=True)
@@ -44,32 +46,66 @@ class GripMapping3D(GripMapping):
         g = self.limit_T_per_m
         return (u * g, v * g, w * g)
 
+    def position_of(self, deflection: Sequence[float], z_m: float | None = None
+                    ) -> tuple[float, float, float]:
+        """The grip position that commands a deflection (u, v, w) (inverse of
+        ``deflection_3d``); (u, v) as in 2-D, at the centre's z unless ``z_m`` is given."""
+        if len(deflection) < 3:
+            return super().position_of(deflection, z_m)
+        d = [float(c) for c in deflection[:3]]
+        size = math.hypot(*d)
+        if size > 1.0:
+            d, size = [c / size for c in d], 1.0
+        r = 0.0 if size == 0 else (self.dead_zone + size * (1.0 - self.dead_zone)) / size
+        c = self.centre_m
+        return (c[0] + d[0] * r * self.half_range_m, c[1] + d[1] * r * self.half_range_m,
+                c[2] + d[2] * r * self.half_range_m)
 
-def _check_haptics(settings: HapticSettings) -> None:
-    if settings.mode == "guide":
-        raise ParameterError("--haptics guide in a 3-D network; allowed: spring or off (the "
-                             "guide pulls in the x-y plane only)")
+
+class _Guide3D:
+    """``observe`` for ``--haptics guide`` in a 3-D network: the 3-D autopilot's command for
+    the running trial, as a deflection in the unit ball, to the haptic loop."""
+
+    settings: HapticSettings
+    loop: Any
+    limit: float
+
+    def observe(self, trial) -> None:
+        if self.settings.mode != "guide" or self.loop is None:
+            return
+        from swarmcli.device.autopilot3d import RouteFollower
+
+        if trial is not getattr(self, "_guided", None):
+            self._pilot = RouteFollower("expert", self.limit)
+            self._guided, self._guided_t = trial, -math.inf
+        advancing = trial.time_s > self._guided_t  # the first look at a new trial counts
+        self._guided_t = trial.time_s
+        if trial.finished or not advancing:  # stopped or paused: only the spring
+            self.loop.set_guide((0.0, 0.0, 0.0))
+            return
+        self._pilot.observe(trial)
+        g = self._pilot.gradient_at(trial.time_s)
+        limit = trial.params.gradient_limit_T_per_m
+        self.loop.set_guide(tuple(c / limit for c in g) if limit > 0 else (0.0, 0.0, 0.0))
 
 
-class FalconInput3D(FalconInput):
+class FalconInput3D(_Guide3D, FalconInput):
     """``--input falcon`` in a 3-D network."""
 
     dims = 3
 
     def __init__(self, limit_T_per_m: float, settings: HapticSettings = HapticSettings(),
                  **options):
-        _check_haptics(settings)
         super().__init__(limit_T_per_m, settings, **options)
         self.mapping = GripMapping3D(self.limit)
 
 
-class MockFalconInput3D(MockFalconInput):
+class MockFalconInput3D(_Guide3D, MockFalconInput):
     """``--input mock`` (the Falcon on the fake backend) in a 3-D network."""
 
     dims = 3
 
     def __init__(self, limit_T_per_m: float, settings: HapticSettings = HapticSettings(),
                  **options):
-        _check_haptics(settings)
         super().__init__(limit_T_per_m, settings, **options)
         self.mapping = GripMapping3D(self.limit)

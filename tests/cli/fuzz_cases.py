@@ -1128,8 +1128,8 @@ def _cases_steer_3d() -> list[Case]:
     """swarm steer in a 3-D network (issue 33 item 4): a third gradient component that is no
     number, or given for a 2-D network; what a 3-D trial cannot take (a rig's options, the
     cuda backend, a flow model or field, a start other than the clump, the 2-D autopilots,
-    floor friction, --real-time live, the keyboard without a terminal, the Falcon's guide
-    force); each refused before the trial starts."""
+    floor friction, --real-time live, the keyboard without a terminal); each refused before
+    the trial starts."""
     out = [Case(_steer_3d("--input", v)) for v in (
         "constant:1,2,3,4", "constant:1,2,nan", "constant:1,2,inf", "constant:1,2,1e308",
         "constant:1,2,", "constant:,,", "constant:1,2,x", "autopilot:greedy",
@@ -1147,8 +1147,6 @@ def _cases_steer_3d() -> list[Case]:
         "cfd-binary.csv", "cfd.csv", "flow.npz", "existing-dir", "fifo.csv", "nosuch.csv")]
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--real-time")))
     out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "keyboard")))
-    out.append(Case(("steer", "--no-log", "--network", "tree5-3d", "--input", "mock",
-                     "--haptics", "guide")))
     return out
 
 

@@ -196,12 +196,14 @@ def guide_force(position_m: Sequence[float], max_force_N: float, mapping: GripMa
                 guide: Sequence[float], strength: float = 0.5) -> tuple[float, float, float]:
     """The spring with its neutral point moved toward the autopilot's choice.
 
-    ``guide`` is the autopilot's gradient as a deflection (u, v) in the unit disc; the spring
-    pulls toward the grip position that commands ``strength`` times it, so following the pull
-    steers the way the autopilot would, more gently. The total stays within ``max_force_N``.
+    ``guide`` is the autopilot's gradient as a deflection (u, v) in the unit disc, or (u, v,
+    w) in the unit ball for a 3-D mapping (``falcon3d.GripMapping3D``, which places w on the
+    grip's z); the spring pulls toward the grip position that commands ``strength`` times it,
+    so following the pull steers the way the autopilot would, more gently. The total stays
+    within ``max_force_N``.
     """
-    g = (strength * float(guide[0]), strength * float(guide[1]))
+    g = tuple(strength * float(c) for c in guide)
     if not all(math.isfinite(v) for v in g):
-        g = (0.0, 0.0)
+        g = (0.0,) * len(g)
     neutral = mapping.position_of(g)
     return spring_force(position_m, max_force_N, neutral, mapping.half_range_m)

@@ -111,7 +111,7 @@ class HapticLoop:
         self._homing = Homing()
         self._debounce = Debouncer(debounce_s)
         self._commands: list[str] = []
-        self._guide = (0.0, 0.0)
+        self._guide: tuple[float, ...] = (0.0, 0.0)
         self._major_seen: float | None = None
         self._last_reply: float | None = None
         self._position = (math.nan,) * 3
@@ -137,16 +137,17 @@ class HapticLoop:
         with self._lock:
             self._major_seen = self.clock()
 
-    def set_guide(self, deflection: tuple[float, float]) -> None:
-        """Where ``guide`` pulls: the autopilot's gradient as a deflection in the unit disc."""
-        u, v = float(deflection[0]), float(deflection[1])
-        size = math.hypot(u, v)
+    def set_guide(self, deflection: tuple[float, ...]) -> None:
+        """Where ``guide`` pulls: the autopilot's gradient as a deflection in the unit disc
+        (u, v), or in the unit ball (u, v, w) in a 3-D network (``falcon3d``)."""
+        d = tuple(float(c) for c in deflection)
+        size = math.hypot(*d)
         if not math.isfinite(size):
-            u = v = 0.0
+            d = (0.0,) * len(d)
         elif size > 1.0:
-            u, v = u / size, v / size
+            d = tuple(c / size for c in d)
         with self._lock:
-            self._guide = (u, v)
+            self._guide = d
 
     def state(self) -> GripState:
         with self._lock:
@@ -250,7 +251,7 @@ class HapticLoop:
             self._kin_ok, self._next = ok and nxt is not None, nxt
         return True
 
-    def _render(self, p: tuple[float, float, float], guide: tuple[float, float]):
+    def _render(self, p: tuple[float, float, float], guide: tuple[float, ...]):
         """The force of the current mode at p, clamped, and its motor commands."""
         if self.mode == "off":
             return ZERO3, (0, 0, 0)
