@@ -270,22 +270,16 @@ def density(table: TrialTable) -> Panel:
     from swarmcli.replay.reader import LogReader
 
     logs = _logs(table, "density")
-    from swarmcli.report.projections import is_3d_log, projections
+    from swarmcli.report.projections import is_3d_log, one_network, projections
 
     if is_3d_log(logs[0]):  # a 3-D session: three projections (report/projections.py)
         title, rows, data, extra = projections(logs, DENSITY_BIN_MM)
         return Panel("projections", title, "", "", rows, data, extra)
-    network, digest, points, weights, frames = None, None, [], [], 0
+    seen: dict = {}
+    points, weights, frames = [], [], 0
     for path in logs:
         with LogReader(path) as r:
-            mine = str(r.attrs.get("network_sha256", ""))
-            if network is None:
-                network = parse_network(str(r.attrs["network"]),
-                                        str(r.attrs.get("network_source", path)))
-                digest = mine
-            elif mine != digest:
-                raise ParameterError(f"{path} is on another network than {logs[0]}; allowed "
-                                     "for a density: logs of one network")
+            network = one_network(r, path, logs[0], parse_network, seen)
             if r.subsampled:
                 gx, gy = r.grid.centres_m()
                 total = np.zeros(r.grid.shape, dtype=np.float64)

@@ -31,6 +31,23 @@ def is_3d_log(path: Path) -> bool:
         return r.dims == 3
 
 
+def one_network(r, path: Path, first: Path, parse, seen: dict):
+    """The network of a density's logs (``seen``: state kept between them): parsed (``parse``:
+    ``vessels.parse_network`` or ``tubes.parse_tubes``) from the first log, every other one
+    checked to be of the same dimensions and network (its recorded SHA-256)."""
+    digest = str(r.attrs.get("network_sha256", ""))
+    if not seen:
+        seen.update(dims=r.dims, digest=digest, network=parse(
+            str(r.attrs["network"]), str(r.attrs.get("network_source", path))))
+    elif r.dims != seen["dims"]:
+        raise ParameterError(f"{path} is a {r.dims}-D session and {first} a {seen['dims']}-D "
+                             "one; allowed for a density: logs of one network")
+    elif digest != seen["digest"]:
+        raise ParameterError(f"{path} is on another network than {first}; allowed for a "
+                             "density: logs of one network")
+    return seen["network"]
+
+
 def projections(logs: list[Path], bin_mm: float) -> tuple[str, list[dict], dict, dict]:
     """The ``projections`` panel of 3-D session logs of one network: its title, table rows,
     drawing data and extra numbers (``panels.Panel``'s fields)."""
@@ -38,20 +55,11 @@ def projections(logs: list[Path], bin_mm: float) -> tuple[str, list[dict], dict,
     from swarmcli.replay import format as fmt_
     from swarmcli.replay.reader import LogReader
 
-    network, digest, points, tracks, frames = None, None, [], [], 0
+    seen: dict = {}
+    points, tracks, frames = [], [], 0
     for path in logs:
         with LogReader(path) as r:
-            if r.dims != 3:
-                raise ParameterError(f"{path} is a 2-D session and {logs[0]} a 3-D one; "
-                                     "allowed for a density: logs of one network")
-            mine = str(r.attrs.get("network_sha256", ""))
-            if network is None:
-                network = parse_tubes(str(r.attrs["network"]),
-                                      str(r.attrs.get("network_source", path)))
-                digest = mine
-            elif mine != digest:
-                raise ParameterError(f"{path} is on another network than {logs[0]}; allowed "
-                                     "for a density: logs of one network")
+            network = one_network(r, path, logs[0], parse_tubes, seen)
             by_trial: dict[int, list[np.ndarray]] = {}
             for _, b in r.blocks(names=("positions", "status", "trial")):
                 xyz = fmt_.decode_positions(b["positions"], r.offset_um)
