@@ -339,23 +339,40 @@ def read_table(path: str | Path, raster: Raster, length_unit: str | None = None,
     from swarmcli.core.flow.imported import parse_table
 
     path = Path(path)
-    if path.is_dir():
-        raise FlowFieldError(f"table {path} is a folder, not a table")
-    refuse_special_file(path, "table", allowed="a CSV point table",
-                        error=FlowFieldError)  # a FIFO would block the read
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise FlowFieldError(f"table {path} does not exist") from None
-    except OSError as e:
-        raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
-    text = _decode(data, path)
+    text = decode_table(table_bytes(path), path)
     xy, uv, info = parse_table(text, str(path), length_unit, velocity_unit, solution, plane,
                                plane_tolerance, warn)
     return imported_flow(raster, xy, uv, str(path), info)
 
 
-def _decode(data: bytes, path: Path) -> str:
+def table_stat(path: Path, name: str = "table", allowed: str = "a CSV point table"
+               ) -> os.stat_result:
+    """A table file's stat, once it is known to be a readable regular file (FlowFieldError,
+    in one line naming ``name`` and the path: a folder, a FIFO, which would block the read,
+    a missing or unreadable file)."""
+    if path.is_dir():
+        raise FlowFieldError(f"{name} {path} is a folder, not a table")
+    refuse_special_file(path, name, allowed=allowed, error=FlowFieldError)
+    try:
+        return path.stat()
+    except FileNotFoundError:
+        raise FlowFieldError(f"{name} {path} does not exist") from None
+    except OSError as e:
+        raise FlowFieldError(f"{name} {path} cannot be read ({e.strerror or e})") from None
+
+
+def table_bytes(path: Path, name: str = "table", allowed: str = "a CSV point table") -> bytes:
+    """A table file's bytes, refused as ``table_stat`` refuses it."""
+    table_stat(path, name, allowed)
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise FlowFieldError(f"{name} {path} does not exist") from None
+    except OSError as e:
+        raise FlowFieldError(f"{name} {path} cannot be read ({e.strerror or e})") from None
+
+
+def decode_table(data: bytes, path: Path) -> str:
     """The text of a table: UTF-16 after its byte-order mark, else UTF-8 (with or without a
     BOM), else the Windows code page cp1252 (COMSOL and Fluent on Windows write it)."""
     if data[:2] in (b"\xff\xfe", b"\xfe\xff"):

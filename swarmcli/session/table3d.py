@@ -16,51 +16,28 @@ from pathlib import Path
 
 from swarmcli.core.flow.cfd_grid3d import TableField3D, grid_field, parse_table_3d
 from swarmcli.core.network.tubes import TubeNetwork
-from swarmcli.errors import FlowFieldError
-from swarmcli.fileio import refuse_special_file
-from swarmcli.session.flowstore import _decode
+from swarmcli.session.flowstore import decode_table, table_bytes, table_stat
+
+TABLE = "a CFD point table (x, y, z, u, v, w)"
 
 
 def table_sha256(path: str | Path, name: str = "table") -> str:
     """The SHA-256 (hex) of a table file, as ``table_field`` records it (FlowFieldError: a
     folder, a FIFO, a missing or unreadable file, in one line naming ``name`` and the path)."""
-    path = Path(path)
-    if path.is_dir():
-        raise FlowFieldError(f"{name} {path} is a folder, not a table")
-    refuse_special_file(path, name, allowed="a CFD point table (x, y, z, u, v, w)",
-                        error=FlowFieldError)
-    try:
-        with path.open("rb") as f:
-            return hashlib.file_digest(f, "sha256").hexdigest()
-    except FileNotFoundError:
-        raise FlowFieldError(f"{name} {path} does not exist") from None
-    except OSError as e:
-        raise FlowFieldError(f"{name} {path} cannot be read ({e.strerror or e})") from None
+    return hashlib.sha256(table_bytes(Path(path), name, TABLE)).hexdigest()
 
 
 def table_field(path: str | Path, network: TubeNetwork, length_unit: str | None = None,
                 velocity_unit: str | None = None, solution: str | None = None) -> TableField3D:
     """The flow field of a 3-D CFD table file in a 3-D network (FlowFieldError: exit 2)."""
     path = Path(path)
-    if path.is_dir():
-        raise FlowFieldError(f"table {path} is a folder, not a table")
-    refuse_special_file(path, "table", allowed="a CFD point table (x, y, z, u, v, w)",
-                        error=FlowFieldError)
-    try:
-        stat = path.stat()
-    except FileNotFoundError:
-        raise FlowFieldError(f"table {path} does not exist") from None
-    except OSError as e:
-        raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
+    stat = table_stat(path, "table", TABLE)
     key = (str(path), stat.st_size, stat.st_mtime_ns, network.text, length_unit,
            velocity_unit, solution)
     if key not in _FIELDS:
-        try:
-            data = path.read_bytes()
-        except OSError as e:
-            raise FlowFieldError(f"table {path} cannot be read ({e.strerror or e})") from None
-        points = parse_table_3d(_decode(data, path), str(path), length_unit, velocity_unit,
-                                solution)
+        data = table_bytes(path, "table", TABLE)
+        points = parse_table_3d(decode_table(data, path), str(path), length_unit,
+                                velocity_unit, solution)
         field = grid_field(network, points, str(path), hashlib.sha256(data).hexdigest())
         _FIELDS.clear()  # one table at a time: a field may hold a hundred megabytes
         _FIELDS[key] = field
