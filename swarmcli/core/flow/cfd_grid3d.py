@@ -170,7 +170,10 @@ def grid_field(network: TubeNetwork, points: Points3D, source: str, sha256: str 
                 "allowed: numbers inside the vessels (NaN only outside the fluid)")
     lattice = _lattice(xyz)
     used = xyz[finite] if lattice is not None else xyz[finite][near]
-    gap = _largest_gap(used, network.bounds_m(), caps, ends, r_min, source, network.name)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(used)  # the points' tree, for the gap and the interpolation's holes
+    gap = _largest_gap(tree, network.bounds_m(), caps, ends, r_min, source, network.name)
     if lattice is not None:
         origin, steps, shape, flat = lattice
         velocity = np.full((int(np.prod(shape)), 3), np.nan)
@@ -183,23 +186,21 @@ def grid_field(network: TubeNetwork, points: Points3D, source: str, sha256: str 
         h = max(h, float(np.prod(span) / MAX_NODES) ** (1 / 3))
         shape = tuple(int(math.ceil(s / h)) + 1 for s in span[::-1])  # (nz, ny, nx)
         origin, steps = box[:, 0] - h, np.full(3, h)
-    inside = lumen_nodes(origin, steps, shape, caps, ends)
     carry = lumen_nodes(origin, steps, shape, caps, ends, 2.0 * float(steps.max()))
     if lattice is not None:
+        inside = lumen_nodes(origin, steps, shape, caps, ends)  # a scattered table needs none
         # NaN beyond an end disc (the tool's geometry stops there): the nearest node's
         # velocity; NaN in the lumen (within NAN_DEPTH_SHARE of a wall): zero, as outside
         known = np.isfinite(velocity).all(axis=-1)
         fill = carry & ~inside & ~known
         if fill.any() and (known & carry).any():
-            from scipy.spatial import cKDTree
-
             src = np.argwhere(known & carry)
             _, j = cKDTree(src).query(np.argwhere(fill))
             velocity[fill] = velocity[tuple(src[j].T)]
     else:
         velocity = np.zeros((*shape, 3))
         nodes = origin + np.argwhere(carry)[:, ::-1] * steps
-        velocity[carry] = _interpolate(used, uvw[finite][near], nodes, caps,
+        velocity[carry] = _interpolate(tree, uvw[finite][near], nodes, caps,
                                        wall_points(caps, h), disc_points(ends, h, 2.0 * h),
                                        2.0 * h)
     velocity[~carry] = 0.0
@@ -322,7 +323,7 @@ def disc_points(ends: Discs, spacing: float, beyond: float) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
-def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, caps: Capsules,
+def _interpolate(tree, uvw: np.ndarray, nodes: np.ndarray, caps: Capsules,
                  walls: np.ndarray, ends: np.ndarray, reach: float) -> np.ndarray:
     """Linear interpolation of scattered points at the nodes, with zero at the walls (no
     slip) and, across and beyond the end discs (``ends``), the nearest point's velocity (the
@@ -332,12 +333,11 @@ def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, caps: Caps
     tetrahedra of a whole tree span the space between its branches, where finding a node's
     tetrahedron takes a long walk (seconds per ten thousand nodes). A node that no capsule's
     tetrahedra hold (beyond an end disc, outside a hull) takes its nearest point's velocity.
+    ``tree``: the points' cKDTree (its ``data`` the points).
     """
-    from scipy.spatial import cKDTree
-
     from swarmcli.core.flow.interp import linear_at
 
-    tree = cKDTree(xyz)
+    xyz = tree.data
     _, j = tree.query(ends)
     known = np.concatenate([xyz, walls, ends])
     values = np.concatenate([uvw, np.zeros_like(walls), uvw[j]])
@@ -358,18 +358,16 @@ def _interpolate(xyz: np.ndarray, uvw: np.ndarray, nodes: np.ndarray, caps: Caps
     return out
 
 
-def _largest_gap(used: np.ndarray, box: np.ndarray, caps: Capsules, ends: Discs,
+def _largest_gap(tree, box: np.ndarray, caps: Capsules, ends: Discs,
                  r_min: float, source: str, name: str) -> float:
     """The largest distance from a point of the lumen (probes r_min / 3 apart over the
     network's box, (3, 2) m) to the nearest table point with a velocity; refused above
-    COVER_SHARE * r_min."""
-    from scipy.spatial import cKDTree
-
+    COVER_SHARE * r_min (``tree``: the points' cKDTree)."""
     h = r_min / 3.0
     shape = tuple(int(math.ceil((box[k, 1] - box[k, 0]) / h)) + 1 for k in (2, 1, 0))
     probe = lumen_nodes(box[:, 0], np.full(3, h), shape, caps, ends)
     pts = box[:, 0] + np.argwhere(probe)[:, ::-1] * h
-    gap, _ = cKDTree(used).query(pts)
+    gap, _ = tree.query(pts)
     worst = int(np.argmax(gap))
     allowed = COVER_SHARE * r_min
     if gap[worst] > allowed:
