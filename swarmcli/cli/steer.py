@@ -144,7 +144,7 @@ def steer(
     request = _log_request(log, no_log, participant, trial, note)
     if request is not None:
         request = _log_scale(request, log_sample, log_threshold, log_full)
-    from swarmcli.session.tubes3d import is_3d
+    from swarmcli.session.settings import is_3d
 
     if is_3d(settings):  # a network of tubes in space (session.tubes3d)
         _steer_3d(settings, headless, real_time, trials, as_json, request, not no_cache,

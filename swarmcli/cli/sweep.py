@@ -223,8 +223,8 @@ def _refuse_3d_backend(plan, name: str) -> None:
     """A minor-loop backend other than cpu for a point in a 3-D network: its one line."""
     from dataclasses import replace
 
+    from swarmcli.session.settings import is_3d
     from swarmcli.session.tubes3d import check_tube_trial
-    from swarmcli.sweep.worker import is_3d
 
     for p in plan.points:
         if is_3d(p.settings):

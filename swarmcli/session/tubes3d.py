@@ -27,7 +27,6 @@ from swarmcli.replay.meta import TUBE_FLOW_MODEL, LogRequest
 from swarmcli.replay.recording import LogRecording, NoLog
 from swarmcli.session.headless import HeadlessResult
 from swarmcli.session.settings import TrialSettings
-from swarmcli.session.settings import is_3d as is_3d  # where sweeps and steer ask it
 
 MT = 1e-3  # T/m -> mT/m is 1 / MT
 

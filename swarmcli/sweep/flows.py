@@ -19,13 +19,12 @@ from typing import Any
 from swarmcli.core.flow.field import pulse_speeds
 from swarmcli.device.autopilot import autopilot_names
 from swarmcli.errors import ParameterError, SwarmError
-from swarmcli.session.settings import TrialSettings
+from swarmcli.session.settings import TrialSettings, is_3d
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
 from swarmcli.sweep.worker import (
     FlowJob,
     field_document,
     flow_key,
-    is_3d,
     prepared,
     raster_of,
 )

@@ -21,9 +21,9 @@ from swarmcli.device.autopilot import (
     split_operator,
 )
 from swarmcli.errors import ConfigError, ParameterError, SwarmError
-from swarmcli.session.settings import TrialSettings, load_config, resolve
+from swarmcli.session.settings import TrialSettings, is_3d, load_config, resolve
 from swarmcli.sweep import grid
-from swarmcli.sweep.worker import PointJob, is_3d
+from swarmcli.sweep.worker import PointJob
 
 if TYPE_CHECKING:
     from swarmcli.session.coils import TrialRig

@@ -253,7 +253,7 @@ def make_sensitivity_plan(options: dict[str, Any], config: str | Path | None = N
 
 def _site_is_3d(site: Site, common: dict[str, Any], controller: str) -> bool:
     """Whether a site's trials run in a 3-D network (a bad site is refused here, with it)."""
-    from swarmcli.sweep.worker import is_3d
+    from swarmcli.session.settings import is_3d
 
     try:
         return is_3d(resolve({**common, **site.settings, "input": f"autopilot:{controller}"}))

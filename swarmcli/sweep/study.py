@@ -22,8 +22,9 @@ from pathlib import Path
 
 from swarmcli.errors import DiskFullError, ParameterError, SwarmError
 from swarmcli.fileio import temporaries
+from swarmcli.session.settings import is_3d
 from swarmcli.session.warm import KernelWarmup, announce
-from swarmcli.sweep import executor, flows, worker
+from swarmcli.sweep import executor, flows
 from swarmcli.sweep.executor import Backend, choose, local_pool
 from swarmcli.sweep.outputs import LOG_DIR, SweepDir, columns, rows_on_disk, summarize
 from swarmcli.sweep.plan import PlannedPoint, SweepPlan
@@ -130,7 +131,7 @@ def _run(plan: SweepPlan, settings: dict, out: str | Path, force: bool, backend:
     started: list[KernelWarmup] = []
 
     def start_kernels() -> None:  # the 2-D kernels; a 3-D plan's are loaded by its check
-        flat = [p.settings for p in plan.points if not worker.is_3d(p.settings)]
+        flat = [p.settings for p in plan.points if not is_3d(p.settings)]
         if flat:
             started.append(KernelWarmup(flat))
 

@@ -25,7 +25,7 @@ from typing import Any
 
 from swarmcli.device.inputs import RawInput
 from swarmcli.replay.recording import LogRecording, NoLog
-from swarmcli.session.settings import TrialSettings
+from swarmcli.session.settings import TrialSettings, is_3d
 
 KEEP_FIELDS = 4  # flow fields a worker keeps in memory (about 14 MB each for tree5)
 
@@ -96,13 +96,6 @@ def run_trial(job: PointJob, raster, flow, params, trial: int, seed: int) -> dic
     else:
         log = _logged_trial(job, sim, settings, source, trial)
     return _row(job, trial, seed, sim, time.perf_counter() - t0, log)
-
-
-def is_3d(settings: TrialSettings) -> bool:
-    """Whether the trials of these settings run in a 3-D network (``session.tubes3d``)."""
-    from swarmcli.session.tubes3d import is_3d as tubes
-
-    return tubes(settings)
 
 
 def run_trial_3d(job: PointJob, trial: int, seed: int) -> dict:
