@@ -138,9 +138,10 @@ class KernelWarmup:
     def __init__(self, settings: TrialSettings | list[TrialSettings], *, guide: bool = False,
                  warm: Callable[..., Any] = _warm_kernels,
                  clock: Callable[[], float] = time.monotonic,
-                 cold: Callable[[], bool] = cache_looks_cold):
+                 cold: Callable[..., bool] = cache_looks_cold):
         """``settings``: of the trials to come (several: what any of them needs); ``cold``:
-        asked first in the thread, whether the kernels are to be compiled (``cold``)."""
+        asked first in the thread, with the options' ``plane`` and ``tubes``, whether the
+        kernels are to be compiled (``cold``)."""
         self._clock = clock
         self._warm = warm
         self._cold = cold
@@ -167,9 +168,8 @@ class KernelWarmup:
 
     def _run(self) -> None:
         try:
-            self.cold = (self._cold(self._options.get("plane", True),
-                                    self._options.get("tubes", False))
-                         if self._cold is cache_looks_cold else self._cold())
+            self.cold = self._cold(plane=self._options.get("plane", True),
+                                   tubes=self._options.get("tubes", False))
             self.report = self._warm(**self._options)
         except BaseException as e:  # re-raised in the thread that waits
             self._error = e

@@ -34,7 +34,7 @@ def _slow(seconds: float, compiled: int):
 
 
 def _job(seconds: float, compiled: int, cold: bool = False) -> warm.KernelWarmup:
-    return warm.KernelWarmup(resolve({}), warm=_slow(seconds, compiled), cold=lambda: cold)
+    return warm.KernelWarmup(resolve({}), warm=_slow(seconds, compiled), cold=lambda **_: cold)
 
 
 def test_what_a_trial_needs_compiled():
@@ -246,7 +246,7 @@ def test_warming_says_whether_a_warm_up_still_runs():
         release.wait(10.0)
         return Report(0)
 
-    job = warm.KernelWarmup(resolve({}), warm=warm_kernels, cold=lambda: False)
+    job = warm.KernelWarmup(resolve({}), warm=warm_kernels, cold=lambda **_: False)
     assert warm.warming()  # the entry point must then not let the interpreter finalise
     release.set()
     job.wait(10.0)
@@ -262,7 +262,7 @@ def test_a_process_ended_during_a_warm_up_exits_with_its_code_at_once(tmp_path):
             "from swarmcli.session.settings import resolve\n"
             "from swarmcli.cli.app import _exit\n"
             "warm.KernelWarmup(resolve({}), warm=lambda **o: time.sleep(60), "
-            "cold=lambda: False)\n"
+            "cold=lambda **_: False)\n"
             "sys.stderr.write('swarm: error: the line\\n')\n"
             "_exit(2)\n")
     t0 = time.monotonic()
