@@ -38,17 +38,17 @@ class TubesScreen:
         self._statics: Any = None
         self._for: tuple[int, int] | None = None
 
-    def header(self, ps) -> list[str]:
+    def header(self, ps, f, g) -> list[str]:
+        """The lines above the planes for frame ``f`` (``g``: its applied gradient)."""
         from swarmcli.device.replay_keys import KEYS_HELP
-        from swarmcli.replay.player import applied_gradient, event_message
+        from swarmcli.replay.player import event_message
 
         r, net = self.reader, self.network
-        f = r.frame(ps.index)
         counts = np.bincount(f.status.astype(np.int64).clip(0), minlength=2 + len(net.outlets))
         goal = 2 + net.outlets.index(r.goal)
         span = next((s for s in r.spans() if s.trial == f.trial), None)
         t0 = span.start_time_s if span is not None else 0.0
-        gx, gy, gz = applied_gradient(f.gradient_mT_per_m, self.limit)
+        gx, gy, gz = g
         # the player's state first: a narrow terminal cuts the end of a line
         return [f"{ps.label}  {net.name} trial {f.trial}  t {f.time_s - t0:6.2f} s  goal "
                 f"{r.goal} {counts[goal]}  inside {counts[0]}  inlet {counts[1]}",
@@ -70,7 +70,7 @@ class TubesScreen:
         f = self.reader.frame(ps.index)
         g = applied_gradient(f.gradient_mT_per_m, self.limit)
         lines = planes.render(self._statics, f.positions_m, f.status, g, self.limit,
-                              self.header(ps), cols)
+                              self.header(ps, f, g), cols)
         self.out.write(HOME + (CLEAR_EOL + "\n").join(lines) + CLEAR_EOL)
         self.out.flush()
 

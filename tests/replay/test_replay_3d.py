@@ -73,8 +73,9 @@ def test_the_view_shows_the_gradient_the_engine_applied(log):
     with LogReader(log) as r:
         screen = TubesScreen(r, out, size=(100, 30))
         ps = PlayerState(5, float(r.times[5]), 2.0, True, False, False)
-        head = screen.header(ps)
         screen.show(ps)
+    lines = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", out.getvalue()).split("\n")
+    head = lines[:2]  # the header, as drawn above the planes
     g = np.array([900.0, 100.0, 300.0]) * 500 / np.linalg.norm([900.0, 100.0, 300.0])
     assert head[1].startswith(f"g ({g[0]:+.0f}, {g[1]:+.0f}, {g[2]:+.0f}) mT/m")
     assert head[0].startswith("replay x2, paused  tree5-3d trial 1")
