@@ -91,19 +91,23 @@ def check_tube_points(plan: SweepPlan, say: Say | None = None) -> list[str]:
     """The outlets of the sweep's 3-D networks, in order; the first 3-D point's trial (checked
     by ``check_names``) takes a major step, so that the 3-D minor loop is compiled (or loaded
     from numba's cache) here, once, before the workers need it."""
+    from swarmcli.core.network.tubes import load_any
+
     outlets: list[str] = []
+    networks: dict[str, Any] = {}
     for p in plan.points:
         s = p.settings
         if not is_3d(s):
             continue
-        trial = _checked(p, lambda s=s: tube_check_trial(s))
-        if not outlets:
+        if not networks:  # the first 3-D point: its trial compiles the minor loop
             if say is not None:
                 flow = ("resistance-network Poiseuille flow in its tubes"
                         if s.flow_field is None else f"the 3-D CFD table {s.flow_field}")
                 say(f"3-D network {s.network}: {flow} (no flow field to solve)")
-            trial.major_step((0.0, 0.0, 0.0))
-        outlets += [name for name in trial.network.outlets if name not in outlets]
+            _checked(p, lambda s=s: tube_check_trial(s)).major_step((0.0, 0.0, 0.0))
+        if s.network not in networks:  # each network once: its points were checked
+            networks[s.network] = _checked(p, lambda s=s: load_any(s.network))
+        outlets += [name for name in networks[s.network].outlets if name not in outlets]
     return outlets
 
 
