@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.core.network.tubes import PLANES
+from swarmcli.core.network.tubes import PLANE_TITLES, PLANES
 from swarmcli.plots import pyplot, save_figure
 
-VIEWS = (("xy", "top (x-y)", ("x (mm)", "y (mm)")), ("xz", "front (x-z)", ("x (mm)", "z (mm)")),
-         ("yz", "side (y-z)", ("y (mm)", "z (mm)")))
+VIEWS = tuple((p, title, tuple(f"{'xyz'[k]} (mm)" for k in PLANES[p]))
+              for p, title in PLANE_TITLES.items())  # (plane, title, axis labels)
 
 
 def _fill(ax, geometry, **style) -> None:

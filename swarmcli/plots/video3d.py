@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarmcli.core.network.tubes import PLANE_TITLES
 from swarmcli.plots import pyplot
 
-VIEWS = (("xy", "top (x-y)"), ("xz", "front (x-z)"), ("yz", "side (y-z)"))
+VIEWS = tuple(PLANE_TITLES.items())  # (plane, title): top, front, side
 ARROW_MM = 3.0  # arrow length at the gradient limit (plots.video's)
 MAX_DRAWN = 20_000
 PAD_MM = 1.0

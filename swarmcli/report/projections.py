@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmcli.core.network.tubes import PLANES
+from swarmcli.core.network.tubes import PLANE_TITLES, PLANES
 from swarmcli.errors import ParameterError
 from swarmcli.report import stats
 
-VIEWS = (("xy", "top (x-y)"), ("xz", "front (x-z)"), ("yz", "side (y-z)"))
+VIEWS = tuple(PLANE_TITLES.items())  # (plane, title): top, front, side
 AXES = "xyz"
 
 

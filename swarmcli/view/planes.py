@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmcli.core.network.tubes import PLANE_TITLES
+from swarmcli.core.network.tubes import PLANES as PLANE_AXES
 from swarmcli.view.canvas import (
     BRAILLE,
     DOT_BITS,
@@ -29,8 +31,8 @@ from swarmcli.view.canvas import (
     _segment_points,
 )
 
-PLANES = {"xy": "top (x-y)", "xz": "front (x-z)", "yz": "side (y-z)"}
-AXES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+PLANES = PLANE_TITLES  # each plane's title
+AXES = PLANE_AXES  # each plane's two axes (x 0, y 1, z 2)
 GAUGE_COLS = 9  # the depth gauge's width, with its one-column gap
 THREE_PLANES_COLS = 120  # from this width the side view joins the top and front ones
 MARGIN = (2, 2)  # free dots around each plane's network

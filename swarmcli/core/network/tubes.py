@@ -45,6 +45,7 @@ VERSION = 2
 RADIUS_RANGE_MM = (0.005, 500.0)
 MAX_POINTS_PER_VESSEL = 100_000
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}  # top, front, side
+PLANE_TITLES = {"xy": "top (x-y)", "xz": "front (x-z)", "yz": "side (y-z)"}
 
 
 @dataclass(frozen=True)
