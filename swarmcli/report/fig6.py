@@ -159,51 +159,36 @@ def formula_time(params: Params, gradient_mT_per_m: float, distance_m: float = D
 def travel_time(params: Params, gradient_mT_per_m: float, space: tuple[Raster, FlowField],
                 distance_m: float = DISTANCE_M) -> float:
     """Simulated time (s) until the swarm's centre of mass has moved distance_m along the
-    gradient (along the channel), interpolated between major steps; nan when it does not get
-    there within the trial's duration."""
-    if isinstance(space, FreeTube):
-        return _travel_time_3d(params, gradient_mT_per_m, space, distance_m)
-    raster, flow = space
-    sim = Simulation(params, raster, flow, start="clump")
+    gradient (along the channel; in the free tube, ``FreeTube``, in the top projection),
+    interpolated between major steps; nan when it does not get there within the trial's
+    duration."""
     _check_step(params, gradient_mT_per_m, distance_m)
-    start = sim.positions.mean(axis=0)
-    gradient = (gradient_mT_per_m * 1e-3, 0.0)
-    steps = max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))
+    g = gradient_mT_per_m * 1e-3
+    if isinstance(space, FreeTube):
+        from swarmcli.core.engine.tubes import TubeTrial
+
+        c = CHANNEL_MM
+        rng = np.random.default_rng(params.seed)
+        start = np.array([c["start"], 0.0, 0.0]) * 1e-3 + rng.uniform(
+            -c["square"] / 2e3, c["square"] / 2e3, (params.particles, 3))
+        sim: Simulation | TubeTrial = TubeTrial(params, space.network, positions=start)
+        gradient: tuple[float, ...] = (g, 0.0, 0.0)
+        where = "tube"
+    else:
+        raster, flow = space
+        sim, gradient, where = Simulation(params, raster, flow, start="clump"), (g, 0.0), \
+            "channel"
+    centre = sim.positions[:, :2].mean(axis=0)  # x and y: in 3-D, as seen from above
     t_prev, d_prev = 0.0, 0.0
-    for _ in range(steps):
-        sim.major_step(gradient)
+    for _ in range(max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))):
+        sim.major_step(gradient)  # type: ignore[arg-type]
         if sim.active != params.particles:
-            raise ParameterError("particles left the free-space channel before the centre of "
+            raise ParameterError(f"particles left the free-space {where} before the centre of "
                                  "mass had moved the distance; shorten the distance")
-        d = float(np.linalg.norm(sim.positions.mean(axis=0) - start))
+        d = float(np.linalg.norm(sim.positions[:, :2].mean(axis=0) - centre))
         if d >= distance_m:
             return t_prev + (distance_m - d_prev) / (d - d_prev) * (sim.time_s - t_prev)
         t_prev, d_prev = sim.time_s, d
-    return math.nan
-
-
-def _travel_time_3d(params: Params, gradient_mT_per_m: float, space: FreeTube,
-                    distance_m: float) -> float:
-    """``travel_time`` in the free tube: the top projection's travel of the centre of mass."""
-    from swarmcli.core.engine.tubes import TubeTrial
-
-    c = CHANNEL_MM
-    _check_step(params, gradient_mT_per_m, distance_m)
-    rng = np.random.default_rng(params.seed)
-    start = np.array([c["start"], 0.0, 0.0]) * 1e-3 + rng.uniform(
-        -c["square"] / 2e3, c["square"] / 2e3, (params.particles, 3))
-    trial = TubeTrial(params, space.network, positions=start)
-    gradient = (gradient_mT_per_m * 1e-3, 0.0, 0.0)
-    t_prev, d_prev = 0.0, 0.0
-    for _ in range(max(1, math.ceil(params.duration_s / params.major_period_s - 1e-9))):
-        trial.major_step(gradient)
-        if trial.active != params.particles:
-            raise ParameterError("particles left the free-space tube before the centre of "
-                                 "mass had moved the distance; shorten the distance")
-        d = float(np.linalg.norm(trial.positions[:, :2].mean(axis=0) - start[:, :2].mean(0)))
-        if d >= distance_m:
-            return t_prev + (distance_m - d_prev) / (d - d_prev) * (trial.time_s - t_prev)
-        t_prev, d_prev = trial.time_s, d
     return math.nan
 
 
