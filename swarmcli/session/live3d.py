@@ -28,6 +28,7 @@ from swarmcli.session.settings import TrialSettings
 from swarmcli.session.tubes3d import (
     MT,
     TubeRecording,
+    _Pace,
     gradient_3d,
     open_tube_log,
     parse_input_3d,
@@ -103,13 +104,12 @@ def _run_trial(trial, number: int, source, log, view, result: LiveResult3D, cloc
     t0 = log.next_trial_start_s
     log.start_trial(number, trial, t0, f"trial {number}: {trial.params.particles} particles, "
                     f"input {log.input_spec}")
-    period = trial.params.major_period_s
-    start, steps, paused, quit_, why = clock(), 0, False, False, "time limit reached"
+    pace = _Pace(trial.params.major_period_s, log, clock, sleep)
+    paused, quit_, why = False, False, "time limit reached"
     # an interactive input (keyboard, Falcon) starts each trial on its command, as in 2-D
     waiting = bool(getattr(source, "interactive", False))
     g = (0.0, 0.0, 0.0)
     while not trial.finished:
-        steps += 1
         source.observe(trial)
         raw, commands = source.poll(trial.time_s)
         g = gradient_3d(raw)
@@ -138,15 +138,8 @@ def _run_trial(trial, number: int, source, log, view, result: LiveResult3D, cloc
                      "PAUSED" if paused else "")
             view.draw(trial, number, g, state, getattr(source, "keys_help", ""))
         result.ticks += 1
-        deadline = start + steps * period
-        late = clock() - deadline
-        if late > 0:
-            result.overruns += 1
-            log.event(t0 + trial.time_s, "overrun", f"major step {steps} ended "
-                      f"{late * 1e3:.1f} ms late")
-            start += late
-        else:
-            sleep(-late)
+        pace(t0 + trial.time_s)  # absolute deadlines; an overrun counted and logged
+    result.overruns += pace.overruns
     if quit_:
         why = "quit by the operator"
     elif trial.active == 0:

@@ -117,3 +117,30 @@ def test_live_3d_in_a_pty(tmp_path, cols, rows):
         assert r.closed_cleanly and r.attrs["mode"] == "live" and r.dims == 3
         gz = np.array([r.frame(i).gradient_mT_per_m[2] for i in range(r.frames)])
     assert (gz == 250).any()  # e held: half the limit upward
+
+
+def test_a_late_live_loop_counts_and_logs_each_overrun(tmp_path, net):
+    """Every step taking longer than the major period (a clock that jumps 80 ms per look):
+    each is an overrun, counted and logged as an event, and never caught up."""
+    from swarmcli.core.model.params import Params
+    from swarmcli.replay.meta import LogRequest
+    from swarmcli.session.live3d import run_live_3d
+    from swarmcli.session.settings import TrialSettings
+    from swarmcli.session.tubes3d import parse_input_3d
+
+    settings = TrialSettings("tree5-3d", None, "clump", "constant:0,0,400", "navier-stokes",
+                             Params(particles=20, duration_s=0.5, seed=2))
+    t = [0.0]
+
+    def clock():
+        t[0] += 0.08
+        return t[0]
+
+    slept: list[float] = []
+    res = run_live_3d(settings, net, None, LogRequest(tmp_path / "late.h5"),
+                      out=io.StringIO(), size=(80, 24), clock=clock, sleep=slept.append,
+                      source=parse_input_3d("constant:0,0,400", 0.5))
+    assert res.ticks == 10 and res.overruns == 10 and slept == []
+    with LogReader(tmp_path / "late.h5") as r:
+        kinds = [e.kind for e in r.events()]
+    assert kinds.count("overrun") == 10
