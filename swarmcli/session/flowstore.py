@@ -381,7 +381,8 @@ def decode_table(data: bytes, path: Path) -> str:
         except UnicodeDecodeError:
             raise FlowFieldError(f"table {path} is not valid UTF-16 text") from None
     if b"\0" in data[:65536]:
-        raise FlowFieldError(f"table {path} is a binary file, not a text table (x, y, u, v)")
+        raise FlowFieldError(f"table {path} is a binary file, not a text table of points and "
+                             "their velocities")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError:
