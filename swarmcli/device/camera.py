@@ -210,11 +210,16 @@ def _video_frames(path: Path, width: int, height: int, every: int,
     exe = _ffmpeg()
     vf = [] if every == 1 else ["-vf", f"select=not(mod(n\\,{every}))",
                                 "-fps_mode", "passthrough"]
+    # key frames alone, each once: without passthrough, ffmpeg's constant-rate output
+    # repeats each key frame until the next (a frame for every frame of the video)
     keys = ["-skip_frame", "nokey"] if keys_only else []
+    if keys_only and every == 1:
+        vf = ["-fps_mode", "passthrough"]
     cmd = [exe, "-hide_banner", "-loglevel", "error", *keys, "-i", str(path), *vf,
            "-f", "rawvideo", "-pix_fmt", "gray", "-"]
     size = width * height
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+    _widen_pipe(proc.stdout, size)
     # a thread reads ahead, so that ffmpeg decodes the next frames while this one is measured
     # (with the pipe's 64 kB alone, ffmpeg would wait for every read)
     ahead: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
@@ -223,8 +228,11 @@ def _video_frames(path: Path, width: int, height: int, every: int,
         try:
             assert proc.stdout is not None
             while True:
-                buf = proc.stdout.read(size)
-                if len(buf) < size:
+                buf = bytearray(size)
+                view, got = memoryview(buf), 0
+                while got < size and (k := proc.stdout.readinto(view[got:])):
+                    got += k
+                if got < size:
                     break
                 ahead.put(buf)
         except (OSError, ValueError):  # the pipe closed under it: the reader stopped
@@ -253,6 +261,23 @@ def _video_frames(path: Path, width: int, height: int, every: int,
             proc.stderr.close()
     if proc.returncode not in (0, -9) and err.strip():
         raise TrackError(f"{path}: ffmpeg could not decode it: {err.strip().splitlines()[-1]}")
+
+
+def _widen_pipe(pipe, frame_bytes: int) -> None:
+    """Let ffmpeg write a few whole frames ahead into the pipe (Linux: F_SETPIPE_SZ, up to
+    the system's pipe-max-size), so that the reader takes a frame in a few reads, each
+    of which waits for the interpreter's lock, not in one read per 64 kB."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: the pipe as it is
+        return
+    want = 4 * frame_bytes
+    for size in (want, 1 << 20):
+        try:
+            fcntl.fcntl(pipe.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), min(want, size))
+            return
+        except OSError:  # above pipe-max-size, or not a pipe of Linux
+            continue
 
 
 def read_still(path: Path) -> np.ndarray:

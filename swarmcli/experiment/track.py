@@ -219,6 +219,32 @@ def _noise(values: np.ndarray) -> float:
     return sd
 
 
+def _level_noise(hist: np.ndarray, offset: int) -> tuple[int, float]:
+    """The median of the values whose histogram ``hist`` is (bin k: the value k - offset;
+    integers, steps of 1/Q level), and their noise about it: ``_noise`` of the values less
+    the median, worked on the histogram (the same clipping), in the values' steps."""
+    used = np.flatnonzero(hist)
+    lo, hi = int(used[0]), int(used[-1]) + 1
+    counts = hist[lo:hi]
+    half = int(counts.sum()) // 2  # np.partition's middle: the first value past half of them
+    level = lo + int(np.searchsorted(np.cumsum(counts), half, side="right")) - offset
+    v = np.arange(lo - offset - level, hi - offset - level, dtype=np.float64)
+    w = counts.astype(np.float64)
+    sd = _weighted_sd(v, w)
+    for _ in range(3):
+        kept = np.abs(v) < 3 * sd
+        if w[kept].sum() < 16:
+            break
+        sd = _weighted_sd(v[kept], w[kept])
+    return level, sd
+
+
+def _weighted_sd(v: np.ndarray, w: np.ndarray) -> float:
+    total = float(w.sum())
+    mean = float(np.sum(w * v)) / total
+    return math.sqrt(float(np.sum(w * (v - mean) ** 2)) / total)
+
+
 def _otsu(c: np.ndarray, q: int = 2) -> float:
     """Otsu's threshold of the contrast (grey levels), on its histogram in steps of 1/q grey
     level (a median background is whole or half levels; scikit-image's threshold_otsu)."""
@@ -271,6 +297,9 @@ class FrameState:
     fq: np.ndarray  # int16 work array: the frame in steps of 1/Q
     hist: np.ndarray | None = None  # the fused passes' histogram (None: the stored contrast)
     kept: np.ndarray | None = None  # ... and the pixels above the threshold
+    probe: np.ndarray | None = None  # ... and the level and noise probe's histogram
+    rows: np.ndarray | None = None  # ... and the kept pixels' rows and columns (int32)
+    cols: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -335,15 +364,33 @@ def prepare(frames: Frames, scale: PixelScale, options: TrackOptions, *,
                       otsu_step, vessels, np.empty((h, w), np.int16),
                       np.empty((h, w), np.int16),
                       np.zeros(2 * HIST_OFFSET + 1, np.int64) if fused else None,
-                      np.empty(h * w, np.intp) if fused else None)
-    if fused:  # the kernels loaded (compiled, the first time) now, not at the first frame
-        from swarmcli.experiment import track_kernels
+                      np.empty(h * w, np.intp) if fused else None,
+                      np.zeros(2 * HIST_OFFSET + 1, np.int64) if fused else None,
+                      np.empty(h * w, np.int32) if fused else None,
+                      np.empty(h * w, np.int32) if fused else None)
+    _load_kernels(state, frames, fused)
+    return state
 
+
+def _load_kernels(state: FrameState, frames: Frames, fused: bool) -> None:
+    """track_kernels loaded (compiled, the first time) now, not at the first frame: each on
+    one pixel, with the types the frames give them."""
+    from swarmcli.experiment import track_kernels
+
+    x0, y0, x1, y1 = state.region
+    h, w = y1 - y0, x1 - x0
+    one, at, wts = np.zeros(1, np.intp), np.zeros(1, np.int32), np.ones(1)
+    box, r0, q0 = track_kernels.box_of(at, at, 1)
+    track_kernels.keep_blobs(one, at, at, 1, r0, q0, np.ones(box.shape, np.int32), 1, 1)
+    track_kernels.moments(at, at, wts, 1, 0.0, 0.0)
+    if fused:
+        o, bgq = state.options, state.bgq
         f = np.zeros((frames.height, frames.width), np.uint8)[y0:y1, x0:x1]
         track_kernels.contrast_histogram(f, bgq, QSHIFT, o.dark, max(h, w), HIST_OFFSET,
                                          np.zeros_like(state.hist))  # one pixel
-        track_kernels.above(f, bgq, QSHIFT, o.dark, 1 << 40, state.kept)  # no pixel
-    return state
+        track_kernels.above(f, bgq, QSHIFT, o.dark, 1 << 40, state.kept, state.rows,
+                            state.cols)  # no pixel
+        track_kernels.weigh(f, bgq, QSHIFT, o.dark, 0, float(Q), at, at, 1, wts)
 
 
 _STRUCTURE = np.ones((3, 3), bool)  # 8-connectivity
@@ -356,40 +403,39 @@ def track_frame(state: FrameState, frame: np.ndarray, mask: bool | None = None
     where the options save masks)."""
     from scipy import ndimage
 
+    from swarmcli.experiment import track_kernels
+
     o = state.options
     save_masks = o.save_masks if mask is None else mask
     x0, y0, x1, y1 = state.region
     h, w = y1 - y0, x1 - x0
     f = frame[y0:y1, x0:x1]
     if state.hist is not None and f.dtype == np.uint8:  # the fused passes (track_kernels)
-        level, noise, t, detected, idx = _fused(state, f)
+        level, noise, t, detected, idx, rows, cols = _fused(state, f)
     else:
         level, noise, t, detected, idx = _stored(state, f)
+        rows, cols = (a.astype(np.int32) for a in np.divmod(idx, w))
     n_blobs = 0
-    if idx.size:
-        # label within the box of the kept pixels only (the swarm is a small part)
-        r, q = np.divmod(idx, w)
-        r0, r1, q0, q1 = int(r.min()), int(r.max()) + 1, int(q.min()), int(q.max()) + 1
-        box = np.zeros((r1 - r0, q1 - q0), bool)
-        box[r - r0, q - q0] = True
-        labels, _ = ndimage.label(box, _STRUCTURE)
-        lab = labels[r - r0, q - q0]
-        sizes = np.bincount(lab)
-        big = sizes >= o.min_area_px
-        big[0] = False
-        n_blobs = int(big.sum())
-        sel = big[lab]
-        idx, r, q = idx[sel], r[sel], q[sel]
-    whole = bool(detected and idx.size / state.region_px > WHOLE_FRAME_SHARE)
     wts = None
-    if n_blobs:  # each kept pixel's contrast (over the frame's level)
-        if state.hist is not None and f.dtype == np.uint8:
-            fr = f[r, q].astype(np.int16) << QSHIFT
-            cr = (state.bgq[r, q] - fr) if o.dark else (fr - state.bgq[r, q])
-            wts = (cr - np.int16(level)) / float(Q)
-        else:
-            wts = state.c.ravel()[idx] / float(Q)
-    total = float(wts.sum()) if wts is not None else 0.0
+    total = 0.0
+    if idx.size:
+        # label within the box of the kept pixels only (the swarm is a small part); the
+        # passes over the kept pixels (box, blob sizes, weights, moments) are track_kernels'
+        box, r0, q0 = track_kernels.box_of(rows, cols, idx.size)
+        labels, count = ndimage.label(box, _STRUCTURE)
+        m, n_blobs = track_kernels.keep_blobs(idx, rows, cols, idx.size, r0, q0, labels,
+                                              count, o.min_area_px)
+        idx = idx[:m]
+        if n_blobs:  # each kept pixel's contrast (over the frame's level)
+            if state.hist is not None and f.dtype == np.uint8:
+                wts = np.empty(m)
+                track_kernels.weigh(f, state.bgq, QSHIFT, o.dark, level, float(Q), rows,
+                                    cols, m, wts)
+            else:
+                wts = state.c.ravel()[idx] / float(Q)
+            total, cx, cy, cxx, cyy, cxy = track_kernels.moments(rows, cols, wts, m,
+                                                                 float(x0), float(y0))
+    whole = bool(detected and idx.size / state.region_px > WHOLE_FRAME_SHARE)
     vs = os_ = None
     if state.vessels is not None:
         vs, os_ = state.vessels.shares(idx, wts if wts is not None else np.zeros(0))
@@ -403,15 +449,6 @@ def track_frame(state: FrameState, frame: np.ndarray, mask: bool | None = None
         cmm = state.scale.to_mm(np.array([math.nan]), np.array([math.nan]))
         return FrameMeasure(False, nan2, (float(cmm[0][0]), float(cmm[1][0])), 0.0, nan2,
                             math.nan, 0, th, noise / 255.0, whole, vs, os_, image)
-    xs, ys = q + (0.5 + x0), r + (0.5 + y0)
-    # numpy's own sums, not BLAS's dot (wts @ xs): OpenBLAS shares a long dot among its
-    # threads, whose wake-up cost 10-30 ms a dot on the loaded 2-core machine (5 a frame), and
-    # whose split of the sum depended on the thread count; these are pairwise sums, the same
-    # on every machine (within 1e-15 of the dot's)
-    cx, cy = float(np.sum(wts * xs)) / total, float(np.sum(wts * ys)) / total
-    dx, dy = xs - cx, ys - cy
-    cxx, cyy = float(np.sum(wts * (dx * dx))) / total, float(np.sum(wts * (dy * dy))) / total
-    cxy = float(np.sum(wts * (dx * dy))) / total
     scale = state.scale
     xmm, ymm = scale.to_mm(np.array([cx]), np.array([cy]))
     jac = _jacobian(scale, cx, cy)
@@ -451,9 +488,10 @@ def _stored(state: FrameState, f: np.ndarray) -> tuple[int, float, float, bool, 
         np.rint(np.clip(c * state.flat, -32767, 32767), out=c, casting="unsafe")
     stride = state.stride
     probe = (c[::stride, ::stride] if inside is None else c[inside]).ravel()
-    level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
-    c -= np.int16(level)  # (with stride 1 and no mask, in the probe too: a view of c)
-    noise = _noise(probe.astype(np.float32) - level) / Q
+    low = int(probe.min())
+    level, spread = _level_noise(np.bincount(probe.astype(np.int32) - low), -low)
+    noise = spread / Q
+    c -= np.int16(level)
     step = state.otsu_step
     t = o.threshold if o.threshold is not None else _otsu_q(
         (c[::step, ::step] if inside is None else c[inside][::step ** 2]), Q)
@@ -469,7 +507,8 @@ def _stored(state: FrameState, f: np.ndarray) -> tuple[int, float, float, bool, 
 HIST_OFFSET = 255 * Q  # the fused histogram's bin of contrast 0 (an 8-bit frame and background)
 
 
-def _fused(state: FrameState, f: np.ndarray) -> tuple[int, float, float, bool, np.ndarray]:
+def _fused(state: FrameState, f: np.ndarray
+           ) -> tuple[int, float, float, bool, np.ndarray, np.ndarray, np.ndarray]:
     """``_stored`` of an 8-bit frame over a whole region with an 8-bit background and no flat
     field, without storing the contrast: the level and noise from the probe's pixels alone,
     Otsu's histogram and the pixels above the threshold in one pass each
@@ -477,32 +516,31 @@ def _fused(state: FrameState, f: np.ndarray) -> tuple[int, float, float, bool, n
     from swarmcli.experiment import track_kernels
 
     o = state.options
-    stride = state.stride
-    pf = f[::stride, ::stride].astype(np.int16) << QSHIFT
-    bp = state.bgq[::stride, ::stride]
-    probe = (bp - pf if o.dark else pf - bp).ravel()
-    level = int(np.partition(probe, probe.size // 2)[probe.size // 2])
-    if stride == 1:  # _stored's probe is then a view of the contrast, its level taken off
-        probe -= np.int16(level)  # before the noise's (the noise as track measures it)
-    noise = _noise(probe.astype(np.float32) - level) / Q
+    probe, hist = state.probe, state.hist
+    assert probe is not None and hist is not None
+    probe[:] = 0
+    track_kernels.contrast_histogram(f, state.bgq, QSHIFT, o.dark, state.stride, HIST_OFFSET,
+                                     probe)
+    level, spread = _level_noise(probe, HIST_OFFSET)
+    noise = spread / Q
     t = o.threshold
     if t is None:
-        hist = state.hist
-        assert hist is not None
-        hist[:] = 0
-        track_kernels.contrast_histogram(f, state.bgq, QSHIFT, o.dark, state.otsu_step,
-                                         HIST_OFFSET, hist)
+        if state.otsu_step == state.stride:  # Otsu's pixels are the probe's
+            hist = probe
+        else:
+            hist[:] = 0
+            track_kernels.contrast_histogram(f, state.bgq, QSHIFT, o.dark, state.otsu_step,
+                                             HIST_OFFSET, hist)
         used = np.flatnonzero(hist)
         t = (math.inf if used.size < 2 else
              _otsu_hist(hist[used[0]:used[-1] + 1], int(used[0]) - HIST_OFFSET - level, Q))
-    detected = _detects(o, t, noise)
-    if not detected:
-        return level, noise, t, False, np.zeros(0, np.intp)
+    kept, rows, cols = state.kept, state.rows, state.cols
+    assert kept is not None and rows is not None and cols is not None
+    if not _detects(o, t, noise):
+        return level, noise, t, False, kept[:0], rows[:0], cols[:0]
     limit = min(math.floor(t * Q), 32767) + level
-    kept = state.kept
-    assert kept is not None
-    n = track_kernels.above(f, state.bgq, QSHIFT, o.dark, limit, kept)
-    return level, noise, t, True, kept[:n]
+    n = track_kernels.above(f, state.bgq, QSHIFT, o.dark, limit, kept, rows, cols)
+    return level, noise, t, True, kept[:n], rows[:n], cols[:n]
 
 
 def track(frames: Frames, scale: PixelScale, options: TrackOptions,

@@ -235,7 +235,14 @@ def test_a_video_with_many_key_frames_takes_its_background_from_them(filmed, tmp
     scene = filmed["scene"]
     path = write_mp4(filmed["frames"], scene.fps, tmp_path / "keys.mp4", gop=4)
     frames = open_frames(path)
-    assert len(list(frames.key_frames())) >= tracking.MIN_KEY_FRAMES
+    keys, every = list(frames.key_frames()), list(frames.frames())
+    assert len(keys) >= tracking.MIN_KEY_FRAMES
+    # each key frame once (ffmpeg's constant-rate output would repeat each until the next),
+    # as the full decode gives it, in order, at most 4 frames apart (where the encoder put
+    # them)
+    assert len(keys) < len(every) / 2
+    at = [next(j for j, f in enumerate(every) if np.array_equal(f, key)) for key in keys]
+    assert at == sorted(set(at)) and at[0] == 0 and max(np.diff(at)) <= 4, at
     tr = track(frames, scales.plain(MM_PER_PX, frames.height), TrackOptions(start_s="auto"))
     err = np.hypot(*(tr.centroid_mm - _truth_mm(scene, filmed["truth"])).T)
     assert err.max() < 0.05

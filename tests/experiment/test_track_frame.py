@@ -117,3 +117,22 @@ def test_the_fused_passes_give_the_stored_contrasts_numbers_exactly(filmed, opti
     assert seen >= 8 or options.dark is False
     flat = prepare(open_frames(folder, fps=scene.fps), scale, replace(options, flat_field=True))
     assert flat.hist is None  # a flat field: the stored contrast
+
+
+def test_prepare_loads_every_kernel_a_frame_takes(filmed, tmp_path):
+    """A video's frames and a folder's take the kernels that prepare loaded, with the same
+    types: the first frame compiles nothing (a signature added by a frame would be a compile
+    the first run waits for at its first frame)."""
+    from swarmcli.experiment import track_kernels
+    from tests.experiment.render import write_mp4
+
+    scene, images, folder = filmed
+    kernels = [getattr(track_kernels, name) for name in
+               ("contrast_histogram", "above", "box_of", "keep_blobs", "weigh", "moments")]
+    video = write_mp4(images, scene.fps, tmp_path / "clip.mp4")
+    for frames in (open_frames(video), open_frames(folder, fps=scene.fps)):
+        state = prepare(frames, scales.plain(MM_PER_PX, scene.height), TrackOptions())
+        loaded = [len(k.signatures) for k in kernels]
+        measured = [track_frame(state, f) for f in frames.frames()]
+        assert sum(m.detected for m in measured) >= 8
+        assert [len(k.signatures) for k in kernels] == loaded, frames.kind
