@@ -15,6 +15,8 @@ import numpy as np
 
 from swarmcli.core.kernels.region import FIRST_OUTLET, INLET
 from swarmcli.core.kernels.tube_tables import (
+    SEG_CELLS_HI,
+    SEG_CELLS_LO,
     SEG_COLUMNS,
     SEG_LENGTH,
     SEG_RADIUS,
@@ -35,6 +37,7 @@ CELLS_PER_RADIUS = 2  # cell size: half the narrowest radius
 # of its chains rather than 84%)
 FINE_CELLS_PER_RADIUS = 4
 FINE_CELLS = 4_000_000
+STRETCH_SLACK = 1e-6  # cells: what rounding may move a point by, and more, in a cell's stretch
 
 
 def capsules(net: TubeNetwork) -> Capsules:
@@ -46,7 +49,7 @@ def capsules(net: TubeNetwork) -> Capsules:
             if length <= 0.0:
                 continue  # a repeated centre-line point
             rows.append([*a, *((b - a) / length), length, t.radius_m, 1.0, 0.0,  # no zone
-                         1.0 / (t.radius_m * t.radius_m)])
+                         1.0 / (t.radius_m * t.radius_m), 1.0, 0.0])  # nor a cells' stretch
             vessel.append(t.index)
     return Capsules(np.array(rows, dtype=np.float64).reshape(-1, SEG_COLUMNS),
                     np.array(vessel, dtype=np.int32))
@@ -135,6 +138,8 @@ def tube_tables(net: TubeNetwork, margin_m: float, cell_m: float | None = None) 
     cell_of: list[np.ndarray] = []
     seg_of: list[np.ndarray] = []
     touch_of: list[np.ndarray] = []  # the cells each capsule meets (no margin)
+    hold_of: list[tuple[np.ndarray, np.ndarray]] = []  # the cells a point of it can fall
+    #                                                   in, and their centres along its axis
     for s, row in enumerate(rows):
         a = row[0:3]
         b = a + row[3:6] * row[SEG_LENGTH]
@@ -151,6 +156,8 @@ def tube_tables(net: TubeNetwork, margin_m: float, cell_m: float | None = None) 
         seg_of.append(np.full(len(near), s, dtype=np.int32))
         touching = (d[close, 0] <= row[SEG_RADIUS] + h * math.sqrt(3.0) / 2.0)
         touch_of.append(cell_of[-1][touching])
+        holds = d[close, 0] <= row[SEG_RADIUS] + h * math.sqrt(3.0) / 2.0 + STRETCH_SLACK * h
+        hold_of.append((cell_of[-1][holds], (centres[close][holds] - a) @ row[3:6]))
     cells = np.concatenate(cell_of) if cell_of else np.zeros(0, dtype=np.int64)
     segs = np.concatenate(seg_of) if seg_of else np.zeros(0, dtype=np.int32)
     order = np.lexsort((segs, cells))
@@ -173,7 +180,30 @@ def tube_tables(net: TubeNetwork, margin_m: float, cell_m: float | None = None) 
     grid = TubeCells(float(lo[0]), float(lo[1]), float(lo[2]), 1.0 / h, nx, ny, nz,
                      float(margin_m), ptr.astype(np.int32), segs.astype(np.int32), cap, fast,
                      lone)
-    return TubeTables(Capsules(_zones(caps, ends, margin_m), caps.vessel), grid, ends)
+    rows = _zones(caps, ends, margin_m)
+    _cells_stretches(rows, hold_of, fast, lone, h)
+    return TubeTables(Capsules(rows, caps.vessel), grid, ends)
+
+
+def _cells_stretches(rows: np.ndarray, hold_of: list[tuple[np.ndarray, np.ndarray]],
+                     fast: np.ndarray, lone: np.ndarray, h: float) -> None:
+    """Each capsule's cells' stretch (SEG_CELLS_LO, SEG_CELLS_HI, in rows): the longest
+    stretch of its axis that no cell off its fast path comes within reach of: a point of
+    the capsule lies within half a cell's diagonal of its cell's centre, so that a cell
+    whose centre lies at t along the axis holds points at t +- that at most (hold_of:
+    every cell a point of the capsule can fall in, rounding's slack included, and the
+    positions of their centres along its axis)."""
+    reach = h * (math.sqrt(3.0) / 2.0 + STRETCH_SLACK)
+    for s, (cells, along) in enumerate(hold_of):
+        centre = np.sort(along[(fast[cells] != s) | (lone[cells] == 0)])
+        # the free stretches of [0, length]: from the end of one such cell's reach (they
+        # all reach as far, so in the order of their centres) to the start of the next's
+        length = rows[s, SEG_LENGTH]
+        starts = np.clip(np.concatenate([[0.0], centre + reach]), 0.0, length)
+        stops = np.clip(np.concatenate([centre - reach, [length]]), 0.0, length)
+        k = int(np.argmax(stops - starts))
+        if stops[k] > starts[k]:
+            rows[s, SEG_CELLS_LO], rows[s, SEG_CELLS_HI] = starts[k], stops[k]
 
 
 def _zones(caps: Capsules, ends: Discs, margin_m: float) -> np.ndarray:

@@ -17,8 +17,11 @@ Three paths, the same physics: a chain in its capsule's zone (tube_tables.SEG_ZO
 other capsule or disc within reach) moves by that capsule alone (zone_move); one in a cell
 that one capsule alone meets takes the cells' fast path (fast_step); every other step
 (junctions, bends, ends) blends and tests every capsule its cell lists (minor_step).
-advance_tubes takes a chunk's fast moves, then the wall reflections they leave, then its
-general steps, in three loops (each chain's steps as fast_step takes them, in its order).
+advance_tubes keeps a chunk's chains in lanes (``tube_lanes``): each step, the fast steps
+of every lane whose home capsule's zone or cells' stretch holds it are taken at once, in
+vector instructions (zone_lanes), and the rest one by one: their wall reflections, the
+cells' fast path (fast_move) and the general steps. Each chain's steps are fast_step's and
+minor_step's, in its order, bit for bit.
 
 ``tube_grid.advance_tubes_grid`` is the same loop with the flow of a CFD table on a regular
 grid in place of the capsules' profiles; it shares minor_step's tests after the flow
@@ -34,9 +37,30 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmcli.core.kernels.minor_loop import BLOCK, CHUNK, _coprime_stride
+from swarmcli.core.kernels.minor_loop import _coprime_stride
 from swarmcli.core.kernels.region import ACTIVE, INLINE, KERNEL
 from swarmcli.core.kernels.stamp import tie_caches
+from swarmcli.core.kernels.tube_lanes import (
+    GENERAL,
+    L_DX,
+    L_DY,
+    L_DZ,
+    L_Q2,
+    L_TQ,
+    L_VX,
+    L_VY,
+    L_VZ,
+    L_X,
+    L_Y,
+    L_Z,
+    LANE_FIELDS,
+    LANE_OFF,
+    LANES,
+    MOVED,
+    WALL,
+    load_lane,
+    zone_lanes,
+)
 from swarmcli.core.kernels.tube_walls import (
     candidate,
     capsule_d2,
@@ -46,6 +70,9 @@ from swarmcli.core.kernels.tube_walls import (
 )
 
 __all__ = ["advance_tubes", "flow_points", "take_step"]
+
+LANE_BLOCK = 16  # chunks of neighbouring chains one thread advances together (1024 chains)
+NO_ZONE = -3  # a home that fast_move's zone test skips, and the cells' path never writes
 
 
 @njit(**INLINE)
@@ -157,11 +184,6 @@ def take_step(i, k, pos, status, exit_time, x, y, z, c, every, lo, hi, dx, dy, d
     pos[i, 0] = qx
     pos[i, 1] = qy
     pos[i, 2] = qz
-
-
-MOVED = 0  # fast_move: the step is taken (xyz holds its end)
-WALL = 1  # the step leaves its capsule through the wall: reflect_off gives its end
-GENERAL = 2  # nothing moved: minor_step takes the step
 
 
 @njit(**INLINE)
@@ -313,17 +335,22 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
     (trials, 3)) plus kicks[k, i] (m/s, (n_steps, N, 3); shape (0, 0, 3): none). cells,
     discs: tube_tables.TubeCells and Discs; rows: Capsules.rows; speed: (S,) m/s, each
     capsule's mean speed along its axis (the pulse's factor already in it). Chunks of
-    neighbouring chains advance in lockstep and the parts share the blocks as in 2-D.
+    tube_lanes.LANES neighbouring chains advance in lockstep, in lanes (tube_lanes): each
+    step, the fast step of every lane in its home's zone or cells' stretch at once
+    (zone_lanes), then the lanes it leaves, one by one: the wall reflections of those
+    steps, the cells' fast path (fast_move, which also reflects where its capsule is
+    alone) and the general steps (minor_step). Each chain's steps are fast_step's and
+    minor_step's, in its order. The parts share the blocks as in 2-D.
     """
     n = pos.shape[0]
     xyz = pos.reshape(3 * n)
     noisy = kicks.shape[0] > 0
     trials = n // per_trial if per_trial > 0 else 0
-    per_chunks = (per_trial + CHUNK - 1) // CHUNK
+    per_chunks = (per_trial + LANES - 1) // LANES
     chunks = trials * per_chunks
-    blocks = (chunks + BLOCK - 1) // BLOCK
+    blocks = (chunks + LANE_BLOCK - 1) // LANE_BLOCK
     stride = _coprime_stride(blocks)
-    total = blocks * BLOCK
+    total = blocks * LANE_BLOCK
     x0 = cells.x0
     y0 = cells.y0
     z0 = cells.z0
@@ -334,63 +361,85 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
     fast_sq = cells.margin * cells.margin
     fast = cells.fast
     lone = cells.lone
-    wall_chain = np.empty(CHUNK, np.uint64)  # a chunk's steps that end at a wall, and
-    wall_seg = np.empty(CHUNK, np.uint64)  # their capsules,
-    wall_f = np.empty((CHUNK, 5), np.float64)  # dx, dy, dz, q2, tq
-    rest_chain = np.empty(CHUNK, np.uint64)  # those for minor_step, and their velocities
-    rest_v = np.empty((CHUNK, 3), np.float64)
+    lane = np.empty((LANE_FIELDS, LANES), np.float64)
+    alive = np.empty(LANES, np.int8)
+    code = np.empty(LANES, np.int8)
+    # fast_move's home, for a lane it gives the cells' path: NO_ZONE skips the zone (the
+    # lane's zone step has been tried), and is left there where the cells do not say
+    found = np.empty(1, np.int32)
+    zero = np.uint64(0)
     for b in range(part * total // parts, (part + 1) * total // parts):
-        chunk = ((b // BLOCK) * stride) % blocks * BLOCK + b % BLOCK
+        chunk = ((b // LANE_BLOCK) * stride) % blocks * LANE_BLOCK + b % LANE_BLOCK
         if chunk >= chunks:
             continue
         trial = chunk // per_chunks
-        first = trial * per_trial + (chunk - trial * per_chunks) * CHUNK
+        first = trial * per_trial + (chunk - trial * per_chunks) * LANES
         lo = np.uint64(first)
-        hi = np.uint64(min((trial + 1) * per_trial, first + CHUNK))
+        cnt = min((trial + 1) * per_trial, first + LANES) - first
         gx = drift[trial, 0]
         gy = drift[trial, 1]
         gz = drift[trial, 2]
+        for m in range(cnt):
+            i = lo + np.uint64(m)
+            j = i * np.uint64(3)
+            lane[L_X, m] = xyz[j]
+            lane[L_Y, m] = xyz[j + np.uint64(1)]
+            lane[L_Z, m] = xyz[j + np.uint64(2)]
+            lane[L_VX, m] = gx
+            lane[L_VY, m] = gy
+            lane[L_VZ, m] = gz
+            alive[m] = 1 if status[i] == ACTIVE else 0
+            load_lane(lane, m, home[i], rows, speed)
         for k in range(n_steps):
-            walls = 0
-            rest = 0
-            for i in range(lo, hi):
-                if status[i] != ACTIVE:
+            if noisy:
+                for m in range(cnt):
+                    i = lo + np.uint64(m)
+                    lane[L_VX, m] = gx + kicks[k, i, 0]
+                    lane[L_VY, m] = gy + kicks[k, i, 1]
+                    lane[L_VZ, m] = gz + kicks[k, i, 2]
+            zone_lanes(lane, alive, code, cnt, dt, fast_sq)
+            for m in range(cnt):
+                c = code[m]
+                if c == MOVED or c == LANE_OFF:
                     continue
-                vx = gx
-                vy = gy
-                vz = gz
-                if noisy:
-                    vx += kicks[k, i, 0]
-                    vy += kicks[k, i, 1]
-                    vz += kicks[k, i, 2]
-                code, s, dx, dy, dz, q2, tq = fast_move(
-                    xyz, i, i * np.uint64(3), vx, vy, vz, dt, x0, y0, z0, inv_h, ends, nx, ny,
-                    fast_sq, fast, lone, home, rows, speed)
-                if code == WALL:  # reflected below, with the chunk's other reflections
-                    wall_chain[walls] = i
-                    wall_seg[walls] = s
-                    wall_f[walls, 0] = dx
-                    wall_f[walls, 1] = dy
-                    wall_f[walls, 2] = dz
-                    wall_f[walls, 3] = q2
-                    wall_f[walls, 4] = tq
-                    walls += 1
-                elif code == GENERAL:
-                    rest_chain[rest] = i
-                    rest_v[rest, 0] = vx
-                    rest_v[rest, 1] = vy
-                    rest_v[rest, 2] = vz
-                    rest += 1
-            # the chains are independent: the same steps as fast_step's, each chain's in
-            # its order, but loops of one kind of work the CPU overlaps chain with chain
-            for m in range(walls):
-                wall_move(xyz, wall_chain[m] * np.uint64(3), wall_f[m, 0], wall_f[m, 1],
-                          wall_f[m, 2], friction, wall_seg[m], rows, wall_f[m, 3],
-                          wall_f[m, 4])
-            for m in range(rest):
-                minor_step(rest_chain[m], k, pos, status, exit_time, rest_v[m, 0],
-                           rest_v[m, 1], rest_v[m, 2], t0, dt, friction, cells, rows, discs,
-                           speed)
+                i = lo + np.uint64(m)
+                if c == WALL:  # a fast step into the wall of the chain's home
+                    lane[L_X, m], lane[L_Y, m], lane[L_Z, m] = reflect_off(
+                        lane[L_X, m], lane[L_Y, m], lane[L_Z, m], lane[L_DX, m],
+                        lane[L_DY, m], lane[L_DZ, m], friction, np.uint64(home[i]), rows,
+                        lane[L_Q2, m], lane[L_TQ, m])
+                    continue
+                j = i * np.uint64(3)
+                j1 = j + np.uint64(1)
+                j2 = j + np.uint64(2)
+                xyz[j] = lane[L_X, m]
+                xyz[j1] = lane[L_Y, m]
+                xyz[j2] = lane[L_Z, m]
+                vx = lane[L_VX, m]
+                vy = lane[L_VY, m]
+                vz = lane[L_VZ, m]
+                found[0] = NO_ZONE
+                got, s, dx, dy, dz, q2, tq = fast_move(
+                    xyz, zero, j, vx, vy, vz, dt, x0, y0, z0, inv_h, ends, nx, ny, fast_sq,
+                    fast, lone, found, rows, speed)
+                if found[0] != NO_ZONE and found[0] != home[i]:  # the cells named another
+                    home[i] = found[0]  # home (or none)
+                    load_lane(lane, m, found[0], rows, speed)
+                if got == WALL:
+                    wall_move(xyz, j, dx, dy, dz, friction, s, rows, q2, tq)
+                elif got == GENERAL:
+                    minor_step(i, k, pos, status, exit_time, vx, vy, vz, t0, dt, friction,
+                               cells, rows, discs, speed)
+                    if status[i] != ACTIVE:
+                        alive[m] = 0
+                lane[L_X, m] = xyz[j]
+                lane[L_Y, m] = xyz[j1]
+                lane[L_Z, m] = xyz[j2]
+        for m in range(cnt):
+            j = (lo + np.uint64(m)) * np.uint64(3)
+            xyz[j] = lane[L_X, m]
+            xyz[j + np.uint64(1)] = lane[L_Y, m]
+            xyz[j + np.uint64(2)] = lane[L_Z, m]
 
 
 @njit(**KERNEL)

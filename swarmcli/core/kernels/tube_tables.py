@@ -28,7 +28,14 @@ SEG_ZONE_LO = 8
 SEG_ZONE_HI = 9
 SEG_INV_R2 = 10  # 1/m^2: one over the radius squared (the profile's 1 - d^2 / r^2 without a
 #                  division per step)
-SEG_COLUMNS = 11
+# The capsule's cells' stretch: the stretch of its axis, lo to hi (m; lo > hi: none), where
+# every cell that a point of the capsule there can fall in is one of the cells' fast path
+# for this capsule alone (TubeCells.fast is this capsule, TubeCells.lone is 1), so that a
+# chain there whose home this is takes the cells' fast path without looking the cells up
+# (tube_lanes.zone_lanes)
+SEG_CELLS_LO = 11
+SEG_CELLS_HI = 12
+SEG_COLUMNS = 13
 
 
 class Capsules(NamedTuple):
@@ -36,7 +43,7 @@ class Capsules(NamedTuple):
     step reads one row: one cache line)."""
 
     rows: np.ndarray  # (S, SEG_COLUMNS) float64: start, unit axis, length, radius, zone,
-    #                   1 / radius^2
+    #                   1 / radius^2, the cells' stretch
     vessel: np.ndarray  # (S,) int32: the vessel (network order) the segment belongs to
 
 

@@ -1,0 +1,169 @@
+"""The 3-D minor loop's zone steps for a chunk of chains at once, laid out for SIMD (numba).
+
+``tube_loop.advance_tubes`` keeps a chunk's chains in lanes: one row of ``lane`` per
+quantity, one column per chain (a structure of arrays, LANE_FIELDS x LANES float64), the
+chain's position and a copy of its home capsule's row (tube_tables.Capsules: the capsule of
+its last fast step, ``home``). ``zone_lanes`` then takes every lane's zone step
+(tube_loop.zone_move) in one loop without a branch, which LLVM compiles to vector
+instructions (8 lanes an instruction with AVX-512): the same operations in the same order
+as zone_move's on each lane, so the same numbers bit for bit. The lanes whose step is not a
+zone step (their home's zone does not hold them, a long step, the wall) are left to the
+scalar helpers (lane codes below): on the 2-core machine a zone step cost 11 ns alone and
+costs about 2 ns in lanes.
+
+Same conventions as ``region``; SI units.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from swarmcli.core.kernels.region import INLINE
+from swarmcli.core.kernels.stamp import tie_caches
+
+LANES = 64  # chains a chunk advances in lockstep (64: fewer loop overheads per chain than 16)
+# rows of ``lane`` (float64, one column per chain)
+L_X, L_Y, L_Z = 0, 1, 2  # m: the chain's position (the chunk's copy, written back at its end)
+L_AX, L_AY, L_AZ = 3, 4, 5  # m: its home capsule's segment start
+L_UX, L_UY, L_UZ = 6, 7, 8  # the segment's unit axis
+L_INV_R2 = 9  # 1/m^2
+L_R2 = 10  # m^2: the radius squared
+L_SPEED2 = 11  # m/s: twice the capsule's mean speed (the profile's peak)
+L_ZONE_LO, L_ZONE_HI = 12, 13  # m along the axis (LO = inf: no zone, or no home)
+L_LENGTH = 14  # m
+L_VX, L_VY, L_VZ = 15, 16, 17  # m/s: the step's velocity besides the flow (drift, kick)
+L_DX, L_DY, L_DZ = 18, 19, 20  # m: the fast step (where it left the capsule: for the wall)
+L_Q2, L_TQ = 21, 22  # its end's squared distance from the segment and position along it
+L_CELLS_LO, L_CELLS_HI = 23, 24  # m along the axis: the capsule's cells' stretch
+LANE_FIELDS = 25
+
+# what a chain's fast step did (tube_loop.fast_move's code, and a lane's in ``code``, int8)
+MOVED = 0  # the step is taken (the position holds its end)
+WALL = 1  # the step leaves its capsule through the wall: reflect_off gives its end
+GENERAL = 2  # nothing moved: minor_step takes the step (in a lane: not a zone step, the
+#              cells' fast path or minor_step decides)
+LANE_OFF = 3  # a lane whose chain is not active (it left, or never moved): nothing to do
+
+
+@njit(**INLINE)
+def load_lane(lane, m, k, rows, speed):
+    """Lane m's copy of capsule k's row (k < 0: no home, so no zone)."""
+    if k < 0:
+        lane[L_ZONE_LO, m] = math.inf
+        lane[L_ZONE_HI, m] = -math.inf
+        lane[L_CELLS_LO, m] = math.inf
+        lane[L_CELLS_HI, m] = -math.inf
+        return
+    s = np.uint64(k)
+    lane[L_AX, m] = rows[s, 0]
+    lane[L_AY, m] = rows[s, 1]
+    lane[L_AZ, m] = rows[s, 2]
+    lane[L_UX, m] = rows[s, 3]
+    lane[L_UY, m] = rows[s, 4]
+    lane[L_UZ, m] = rows[s, 5]
+    lane[L_LENGTH, m] = rows[s, 6]
+    lane[L_R2, m] = rows[s, 7] * rows[s, 7]
+    lane[L_ZONE_LO, m] = rows[s, 8]
+    lane[L_ZONE_HI, m] = rows[s, 9]
+    lane[L_INV_R2, m] = rows[s, 10]
+    lane[L_SPEED2, m] = 2.0 * speed[s]
+    lane[L_CELLS_LO, m] = rows[s, 11]
+    lane[L_CELLS_HI, m] = rows[s, 12]
+
+
+@njit(**INLINE)
+def zone_lanes(lane, alive, code, cnt, dt, fast_sq):
+    """Every lane's fast step at once where its home's zone or cells' stretch holds it:
+    tube_loop.fast_move's zone_move in the zone, its cells' fast path in the stretch (the
+    cells there being the home's fast ones: tube_tables.SEG_CELLS_LO), the same
+    operations in the same order. code[m]: MOVED (the lane's position moved), WALL (it
+    left the capsule through the wall: L_DX .. L_TQ for reflect_off), GENERAL (neither:
+    fast_move and minor_step decide) or LANE_OFF (alive[m] == 0). Lanes 0 .. cnt - 1; no
+    branch, so that it vectorises (what a lane does not use is computed and dropped)."""
+    x_ = lane[L_X]
+    y_ = lane[L_Y]
+    z_ = lane[L_Z]
+    ax_ = lane[L_AX]
+    ay_ = lane[L_AY]
+    az_ = lane[L_AZ]
+    ux_ = lane[L_UX]
+    uy_ = lane[L_UY]
+    uz_ = lane[L_UZ]
+    inv_r2_ = lane[L_INV_R2]
+    r2_ = lane[L_R2]
+    speed2_ = lane[L_SPEED2]
+    zlo_ = lane[L_ZONE_LO]
+    zhi_ = lane[L_ZONE_HI]
+    clo_ = lane[L_CELLS_LO]
+    chi_ = lane[L_CELLS_HI]
+    len_ = lane[L_LENGTH]
+    vx_ = lane[L_VX]
+    vy_ = lane[L_VY]
+    vz_ = lane[L_VZ]
+    dx_ = lane[L_DX]
+    dy_ = lane[L_DY]
+    dz_ = lane[L_DZ]
+    q2_ = lane[L_Q2]
+    tq_ = lane[L_TQ]
+    for m in range(cnt):
+        x = x_[m]
+        y = y_[m]
+        z = z_[m]
+        ux = ux_[m]
+        uy = uy_[m]
+        uz = uz_[m]
+        length = len_[m]
+        rx = x - ax_[m]
+        ry = y - ay_[m]
+        rz = z - az_[m]
+        t = rx * ux + ry * uy + rz * uz  # in the zone or the stretch: capsule_d2's t
+        px = rx - t * ux
+        py = ry - t * uy
+        pz = rz - t * uz
+        d2 = px * px + py * py + pz * pz
+        f = 1.0 - d2 * inv_r2_[m]  # 1 - d^2 / r^2
+        a = speed2_[m] * f
+        dx = (a * ux + vx_[m]) * dt
+        dy = (a * uy + vy_[m]) * dt
+        dz = (a * uz + vz_[m]) * dt
+        qx = x + dx
+        qy = y + dy
+        qz = z + dz
+        # the end against the segment: zone_move's, from the start's
+        tz = min(max(t + dx * ux + dy * uy + dz * uz, 0.0), length)
+        ex = rx + dx - tz * ux
+        ey = ry + dy - tz * uy
+        ez = rz + dz - tz * uz
+        # ... and the cells' path's: capsule_d2 of the end
+        sx = qx - ax_[m]
+        sy = qy - ay_[m]
+        sz = qz - az_[m]
+        tc = min(max(sx * ux + sy * uy + sz * uz, 0.0), length)
+        cx = sx - tc * ux
+        cy = sy - tc * uy
+        cz = sz - tc * uz
+        on = alive[m] != 0
+        short = (f > 0.0) & (dx * dx + dy * dy + dz * dz <= fast_sq)
+        zone = (t >= zlo_[m]) & (t <= zhi_[m])
+        fast = on & short & (zone | ((t >= clo_[m]) & (t <= chi_[m])))
+        q2 = ex * ex + ey * ey + ez * ez if zone else cx * cx + cy * cy + cz * cz
+        tq = tz if zone else tc
+        inside = q2 <= r2_[m]
+        moved = fast & inside
+        # MOVED 0, WALL 1, GENERAL 2
+        c = np.int8(GENERAL) - np.int8(GENERAL) * np.int8(moved) - np.int8(fast & (not inside))
+        code[m] = c if on else np.int8(LANE_OFF)
+        x_[m] = qx if moved else x
+        y_[m] = qy if moved else y
+        z_[m] = qz if moved else z
+        dx_[m] = dx
+        dy_[m] = dy
+        dz_[m] = dz
+        q2_[m] = q2
+        tq_[m] = tq
+
+
+tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded
