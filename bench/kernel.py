@@ -44,8 +44,9 @@ from swarmcli.core.engine.simulation import Simulation
 from swarmcli.core.engine.tubes import TubeTrial
 from swarmcli.core.flow.field import analytic_flow, sample_bilinear
 from swarmcli.core.grid.raster import rasterise
-from swarmcli.core.grid.tubes import capsules, discs, in_network
+from swarmcli.core.grid.tubes import capsules, discs, distances, in_network
 from swarmcli.core.kernels import minor_loop as kernels
+from swarmcli.core.kernels.tube_tables import SEG_LENGTH, SEG_RADIUS
 from swarmcli.core.model.params import Params
 from swarmcli.core.network.tubes import load_any
 from swarmcli.core.network.vessels import load_network
@@ -97,13 +98,30 @@ def time_swarm(raster, flow, positions, seconds, pinned):
 
 
 def spread_3d(net, n, rng):
-    """n points uniformly over the lumen of a 3-D network."""
+    """n points uniformly over the lumen of a 3-D network: uniform points of capsules drawn
+    by their volumes, each kept with probability one over the number of capsules that hold
+    it (so that the union is covered evenly), and not beyond an end disc. (Drawing from the
+    network's box instead kept 1 point in 30 and took 100 s for 10^6.)"""
     caps, ends = capsules(net), discs(net)
-    lo, hi = net.bounds_m()[:, 0], net.bounds_m()[:, 1]
+    rows = caps.rows
+    r, length = rows[:, SEG_RADIUS], rows[:, SEG_LENGTH]
+    volume = math.pi * r * r * length + 4.0 / 3.0 * math.pi * r ** 3
     out = np.zeros((0, 3))
     while len(out) < n:
-        pts = rng.uniform(lo, hi, (20 * n + 64, 3))
-        out = np.concatenate([out, pts[in_network(pts, caps, ends)]])
+        m = 2 * (n - len(out)) + 64
+        s = rng.choice(len(rows), m, p=volume / volume.sum())
+        local = rng.uniform(-1.0, 1.0, (m, 3)) * r[s, None]  # along, across, across
+        local[:, 0] = rng.uniform(-r[s], length[s] + r[s])
+        u = rows[s, 3:6]
+        e1 = np.cross(u, np.where(np.abs(u[:, 2:3]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]))
+        e1 /= np.linalg.norm(e1, axis=1)[:, None]
+        e2 = np.cross(u, e1)
+        pts = (rows[s, 0:3] + local[:, 0:1] * u + local[:, 1:2] * e1 + local[:, 2:3] * e2)
+        d, _ = distances(pts, caps)
+        holds = d <= r
+        mine = holds[np.arange(m), s]
+        keep = mine & (rng.random(m) * holds.sum(axis=1) < 1.0) & in_network(pts, caps, ends)
+        out = np.concatenate([out, pts[keep]])
     return out[:n]
 
 
