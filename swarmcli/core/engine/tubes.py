@@ -40,7 +40,7 @@ import numpy as np
 
 from swarmcli.core.engine.backend import check_backend
 from swarmcli.core.engine.simulation import BROWNIAN_STREAM, Outcome, Pulse
-from swarmcli.core.engine.swarm import SORT_EVERY, SORT_MIN_PARTICLES
+from swarmcli.core.engine.swarm import SORT_MIN_PARTICLES
 from swarmcli.core.flow.cfd_grid3d import TableField3D
 from swarmcli.core.flow.tube_field import TubeField, tube_field
 from swarmcli.core.grid.tubes import in_network, tube_tables
@@ -60,6 +60,11 @@ from swarmcli.core.network.tubes import TubeNetwork
 from swarmcli.errors import ParameterError
 
 START_SIZE_M = 0.8e-3  # the clump: a cube this wide (design.md 4's square, in 3-D)
+# A trial sorts its slots by cell every SORT_EVERY major steps (2-D: every 4). The 3-D
+# kernel's lanes hardly care where their chains are (10^6 chains of tree5-3d, one thread:
+# 11.2-11.9 ns a chain-step sorted, 11.4-12.8 in random order), and a sort of 10^6 costs
+# 60 ms, a quarter of a major step's kernel on two threads: so seldom.
+SORT_EVERY = 16
 START_ALONG_M = 1.5e-3  # centred this far along the inlet vessel from the inlet
 
 

@@ -195,3 +195,29 @@ def test_the_kernel_in_lanes_steps_every_chain_as_the_chain_by_chain_loop(networ
     assert np.array_equal(home[0], home[1])
     left = status[0][np.arange(len(status[0])) % 97 != 0]
     assert (left != 0).sum() > 20  # chains left through the discs meanwhile
+
+
+def test_a_trial_that_sorts_its_slots_twice_steps_each_chain_as_two_small_ones():
+    """tubes.SORT_EVERY: 3-D trials sort seldom (a sort of 10^6 chains costs 60-130 ms);
+    the second sort, after SORT_EVERY steps of the first, keeps every chain's steps."""
+    from dataclasses import replace
+
+    from swarmcli.core.engine import tubes
+
+    net = load_any("tree5-3d")
+    n = 17_000  # above SORT_MIN_PARTICLES
+    p = Params(particles=n, duration_s=100, seed=4, gradient_limit_T_per_m=1.0)
+    big = TubeTrial(p, net)  # type: ignore[arg-type]
+    start = big.positions.copy()
+    half = n // 2
+    halves = [TubeTrial(replace(p, particles=half), net,  # type: ignore[arg-type]
+                        positions=start[k * half:(k + 1) * half]) for k in (0, 1)]
+    for k in range(tubes.SORT_EVERY + 2):
+        g = (0.6 * math.cos(k), 0.6 * math.sin(k), 0.3)
+        for t in (big, *halves):
+            t.major_step(g)
+        if k == 0:
+            first = big._perm.copy()  # type: ignore[union-attr]
+    assert not np.array_equal(big._perm, first)  # sorted again
+    assert np.array_equal(big.positions, np.concatenate([h.positions for h in halves]))
+    assert np.array_equal(big.status, np.concatenate([h.status for h in halves]))
