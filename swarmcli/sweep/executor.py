@@ -134,7 +134,8 @@ def local_pool(backend: Backend) -> Iterator[Any]:
         return
     import multiprocessing as mp
 
-    pool = mp.get_context("spawn").Pool(backend.workers, initializer=load_worker)
+    with _blas_threads(max(1, cores() // max(1, backend.workers))):
+        pool = mp.get_context("spawn").Pool(backend.workers, initializer=load_worker)
     try:
         yield pool
         pool.close()
@@ -143,6 +144,25 @@ def local_pool(backend: Backend) -> Iterator[Any]:
         raise
     finally:
         pool.join()
+
+
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _blas_threads(n: int) -> Iterator[None]:
+    """The BLAS of the processes started within the block on ``n`` threads (their
+    environment; a variable the user set is left as it is): each pool worker's share of the
+    cores, as numba's (``Threaded``) and as Dask's workers have it. Without it, each of the
+    pool's processes would run OpenBLAS on every core, and the FEM solves of a sweep's flow
+    fields, two at a time on two cores, oversubscribe them."""
+    added = [k for k in BLAS_THREADS if k not in os.environ]
+    os.environ.update({k: str(n) for k in added})
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
 
 
 def load_worker() -> None:

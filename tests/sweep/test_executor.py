@@ -208,6 +208,25 @@ def test_local_workers_get_their_share_of_the_cores_as_numba_threads(backend):
     assert got == [min(max(1, cores() // 2), numba.config.NUMBA_NUM_THREADS)] * 2
 
 
+@pytest.mark.parametrize("backend", BACKENDS[1:], ids=IDS[1:])
+def test_local_workers_run_their_blas_on_their_share_of_the_cores(backend, monkeypatch):
+    """Two workers on this machine: each one's BLAS (numpy's, scipy's) on cores // 2 threads,
+    not on every core (their FEM solves would oversubscribe the cores); the parent's own
+    environment is left as it was, and a BLAS thread count the user set is kept."""
+    for name in executor.BLAS_THREADS:
+        monkeypatch.delenv(name, raising=False)
+    got: list[list[int]] = []
+    executor.run_tasks([0, 1], test_jobs.blas_threads, backend, got.append)
+    assert got == [[max(1, cores() // 2)]] * 2
+    if backend.kind == "processes":  # (Dask's nanny sets the variables in this process)
+        assert not set(executor.BLAS_THREADS) & set(os.environ)
+        monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+        got.clear()
+        executor.run_tasks([0, 1], test_jobs.blas_threads, backend, got.append)
+        # OpenBLAS takes at most one thread a core
+        assert got == [[min(3, cores())]] * 2 and os.environ["OPENBLAS_NUM_THREADS"] == "3"
+
+
 def _sweep_imports(module: str) -> set[str]:
     """The sweep modules that swarmcli.sweep.MODULE imports, at the top or inside a function."""
     tree = ast.parse(resources.files("swarmcli.sweep").joinpath(f"{module}.py").read_text())
