@@ -17,6 +17,7 @@ naming the file and what is wrong.
 
 from __future__ import annotations
 
+import io
 import queue
 import re
 import subprocess
@@ -226,11 +227,12 @@ def _video_frames(path: Path, width: int, height: int, every: int,
 
     def pump() -> None:
         try:
-            assert proc.stdout is not None
+            out = proc.stdout
+            assert isinstance(out, io.RawIOBase)  # bufsize=0: the pipe's file, unbuffered
             while True:
                 buf = bytearray(size)
                 view, got = memoryview(buf), 0
-                while got < size and (k := proc.stdout.readinto(view[got:])):
+                while got < size and (k := out.readinto(view[got:])):
                     got += k
                 if got < size:
                     break
