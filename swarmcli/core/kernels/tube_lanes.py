@@ -4,12 +4,14 @@
 quantity, one column per chain (a structure of arrays, LANE_FIELDS x LANES float64), the
 chain's position and a copy of its home capsule's row (tube_tables.Capsules: the capsule of
 its last fast step, ``home``). ``zone_lanes`` then takes every lane's zone step
-(tube_loop.zone_move) in one loop without a branch, which LLVM compiles to vector
-instructions (8 lanes an instruction with AVX-512): the same operations in the same order
-as zone_move's on each lane, so the same numbers bit for bit. The lanes whose step is not a
-zone step (their home's zone does not hold them, a long step, the wall) are left to the
-scalar helpers (lane codes below): on the 2-core machine a zone step cost 11 ns alone and
-costs about 2 ns in lanes.
+(tube_loop.zone_move), or the cells' fast step where the home's cells' stretch holds the
+chain, in one loop without a branch, which LLVM compiles to vector instructions (8 lanes an
+instruction with AVX-512): the same operations in the same order as zone_move's and
+fast_move's on each lane, so the same numbers bit for bit. Most of the general steps, those
+of chains in a junction's cells (several capsules, no end disc near), are taken the same way
+(``junction_lanes``: minor_step's flow_at and take_step); the wall reflections and the rest
+are left to the scalar helpers (lane codes below). On the 2-core machine a zone step cost
+10-13 ns alone and costs 2-3 ns in lanes.
 
 Same conventions as ``region``; SI units.
 """
@@ -164,6 +166,140 @@ def zone_lanes(lane, alive, code, cnt, dt, fast_sq):
         dz_[m] = dz
         q2_[m] = q2
         tq_[m] = tq
+
+
+# Junction lanes: the general steps of chains in cells where several capsules meet and no
+# disc is near (most general steps), taken in vector instructions as the zone steps are. A
+# chain's cell lists at most JUNCTION_LIST capsules; each junction lane holds the chain and
+# a copy of each listed capsule's row (``junction``: J_FIELDS x LANES float64).
+JUNCTION_LIST = 3
+J_X, J_Y, J_Z = 0, 1, 2  # m: the chain's position; after junction_lanes, its step's end
+J_VX, J_VY, J_VZ = 3, 4, 5  # m/s: the step's velocity besides the flow
+J_LISTED = 6  # how many capsules the chain's cell lists (1 .. JUNCTION_LIST, a float)
+J_MOVED = 7  # 1.0 where junction_lanes took the step, else 0.0
+J_CAPSULE = 8  # first row of the listed capsules' copies, J_PER_CAPSULE rows each:
+J_AX, J_AY, J_AZ, J_UX, J_UY, J_UZ, J_LENGTH, J_INV_R2, J_R2, J_SPEED2 = range(10)
+J_PER_CAPSULE = 10
+J_FIELDS = J_CAPSULE + JUNCTION_LIST * J_PER_CAPSULE
+
+
+@njit(**INLINE)
+def load_junction(junction, q, x, y, z, vx, vy, vz, lo, hi, ids, rows, speed):
+    """Junction lane q: the chain at (x, y, z) and the capsules ids[lo:hi] of its cell."""
+    junction[J_X, q] = x
+    junction[J_Y, q] = y
+    junction[J_Z, q] = z
+    junction[J_VX, q] = vx
+    junction[J_VY, q] = vy
+    junction[J_VZ, q] = vz
+    junction[J_LISTED, q] = hi - lo
+    for j in range(lo, hi):
+        s = np.uint64(ids[j])
+        b = J_CAPSULE + (j - lo) * J_PER_CAPSULE
+        junction[b + J_AX, q] = rows[s, 0]
+        junction[b + J_AY, q] = rows[s, 1]
+        junction[b + J_AZ, q] = rows[s, 2]
+        junction[b + J_UX, q] = rows[s, 3]
+        junction[b + J_UY, q] = rows[s, 4]
+        junction[b + J_UZ, q] = rows[s, 5]
+        junction[b + J_LENGTH, q] = rows[s, 6]
+        junction[b + J_INV_R2, q] = rows[s, 10]
+        junction[b + J_R2, q] = rows[s, 7] * rows[s, 7]
+        junction[b + J_SPEED2, q] = 2.0 * speed[s]
+    for j in range(hi - lo, JUNCTION_LIST):  # finite numbers where nothing is listed
+        b = J_CAPSULE + j * J_PER_CAPSULE
+        for f in range(J_PER_CAPSULE):
+            junction[b + f, q] = 0.0
+
+
+@njit(**INLINE)
+def junction_lanes(junction, cnt, dt, margin_sq):
+    """tube_loop.minor_step in junction lanes 0 .. cnt - 1, where it ends in the capsule
+    that holds the chain deepest: flow_at over the listed capsules (their blended profiles,
+    summed in the list's order), then take_step's tests of a step no longer than the
+    margin whose end lies in that capsule (no disc near: none to cross). Where they hold,
+    J_MOVED is 1.0 and J_X .. J_Z hold the step's end, bit for bit minor_step's; elsewhere
+    J_MOVED is 0.0 (minor_step decides). No branch, so that it vectorises: a capsule that
+    does not hold the chain adds +0 to flow_at's sums, which are never -0."""
+    for q in range(cnt):
+        x = junction[J_X, q]
+        y = junction[J_Y, q]
+        z = junction[J_Z, q]
+        listed = junction[J_LISTED, q]
+        sw = 0.0
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
+        most = 0.0
+        deep = False
+        # the deepest capsule's copy (inside_or_nearest's hint), by selects
+        hax = 0.0
+        hay = 0.0
+        haz = 0.0
+        hux = 0.0
+        huy = 0.0
+        huz = 0.0
+        hlen = 0.0
+        hr2 = 0.0
+        for j in range(JUNCTION_LIST):
+            b = J_CAPSULE + j * J_PER_CAPSULE
+            cax = junction[b + J_AX, q]
+            cay = junction[b + J_AY, q]
+            caz = junction[b + J_AZ, q]
+            cux = junction[b + J_UX, q]
+            cuy = junction[b + J_UY, q]
+            cuz = junction[b + J_UZ, q]
+            clen = junction[b + J_LENGTH, q]
+            rx = x - cax
+            ry = y - cay
+            rz = z - caz
+            t = min(max(rx * cux + ry * cuy + rz * cuz, 0.0), clen)
+            px = rx - t * cux
+            py = ry - t * cuy
+            pz = rz - t * cuz
+            d2 = px * px + py * py + pz * pz
+            f = 1.0 - d2 * junction[b + J_INV_R2, q]  # 1 - d^2 / r^2
+            holds = (f > 0.0) & (listed > j)
+            deeper = holds & (f > most)
+            deep = deep | deeper
+            most = f if deeper else most
+            hax = cax if deeper else hax
+            hay = cay if deeper else hay
+            haz = caz if deeper else haz
+            hux = cux if deeper else hux
+            huy = cuy if deeper else huy
+            huz = cuz if deeper else huz
+            hlen = clen if deeper else hlen
+            hr2 = junction[b + J_R2, q] if deeper else hr2
+            w = f * f
+            a = junction[b + J_SPEED2, q] * f * w
+            ux += a * cux if holds else 0.0
+            uy += a * cuy if holds else 0.0
+            uz += a * cuz if holds else 0.0
+            sw += w if holds else 0.0
+        inv = 1.0 / (sw if sw > 0.0 else 1.0)  # (a division by zero would raise)
+        u = ux * inv if sw > 0.0 else 0.0
+        v = uy * inv if sw > 0.0 else 0.0
+        w_ = uz * inv if sw > 0.0 else 0.0
+        dx = (u + junction[J_VX, q]) * dt
+        dy = (v + junction[J_VY, q]) * dt
+        dz = (w_ + junction[J_VZ, q]) * dt
+        qx = x + dx
+        qy = y + dy
+        qz = z + dz
+        rx = qx - hax
+        ry = qy - hay
+        rz = qz - haz
+        t = min(max(rx * hux + ry * huy + rz * huz, 0.0), hlen)
+        px = rx - t * hux
+        py = ry - t * huy
+        pz = rz - t * huz
+        moved = (deep & (not dx * dx + dy * dy + dz * dz > margin_sq)
+                 & (px * px + py * py + pz * pz <= hr2))
+        junction[J_MOVED, q] = 1.0 if moved else 0.0
+        junction[J_X, q] = qx
+        junction[J_Y, q] = qy
+        junction[J_Z, q] = qz
 
 
 tie_caches(globals(), __name__)  # last: before any kernel here is compiled or loaded

@@ -19,9 +19,10 @@ that one capsule alone meets takes the cells' fast path (fast_step); every other
 (junctions, bends, ends) blends and tests every capsule its cell lists (minor_step).
 advance_tubes keeps a chunk's chains in lanes (``tube_lanes``): each step, the fast steps
 of every lane whose home capsule's zone or cells' stretch holds it are taken at once, in
-vector instructions (zone_lanes), and the rest one by one: their wall reflections, the
-cells' fast path (fast_move) and the general steps. Each chain's steps are fast_step's and
-minor_step's, in its order, bit for bit.
+vector instructions (zone_lanes), then the general steps of the lanes in a junction's
+cells the same way (junction_lanes), and the rest one by one: the wall reflections, the
+cells' fast path (fast_move) and the other general steps. Each chain's steps are
+fast_step's and minor_step's, in its order, bit for bit.
 
 ``tube_grid.advance_tubes_grid`` is the same loop with the flow of a CFD table on a regular
 grid in place of the capsules' profiles; it shares minor_step's tests after the flow
@@ -42,6 +43,12 @@ from swarmcli.core.kernels.region import ACTIVE, INLINE, KERNEL
 from swarmcli.core.kernels.stamp import tie_caches
 from swarmcli.core.kernels.tube_lanes import (
     GENERAL,
+    J_FIELDS,
+    J_MOVED,
+    J_X,
+    J_Y,
+    J_Z,
+    JUNCTION_LIST,
     L_DX,
     L_DY,
     L_DZ,
@@ -58,6 +65,8 @@ from swarmcli.core.kernels.tube_lanes import (
     LANES,
     MOVED,
     WALL,
+    junction_lanes,
+    load_junction,
     load_lane,
     zone_lanes,
 )
@@ -339,7 +348,9 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
     step, the fast step of every lane in its home's zone or cells' stretch at once
     (zone_lanes), then the lanes it leaves, one by one: the wall reflections of those
     steps, the cells' fast path (fast_move, which also reflects where its capsule is
-    alone) and the general steps (minor_step). Each chain's steps are fast_step's and
+    alone) and the general steps (minor_step), those in a junction's cells gathered into
+    junction lanes and taken at once (junction_lanes, minor_step where they do not end in
+    the capsule that holds the chain deepest). Each chain's steps are fast_step's and
     minor_step's, in its order. The parts share the blocks as in 2-D.
     """
     n = pos.shape[0]
@@ -367,6 +378,11 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
     # fast_move's home, for a lane it gives the cells' path: NO_ZONE skips the zone (the
     # lane's zone step has been tried), and is left there where the cells do not say
     found = np.empty(1, np.int32)
+    junction = np.empty((J_FIELDS, LANES), np.float64)  # a step's junction lanes,
+    joined_lane = np.empty(LANES, np.int64)  # and the lane of each
+    cap = cells.cap
+    ptr = cells.ptr
+    ids = cells.ids
     zero = np.uint64(0)
     for b in range(part * total // parts, (part + 1) * total // parts):
         chunk = ((b // LANE_BLOCK) * stride) % blocks * LANE_BLOCK + b % LANE_BLOCK
@@ -398,6 +414,7 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
                     lane[L_VY, m] = gy + kicks[k, i, 1]
                     lane[L_VZ, m] = gz + kicks[k, i, 2]
             zone_lanes(lane, alive, code, cnt, dt, fast_sq)
+            joined = 0
             for m in range(cnt):
                 c = code[m]
                 if c == MOVED or c == LANE_OFF:
@@ -409,15 +426,29 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
                         lane[L_DY, m], lane[L_DZ, m], friction, np.uint64(home[i]), rows,
                         lane[L_Q2, m], lane[L_TQ, m])
                     continue
+                vx = lane[L_VX, m]
+                vy = lane[L_VY, m]
+                vz = lane[L_VZ, m]
+                c = cell_of(lane[L_X, m], lane[L_Y, m], lane[L_Z, m], cells)
+                if (c >= 0 and fast[c] < 0 and cap[c] == -1
+                        and ptr[c + 1] - ptr[c] <= JUNCTION_LIST):
+                    # a junction's cell: fast_move's cells' path would name no home and
+                    # leave the step to minor_step, which the junction lanes take below
+                    if home[i] != -1:
+                        home[i] = -1
+                        load_lane(lane, m, -1, rows, speed)
+                    load_junction(junction, joined, lane[L_X, m], lane[L_Y, m],
+                                  lane[L_Z, m], vx, vy, vz, ptr[c], ptr[c + 1], ids, rows,
+                                  speed)
+                    joined_lane[joined] = m
+                    joined += 1
+                    continue
                 j = i * np.uint64(3)
                 j1 = j + np.uint64(1)
                 j2 = j + np.uint64(2)
                 xyz[j] = lane[L_X, m]
                 xyz[j1] = lane[L_Y, m]
                 xyz[j2] = lane[L_Z, m]
-                vx = lane[L_VX, m]
-                vy = lane[L_VY, m]
-                vz = lane[L_VZ, m]
                 found[0] = NO_ZONE
                 got, s, dx, dy, dz, q2, tq = fast_move(
                     xyz, zero, j, vx, vy, vz, dt, x0, y0, z0, inv_h, ends, nx, ny, fast_sq,
@@ -435,6 +466,28 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
                 lane[L_X, m] = xyz[j]
                 lane[L_Y, m] = xyz[j1]
                 lane[L_Z, m] = xyz[j2]
+            if joined == 0:
+                continue
+            junction_lanes(junction, joined, dt, fast_sq)
+            for q in range(joined):
+                m = joined_lane[q]
+                if junction[J_MOVED, q] != 0.0:
+                    lane[L_X, m] = junction[J_X, q]
+                    lane[L_Y, m] = junction[J_Y, q]
+                    lane[L_Z, m] = junction[J_Z, q]
+                    continue
+                i = lo + np.uint64(m)
+                j = i * np.uint64(3)
+                xyz[j] = lane[L_X, m]
+                xyz[j + np.uint64(1)] = lane[L_Y, m]
+                xyz[j + np.uint64(2)] = lane[L_Z, m]
+                minor_step(i, k, pos, status, exit_time, lane[L_VX, m], lane[L_VY, m],
+                           lane[L_VZ, m], t0, dt, friction, cells, rows, discs, speed)
+                if status[i] != ACTIVE:
+                    alive[m] = 0
+                lane[L_X, m] = xyz[j]
+                lane[L_Y, m] = xyz[j + np.uint64(1)]
+                lane[L_Z, m] = xyz[j + np.uint64(2)]
         for m in range(cnt):
             j = (lo + np.uint64(m)) * np.uint64(3)
             xyz[j] = lane[L_X, m]

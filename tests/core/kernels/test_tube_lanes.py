@@ -64,11 +64,16 @@ def _plain() -> dict[str, Any]:
     for name in ("capsule_d2", "zone_move", "fast_move"):
         module = tube_walls if name == "capsule_d2" else tube_loop
         ns[name] = FunctionType(getattr(module, name).py_func.__code__, ns)
+    for name in ("candidate", "inside_or_nearest", "crossed_disc", "reflect_off"):
+        ns[name] = FunctionType(getattr(tube_walls, name).py_func.__code__, ns)
+    for name in ("cell_of", "flow_at", "take_step", "minor_step"):
+        ns[name] = FunctionType(getattr(tube_loop, name).py_func.__code__, ns)
     lanes = dict(vars(tube_lanes))
-    for name in ("load_lane", "zone_lanes"):
+    for name in ("load_lane", "zone_lanes", "load_junction", "junction_lanes"):
         lanes[name] = FunctionType(getattr(tube_lanes, name).py_func.__code__, lanes)
-    return {"fast_move": ns["fast_move"], "load_lane": lanes["load_lane"],
-            "zone_lanes": lanes["zone_lanes"]}
+    return {"fast_move": ns["fast_move"], "minor_step": ns["minor_step"],
+            **{name: lanes[name] for name in ("load_lane", "zone_lanes", "load_junction",
+                                              "junction_lanes")}}
 
 
 PLAIN = _plain()
@@ -118,6 +123,37 @@ def test_each_lanes_fast_step_is_fast_moves_bit_for_bit(network):
                 assert (q2, tq) == (lane[L_Q2, m], lane[L_TQ, m])
             assert np.array_equal(xyz, lane[L_X:L_X + 3, m])
     assert seen == {MOVED, WALL, GENERAL, LANE_OFF}
+
+
+@pytest.mark.parametrize("network", ["tree5-3d", "curved"])
+def test_a_junction_lanes_step_is_minor_steps_bit_for_bit(network):
+    trial = _trial(network, flow_m_per_s=0.01)
+    tb, speed, dt = trial.tables, trial._speed, trial.params.dt_s
+    cells, rows = tb.cells, tb.capsules.rows
+    pts = _spread(trial, 20000, np.random.default_rng(8))
+    f = np.floor((pts - [cells.x0, cells.y0, cells.z0]) * cells.inv_h).astype(np.int64)
+    c = (f[:, 2] * cells.ny + f[:, 1]) * cells.nx + f[:, 0]
+    listed = np.diff(cells.ptr)[c]
+    at = ((cells.fast[c] < 0) & (cells.cap[c] == -1)
+          & (listed <= tube_lanes.JUNCTION_LIST))
+    pts, c = pts[at][:64], c[at][:64]
+    assert len(pts) == 64 and len(set(listed[at][:64].tolist())) >= 2
+    v = np.random.default_rng(9).normal(0.0, 4e-3, (64, 3))
+    v[::7] *= 8.0  # steps longer than the margin
+    junction = np.zeros((tube_lanes.J_FIELDS, 64))
+    for q in range(64):
+        PLAIN["load_junction"](junction, q, *pts[q], *v[q], cells.ptr[c[q]],
+                               cells.ptr[c[q] + 1], cells.ids, rows, speed)
+    PLAIN["junction_lanes"](junction, 64, dt, cells.margin * cells.margin)
+    moved = junction[tube_lanes.J_MOVED] != 0.0
+    assert 0 < moved.sum() < 64
+    for q in np.flatnonzero(moved):
+        pos = pts[q:q + 1].copy()
+        status, exit_time = np.zeros(1, np.int16), np.full(1, np.nan)
+        PLAIN["minor_step"](0, 0, pos, status, exit_time, *v[q], 0.0, dt, 0.3, cells, rows,
+                            tb.discs, speed)
+        assert status[0] == 0
+        assert np.array_equal(pos[0], junction[tube_lanes.J_X:tube_lanes.J_Z + 1, q])
 
 
 @pytest.mark.parametrize("network", ["tree5-3d", "curved"])
