@@ -7,9 +7,10 @@ its last fast step, ``home``). ``zone_lanes`` then takes every lane's zone step
 (tube_loop.zone_move), or the cells' fast step where the home's cells' stretch holds the
 chain, in one loop without a branch, which LLVM compiles to vector instructions (8 lanes an
 instruction with AVX-512): the same operations in the same order as zone_move's and
-fast_move's on each lane, so the same numbers bit for bit. Most of the general steps, those
-of chains in a junction's cells (several capsules, no end disc near), are taken the same way
-(``junction_lanes``: minor_step's flow_at and take_step); the wall reflections and the rest
+fast_move's on each lane, so the same numbers bit for bit. The reflections of the steps
+that leave their capsule through its wall (``wall_lanes``: reflect_off) and most of the
+general steps, those of chains in a junction's cells (several capsules, no end disc near:
+``junction_lanes``, minor_step's flow_at and take_step), are taken the same way; the rest
 are left to the scalar helpers (lane codes below). On the 2-core machine a zone step cost
 10-13 ns alone and costs 2-3 ns in lanes.
 
@@ -19,6 +20,7 @@ Same conventions as ``region``; SI units.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -40,7 +42,8 @@ L_VX, L_VY, L_VZ = 15, 16, 17  # m/s: the step's velocity besides the flow (drif
 L_DX, L_DY, L_DZ = 18, 19, 20  # m: the fast step (where it left the capsule: for the wall)
 L_Q2, L_TQ = 21, 22  # its end's squared distance from the segment and position along it
 L_CELLS_LO, L_CELLS_HI = 23, 24  # m along the axis: the capsule's cells' stretch
-LANE_FIELDS = 25
+L_R = 25  # m: the radius
+LANE_FIELDS = 26
 
 # what a chain's fast step did (tube_loop.fast_move's code, and a lane's in ``code``, int8)
 MOVED = 0  # the step is taken (the position holds its end)
@@ -68,6 +71,7 @@ def load_lane(lane, m, k, rows, speed):
     lane[L_UZ, m] = rows[s, 5]
     lane[L_LENGTH, m] = rows[s, 6]
     lane[L_R2, m] = rows[s, 7] * rows[s, 7]
+    lane[L_R, m] = rows[s, 7]
     lane[L_ZONE_LO, m] = rows[s, 8]
     lane[L_ZONE_HI, m] = rows[s, 9]
     lane[L_INV_R2, m] = rows[s, 10]
@@ -168,6 +172,88 @@ def zone_lanes(lane, alive, code, cnt, dt, fast_sq):
         tq_[m] = tq
 
 
+# the lanes' divisions by numpy's rules (a division by zero gives inf or nan, where
+# Python's would raise): the check and its branch would keep the loop from vectorising
+VECTOR: dict[str, Any] = {**INLINE, "error_model": "numpy"}
+
+
+@njit(**VECTOR)
+def wall_lanes(lane, code, cnt, friction):
+    """tube_walls.reflect_off of every lane whose code is WALL, at once: its step (L_DX ..
+    L_DZ, from L_X .. L_Z) reflected off its home capsule's wall (q2, tq: L_Q2, L_TQ), the
+    same operations in the same order; the other lanes keep their positions. No branch, so
+    that it vectorises: each of reflect_off's returns is a select (and what it divides by is
+    never zero where its quotient is used)."""
+    for m in range(cnt):
+        x = lane[L_X, m]
+        y = lane[L_Y, m]
+        z = lane[L_Z, m]
+        dx = lane[L_DX, m]
+        dy = lane[L_DY, m]
+        dz = lane[L_DZ, m]
+        q2 = lane[L_Q2, m]
+        tq = lane[L_TQ, m]
+        r = lane[L_R, m]
+        ux = lane[L_UX, m]
+        uy = lane[L_UY, m]
+        uz = lane[L_UZ, m]
+        ax = lane[L_AX, m]
+        ay = lane[L_AY, m]
+        az = lane[L_AZ, m]
+        ex = x + dx - (ax + tq * ux)
+        ey = y + dy - (ay + tq * uy)
+        ez = z + dz - (az + tq * uz)
+        de = dx * ex + dy * ey + dz * ez  # > 0: into the wall
+        c = de / (q2 if q2 > 0.0 else 1.0)
+        nx = c * ex
+        ny = c * ey
+        nz = c * ez
+        tx = dx - nx
+        ty = dy - ny
+        tz = dz - nz
+        wx = dy * ez - dz * ey
+        wy = dz * ex - dx * ez
+        wz = dx * ey - dy * ex
+        w2 = wx * wx + wy * wy + wz * wz
+        hold = friction * de
+        stops = hold * hold >= w2
+        keep = max(0.0, 1.0 - hold / math.sqrt(w2 if w2 > 0.0 else 1.0))
+        slides = (w2 > 0.0) & (not stops)
+        stop = (w2 > 0.0) & stops
+        tx = 0.0 if stop else (tx * keep if slides else tx)
+        ty = 0.0 if stop else (ty * keep if slides else ty)
+        tz = 0.0 if stop else (tz * keep if slides else tz)
+        mx = x + tx + nx
+        my = y + ty + ny
+        mz = z + tz + nz
+        rx = mx - ax
+        ry = my - ay
+        rz = mz - az
+        tm = min(max(rx * ux + ry * uy + rz * uz, 0.0), lane[L_LENGTH, m])
+        px = rx - tm * ux
+        py = ry - tm * uy
+        pz = rz - tm * uz
+        m2 = px * px + py * py + pz * pz
+        dist = math.sqrt(m2)
+        back = min(2.0 * r - dist, r * (1.0 - 1e-12))  # the overshoot mirrored at the wall
+        k = back / (dist if dist > 0.0 else 1.0)
+        fx = ax + tm * ux
+        fy = ay + tm * uy
+        fz = az + tm * uz
+        bx = fx + (mx - fx) * k
+        by = fy + (my - fy) * k
+        bz = fz + (mz - fz) * k
+        # reflect_off's returns, first to last: no normal, not into the wall, friction
+        # alone kept it inside, no mirror point, the mirrored end
+        stay = (not q2 > 0.0) | (not de > 0.0)
+        inside = m2 <= r * r
+        still = stay | ((not inside) & (not back >= 0.0))
+        wall = code[m] == WALL
+        lane[L_X, m] = x if (still | (not wall)) else (mx if inside else bx)
+        lane[L_Y, m] = y if (still | (not wall)) else (my if inside else by)
+        lane[L_Z, m] = z if (still | (not wall)) else (mz if inside else bz)
+
+
 # Junction lanes: the general steps of chains in cells where several capsules meet and no
 # disc is near (most general steps), taken in vector instructions as the zone steps are. A
 # chain's cell lists at most JUNCTION_LIST capsules; each junction lane holds the chain and
@@ -212,7 +298,7 @@ def load_junction(junction, q, x, y, z, vx, vy, vz, lo, hi, ids, rows, speed):
             junction[b + f, q] = 0.0
 
 
-@njit(**INLINE)
+@njit(**VECTOR)
 def junction_lanes(junction, cnt, dt, margin_sq):
     """tube_loop.minor_step in junction lanes 0 .. cnt - 1, where it ends in the capsule
     that holds the chain deepest: flow_at over the listed capsules (their blended profiles,

@@ -19,10 +19,10 @@ that one capsule alone meets takes the cells' fast path (fast_step); every other
 (junctions, bends, ends) blends and tests every capsule its cell lists (minor_step).
 advance_tubes keeps a chunk's chains in lanes (``tube_lanes``): each step, the fast steps
 of every lane whose home capsule's zone or cells' stretch holds it are taken at once, in
-vector instructions (zone_lanes), then the general steps of the lanes in a junction's
-cells the same way (junction_lanes), and the rest one by one: the wall reflections, the
-cells' fast path (fast_move) and the other general steps. Each chain's steps are
-fast_step's and minor_step's, in its order, bit for bit.
+vector instructions (zone_lanes), and so are the reflections of those that hit the wall
+(wall_lanes) and the general steps of the lanes in a junction's cells (junction_lanes);
+the rest one by one: the cells' fast path (fast_move) and the other general steps. Each
+chain's steps are fast_step's and minor_step's, in its order, bit for bit.
 
 ``tube_grid.advance_tubes_grid`` is the same loop with the flow of a CFD table on a regular
 grid in place of the capsules' profiles; it shares minor_step's tests after the flow
@@ -49,11 +49,6 @@ from swarmcli.core.kernels.tube_lanes import (
     J_Y,
     J_Z,
     JUNCTION_LIST,
-    L_DX,
-    L_DY,
-    L_DZ,
-    L_Q2,
-    L_TQ,
     L_VX,
     L_VY,
     L_VZ,
@@ -61,13 +56,13 @@ from swarmcli.core.kernels.tube_lanes import (
     L_Y,
     L_Z,
     LANE_FIELDS,
-    LANE_OFF,
     LANES,
     MOVED,
     WALL,
     junction_lanes,
     load_junction,
     load_lane,
+    wall_lanes,
     zone_lanes,
 )
 from swarmcli.core.kernels.tube_walls import (
@@ -346,9 +341,9 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
     capsule's mean speed along its axis (the pulse's factor already in it). Chunks of
     tube_lanes.LANES neighbouring chains advance in lockstep, in lanes (tube_lanes): each
     step, the fast step of every lane in its home's zone or cells' stretch at once
-    (zone_lanes), then the lanes it leaves, one by one: the wall reflections of those
-    steps, the cells' fast path (fast_move, which also reflects where its capsule is
-    alone) and the general steps (minor_step), those in a junction's cells gathered into
+    (zone_lanes) and the wall reflections of those steps (wall_lanes), then the lanes it
+    leaves, one by one: the cells' fast path (fast_move, which also reflects where its
+    capsule is alone) and the general steps (minor_step), those in a junction's cells gathered into
     junction lanes and taken at once (junction_lanes, minor_step where they do not end in
     the capsule that holds the chain deepest). Each chain's steps are fast_step's and
     minor_step's, in its order. The parts share the blocks as in 2-D.
@@ -414,18 +409,17 @@ def advance_tubes(pos, status, exit_time, home, drift, per_trial, t0, dt, n_step
                     lane[L_VY, m] = gy + kicks[k, i, 1]
                     lane[L_VZ, m] = gz + kicks[k, i, 2]
             zone_lanes(lane, alive, code, cnt, dt, fast_sq)
+            walls = 0
+            for m in range(cnt):
+                walls += code[m] == WALL
+            if walls > 0:  # fast steps into the wall of the chain's home
+                wall_lanes(lane, code, cnt, friction)
             joined = 0
             for m in range(cnt):
                 c = code[m]
-                if c == MOVED or c == LANE_OFF:
+                if c != GENERAL:
                     continue
                 i = lo + np.uint64(m)
-                if c == WALL:  # a fast step into the wall of the chain's home
-                    lane[L_X, m], lane[L_Y, m], lane[L_Z, m] = reflect_off(
-                        lane[L_X, m], lane[L_Y, m], lane[L_Z, m], lane[L_DX, m],
-                        lane[L_DY, m], lane[L_DZ, m], friction, np.uint64(home[i]), rows,
-                        lane[L_Q2, m], lane[L_TQ, m])
-                    continue
                 vx = lane[L_VX, m]
                 vy = lane[L_VY, m]
                 vz = lane[L_VZ, m]

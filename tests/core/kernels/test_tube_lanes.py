@@ -69,11 +69,12 @@ def _plain() -> dict[str, Any]:
     for name in ("cell_of", "flow_at", "take_step", "minor_step"):
         ns[name] = FunctionType(getattr(tube_loop, name).py_func.__code__, ns)
     lanes = dict(vars(tube_lanes))
-    for name in ("load_lane", "zone_lanes", "load_junction", "junction_lanes"):
+    for name in ("load_lane", "zone_lanes", "wall_lanes", "load_junction", "junction_lanes"):
         lanes[name] = FunctionType(getattr(tube_lanes, name).py_func.__code__, lanes)
     return {"fast_move": ns["fast_move"], "minor_step": ns["minor_step"],
-            **{name: lanes[name] for name in ("load_lane", "zone_lanes", "load_junction",
-                                              "junction_lanes")}}
+            "reflect_off": ns["reflect_off"],
+            **{name: lanes[name] for name in ("load_lane", "zone_lanes", "wall_lanes",
+                                              "load_junction", "junction_lanes")}}
 
 
 PLAIN = _plain()
@@ -122,6 +123,18 @@ def test_each_lanes_fast_step_is_fast_moves_bit_for_bit(network):
             if got == WALL:
                 assert (q2, tq) == (lane[L_Q2, m], lane[L_TQ, m])
             assert np.array_equal(xyz, lane[L_X:L_X + 3, m])
+        # the reflections of the WALL lanes, all at once, against reflect_off's
+        friction = float(rng.choice([0.0, 0.3, 2.0]))
+        before = lane.copy()
+        PLAIN["wall_lanes"](lane, code, n, friction)
+        for m in range(n):
+            end = lane[L_X:L_X + 3, m]
+            if code[m] != WALL:
+                assert np.array_equal(end, before[L_X:L_X + 3, m])
+                continue
+            want = PLAIN["reflect_off"](*pts[m], *before[L_DX:L_DX + 3, m], friction,
+                                        home[m], rows, before[L_Q2, m], before[L_TQ, m])
+            assert tuple(end) == want
     assert seen == {MOVED, WALL, GENERAL, LANE_OFF}
 
 
