@@ -24,6 +24,7 @@ in the same process; ``cost_3d_over_2d`` is the 2-D rate over the 3-D one (the g
     python bench/kernel.py                 # N = 500, 1e4, 1e5, 1e6
     python bench/kernel.py --json --sizes 500,100000
     python bench/kernel.py --sizes 500,100000 --no-matlab
+    python bench/kernel.py --sizes 1000000 --no-matlab --breakdown   # 3-D: where time goes
 """
 
 from __future__ import annotations
@@ -41,12 +42,21 @@ from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import cKDTree
 
 from swarmcli.core.engine.simulation import Simulation
-from swarmcli.core.engine.tubes import TubeTrial
+from swarmcli.core.engine.tubes import TubeTrial, drift_3d
 from swarmcli.core.flow.field import analytic_flow, sample_bilinear
 from swarmcli.core.grid.raster import rasterise
 from swarmcli.core.grid.tubes import capsules, discs, distances, in_network
 from swarmcli.core.kernels import minor_loop as kernels
-from swarmcli.core.kernels.tube_tables import SEG_LENGTH, SEG_RADIUS
+from swarmcli.core.kernels import tube_lanes, tube_loop
+from swarmcli.core.kernels.region import in_parts, readonly, threads_for
+from swarmcli.core.kernels.tube_tables import (
+    SEG_CELLS_HI,
+    SEG_CELLS_LO,
+    SEG_LENGTH,
+    SEG_RADIUS,
+    SEG_ZONE_HI,
+    SEG_ZONE_LO,
+)
 from swarmcli.core.model.params import Params
 from swarmcli.core.network.tubes import load_any
 from swarmcli.core.network.vessels import load_network
@@ -151,6 +161,52 @@ def time_tubes(net, flow_m_per_s, positions, seconds, pinned):
     return steps / spent
 
 
+def breakdown_3d(net, flow_m_per_s, positions, steps=8):
+    """Where the 3-D steering step's time goes (--breakdown): after `steps` major steps, the
+    share of the active chains by the path their next step starts on (tube_lanes: zone and
+    cells' stretch in lanes; the cells' fast path one by one; junction lanes; the other
+    general steps), and the milliseconds of one major step's kernel on one thread and on
+    the trial's threads, and of one sort of the slots."""
+    trial = make_trial(net, flow_m_per_s, positions.copy())
+    for _ in range(steps):
+        g = gradient_at(trial.time_s)
+        trial.major_step((g[0], g[1], 0.0))
+    tb, p = trial.tables, trial.params
+    rows, cells = tb.capsules.rows, tb.cells
+    on = trial._status == kernels.ACTIVE
+    pos, home = trial._pos[on], trial._home[on]
+    f = np.floor((pos - [cells.x0, cells.y0, cells.z0]) * cells.inv_h).astype(np.int64)
+    c = (f[:, 2] * cells.ny + f[:, 1]) * cells.nx + f[:, 0]
+    row = rows[np.maximum(home, 0)]
+    rel = pos - row[:, 0:3]
+    t = np.einsum("nk,nk->n", rel, row[:, 3:6])
+    d2 = np.einsum("nk,nk->n", rel, rel) - t * t
+    held = (home >= 0) & (d2 < row[:, SEG_RADIUS] ** 2)
+    zone = held & (t >= row[:, SEG_ZONE_LO]) & (t <= row[:, SEG_ZONE_HI])
+    stretch = held & ~zone & (t >= row[:, SEG_CELLS_LO]) & (t <= row[:, SEG_CELLS_HI])
+    fast = ~zone & ~stretch & (cells.fast[c] >= 0)
+    junction = ((cells.fast[c] < 0) & (cells.cap[c] == -1)
+                & (np.diff(cells.ptr)[c] <= tube_lanes.JUNCTION_LIST))
+    shares = {"zone (lanes)": zone, "cells' stretch (lanes)": stretch,
+              "cells' fast path": fast, "junction lanes": junction,
+              "other general steps": ~(zone | stretch | fast | junction)}
+    out = {name: float(m.mean()) for name, m in shares.items()}
+    kicks = readonly(np.zeros((0, 0, 3)))
+    drift = readonly(drift_3d(p, np.array([0.3, 0.4, 0.0])).reshape(1, 3))
+    for parts in (1, threads_for(len(trial._pos))):
+        args = (trial._pos.copy(), trial._status.copy(), trial._exit_time.copy(),
+                trial._home.copy(), drift, len(trial._pos), 0.0, p.dt_s, p.minor_steps,
+                p.friction, cells, rows, tb.discs, trial._speed, kicks)
+        t0 = time.perf_counter()
+        in_parts(tube_loop.advance_tubes, args, parts)
+        out[f"kernel on {parts} thread{'s' if parts > 1 else ''} (ms)"] = (
+            (time.perf_counter() - t0) * 1e3)
+    t0 = time.perf_counter()
+    trial._sort()
+    out["one sort (ms)"] = (time.perf_counter() - t0) * 1e3
+    return out
+
+
 class MatlabStyle:
     """The paper's approach in vectorised numpy: scattered lookup table and inpolygon."""
 
@@ -233,6 +289,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-matlab", action="store_true",
                     help="leave out the MATLAB-style baselines (2-D against 3-D only)")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also: where the 3-D steering step's time goes, at each size")
     args = ap.parse_args()
     sizes = [int(float(s)) for s in args.sizes.split(",")]
     raster = rasterise(load_network("tree5"))
@@ -268,6 +326,13 @@ def main() -> None:
             rows.append(row)
             if not args.json:
                 print(line, flush=True)
+        if args.breakdown:
+            parts = breakdown_3d(net3, args.flow, positions_3d)
+            rows.append({"particles": n, "breakdown_3d": parts})
+            if not args.json:
+                print(f"N={n:>8} 3-D steering breakdown: " + ", ".join(
+                    f"{k} {v:.0f}" if k.endswith("(ms)") else f"{k} {v:.1%}"
+                    for k, v in parts.items()), flush=True)
     load = {"before": load_before, "after": os.getloadavg()}
     if args.json:
         print(json.dumps({"network": "tree5", "network_3d": "tree5-3d",
