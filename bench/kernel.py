@@ -47,16 +47,8 @@ from swarmcli.core.flow.field import analytic_flow, sample_bilinear
 from swarmcli.core.grid.raster import rasterise
 from swarmcli.core.grid.tubes import capsules, discs, distances, in_network
 from swarmcli.core.kernels import minor_loop as kernels
-from swarmcli.core.kernels import tube_lanes, tube_loop
 from swarmcli.core.kernels.region import in_parts, readonly, threads_for
-from swarmcli.core.kernels.tube_tables import (
-    SEG_CELLS_HI,
-    SEG_CELLS_LO,
-    SEG_LENGTH,
-    SEG_RADIUS,
-    SEG_ZONE_HI,
-    SEG_ZONE_LO,
-)
+from swarmcli.core.kernels.tube_tables import SEG_LENGTH, SEG_RADIUS
 from swarmcli.core.model.params import Params
 from swarmcli.core.network.tubes import load_any
 from swarmcli.core.network.vessels import load_network
@@ -167,6 +159,15 @@ def breakdown_3d(net, flow_m_per_s, positions, steps=8):
     cells' stretch in lanes; the cells' fast path one by one; junction lanes; the other
     general steps), and the milliseconds of one major step's kernel on one thread and on
     the trial's threads, and of one sort of the slots."""
+    # here, so that the rest of the benchmark also runs against a checkout without lanes
+    from swarmcli.core.kernels import tube_lanes, tube_loop
+    from swarmcli.core.kernels.tube_tables import (
+        SEG_CELLS_HI,
+        SEG_CELLS_LO,
+        SEG_ZONE_HI,
+        SEG_ZONE_LO,
+    )
+
     trial = make_trial(net, flow_m_per_s, positions.copy())
     for _ in range(steps):
         g = gradient_at(trial.time_s)
