@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from swarmcli.core.engine.tubes import TubeTrial, brownian_kicks_3d, drift_3d
-from swarmcli.core.grid.tubes import distances, in_network
+from swarmcli.core.grid.tubes import distances
 from swarmcli.core.kernels import tube_lanes, tube_loop, tube_walls
 from swarmcli.core.kernels.region import in_parts, readonly
 from swarmcli.core.kernels.tube_lanes import (
@@ -40,22 +40,12 @@ from swarmcli.core.kernels.tube_tables import (
 from swarmcli.core.model.params import Params
 from swarmcli.core.network.tubes import load_any, parse_tubes
 from tests.core.kernels import reference_tube_loop
-from tests.core.kernels.test_tube_walls import curved
+from tests.core.kernels.test_tube_walls import curved, spread
 
 
 def _trial(network: str, **options: Any) -> TubeTrial:
     net = load_any("tree5-3d") if network == "tree5-3d" else parse_tubes(curved(), "curved")
     return TubeTrial(Params(particles=1, **options), net)  # type: ignore[arg-type]
-
-
-def _spread(trial: TubeTrial, n: int, rng: np.random.Generator) -> np.ndarray:
-    lo, hi = trial.network.bounds_m()[:, 0], trial.network.bounds_m()[:, 1]
-    out = np.zeros((0, 3))
-    while len(out) < n:
-        pts = rng.uniform(lo, hi, (20 * n, 3))
-        out = np.concatenate([out, pts[in_network(pts, trial.tables.capsules,
-                                                  trial.tables.discs)]])
-    return out[:n]
 
 
 def _plain() -> dict[str, Any]:
@@ -94,7 +84,7 @@ def test_each_lanes_fast_step_is_fast_moves_bit_for_bit(network):
     ends = (float(cells.nx), float(cells.ny), float(cells.nz))
     seen = set()
     for _ in range(12):
-        pts = _spread(trial, n, rng)
+        pts = spread(trial, n, rng)
         d, _ = distances(pts, trial.tables.capsules)
         home = np.where(rng.random(n) < 0.8, np.argmin(d - rows[:, SEG_RADIUS], axis=1),
                         rng.integers(-1, len(rows), n)).astype(np.int32)
@@ -143,7 +133,7 @@ def test_a_junction_lanes_step_is_minor_steps_bit_for_bit(network):
     trial = _trial(network, flow_m_per_s=0.01)
     tb, speed, dt = trial.tables, trial._speed, trial.params.dt_s
     cells, rows = tb.cells, tb.capsules.rows
-    pts = _spread(trial, 20000, np.random.default_rng(8))
+    pts = spread(trial, 20000, np.random.default_rng(8))
     f = np.floor((pts - [cells.x0, cells.y0, cells.z0]) * cells.inv_h).astype(np.int64)
     c = (f[:, 2] * cells.ny + f[:, 1]) * cells.nx + f[:, 0]
     listed = np.diff(cells.ptr)[c]
@@ -208,7 +198,7 @@ def _advance_both(network: str, case: str) -> tuple[list[np.ndarray], ...]:
     p, tb = trial.params, trial.tables
     n = 3000
     per = n // 3 if case == "trials" else n
-    start = _spread(trial, n, np.random.default_rng(7))
+    start = spread(trial, n, np.random.default_rng(7))
     pos = [start.copy(), start.copy()]
     status = [np.zeros(n, np.int16), np.zeros(n, np.int16)]
     for s in status:
