@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 import time
 
@@ -301,7 +302,11 @@ def test_a_live_session_logs_draws_and_assimilates_what_its_camera_sees(filmed, 
     done = [t for t, kind, _ in cam["events"] if kind == "assimilate"]
     assert done and min(done) >= 0.3 - 1e-9
     assert cam["attrs"]["feed"] == "newest frame (live)" and cam["attrs"]["assimilate_s"] == 0.3
-    assert f"camera {filmed['video']}" in out.getvalue()  # the view's status line
+    # the view's camera line, before the first frame (naming the camera) or after it (a
+    # frame arrives before the first drawing when the reader is quick: either may be shown)
+    shown = out.getvalue()
+    assert (f"camera {filmed['video']}: no frame yet" in shown
+            or re.search(r"camera \d+\.\d fps, frame \d+, dropped \d+", shown)), shown
 
 
 def test_the_camera_log_is_open_logs_writer_with_the_camera(tmp_path):
