@@ -9,13 +9,14 @@ fluid's viscosity and density and the solver version (``FlowSpec.key``).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import io
 import json
 import math
 import os
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -353,19 +354,22 @@ def table_stat(path: Path, name: str = "table", allowed: str = "a CSV point tabl
     if path.is_dir():
         raise FlowFieldError(f"{name} {path} is a folder, not a table")
     refuse_special_file(path, name, allowed=allowed, error=FlowFieldError)
-    try:
+    with _read_errors(path, name):
         return path.stat()
-    except FileNotFoundError:
-        raise FlowFieldError(f"{name} {path} does not exist") from None
-    except OSError as e:
-        raise FlowFieldError(f"{name} {path} cannot be read ({e.strerror or e})") from None
 
 
 def table_bytes(path: Path, name: str = "table", allowed: str = "a CSV point table") -> bytes:
     """A table file's bytes, refused as ``table_stat`` refuses it."""
     table_stat(path, name, allowed)
-    try:
+    with _read_errors(path, name):
         return path.read_bytes()
+
+
+@contextlib.contextmanager
+def _read_errors(path: Path, name: str) -> Iterator[None]:
+    """A missing or unreadable table file as one line naming ``name`` and the path."""
+    try:
+        yield
     except FileNotFoundError:
         raise FlowFieldError(f"{name} {path} does not exist") from None
     except OSError as e:
