@@ -10,6 +10,9 @@ with continuation in the Reynolds number when a full Newton step does not conver
 guess: Newton converges to the same discrete solution (to NEWTON_TOL), in fewer steps and
 without the Stokes solve, and falls back to the plain path should it fail. Each Newton run
 factorises one Jacobian and solves its later steps by GMRES preconditioned with it (``_Linear``).
+A Newton step's matrices come from arrays made once per mesh (``fem_forms``), and what every
+solve on a mesh shares (mesh, bases, Stokes matrix, boundary dofs) is kept from one solve to the
+next on the same mesh (``_setup``): a sweep solves one network at many inlet speeds.
 
 The problem is solved without dimensions: lengths in mm, velocities in units of the inlet
 speed, so Re = rho * U * (1 mm) / mu (``reynolds_number`` with L = LENGTH_SCALE_M). The result
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -228,64 +232,111 @@ def _cap_facets(mesh, network: Network) -> list[np.ndarray]:
     return out
 
 
+class _Setup:
+    """What every solve on one mesh of one network shares, whatever its inlet speed: the
+    mesh, the Taylor-Hood bases, the Stokes matrix, the caps' facets, the fixed dofs and the
+    inlet profile, and (made at the first Newton step) the convection form's and condensed
+    Jacobian's arrays (``fem_forms``). A sweep's worker solves one network at many inlet
+    speeds; each solve after the first starts here (``_setup``)."""
+
+    def __init__(self, network: Network, pts: np.ndarray, tris: np.ndarray, digest: str,
+                 progress: Progress) -> None:
+        from scipy.sparse import bmat
+        from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, MeshTri
+        from skfem.models.general import divergence
+        from skfem.models.poisson import vector_laplace
+
+        self.key = (digest, repr(network.caps))
+        self.digest = digest
+        self.mesh = mesh = MeshTri(pts.T.copy(), tris.T.copy())
+        self.elem_u = ElementVector(ElementTriP2())
+        self.basis_u = basis_u = Basis(mesh, self.elem_u, intorder=4)
+        self.basis_p = basis_p = Basis(mesh, ElementTriP1(), intorder=4)
+        self.n_u, self.n_p = n_u, n_p = basis_u.N, basis_p.N
+        progress(f"assembling: {n_u + n_p:,} unknowns")
+        lap = vector_laplace.assemble(basis_u)
+        dv = divergence.assemble(basis_u, basis_p)
+        self.stokes = bmat([[lap, -dv.T], [-dv, None]], "csr")
+
+        self.caps = caps = _cap_facets(mesh, network)
+        outlet_facets = np.concatenate(caps[1:]) if len(caps) > 1 else np.zeros(0, np.int64)
+        dirichlet_facets = np.setdiff1d(mesh.boundary_facets(), outlet_facets)
+        self.fixed = basis_u.get_dofs(dirichlet_facets).all()
+        # the inlet profile, in units of the inlet speed, at the inlet's dof locations
+        self.x_fixed = x_fixed = np.zeros(n_u + n_p)
+        inlet_dofs = basis_u.get_dofs(caps[0])
+        cap = network.caps[0]
+        a = np.asarray(cap.a) / LENGTH_SCALE_M
+        e = np.subtract(cap.b, cap.a) / cap.width
+        half = cap.width / LENGTH_SCALE_M / 2
+        inward = -np.asarray(cap.outward)
+        for comp, name in enumerate(("u^1", "u^2")):
+            dofs = inlet_dofs.nodal.get(name, np.zeros(0, np.int64))
+            dofs = np.concatenate([dofs, inlet_dofs.facet.get(name, np.zeros(0, np.int64))])
+            s = (basis_u.doflocs[:, dofs] - a[:, None]).T @ e - half
+            x_fixed[dofs] = inward[comp] * np.clip(1 - (s / half) ** 2, 0.0, None)
+        self._forms: tuple[Any, Any] | None = None
+
+    def forms(self):
+        """(Convection, CondensedJacobian) of this mesh, made the first time they are asked."""
+        if self._forms is None:
+            from swarmcli.core.flow.fem_forms import CondensedJacobian, Convection
+
+            conv = Convection(self.basis_u)
+            self._forms = conv, CondensedJacobian(conv, self.stokes, self.n_u, self.fixed)
+        return self._forms
+
+
+class _LastSetup(threading.local):
+    """The last ``_Setup`` this thread made (one per thread: a Dask worker may solve on
+    several, and a setup's arrays are only read, but one slot per thread keeps it simple)."""
+
+    def __init__(self) -> None:
+        self.setup: _Setup | None = None
+
+
+_LAST_SETUP = _LastSetup()
+
+
+def forget_setup() -> None:
+    """Drop this thread's ``_Setup`` (its arrays: about 200 MB on the default tree5 mesh)."""
+    _LAST_SETUP.setup = None
+
+
+def _setup(network: Network, mesh_size_m: float, progress: Progress) -> _Setup:
+    """The mesh of the network and what a solve on it shares with the solve before it on the
+    same mesh (``_Setup``; made again when the mesh or the caps differ)."""
+    progress("meshing")
+    pts, tris = mesh_network(network, mesh_size_m)
+    digest = hashlib.sha256(pts.tobytes() + tris.astype(np.int64).tobytes()).hexdigest()[:32]
+    progress(f"meshed: {tris.shape[0]:,} triangles, {pts.shape[0]:,} vertices")
+    last = _LAST_SETUP.setup
+    if last is not None and last.key == (digest, repr(network.caps)):
+        progress(f"assembling: {last.n_u + last.n_p:,} unknowns (as for the solve before)")
+        return last
+    _LAST_SETUP.setup = None  # the old one's arrays go before the new one's are made
+    made = _Setup(network, pts, tris, digest, progress)
+    _LAST_SETUP.setup = made
+    return made
+
+
 def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_size_m: float,
                viscosity_Pa_s: float, density_kg_m3: float,
                progress: Progress = _quiet, guess: Guess | None = None) -> FemSolution:
     """Solve the steady flow of the network at an inlet centre-line speed (m/s); Navier-Stokes
     from ``guess`` when one is given (see the module's text), else from Stokes."""
-    from scipy.sparse import bmat
-    from skfem import (
-        Basis,
-        ElementTriP1,
-        ElementTriP2,
-        ElementVector,
-        FacetBasis,
-        Functional,
-        MeshTri,
-        condense,
-    )
+    from skfem import Basis, ElementTriP2, FacetBasis, Functional, condense
     from skfem.helpers import dot
-    from skfem.models.general import divergence
-    from skfem.models.poisson import vector_laplace
 
     if model not in ("stokes", "navier-stokes"):
         raise FlowFieldError(f"FEM flow model {model!r}; allowed: stokes, navier-stokes")
     edge_lengths(network, mesh_size_m)  # a bad mesh size fails before any progress line
-    progress("meshing")
-    pts, tris = mesh_network(network, mesh_size_m)
-    mesh = MeshTri(pts.T.copy(), tris.T.copy())
+    st = _setup(network, mesh_size_m, progress)
+    mesh, basis_u, n_u, n_p = st.mesh, st.basis_u, st.n_u, st.n_p
+    digest, fixed, x_fixed = st.digest, st.fixed, st.x_fixed
     re_mm = reynolds_number(inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3, LENGTH_SCALE_M)
     reynolds = reynolds_number(inlet_speed_m_per_s, viscosity_Pa_s, density_kg_m3,
                                inlet_width_m(network))
-    digest = hashlib.sha256(pts.tobytes() + tris.astype(np.int64).tobytes()).hexdigest()[:32]
-    progress(f"meshed: {mesh.t.shape[1]:,} triangles, {mesh.p.shape[1]:,} vertices")
-
-    elem_u, elem_p = ElementVector(ElementTriP2()), ElementTriP1()
-    basis_u = Basis(mesh, elem_u, intorder=4)
-    basis_p = Basis(mesh, elem_p, intorder=4)
-    n_u, n_p = basis_u.N, basis_p.N
-    progress(f"assembling: {n_u + n_p:,} unknowns")
-    lap = vector_laplace.assemble(basis_u)
-    dv = divergence.assemble(basis_u, basis_p)
-    stokes = bmat([[lap, -dv.T], [-dv, None]], "csr")
-
-    caps = _cap_facets(mesh, network)
-    outlet_facets = np.concatenate(caps[1:]) if len(caps) > 1 else np.zeros(0, np.int64)
-    dirichlet_facets = np.setdiff1d(mesh.boundary_facets(), outlet_facets)
-    fixed = basis_u.get_dofs(dirichlet_facets).all()
-    # the inlet profile, in units of the inlet speed, at the inlet's dof locations
-    x_fixed = np.zeros(n_u + n_p)
-    inlet_dofs = basis_u.get_dofs(caps[0])
-    cap = network.caps[0]
-    a = np.asarray(cap.a) / LENGTH_SCALE_M
-    e = np.subtract(cap.b, cap.a) / cap.width
-    half = cap.width / LENGTH_SCALE_M / 2
-    inward = -np.asarray(cap.outward)
-    for comp, name in enumerate(("u^1", "u^2")):
-        dofs = inlet_dofs.nodal.get(name, np.zeros(0, np.int64))
-        dofs = np.concatenate([dofs, inlet_dofs.facet.get(name, np.zeros(0, np.int64))])
-        s = (basis_u.doflocs[:, dofs] - a[:, None]).T @ e - half
-        x_fixed[dofs] = inward[comp] * np.clip(1 - (s / half) ** 2, 0.0, None)
 
     x, steps, started = None, 0, "stokes"
     newton = model == "navier-stokes" and re_mm > 0
@@ -293,22 +344,22 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
     if start is not None and guess is not None:
         progress(f"starting Newton from the solution at {guess.describe()}")
         try:
-            x, steps = _newton(start[0], stokes, basis_u, n_u, fixed, re_mm, reynolds, progress,
+            x, steps = _newton(start[0], st, re_mm, reynolds, progress,
                                reached=guess.re_mm if start[1] else None)
             started = guess.describe()
         except FlowFieldError:
             progress("Newton did not converge from that solution: solving from Stokes")
     if x is None:
         progress("solving Stokes")
-        A, b, x, inner = condense(stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed)
+        A, b, x, inner = condense(st.stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed)
         x[inner] = factorise(A.tocsc()).solve(b)
         if newton:
-            x, more = _newton(x, stokes, basis_u, n_u, fixed, re_mm, reynolds, progress)
+            x, more = _newton(x, st, re_mm, reynolds, progress)
             steps += more
     u = x[:n_u] * inlet_speed_m_per_s
     fluxes = []
-    for facets in caps:
-        fb = FacetBasis(mesh, elem_u, facets=facets, intorder=4)
+    for facets in st.caps:
+        fb = FacetBasis(mesh, st.elem_u, facets=facets, intorder=4)
 
         @Functional
         def normal_flux(w):
@@ -367,11 +418,6 @@ def _start(guess: Guess, digest: str, basis_u, fixed: np.ndarray, x_fixed: np.nd
     return x, exact
 
 
-def _mul(A, x):
-    """(A x)_i = sum_j A_ij x_j, over the leading axes of a field's grad and value."""
-    return np.einsum("ij...,j...->i...", A, x)
-
-
 def reynolds_number(inlet_speed_m_per_s: float, viscosity_Pa_s: float, density_kg_m3: float,
                     length_m: float) -> float:
     """The Reynolds number Re = rho v L / mu: the one definition every part of swarm uses.
@@ -398,25 +444,24 @@ def inlet_width_m(network: Network) -> float:
 
 
 class _Linear:
-    """The linear solves of one Newton run (jac dx = rhs, dx = 0 on ``fixed``): the first,
-    and any after an update above REFACTOR_AFTER, is an LU factorisation (SuperLU,
-    ``factorise``); the others are GMRES preconditioned with the last LU, whose Jacobian
-    differs from theirs only through the velocity the convection is linearised at, so about
-    ten iterations reach ``LINEAR_TOL``. Where they do not (residual above 100x that), the
-    system is factorised afresh and its LU kept. An inexact step only slows Newton: the
-    solution it converges to is the one the residual defines."""
+    """The linear solves of one Newton run (jac dx = rhs on the free dofs ``inner``, dx = 0 on
+    the fixed ones): the first, and any after an update above REFACTOR_AFTER, is an LU
+    factorisation (SuperLU, ``factorise``); the others are GMRES preconditioned with the last
+    LU, whose Jacobian differs from theirs only through the velocity the convection is
+    linearised at, so about ten iterations reach ``LINEAR_TOL``. Where they do not (residual
+    above 100x that), the system is factorised afresh and its LU kept. An inexact step only
+    slows Newton: the solution it converges to is the one the residual defines."""
 
-    def __init__(self, fixed: np.ndarray) -> None:
-        self.fixed = fixed
+    def __init__(self, inner: np.ndarray) -> None:
+        self.inner = inner
         self.lu: Any = None  # scipy's SuperLU of the last factorised Jacobian
 
-    def solve(self, jac, rhs: np.ndarray, fresh: bool = False) -> np.ndarray:
-        """dx; ``fresh``: factorise this Jacobian rather than precondition with the last."""
+    def solve(self, A, rhs: np.ndarray, fresh: bool = False) -> np.ndarray:
+        """dx, for A the condensed Jacobian (CSC); ``fresh``: factorise it rather than
+        precondition with the last."""
         from scipy.sparse.linalg import LinearOperator, gmres
-        from skfem import condense
 
-        A, b, dx, inner = condense(jac, rhs, x=np.zeros_like(rhs), D=self.fixed)
-        A = A.tocsc()
+        b = rhs[self.inner]  # the condensed right-hand side (dx is 0 on the fixed dofs)
         y = None
         if self.lu is not None and not fresh:
             lu = self.lu
@@ -432,7 +477,8 @@ class _Linear:
             except FlowFieldError:  # a Jacobian at NaN: this Newton run has failed
                 return np.full_like(rhs, np.nan)
             y = self.lu.solve(b)
-        dx[inner] = y
+        dx = np.zeros_like(rhs)
+        dx[self.inner] = y
         return dx
 
 
@@ -448,34 +494,26 @@ def factorise(A):
         raise FlowFieldError(f"the finite element system cannot be solved: {e}") from None
 
 
-def _newton(x, stokes, basis_u, n_u, fixed, reynolds, reported_re, progress, reached=0.0):
+def _newton(x, st: _Setup, reynolds, reported_re, progress, reached=0.0):
     """Newton's method for the steady Navier-Stokes equations from x: the Stokes solution, or
-    the solution at the Reynolds number ``reached`` (None: a guess that solves none exactly).
+    the solution at the Reynolds number ``reached`` (None: a guess that solves none exactly),
+    on the mesh and matrices of ``st``.
 
     Without dimensions (lengths in mm): -lap u + Re (u . grad) u + grad p = 0, div u = 0. When
     Newton does not converge at the full Reynolds number, it is reached by continuation (from
     ``reached``; from a guess that solves none, the failure is raised at once).
     """
-    from scipy.sparse import bmat
-    from skfem import BilinearForm
-    from skfem.helpers import dot, grad
-
-    @BilinearForm
-    def linearised(du, v, w):  # (w . grad) du . v + (du . grad) w . v
-        return dot(_mul(grad(du), w["w"]) + _mul(w["w"].grad, du), v)
-
-    a_uu, a_up, a_pu = stokes[:n_u, :n_u], stokes[:n_u, n_u:], stokes[n_u:, :n_u]
-
-    linear = _Linear(fixed)
+    conv, jacobian = st.forms()
+    stokes, n_u = st.stokes, st.n_u
+    linear = _Linear(jacobian.inner)
 
     def newton_at(x, re):
         x, last = x.copy(), math.inf
         for k in range(1, NEWTON_MAX_STEPS + 1):
-            conv = linearised.assemble(basis_u, w=basis_u.interpolate(x[:n_u]))
+            data = conv.data(x[:n_u])  # the convection form linearised at the velocity now
             res = stokes @ x  # + Re (u . grad) u, which is half the linearised form at u = w
-            res[:n_u] += 0.5 * re * (conv @ x[:n_u])
-            jac = bmat([[a_uu + re * conv, a_up], [a_pu, None]], "csr")
-            dx = linear.solve(jac, -res, fresh=last > REFACTOR_AFTER)
+            res[:n_u] += 0.5 * re * (conv.matrix_of(data) @ x[:n_u])
+            dx = linear.solve(jacobian.matrix(data, re), -res, fresh=last > REFACTOR_AFTER)
             x += dx
             rel = float(np.linalg.norm(dx[:n_u])) / max(float(np.linalg.norm(x[:n_u])), 1e-300)
             progress(f"Newton step {k} at Re = {re / reynolds * reported_re:.3g}: relative "

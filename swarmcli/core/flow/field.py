@@ -32,6 +32,7 @@ from swarmcli.core.flow.fem import (
     FemSolution,
     Guess,
     Progress,
+    forget_setup,
     inlet_width_m,
     reynolds_number,
     solve_flow,
@@ -213,8 +214,10 @@ def _remember(raster: Raster, spec: FlowSpec, sol: FemSolution) -> None:
 
 
 def forget_solutions() -> None:
-    """Drop the solutions kept to start from (the next solve starts from Stokes)."""
+    """Drop the solutions kept to start from (the next solve starts from Stokes), and the
+    last mesh's matrices (``fem.forget_setup``)."""
     _solutions.clear()
+    forget_setup()
 
 
 def _guess(raster: Raster, spec: FlowSpec, nearby: Sequence[FlowField]) -> Guess | None:

@@ -234,3 +234,61 @@ def test_a_hole_of_no_area_left_by_the_union_is_no_wall_and_the_network_meshes()
     e2 = vertices[triangles[:, 2]] - vertices[triangles[:, 0]]
     area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
     assert area == pytest.approx(net.polygon.area * 1e6, rel=1e-9)  # mm^2: all of it meshed
+
+
+def test_the_newton_steps_matrices_are_scikit_fem_forms():
+    """fem_forms' convection form and condensed Jacobian, at a random velocity, are the ones
+    scikit-fem's BilinearForm, bmat and condense give, to rounding."""
+    from scipy.sparse import bmat
+    from skfem import BilinearForm, condense
+    from skfem.helpers import dot, grad
+
+    from swarmcli.core.flow.fem_forms import CondensedJacobian, Convection
+
+    fem.forget_setup()
+    st = fem._setup(load_network("y"), 2e-4, lambda _: None)
+    n_u = st.n_u
+
+    def mul(A, x):  # sum_j A_ij x_j over the leading axes
+        return np.einsum("ij...,j...->i...", A, x)
+
+    @BilinearForm
+    def linearised(du, v, w):  # (w . grad) du . v + (du . grad) w . v
+        return dot(mul(grad(du), w["w"]) + mul(w["w"].grad, du), v)
+
+    w = np.random.default_rng(3).standard_normal(n_u)
+    ref = linearised.assemble(st.basis_u, w=st.basis_u.interpolate(w))
+    conv = Convection(st.basis_u)
+    mine = conv.matrix(w)
+    scale = abs(ref).max()
+    assert abs(ref - mine).max() < 1e-14 * scale
+    stokes = st.stokes
+    jac = bmat([[stokes[:n_u, :n_u] + 30.0 * ref, stokes[:n_u, n_u:]],
+                [stokes[n_u:, :n_u], None]], "csr")
+    A, _, _, inner = condense(jac, np.zeros(jac.shape[0]), x=np.zeros(jac.shape[0]),
+                              D=st.fixed)
+    J = CondensedJacobian(conv, stokes, n_u, st.fixed)
+    np.testing.assert_array_equal(J.inner, inner)
+    mine_jac = J.matrix(conv.data(w), 30.0)
+    assert mine_jac.format == "csc" and mine_jac.has_sorted_indices
+    assert abs(A.tocsc() - mine_jac).max() < 1e-14 * abs(A).max()
+    fem.forget_setup()
+
+
+def test_a_solve_after_another_on_the_mesh_reuses_its_setup_and_is_a_fresh_solve():
+    """The second solve on a mesh starts from the first's matrices (said in its progress
+    lines) and gives, exactly, what a process that never solved before gives."""
+    net = load_network("y")
+    fem.forget_setup()
+    fem.solve_flow(net, 0.02, "navier-stokes", 2e-4, 1e-3, 998.0)
+    said: list[str] = []
+    second = fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
+    assert any(line.endswith("unknowns (as for the solve before)") for line in said)
+    fem.forget_setup()
+    said.clear()
+    fresh = fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
+    assert not any("as for the solve before" in line for line in said)
+    np.testing.assert_array_equal(second.dofs, fresh.dofs)
+    other = fem.solve_flow(load_network("straight"), 0.03, "stokes", 2e-4, 1e-3, 998.0)
+    assert other.mesh_digest != fresh.mesh_digest  # another mesh: a setup of its own
+    fem.forget_setup()
