@@ -238,6 +238,18 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _restore_environ(before: dict[str, str]) -> None:
+    """This process's environment as it was before a LocalCluster started: each of its nannies
+    writes the environment it gives its worker (distributed.nanny.pre-spawn-environ:
+    OMP_NUM_THREADS=1, MALLOC_TRIM_THRESHOLD_ and the like) into the parent's own, where it
+    would stay after the sweep for every process the parent starts later."""
+    for key in set(os.environ) - set(before):
+        del os.environ[key]
+    for key, value in before.items():
+        if os.environ.get(key) != value:
+            os.environ[key] = value
+
+
 def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
     """A Dask client: of a LocalCluster of ``workers`` processes (started here, closed with
     ``stack``) or of the running cluster at ``backend.scheduler``."""
@@ -251,10 +263,13 @@ def _client(stack: contextlib.ExitStack, backend: Backend, workers: int):
     if backend.scheduler == "local":
         # no dashboard; the scheduler's own HTTP routes (health, metrics) still listen, on a
         # free port rather than 8787, where a user's dashboard or a second sweep may already be
+        before = dict(os.environ)
+        stack.callback(_restore_environ, before)  # at the close too: a nanny may restart one
         cluster = stack.enter_context(LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True,
             dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
             silence_logs=logging.ERROR))
+        _restore_environ(before)
         return stack.enter_context(Client(cluster))
     try:
         return stack.enter_context(Client(backend.scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"))

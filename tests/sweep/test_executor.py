@@ -212,14 +212,16 @@ def test_local_workers_get_their_share_of_the_cores_as_numba_threads(backend):
 def test_local_workers_run_their_blas_on_their_share_of_the_cores(backend, monkeypatch):
     """Two workers on this machine: each one's BLAS (numpy's, scipy's) on cores // 2 threads,
     not on every core (their FEM solves would oversubscribe the cores); the parent's own
-    environment is left as it was, and a BLAS thread count the user set is kept."""
+    environment is left as it was (Dask's nannies write theirs into it: put back), and a BLAS
+    thread count the user set is kept."""
     for name in executor.BLAS_THREADS:
         monkeypatch.delenv(name, raising=False)
+    before = dict(os.environ)
     got: list[list[int]] = []
     executor.run_tasks([0, 1], test_jobs.blas_threads, backend, got.append)
     assert got == [[max(1, cores() // 2)]] * 2
-    if backend.kind == "processes":  # (Dask's nanny sets the variables in this process)
-        assert not set(executor.BLAS_THREADS) & set(os.environ)
+    assert dict(os.environ) == before
+    if backend.kind == "processes":
         monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
         got.clear()
         executor.run_tasks([0, 1], test_jobs.blas_threads, backend, got.append)
