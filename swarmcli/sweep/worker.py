@@ -64,6 +64,9 @@ def run_job(job: PointJob) -> list[dict]:
     ``run_trial_3d``, one after another)."""
     if is_3d(job.settings):
         return [run_trial_3d(job, trial, seed) for trial, seed in job.trials]
+    from swarmcli.core.flow.fem import forget_setup
+
+    forget_setup()  # the flow solves are over: their mesh's matrices are not needed
     raster, flow, params = prepared(job.settings)
     from swarmcli.session.warm import warm_once
 
@@ -366,9 +369,11 @@ def solve_flow_job(job: FlowJob) -> dict:
     start the next solve from: ``core.flow.build_flow``)."""
     import os
 
+    from swarmcli.core.flow.fem import keep_setups
     from swarmcli.errors import SwarmError
     from swarmcli.session import flowstore
 
+    keep_setups()  # the next job on this worker is likely the next speed on the same mesh
     t0 = time.perf_counter()
     warnings: list[str] = []
     record: dict = {"index": job.index, "pid": os.getpid(), "warnings": warnings, "error": None}

@@ -12,6 +12,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
+from swarmcli.core.flow import fem
 from swarmcli.errors import ParameterError, SwarmError
 from swarmcli.sweep import executor, flows
 from swarmcli.sweep.executor import Backend, choose, cores
@@ -148,7 +149,12 @@ def test_the_one_loop_gives_the_same_flows_and_rows_on_every_backend(tmp_path, m
         records: list[dict] = []
         rows: list[dict] = []
         executor.run_tasks(flow_jobs, solve_flow_job, backend, records.append)
+        if name == "serial":  # a flow worker keeps its mesh's matrices for its next solve
+            assert fem._LAST_SETUP.setup is not None
         executor.run_tasks(trial_jobs, run_job, backend, rows.extend)
+        if name == "serial":  # ... until its trials begin
+            assert fem._LAST_SETUP.setup is None
+            fem.keep_setups(False)
         pids = {r["pid"] for r in records}
         assert (pids == {os.getpid()}) == (name == "serial"), name  # where they ran
         records = sorted(({k: r[k] for k in ("index", "key", "solved", "error", "warnings")}

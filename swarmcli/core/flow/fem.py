@@ -288,18 +288,30 @@ class _Setup:
 
 
 class _LastSetup(threading.local):
-    """The last ``_Setup`` this thread made (one per thread: a Dask worker may solve on
-    several, and a setup's arrays are only read, but one slot per thread keeps it simple)."""
+    """The last ``_Setup`` this thread made, kept where ``keep_setups`` asked for it (one per
+    thread: a Dask worker may solve on several; a setup's arrays are only read, but one slot
+    per thread keeps that plain)."""
 
     def __init__(self) -> None:
         self.setup: _Setup | None = None
+        self.keep = False
 
 
 _LAST_SETUP = _LastSetup()
 
 
+def keep_setups(keep: bool = True) -> None:
+    """Whether this thread keeps a solve's ``_Setup`` for its next solve on the same mesh (a
+    sweep's flow worker: ``worker.solve_flow_job``); off by default, since the setup holds about
+    230 MB on the default tree5 mesh and a process that solves one field (swarm steer) would
+    only carry it."""
+    _LAST_SETUP.keep = keep
+    if not keep:
+        _LAST_SETUP.setup = None
+
+
 def forget_setup() -> None:
-    """Drop this thread's ``_Setup`` (its arrays: about 200 MB on the default tree5 mesh)."""
+    """Drop this thread's kept ``_Setup`` (a worker before its trials)."""
     _LAST_SETUP.setup = None
 
 
@@ -316,7 +328,8 @@ def _setup(network: Network, mesh_size_m: float, progress: Progress) -> _Setup:
         return last
     _LAST_SETUP.setup = None  # the old one's arrays go before the new one's are made
     made = _Setup(network, pts, tris, digest, progress)
-    _LAST_SETUP.setup = made
+    if _LAST_SETUP.keep:
+        _LAST_SETUP.setup = made
     return made
 
 

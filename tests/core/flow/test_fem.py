@@ -276,19 +276,27 @@ def test_the_newton_steps_matrices_are_scikit_fem_forms():
 
 
 def test_a_solve_after_another_on_the_mesh_reuses_its_setup_and_is_a_fresh_solve():
-    """The second solve on a mesh starts from the first's matrices (said in its progress
-    lines) and gives, exactly, what a process that never solved before gives."""
+    """Where the thread keeps its setups (a sweep's flow worker), the second solve on a mesh
+    starts from the first's matrices (said in its progress lines) and gives, exactly, what a
+    process that never solved before gives; elsewhere nothing is kept."""
     net = load_network("y")
-    fem.forget_setup()
-    fem.solve_flow(net, 0.02, "navier-stokes", 2e-4, 1e-3, 998.0)
     said: list[str] = []
-    second = fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
-    assert any(line.endswith("unknowns (as for the solve before)") for line in said)
-    fem.forget_setup()
-    said.clear()
-    fresh = fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
+    fem.keep_setups(False)  # by default a process keeps nothing (swarm steer solves once)
+    fem.solve_flow(net, 0.02, "navier-stokes", 2e-4, 1e-3, 998.0)
+    fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
     assert not any("as for the solve before" in line for line in said)
-    np.testing.assert_array_equal(second.dofs, fresh.dofs)
-    other = fem.solve_flow(load_network("straight"), 0.03, "stokes", 2e-4, 1e-3, 998.0)
-    assert other.mesh_digest != fresh.mesh_digest  # another mesh: a setup of its own
-    fem.forget_setup()
+    fem.keep_setups()  # a sweep's flow worker
+    try:
+        fem.solve_flow(net, 0.02, "navier-stokes", 2e-4, 1e-3, 998.0)
+        said.clear()
+        second = fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
+        assert any(line.endswith("unknowns (as for the solve before)") for line in said)
+        fem.forget_setup()
+        said.clear()
+        fresh = fem.solve_flow(net, 0.03, "navier-stokes", 2e-4, 1e-3, 998.0, said.append)
+        assert not any("as for the solve before" in line for line in said)
+        np.testing.assert_array_equal(second.dofs, fresh.dofs)
+        other = fem.solve_flow(load_network("straight"), 0.03, "stokes", 2e-4, 1e-3, 998.0)
+        assert other.mesh_digest != fresh.mesh_digest  # another mesh: a setup of its own
+    finally:
+        fem.keep_setups(False)
