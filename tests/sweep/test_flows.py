@@ -28,9 +28,15 @@ SOLVED = re.compile(r"flow field (\d+)/(\d+)(?: \(and (.+), the same field\))?: 
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
-    """An empty cache of this test's own (the workers, spawned later, inherit it)."""
+    """An empty cache of this test's own (the workers, spawned later, inherit it), and none of
+    the fields an earlier test of this process prepared kept in memory (worker.prepared's)."""
+    from collections import OrderedDict
+
+    from swarmcli.sweep import worker
+
     folder = tmp_path / "cache"
     monkeypatch.setenv("SWARM_CACHE_DIR", str(folder))
+    monkeypatch.setattr(worker, "_flows", OrderedDict())
     return folder / "flow"
 
 
