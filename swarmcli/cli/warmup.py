@@ -137,6 +137,16 @@ def _kernels(backend: str, required: bool) -> dict | None:
 def _flows(settings_list: list, checked: list) -> list[dict]:
     """Solve (or find in the cache) each trial's flow field, one line each (``checked``: what
     ``_check_trials`` loaded for each)."""
+    from swarmcli.core.flow.fem import keep_setups
+
+    keep_setups(len(settings_list) > 1)  # each solve on a mesh starts from the one before's
+    try:
+        return _solve_flows(settings_list, checked)
+    finally:
+        keep_setups(False)
+
+
+def _solve_flows(settings_list: list, checked: list) -> list[dict]:
     from swarmcli.session.settings import is_3d
     from swarmcli.session.setup import prepare_flow
 

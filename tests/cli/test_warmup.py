@@ -116,3 +116,28 @@ def test_warmup_of_a_3d_network_compiles_the_3d_kernels_and_has_no_flow_to_cache
     bad = runner.invoke(app, ["warmup", "--network", "tree5-3d", "--flow-model", "stokes"])
     assert bad.exit_code == 2 and "3-D" in bad.output
     assert len(bad.output.strip().splitlines()) == 1
+
+
+def test_warmup_of_several_navier_stokes_fields_sets_up_their_mesh_once(tmp_path, monkeypatch):
+    """The second solve on a mesh starts from the first's matrices (fem.keep_setups), and
+    the warm-up keeps none once it is done."""
+    from swarmcli.core.flow import fem
+
+    monkeypatch.setenv("SWARM_CACHE_DIR", str(tmp_path))
+    made = []
+    real = fem._Setup
+
+    def counted(*args, **kw):
+        made.append(args[0].name)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(fem, "_Setup", counted)
+    r = runner.invoke(app, ["warmup", "--json", "--backend", "cpu", "--network", "y",
+                            "--flow-model", "navier-stokes", "--mesh-size", "0.25",
+                            "--vary", "flow=0.01,0.02"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout.splitlines()[-1])
+    assert [(f["flow_m_per_s"], f["cached_before"]) for f in out["flows"]] == [
+        (0.01, False), (0.02, False)]
+    assert made == ["y"]
+    assert fem._LAST_SETUP.setup is None and not fem._LAST_SETUP.keep
