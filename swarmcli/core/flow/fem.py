@@ -364,7 +364,8 @@ def solve_flow(network: Network, inlet_speed_m_per_s: float, model: str, mesh_si
             progress("Newton did not converge from that solution: solving from Stokes")
     if x is None:
         progress("solving Stokes")
-        A, b, x, inner = condense(st.stokes, np.zeros(n_u + n_p), x=x_fixed, D=fixed)
+        # a copy: condense returns the x it is given, and the setup's is the next solve's too
+        A, b, x, inner = condense(st.stokes, np.zeros(n_u + n_p), x=x_fixed.copy(), D=fixed)
         x[inner] = factorise(A.tocsc()).solve(b)
         if newton:
             x, more = _newton(x, st, re_mm, reynolds, progress)

@@ -298,5 +298,8 @@ def test_a_solve_after_another_on_the_mesh_reuses_its_setup_and_is_a_fresh_solve
         np.testing.assert_array_equal(second.dofs, fresh.dofs)
         other = fem.solve_flow(load_network("straight"), 0.03, "stokes", 2e-4, 1e-3, 998.0)
         assert other.mesh_digest != fresh.mesh_digest  # another mesh: a setup of its own
+        # its dofs are its own, not the kept setup's boundary values (which the next solve on
+        # that mesh writes into)
+        assert not np.shares_memory(other.dofs, fem._LAST_SETUP.setup.x_fixed)
     finally:
         fem.keep_setups(False)
