@@ -5,13 +5,13 @@ K_ij = integral of ((w . grad) phi_j + (phi_j . grad) w) . phi_i over the domain
 P2 vector basis phi. scikit-fem's ``BilinearForm.assemble`` evaluates it by looping over the
 144 pairs of an element's basis functions in Python and converting COO to CSR each time (about
 0.25 s on the default tree5 mesh, three times per solve); the Jacobian is then stacked with
-``bmat`` and condensed with ``skfem.condense`` (another 0.1 s). ``Convection`` keeps the basis
-values, their gradients and quadrature weights as arrays and the CSR pattern of the form with
-where each element entry goes in it, so an assembly is a few array products and one
-``bincount``; ``CondensedJacobian`` maps the blocks' entries straight to the condensed
-system's CSC arrays. Both give the same matrices as the scikit-fem forms to rounding (the
-sums run in another order), which Newton's tolerance is far above (tests/core/flow/test_fem.py
-compares them).
+``bmat`` and condensed with ``skfem.condense`` (another 0.1 s). ``Convection`` keeps the CSR
+pattern of the form with where each element entry goes in it, and reads the basis values,
+gradients and quadrature weights from the basis, so an assembly is a few array products per
+basis function, one batched product and one ``bincount``; ``CondensedJacobian`` maps the
+blocks' entries straight to the condensed system's CSC arrays. Both give the same matrices as
+the scikit-fem forms to rounding (the sums run in another order), which Newton's tolerance is
+far above (tests/core/flow/test_fem.py compares them).
 """
 
 from __future__ import annotations
@@ -29,20 +29,16 @@ class Convection:
         self.basis = basis_u
         n = basis_u.N
         local = len(basis_u.basis)  # an element's basis functions (12: 6 nodes x 2 components)
-        phi = np.stack([np.asarray(basis_u.basis[i][0]) for i in range(local)])  # (L, 2, T, Q)
-        self.phi = phi
-        self.dphi = np.stack([basis_u.basis[i][0].grad for i in range(local)])  # (L, 2, 2, T, Q)
-        # the test functions times the quadrature weights, laid out for a batched product per
-        # element: (T, L, 2 Q)
-        v_dx = phi * basis_u.dx[None, None]
-        self.v_dx = np.ascontiguousarray(v_dx.transpose(2, 0, 1, 3).reshape(
-            phi.shape[2], local, -1))
+        # the basis's own arrays (not copies): values (2, T, Q) and gradients (2, 2, T, Q)
+        self.phi = [np.asarray(basis_u.basis[i][0]) for i in range(local)]
+        self.dphi = [basis_u.basis[i][0].grad for i in range(local)]
         dofs = basis_u.element_dofs  # (L, T)
         rows = np.broadcast_to(dofs[:, None, :], (local, local, dofs.shape[1]))
         cols = np.broadcast_to(dofs[None, :, :], (local, local, dofs.shape[1]))
-        # entry (i, j) of element t, in the order matrix() lays the element entries out (t, i, j)
+        # entry (i, j) of element t, in the order data() lays the element entries out (t, i, j)
         key = (rows.astype(np.int64) * n + cols).transpose(2, 0, 1).ravel()
-        pattern, self.slot = np.unique(key, return_inverse=True)
+        pattern, slot = np.unique(key, return_inverse=True)
+        self.slot = slot.astype(np.int32 if len(pattern) < 2**31 else np.int64)
         self.indices = (pattern % n).astype(np.int32)
         self.indptr = np.searchsorted(pattern // n, np.arange(n + 1)).astype(np.int32)
         self.pattern = pattern  # row * n + column of each stored entry, sorted
@@ -52,13 +48,19 @@ class Convection:
         """The form's entries at velocity dofs w, in the pattern's order."""
         at = self.basis.interpolate(w)
         wv, wg = np.asarray(at), at.grad  # (2, T, Q), (2, 2, T, Q): wg[a, b] = d w_a / d x_b
-        dphi, phi = self.dphi, self.phi
-        # (w . grad) phi_j + (phi_j . grad) w, component a: (L, 2, T, Q)
-        t = (dphi[:, :, 0] * wv[0] + dphi[:, :, 1] * wv[1]
-             + wg[None, :, 0] * phi[:, None, 0] + wg[None, :, 1] * phi[:, None, 1])
-        trial = np.ascontiguousarray(t.transpose(2, 0, 1, 3).reshape(t.shape[2], t.shape[0], -1))
-        local = np.matmul(self.v_dx, trial.transpose(0, 2, 1))  # (T, L_test, L_trial)
-        return np.bincount(self.slot, weights=local.ravel(), minlength=len(self.pattern))
+        dx = self.basis.dx  # (T, Q): the quadrature weights
+        local, (_, elements, points) = len(self.phi), wv.shape
+        # per element: the test functions times the weights and, for each trial function
+        # phi_j, (w . grad) phi_j + (phi_j . grad) w, each as (L, 2 Q): a batched product
+        test = np.empty((elements, local, 2 * points))
+        trial = np.empty((elements, local, 2 * points))
+        for j, (phi, dphi) in enumerate(zip(self.phi, self.dphi, strict=True)):
+            t = (dphi[:, 0] * wv[0] + dphi[:, 1] * wv[1]
+                 + wg[:, 0] * phi[0] + wg[:, 1] * phi[1])  # (2, T, Q)
+            trial[:, j] = t.transpose(1, 0, 2).reshape(elements, -1)
+            test[:, j] = (phi * dx).transpose(1, 0, 2).reshape(elements, -1)
+        entries = np.matmul(test, trial.transpose(0, 2, 1))  # (T, L_test, L_trial)
+        return np.bincount(self.slot, weights=entries.ravel(), minlength=len(self.pattern))
 
     def matrix(self, w: np.ndarray):
         """The form at velocity dofs w (CSR)."""
