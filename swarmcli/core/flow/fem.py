@@ -303,7 +303,7 @@ _LAST_SETUP = _LastSetup()
 def keep_setups(keep: bool = True) -> None:
     """Whether this thread keeps a solve's ``_Setup`` for its next solve on the same mesh (a
     sweep's flow worker: ``worker.solve_flow_job``); off by default, since the setup holds about
-    230 MB on the default tree5 mesh and a process that solves one field (swarm steer) would
+    150 MB on the default tree5 mesh and a process that solves one field (swarm steer) would
     only carry it."""
     _LAST_SETUP.keep = keep
     if not keep:
