@@ -64,9 +64,9 @@ def run_job(job: PointJob) -> list[dict]:
     ``run_trial_3d``, one after another)."""
     if is_3d(job.settings):
         return [run_trial_3d(job, trial, seed) for trial, seed in job.trials]
-    from swarmcli.core.flow.fem import forget_setup
+    from swarmcli.core.flow.fem import keep_setups
 
-    forget_setup()  # the flow solves are over: their mesh's matrices are not needed
+    keep_setups(False)  # the flow solves are over: their mesh's matrices are not needed
     raster, flow, params = prepared(job.settings)
     from swarmcli.session.warm import warm_once
 

@@ -153,8 +153,7 @@ def test_the_one_loop_gives_the_same_flows_and_rows_on_every_backend(tmp_path, m
             assert fem._LAST_SETUP.setup is not None
         executor.run_tasks(trial_jobs, run_job, backend, rows.extend)
         if name == "serial":  # ... until its trials begin
-            assert fem._LAST_SETUP.setup is None
-            fem.keep_setups(False)
+            assert fem._LAST_SETUP.setup is None and not fem._LAST_SETUP.keep
         pids = {r["pid"] for r in records}
         assert (pids == {os.getpid()}) == (name == "serial"), name  # where they ran
         records = sorted(({k: r[k] for k in ("index", "key", "solved", "error", "warnings")}

@@ -232,6 +232,11 @@ def _cap_facets(mesh, network: Network) -> list[np.ndarray]:
     return out
 
 
+def _setup_key(digest: str, network: Network) -> tuple[str, str]:
+    """What a ``_Setup`` is for: the mesh (its digest) and the caps (inlet and outlets)."""
+    return digest, repr(network.caps)
+
+
 class _Setup:
     """What every solve on one mesh of one network shares, whatever its inlet speed: the
     mesh, the Taylor-Hood bases, the Stokes matrix, the caps' facets, the fixed dofs and the
@@ -246,7 +251,7 @@ class _Setup:
         from skfem.models.general import divergence
         from skfem.models.poisson import vector_laplace
 
-        self.key = (digest, repr(network.caps))
+        self.key = _setup_key(digest, network)
         self.digest = digest
         self.mesh = mesh = MeshTri(pts.T.copy(), tris.T.copy())
         self.elem_u = ElementVector(ElementTriP2())
@@ -311,7 +316,7 @@ def keep_setups(keep: bool = True) -> None:
 
 
 def forget_setup() -> None:
-    """Drop this thread's kept ``_Setup`` (a worker before its trials)."""
+    """Drop this thread's kept ``_Setup`` (``field.forget_solutions``)."""
     _LAST_SETUP.setup = None
 
 
@@ -323,7 +328,7 @@ def _setup(network: Network, mesh_size_m: float, progress: Progress) -> _Setup:
     digest = hashlib.sha256(pts.tobytes() + tris.astype(np.int64).tobytes()).hexdigest()[:32]
     progress(f"meshed: {tris.shape[0]:,} triangles, {pts.shape[0]:,} vertices")
     last = _LAST_SETUP.setup
-    if last is not None and last.key == (digest, repr(network.caps)):
+    if last is not None and last.key == _setup_key(digest, network):
         progress(f"assembling: {last.n_u + last.n_p:,} unknowns (as for the solve before)")
         return last
     _LAST_SETUP.setup = None  # the old one's arrays go before the new one's are made

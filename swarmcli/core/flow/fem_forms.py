@@ -92,18 +92,18 @@ class CondensedJacobian:
     def __init__(self, convection: Convection, stokes, n_u: int, fixed: np.ndarray) -> None:
         from scipy.sparse import bmat, csr_matrix
 
-        stokes = stokes.tocsr()
+        stokes = stokes.tocsr()  # its slices are CSR too
         a_uu, a_up, a_pu = stokes[:n_u, :n_u], stokes[:n_u, n_u:], stokes[n_u:, :n_u]
         size = len(convection.pattern)
         self.a_uu = np.zeros(size)
-        self.a_uu[convection.positions(a_uu)] = a_uu.tocsr().data
-        self.a_up, self.a_pu = a_up.tocsr().data, a_pu.tocsr().data
+        self.a_uu[convection.positions(a_uu)] = a_uu.data
+        self.a_up, self.a_pu = a_up.data, a_pu.data
         # the same blocks holding 1 + the index of each entry in the values' vector
         # (a_uu + Re K, a_up, a_pu), condensed: each entry of the condensed matrix knows its source
         count = np.arange(1, size + len(self.a_up) + len(self.a_pu) + 1, dtype=np.float64)
         uu = csr_matrix((count[:size], convection.indices, convection.indptr),
                         shape=(n_u, n_u))
-        up, pu = a_up.tocsr().copy(), a_pu.tocsr().copy()
+        up, pu = a_up.copy(), a_pu.copy()
         up.data = count[size:size + len(self.a_up)]
         pu.data = count[size + len(self.a_up):]
         whole = bmat([[uu, up], [pu, None]], "csr")
